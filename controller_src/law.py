@@ -1,0 +1,224 @@
+"""The cooperative neural position/force control law (paper Eqs. 5-30), continuous-time form.
+
+Conventions (FEASIBILITY.md): task coordinates (c_tau1, c_tau2, c_n) = (x_D, y_D, -z_D), c_n along the
+inward surface normal, E = diag(1, 1, Pe) (Eq. 4). U of Eq. (14) is a Cartesian force in those
+coordinates, mapped to joint moments by u = J^T (U1, U2, -Un) with the controller's own kinematic
+model. lambda = (F_x, F_y, -F_n) in task coordinates, so -lambda feeds the measured force forward.
+
+    e_tau   = c_taud - c_tau                                           (5)
+    e_F     = F_d - F_n                                                (6)
+    delta   = c_n - c_n_nom - F_d/Ke_nom = z_nom - z_D - F_d/Ke_nom      (7)
+    s_tau   = e_tau' + Lambda_tau e_tau                                (9)
+    s_n     = e_F' - w_delta delta' + Lambda_n (e_F - w_delta delta)   (10)
+    U       = K_D s + f_hat - lambda - r                               (14)
+    f_hat   = (W_tau^T Phi_tau(x_tau), W_n^T Phi_n(x_n))               (18)
+    r_tau   = -K_tau s_tau/(||s_tau|| + eps_tau)                       (25, smoothed)
+    r_n     = -K_n s_n/(|s_n| + eps_n)                                 (26, smoothed)
+    W_tau_j' = Gamma_tau_j (Phi_tau s_tau_j - k_tau_j ||s_tau|| W_tau_j)   (29, column j)
+    W_n'    = Gamma_n (Phi_n s_n - k_n |s_n| W_n)                      (30)
+
+Network inputs (FEASIBILITY.md), scaled to O(1) with R, v_max and F_max:
+    x_tau = ((x - cx)/R, (y - cy)/R, x_d'/v, y_d'/v, vx/v, vy/v)   (vx, vy desired or measured)
+    x_n   = ((x - cx)/R, (y - cy)/R, x_d'/v, y_d'/v, F_n/F_max, F_d/F_max)
+
+The controller state is the output weights: w = (W_tau1 [n], W_tau2 [n], W_n [n]), n = n_hidden.
+"""
+
+from __future__ import annotations
+
+import math
+from operator import mul
+from typing import NamedTuple
+
+from plant_src.kinematics import Geometry, forward_and_jacobian
+
+from .parameters import VELOCITY_MEASURED, ControllerParameters
+from .reference import ReferenceGenerator
+from .rvfl import hidden_layer, hidden_layer4, input_weights, scaled_rows
+
+__all__ = ["CooperativeController", "Measurements", "ControllerOutputs", "INPUT_NAMES",
+           "OUTPUT_NAMES"]
+
+
+class Measurements(NamedTuple):
+    """What the controller measures: joint encoders and the force sensor at D (SI units)."""
+
+    q1: float
+    q2: float
+    q3: float
+    dq1: float
+    dq2: float
+    dq3: float
+    F_x: float
+    F_y: float
+    F_n: float
+    dF_n: float
+
+
+INPUT_NAMES = Measurements._fields
+
+
+class ControllerOutputs(NamedTuple):
+    u1: float          # joint moments, N m
+    u2: float
+    u3: float
+    x_d: float         # desired path, m
+    y_d: float
+    vx_d: float        # desired velocity, m/s
+    vy_d: float
+    F_d: float         # desired normal force, N
+    c_n_nom: float     # nominal normal coordinate, m
+    delta: float       # deviation from the nominal constraint, Eq. (7), m
+    e_x: float         # tangential errors, Eq. (5), m
+    e_y: float
+    e_F: float         # force error F_d - F_n, Eq. (6), N
+    s_tau1: float      # filtered errors, Eqs. (9)-(10), m/s and N/s
+    s_tau2: float
+    s_n: float
+    U_PD1: float       # components of U, Eq. (14), N
+    U_PD2: float
+    U_PD3: float
+    U_comp1: float
+    U_comp2: float
+    U_comp3: float
+    U_lambda1: float
+    U_lambda2: float
+    U_lambda3: float
+    U_robust1: float
+    U_robust2: float
+    U_robust3: float
+    U1: float
+    U2: float
+    U3: float
+    W_tau_norm: float  # Frobenius norm of the tangential output weights
+    W_n_norm: float    # Euclidean norm of the normal output weights
+
+
+OUTPUT_NAMES = ControllerOutputs._fields
+
+
+class CooperativeController:
+    """Cooperative neural controller; pure function of (time, weights, measurements)."""
+
+    def __init__(self, params: ControllerParameters | None = None) -> None:
+        p = params if params is not None else ControllerParameters()
+        self.params = p
+        self.geometry = Geometry(p.d1, p.l1, p.l2, p.l3, p.d5)
+        self.reference = ReferenceGenerator(p)
+        n = p.n_hidden
+        self.n_hidden = n
+        self.D_tau = input_weights(6, n, p.network_seed, p.input_weight_range, 0)
+        self.D_n = input_weights(6, n, p.network_seed, p.input_weight_range, 1)
+        hb = 0.5 * p.sigmoid_slope
+        # with desired velocities, inputs 5-6 of x_tau equal inputs 3-4: merge their columns
+        self._merged = p.velocity_inputs != VELOCITY_MEASURED
+        self._rows_tau = scaled_rows(self.D_tau, hb, ((3, 5), (4, 6)) if self._merged else ())
+        self._rows_n = scaled_rows(self.D_n, hb)
+
+    @property
+    def n_states(self) -> int:
+        return 3 * self.n_hidden
+
+    def initial_state(self) -> tuple[float, ...]:
+        """W(0) = 0 (no preliminary learning)."""
+        return (0.0,) * self.n_states
+
+    def state_names(self) -> list[str]:
+        n = self.n_hidden
+        return ([f"W_tau1_{j}" for j in range(n)] + [f"W_tau2_{j}" for j in range(n)]
+                + [f"W_n_{j}" for j in range(n)])
+
+    def evaluate(self, t: float, w, m, step: float = 0.0):
+        """Outputs and state derivative at time ``t`` (s), weights ``w``, measurements ``m``.
+
+        Returns ``(outputs, dw)``. With ``step`` = H > 0 it returns ``(outputs, None, w_new)``: the
+        weights advanced by one explicit step w_new = w + H dw, and the outputs computed with
+        ``w_new`` (everything else, the errors and hidden layers, depends only on ``t`` and ``m``, so
+        one evaluation serves both; this is the sampled controller's update, see ``sampled.py``).
+        """
+        p = self.params
+        n = self.n_hidden
+        ref = self.reference(t)
+        (x, y, z), J = forward_and_jacobian(self.geometry, m[0], m[1], m[2])
+        (j11, j12, j13), (j21, j22, j23), (j31, j32, j33) = J
+        w1, w2, w3 = m[3], m[4], m[5]
+        vx = j11 * w1 + j12 * w2 + j13 * w3
+        vy = j21 * w1 + j22 * w2 + j23 * w3
+        vz = j32 * w2 + j33 * w3
+        fx, fy, fn, dfn = m[6], m[7], m[8], m[9]
+        # errors and filtered errors, Eqs. (5)-(10)
+        ex = ref.x_d - x
+        ey = ref.y_d - y
+        s1 = (ref.vx_d - vx) + p.Lambda_tau1 * ex
+        s2 = (ref.vy_d - vy) + p.Lambda_tau2 * ey
+        eF = ref.F_d - fn
+        deF = ref.dF_d - dfn
+        delta = (p.z_nom - z) - ref.F_d / p.Ke_nom
+        ddelta = -vz - ref.dF_d / p.Ke_nom
+        wd = p.w_delta
+        sn = deF - wd * ddelta + p.Lambda_n * (eF - wd * delta)
+        # network inputs and hidden layers
+        R = p.path_radius
+        vs = 1.0 / p.path_v_max
+        px, py = (x - p.path_cx) / R, (y - p.path_cy) / R
+        xdv, ydv = ref.vx_d * vs, ref.vy_d * vs
+        fs = 1.0 / p.F_max
+        if self._merged:
+            phi_t = hidden_layer4(self._rows_tau, px, py, xdv, ydv)
+        else:
+            phi_t = hidden_layer(self._rows_tau, (px, py, xdv, ydv, vx * vs, vy * vs))
+        phi_n = hidden_layer(self._rows_n, (px, py, xdv, ydv, fn * fs, ref.F_d * fs))
+        # adaptation laws, Eqs. (29)-(30), at the weights w
+        Wt1 = w[0:n]
+        Wt2 = w[n:2 * n]
+        Wn = w[2 * n:3 * n]
+        st_norm = math.sqrt(s1 * s1 + s2 * s2)
+        sn_abs = abs(sn)
+        g1, g2, gn = p.Gamma_tau1, p.Gamma_tau2, p.Gamma_n
+        c1, c2 = g1 * s1, g2 * s2
+        e1, e2 = g1 * p.k_tau1 * st_norm, g2 * p.k_tau2 * st_norm
+        cn, en = gn * sn, gn * p.k_n * sn_abs
+        if step:
+            # w_new = w + H (c phi - e w) = (1 - H e) w + H c phi, computed without forming dw
+            a1, a2, an = 1.0 - step * e1, 1.0 - step * e2, 1.0 - step * en
+            b1, b2, bn = step * c1, step * c2, step * cn
+            Wt1 = [a1 * wj + b1 * ph for ph, wj in zip(phi_t, Wt1)]
+            Wt2 = [a2 * wj + b2 * ph for ph, wj in zip(phi_t, Wt2)]
+            Wn = [an * wj + bn * ph for ph, wj in zip(phi_n, Wn)]
+            dw = None
+        else:
+            dw = ([c1 * ph - e1 * wj for ph, wj in zip(phi_t, Wt1)]
+                  + [c2 * ph - e2 * wj for ph, wj in zip(phi_t, Wt2)]
+                  + [cn * ph - en * wj for ph, wj in zip(phi_n, Wn)])
+        f1 = sum(map(mul, Wt1, phi_t))
+        f2 = sum(map(mul, Wt2, phi_t))
+        f3 = sum(map(mul, Wn, phi_n))
+        # robust term (smoothed sign), Eqs. (25)-(26); U contains -r
+        kr = p.K_tau / (st_norm + p.eps_robust_tau)
+        rb1, rb2 = kr * s1, kr * s2
+        rb3 = p.K_n * sn / (sn_abs + p.eps_robust_n)
+        # control law, Eq. (14)
+        pd1, pd2, pd3 = p.K_Dtau1 * s1, p.K_Dtau2 * s2, p.K_Dn * sn
+        lam1, lam2, lam3 = -fx, -fy, fn
+        U1 = pd1 + f1 + lam1 + rb1
+        U2 = pd2 + f2 + lam2 + rb2
+        U3 = pd3 + f3 + lam3 + rb3
+        # joint moments u = J^T (U1, U2, -U3)
+        Uz = -U3
+        u1 = j11 * U1 + j21 * U2 + j31 * Uz
+        u2 = j12 * U1 + j22 * U2 + j32 * Uz
+        u3 = j13 * U1 + j23 * U2 + j33 * Uz
+        wt_norm = math.hypot(*Wt1, *Wt2)
+        wn_norm = math.hypot(*Wn)
+        out = ControllerOutputs(u1, u2, u3, ref.x_d, ref.y_d, ref.vx_d, ref.vy_d, ref.F_d, -p.z_nom,
+                                delta, ex, ey, eF, s1, s2, sn, pd1, pd2, pd3, f1, f2, f3,
+                                lam1, lam2, lam3, rb1, rb2, rb3, U1, U2, U3, wt_norm, wn_norm)
+        if step:
+            return out, None, Wt1 + Wt2 + Wn
+        return out, dw
+
+    def outputs(self, t: float, w, m) -> ControllerOutputs:
+        return self.evaluate(t, w, m)[0]
+
+    def derivative(self, t: float, w, m) -> list[float]:
+        return self.evaluate(t, w, m)[1]

@@ -1,0 +1,56 @@
+"""The sampled closed loop run in-process on the model classes (no FMI), Gauss-Seidel order.
+
+This is exactly what the FMU adapters compute, without the FMI layer: the plant integrates over each
+communication step [t_n, t_n+1] under the held moments u_n; the controller then samples the plant's
+outputs at t_n+1 and steps (``controller_src.sampled``). It serves as the reference for bit-identity
+tests of the FMUs and as the "no FMI" side of the overhead benchmarks.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from controller_src import CooperativeController
+from controller_src.sampled import SampledController
+from plant_src import RobotPlant, Ros2Integrator
+
+from .monolithic import result_dtype
+from .scenario import Scenario
+
+__all__ = ["run_sampled", "measurements"]
+
+
+def measurements(po) -> tuple[float, ...]:
+    """Controller inputs from plant outputs."""
+    return (po.q1, po.q2, po.q3, po.dq1, po.dq2, po.dq3, po.F_x, po.F_y, po.F_n, po.dF_n)
+
+
+def run_sampled(scenario: Scenario, step: float | Fraction, stop_time: float | None = None,
+                advance=None) -> np.ndarray:
+    """Gauss-Seidel sampled loop with communication step ``step``; one row per communication point.
+
+    ``advance(x, t0, t1, u)`` replaces the plant's integrator (for accuracy studies).
+    """
+    T = scenario.stop_time if stop_time is None else stop_time
+    H = Fraction(step).limit_denominator(10 ** 12) if not isinstance(step, Fraction) else step
+    n_steps = round(Fraction(T).limit_denominator(10 ** 12) / H)
+    plant = RobotPlant(scenario.plant)
+    if advance is None:
+        advance = Ros2Integrator(plant).advance
+    controller = CooperativeController(scenario.controller)
+    x = plant.initial_state()
+    po = plant.outputs(0.0, x)
+    sc = SampledController(controller, measurements(po))
+    rows = [(0.0, *po, *sc.outputs())]
+    for n in range(n_steps):
+        t = float(n * H)
+        t1 = float((n + 1) * H)
+        out = sc.outputs()
+        x = advance(x, t, t1, (out.u1, out.u2, out.u3))
+        po = plant.outputs(t1, x)
+        sc.set_measurements(measurements(po))
+        sc.step(t, t1 - t)
+        rows.append((t1, *po, *sc.outputs()))
+    return np.array(rows, dtype=float).view(result_dtype()).reshape(-1)

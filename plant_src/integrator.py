@@ -1,0 +1,274 @@
+"""The plant's internal integrator: a two-stage Rosenbrock-W method (ROS2) on an exact sub-step grid.
+
+Why this method
+---------------
+The smoothed friction laws make the plant stiff (time constants of 18-64 us, FEASIBILITY.md) while the
+motion itself (a 19 Hz contact mode, a 80 s path) would allow steps of milliseconds. An explicit method
+has to resolve the stiff friction relaxation (about 5e-5 s steps); a linearly implicit method does not.
+ROS2 (Verwer, Spee, Blom, Hundsdorfer, SIAM J. Sci. Comput. 20, 1999) is L-stable, second order for ANY
+approximation W of the Jacobian (a W-method), and needs per step two evaluations of the model and two
+3x3 linear solves: no Newton iteration, no step rejection, a fixed cost per step.
+
+For the mechanical state y = (q, v), v = q', with M(q) v' = R(q, v, t), the approximate Jacobian is
+
+    T = [[0, I], [-M^-1 K, -M^-1 D]]
+
+with D = -dR/dv (joint and surface friction) and K = -dR/dq (contact spring), both from the model. The
+stage equations (I - gamma h T) k = f reduce to one 3x3 system per stage,
+
+    (M + gamma h D + (gamma h)^2 K) k_v = M f_v - gamma h K f_q,     k_q = f_q + gamma h k_v.
+
+ROS2 with gamma = 1 + 1/sqrt(2):
+
+    (I - gamma h T) k1 = f(t, y)
+    (I - gamma h T) k2 = f(t + h, y + h k1) - 2 k1
+    y+ = y + h (3/2 k1 + 1/2 k2)
+
+A communication interval [t0, t1] is split into n = ceil((t1 - t0)/max_step) equal sub-steps whose
+times are t0 + i (t1 - t0)/n; the last one is t1 exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .model import RobotPlant
+
+__all__ = ["RosenbrockIntegrator", "RosenbrockTableau", "ROS2", "ROS34PW2", "METHODS",
+           "substep_count"]
+
+
+class RosenbrockTableau:
+    """A Rosenbrock(-W) method in the transformed form of Hairer & Wanner (IV.7, Eq. 7.25).
+
+    Stages: (I/(h gamma) - T) U_i = f(t + c_i h, y + sum_j at_ij U_j) + sum_j (ct_ij/h) U_j,
+    solution y+ = y + sum_i m_i U_i. Built from the standard coefficients (alpha, Gamma, b) by
+    at = alpha Gamma^-1, ct = diag(1/gamma) - Gamma^-1, m = b^T Gamma^-1.
+    """
+
+    def __init__(self, name: str, gamma: float, alpha, gamma_offdiag, b, b_embedded=None) -> None:
+        s = len(b)
+        G = [[(gamma if i == j else (gamma_offdiag[i][j] if j < i else 0.0)) for j in range(s)]
+             for i in range(s)]
+        Gi = [[0.0] * s for _ in range(s)]  # inverse of the lower-triangular G
+        for i in range(s):
+            Gi[i][i] = 1.0 / G[i][i]
+            for j in range(i):
+                Gi[i][j] = -sum(G[i][k] * Gi[k][j] for k in range(j, i)) / G[i][i]
+        self.name = name
+        self.gamma = gamma
+        self.stages = s
+        self.at = tuple(tuple(sum(alpha[i][k] * Gi[k][j] for k in range(s)) for j in range(i))
+                        for i in range(s))
+        self.ct = tuple(tuple(-Gi[i][j] for j in range(i)) for i in range(s))
+        self.m = tuple(sum(b[k] * Gi[k][j] for k in range(s)) for j in range(s))
+        self.c = tuple(sum(alpha[i]) for i in range(s))
+        #: weights of the error estimate y+ - y_embedded (None: no embedded method)
+        self.e = None if b_embedded is None else tuple(
+            self.m[j] - sum(b_embedded[k] * Gi[k][j] for k in range(s)) for j in range(s))
+
+
+_G2 = 1.0 + 1.0 / math.sqrt(2.0)
+#: ROS2 (Verwer et al. 1999): 2 stages, order 2 for any W, L-stable.
+ROS2 = RosenbrockTableau("ROS2", _G2, ((0.0, 0.0), (1.0, 0.0)), ((0.0, 0.0), (-2.0 * _G2, 0.0)),
+                         (0.5, 0.5))
+#: ROS34PW2 (Rang & Angermann, BIT 45, 2005): 4 stages, order 3, L-stable, stiffly accurate.
+ROS34PW2 = RosenbrockTableau(
+    "ROS34PW2", 4.3586652150845900e-01,
+    ((0.0, 0.0, 0.0, 0.0),
+     (8.7173304301691801e-01, 0.0, 0.0, 0.0),
+     (8.4457060015369423e-01, -1.1299064236484185e-01, 0.0, 0.0),
+     (0.0, 0.0, 1.0, 0.0)),
+    ((0.0, 0.0, 0.0, 0.0),
+     (-8.7173304301691801e-01, 0.0, 0.0, 0.0),
+     (-9.0338057013044082e-01, 5.4180672388095326e-02, 0.0, 0.0),
+     (2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01, 0.0)),
+    (2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00,
+     4.3586652150845900e-01),
+    (3.7810903145819369e-01, -9.6042292212423178e-02, 0.5, 2.1793326075422950e-01))
+METHODS = {0: ROS2, 1: ROS34PW2}
+
+
+def substep_count(interval: float, max_step: float) -> int:
+    """Number of equal sub-steps of at most ``max_step`` in ``interval`` (tolerant of rounding)."""
+    n = math.ceil(interval / max_step * (1.0 - 1e-12))
+    return max(n, 1)
+
+
+def _solve3(W, b):
+    """Solve the 3x3 system W z = b (Cramer's rule; W is well conditioned here)."""
+    (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = W
+    c11 = w22 * w33 - w23 * w32
+    c12 = w23 * w31 - w21 * w33
+    c13 = w21 * w32 - w22 * w31
+    det = w11 * c11 + w12 * c12 + w13 * c13
+    inv = 1.0 / det
+    b1, b2, b3 = b
+    z1 = (c11 * b1 + (w13 * w32 - w12 * w33) * b2 + (w12 * w23 - w13 * w22) * b3) * inv
+    z2 = (c12 * b1 + (w11 * w33 - w13 * w31) * b2 + (w13 * w21 - w11 * w23) * b3) * inv
+    z3 = (c13 * b1 + (w12 * w31 - w11 * w32) * b2 + (w11 * w22 - w12 * w21) * b3) * inv
+    return z1, z2, z3
+
+
+class RosenbrockIntegrator:
+    """Advances a :class:`RobotPlant` state over an interval with Rosenbrock-W sub-steps.
+
+    Parameters
+    ----------
+    plant : RobotPlant
+        The model.
+    max_step : float, optional
+        Largest internal step, s (default: the plant's ``max_internal_step`` parameter).
+    method : RosenbrockTableau, optional
+        Default: the plant's ``integrator_method`` parameter (0 = ROS2, 1 = ROS34PW2).
+    """
+
+    def __init__(self, plant: RobotPlant, max_step: float | None = None,
+                 method: RosenbrockTableau | None = None, tolerance: float | None = None) -> None:
+        pp = plant.params
+        self.plant = plant
+        self.max_step = float(max_step if max_step is not None else pp.max_internal_step)
+        if not (math.isfinite(self.max_step) and self.max_step > 0.0):
+            raise ValueError(f"max_step = {self.max_step!r} must be finite and > 0")
+        self.method = method if method is not None else METHODS[pp.integrator_method]
+        tol = float(tolerance if tolerance is not None else pp.internal_tolerance)
+        #: absolute error tolerance on q (rad) and, times 100 1/s, on q' (rad/s); 0 = fixed grid
+        self.tolerance = tol if self.method.e is not None else 0.0
+        self.h_next = self.max_step
+        self.steps_taken = 0
+        self.steps_rejected = 0
+
+    def get_state(self) -> tuple[float, int, int]:
+        return (self.h_next, self.steps_taken, self.steps_rejected)
+
+    def set_state(self, state) -> None:
+        self.h_next, self.steps_taken, self.steps_rejected = state
+
+    def advance(self, x, t0: float, t1: float, u, du=(0.0, 0.0, 0.0)) -> tuple[float, ...]:
+        """State at ``t1`` from state ``x`` at ``t0`` under u(t) = u + du (t - t0).
+
+        ``du`` (N m/s) lets a master pass a linear input ramp (input extrapolation); zero holds u.
+        With a tolerance, sub-steps are chosen from the embedded error estimate (the last one is cut
+        to land on ``t1`` exactly); without, the interval is split into equal sub-steps.
+        """
+        interval = t1 - t0
+        if interval <= 0.0:
+            if interval == 0.0:
+                return tuple(x)
+            raise ValueError(f"t1 = {t1!r} precedes t0 = {t0!r}")
+        y = tuple(x)
+        if self.tolerance <= 0.0:
+            n = substep_count(interval, self.max_step)
+            h = interval / n
+            for i in range(n):
+                y = self._step(y, t0 + i * h, t0 + (i + 1) * h, u, du, i * h)[0]
+            self.steps_taken += n
+            return y
+        atol_q = self.tolerance
+        atol_v = 100.0 * atol_q
+        h_min = 1e-12 * max(1.0, abs(t1))
+        t = t0
+        h_prop = min(self.h_next, self.max_step)
+        while True:
+            remaining = t1 - t
+            last = h_prop >= remaining * (1.0 - 1e-9)
+            h = remaining if last else h_prop
+            tn = t1 if last else t + h
+            y_new, e = self._step(y, t, tn, u, du, t - t0)
+            err = max(abs(e[0]) / atol_q, abs(e[1]) / atol_q, abs(e[2]) / atol_q,
+                      abs(e[3]) / atol_v, abs(e[4]) / atol_v, abs(e[5]) / atol_v)
+            if not math.isfinite(err):
+                err = 1e30
+            fac = 5.0 if err < 1e-12 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
+            if err <= 1.0:
+                y = y_new
+                t = tn
+                self.steps_taken += 1
+                h_prop = min(self.max_step, max(h_prop, h * fac) if last else h * fac)
+                if last:
+                    self.h_next = h_prop
+                    return y
+            else:
+                self.steps_rejected += 1
+                h_prop = h * fac
+                if h_prop < h_min:
+                    raise FloatingPointError(
+                        f"plant integrator: step size {h_prop:.3g} s too small at t = {t!r} s "
+                        f"(error estimate {err:.3g} x tolerance)")
+
+    def _step(self, y, t, tn, u, du, tau):
+        """One Rosenbrock-W step from t to tn; ``tau`` = t - t0 for the input ramp."""
+        evaluate = self.plant.evaluate
+        meth = self.method
+        h = tn - t
+        gh = meth.gamma * h
+        gh2 = gh * gh
+        ramp = du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0
+        q1, q2, q3, v1, v2, v3 = y
+        (m11, m22, m23, m33), R, D, hK, gK = evaluate(t, y, u if not ramp else (
+            u[0] + du[0] * tau, u[1] + du[1] * tau, u[2] + du[2] * tau), True)
+        (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
+        hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
+        g1, g2, g3 = gK
+        W = ((m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
+             (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
+             (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3))
+        k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
+        U = []
+        for i in range(meth.stages):
+            at, ct = meth.at[i], meth.ct[i]
+            if i == 0:
+                Yq1, Yq2, Yq3, Yv1, Yv2, Yv3 = y
+                fv1, fv2, fv3 = R  # = M f_v at the start of the step
+                Mr = True
+            else:
+                Yq1, Yq2, Yq3, Yv1, Yv2, Yv3 = q1, q2, q3, v1, v2, v3
+                for a, Uj in zip(at, U):
+                    if a:
+                        Yq1 += a * Uj[0]
+                        Yq2 += a * Uj[1]
+                        Yq3 += a * Uj[2]
+                        Yv1 += a * Uj[3]
+                        Yv2 += a * Uj[4]
+                        Yv3 += a * Uj[5]
+                ti = t + meth.c[i] * h
+                ui = u if not ramp else (u[0] + du[0] * (tau + ti - t), u[1] + du[1] * (tau + ti - t),
+                                         u[2] + du[2] * (tau + ti - t))
+                (n11, n22, n23, n33), (r1, r2, r3) = evaluate(ti, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), ui)
+                det = n22 * n33 - n23 * n23
+                fv1 = r1 / n11
+                fv2 = (n33 * r2 - n23 * r3) / det
+                fv3 = (n22 * r3 - n23 * r2) / det
+                Mr = False
+            # r = f(Y_i) + sum_j (ct_ij / h) U_j
+            rq1, rq2, rq3 = Yv1, Yv2, Yv3
+            for c_, Uj in zip(ct, U):
+                if c_:
+                    ch = c_ / h
+                    rq1 += ch * Uj[0]
+                    rq2 += ch * Uj[1]
+                    rq3 += ch * Uj[2]
+                    fv1 += ch * Uj[3]
+                    fv2 += ch * Uj[4]
+                    fv3 += ch * Uj[5]
+            if not Mr:  # M_n r_v
+                fv1, fv2, fv3 = m11 * fv1, m22 * fv2 + m23 * fv3, m23 * fv2 + m33 * fv3
+            kg = g1 * rq1 + g2 * rq2 + g3 * rq3
+            uv1, uv2, uv3 = _solve3(W, (gh * (fv1 - k1 * kg), gh * (fv2 - k2 * kg),
+                                        gh * (fv3 - k3 * kg)))
+            U.append((gh * (rq1 + uv1), gh * (rq2 + uv2), gh * (rq3 + uv3), uv1, uv2, uv3))
+        out = [q1, q2, q3, v1, v2, v3]
+        for mi, Ui in zip(meth.m, U):
+            for k in range(6):
+                out[k] += mi * Ui[k]
+        if meth.e is None or not self.tolerance:
+            return tuple(out), None
+        err = [0.0] * 6
+        for ei, Ui in zip(meth.e, U):
+            for k in range(6):
+                err[k] += ei * Ui[k]
+        return tuple(out), err
+
+
+#: Backwards-compatible name.
+Ros2Integrator = RosenbrockIntegrator

@@ -1,0 +1,398 @@
+"""Robot arm on a compliant, uneven surface with friction: continuous-time model (plain floats).
+
+State  x = (q1, q2, q3, q1', q2', q3')                       rad, rad/s
+Input  u = (u1, u2, u3)                                      N m (joint moments, paper Fig. 4)
+
+Dynamics (paper Eq. 1 in joint space, ROBOT_MODEL.md 2):
+
+    M(q) q'' + C(q, q') q' + F(q') + G(q) + tau_d(t) = u + J(q)^T lambda
+
+with lambda = (F_x, F_y, F_n) the force of the environment on the tool tip D in the base frame:
+
+    F_n = Ke * max(z_s(x_D, y_D) - z_D, 0)                    unilateral linear spring (Pe = 1/Ke)
+    (F_x, F_y) = -mu F_n v_t / sqrt(|v_t|^2 + eps_v^2)        smoothed Coulomb friction, v_t = (x_D', y_D')
+    z_s(x, y) = z0 - defect_depth * w(x)                      nominal plane with a depression
+
+The normal is taken as +z0 everywhere (the defect's slopes are <= 0.11).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .kinematics import Geometry, inverse
+from .parameters import Parameter, ParameterError, ParameterSet
+
+__all__ = ["PlantParameters", "RobotPlant", "PlantOutputs", "OUTPUT_NAMES", "STATE_NAMES",
+           "EDGE_COSINE", "EDGE_LINEAR"]
+
+EDGE_COSINE = 0
+EDGE_LINEAR = 1
+
+_P = Parameter
+PLANT_SPECS: tuple[Parameter, ...] = (
+    # geometry (Scorbot-ER 4u DH table, ROBOT_MODEL.md 1.1)
+    _P("d1", 0.349, "m", "O0E: height of the shoulder axis above the base plane"),
+    _P("l1", 0.016, "m", "EA: shoulder offset from the column axis", "nonnegative"),
+    _P("l2", 0.221, "m", "AB: upper arm length", "positive"),
+    _P("l3", 0.221, "m", "BC: forearm length", "positive"),
+    _P("d5", 0.145, "m", "CD: wrist-to-tool length, collinear with BC", "nonnegative"),
+    # inertia (ROBOT_MODEL.md 2.3, assumed Scorbot-like)
+    _P("I1", 0.05, "kg.m2", "moment of inertia of the column about z0", "nonnegative"),
+    _P("m2", 2.0, "kg", "mass of link AB", "positive"),
+    _P("lc2", 0.10, "m", "centre of mass of AB, distance from A", "nonnegative"),
+    _P("I2", 2.0 * 0.221 ** 2 / 12.0, "kg.m2", "central transverse inertia of AB (m2 l2^2/12)",
+       "nonnegative"),
+    _P("m3", 1.0, "kg", "mass of link BCD (forearm, wrist, gripper)", "positive"),
+    _P("lc3", 0.12, "m", "centre of mass of BD, distance from B", "nonnegative"),
+    _P("I3", 1.0 * 0.366 ** 2 / 12.0, "kg.m2", "central transverse inertia of BD (m3 L3^2/12)",
+       "nonnegative"),
+    _P("g", 9.81, "m/s2", "gravitational acceleration along -z0", "nonnegative"),
+    # joint friction F(q') = b q' + fc tanh(q'/eps_q)
+    _P("b1", 0.5, "N.m.s/rad", "viscous friction of joint 1 (a9)", "nonnegative"),
+    _P("b2", 0.5, "N.m.s/rad", "viscous friction of joint 2 (a10)", "nonnegative"),
+    _P("b3", 0.5, "N.m.s/rad", "viscous friction of joint 3 (a11)", "nonnegative"),
+    _P("fc1", 0.3, "N.m", "Coulomb friction of joint 1 (a12)", "nonnegative"),
+    _P("fc2", 0.3, "N.m", "Coulomb friction of joint 2 (a13)", "nonnegative"),
+    _P("fc3", 0.3, "N.m", "Coulomb friction of joint 3 (a14)", "nonnegative"),
+    _P("eps_q", 1e-3, "rad/s", "velocity scale of the smoothed joint Coulomb friction tanh(q'/eps_q)",
+       "positive"),
+    # environment (ROBOT_MODEL.md 4)
+    _P("z0", 0.10, "m", "height of the nominal (undisturbed) surface plane"),
+    _P("Ke", 1.0e4, "N/m", "surface stiffness Ke = 1/Pe (paper Section 6: Pe = 1e-4 m/N)", "positive",
+       assumed=False),
+    _P("mu", 0.1, "1", "coefficient of dry friction between tool and surface", "nonnegative"),
+    _P("eps_v", 1e-4, "m/s", "velocity scale of the smoothed surface friction", "positive"),
+    _P("defect_depth", 0.001, "m", "depth h of the depression (paper Section 6: 0.001 m)",
+       "nonnegative", assumed=False),
+    _P("defect_x", 0.215, "m", "x at which the depression starts to rise (full depth for x <= defect_x)"),
+    _P("defect_edge_width", 0.015, "m", "width in x of the depression's edge", "nonnegative"),
+    _P("defect_edge_shape", EDGE_COSINE, "1", "edge profile: 0 = half cosine, 1 = linear ramp",
+       kind=int, minimum=0, maximum=1),
+    # bounded joint disturbance tau_d,i = A sin(omega t + i) (paper Psi, Eq. 1), off by default
+    _P("disturbance_amplitude", 0.0, "N.m", "amplitude A of the joint disturbance (0 = off)",
+       "nonnegative"),
+    _P("disturbance_frequency", 0.5, "rad/s", "angular frequency omega of the joint disturbance",
+       "nonnegative"),
+    # initial state (the paper scenario derives q0 from the controller's path start)
+    _P("q1_0", 0.05989, "rad", "initial angle of joint 1"),
+    _P("q2_0", 0.03417, "rad", "initial angle of joint 2"),
+    _P("q3_0", -0.81092, "rad", "initial angle of joint 3"),
+    _P("dq1_0", 0.0, "rad/s", "initial velocity of joint 1"),
+    _P("dq2_0", 0.0, "rad/s", "initial velocity of joint 2"),
+    _P("dq3_0", 0.0, "rad/s", "initial velocity of joint 3"),
+    # integrator
+    _P("max_internal_step", 1e-3, "s", "largest internal step of the plant integrator", "positive"),
+    _P("internal_tolerance", 1e-7, "rad",
+       "error tolerance of the adaptive internal steps on q (100x on q' in rad/s); 0 = fixed steps",
+       "nonnegative"),
+    _P("integrator_method", 1, "1", "internal integrator: 0 = ROS2 (order 2), 1 = ROS34PW2 (order 3)",
+       kind=int, minimum=0, maximum=1),
+)
+
+
+class PlantParameters(ParameterSet):
+    """All plant parameters; defaults from ROBOT_MODEL.md (assumed unless the paper gives them)."""
+
+    SPECS = PLANT_SPECS
+    OWNER = "plant"
+
+    def _check_consistency(self) -> None:
+        if self.lc2 > self.l2:
+            raise ParameterError(f"plant parameter 'lc2' = {self.lc2!r} exceeds l2 = {self.l2!r}",
+                                 "lc2", self.lc2)
+        if self.lc3 > self.l3 + self.d5:
+            raise ParameterError(f"plant parameter 'lc3' = {self.lc3!r} exceeds l3 + d5 = "
+                                 f"{self.l3 + self.d5!r}", "lc3", self.lc3)
+
+    @property
+    def geometry(self) -> Geometry:
+        return Geometry(self.d1, self.l1, self.l2, self.l3, self.d5)
+
+
+STATE_NAMES = ("q1", "q2", "q3", "dq1", "dq2", "dq3")
+
+OUTPUT_NAMES = ("x_D", "y_D", "z_D", "vx_D", "vy_D", "vz_D", "F_x", "F_y", "F_n", "dF_n",
+                "q1", "q2", "q3", "dq1", "dq2", "dq3", "z_s", "penetration")
+
+
+class PlantOutputs(NamedTuple):
+    """Plant outputs (what sensors measure), SI units."""
+
+    x_D: float
+    y_D: float
+    z_D: float
+    vx_D: float
+    vy_D: float
+    vz_D: float
+    F_x: float          # force of the surface on D (force sensor), base frame, N
+    F_y: float
+    F_n: float          # normal contact force (along +z0), N
+    dF_n: float         # its rate, N/s
+    q1: float
+    q2: float
+    q3: float
+    dq1: float
+    dq2: float
+    dq3: float
+    z_s: float          # true surface height under D, m
+    penetration: float  # z_s - z_D (surface deformation while in contact), m
+
+
+class RobotPlant:
+    """The robot-surface model in continuous-time form.
+
+    Methods return plain tuples; no NumPy is used, so the code runs inside an FMU in any host.
+    """
+
+    def __init__(self, params: PlantParameters | None = None) -> None:
+        p = params if params is not None else PlantParameters()
+        self.params = p
+        self.geometry = p.geometry
+        L3 = p.l3 + p.d5
+        self._L3 = L3
+        # lumped dynamic parameters a1..a8 (ROBOT_MODEL.md 2.2)
+        self.a = (
+            p.I1 + (p.m2 + p.m3) * p.l1 ** 2,
+            p.m2 * p.lc2 ** 2 + p.I2 + p.m3 * p.l2 ** 2,
+            p.m3 * p.lc3 ** 2 + p.I3,
+            p.m3 * p.l2 * p.lc3,
+            p.l1 * (p.m2 * p.lc2 + p.m3 * p.l2),
+            p.m3 * p.l1 * p.lc3,
+            (p.m2 * p.lc2 + p.m3 * p.l2) * p.g,
+            p.m3 * p.lc3 * p.g,
+        )
+
+    # ----------------------------------------------------------------- initial state
+    def initial_state(self) -> tuple[float, ...]:
+        p = self.params
+        return (p.q1_0, p.q2_0, p.q3_0, p.dq1_0, p.dq2_0, p.dq3_0)
+
+    def pose_on_surface(self, x: float, y: float) -> tuple[float, float, float]:
+        """Joint angles that put D on the undeformed true surface above (x, y) (zero force)."""
+        return inverse(self.geometry, x, y, self.surface_height(x, y))
+
+    # ----------------------------------------------------------------- surface
+    def surface_height(self, x: float, y: float) -> float:
+        """True surface height z_s(x, y), m."""
+        return self._surface(x)[0]
+
+    def _surface(self, x: float) -> tuple[float, float]:
+        """(z_s, dz_s/dx) at x."""
+        p = self.params
+        h = p.defect_depth
+        xa = p.defect_x
+        wd = p.defect_edge_width
+        if x <= xa:
+            return p.z0 - h, 0.0
+        if x >= xa + wd:
+            return p.z0, 0.0
+        if p.defect_edge_shape == EDGE_LINEAR:
+            return p.z0 - h * (1.0 - (x - xa) / wd), h / wd
+        arg = math.pi * (x - xa) / wd
+        return p.z0 - 0.5 * h * (1.0 + math.cos(arg)), 0.5 * h * math.pi / wd * math.sin(arg)
+
+    # ----------------------------------------------------------------- terms of Eq. (1)
+    def mass_matrix(self, q: tuple[float, float, float]) -> tuple[tuple[float, ...], ...]:
+        """Inertia matrix M(q), kg m^2 (M12 = M13 = 0: vertical first axis)."""
+        a1, a2, a3, a4, a5, a6, _, _ = self.a
+        c2, c3, c23 = math.cos(q[1]), math.cos(q[2]), math.cos(q[1] + q[2])
+        m11 = a1 + a2 * c2 * c2 + a3 * c23 * c23 + 2 * a4 * c2 * c23 + 2 * a5 * c2 + 2 * a6 * c23
+        m22 = a2 + a3 + 2 * a4 * c3
+        m23 = a3 + a4 * c3
+        return ((m11, 0.0, 0.0), (0.0, m22, m23), (0.0, m23, a3))
+
+    def coriolis_matrix(self, q, qd) -> tuple[tuple[float, ...], ...]:
+        """Coriolis/centrifugal matrix C(q, q') (Christoffel symbols of the first kind), kg m^2/s."""
+        _, a2, a3, a4, a5, a6, _, _ = self.a
+        s2, c2 = math.sin(q[1]), math.cos(q[1])
+        s3 = math.sin(q[2])
+        s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
+        h12 = -(a2 * s2 * c2 + a3 * s23 * c23 + a4 * (s2 * c23 + c2 * s23) + a5 * s2 + a6 * s23)
+        h13 = -(a3 * c23 + a4 * c2 + a6) * s23
+        w1, w2, w3 = qd
+        return ((h12 * w2 + h13 * w3, h12 * w1, h13 * w1),
+                (-h12 * w1, -a4 * s3 * w3, -a4 * s3 * (w2 + w3)),
+                (-h13 * w1, a4 * s3 * w2, 0.0))
+
+    def gravity(self, q) -> tuple[float, float, float]:
+        """Gravity moments G(q), N m."""
+        a7, a8 = self.a[6], self.a[7]
+        c23 = math.cos(q[1] + q[2])
+        return (0.0, a7 * math.cos(q[1]) + a8 * c23, a8 * c23)
+
+    def joint_friction(self, qd) -> tuple[float, float, float]:
+        """Joint friction F(q') = b q' + fc tanh(q'/eps_q), N m."""
+        p = self.params
+        e = p.eps_q
+        return (p.b1 * qd[0] + p.fc1 * math.tanh(qd[0] / e),
+                p.b2 * qd[1] + p.fc2 * math.tanh(qd[1] / e),
+                p.b3 * qd[2] + p.fc3 * math.tanh(qd[2] / e))
+
+    def disturbance(self, t: float) -> tuple[float, float, float]:
+        """Bounded joint disturbance tau_d(t) = A sin(omega t + i), i = 1, 2, 3, N m."""
+        A = self.params.disturbance_amplitude
+        if A == 0.0:
+            return (0.0, 0.0, 0.0)
+        w = self.params.disturbance_frequency
+        return (A * math.sin(w * t + 1.0), A * math.sin(w * t + 2.0), A * math.sin(w * t + 3.0))
+
+    def contact_force(self, pos, vel) -> tuple[float, float, float, float]:
+        """(F_x, F_y, F_n, dF_n): surface force on D for position ``pos`` and velocity ``vel``."""
+        p = self.params
+        zs, slope = self._surface(pos[0])
+        pen = zs - pos[2]
+        if pen <= 0.0:
+            return (0.0, 0.0, 0.0, 0.0)
+        fn = p.Ke * pen
+        vx, vy = vel[0], vel[1]
+        k = -p.mu * fn / math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
+        return (k * vx, k * vy, fn, p.Ke * (slope * vx - vel[2]))
+
+    def energy(self, x) -> float:
+        """Kinetic plus gravitational potential energy, J (zero potential at q2 = q3 = 0, pi/2 ...)."""
+        q, qd = x[:3], x[3:]
+        M = self.mass_matrix(q)
+        kin = 0.5 * sum(qd[i] * M[i][j] * qd[j] for i in range(3) for j in range(3))
+        a7, a8 = self.a[6], self.a[7]
+        return kin + a7 * math.sin(q[1]) + a8 * math.sin(q[1] + q[2])
+
+    # ----------------------------------------------------------------- hot path
+    def evaluate(self, t: float, x, u, jacobians: bool = False):
+        """Everything the derivative and the integrator need, in one pass over the trigonometry.
+
+        Returns ``(M, R)`` or, with ``jacobians``, ``(M, R, D, hK, gK)`` where
+
+        * M = (m11, m22, m23, m33): the nonzero entries of M(q),
+        * R = u + J^T lambda - C q' - F - G - tau_d: the net joint moment, so M q'' = R,
+        * D = -dR/dq' (3x3, friction only: joint and surface), the damping the integrator treats
+          implicitly,
+        * the rank-one contact stiffness -dR/dq ~= Ke hK gK^T (normal spring and its friction).
+        """
+        p = self.params
+        a1, a2, a3, a4, a5, a6, a7, a8 = self.a
+        q1, q2, q3, w1, w2, w3 = x
+        l2, L3 = p.l2, self._L3
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s3, c3 = math.sin(q3), math.cos(q3)
+        q23 = q2 + q3
+        s23, c23 = math.sin(q23), math.cos(q23)
+        r = p.l1 + l2 * c2 + L3 * c23
+        A = l2 * s2 + L3 * s23
+        B = L3 * s23
+        Cz = l2 * c2 + L3 * c23
+        Dz = L3 * c23
+        # Jacobian rows: jx = (-r s1, -A c1, -B c1), jy = (r c1, -A s1, -B s1), jz = (0, Cz, Dz)
+        jx1, jx2, jx3 = -r * s1, -A * c1, -B * c1
+        jy1, jy2, jy3 = r * c1, -A * s1, -B * s1
+        vx = jx1 * w1 + jx2 * w2 + jx3 * w3
+        vy = jy1 * w1 + jy2 * w2 + jy3 * w3
+        vz = Cz * w2 + Dz * w3
+        # inertia
+        m11 = a1 + a2 * c2 * c2 + a3 * c23 * c23 + 2.0 * (a4 * c2 * c23 + a5 * c2 + a6 * c23)
+        m22 = a2 + a3 + 2.0 * a4 * c3
+        m23 = a3 + a4 * c3
+        # Coriolis/centrifugal C q'
+        h12 = -(a2 * s2 * c2 + a3 * s23 * c23 + a4 * (s2 * c23 + c2 * s23) + a5 * s2 + a6 * s23)
+        h13 = -(a3 * c23 + a4 * c2 + a6) * s23
+        as3 = a4 * s3
+        cq1 = 2.0 * w1 * (h12 * w2 + h13 * w3)
+        cq2 = -h12 * w1 * w1 - as3 * w3 * (2.0 * w2 + w3)
+        cq3 = -h13 * w1 * w1 + as3 * w2 * w2
+        # joint friction
+        eq = p.eps_q
+        th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
+        # disturbance
+        if p.disturbance_amplitude != 0.0:
+            d1_, d2_, d3_ = self.disturbance(t)
+        else:
+            d1_ = d2_ = d3_ = 0.0
+        R1 = u[0] - cq1 - (p.b1 * w1 + p.fc1 * th1) - d1_
+        R2 = u[1] - cq2 - (p.b2 * w2 + p.fc2 * th2) - (a7 * c2 + a8 * c23) - d2_
+        R3 = u[2] - cq3 - (p.b3 * w3 + p.fc3 * th3) - a8 * c23 - d3_
+        # contact
+        xD = r * c1
+        zD = p.d1 + l2 * s2 + L3 * s23
+        zs, slope = self._surface(xD)
+        pen = zs - zD
+        in_contact = pen > 0.0
+        if in_contact:
+            fn = p.Ke * pen
+            rho = math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
+            k = -p.mu * fn / rho
+            fx, fy = k * vx, k * vy
+            R1 += jx1 * fx + jy1 * fy
+            R2 += jx2 * fx + jy2 * fy + Cz * fn
+            R3 += jx3 * fx + jy3 * fy + Dz * fn
+        M = (m11, m22, m23, a3)
+        R = (R1, R2, R3)
+        if not jacobians:
+            return M, R
+        # damping D = -dR/dq': joint friction (diagonal) + surface friction mu Fn Jt^T P Jt
+        d11 = p.b1 + p.fc1 / eq * (1.0 - th1 * th1)
+        d22 = p.b2 + p.fc2 / eq * (1.0 - th2 * th2)
+        d33 = p.b3 + p.fc3 / eq * (1.0 - th3 * th3)
+        d12 = d13 = d23 = 0.0
+        if in_contact:
+            # P = mu Fn (I/rho - v v^T / rho^3)
+            c = p.mu * fn / rho
+            inv2 = 1.0 / (rho * rho)
+            pxx = c * (1.0 - vx * vx * inv2)
+            pyy = c * (1.0 - vy * vy * inv2)
+            pxy = -c * vx * vy * inv2
+            # Jt^T P Jt, Jt columns j_i = (jx_i, jy_i)
+            t1x, t1y = pxx * jx1 + pxy * jy1, pxy * jx1 + pyy * jy1
+            t2x, t2y = pxx * jx2 + pxy * jy2, pxy * jx2 + pyy * jy2
+            t3x, t3y = pxx * jx3 + pxy * jy3, pxy * jx3 + pyy * jy3
+            d11 += jx1 * t1x + jy1 * t1y
+            d22 += jx2 * t2x + jy2 * t2y
+            d33 += jx3 * t3x + jy3 * t3y
+            d12 = jx1 * t2x + jy1 * t2y
+            d13 = jx1 * t3x + jy1 * t3y
+            d23 = jx2 * t3x + jy2 * t3y
+            # stiffness -dR/dq ~= Ke h g^T, g = dz/dq - slope dx/dq, h = jz - mu (jx vx + jy vy)/rho
+            g = (-slope * jx1, Cz - slope * jx2, Dz - slope * jx3)
+            mr = p.mu / rho
+            hK = (p.Ke * (-mr * (jx1 * vx + jy1 * vy)),
+                  p.Ke * (Cz - mr * (jx2 * vx + jy2 * vy)),
+                  p.Ke * (Dz - mr * (jx3 * vx + jy3 * vy)))
+        else:
+            g = hK = (0.0, 0.0, 0.0)
+        D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
+        return M, R, D, hK, g
+
+    def derivative(self, t: float, x, u) -> tuple[float, ...]:
+        """State derivative x' = (q', q'') for input moments ``u`` (N m) at time ``t`` (s)."""
+        (m11, m22, m23, m33), (R1, R2, R3) = self.evaluate(t, x, u)
+        det = m22 * m33 - m23 * m23
+        return (x[3], x[4], x[5], R1 / m11, (m33 * R2 - m23 * R3) / det, (m22 * R3 - m23 * R2) / det)
+
+    def outputs(self, t: float, x) -> PlantOutputs:
+        """Sensor outputs at state ``x``; they do not depend on the input (no direct feedthrough)."""
+        p = self.params
+        q1, q2, q3, w1, w2, w3 = x
+        l2, L3 = p.l2, self._L3
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s2, c2 = math.sin(q2), math.cos(q2)
+        q23 = q2 + q3
+        s23, c23 = math.sin(q23), math.cos(q23)
+        r = p.l1 + l2 * c2 + L3 * c23
+        A = l2 * s2 + L3 * s23
+        B = L3 * s23
+        # p_D and v_D = J q' (ROBOT_MODEL.md 1.4-1.5)
+        xD, yD, zD = r * c1, r * s1, p.d1 + A
+        rd = -A * w2 - B * w3
+        vx = -r * s1 * w1 + rd * c1
+        vy = r * c1 * w1 + rd * s1
+        vz = (l2 * c2 + L3 * c23) * w2 + L3 * c23 * w3
+        zs, slope = self._surface(xD)
+        pen = zs - zD
+        if pen > 0.0:
+            fn = p.Ke * pen
+            k = -p.mu * fn / math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
+            fx, fy, dfn = k * vx, k * vy, p.Ke * (slope * vx - vz)
+        else:
+            fx = fy = fn = dfn = 0.0
+        return PlantOutputs(xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs, pen)
