@@ -1,0 +1,52 @@
+"""The robocosim command line: monolithic run, outputs, error messages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def robocosim(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "orchestration", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
+    out = tmp_path / "res"
+    r = robocosim("run", "--monolithic", "--stop-time", "3", "--output", str(out),
+                  "--set", "controller.w_delta=0", "--set", "plant.mu=0.2")
+    assert r.returncode == 0, r.stderr
+    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
+    names = data.dtype.names
+    assert names[0] == "time"
+    for col in ("plant.x_D", "plant.y_D", "plant.z_D", "plant.F_n", "controller.F_d",
+                "controller.delta", "controller.u1"):
+        assert col in names
+    assert len(data) == 301 and data["time"][-1] == 3.0
+    assert abs(data["plant.F_n"][-1] - 10.0) < 0.5
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["parameters"]["controller"]["w_delta"] == 0.0
+    assert meta["parameters"]["plant"]["mu"] == 0.2
+    assert len(list((out / "figures").glob("*.png"))) == 8
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--set", "plant.Ke=-1"], "'Ke' = -1.0"),
+    (["--set", "plant.m2=0"], "'m2' = 0.0"),
+    (["--set", "controller.K_Dn=nan"], "'K_Dn' = nan"),
+    (["--set", "controller.nope=1"], "unknown controller parameter 'nope'"),
+    (["--set", "w_delta=1"], "instance.variable"),
+    (["--set", "controller.path_cx=0.7"], "start pose out of reach"),
+    (["--preset", "fast"], "unknown preset 'fast'"),
+    (["--stop-time", "-1"], "stop time"),
+])
+def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
+    r = robocosim("run", "--monolithic", "--output", str(tmp_path / "x"), *args)
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
