@@ -90,8 +90,12 @@ METHODS = {0: ROS2, 1: ROS34PW2}
 
 
 def substep_count(interval: float, max_step: float) -> int:
-    """Number of equal sub-steps of at most ``max_step`` in ``interval`` (tolerant of rounding)."""
-    n = math.ceil(interval / max_step * (1.0 - 1e-12))
+    """Number of equal sub-steps of at most ``max_step`` in ``interval``.
+
+    An interval that exceeds a multiple of ``max_step`` only by rounding (t1 - t0 of large times,
+    e.g. 20.001 - 20.0 = 1.0000000000007e-3) does not get an extra sub-step.
+    """
+    n = math.ceil(interval / max_step - 1e-9)
     return max(n, 1)
 
 

@@ -203,6 +203,8 @@ def test_integrator_lands_on_interval_end_and_counts_substeps():
     assert integ.steps_taken == 10
     integ.advance(x, 0.2, 0.2 + 3.5e-4, (0.0, 4.9, 0.85))
     assert integ.steps_taken == 14
+    integ.advance(x, 20.0, 20.001, (0.0, 4.9, 0.85))   # 20.001 - 20.0 > 1e-3 by rounding only
+    assert integ.steps_taken == 24
 
 
 def test_adaptive_integrator_error_is_controlled():

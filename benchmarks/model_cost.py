@@ -1,0 +1,70 @@
+"""Cost of the models: microseconds per plant derivative, per controller evaluation, per plant
+integrator interval, and the wall time of the 80 s monolithic run; all measured in one run.
+
+    python benchmarks/model_cost.py [--repeat 20000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import timeit
+
+from controller_src import CooperativeController
+from orchestration.inprocess import measurements, run_sampled
+from orchestration.monolithic import run_monolithic
+from orchestration.scenario import Scenario
+from plant_src import ROS2, ROS34PW2, RobotPlant, RosenbrockIntegrator
+
+
+def per_call_us(fn, repeat: int) -> float:
+    """Best of 5 timings of ``repeat`` calls, in microseconds per call."""
+    return min(timeit.repeat(fn, number=repeat, repeat=5)) / repeat * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=20000)
+    args = ap.parse_args()
+    sc = Scenario.paper()
+    plant = RobotPlant(sc.plant)
+    ctrl = CooperativeController(sc.controller)
+    # a representative state: the monolithic solution at t = 20 s (sliding, in contact)
+    t = time.perf_counter()
+    res = run_monolithic(sc)
+    wall = time.perf_counter() - t
+    k = int(round(20.0 / res.info["output_interval_s"]))
+    x = res.states[k, :6].tolist()
+    w = res.states[k, 6:].tolist()
+    row = res.signals[k]
+    u = (row["controller.u1"], row["controller.u2"], row["controller.u3"])
+    m = measurements(plant.outputs(20.0, x))
+    n = args.repeat
+    rows = [
+        ("plant derivative (state derivative)", per_call_us(lambda: plant.derivative(20.0, x, u), n)),
+        ("plant outputs", per_call_us(lambda: plant.outputs(20.0, x), n)),
+        ("controller evaluation (outputs + derivative)",
+         per_call_us(lambda: ctrl.evaluate(20.0, w, m), n)),
+        ("controller sampled step (outputs + Euler update)",
+         per_call_us(lambda: ctrl.evaluate(20.0, w, m, 1e-3), n)),
+    ]
+    for meth, tol in ((ROS2, 0.0), (ROS34PW2, 0.0), (ROS34PW2, sc.plant.internal_tolerance)):
+        def interval(integ=RosenbrockIntegrator(plant, 1e-3, meth, tol)):
+            integ.h_next = 1e-3
+            return integ.advance(x, 20.0, 20.001, u)
+        label = f"plant 1 ms interval, {meth.name}" + (f" adaptive tol {tol:g}" if tol else " fixed")
+        rows.append((label, per_call_us(interval, n // 10)))
+    t = time.perf_counter()
+    loop = run_sampled(Scenario.paper(stop_time=5.0), 1e-3)
+    rows.append(("in-process sampled loop, GS, H = 1 ms, per macro step (0-5 s)",
+                 (time.perf_counter() - t) / (len(loop) - 1) * 1e6))
+    print(f"{'item':64s} {'us/call':>9s}")
+    for k_, v in rows:
+        print(f"{k_:64s} {v:9.2f}")
+    print(f"monolithic 80 s run (LSODA rtol 1e-8, {res.info['nfev']} RHS evaluations): "
+          f"{wall:.2f} s wall, {res.info['wall_time_s'] / res.info['nfev'] * 1e6:.1f} us per "
+          f"coupled RHS")
+
+
+if __name__ == "__main__":
+    main()
