@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 from orchestration.inprocess import run_sampled
 from orchestration.monolithic import run_monolithic
 from orchestration.scenario import Scenario
-from plant_src import RobotPlant, Ros2Integrator
+from plant_src import RobotPlant
 
 
 def exact_advance(plant: RobotPlant):

@@ -11,7 +11,8 @@ import time
 import timeit
 
 from controller_src import CooperativeController
-from orchestration.inprocess import measurements, run_sampled
+from orchestration.inprocess import run_sampled
+from orchestration.monolithic import measurements
 from orchestration.monolithic import run_monolithic
 from orchestration.scenario import Scenario
 from plant_src import ROS2, ROS34PW2, RobotPlant, RosenbrockIntegrator

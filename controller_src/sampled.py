@@ -13,8 +13,6 @@ controller has direct feedthrough from every measurement to every output.
 
 from __future__ import annotations
 
-import math
-
 from .law import ControllerOutputs, CooperativeController
 
 __all__ = ["SampledController"]
@@ -55,6 +53,3 @@ class SampledController:
     def set_state(self, state) -> None:
         self.time, w, self.measurements, self._outputs = state
         self.weights = list(w)
-
-    def weights_finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.weights)

@@ -14,17 +14,12 @@ import numpy as np
 
 from controller_src import CooperativeController
 from controller_src.sampled import SampledController
-from plant_src import RobotPlant, Ros2Integrator
+from plant_src import RobotPlant, RosenbrockIntegrator
 
-from .monolithic import result_dtype
+from .monolithic import measurements, signals_from_rows
 from .scenario import Scenario
 
-__all__ = ["run_sampled", "measurements"]
-
-
-def measurements(po) -> tuple[float, ...]:
-    """Controller inputs from plant outputs."""
-    return (po.q1, po.q2, po.q3, po.dq1, po.dq2, po.dq3, po.F_x, po.F_y, po.F_n, po.dF_n)
+__all__ = ["run_sampled"]
 
 
 def run_sampled(scenario: Scenario, step: float | Fraction, stop_time: float | None = None,
@@ -38,7 +33,7 @@ def run_sampled(scenario: Scenario, step: float | Fraction, stop_time: float | N
     n_steps = round(Fraction(T).limit_denominator(10 ** 12) / H)
     plant = RobotPlant(scenario.plant)
     if advance is None:
-        advance = Ros2Integrator(plant).advance
+        advance = RosenbrockIntegrator(plant).advance
     controller = CooperativeController(scenario.controller)
     x = plant.initial_state()
     po = plant.outputs(0.0, x)
@@ -53,4 +48,4 @@ def run_sampled(scenario: Scenario, step: float | Fraction, stop_time: float | N
         sc.set_measurements(measurements(po))
         sc.step(t, t1 - t)
         rows.append((t1, *po, *sc.outputs()))
-    return np.array(rows, dtype=float).view(result_dtype()).reshape(-1)
+    return signals_from_rows(rows)

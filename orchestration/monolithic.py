@@ -19,7 +19,8 @@ from plant_src import OUTPUT_NAMES as PLANT_OUTPUTS, RobotPlant
 
 from .scenario import Scenario
 
-__all__ = ["MonolithicResult", "run_monolithic", "closed_loop_rhs", "result_dtype"]
+__all__ = ["MonolithicResult", "run_monolithic", "closed_loop_rhs", "result_dtype", "measurements",
+           "signals_from_rows"]
 
 
 def result_dtype() -> np.dtype:
@@ -37,8 +38,15 @@ class MonolithicResult:
     info: dict = field(default_factory=dict)
 
 
-def _measurements(po):
+def measurements(po) -> tuple[float, ...]:
+    """Controller inputs (``controller_src.INPUT_NAMES``) from plant outputs."""
     return (po.q1, po.q2, po.q3, po.dq1, po.dq2, po.dq3, po.F_x, po.F_y, po.F_n, po.dF_n)
+
+
+def signals_from_rows(rows: list[tuple[float, ...]]) -> np.ndarray:
+    """Structured result array from rows (time, plant outputs..., controller outputs...)."""
+    return np.array(rows, dtype=float).reshape(-1, len(result_dtype())).view(
+        result_dtype()).reshape(-1)
 
 
 def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
@@ -48,7 +56,7 @@ def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
     def rhs(t, y):
         yl = y.tolist()
         xp = yl[:6]
-        co, dw = evaluate(t, yl[6:], _measurements(outputs(t, xp)))
+        co, dw = evaluate(t, yl[6:], measurements(outputs(t, xp)))
         return np.array(list(derivative(t, xp, (co.u1, co.u2, co.u3))) + dw)
 
     return rhs
@@ -99,11 +107,8 @@ def run_monolithic(scenario: Scenario, output_interval: float = 0.01, rtol: floa
 
 def record(plant: RobotPlant, controller: CooperativeController, times, states) -> np.ndarray:
     """Evaluate all outputs of both models along a state trajectory."""
-    out = np.empty(len(times), dtype=result_dtype())
     rows = []
     for t, y in zip(np.asarray(times).tolist(), np.asarray(states).tolist()):
         po = plant.outputs(t, y[:6])
-        co = controller.outputs(t, y[6:], _measurements(po))
-        rows.append((t, *po, *co))
-    out[:] = np.array(rows, dtype=float).view(out.dtype).reshape(-1) if rows else out
-    return out
+        rows.append((t, *po, *controller.outputs(t, y[6:], measurements(po))))
+    return signals_from_rows(rows)

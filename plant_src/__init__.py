@@ -4,11 +4,11 @@ Plain Python floats only (no NumPy/SciPy at run time), so the same code runs in 
 reference, in the tests and inside the RobotPlant FMU in any FMI host.
 """
 
-from .integrator import ROS2, ROS34PW2, RosenbrockIntegrator, Ros2Integrator, substep_count
+from .integrator import ROS2, ROS34PW2, RosenbrockIntegrator, substep_count
 from .kinematics import Geometry, ReachError, forward, forward_and_jacobian, inverse, jacobian
 from .model import OUTPUT_NAMES, STATE_NAMES, PlantOutputs, PlantParameters, RobotPlant
 from .parameters import Parameter, ParameterError, ParameterSet
 
 __all__ = ["ROS2", "ROS34PW2", "RosenbrockIntegrator", "Geometry", "OUTPUT_NAMES", "Parameter", "ParameterError", "ParameterSet",
-           "PlantOutputs", "PlantParameters", "ReachError", "RobotPlant", "Ros2Integrator",
+           "PlantOutputs", "PlantParameters", "ReachError", "RobotPlant",
            "STATE_NAMES", "forward", "forward_and_jacobian", "inverse", "jacobian", "substep_count"]

@@ -273,6 +273,3 @@ class RosenbrockIntegrator:
                 err[k] += ei * Ui[k]
         return tuple(out), err
 
-
-#: Backwards-compatible name.
-Ros2Integrator = RosenbrockIntegrator

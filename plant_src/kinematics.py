@@ -42,18 +42,12 @@ def forward(g: Geometry, q1: float, q2: float, q3: float) -> tuple[float, float,
 
 
 def jacobian(g: Geometry, q1: float, q2: float, q3: float) -> tuple[tuple[float, float, float], ...]:
-    """Kinematic Jacobian J(q) with dp_D/dt = J q', rows x, y, z (ROBOT_MODEL.md 1.5), m/rad."""
-    L3 = g.l3 + g.d5
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s2, c2 = math.sin(q2), math.cos(q2)
-    q23 = q2 + q3
-    s23, c23 = math.sin(q23), math.cos(q23)
-    r = g.l1 + g.l2 * c2 + L3 * c23
-    A = g.l2 * s2 + L3 * s23
-    B = L3 * s23
-    return ((-r * s1, -A * c1, -B * c1),
-            (r * c1, -A * s1, -B * s1),
-            (0.0, g.l2 * c2 + L3 * c23, L3 * c23))
+    """Kinematic Jacobian J(q) with dp_D/dt = J q', rows x, y, z (ROBOT_MODEL.md 1.5), m/rad.
+
+    J = [[-r s1, -A c1, -B c1], [r c1, -A s1, -B s1], [0, l2 c2 + L3 c23, L3 c23]] with
+    A = l2 s2 + L3 s23, B = L3 s23.
+    """
+    return forward_and_jacobian(g, q1, q2, q3)[1]
 
 
 def forward_and_jacobian(g: Geometry, q1: float, q2: float, q3: float):
