@@ -14,9 +14,8 @@ from typing import Any, Mapping
 from controller_src import ControllerParameters, ReferenceGenerator, preset
 from plant_src import ParameterError, PlantParameters, ReachError, RobotPlant
 
-__all__ = ["Scenario", "parse_assignment", "MODELS", "INITIAL_POSE"]
+__all__ = ["Scenario", "parse_assignment", "INITIAL_POSE"]
 
-MODELS = ("plant", "controller")
 INITIAL_POSE = ("q1_0", "q2_0", "q3_0")
 
 

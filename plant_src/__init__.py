@@ -9,6 +9,6 @@ from .kinematics import Geometry, ReachError, forward, forward_and_jacobian, inv
 from .model import OUTPUT_NAMES, STATE_NAMES, PlantOutputs, PlantParameters, RobotPlant
 from .parameters import Parameter, ParameterError, ParameterSet
 
-__all__ = ["ROS2", "ROS34PW2", "RosenbrockIntegrator", "Geometry", "OUTPUT_NAMES", "Parameter", "ParameterError", "ParameterSet",
-           "PlantOutputs", "PlantParameters", "ReachError", "RobotPlant",
+__all__ = ["Geometry", "OUTPUT_NAMES", "Parameter", "ParameterError", "ParameterSet", "PlantOutputs",
+           "PlantParameters", "ROS2", "ROS34PW2", "ReachError", "RobotPlant", "RosenbrockIntegrator",
            "STATE_NAMES", "forward", "forward_and_jacobian", "inverse", "jacobian", "substep_count"]

@@ -207,10 +207,13 @@ class RosenbrockIntegrator:
         h = tn - t
         gh = meth.gamma * h
         gh2 = gh * gh
-        ramp = du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0
+        if du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0:  # u(t0 + s) = u + du s at the stage times
+            stage_u = [(u[0] + du[0] * s, u[1] + du[1] * s, u[2] + du[2] * s)
+                       for s in [tau + c * h for c in meth.c]]
+        else:
+            stage_u = [u] * meth.stages
         q1, q2, q3, v1, v2, v3 = y
-        (m11, m22, m23, m33), R, D, hK, gK = evaluate(t, y, u if not ramp else (
-            u[0] + du[0] * tau, u[1] + du[1] * tau, u[2] + du[2] * tau), True)
+        (m11, m22, m23, m33), R, D, hK, gK = evaluate(t, y, stage_u[0], True)
         (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
         hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
         g1, g2, g3 = gK
@@ -224,7 +227,6 @@ class RosenbrockIntegrator:
             if i == 0:
                 Yq1, Yq2, Yq3, Yv1, Yv2, Yv3 = y
                 fv1, fv2, fv3 = R  # = M f_v at the start of the step
-                Mr = True
             else:
                 Yq1, Yq2, Yq3, Yv1, Yv2, Yv3 = q1, q2, q3, v1, v2, v3
                 for a, Uj in zip(at, U):
@@ -235,15 +237,12 @@ class RosenbrockIntegrator:
                         Yv1 += a * Uj[3]
                         Yv2 += a * Uj[4]
                         Yv3 += a * Uj[5]
-                ti = t + meth.c[i] * h
-                ui = u if not ramp else (u[0] + du[0] * (tau + ti - t), u[1] + du[1] * (tau + ti - t),
-                                         u[2] + du[2] * (tau + ti - t))
-                (n11, n22, n23, n33), (r1, r2, r3) = evaluate(ti, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), ui)
+                (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+                    t + meth.c[i] * h, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), stage_u[i])
                 det = n22 * n33 - n23 * n23
                 fv1 = r1 / n11
                 fv2 = (n33 * r2 - n23 * r3) / det
                 fv3 = (n22 * r3 - n23 * r2) / det
-                Mr = False
             # r = f(Y_i) + sum_j (ct_ij / h) U_j
             rq1, rq2, rq3 = Yv1, Yv2, Yv3
             for c_, Uj in zip(ct, U):
@@ -255,7 +254,7 @@ class RosenbrockIntegrator:
                     fv1 += ch * Uj[3]
                     fv2 += ch * Uj[4]
                     fv3 += ch * Uj[5]
-            if not Mr:  # M_n r_v
+            if i:  # M_n r_v (stage 0 has it as R already)
                 fv1, fv2, fv3 = m11 * fv1, m22 * fv2 + m23 * fv3, m23 * fv2 + m33 * fv3
             kg = g1 * rq1 + g2 * rq2 + g3 * rq3
             uv1, uv2, uv3 = _solve3(W, (gh * (fv1 - k1 * kg), gh * (fv2 - k2 * kg),

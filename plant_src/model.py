@@ -240,15 +240,21 @@ class RobotPlant:
 
     def contact_force(self, pos, vel) -> tuple[float, float, float, float]:
         """(F_x, F_y, F_n, dF_n): surface force on D for position ``pos`` and velocity ``vel``."""
+        return self._contact(pos[0], pos[2], vel[0], vel[1], vel[2])[:4]
+
+    def _contact(self, x, z, vx, vy, vz) -> tuple[float, float, float, float, float]:
+        """(F_x, F_y, F_n, dF_n, z_s) at tool position (x, z) and velocity (vx, vy, vz).
+
+        ``evaluate`` inlines the same law (it also needs the friction's intermediate terms).
+        """
         p = self.params
-        zs, slope = self._surface(pos[0])
-        pen = zs - pos[2]
+        zs, slope = self._surface(x)
+        pen = zs - z
         if pen <= 0.0:
-            return (0.0, 0.0, 0.0, 0.0)
+            return (0.0, 0.0, 0.0, 0.0, zs)
         fn = p.Ke * pen
-        vx, vy = vel[0], vel[1]
         k = -p.mu * fn / math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
-        return (k * vx, k * vy, fn, p.Ke * (slope * vx - vel[2]))
+        return (k * vx, k * vy, fn, p.Ke * (slope * vx - vz), zs)
 
     def energy(self, x) -> float:
         """Kinetic plus gravitational potential energy, J (zero potential at q2 = q3 = 0, pi/2 ...)."""
@@ -387,12 +393,6 @@ class RobotPlant:
         vx = -r * s1 * w1 + rd * c1
         vy = r * c1 * w1 + rd * s1
         vz = (l2 * c2 + L3 * c23) * w2 + L3 * c23 * w3
-        zs, slope = self._surface(xD)
-        pen = zs - zD
-        if pen > 0.0:
-            fn = p.Ke * pen
-            k = -p.mu * fn / math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
-            fx, fy, dfn = k * vx, k * vy, p.Ke * (slope * vx - vz)
-        else:
-            fx = fy = fn = dfn = 0.0
-        return PlantOutputs(xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs, pen)
+        fx, fy, fn, dfn, zs = self._contact(xD, zD, vx, vy, vz)
+        return PlantOutputs(xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs,
+                            zs - zD)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping
+from typing import Any, Mapping
 
 __all__ = ["Parameter", "ParameterSet", "ParameterError"]
 
@@ -152,9 +152,3 @@ class ParameterSet:
     def __repr__(self) -> str:
         changed = {k: v for k, v in self.as_dict().items() if v != self.names()[k].default}
         return f"{type(self).__name__}({changed})"
-
-
-def table_rows(specs: Iterable[Parameter]) -> list[tuple[str, str, str, str, str]]:
-    """(name, default, unit, assumed, description) rows for documentation tables."""
-    return [(p.name, repr(p.default), p.unit, "assumed" if p.assumed else "paper", p.description)
-            for p in specs]
