@@ -22,6 +22,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+fmus: $(STAMP)
+	$(PY) -m orchestration build --output-dir fmus
+
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 

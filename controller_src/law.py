@@ -31,13 +31,14 @@ from operator import mul
 from typing import NamedTuple
 
 from plant_src.kinematics import Geometry, forward_and_jacobian
+from plant_src.parameters import Port
 
 from .parameters import VELOCITY_MEASURED, ControllerParameters
 from .reference import ReferenceGenerator
 from .rvfl import hidden_layer, hidden_layer4, input_weights, scaled_rows
 
 __all__ = ["CooperativeController", "Measurements", "ControllerOutputs", "INPUT_NAMES",
-           "OUTPUT_NAMES"]
+           "OUTPUT_NAMES", "INPUT_PORTS", "OUTPUT_PORTS"]
 
 
 class Measurements(NamedTuple):
@@ -95,6 +96,40 @@ class ControllerOutputs(NamedTuple):
 
 
 OUTPUT_NAMES = ControllerOutputs._fields
+
+INPUT_PORTS = (
+    Port("q1", "rad", "measured angle of joint 1"),
+    Port("q2", "rad", "measured angle of joint 2"),
+    Port("q3", "rad", "measured angle of joint 3"),
+    Port("dq1", "rad/s", "measured velocity of joint 1"),
+    Port("dq2", "rad/s", "measured velocity of joint 2"),
+    Port("dq3", "rad/s", "measured velocity of joint 3"),
+    Port("F_x", "N", "measured x force of the surface on D (base frame)"),
+    Port("F_y", "N", "measured y force of the surface on D (base frame)"),
+    Port("F_n", "N", "measured normal contact force F_en (along +z0)"),
+    Port("dF_n", "N/s", "rate of the measured normal contact force"),
+)
+
+_OUT = [("u1", "N.m", "joint moment u1 = (J^T (U1, U2, -U3))_1"),
+        ("u2", "N.m", "joint moment u2"), ("u3", "N.m", "joint moment u3"),
+        ("x_d", "m", "desired path c_taud, x"), ("y_d", "m", "desired path c_taud, y"),
+        ("vx_d", "m/s", "desired velocity, x"), ("vy_d", "m/s", "desired velocity, y"),
+        ("F_d", "N", "desired normal force F_end"),
+        ("c_n_nom", "m", "nominal normal coordinate c_n_nom = -z_nom"),
+        ("delta", "m", "deviation from the nominal constraint, Eq. (7)"),
+        ("e_x", "m", "tangential error x, Eq. (5)"), ("e_y", "m", "tangential error y, Eq. (5)"),
+        ("e_F", "N", "force error F_end - F_en, Eq. (6)"),
+        ("s_tau1", "m/s", "filtered error s_tau1, Eq. (9)"),
+        ("s_tau2", "m/s", "filtered error s_tau2, Eq. (9)"),
+        ("s_n", "N/s", "filtered error s_n, Eq. (10)")]
+for _k, _what in (("PD", "PD term K_D s"), ("comp", "compensation f_hat"),
+                  ("lambda", "interaction-force compensation -lambda"), ("robust", "robust term -r")):
+    _OUT += [(f"U_{_k}{i}", "N", f"{_what}, component {i} of Eq. (14)") for i in (1, 2, 3)]
+_OUT += [(f"U{i}", "N", f"task-space control U, component {i} of Eq. (14)") for i in (1, 2, 3)]
+_OUT += [("W_tau_norm", "1", "Frobenius norm of the tangential network's output weights"),
+         ("W_n_norm", "1", "norm of the normal network's output weights")]
+OUTPUT_PORTS = tuple(Port(*o) for o in _OUT)
+del _OUT, _k, _what
 
 
 class CooperativeController:

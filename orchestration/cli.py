@@ -16,6 +16,8 @@ import numpy as np
 
 from plant_src import ParameterError
 
+from .fmu_info import FmuFileError
+
 __all__ = ["main", "write_results"]
 
 
@@ -82,6 +84,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .fmu_build import build_fmus
+    from .fmu_info import fmus_readme, write_examples
+
+    out = Path(args.output_dir)
+    built = build_fmus(out)
+    for name, path in built.items():
+        print(f"built {path} ({path.stat().st_size // 1024} KiB)")
+    (out / "README.md").write_text(fmus_readme(out))
+    for path in write_examples(out):
+        print(f"wrote {path}")
+    print(f"wrote {out / 'README.md'}")
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .fmu_info import format_variables
+
+    for i, path in enumerate(args.files):
+        if i:
+            print()
+        print(format_variables(path))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="robocosim", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -99,6 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--method", default="LSODA", choices=["LSODA", "Radau", "BDF"])
     run.add_argument("--no-figures", action="store_true", help="write CSV and JSON only")
     run.set_defaults(func=_cmd_run)
+    build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
+    build.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")
+    build.set_defaults(func=_cmd_build)
+    insp = sub.add_parser("inspect", help="list an FMU's variables")
+    insp.add_argument("files", nargs="+", metavar="FILE.fmu")
+    insp.set_defaults(func=_cmd_inspect)
     return ap
 
 
@@ -107,13 +140,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ParameterError, UsageError) as exc:
+    except (ParameterError, UsageError, FmuFileError) as exc:
         print(f"robocosim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("robocosim: interrupted", file=sys.stderr)
         return 130
-    except (RuntimeError, FloatingPointError, OSError) as exc:
+    except (RuntimeError, FloatingPointError, OSError) as exc:  # BuildError is a RuntimeError
         print(f"robocosim: run failed: {exc}", file=sys.stderr)
         return 1
 

@@ -41,11 +41,11 @@ def run_sampled(scenario: Scenario, step: float | Fraction, stop_time: float | N
     rows = [(0.0, *po, *sc.outputs())]
     for n in range(n_steps):
         t = float(n * H)
-        t1 = float((n + 1) * H)
+        h = float((n + 1) * H) - t   # what a master passes as communicationStepSize
         out = sc.outputs()
-        x = advance(x, t, t1, (out.u1, out.u2, out.u3))
-        po = plant.outputs(t1, x)
+        x = advance(x, t, t + h, (out.u1, out.u2, out.u3))   # the FMU integrates to t + h
+        po = plant.outputs(t + h, x)
         sc.set_measurements(measurements(po))
-        sc.step(t, t1 - t)
-        rows.append((t1, *po, *sc.outputs()))
+        sc.step(t, h)
+        rows.append((float((n + 1) * H), *po, *sc.outputs()))
     return signals_from_rows(rows)

@@ -22,9 +22,10 @@ import math
 from typing import NamedTuple
 
 from .kinematics import Geometry, inverse
-from .parameters import Parameter, ParameterError, ParameterSet
+from .parameters import Parameter, ParameterError, ParameterSet, Port
 
 __all__ = ["PlantParameters", "RobotPlant", "PlantOutputs", "OUTPUT_NAMES", "STATE_NAMES",
+           "INPUT_PORTS", "OUTPUT_PORTS",
            "EDGE_COSINE", "EDGE_LINEAR"]
 
 EDGE_COSINE = 0
@@ -75,10 +76,11 @@ PLANT_SPECS: tuple[Parameter, ...] = (
        "nonnegative"),
     _P("disturbance_frequency", 0.5, "rad/s", "angular frequency omega of the joint disturbance",
        "nonnegative"),
-    # initial state (the paper scenario derives q0 from the controller's path start)
-    _P("q1_0", 0.05989, "rad", "initial angle of joint 1"),
-    _P("q2_0", 0.03417, "rad", "initial angle of joint 2"),
-    _P("q3_0", -0.81092, "rad", "initial angle of joint 3"),
+    # initial state; defaults = inverse kinematics of the default path start (theta0 = 0.2 rad) onto
+    # the surface, as the paper scenario derives them (tests/test_scenario.py checks the agreement)
+    _P("q1_0", 0.0598876586058459, "rad", "initial angle of joint 1"),
+    _P("q2_0", 0.034174698257177505, "rad", "initial angle of joint 2"),
+    _P("q3_0", -0.8109165015329333, "rad", "initial angle of joint 3"),
     _P("dq1_0", 0.0, "rad/s", "initial velocity of joint 1"),
     _P("dq2_0", 0.0, "rad/s", "initial velocity of joint 2"),
     _P("dq3_0", 0.0, "rad/s", "initial velocity of joint 3"),
@@ -112,6 +114,33 @@ class PlantParameters(ParameterSet):
 
 
 STATE_NAMES = ("q1", "q2", "q3", "dq1", "dq2", "dq3")
+
+INPUT_PORTS = (
+    Port("u1", "N.m", "input moment of joint 1 (column)"),
+    Port("u2", "N.m", "input moment of joint 2 (shoulder)"),
+    Port("u3", "N.m", "input moment of joint 3 (elbow)"),
+)
+
+OUTPUT_PORTS = (
+    Port("x_D", "m", "x of the tool tip D, base frame"),
+    Port("y_D", "m", "y of the tool tip D, base frame"),
+    Port("z_D", "m", "z of the tool tip D, base frame"),
+    Port("vx_D", "m/s", "x velocity of D"),
+    Port("vy_D", "m/s", "y velocity of D"),
+    Port("vz_D", "m/s", "z velocity of D"),
+    Port("F_x", "N", "x force of the surface on D (friction; force sensor, base frame)"),
+    Port("F_y", "N", "y force of the surface on D (friction; force sensor, base frame)"),
+    Port("F_n", "N", "normal contact force of the surface on D (along +z0)"),
+    Port("dF_n", "N/s", "rate of the normal contact force"),
+    Port("q1", "rad", "angle of joint 1"),
+    Port("q2", "rad", "angle of joint 2"),
+    Port("q3", "rad", "angle of joint 3"),
+    Port("dq1", "rad/s", "velocity of joint 1"),
+    Port("dq2", "rad/s", "velocity of joint 2"),
+    Port("dq3", "rad/s", "velocity of joint 3"),
+    Port("z_s", "m", "true surface height under D"),
+    Port("penetration", "m", "z_s - z_D: surface deformation while in contact (negative: gap)"),
+)
 
 OUTPUT_NAMES = ("x_D", "y_D", "z_D", "vx_D", "vy_D", "vz_D", "F_x", "F_y", "F_n", "dF_n",
                 "q1", "q2", "q3", "dq1", "dq2", "dq3", "z_s", "penetration")

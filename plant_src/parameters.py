@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-__all__ = ["Parameter", "ParameterSet", "ParameterError"]
+__all__ = ["Parameter", "ParameterSet", "ParameterError", "Port"]
 
 
 class ParameterError(ValueError):
@@ -31,6 +31,15 @@ _CHECKS = {
     "nonnegative": (lambda v: math.isfinite(v) and v >= 0.0, "must be finite and >= 0"),
     "unit_interval": (lambda v: math.isfinite(v) and 0.0 <= v <= 1.0, "must lie in [0, 1]"),
 }
+
+
+@dataclass(frozen=True)
+class Port:
+    """An input or output signal of a model: name (a physics symbol), SI unit, description."""
+
+    name: str
+    unit: str
+    description: str
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import pytest
 from orchestration.metrics import scenario_metrics
 from orchestration.monolithic import run_monolithic
 from orchestration.scenario import Scenario
-from plant_src import ParameterError, forward
+from plant_src import ParameterError, PlantParameters, forward
 
 STOP = 50.0  # s: past the defect (about 31.9-43.1 s) but shorter than the full 80 s
 W_DELTAS = (0.0, 5.0e3, 1.0e4, 2.0e4)
@@ -80,6 +80,8 @@ def test_initial_pose_is_on_the_path_start_on_the_surface(runs):
     assert (s0["plant.x_D"], s0["plant.y_D"]) == pytest.approx(
         (s0["controller.x_d"], s0["controller.y_d"]), abs=1e-12)
     assert s0["plant.F_n"] == pytest.approx(0.0, abs=1e-9)
+    default_pose = [sc.plant.q1_0, sc.plant.q2_0, sc.plant.q3_0]
+    assert default_pose == [PlantParameters.spec(n).default for n in ("q1_0", "q2_0", "q3_0")]
     moved = Scenario.paper(overrides={"controller.path_theta0": 1.0}, stop_time=1.0)
     p = forward(moved.plant.geometry, moved.plant.q1_0, moved.plant.q2_0, moved.plant.q3_0)
     assert p == pytest.approx((0.35 + 0.15 * np.cos(1.0), 0.15 * np.sin(1.0), 0.10), abs=1e-12)

@@ -1,0 +1,194 @@
+"""Build ``RobotPlant.fmu`` and ``CooperativeController.fmu`` with pythonfmu, then complete them.
+
+pythonfmu 0.7 writes no units, no output dependencies, no initial unknowns, a random GUID and a
+time stamp. After its build each FMU is rewritten so that
+
+* every Real variable carries its SI unit (``UnitDefinitions`` with base-unit exponents),
+* ``ModelStructure/Outputs`` declares the dependencies: the plant's outputs depend on no input (no
+  direct feedthrough), the controller's on all of its inputs; ``InitialUnknowns`` lists the outputs,
+* the GUID is derived from the FMU's content and the archive is written in a fixed order with fixed
+  time stamps, so identical sources give identical bytes,
+* ``resources/robocosim_build.json`` records the fingerprints of the bundled packages, which the
+  adapters compare with the packages a shared interpreter already imported (TOOLCHAIN.md).
+
+The pythonfmu build runs in a child process, so the builder's imports never leak into the caller.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import subprocess
+import sys
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+__all__ = ["FMU_NAMES", "build_fmus", "BuildError", "UNIT_BASE"]
+
+FMU_NAMES = ("RobotPlant", "CooperativeController")
+
+#: SI base-unit exponents (kg, m, s, rad) of every unit the models use
+UNIT_BASE: dict[str, dict[str, int]] = {
+    "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2}, "N/s": {"kg": 1, "m": 1, "s": -3},
+    "N/m": {"kg": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m/s": {"kg": 1, "m": 2, "s": -3}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "kg": {"kg": 1}, "kg.m2": {"kg": 1, "m": 2}, "kg/s": {"kg": 1, "s": -1},
+    "s": {"s": 1}, "1/s": {"s": -1}, "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1},
+}
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built (the message says which and why)."""
+
+
+@dataclass(frozen=True)
+class _FmuSource:
+    script: Path
+    packages: tuple[Path, ...]
+    feedthrough: bool
+
+
+def _sources() -> dict[str, _FmuSource]:
+    return {
+        "RobotPlant": _FmuSource(ROOT / "plant_src" / "RobotPlant.py", (ROOT / "plant_src",), False),
+        "CooperativeController": _FmuSource(ROOT / "controller_src" / "CooperativeController.py",
+                                            (ROOT / "controller_src", ROOT / "plant_src"), True),
+    }
+
+
+def _units(name: str) -> tuple[dict[str, str], dict[str, float]]:
+    """(variable name -> unit, parameter name -> default) of the model behind FMU ``name``."""
+    if name == "RobotPlant":
+        from plant_src.model import INPUT_PORTS, OUTPUT_PORTS, PlantParameters as P
+    else:
+        from controller_src.law import INPUT_PORTS, OUTPUT_PORTS
+        from controller_src.parameters import ControllerParameters as P
+    units = {s.name: s.unit for s in P.SPECS}
+    units.update({p.name: p.unit for p in INPUT_PORTS + OUTPUT_PORTS})
+    return units, {s.name: s.default for s in P.SPECS}
+
+
+def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Element:
+    root = ET.fromstring(xml)
+    root.attrib.pop("generationDateAndTime", None)
+    units, defaults = _units(name)
+    variables = root.find("ModelVariables")
+    used = set()
+    inputs, outputs = [], []
+    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+        vname = sv.get("name")
+        unit = units.get(vname)
+        if unit is None:
+            raise BuildError(f"{name}: variable '{vname}' has no declared unit")
+        real = sv.find("Real")
+        if real is not None and vname in defaults:
+            # pythonfmu writes %.16g, which does not round-trip every double: write repr()
+            real.set("start", repr(float(defaults[vname])))
+        if real is not None and unit != "1":
+            if unit not in UNIT_BASE:
+                raise BuildError(f"{name}: unit '{unit}' of '{vname}' has no SI definition")
+            real.set("unit", unit)
+            used.add(unit)
+        if sv.get("causality") == "input":
+            inputs.append(index)
+        elif sv.get("causality") == "output":
+            outputs.append(index)
+    # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order)
+    defs = ET.Element("UnitDefinitions")
+    for unit in sorted(used):
+        u = ET.SubElement(defs, "Unit", name=unit)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_BASE[unit].items()})
+    children = list(root)
+    pos = children.index(root.find("CoSimulation")) + 1
+    root.insert(pos, defs)
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    deps = " ".join(map(str, inputs)) if feedthrough else ""
+    out_node = ET.SubElement(structure, "Outputs")
+    init_node = ET.SubElement(structure, "InitialUnknowns")
+    for index in outputs:
+        ET.SubElement(out_node, "Unknown", index=str(index), dependencies=deps)
+        ET.SubElement(init_node, "Unknown", index=str(index))
+    return root
+
+
+def _deterministic_zip(entries: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for arcname in sorted(entries):
+            info = zipfile.ZipInfo(arcname, date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, entries[arcname])
+    return buf.getvalue()
+
+
+def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
+    from plant_src.fmi_support import BUILD_INFO_FILE, package_fingerprint
+
+    with zipfile.ZipFile(raw_fmu) as z:
+        entries = {n: z.read(n) for n in z.namelist()
+                   if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")}
+    # every FMU carries complete, identical copies of the packages (pythonfmu leaves the script out
+    # of its own folder), so the fingerprints of source and copies agree
+    for pkg in src.packages:
+        for f in sorted(pkg.rglob("*.py")):
+            if "__pycache__" not in f.parts:
+                entries.setdefault(f"resources/{pkg.name}/{f.relative_to(pkg).as_posix()}",
+                                   f.read_bytes())
+    info = {"packages": {p.name: package_fingerprint(p) for p in src.packages}}
+    entries[f"resources/{BUILD_INFO_FILE}"] = (json.dumps(info, indent=1, sort_keys=True) + "\n").encode()
+    md = _complete_description(entries.pop("modelDescription.xml"), name, src.feedthrough)
+    md.set("guid", "")
+    h = hashlib.sha256()
+    for arcname in sorted(entries):
+        h.update(arcname.encode() + b"\0" + entries[arcname])
+    ET.indent(md)
+    h.update(ET.tostring(md, encoding="UTF-8"))
+    md.set("guid", "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}")
+    entries["modelDescription.xml"] = ET.tostring(md, encoding="UTF-8", xml_declaration=True)
+    dest.write_bytes(_deterministic_zip(entries))
+    return dest
+
+
+def _pythonfmu_build(script: Path, packages: tuple[Path, ...], dest_dir: Path) -> Path:
+    """Run pythonfmu's builder in a child process; return the raw FMU."""
+    code = ("import sys; from pythonfmu import FmuBuilder; "
+            "print(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2], project_files=sys.argv[3:], "
+            "canGetAndSetFMUstate=True, canSerializeFMUstate=True))")
+    r = subprocess.run([sys.executable, "-c", code, str(script), str(dest_dir),
+                        *map(str, packages)], capture_output=True, text=True, cwd=str(ROOT))
+    if r.returncode != 0:
+        tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
+        raise BuildError(f"pythonfmu could not build {script.name}: {tail}")
+    return Path(r.stdout.strip().splitlines()[-1])
+
+
+def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str, Path]:
+    """Build the FMUs ``names`` into ``out_dir``; return {name: path}."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sources = _sources()
+    built = {}
+    for name in names:
+        if name not in sources:
+            raise BuildError(f"unknown FMU '{name}' (known: {', '.join(FMU_NAMES)})")
+        src = sources[name]
+        with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
+            raw = _pythonfmu_build(src.script, src.packages, Path(tmp))
+            built[name] = _finish(raw, out / f"{name}.fmu", name, src)
+    return built
+
+
+if __name__ == "__main__":
+    for n, p in build_fmus(*(sys.argv[1:2] or [])).items():
+        print(f"{n}: {p}")

@@ -1,0 +1,240 @@
+"""FMI plumbing shared by the two pythonfmu adapters (no physics, no control law).
+
+``ModelSlave`` exposes a :class:`ParameterSet` as FMI parameters and a model's ports as inputs and
+outputs, validates what the importer sets, turns failures into FMI statuses with a logged message,
+and saves and restores the complete internal state. Only the adapter scripts import this module
+(it needs pythonfmu); the models themselves do not.
+
+Where each check runs and what status it gives. pythonfmu 0.7 turns an exception in any callback
+into fmi2Fatal, and freeing such an instance crashes the host process at its next FMU call (measured
+here), so no callback of these adapters raises: every refusal is logged at once with status
+fmi2Error (naming the variable, the value and, for steps, the time), and ``do_step``, the only
+callback that can return a non-OK status without an exception, refuses to advance with fmi2Discard
+(and fmi2Terminated) for as long as the cause stands.
+
+=====================================================  ===============================================
+case                                                   what the importer sees
+=====================================================  ===============================================
+invalid parameter value (NaN, out of range, non-int)    error logged at fmi2SetReal/fmi2SetInteger (the
+                                                       value is not taken); every fmi2DoStep: Discard
+parameter set after initialization                     the same
+inconsistent parameters (e.g. lc2 > l2)                error logged at fmi2ExitInitializationMode;
+                                                       outputs NaN; every fmi2DoStep: Discard
+non-finite input                                       fmi2DoStep: Discard
+non-positive or non-finite communication step          fmi2DoStep: Discard
+failure inside the model during a step                 fmi2DoStep: Discard, traceback logged
+=====================================================  ===============================================
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import traceback
+from pathlib import Path
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from .parameters import ParameterError, ParameterSet
+
+__all__ = ["ModelSlave", "package_fingerprint", "BUILD_INFO_FILE"]
+
+#: file in an FMU's resources/ that records the fingerprints of the bundled packages
+BUILD_INFO_FILE = "robocosim_build.json"
+
+
+def package_fingerprint(package_dir: str | Path) -> str:
+    """SHA-256 over the ``*.py`` files of a package (relative names and contents)."""
+    root = Path(package_dir)
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        if "__pycache__" in f.parts:
+            continue
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+class ModelSlave(Fmi2Slave):
+    """Base of the adapters. Subclasses set ``PARAMETERS`` (a ParameterSet class), ``INPUTS`` and
+    ``OUTPUTS`` (tuples of ``Port``), ``PACKAGES`` (bundled package modules) and implement
+    ``_build(params)`` (model at ``self._start_time``), ``_step(t, h)``, ``_output_values()``, ``_model_state()`` and
+    ``_restore_model_state(state)``."""
+
+    PARAMETERS: type[ParameterSet]
+    INPUTS: tuple = ()
+    OUTPUTS: tuple = ()
+    PACKAGES: tuple = ()
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._rejected: list[str] = []   # logged refusals that block stepping
+        self._check_packages()
+        self._values = self.PARAMETERS().as_dict()
+        self._inputs = [0.0] * len(self.INPUTS)
+        self._initialized = False
+        self._start_time = 0.0
+        self._params: ParameterSet | None = None
+        self._outputs_cache = None
+        self._model_error: str | None = None
+        for spec in self.PARAMETERS.SPECS:
+            cls = Integer if spec.kind is int else Real
+            self.register_variable(cls(
+                spec.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                description=f"{spec.description} [{spec.unit}]",
+                getter=(lambda n=spec.name: self._values[n]),
+                setter=(lambda v, n=spec.name: self._set_parameter(n, v))))
+        for i, port in enumerate(self.INPUTS):
+            self.register_variable(Real(
+                port.name, causality=Fmi2Causality.input, start=0.0,
+                description=f"{port.description} [{port.unit}]",
+                getter=(lambda i=i: self._inputs[i]), setter=(lambda v, i=i: self._set_input(i, v))))
+        for i, port in enumerate(self.OUTPUTS):
+            self.register_variable(Real(
+                port.name, causality=Fmi2Causality.output,
+                description=f"{port.description} [{port.unit}]",
+                getter=(lambda i=i: self._output(i))))
+
+    # ------------------------------------------------------------------ checks and logging
+    def _check_packages(self) -> None:
+        """Refuse to run if a bundled package was already imported from a different source."""
+        info = Path(self.resources or ".") / BUILD_INFO_FILE
+        if not info.is_file():
+            return  # at build time
+        expected = json.loads(info.read_text())["packages"]
+        for module in self.PACKAGES:
+            found = package_fingerprint(Path(module.__file__).parent)
+            if found != expected.get(module.__name__):
+                self._reject(
+                    f"package '{module.__name__}' already loaded in this process from "
+                    f"{Path(module.__file__).parent} differs from the copy this FMU was built with "
+                    f"(fingerprint {found[:12]} != {str(expected.get(module.__name__))[:12]}); "
+                    f"rebuild all FMUs from one source or run them in a fresh process")
+
+    def _reject(self, message: str) -> None:
+        """Log a refusal; from now on every do_step is refused with it."""
+        self.log(message, Fmi2Status.error)
+        self._rejected.append(message)
+
+    def _discard(self, message: str) -> bool:
+        self.log(message, Fmi2Status.error)
+        return False
+
+    # ------------------------------------------------------------------ variables
+    def _set_parameter(self, name: str, value) -> None:
+        if self._initialized:
+            return self._reject(f"parameter '{name}' cannot be set to {value!r} after "
+                                f"initialization (variability fixed)")
+        try:
+            value = self.PARAMETERS.spec(name).validate(value, self.PARAMETERS.OWNER)
+        except ParameterError as exc:
+            return self._reject(str(exc))
+        if value != self._values[name]:
+            self._values[name] = value
+            self._params = None
+
+    def _set_input(self, i: int, value: float) -> None:
+        self._inputs[i] = value
+        self._inputs_changed()
+
+    def _inputs_changed(self) -> None:
+        """Hook: inputs were set (outputs with direct feedthrough become stale)."""
+
+    def _ensure_model(self) -> bool:
+        """Build the model from the parameters if needed; False if they are inconsistent."""
+        if self._params is None:
+            try:
+                params = self.PARAMETERS(self._values)
+            except ParameterError as exc:
+                if self._model_error != str(exc):
+                    self._model_error = str(exc)
+                    self.log(str(exc), Fmi2Status.error)
+                return False
+            self._model_error = None
+            self._build(params)
+            self._params = params
+            self._outputs_cache = None
+        return True
+
+    def _output(self, i: int) -> float:
+        if not self._ensure_model():
+            return math.nan
+        if self._outputs_cache is None:
+            try:
+                self._outputs_cache = self._output_values()
+            except Exception:  # noqa: BLE001 - never raise into pythonfmu
+                self.log(f"output evaluation failed:\n{traceback.format_exc()}", Fmi2Status.error)
+                return math.nan
+        return self._outputs_cache[i]
+
+    # ------------------------------------------------------------------ FMI callbacks
+    def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
+        self._start_time = float(start_time)
+        self._params = None  # (re)build the model at the start time
+
+    def exit_initialization_mode(self) -> None:
+        self._ensure_model()   # logs inconsistent parameters; do_step then refuses
+        self._initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._rejected:
+            return self._discard(f"refusing to step at t = {current_time!r} s: "
+                                 f"{self._rejected[0]}")
+        if not self._ensure_model():
+            return self._discard(f"refusing to step at t = {current_time!r} s: "
+                                 f"{self._model_error}")
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            return self._discard(f"communicationStepSize = {step_size!r} at "
+                                 f"currentCommunicationPoint = {current_time!r} s must be finite "
+                                 f"and > 0")
+        for port, v in zip(self.INPUTS, self._inputs):
+            if not math.isfinite(v):
+                return self._discard(f"input '{port.name}' = {v!r} at t = {current_time!r} s is "
+                                     f"not finite")
+        try:
+            self._step(current_time, step_size)
+        except Exception:  # noqa: BLE001 - every failure becomes a logged fmi2Discard
+            return self._discard(f"step from t = {current_time!r} s by {step_size!r} s failed:\n"
+                                 f"{traceback.format_exc()}")
+        self._outputs_cache = None
+        return True
+
+    # ------------------------------------------------------------------ state
+    def _get_fmu_state(self) -> dict:
+        if not self._ensure_model():
+            return {"values": dict(self._values), "invalid": self._model_error}
+        return {"values": dict(self._values), "inputs": list(self._inputs),
+                "start_time": self._start_time,
+                "initialized": self._initialized, "model": self._model_state()}
+
+    def _set_fmu_state(self, state: dict) -> None:
+        if "invalid" in state:
+            return self._reject(f"cannot restore a state saved with invalid parameters: "
+                                f"{state['invalid']}")
+        self._values = dict(state["values"])
+        self._start_time = float(state["start_time"])
+        self._params = None
+        self._ensure_model()   # the saved parameters were consistent
+        self._inputs = [float(v) for v in state["inputs"]]
+        self._initialized = bool(state["initialized"])
+        self._restore_model_state(state["model"])
+        self._outputs_cache = None
+
+    # ------------------------------------------------------------------ to implement
+    def _build(self, params: ParameterSet) -> None:
+        raise NotImplementedError
+
+    def _step(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def _output_values(self):
+        raise NotImplementedError
+
+    def _model_state(self):
+        raise NotImplementedError
+
+    def _restore_model_state(self, state) -> None:
+        raise NotImplementedError
