@@ -137,7 +137,7 @@ class ModelSlave(Fmi2Slave):
             self._params = None
 
     def _set_input(self, i: int, value: float) -> None:
-        self._inputs[i] = value
+        self._inputs[i] = float(value)   # a NumPy scalar would slow every model operation down
         self._inputs_changed()
 
     def _inputs_changed(self) -> None:

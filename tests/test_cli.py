@@ -50,3 +50,30 @@ def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_build_and_inspect(tmp_path):
+    out = tmp_path / "fmus"
+    r = robocosim("build", "--output-dir", str(out))
+    assert r.returncode == 0, r.stderr
+    for f in ("RobotPlant.fmu", "CooperativeController.fmu", "README.md", "RobotPlant_input.csv",
+              "CooperativeController_input.csv"):
+        assert (out / f).is_file(), f
+    r = robocosim("inspect", str(out / "RobotPlant.fmu"), str(out / "CooperativeController.fmu"))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert any(line.split()[:3] == ["Ke", "parameter", "N/m"] for line in lines)
+    assert any(line.split()[:3] == ["F_n", "output", "N"] for line in lines)
+    assert any(line.split()[:3] == ["u1", "output", "N.m"] for line in lines)
+    assert sum(line.startswith(("RobotPlant ", "CooperativeController ")) for line in lines) == 2
+
+
+@pytest.mark.parametrize("content", [None, b"not a zip file"])
+def test_inspect_missing_or_corrupt_fmu_is_one_line(tmp_path, content):
+    path = tmp_path / "Broken.fmu"
+    if content is not None:
+        path.write_bytes(content)
+    r = robocosim("inspect", str(path))
+    assert r.returncode == 2
+    assert "Broken.fmu" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
