@@ -101,12 +101,25 @@ with status 0. Platforms: linux64 and win64 binaries are included; no macOS.
 
 ## Status of refused input
 
-Invalid parameter values (NaN, out of range, a parameter set after initialization) make
-`fmi2SetReal`/`fmi2SetInteger` return fmi2Fatal, inconsistent parameters make
-`fmi2ExitInitializationMode` return fmi2Fatal, and a non-finite input, a non-positive or non-finite
-communication step or a failure inside the model make `fmi2DoStep` return fmi2Discard (with
-fmi2Terminated). Each is logged first, naming the variable and the value (pythonfmu 0.7 gives no
-fmi2Error: an exception in a callback is fatal).
+pythonfmu 0.7 turns an exception in any callback into fmi2Fatal, and freeing such an instance
+crashes the host at its next FMU call (measured here), so these adapters never raise. Every refusal
+is logged at once through the FMI logger with status fmi2Error, naming the variable and the value,
+and `fmi2DoStep`, the one call that can return a non-OK status without an exception, returns
+fmi2Discard (with fmi2Terminated) for as long as the cause stands:
+
+| case | logged at | status |
+|---|---|---|
+| invalid parameter value (negative stiffness, NaN gain, non-positive internal step, ...); the value is not taken | `fmi2SetReal` / `fmi2SetInteger` | every `fmi2DoStep`: fmi2Discard |
+| a parameter set after initialization | `fmi2SetReal` / `fmi2SetInteger` | every `fmi2DoStep`: fmi2Discard |
+| inconsistent parameters (e.g. `lc2 > l2`); outputs read NaN | `fmi2ExitInitializationMode` | every `fmi2DoStep`: fmi2Discard |
+| a bundled package already imported in this process from a different source | `fmi2Instantiate` | every `fmi2DoStep`: fmi2Discard |
+| a non-finite input | `fmi2DoStep` | fmi2Discard (stepping resumes once the input is finite) |
+| a non-positive or non-finite communication step | `fmi2DoStep` | fmi2Discard |
+| a failure inside the model (traceback logged) | `fmi2DoStep` | fmi2Discard |
+
+Note for FMPy users with several FMUs in one process: `fmpy.logging.addLoggerProxy` (used by
+`simulate_fmu`) is process-global and delivers every instance's messages to the logger of the last
+one instantiated; pass plain `fmi2CallbackFunctions` to keep messages apart.
 """
 
 

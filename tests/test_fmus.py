@@ -227,3 +227,49 @@ def test_many_refusals_in_one_process_do_not_crash_the_host(built_fmus):
         _step_refused(o, 0.0, 1e-3, "'Ke' = -1.0")
         o.fmu.terminate()
         o.fmu.freeInstance()
+
+
+def test_stale_bundled_package_is_refused(built_fmus, tmp_path):
+    """An FMU whose bundled plant_src differs from the one this process already imported."""
+    import json
+    import zipfile
+
+    src = built_fmus["RobotPlant"]
+    stale = tmp_path / "RobotPlant.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(stale, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename.endswith("robocosim_build.json"):
+                info = json.loads(data)
+                info["packages"]["plant_src"] = "0" * 64
+                data = json.dumps(info).encode()
+            zout.writestr(item, data)
+    o = Opened(stale, "stale")
+    _initialized(o)
+    _step_refused(o, 0.0, 1e-3, "package 'plant_src' already loaded in this process")
+    o.fmu.freeInstance()
+
+
+def test_readme_commands_run_each_fmu_in_its_own_process(built_fmus, tmp_path):
+    """The standalone commands of fmus/README.md, each in a fresh process (no plant_src imported)."""
+    import re
+    import shutil
+    import subprocess
+    import sys
+
+    (tmp_path / "fmus").mkdir()
+    for p in built_fmus.values():
+        shutil.copy(p, tmp_path / "fmus")
+    write_examples(tmp_path / "fmus", stop_time=2.0)
+    readme = (ROOT / "fmus" / "README.md").read_text().replace("\\\n", " ")
+    commands = re.findall(r"^ {4}(fmpy simulate .+)$", readme, flags=re.M)
+    assert len(commands) == 2
+    fmpy_exe = Path(sys.executable).parent / "fmpy"
+    for cmd in commands:
+        args = cmd.split()
+        r = subprocess.run([str(fmpy_exe), *args[1:]], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr[-1500:]
+        out = np.genfromtxt(tmp_path / args[args.index("--output-file") + 1], delimiter=",",
+                            names=True)
+        assert out["time"][-1] == pytest.approx(2.0) and np.all(np.isfinite(out.view(float)))
