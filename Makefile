@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m orchestration run --monolithic --output results
+	$(PY) -m orchestration run --output results
 
 test: $(STAMP)
 	$(PY) -m pytest -q

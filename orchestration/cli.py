@@ -17,6 +17,7 @@ import numpy as np
 from plant_src import ParameterError
 
 from .fmu_info import FmuFileError
+from .system import SystemError_
 
 __all__ = ["main", "write_results"]
 
@@ -46,10 +47,96 @@ def write_results(signals: np.ndarray, out_dir: Path, metadata: dict, figures: b
     meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
     written = [csv, meta]
     if figures and len(signals) > 1:
-        from .figures import write_figures
+        from .figures import REQUIRED, write_figures
+
+        if not {f for fields in REQUIRED.values() for f in fields} <= set(names):
+            return written   # not the paper's columns (another system, or --record)
 
         written += write_figures(signals, out_dir / "figures", title=metadata.get("title", ""))
     return written
+
+
+def _ensure_fmus(fmu_dir: Path) -> None:
+    """Build the paper's FMUs into ``fmu_dir`` if they are missing."""
+    if all((fmu_dir / f"{n}.fmu").is_file() for n in ("RobotPlant", "CooperativeController")):
+        return
+    from .fmu_build import build_fmus
+
+    print(f"building the FMUs into {fmu_dir}/ ...", flush=True)
+    build_fmus(fmu_dir)
+
+
+def _parse_rates(items: list[str]) -> dict[str, int]:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            k = int(value)
+        except ValueError:
+            k = 0
+        if not sep or k < 1:
+            raise UsageError(f"--rate '{item}' must be instance=k with an integer k >= 1")
+        out[name.strip()] = k
+    return out
+
+
+class _Progress:
+    """A one-line progress bar on stderr (only when attached to a terminal)."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        frac = done / total
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:30s}] {100 * frac:5.1f} %  {elapsed:6.1f} s, {eta:6.1f} s left")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _cmd_cosim(args: argparse.Namespace) -> int:
+    from .master import CoSimError, Scheme, cosimulate
+    from .system import load_system, paper_system
+
+    sets = _parse_sets(args.set)
+    if args.system:
+        system = load_system(args.system)
+        for k, v in sets.items():
+            system.set(k, v)
+        title = f"co-simulation of {args.system}"
+    else:
+        fmu_dir = Path(args.fmu_dir)
+        _ensure_fmus(fmu_dir)
+        system = paper_system(fmu_dir, args.preset, sets)
+        title = f"co-simulation, preset {args.preset}"
+    for name, k in _parse_rates(args.rate).items():
+        system.instance(name).rate = k
+    resolved = system.resolve()
+    scheme = Scheme.parse(args.scheme)
+    progress = _Progress() if sys.stderr.isatty() else None
+    print(f"co-simulation: {len(resolved.infos)} instances, step {args.step} s, {scheme.value}",
+          flush=True)
+    out = Path(args.output)
+    try:
+        result = cosimulate(resolved, args.step, scheme, args.stop_time, record=args.record or None,
+                            decimation=args.decimation, progress=progress)
+        failed = None
+    except CoSimError as exc:
+        result, failed = exc.result, exc
+    meta = dict(result.metadata, title=title + f", H = {args.step} s, {scheme.value}")
+    written = write_results(result.signals, out, meta, figures=not args.no_figures)
+    if failed is not None:
+        print(f"robocosim: run failed: {failed}", file=sys.stderr)
+        print(f"kept {len(result.signals)} rows up to t = {result.signals['time'][-1]:g} s in "
+              f"{out}/", file=sys.stderr)
+        return 1
+    m = result.metadata
+    print(f"done: {m['base_steps']} steps in {m['wall_time_s']:.1f} s (real-time factor "
+          f"{m['real_time_factor']:.1f}); wrote {len(written)} files to {out}/")
+    return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -58,8 +145,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .scenario import Scenario
 
     if not args.monolithic:
-        raise UsageError("co-simulation through the FMUs is not available yet in this version; "
-                         "use 'robocosim run --monolithic'")
+        return _cmd_cosim(args)
+    if args.system or args.rate or args.record:
+        raise UsageError("--system, --rate and --record apply to co-simulation, not --monolithic")
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
     scenario = Scenario.paper(args.preset, _parse_sets(args.set), args.stop_time)
@@ -101,27 +189,58 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .fmu_info import format_variables
+    from .system import load_system
 
     for i, path in enumerate(args.files):
         if i:
             print()
-        print(format_variables(path))
+        if Path(path).suffix.lower() in (".toml", ".json"):
+            resolved = load_system(path).resolve()
+            print(f"system {path}: {len(resolved.infos)} instances, "
+                  f"{len(resolved.connections)} connections")
+            for name, info in resolved.infos.items():
+                print(f"  instance {name}: {info.instance.fmu} (rate {info.instance.rate}, "
+                      f"{'direct feedthrough' if info.feedthrough else 'no direct feedthrough'})")
+            for si, sv, ti, tv in resolved.connections:
+                print(f"  connection {si}.{sv} -> {ti}.{tv}")
+            for name, info in resolved.infos.items():
+                print()
+                print(format_variables(info.instance.fmu))
+        else:
+            print(format_variables(path))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="robocosim", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run the paper scenario")
+    run = sub.add_parser("run", help="co-simulate the paper system (or --system FILE) through the "
+                                     "FMUs, or run the monolithic reference")
     run.add_argument("--monolithic", action="store_true",
                      help="plant and controller as one ODE (solve_ivp), the reference solution")
+    run.add_argument("--step", default="0.001",
+                     help="communication step H, s; exact decimals or fractions like 1/60 "
+                          "(default 0.001)")
+    run.add_argument("--scheme", default="gauss-seidel", choices=["jacobi", "gauss-seidel"],
+                     help="coupling scheme (default gauss-seidel)")
+    run.add_argument("--rate", action="append", default=[], metavar="INSTANCE=K",
+                     help="instance steps K base steps at a time (repeatable)")
+    run.add_argument("--system", default=None, metavar="FILE",
+                     help="a system description (.toml or .json) instead of the paper system")
+    run.add_argument("--record", action="append", default=[], metavar="PATTERN",
+                     help="record outputs matching instance.variable patterns, e.g. 'plant.*' "
+                          "(repeatable; default all)")
+    run.add_argument("--decimation", type=int, default=1,
+                     help="record every K-th communication point (default 1)")
+    run.add_argument("--fmu-dir", default="fmus", help="where the paper FMUs are (built if missing)")
     run.add_argument("--preset", default="default", help="controller gains: default | paper-table1")
     run.add_argument("--set", action="append", default=[], metavar="MODEL.NAME=VALUE",
                      help="change a parameter, e.g. --set controller.w_delta=0 (repeatable)")
-    run.add_argument("--stop-time", type=float, default=None, help="end time, s (default 80)")
+    run.add_argument("--stop-time", type=float, default=None,
+                     help="end time, s (default: the FMUs' default experiment, 80 s)")
     run.add_argument("--output", default="results", help="output folder (default results/)")
     run.add_argument("--output-interval", type=float, default=0.01,
-                     help="spacing of recorded rows, s (default 0.01)")
+                     help="--monolithic: spacing of recorded rows, s (default 0.01)")
     run.add_argument("--rtol", type=float, default=1e-8, help="solve_ivp rtol (default 1e-8)")
     run.add_argument("--method", default="LSODA", choices=["LSODA", "Radau", "BDF"])
     run.add_argument("--no-figures", action="store_true", help="write CSV and JSON only")
@@ -129,8 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
     build.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")
     build.set_defaults(func=_cmd_build)
-    insp = sub.add_parser("inspect", help="list an FMU's variables")
-    insp.add_argument("files", nargs="+", metavar="FILE.fmu")
+    insp = sub.add_parser("inspect", help="list an FMU's variables, or a system's instances, "
+                                          "variables and connections")
+    insp.add_argument("files", nargs="+", metavar="FILE.fmu|SYSTEM.toml|SYSTEM.json")
     insp.set_defaults(func=_cmd_inspect)
     return ap
 
@@ -140,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ParameterError, UsageError, FmuFileError) as exc:
+    except (ParameterError, UsageError, FmuFileError, SystemError_) as exc:
         print(f"robocosim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

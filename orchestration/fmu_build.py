@@ -30,7 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["FMU_NAMES", "build_fmus", "BuildError", "UNIT_BASE"]
+__all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "BuildError", "UNIT_BASE"]
 
 FMU_NAMES = ("RobotPlant", "CooperativeController")
 
@@ -160,8 +160,8 @@ def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
     return dest
 
 
-def _pythonfmu_build(script: Path, packages: tuple[Path, ...], dest_dir: Path) -> Path:
-    """Run pythonfmu's builder in a child process; return the raw FMU."""
+def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> Path:
+    """Run pythonfmu's builder on ``script`` in a child process; return the raw FMU's path."""
     code = ("import sys; from pythonfmu import FmuBuilder; "
             "print(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2], project_files=sys.argv[3:], "
             "canGetAndSetFMUstate=True, canSerializeFMUstate=True))")
@@ -184,7 +184,7 @@ def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str
             raise BuildError(f"unknown FMU '{name}' (known: {', '.join(FMU_NAMES)})")
         src = sources[name]
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
-            raw = _pythonfmu_build(src.script, src.packages, Path(tmp))
+            raw = build_script_fmu(src.script, src.packages, Path(tmp))
             built[name] = _finish(raw, out / f"{name}.fmu", name, src)
     return built
 

@@ -127,6 +127,9 @@ class RosenbrockIntegrator:
         Default: the plant's ``integrator_method`` parameter (0 = ROS2, 1 = ROS34PW2).
     """
 
+    #: smallest internal step, s: below it the integrator gives up (a diverging loop)
+    MIN_STEP = 1e-8
+
     def __init__(self, plant: RobotPlant, max_step: float | None = None,
                  method: RosenbrockTableau | None = None, tolerance: float | None = None) -> None:
         pp = plant.params
@@ -170,10 +173,17 @@ class RosenbrockIntegrator:
             return y
         atol_q = self.tolerance
         atol_v = 100.0 * atol_q
-        h_min = 1e-12 * max(1.0, abs(t1))
+        h_min = max(self.MIN_STEP, 1e-12 * abs(t1))
+        budget = 1000 + 100 * substep_count(interval, self.max_step)   # attempts for this call
         t = t0
         h_prop = min(self.h_next, self.max_step)
         while True:
+            budget -= 1
+            if budget < 0:
+                raise FloatingPointError(
+                    f"plant integrator: more than {1000 + 100 * substep_count(interval, self.max_step)}"
+                    f" sub-steps needed from t = {t0!r} s to {t1!r} s (stuck at t = {t!r} s, step "
+                    f"{h_prop:.3g} s): the motion is no longer resolved, is the loop diverging?")
             remaining = t1 - t
             last = h_prop >= remaining * (1.0 - 1e-9)
             h = remaining if last else h_prop
@@ -197,8 +207,8 @@ class RosenbrockIntegrator:
                 h_prop = h * fac
                 if h_prop < h_min:
                     raise FloatingPointError(
-                        f"plant integrator: step size {h_prop:.3g} s too small at t = {t!r} s "
-                        f"(error estimate {err:.3g} x tolerance)")
+                        f"plant integrator: step size {h_prop:.3g} s below {h_min:.3g} s at t = "
+                        f"{t!r} s (error estimate {err:.3g} x tolerance): is the loop diverging?")
 
     def _step(self, y, t, tn, u, du, tau):
         """One Rosenbrock-W step from t to tn; ``tau`` = t - t0 for the input ramp."""

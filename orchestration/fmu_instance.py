@@ -1,0 +1,210 @@
+"""One FMU instance on FMPy's ``FMU2Slave``, as a context manager that leaks nothing.
+
+``FmuInstance`` unzips the FMU into its own temporary folder, instantiates it with logging on and a
+logger of its own (messages kept per instance, see fmus/README.md on FMPy's global proxy), sets up
+the experiment with start and stop time, sets parameters, and on exit terminates, frees the
+instance and removes the folder, also when a call failed. The hot path uses FMPy's raw FMI
+functions with preallocated ctypes arrays; every status is checked and a failure raises
+:class:`FmuCallError` naming the instance, the call, the simulation time and the FMU's log.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
+from fmpy import calloc, extract, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2False, fmi2True)
+
+from .system import InstanceInfo
+
+__all__ = ["FmuInstance", "FmuCallError", "STATUS_NAMES"]
+
+STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class FmuCallError(RuntimeError):
+    """An FMI call returned a status other than OK/Warning."""
+
+    def __init__(self, instance: str, call: str, time: float | None, status: int, log: list[str]):
+        self.instance, self.call, self.time, self.status, self.log = instance, call, time, status, log
+        when = "" if time is None else f" at t = {time!r} s"
+        last = f": {log[-1].strip().splitlines()[-1]}" if log and log[-1].strip() else ""
+        super().__init__(f"instance '{instance}': {call}{when} returned "
+                         f"fmi2{STATUS_NAMES.get(status, status)}{last}")
+
+
+class FmuInstance:
+    """Lifecycle of one FMU instance (use ``with``)."""
+
+    def __init__(self, info: InstanceInfo, start_time: float, stop_time: float,
+                 tolerance: float | None = None) -> None:
+        self.info = info
+        self.name = info.instance.name
+        self.start_time = start_time
+        self.stop_time = stop_time
+        self.tolerance = tolerance
+        self.log: list[str] = []
+        self._dir: str | None = None
+        self.fmu: FMU2Slave | None = None
+        self._alive = False
+        self._fatal = False
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> "FmuInstance":
+        try:
+            self._dir = tempfile.mkdtemp(prefix="robocosim_fmu_")
+            extract(str(self.info.instance.fmu), unzipdir=self._dir)
+            md = self.info
+            self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir,
+                                 modelIdentifier=self._model_identifier(), instanceName=self.name)
+            self._callbacks = self._make_callbacks()
+            self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
+            self._alive = True
+            self._raw()
+            self._check(self._setup(
+                self.fmu.component, fmi2True if self.tolerance else fmi2False,
+                self.tolerance or 0.0, self.start_time, fmi2True, self.stop_time),
+                "fmi2SetupExperiment", self.start_time)
+            self._set_start_values()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Terminate and free the instance (as far as its state allows) and remove the folder."""
+        if self.fmu is not None:
+            try:
+                if self._alive and not self._fatal:
+                    self.fmu._functions["fmi2Terminate"](self.fmu.component)   # status irrelevant
+            finally:
+                # after fmi2Fatal the FMI pseudo-code frees nothing (and freeing a pythonfmu
+                # instance then crashes the host): the instance and library are left loaded
+                if not self._fatal:
+                    if self._alive:
+                        self.fmu._functions["fmi2FreeInstance"](self.fmu.component)
+                    self.fmu.freeLibrary()
+                self._alive = False
+                self.fmu = None
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None
+
+    def _model_identifier(self) -> str:
+        from fmpy import read_model_description
+
+        return read_model_description(str(self.info.instance.fmu)).coSimulation.modelIdentifier
+
+    def _make_callbacks(self) -> fmi2CallbackFunctions:
+        log = self.log
+
+        def logger(env, name, status, category, message):
+            text = message.decode(errors="replace") if message else ""
+            log.append(f"[{STATUS_NAMES.get(status, status)}] {text}")
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        return cb
+
+    def _raw(self) -> None:
+        # FMPy's fmi2* methods raise on any non-OK status and log; the ctypes functions behind
+        # them (argument types already declared by FMPy) return the status for us to check
+        raw = self.fmu._functions
+        self._get_real = raw["fmi2GetReal"]
+        self._set_real = raw["fmi2SetReal"]
+        self._do_step = raw["fmi2DoStep"]
+        self._enter = raw["fmi2EnterInitializationMode"]
+        self._exit = raw["fmi2ExitInitializationMode"]
+        self._setup = raw["fmi2SetupExperiment"]
+        self._component = self.fmu.component
+
+    def _check(self, status: int, call: str, time: float | None) -> None:
+        if status > 1:
+            if status == 4:
+                self._fatal = True
+            raise FmuCallError(self.name, call, time, status, list(self.log))
+
+    # ------------------------------------------------------------------ variables
+    def vr(self, name: str) -> int:
+        return self.info.variables[name].value_reference
+
+    def _set_start_values(self) -> None:
+        by_type: dict[str, tuple[list[int], list]] = {}
+        for name, value in self.info.instance.parameters.items():
+            v = self.info.variables[name]
+            vrs, vals = by_type.setdefault(v.type, ([], []))
+            vrs.append(v.value_reference)
+            vals.append(value)
+        for typ, (vrs, vals) in by_type.items():
+            try:
+                if typ == "Real":
+                    self.fmu.setReal(vrs, [float(x) for x in vals])
+                elif typ in ("Integer", "Enumeration"):
+                    self.fmu.setInteger(vrs, [int(float(x)) for x in vals])
+                elif typ == "Boolean":
+                    self.fmu.setBoolean(vrs, [str(x).lower() in ("true", "1") for x in vals])
+                else:
+                    self.fmu.setString(vrs, [str(x) for x in vals])
+            except FMICallException as exc:
+                self._check(exc.status, f"fmi2Set{typ} (start values)", self.start_time)
+
+    def real_reader(self, names: Sequence[str]):
+        """A function returning the current values of ``names`` (one raw fmi2GetReal call)."""
+        n = len(names)
+        vrs = (ctypes.c_uint * n)(*[self.vr(x) for x in names])
+        vals = (ctypes.c_double * n)()
+        get, comp, check, name = self._get_real, self._component, self._check, self.name
+
+        def read(time: float | None = None) -> ctypes.Array:
+            status = get(comp, vrs, n, vals)
+            if status > 1:
+                check(status, "fmi2GetReal", time)
+            return vals
+
+        return read
+
+    def real_writer(self, names: Sequence[str]):
+        """A function setting ``names`` from a sequence of floats (one raw fmi2SetReal call)."""
+        n = len(names)
+        vrs = (ctypes.c_uint * n)(*[self.vr(x) for x in names])
+        vals = (ctypes.c_double * n)()
+        set_, comp, check = self._set_real, self._component, self._check
+
+        def write(values, time: float | None = None) -> None:
+            vals[:] = values
+            status = set_(comp, vrs, n, vals)
+            if status > 1:
+                check(status, "fmi2SetReal", time)
+
+        return write
+
+    # ------------------------------------------------------------------ calls
+    def enter_initialization(self) -> None:
+        self._check(self._enter(self._component),
+                    "fmi2EnterInitializationMode", self.start_time)
+
+    def exit_initialization(self) -> None:
+        self._check(self._exit(self._component),
+                    "fmi2ExitInitializationMode", self.start_time)
+
+    def stepper(self):
+        """A function ``step(t, h)`` calling the raw fmi2DoStep with status checks."""
+        do, comp, check = self._do_step, self._component, self._check
+
+        def step(t: float, h: float) -> None:
+            status = do(comp, t, h, fmi2True)
+            if status > 1:
+                check(status, "fmi2DoStep", t)
+
+        return step

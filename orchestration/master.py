@@ -1,0 +1,343 @@
+"""The co-simulation master: fixed communication steps on an exact time grid, Jacobi or
+Gauss-Seidel coupling, integer rate factors per instance (multirate).
+
+Time. The communication step H is an exact fraction (``0.001`` is 1/1000, ``1/60`` is 1/60). The
+run has exactly N = (T - t0)/H base steps, N must be an integer (otherwise a clear error, never a
+silent extra step), and base point n is t0 + n H computed exactly and rounded once to a double. An
+instance with rate factor k steps from base point n to n + k (n a multiple of k) with
+``communicationStepSize = float(t_{n+k}) - float(t_n)``; this difference is exact (Sterbenz), so
+``currentCommunicationPoint + communicationStepSize`` is the next point bit for bit and the last step
+lands on T.
+
+Coupling. A connection is transferred when the receiving instance starts a step and is held during
+it. The value it gets is the newest output of the source whose time is at most
+
+* the start of the receiver's step (Jacobi: every instance uses the values of the last
+  communication point; instances are stepped as if in parallel), or
+* the end of the receiver's step (Gauss-Seidel: instances are stepped in order and use the values
+  their predecessors just produced).
+
+The Gauss-Seidel order is derived from the connection graph and the declared direct feedthrough
+(the graph is cut at inputs of instances whose outputs do not depend on their inputs; remaining
+cycles are broken in declaration order) or given explicitly.
+
+Initialization. All instances enter initialization mode; connected values are exchanged in the
+coupling order until they no longer change (at most 10 passes), so the first step of every
+instance sees consistent inputs; then all exit initialization mode.
+
+Results are recorded at t0 and at every communication point (or every ``decimation``-th one, and
+always the last), each row stamped with the time whose values it holds; an instance between its
+own communication points contributes its last values (held).
+"""
+
+from __future__ import annotations
+
+import enum
+import fnmatch
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .fmu_instance import FmuCallError, FmuInstance
+from .system import ResolvedSystem, System, SystemError_
+
+__all__ = ["Scheme", "CoSimResult", "CoSimError", "cosimulate", "parse_step", "coupling_order",
+           "time_grid"]
+
+
+class Scheme(enum.Enum):
+    """Coupling scheme."""
+
+    JACOBI = "jacobi"
+    GAUSS_SEIDEL = "gauss-seidel"
+
+    @classmethod
+    def parse(cls, text: "str | Scheme") -> "Scheme":
+        if isinstance(text, Scheme):
+            return text
+        for s in cls:
+            if s.value == str(text).lower().replace("_", "-"):
+                return s
+        raise SystemError_(f"unknown coupling scheme '{text}' (known: jacobi, gauss-seidel)")
+
+
+class CoSimError(RuntimeError):
+    """A run that stopped early; ``result`` holds everything recorded until then."""
+
+    def __init__(self, message: str, result: "CoSimResult") -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class CoSimResult:
+    """Recorded signals (structured array, ``time`` first) and metadata."""
+
+    signals: np.ndarray
+    metadata: dict = field(default_factory=dict)
+    error: str | None = None
+
+
+def parse_step(step: "str | float | Fraction") -> Fraction:
+    """An exact, positive step from ``"0.001"``, ``"1/60"``, ``1e-3`` or a Fraction."""
+    try:
+        if isinstance(step, Fraction):
+            h = step
+        elif isinstance(step, str):
+            h = Fraction(step.strip())
+        else:
+            if not math.isfinite(step):
+                raise ValueError
+            h = Fraction(repr(float(step)))
+    except (ValueError, ZeroDivisionError):
+        raise SystemError_(f"communication step {step!r} is not a number or a fraction p/q") from None
+    if h <= 0:
+        raise SystemError_(f"communication step {step!r} must be > 0")
+    return h
+
+
+def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) -> int:
+    """Number of base steps N = (stop - start)/step; raises if it is not an integer or a rate
+    factor does not divide it."""
+    t0, T = Fraction(repr(float(start))), Fraction(repr(float(stop)))
+    if not (math.isfinite(stop) and T > t0):
+        raise SystemError_(f"stop time {stop!r} s must be finite and after the start time {start!r} s")
+    n = (T - t0) / step
+    if n.denominator != 1:
+        raise SystemError_(f"communication step {step} s does not fit the interval {start!r} .. "
+                           f"{stop!r} s: (T - t0)/H = {float(n):.6g} is not an integer")
+    for name, k in rates.items():
+        if n.numerator % k:
+            raise SystemError_(f"rate factor {k} of instance '{name}' does not divide the "
+                               f"{n.numerator} base steps of {step} s")
+    return n.numerator
+
+
+def coupling_order(resolved: ResolvedSystem, explicit: Sequence[str] | None = None) -> list[str]:
+    """The Gauss-Seidel order (see the module docstring)."""
+    names = list(resolved.infos)
+    if explicit:
+        order = list(explicit)
+        unknown = [n for n in order if n not in resolved.infos]
+        if unknown:
+            raise SystemError_(f"unknown instance '{unknown[0]}' in the coupling order")
+        return order + [n for n in names if n not in order]
+    edges: dict[str, set[str]] = {n: set() for n in names}
+    indeg = {n: 0 for n in names}
+    for si, _, ti, _ in resolved.connections:
+        if si != ti and resolved.infos[ti].feedthrough and ti not in edges[si]:
+            edges[si].add(ti)
+            indeg[ti] += 1
+    order: list[str] = []
+    remaining = list(names)
+    while remaining:
+        ready = [n for n in remaining if indeg[n] == 0] or remaining[:1]   # break cycles
+        n = ready[0]
+        order.append(n)
+        remaining.remove(n)
+        for m in edges[n]:
+            indeg[m] -= 1
+    return order
+
+
+def _versions() -> dict[str, str]:
+    import fmpy
+    import pythonfmu
+
+    from . import __version__
+
+    return {"robocosim": __version__, "fmpy": fmpy.__version__, "pythonfmu": pythonfmu.__version__,
+            "python": platform.python_version(), "numpy": np.__version__}
+
+
+def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" = "0.001",
+               scheme: "Scheme | str" = Scheme.GAUSS_SEIDEL, stop_time: float | None = None,
+               start_time: float = 0.0, record: Sequence[str] | None = None, decimation: int = 1,
+               order: Sequence[str] | None = None,
+               progress: Callable[[int, int], None] | None = None) -> CoSimResult:
+    """Run a co-simulation of ``system`` with fixed communication steps.
+
+    Parameters
+    ----------
+    system : System or ResolvedSystem
+    step : str, float or Fraction
+        Base communication step H, s (exact: "1/60" is 1/60).
+    scheme : Scheme or "jacobi" | "gauss-seidel"
+    stop_time : float, optional
+        End time T, s (default: the system's, else the FMUs' default experiment).
+    record : sequence of str, optional
+        ``fnmatch`` patterns on ``instance.variable`` selecting the recorded outputs (default: all
+        outputs of all instances).
+    decimation : int
+        Record every ``decimation``-th communication point (and t0 and T).
+    order : sequence of str, optional
+        Explicit Gauss-Seidel order of instance names.
+    progress : callable, optional
+        Called as ``progress(done_steps, total_steps)`` about a hundred times per run.
+
+    Returns
+    -------
+    CoSimResult
+        On a failure :class:`CoSimError` is raised; its ``result`` keeps the rows recorded so far.
+    """
+    resolved = system if isinstance(system, ResolvedSystem) else system.resolve()
+    sch = Scheme.parse(scheme)
+    H = parse_step(step)
+    if not isinstance(decimation, int) or decimation < 1:
+        raise SystemError_(f"decimation {decimation!r} must be an integer >= 1")
+    T = resolved.stop_time() if stop_time is None else float(stop_time)
+    infos = resolved.infos
+    rates = {n: i.instance.rate for n, i in infos.items()}
+    N = time_grid(start_time, T, H, rates)
+    seq = coupling_order(resolved, order) if sch is Scheme.GAUSS_SEIDEL else list(infos)
+    t0 = Fraction(repr(float(start_time)))
+
+    # what to read from each instance: connection sources and recorded outputs
+    patterns = list(record) if record else ["*"]
+    recorded = {n: [o for o in info.outputs() if any(fnmatch.fnmatchcase(f"{n}.{o}", p)
+                                                     for p in patterns)]
+                for n, info in infos.items()}
+    if record and not any(recorded.values()):
+        raise SystemError_(f"--record {', '.join(record)} matches no output")
+    sources = {n: [] for n in infos}
+    for si, sv, _, _ in resolved.connections:
+        if sv not in sources[si]:
+            sources[si].append(sv)
+    read_names = {n: recorded[n] + [s for s in sources[n] if s not in recorded[n]] for n in infos}
+    columns = ["time"] + [f"{n}.{o}" for n in infos for o in recorded[n]]
+    n_rows = N // decimation + 1 + (1 if N % decimation else 0)
+    data = np.full((n_rows, len(columns)), np.nan)
+    meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
+            "scheme": sch.value, "order": seq, "start_time_s": float(start_time),
+            "stop_time_s": T, "base_steps": N, "decimation": decimation,
+            "rates": rates, "guids": {n: i.guid for n, i in infos.items()},
+            "versions": _versions()}
+    steps_done = {n: 0 for n in infos}
+    row = 0
+    wall = time.perf_counter()
+    error: str | None = None
+    instances: dict[str, FmuInstance] = {}
+    try:
+        try:
+            for n, info in infos.items():
+                inst = FmuInstance(info, float(start_time), T)
+                instances[n] = inst
+                inst.__enter__()
+            readers = {n: instances[n].real_reader(read_names[n]) for n in infos}
+            pos = {n: {v: k for k, v in enumerate(read_names[n])} for n in infos}
+            # per receiver: writer and (source, index) of each connected input
+            gathers = {}
+            for n in infos:
+                ins = [(tv, si, pos[si][sv]) for si, sv, ti, tv in resolved.connections if ti == n]
+                if ins:
+                    gathers[n] = (instances[n].real_writer([tv for tv, _, _ in ins]),
+                                  [(si, k) for _, si, k in ins])
+            steppers = {n: instances[n].stepper() for n in infos}
+            rec_len = {n: len(recorded[n]) for n in infos}
+
+            # ---------------------------------------------------------- initialization
+            for n in infos:
+                instances[n].enter_initialization()
+            cur = {n: list(readers[n](float(start_time))) for n in infos}
+            for _ in range(10):
+                changed = False
+                for n in seq:
+                    if n in gathers:
+                        writer, refs = gathers[n]
+                        writer([cur[s][k] for s, k in refs], float(start_time))
+                    new = list(readers[n](float(start_time)))
+                    if new != cur[n]:
+                        changed = True
+                        cur[n] = new
+                if not changed:
+                    break
+            for n in infos:
+                instances[n].exit_initialization()
+            cur = {n: list(readers[n](float(start_time))) for n in infos}
+            cur_idx = {n: 0 for n in infos}   # base index of the time of cur[n]
+            prev = {n: cur[n] for n in infos}  # the values before (always at most the current time)
+
+            def record_row(k: int, r: int) -> None:
+                vals = [float(t0 + k * H)]
+                for n in infos:
+                    src = cur[n] if cur_idx[n] <= k else prev[n]
+                    vals.extend(src[:rec_len[n]])
+                data[r] = vals
+
+            record_row(0, row)
+            row += 1
+            every = max(1, N // 100)
+            gs = sch is Scheme.GAUSS_SEIDEL
+
+            def feed(n: str, limit: int, t: float) -> None:
+                """Set n's connected inputs from the newest source values of time <= limit."""
+                writer, refs = gathers[n]
+                writer([(cur[s] if cur_idx[s] <= limit else prev[s])[j] for s, j in refs], t)
+
+            def advance(n: str, k: int, t_k: float) -> None:
+                end = k + rates[n]
+                t_end = float(t0 + end * H)
+                steppers[n](t_k, t_end - t_k)
+                vals = list(readers[n](t_end))
+                if not math.isfinite(sum(vals)):
+                    raise _NonFinite(n, [read_names[n][j] for j, v in enumerate(vals)
+                                         if not math.isfinite(v)], t_end)
+                prev[n] = cur[n]
+                cur[n], cur_idx[n] = vals, end
+                steps_done[n] += 1
+
+            due_lists: dict[tuple, list[str]] = {}
+            t_float = float(t0)
+            for k in range(N):
+                key = tuple(k % rates[n] == 0 for n in seq)
+                due = due_lists.get(key)
+                if due is None:
+                    due = due_lists[key] = [n for n in seq if k % rates[n] == 0]
+                t_k = t_float
+                if gs:
+                    for n in due:
+                        if n in gathers:
+                            feed(n, k + rates[n], t_k)
+                        advance(n, k, t_k)
+                else:
+                    for n in due:
+                        if n in gathers:
+                            feed(n, k, t_k)
+                    for n in due:
+                        advance(n, k, t_k)
+                t_float = float(t0 + (k + 1) * H)
+                if (k + 1) % decimation == 0 or k + 1 == N:
+                    record_row(k + 1, row)
+                    row += 1
+                if progress is not None and (k + 1) % every == 0:
+                    progress(k + 1, N)
+        except FmuCallError as exc:
+            log = "\n".join(exc.log[-20:])
+            error = f"{exc}" + (f"\nFMU log of '{exc.instance}':\n{log}" if log else "")
+        except _NonFinite as exc:
+            log = "\n".join(instances[exc.instance].log[-20:]) if exc.instance in instances else ""
+            error = (f"instance '{exc.instance}': non-finite output {', '.join(exc.names)} after "
+                     f"fmi2DoStep to t = {exc.time!r} s" + (f"\nFMU log:\n{log}" if log else ""))
+    finally:
+        for inst in instances.values():
+            inst.close()
+    wall = time.perf_counter() - wall
+    meta.update({"wall_time_s": wall, "do_step_calls": steps_done, "rows": row,
+                 "real_time_factor": (T - float(start_time)) / wall if wall > 0 and not error
+                 else None, "error": error})
+    signals = np.ascontiguousarray(data[:row]).view(
+        np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    result = CoSimResult(signals, meta, error)
+    if error:
+        raise CoSimError(error, result)
+    return result
+
+
+class _NonFinite(Exception):
+    def __init__(self, instance: str, names: list[str], t: float) -> None:
+        self.instance, self.names, self.time = instance, names, t

@@ -1,0 +1,327 @@
+"""System description for the master: FMU instances, connections, parameters, rate factors.
+
+A system is independent of robots: any FMI 2.0 co-simulation FMUs. It comes from Python
+(:class:`System`), from a TOML or JSON file (:func:`load_system`), or is the paper's default
+(:func:`paper_system`). It is validated when built (:meth:`System.resolve`): instance and variable
+names exist, connections go from an output to an input of the same type, every input is connected
+or given a value, and errors name the offending ``instance.variable``.
+
+File format (TOML; JSON is the same structure)::
+
+    stop_time = 80.0                 # optional, s (default: the FMUs' default experiment)
+
+    [[instances]]
+    name = "plant"
+    fmu = "fmus/RobotPlant.fmu"      # relative to the file
+    rate = 1                         # optional rate factor: steps of rate * H
+    [instances.parameters]           # optional start values of parameters or unconnected inputs
+    Ke = 2.0e4
+
+    [[connections]]
+    from = "plant.F_n"
+    to = "controller.F_n"
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = ["SystemError_", "Instance", "Connection", "System", "ResolvedSystem", "load_system",
+           "paper_system"]
+
+
+class SystemError_(ValueError):
+    """An invalid system description (the message names the instance, variable or file)."""
+
+
+@dataclass
+class Instance:
+    """One FMU instance: name, FMU path, start values (parameters or inputs), rate factor."""
+
+    name: str
+    fmu: str | Path
+    parameters: dict[str, Any] = field(default_factory=dict)
+    rate: int = 1
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Output ``source`` ("instance.variable") feeds input ``target``."""
+
+    source: str
+    target: str
+
+
+@dataclass
+class VariableInfo:
+    name: str
+    value_reference: int
+    type: str
+    causality: str
+    variability: str
+    start: Any
+
+
+@dataclass
+class InstanceInfo:
+    instance: Instance
+    model_name: str
+    guid: str
+    variables: dict[str, VariableInfo]
+    feedthrough: bool               # some output depends directly on some input
+    default_stop_time: float | None
+    can_get_set_state: bool
+    can_variable_step: bool
+
+    def outputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "output"]
+
+    def inputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "input"]
+
+
+@dataclass
+class ResolvedSystem:
+    """A validated system with the model descriptions read."""
+
+    system: "System"
+    infos: dict[str, InstanceInfo]
+    connections: list[tuple[str, str, str, str]]   # (src inst, src var, dst inst, dst var)
+
+    def stop_time(self) -> float:
+        if self.system.stop_time is not None:
+            return float(self.system.stop_time)
+        stops = {i.default_stop_time for i in self.infos.values() if i.default_stop_time is not None}
+        if len(stops) == 1:
+            return stops.pop()
+        if not stops:
+            raise SystemError_("no stop time given and no FMU declares a default experiment stop "
+                               "time: give --stop-time")
+        raise SystemError_(f"the FMUs' default stop times differ ({sorted(stops)}): give "
+                           f"--stop-time")
+
+
+def _split(ref: str, what: str) -> tuple[str, str]:
+    if not isinstance(ref, str) or "." not in ref:
+        raise SystemError_(f"{what} '{ref}' is not of the form instance.variable")
+    inst, var = ref.split(".", 1)
+    return inst, var
+
+
+@dataclass
+class System:
+    """Instances, connections and an optional stop time."""
+
+    instances: list[Instance]
+    connections: list[Connection] = field(default_factory=list)
+    stop_time: float | None = None
+
+    def instance(self, name: str) -> Instance:
+        for inst in self.instances:
+            if inst.name == name:
+                return inst
+        raise SystemError_(f"unknown instance '{name}' (known: "
+                           f"{', '.join(i.name for i in self.instances)})")
+
+    def set(self, ref: str, value: Any) -> None:
+        """Give ``instance.variable`` a start value (a parameter or an unconnected input)."""
+        inst, var = _split(ref, "--set")
+        self.instance(inst).parameters[var] = value
+
+    def resolve(self) -> ResolvedSystem:
+        """Read every FMU's model description and check the whole description."""
+        from .fmu_info import FmuFileError, _model_description
+
+        names = [i.name for i in self.instances]
+        if not names:
+            raise SystemError_("the system has no instances")
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise SystemError_(f"duplicate instance name '{sorted(dup)[0]}'")
+        infos: dict[str, InstanceInfo] = {}
+        for inst in self.instances:
+            if not isinstance(inst.rate, int) or isinstance(inst.rate, bool) or inst.rate < 1:
+                raise SystemError_(f"rate factor of instance '{inst.name}' = {inst.rate!r} must be "
+                                   f"an integer >= 1")
+            try:
+                md = _model_description(inst.fmu)
+            except FmuFileError as exc:
+                raise SystemError_(f"instance '{inst.name}': {exc}") from None
+            if md.coSimulation is None:
+                raise SystemError_(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
+            variables = {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality,
+                                              v.variability, v.start) for v in md.modelVariables}
+            feed = any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs) \
+                if md.outputs else False
+            de = md.defaultExperiment
+            stop = float(de.stopTime) if de is not None and de.stopTime is not None else None
+            infos[inst.name] = InstanceInfo(
+                inst, md.modelName, md.guid, variables, feed, stop,
+                bool(md.coSimulation.canGetAndSetFMUstate),
+                bool(md.coSimulation.canHandleVariableCommunicationStepSize))
+            for pname, value in inst.parameters.items():
+                v = variables.get(pname)
+                if v is None:
+                    raise SystemError_(f"unknown variable '{inst.name}.{pname}' in the parameters "
+                                       f"of instance '{inst.name}'")
+                if v.causality not in ("parameter", "input"):
+                    raise SystemError_(f"'{inst.name}.{pname}' is a {v.causality}, not a parameter "
+                                       f"or input: its value cannot be set")
+                _check_value(f"{inst.name}.{pname}", v, value)
+        conns = []
+        targets: dict[str, str] = {}
+        for c in self.connections:
+            si, sv = _split(c.source, "connection source")
+            ti, tv = _split(c.target, "connection target")
+            for i_, v_, role, causality in ((si, sv, "source", "output"), (ti, tv, "target", "input")):
+                if i_ not in infos:
+                    raise SystemError_(f"connection {c.source} -> {c.target}: unknown instance "
+                                       f"'{i_}'")
+                var = infos[i_].variables.get(v_)
+                if var is None:
+                    raise SystemError_(f"connection {c.source} -> {c.target}: unknown variable "
+                                       f"'{i_}.{v_}'")
+                if var.causality != causality:
+                    raise SystemError_(f"connection {c.source} -> {c.target}: {role} '{i_}.{v_}' "
+                                       f"is a {var.causality}, not an {causality}")
+            st, tt = infos[si].variables[sv].type, infos[ti].variables[tv].type
+            if st != tt:
+                raise SystemError_(f"connection {c.source} -> {c.target}: types differ ({st} -> "
+                                   f"{tt})")
+            if c.target in targets:
+                raise SystemError_(f"input '{c.target}' is connected twice (from {targets[c.target]} "
+                                   f"and {c.source})")
+            targets[c.target] = c.source
+            conns.append((si, sv, ti, tv))
+        for name, info in infos.items():
+            for inp in info.inputs():
+                ref = f"{name}.{inp}"
+                if ref not in targets and inp not in info.instance.parameters:
+                    raise SystemError_(f"input '{ref}' is neither connected nor given a value")
+                if ref in targets and inp in info.instance.parameters:
+                    raise SystemError_(f"input '{ref}' is connected and also given a value")
+        return ResolvedSystem(self, infos, conns)
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self, base: Path | None = None) -> dict:
+        def rel(p):
+            p = Path(p)
+            if base is not None:
+                try:
+                    return str(p.resolve().relative_to(base.resolve()))
+                except ValueError:
+                    pass
+            return str(p)
+        d: dict[str, Any] = {}
+        if self.stop_time is not None:
+            d["stop_time"] = self.stop_time
+        d["instances"] = [{"name": i.name, "fmu": rel(i.fmu), "rate": i.rate,
+                           "parameters": dict(i.parameters)} for i in self.instances]
+        d["connections"] = [{"from": c.source, "to": c.target} for c in self.connections]
+        return d
+
+
+def _check_value(ref: str, var: VariableInfo, value: Any) -> None:
+    if var.type == "Real":
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise SystemError_(f"value {value!r} of '{ref}' is not a number") from None
+        if not math.isfinite(v):
+            raise SystemError_(f"value {value!r} of '{ref}' is not finite")
+    elif var.type in ("Integer", "Enumeration"):
+        try:
+            f = float(value)
+        except (TypeError, ValueError):
+            raise SystemError_(f"value {value!r} of '{ref}' is not an integer") from None
+        if not math.isfinite(f) or f != int(f):
+            raise SystemError_(f"value {value!r} of '{ref}' is not an integer")
+    elif var.type == "Boolean":
+        if str(value).lower() not in ("true", "false", "1", "0"):
+            raise SystemError_(f"value {value!r} of '{ref}' is not a Boolean")
+
+
+def load_system(path: str | Path) -> System:
+    """Read a system from a TOML (``.toml``) or JSON (``.json``) file."""
+    p = Path(path)
+    if not p.is_file():
+        raise SystemError_(f"system file '{p}' does not exist")
+    try:
+        if p.suffix.lower() == ".json":
+            data = json.loads(p.read_text())
+        elif p.suffix.lower() == ".toml":
+            data = tomllib.loads(p.read_text())
+        else:
+            raise SystemError_(f"system file '{p}': unknown format (use .toml or .json)")
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SystemError_(f"system file '{p}' is malformed: {exc}") from None
+    return system_from_dict(data, p.parent, str(p))
+
+
+def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> System:
+    if not isinstance(data, Mapping):
+        raise SystemError_(f"{origin}: the top level must be a table/object")
+    unknown = set(data) - {"instances", "connections", "stop_time"}
+    if unknown:
+        raise SystemError_(f"{origin}: unknown key '{sorted(unknown)[0]}'")
+    instances = []
+    for k, d in enumerate(data.get("instances", [])):
+        if not isinstance(d, Mapping) or "name" not in d or "fmu" not in d:
+            raise SystemError_(f"{origin}: instance #{k + 1} needs 'name' and 'fmu'")
+        bad = set(d) - {"name", "fmu", "rate", "parameters"}
+        if bad:
+            raise SystemError_(f"{origin}: instance '{d['name']}': unknown key '{sorted(bad)[0]}'")
+        fmu = Path(d["fmu"])
+        if not fmu.is_absolute():
+            fmu = base / fmu
+        instances.append(Instance(str(d["name"]), fmu, dict(d.get("parameters", {})),
+                                  d.get("rate", 1)))
+    conns = []
+    for k, c in enumerate(data.get("connections", [])):
+        if not isinstance(c, Mapping) or "from" not in c or "to" not in c:
+            raise SystemError_(f"{origin}: connection #{k + 1} needs 'from' and 'to'")
+        conns.append(Connection(str(c["from"]), str(c["to"])))
+    stop = data.get("stop_time")
+    return System(instances, conns, None if stop is None else float(stop))
+
+
+def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
+                 overrides: Mapping[str, Any] | None = None) -> System:
+    """The paper's system: instances ``plant`` and ``controller`` of the two FMUs, connected by name.
+
+    Parameters come from :class:`orchestration.scenario.Scenario` (preset, overrides, and the plant's
+    initial pose derived from the path start), so the names and values match the monolithic run.
+    Overrides of variables that are not model parameters (e.g. ``plant.max_internal_step`` is one,
+    an unconnected input is not) are passed to the FMUs as they are.
+    """
+    from controller_src import INPUT_NAMES
+    from controller_src.parameters import ControllerParameters
+    from plant_src import PlantParameters
+
+    from .scenario import Scenario
+
+    overrides = dict(overrides or {})
+    model_sets = {k: v for k, v in overrides.items()
+                  if k.split(".", 1)[0] in ("plant", "controller")
+                  and k.split(".", 1)[-1] in (PlantParameters.names() if k.startswith("plant.")
+                                              else ControllerParameters.names())}
+    sc = Scenario.paper(preset, model_sets)
+    d = Path(fmu_dir)
+    plant_defaults = PlantParameters().as_dict()
+    ctrl_defaults = ControllerParameters().as_dict()
+    plant = Instance("plant", d / "RobotPlant.fmu",
+                     {k: v for k, v in sc.plant.as_dict().items() if v != plant_defaults[k]})
+    ctrl = Instance("controller", d / "CooperativeController.fmu",
+                    {k: v for k, v in sc.controller.as_dict().items() if v != ctrl_defaults[k]})
+    conns = [Connection(f"plant.{n}", f"controller.{n}") for n in INPUT_NAMES]
+    conns += [Connection(f"controller.u{i}", f"plant.u{i}") for i in (1, 2, 3)]
+    system = System([plant, ctrl], conns)
+    for k, v in overrides.items():
+        if k not in model_sets:
+            system.set(k, v)
+    return system

@@ -1,0 +1,204 @@
+"""The master against small analytical FMUs with exactly known answers, and on the paper system."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+import zipfile
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+from orchestration.fmu_build import build_script_fmu
+from orchestration.master import CoSimError, Scheme, coupling_order, cosimulate
+from orchestration.system import Connection, Instance, System, SystemError_
+
+HERE = Path(__file__).resolve().parent
+
+
+def declare_no_feedthrough(path: Path) -> None:
+    """Rewrite an FMU's model description: its outputs depend on no input."""
+    with zipfile.ZipFile(path) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    root = ET.fromstring(entries["modelDescription.xml"])
+    for u in root.find("ModelStructure").find("Outputs"):
+        u.set("dependencies", "")
+    entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    with zipfile.ZipFile(path, "w") as z:
+        for n, data in entries.items():
+            z.writestr(n, data)
+
+
+@pytest.fixture(scope="module")
+def test_fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("test_fmus")
+    integ = build_script_fmu(HERE / "fmus_src" / "TestIntegrator.py", dest_dir=d)
+    gain = build_script_fmu(HERE / "fmus_src" / "TestGain.py", dest_dir=d)
+    declare_no_feedthrough(integ)
+    return {"integrator": integ, "gain": gain}
+
+
+def loop(fmus, k=2.0, y0=1.0, rate_i=1, rate_g=1):
+    return System([Instance("integ", fmus["integrator"], {"y0": y0}, rate_i),
+                   Instance("gain", fmus["gain"], {"k": k}, rate_g)],
+                  [Connection("integ.y", "gain.u"), Connection("gain.y", "integ.u")])
+
+
+def hs(step, n):
+    """The communication step sizes the master passes: float(t_{i+1}) - float(t_i)."""
+    H = Fraction(step)
+    return [float((i + 1) * H) - float(i * H) for i in range(n)]
+
+
+def test_gauss_seidel_is_explicit_euler_exactly(test_fmus):
+    k = 2.0
+    r = cosimulate(loop(test_fmus, k), "0.1", Scheme.GAUSS_SEIDEL, stop_time=1.0)
+    assert r.metadata["order"] == ["integ", "gain"]          # from the declared feedthrough
+    y = r.signals["integ.y"]
+    expected = [1.0]
+    for h in hs("0.1", 10):
+        expected.append(expected[-1] + h * (k * expected[-1]))
+    np.testing.assert_array_equal(y, expected)
+    np.testing.assert_array_equal(r.signals["gain.y"], k * y)   # gain sees the fresh value
+
+
+def test_jacobi_has_a_one_step_delay(test_fmus):
+    k = 2.0
+    r = cosimulate(loop(test_fmus, k), "0.1", Scheme.JACOBI, stop_time=1.0)
+    y = r.signals["integ.y"]
+    h = hs("0.1", 10)
+    expected = [1.0, 1.0 + h[0] * (k * 1.0)]      # first step: consistent initial values
+    for i in range(1, 10):
+        expected.append(expected[-1] + h[i] * (k * expected[-2]))
+    np.testing.assert_array_equal(y, expected)
+    # the gain's recorded output lags the integrator by one communication step
+    np.testing.assert_array_equal(r.signals["gain.y"][1:], k * y[:-1])
+
+
+@pytest.mark.parametrize("step,stop,n", [("0.1", 1.0, 10), ("1/60", 1.0, 60), ("0.001", 0.3, 300),
+                                         ("1/3", 2.0, 6), ("0.01", 80.0, 8000)])
+def test_step_counts_and_final_time_on_awkward_grids(test_fmus, step, stop, n):
+    r = cosimulate(loop(test_fmus), step, Scheme.GAUSS_SEIDEL, stop_time=stop,
+                   record=["integ.t", "integ.steps", "integ.last_h"])
+    s = r.signals
+    assert len(s) == n + 1 and r.metadata["do_step_calls"] == {"integ": n, "gain": n}
+    assert s["time"][-1] == stop and s["integ.t"][-1] == stop      # bit for bit
+    assert s["integ.steps"][-1] == n
+    H = Fraction(step)
+    np.testing.assert_array_equal(s["time"], [float(i * H) for i in range(n + 1)])
+    np.testing.assert_array_equal(s["integ.t"][1:], s["time"][1:])   # rows hold their own time
+
+
+def test_decimation_keeps_first_and_last_row(test_fmus):
+    r = cosimulate(loop(test_fmus), "0.1", stop_time=1.0, decimation=3, record=["integ.y"])
+    np.testing.assert_allclose(r.signals["time"], [0, 0.3, 0.6, 0.9, 1.0])
+    full = cosimulate(loop(test_fmus), "0.1", stop_time=1.0, record=["integ.y"]).signals
+    np.testing.assert_array_equal(r.signals["integ.y"], full["integ.y"][[0, 3, 6, 9, 10]])
+
+
+def test_multirate_transfer_is_held_between_the_receivers_points(test_fmus):
+    k = 2.0
+    H = Fraction(1, 10)
+    r = cosimulate(loop(test_fmus, k, rate_i=2), "0.1", Scheme.GAUSS_SEIDEL, stop_time=1.0)
+    s = r.signals
+    assert r.metadata["do_step_calls"] == {"integ": 5, "gain": 10}
+    y = s["integ.y"]
+    # the integrator steps 2h with the gain's latest output: y(t + 2h) = (1 + 2hk) y(t)
+    for m in range(5):
+        h2 = float((2 * m + 2) * H) - float(2 * m * H)
+        assert y[2 * m + 2] == y[2 * m] + h2 * (k * y[2 * m])
+        assert y[2 * m + 1] == y[2 * m]               # held between its points
+    # the gain sees the integrator's value of the newest point not after its own step end
+    g = s["gain.y"]
+    for n in range(1, 11):
+        assert g[n] == k * y[n if n % 2 == 0 else n - 1]
+
+
+def test_identical_to_a_hand_written_fmpy_loop(test_fmus):
+    h = Fraction(1, 20)
+    r = cosimulate(loop(test_fmus, 3.0, 0.5), h, Scheme.GAUSS_SEIDEL, stop_time=1.0)
+
+    def open_(path, name):
+        md = read_model_description(str(path))
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f.instantiate()
+        return f, {v.name: v.valueReference for v in md.modelVariables}
+
+    fi, vi = open_(test_fmus["integrator"], "i")
+    fg, vg = open_(test_fmus["gain"], "g")
+    for f in (fi, fg):
+        f.setupExperiment(startTime=0.0, stopTime=1.0)
+    fi.setReal([vi["y0"]], [0.5])
+    fg.setReal([vg["k"]], [3.0])
+    for f in (fi, fg):
+        f.enterInitializationMode()
+    fg.setReal([vg["u"]], fi.getReal([vi["y"]]))
+    fi.setReal([vi["u"]], fg.getReal([vg["y"]]))
+    for f in (fi, fg):
+        f.exitInitializationMode()
+    ys = [fi.getReal([vi["y"]])[0]]
+    for n in range(20):
+        t = float(n * h)
+        fi.doStep(t, float((n + 1) * h) - t)
+        fg.setReal([vg["u"]], fi.getReal([vi["y"]]))
+        fg.doStep(t, float((n + 1) * h) - t)
+        fi.setReal([vi["u"]], fg.getReal([vg["y"]]))
+        ys.append(fi.getReal([vi["y"]])[0])
+    for f in (fi, fg):
+        f.terminate()
+        f.freeInstance()
+    np.testing.assert_array_equal(r.signals["integ.y"], ys)
+
+
+def test_system_validation_names_the_offender(test_fmus):
+    def bad(system, needle):
+        with pytest.raises(SystemError_, match=needle):
+            system.resolve()
+
+    s = loop(test_fmus)
+    s.connections.append(Connection("integ.nope", "gain.u"))
+    bad(s, "unknown variable 'integ.nope'")
+    s = loop(test_fmus)
+    s.connections = [Connection("gain.u", "integ.u"), Connection("integ.y", "gain.u")]
+    bad(s, "source 'gain.u' is a input, not an output")
+    s = loop(test_fmus)
+    s.connections = s.connections[:1]
+    bad(s, "input 'integ.u' is neither connected nor given a value")
+    s = loop(test_fmus)
+    s.instances[0].parameters["zzz"] = 1.0
+    bad(s, "unknown variable 'integ.zzz'")
+    s = loop(test_fmus)
+    s.instances[1].fmu = test_fmus["gain"].parent / "missing.fmu"
+    bad(s, "instance 'gain': FMU file .*missing.fmu' does not exist")
+    s = loop(test_fmus)
+    s.instances[0].rate = 0
+    bad(s, "rate factor of instance 'integ' = 0")
+
+
+@pytest.mark.parametrize("step,needle", [("0", "must be > 0"), ("-0.1", "must be > 0"),
+                                         ("nan", "not a number"), ("0.3", "does not fit"),
+                                         ("abc", "not a number")])
+def test_bad_steps_are_refused(test_fmus, step, needle):
+    with pytest.raises(SystemError_, match=needle):
+        cosimulate(loop(test_fmus), step, stop_time=1.0)
+
+
+def test_rate_factor_must_divide_the_grid(test_fmus):
+    with pytest.raises(SystemError_, match="rate factor 3 of instance 'integ' does not divide"):
+        cosimulate(loop(test_fmus, rate_i=3), "0.1", stop_time=1.0)
+
+
+def test_failure_keeps_results_and_names_instance_call_time(test_fmus):
+    s = loop(test_fmus, k=1e100)   # the loop gain overflows to inf at the third step
+    with pytest.raises(CoSimError) as exc:
+        cosimulate(s, "0.1", stop_time=1.0)
+    msg = str(exc.value)
+    assert "non-finite output" in msg and "instance '" in msg and "t = " in msg
+    kept = exc.value.result.signals
+    assert len(kept) == 3 and kept["time"][-1] == 0.2 and np.all(np.isfinite(kept["integ.y"]))
+    assert "instance 'gain': non-finite output y after fmi2DoStep to t = 0.3 s" \
+        in msg
