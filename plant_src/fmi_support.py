@@ -87,6 +87,8 @@ class ModelSlave(Fmi2Slave):
                 description=f"{spec.description} [{spec.unit}]",
                 getter=(lambda n=spec.name: self._values[n]),
                 setter=(lambda v, n=spec.name: self._set_parameter(n, v))))
+        self._in0 = len(self.vars)                    # value references: parameters, inputs,
+        self._out0 = self._in0 + len(self.INPUTS)     # outputs, each contiguous
         for i, port in enumerate(self.INPUTS):
             self.register_variable(Real(
                 port.name, causality=Fmi2Causality.input, start=0.0,
@@ -97,6 +99,7 @@ class ModelSlave(Fmi2Slave):
                 port.name, causality=Fmi2Causality.output,
                 description=f"{port.description} [{port.unit}]",
                 getter=(lambda i=i: self._output(i))))
+        self._nan_outputs = (math.nan,) * len(self.OUTPUTS)
 
     # ------------------------------------------------------------------ checks and logging
     def _check_packages(self) -> None:
@@ -159,16 +162,38 @@ class ModelSlave(Fmi2Slave):
             self._outputs_cache = None
         return True
 
-    def _output(self, i: int) -> float:
+    def _all_outputs(self):
         if not self._ensure_model():
-            return math.nan
+            return self._nan_outputs
         if self._outputs_cache is None:
             try:
                 self._outputs_cache = self._output_values()
             except Exception:  # noqa: BLE001 - never raise into pythonfmu
                 self.log(f"output evaluation failed:\n{traceback.format_exc()}", Fmi2Status.error)
-                return math.nan
-        return self._outputs_cache[i]
+                return self._nan_outputs
+        return self._outputs_cache
+
+    def _output(self, i: int) -> float:
+        return self._all_outputs()[i]
+
+    # fast paths for the calls of every communication step: outputs read together, inputs set
+    # together (pythonfmu's generic versions call one Python getter/setter per variable)
+    def get_real(self, vrs):
+        out0 = self._out0
+        if vrs and min(vrs) >= out0:
+            values = self._all_outputs()
+            return [values[vr - out0] for vr in vrs]
+        return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        in0, out0 = self._in0, self._out0
+        if vrs and min(vrs) >= in0 and max(vrs) < out0:
+            inputs = self._inputs
+            for vr, v in zip(vrs, values):
+                inputs[vr - in0] = float(v)
+            self._inputs_changed()
+            return
+        super().set_real(vrs, values)
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:

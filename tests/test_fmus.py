@@ -273,3 +273,24 @@ def test_readme_commands_run_each_fmu_in_its_own_process(built_fmus, tmp_path):
         out = np.genfromtxt(tmp_path / args[args.index("--output-file") + 1], delimiter=",",
                             names=True)
         assert out["time"][-1] == pytest.approx(2.0) and np.all(np.isfinite(out.view(float)))
+
+
+@pytest.mark.parametrize("which", ["RobotPlant", "CooperativeController"])
+def test_fast_and_generic_variable_access_agree(built_fmus, which):
+    """Reading any subset of outputs (fast path) equals reading them one by one (generic path),
+    and inputs set together equal inputs set one by one."""
+    o = Opened(built_fmus[which], "x")
+    _initialized(o)
+    o.set(o.inputs, [0.01 * (i + 1) for i in range(len(o.inputs))])
+    for i, name in enumerate(o.inputs):
+        assert o.get([name]) == [pytest.approx(0.01 * (i + 1))]
+    o.fmu.doStep(0.0, 1e-3)
+    every = o.get(o.outputs)
+    for k in (1, 3, 7):
+        subset = o.outputs[::k]
+        assert o.get(subset) == [every[o.outputs.index(n)] for n in subset]
+    one_by_one = [o.get([n])[0] for n in o.outputs]
+    assert one_by_one == every
+    params = [v.name for v in o.md.modelVariables if v.causality == "parameter" and v.type == "Real"]
+    assert o.get(params[:3] + o.outputs[:2]) == o.get(params[:3]) + every[:2]   # mixed: generic
+    o.fmu.freeInstance()

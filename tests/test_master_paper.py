@@ -1,0 +1,142 @@
+"""The paper system through the FMUs: convergence to the monolithic reference, cooperative
+behaviour, and the CLI's handling of bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestration.master import Scheme, cosimulate
+from orchestration.metrics import scenario_metrics
+from orchestration.monolithic import run_monolithic
+from orchestration.scenario import Scenario
+from orchestration.system import paper_system
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(built_fmus):
+    return built_fmus["RobotPlant"].parent
+
+
+def test_converges_to_the_monolithic_reference_as_H_shrinks(fmu_dir):
+    T = 3.0
+    mono = run_monolithic(Scenario.paper(stop_time=T), output_interval=0.002).signals
+    errs = []
+    for H in ("0.002", "0.001", "0.0005"):
+        r = cosimulate(paper_system(fmu_dir), H, Scheme.GAUSS_SEIDEL, stop_time=T,
+                       record=["plant.F_n", "plant.x_D"])
+        s = r.signals
+        k = int(round(0.002 / float(H)))   # rows at the monolithic's times
+        errs.append(np.max(np.abs(s["plant.F_n"][::k] - mono["plant.F_n"])))
+    assert errs[0] > errs[1] > errs[2], errs
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 0.7), (errs, orders)       # first order: a sampled controller
+    assert errs[2] < 0.1                              # N
+
+
+def test_cooperative_behaviour_through_the_fmus(fmu_dir):
+    T = 46.0   # through the defect
+    r = cosimulate(paper_system(fmu_dir), "0.001", Scheme.GAUSS_SEIDEL, stop_time=T)
+    m = scenario_metrics(r.signals)
+    Ke, h, w = 1e4, 1e-3, 1e4
+    assert m["max_abs_force_error_off_defect"] < 0.3
+    assert m["mean_force_in_defect"] == pytest.approx(10.0 - Ke * h * w / (Ke + w), abs=0.25)
+    assert m["mean_delta_in_defect"] == pytest.approx(Ke * h / (Ke + w), abs=3e-5)
+    assert m["max_tangential_error"] < 1e-3
+    assert m["max_W_tau_norm"] < 30 and m["max_W_n_norm"] < 30
+    assert r.metadata["do_step_calls"] == {"plant": 46000, "controller": 46000}
+
+
+def test_jacobi_also_runs_the_paper_system_but_differs(fmu_dir):
+    gs = cosimulate(paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=0.5,
+                    record=["plant.F_n"]).signals
+    ja = cosimulate(paper_system(fmu_dir), "0.001", "jacobi", stop_time=0.5,
+                    record=["plant.F_n"]).signals
+    d = np.max(np.abs(gs["plant.F_n"] - ja["plant.F_n"]))
+    assert 1e-4 < d < 1.0
+
+
+def robocosim(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "orchestration", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+def test_cli_run_writes_csv_and_metadata(fmu_dir, tmp_path):
+    out = tmp_path / "run"
+    r = robocosim("run", "--fmu-dir", str(fmu_dir), "--stop-time", "0.5", "--step", "1/400",
+                  "--scheme", "jacobi", "--record", "plant.*", "--record", "controller.u?",
+                  "--set", "controller.w_delta=0", "--output", str(out))
+    assert r.returncode == 0, r.stderr
+    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
+    assert data.dtype.names[0] == "time" and len(data) == 201
+    assert "controller.u1" in data.dtype.names and "controller.F_d" not in data.dtype.names
+    assert data["time"][-1] == 0.5
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["step"] == "1/400" and meta["scheme"] == "jacobi"
+    assert meta["do_step_calls"] == {"plant": 200, "controller": 200}
+    assert meta["system"]["instances"][1]["parameters"]["w_delta"] == 0.0
+    assert set(meta["guids"]) == {"plant", "controller"} and meta["versions"]["fmpy"]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--step", "0"], "communication step '0' must be > 0"),
+    (["--step", "nan"], "not a number"),
+    (["--step", "0.0007"], "does not fit"),
+    (["--set", "controller.nope=1"], "unknown variable 'controller.nope'"),
+    (["--set", "plant.Ke=-5"], "'Ke' = -5.0"),
+    (["--rate", "plant=0"], "--rate 'plant=0'"),
+    (["--rate", "robot=2"], "unknown instance 'robot'"),
+])
+def test_cli_bad_input_is_one_line(fmu_dir, tmp_path, args, needle):
+    r = robocosim("run", "--fmu-dir", str(fmu_dir), "--stop-time", "0.1",
+                  "--output", str(tmp_path / "x"), *args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_missing_corrupt_fmu_and_unconnected_input(fmu_dir, tmp_path):
+    corrupt = tmp_path / "corrupt.fmu"
+    corrupt.write_bytes(b"PK not really")
+    missing = tmp_path / "missing.fmu"
+    for fmu, needle in ((missing, "does not exist"), (corrupt, "is not a readable FMU")):
+        sysfile = tmp_path / "s.toml"
+        sysfile.write_text(f'[[instances]]\nname = "plant"\nfmu = "{fmu}"\n')
+        r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "y"))
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    sysfile = tmp_path / "u.json"
+    sysfile.write_text(json.dumps({"instances": [
+        {"name": "plant", "fmu": str(fmu_dir / "RobotPlant.fmu")}]}))
+    r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "z"))
+    assert r.returncode == 2 and "input 'plant.u1' is neither connected nor given a value" in r.stderr
+    sysfile.write_text("{ not json")
+    r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "z"))
+    assert r.returncode == 2 and "is malformed" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_cli_system_file_runs_and_inspects(fmu_dir, tmp_path):
+    sysfile = tmp_path / "paper.toml"
+    lines = ["stop_time = 0.2", "",
+             "[[instances]]", 'name = "plant"', f'fmu = "{fmu_dir / "RobotPlant.fmu"}"', "",
+             "[[instances]]", 'name = "controller"',
+             f'fmu = "{fmu_dir / "CooperativeController.fmu"}"', "rate = 2", ""]
+    from controller_src import INPUT_NAMES
+    for n in INPUT_NAMES:
+        lines += ["[[connections]]", f'from = "plant.{n}"', f'to = "controller.{n}"', ""]
+    for i in (1, 2, 3):
+        lines += ["[[connections]]", f'from = "controller.u{i}"', f'to = "plant.u{i}"', ""]
+    sysfile.write_text("\n".join(lines))
+    r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
+    assert meta["do_step_calls"] == {"plant": 200, "controller": 100}
+    r = robocosim("inspect", str(sysfile))
+    assert r.returncode == 0, r.stderr
+    assert "connection plant.F_n -> controller.F_n" in r.stdout
+    assert "instance controller" in r.stdout and "(rate 2, direct feedthrough)" in r.stdout
+    assert "instance plant" in r.stdout and "no direct feedthrough" in r.stdout
