@@ -149,6 +149,11 @@ class CooperativeController:
         self._merged = p.velocity_inputs != VELOCITY_MEASURED
         self._rows_tau = scaled_rows(self.D_tau, hb, ((3, 5), (4, 6)) if self._merged else ())
         self._rows_n = scaled_rows(self.D_n, hb)
+        # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
+        self._k = (p.Lambda_tau1, p.Lambda_tau2, p.Lambda_n, p.z_nom, p.Ke_nom, p.w_delta,
+                   p.path_radius, 1.0 / p.path_v_max, p.path_cx, p.path_cy, 1.0 / p.F_max,
+                   p.Gamma_tau1, p.Gamma_tau2, p.Gamma_n, p.k_tau1, p.k_tau2, p.k_n, p.K_tau,
+                   p.eps_robust_tau, p.K_n, p.eps_robust_n, p.K_Dtau1, p.K_Dtau2, p.K_Dn)
 
     @property
     def n_states(self) -> int:
@@ -171,7 +176,8 @@ class CooperativeController:
         ``w_new`` (everything else, the errors and hidden layers, depends only on ``t`` and ``m``, so
         one evaluation serves both; this is the sampled controller's update, see ``sampled.py``).
         """
-        p = self.params
+        (L1, L2, Ln, z_nom, Ke_nom, wd, R, vs, cx, cy, fs, g1, g2, gn, kt1, kt2, kn, K_tau,
+         eps_tau, K_n, eps_n, KD1, KD2, KDn) = self._k
         n = self.n_hidden
         ref = self.reference(t)
         (x, y, z), J = forward_and_jacobian(self.geometry, m[0], m[1], m[2])
@@ -184,20 +190,16 @@ class CooperativeController:
         # errors and filtered errors, Eqs. (5)-(10)
         ex = ref.x_d - x
         ey = ref.y_d - y
-        s1 = (ref.vx_d - vx) + p.Lambda_tau1 * ex
-        s2 = (ref.vy_d - vy) + p.Lambda_tau2 * ey
+        s1 = (ref.vx_d - vx) + L1 * ex
+        s2 = (ref.vy_d - vy) + L2 * ey
         eF = ref.F_d - fn
         deF = ref.dF_d - dfn
-        delta = (p.z_nom - z) - ref.F_d / p.Ke_nom
-        ddelta = -vz - ref.dF_d / p.Ke_nom
-        wd = p.w_delta
-        sn = deF - wd * ddelta + p.Lambda_n * (eF - wd * delta)
+        delta = (z_nom - z) - ref.F_d / Ke_nom
+        ddelta = -vz - ref.dF_d / Ke_nom
+        sn = deF - wd * ddelta + Ln * (eF - wd * delta)
         # network inputs and hidden layers
-        R = p.path_radius
-        vs = 1.0 / p.path_v_max
-        px, py = (x - p.path_cx) / R, (y - p.path_cy) / R
+        px, py = (x - cx) / R, (y - cy) / R
         xdv, ydv = ref.vx_d * vs, ref.vy_d * vs
-        fs = 1.0 / p.F_max
         if self._merged:
             phi_t = hidden_layer4(self._rows_tau, px, py, xdv, ydv)
         else:
@@ -209,10 +211,9 @@ class CooperativeController:
         Wn = w[2 * n:3 * n]
         st_norm = math.sqrt(s1 * s1 + s2 * s2)
         sn_abs = abs(sn)
-        g1, g2, gn = p.Gamma_tau1, p.Gamma_tau2, p.Gamma_n
         c1, c2 = g1 * s1, g2 * s2
-        e1, e2 = g1 * p.k_tau1 * st_norm, g2 * p.k_tau2 * st_norm
-        cn, en = gn * sn, gn * p.k_n * sn_abs
+        e1, e2 = g1 * kt1 * st_norm, g2 * kt2 * st_norm
+        cn, en = gn * sn, gn * kn * sn_abs
         if step:
             # w_new = w + H (c phi - e w) = (1 - H e) w + H c phi, computed without forming dw
             a1, a2, an = 1.0 - step * e1, 1.0 - step * e2, 1.0 - step * en
@@ -229,11 +230,11 @@ class CooperativeController:
         f2 = sum(map(mul, Wt2, phi_t))
         f3 = sum(map(mul, Wn, phi_n))
         # robust term (smoothed sign), Eqs. (25)-(26); U contains -r
-        kr = p.K_tau / (st_norm + p.eps_robust_tau)
+        kr = K_tau / (st_norm + eps_tau)
         rb1, rb2 = kr * s1, kr * s2
-        rb3 = p.K_n * sn / (sn_abs + p.eps_robust_n)
+        rb3 = K_n * sn / (sn_abs + eps_n)
         # control law, Eq. (14)
-        pd1, pd2, pd3 = p.K_Dtau1 * s1, p.K_Dtau2 * s2, p.K_Dn * sn
+        pd1, pd2, pd3 = KD1 * s1, KD2 * s2, KDn * sn
         lam1, lam2, lam3 = -fx, -fy, fn
         U1 = pd1 + f1 + lam1 + rb1
         U2 = pd2 + f2 + lam2 + rb2
@@ -245,7 +246,7 @@ class CooperativeController:
         u3 = j13 * U1 + j23 * U2 + j33 * Uz
         wt_norm = math.hypot(*Wt1, *Wt2)
         wn_norm = math.hypot(*Wn)
-        out = ControllerOutputs(u1, u2, u3, ref.x_d, ref.y_d, ref.vx_d, ref.vy_d, ref.F_d, -p.z_nom,
+        out = ControllerOutputs(u1, u2, u3, ref.x_d, ref.y_d, ref.vx_d, ref.vy_d, ref.F_d, -z_nom,
                                 delta, ex, ey, eF, s1, s2, sn, pd1, pd2, pd3, f1, f2, f3,
                                 lam1, lam2, lam3, rb1, rb2, rb3, U1, U2, U3, wt_norm, wn_norm)
         if step:

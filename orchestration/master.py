@@ -39,6 +39,7 @@ import platform
 import time
 from dataclasses import dataclass, field
 from fractions import Fraction
+from operator import itemgetter
 from typing import Callable, Sequence
 
 import numpy as np
@@ -221,6 +222,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     row = 0
     wall = time.perf_counter()
     error: str | None = None
+    loop_start = None
     instances: dict[str, FmuInstance] = {}
     try:
         try:
@@ -262,8 +264,13 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
             cur_idx = {n: 0 for n in infos}   # base index of the time of cur[n]
             prev = {n: cur[n] for n in infos}  # the values before (always at most the current time)
 
+            # t_k = t0 + k H = (A + k P) / D exactly; int / int is correctly rounded in Python
+            D = t0.denominator * H.denominator
+            A = t0.numerator * H.denominator
+            P = H.numerator * t0.denominator
+
             def record_row(k: int, r: int) -> None:
-                vals = [float(t0 + k * H)]
+                vals = [(A + k * P) / D]
                 for n in infos:
                     src = cur[n] if cur_idx[n] <= k else prev[n]
                     vals.extend(src[:rec_len[n]])
@@ -271,51 +278,111 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
 
             record_row(0, row)
             row += 1
+            loop_start = time.perf_counter()
             every = max(1, N // 100)
             gs = sch is Scheme.GAUSS_SEIDEL
 
-            def feed(n: str, limit: int, t: float) -> None:
-                """Set n's connected inputs from the newest source values of time <= limit."""
-                writer, refs = gathers[n]
-                writer([(cur[s] if cur_idx[s] <= limit else prev[s])[j] for s, j in refs], t)
+            def non_finite(n: str, vals, t: float) -> _NonFinite:
+                return _NonFinite(n, [read_names[n][j] for j, v in enumerate(vals)
+                                      if not math.isfinite(v)], t)
 
-            def advance(n: str, k: int, t_k: float) -> None:
-                end = k + rates[n]
-                t_end = float(t0 + end * H)
-                steppers[n](t_k, t_end - t_k)
-                vals = list(readers[n](t_end))
-                if not math.isfinite(sum(vals)):
-                    raise _NonFinite(n, [read_names[n][j] for j, v in enumerate(vals)
-                                         if not math.isfinite(v)], t_end)
-                prev[n] = cur[n]
-                cur[n], cur_idx[n] = vals, end
-                steps_done[n] += 1
+            if all(r == 1 for r in rates.values()):
+                # single rate: every instance steps every base step; a plan per instance in order
+                index = {n: i for i, n in enumerate(seq)}
+                vals_now = [cur[n] for n in seq]
+                def picker(refs):
+                    """f(vals_now) -> the connected values (one C itemgetter if one source)."""
+                    flat = [(index[s_], j) for s_, j in refs]
+                    sources_ = {s_ for s_, _ in flat}
+                    if len(sources_) == 1 and len(flat) > 1:
+                        s0 = flat[0][0]
+                        get = itemgetter(*[j for _, j in flat])
+                        return lambda vn: get(vn[s0])
+                    return lambda vn: [vn[s_][j] for s_, j in flat]
 
-            due_lists: dict[tuple, list[str]] = {}
-            t_float = float(t0)
-            for k in range(N):
-                key = tuple(k % rates[n] == 0 for n in seq)
-                due = due_lists.get(key)
-                if due is None:
-                    due = due_lists[key] = [n for n in seq if k % rates[n] == 0]
-                t_k = t_float
-                if gs:
-                    for n in due:
-                        if n in gathers:
-                            feed(n, k + rates[n], t_k)
-                        advance(n, k, t_k)
-                else:
-                    for n in due:
-                        if n in gathers:
-                            feed(n, k, t_k)
-                    for n in due:
-                        advance(n, k, t_k)
-                t_float = float(t0 + (k + 1) * H)
-                if (k + 1) % decimation == 0 or k + 1 == N:
-                    record_row(k + 1, row)
-                    row += 1
-                if progress is not None and (k + 1) % every == 0:
-                    progress(k + 1, N)
+                plan = [(n, index[n], steppers[n], readers[n],
+                         gathers[n][0] if n in gathers else None,
+                         picker(gathers[n][1]) if n in gathers else None)
+                        for n in seq]
+                rec = [(index[n], rec_len[n]) for n in infos]
+                done = 0   # complete base steps
+                try:
+                    for k in range(N):
+                        t = (A + k * P) / D
+                        t1 = (A + (k + 1) * P) / D
+                        h = t1 - t
+                        if gs:
+                            for n, i, step, read, writer, pick in plan:
+                                if writer is not None:
+                                    writer(pick(vals_now), t)
+                                step(t, h)
+                                vals = list(read(t1))
+                                if not math.isfinite(sum(vals)):
+                                    raise non_finite(n, vals, t1)
+                                vals_now[i] = vals
+                        else:
+                            for n, i, step, read, writer, pick in plan:
+                                if writer is not None:
+                                    writer(pick(vals_now), t)
+                            for n, i, step, read, writer, pick in plan:
+                                step(t, h)
+                                vals = list(read(t1))
+                                if not math.isfinite(sum(vals)):
+                                    raise non_finite(n, vals, t1)
+                                vals_now[i] = vals
+                        if (k + 1) % decimation == 0 or k + 1 == N:
+                            r_vals = [t1]
+                            for i, m in rec:
+                                r_vals += vals_now[i][:m]
+                            data[row] = r_vals
+                            row += 1
+                        if progress is not None and (k + 1) % every == 0:
+                            progress(k + 1, N)
+                        done = k + 1
+                finally:
+                    for n, i, *_ in plan:
+                        steps_done[n] = done
+                        cur[n] = vals_now[i]
+            else:
+                def feed(n: str, limit: int, t: float) -> None:
+                    """Set n's connected inputs from the newest source values of time <= limit."""
+                    writer, refs = gathers[n]
+                    writer([(cur[s] if cur_idx[s] <= limit else prev[s])[j] for s, j in refs], t)
+
+                def advance(n: str, k: int, t_k: float) -> None:
+                    end = k + rates[n]
+                    t_end = (A + end * P) / D
+                    steppers[n](t_k, t_end - t_k)
+                    vals = list(readers[n](t_end))
+                    if not math.isfinite(sum(vals)):
+                        raise non_finite(n, vals, t_end)
+                    prev[n] = cur[n]
+                    cur[n], cur_idx[n] = vals, end
+                    steps_done[n] += 1
+
+                due_lists: dict[tuple, list[str]] = {}
+                for k in range(N):
+                    key = tuple(k % rates[n] == 0 for n in seq)
+                    due = due_lists.get(key)
+                    if due is None:
+                        due = due_lists[key] = [n for n in seq if k % rates[n] == 0]
+                    t_k = (A + k * P) / D
+                    if gs:
+                        for n in due:
+                            if n in gathers:
+                                feed(n, k + rates[n], t_k)
+                            advance(n, k, t_k)
+                    else:
+                        for n in due:
+                            if n in gathers:
+                                feed(n, k, t_k)
+                        for n in due:
+                            advance(n, k, t_k)
+                    if (k + 1) % decimation == 0 or k + 1 == N:
+                        record_row(k + 1, row)
+                        row += 1
+                    if progress is not None and (k + 1) % every == 0:
+                        progress(k + 1, N)
         except FmuCallError as exc:
             log = "\n".join(exc.log[-20:])
             error = f"{exc}" + (f"\nFMU log of '{exc.instance}':\n{log}" if log else "")
@@ -326,8 +393,11 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     finally:
         for inst in instances.values():
             inst.close()
-    wall = time.perf_counter() - wall
-    meta.update({"wall_time_s": wall, "do_step_calls": steps_done, "rows": row,
+    end = time.perf_counter()
+    loop_wall = end - loop_start if loop_start is not None else 0.0
+    wall = end - wall
+    meta.update({"wall_time_s": wall, "stepping_wall_time_s": loop_wall,
+                 "do_step_calls": steps_done, "rows": row,
                  "real_time_factor": (T - float(start_time)) / wall if wall > 0 and not error
                  else None, "error": error})
     signals = np.ascontiguousarray(data[:row]).view(

@@ -138,6 +138,8 @@ class RosenbrockIntegrator:
         if not (math.isfinite(self.max_step) and self.max_step > 0.0):
             raise ValueError(f"max_step = {self.max_step!r} must be finite and > 0")
         self.method = method if method is not None else METHODS[pp.integrator_method]
+        # the 4-stage tableaus run through an unrolled step (same arithmetic, no loops)
+        self._step = self._step4 if self.method.stages == 4 else self._step_generic
         tol = float(tolerance if tolerance is not None else pp.internal_tolerance)
         #: absolute error tolerance on q (rad) and, times 100 1/s, on q' (rad/s); 0 = fixed grid
         self.tolerance = tol if self.method.e is not None else 0.0
@@ -210,7 +212,7 @@ class RosenbrockIntegrator:
                         f"plant integrator: step size {h_prop:.3g} s below {h_min:.3g} s at t = "
                         f"{t!r} s (error estimate {err:.3g} x tolerance): is the loop diverging?")
 
-    def _step(self, y, t, tn, u, du, tau):
+    def _step_generic(self, y, t, tn, u, du, tau):
         """One Rosenbrock-W step from t to tn; ``tau`` = t - t0 for the input ramp."""
         evaluate = self.plant.evaluate
         meth = self.method
@@ -282,3 +284,90 @@ class RosenbrockIntegrator:
                 err[k] += ei * Ui[k]
         return tuple(out), err
 
+    def _step4(self, y, t, tn, u, du, tau):
+        """``_step_generic`` unrolled for four stages (about twice as fast in CPython).
+
+        Same operations in the same order per stage, so results agree with the generic step to
+        rounding; tests/test_plant.py compares the two.
+        """
+        evaluate = self.plant.evaluate
+        meth = self.method
+        h = tn - t
+        gh = meth.gamma * h
+        gh2 = gh * gh
+        ih = 1.0 / h
+        (a21,), (a31, a32), (a41, a42, a43) = meth.at[1], meth.at[2], meth.at[3]
+        (c21,), (c31, c32), (c41, c42, c43) = meth.ct[1], meth.ct[2], meth.ct[3]
+        c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih,
+                                        c43 * ih)
+        _, ct2, ct3, ct4 = meth.c
+        if du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0:
+            ua, ub, uc, ud = [(u[0] + du[0] * s, u[1] + du[1] * s, u[2] + du[2] * s)
+                              for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)]
+        else:
+            ua = ub = uc = ud = u
+        q1, q2, q3, v1, v2, v3 = y
+        (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = evaluate(t, y, ua, True)
+        (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
+        hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
+        g1, g2, g3 = gK
+        W = ((m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
+             (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
+             (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3))
+        k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
+
+        # stage 1 at y: r_q = v, M r_v = R
+        kg = g1 * v1 + g2 * v2 + g3 * v3
+        s1, s2, s3 = _solve3(W, (gh * (R1 - k1 * kg), gh * (R2 - k2 * kg), gh * (R3 - k3 * kg)))
+        A1, A2, A3, B1, B2, B3 = gh * (v1 + s1), gh * (v2 + s2), gh * (v3 + s3), s1, s2, s3
+
+        def stage(Yq1, Yq2, Yq3, Yv1, Yv2, Yv3, ti, ui, rq1, rq2, rq3, rv1, rv2, rv3):
+            """U of a later stage; (rq, rv) are the sum_j ct_ij/h U_j terms."""
+            (n11, n22, n23, n33), (r1, r2, r3) = evaluate(ti, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), ui)
+            det = n22 * n33 - n23 * n23
+            f1 = r1 / n11 + rv1
+            f2 = (n33 * r2 - n23 * r3) / det + rv2
+            f3 = (n22 * r3 - n23 * r2) / det + rv3
+            rq1 += Yv1
+            rq2 += Yv2
+            rq3 += Yv3
+            f1, f2, f3 = m11 * f1, m22 * f2 + m23 * f3, m23 * f2 + m33 * f3
+            kg_ = g1 * rq1 + g2 * rq2 + g3 * rq3
+            w1, w2, w3 = _solve3(W, (gh * (f1 - k1 * kg_), gh * (f2 - k2 * kg_),
+                                     gh * (f3 - k3 * kg_)))
+            return gh * (rq1 + w1), gh * (rq2 + w2), gh * (rq3 + w3), w1, w2, w3
+
+        # stage 2
+        C1, C2, C3, E1, E2, E3 = stage(
+            q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, v1 + a21 * B1, v2 + a21 * B2,
+            v3 + a21 * B3, t + ct2 * h, ub,
+            c21 * A1, c21 * A2, c21 * A3, c21 * B1, c21 * B2, c21 * B3)
+        # stage 3
+        F1, F2, F3, G1, G2, G3 = stage(
+            q1 + a31 * A1 + a32 * C1, q2 + a31 * A2 + a32 * C2, q3 + a31 * A3 + a32 * C3,
+            v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3,
+            t + ct3 * h, uc,
+            c31 * A1 + c32 * C1, c31 * A2 + c32 * C2, c31 * A3 + c32 * C3,
+            c31 * B1 + c32 * E1, c31 * B2 + c32 * E2, c31 * B3 + c32 * E3)
+        # stage 4
+        H1, H2, H3, I1, I2, I3 = stage(
+            q1 + a41 * A1 + a42 * C1 + a43 * F1, q2 + a41 * A2 + a42 * C2 + a43 * F2,
+            q3 + a41 * A3 + a42 * C3 + a43 * F3, v1 + a41 * B1 + a42 * E1 + a43 * G1,
+            v2 + a41 * B2 + a42 * E2 + a43 * G2, v3 + a41 * B3 + a42 * E3 + a43 * G3,
+            t + ct4 * h, ud,
+            c41 * A1 + c42 * C1 + c43 * F1, c41 * A2 + c42 * C2 + c43 * F2,
+            c41 * A3 + c42 * C3 + c43 * F3, c41 * B1 + c42 * E1 + c43 * G1,
+            c41 * B2 + c42 * E2 + c43 * G2, c41 * B3 + c42 * E3 + c43 * G3)
+        m1, m2, m3, m4 = meth.m
+        out = (q1 + m1 * A1 + m2 * C1 + m3 * F1 + m4 * H1,
+               q2 + m1 * A2 + m2 * C2 + m3 * F2 + m4 * H2,
+               q3 + m1 * A3 + m2 * C3 + m3 * F3 + m4 * H3,
+               v1 + m1 * B1 + m2 * E1 + m3 * G1 + m4 * I1,
+               v2 + m1 * B2 + m2 * E2 + m3 * G2 + m4 * I2,
+               v3 + m1 * B3 + m2 * E3 + m3 * G3 + m4 * I3)
+        if meth.e is None or not self.tolerance:
+            return out, None
+        e1, e2, e3, e4 = meth.e
+        return out, (e1 * A1 + e2 * C1 + e3 * F1 + e4 * H1, e1 * A2 + e2 * C2 + e3 * F2 + e4 * H2,
+                     e1 * A3 + e2 * C3 + e3 * F3 + e4 * H3, e1 * B1 + e2 * E1 + e3 * G1 + e4 * I1,
+                     e1 * B2 + e2 * E2 + e3 * G2 + e4 * I2, e1 * B3 + e2 * E3 + e3 * G3 + e4 * I3)

@@ -192,6 +192,9 @@ class RobotPlant:
             (p.m2 * p.lc2 + p.m3 * p.l2) * p.g,
             p.m3 * p.lc3 * p.g,
         )
+        # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
+        self._k = (p.l1, p.l2, L3, p.d1, p.b1, p.b2, p.b3, p.fc1, p.fc2, p.fc3, p.eps_q, p.Ke, p.mu,
+                   p.eps_v, p.defect_x + p.defect_edge_width, p.z0)
 
     # ----------------------------------------------------------------- initial state
     def initial_state(self) -> tuple[float, ...]:
@@ -307,14 +310,14 @@ class RobotPlant:
         """
         p = self.params
         a1, a2, a3, a4, a5, a6, a7, a8 = self.a
+        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0 = self._k
         q1, q2, q3, w1, w2, w3 = x
-        l2, L3 = p.l2, self._L3
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         s3, c3 = math.sin(q3), math.cos(q3)
         q23 = q2 + q3
         s23, c23 = math.sin(q23), math.cos(q23)
-        r = p.l1 + l2 * c2 + L3 * c23
+        r = l1 + l2 * c2 + L3 * c23
         A = l2 * s2 + L3 * s23
         B = L3 * s23
         Cz = l2 * c2 + L3 * c23
@@ -337,26 +340,28 @@ class RobotPlant:
         cq2 = -h12 * w1 * w1 - as3 * w3 * (2.0 * w2 + w3)
         cq3 = -h13 * w1 * w1 + as3 * w2 * w2
         # joint friction
-        eq = p.eps_q
         th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
         # disturbance
         if p.disturbance_amplitude != 0.0:
             d1_, d2_, d3_ = self.disturbance(t)
         else:
             d1_ = d2_ = d3_ = 0.0
-        R1 = u[0] - cq1 - (p.b1 * w1 + p.fc1 * th1) - d1_
-        R2 = u[1] - cq2 - (p.b2 * w2 + p.fc2 * th2) - (a7 * c2 + a8 * c23) - d2_
-        R3 = u[2] - cq3 - (p.b3 * w3 + p.fc3 * th3) - a8 * c23 - d3_
-        # contact
+        R1 = u[0] - cq1 - (b1 * w1 + fc1 * th1) - d1_
+        R2 = u[1] - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + a8 * c23) - d2_
+        R3 = u[2] - cq3 - (b3 * w3 + fc3 * th3) - a8 * c23 - d3_
+        # contact (the flat part of the surface inline: the common case)
         xD = r * c1
-        zD = p.d1 + l2 * s2 + L3 * s23
-        zs, slope = self._surface(xD)
+        zD = d1 + l2 * s2 + L3 * s23
+        if xD > x_flat:
+            zs, slope = z0, 0.0
+        else:
+            zs, slope = self._surface(xD)
         pen = zs - zD
         in_contact = pen > 0.0
         if in_contact:
-            fn = p.Ke * pen
-            rho = math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
-            k = -p.mu * fn / rho
+            fn = Ke * pen
+            rho = math.sqrt(vx * vx + vy * vy + eps_v * eps_v)
+            k = -mu * fn / rho
             fx, fy = k * vx, k * vy
             R1 += jx1 * fx + jy1 * fy
             R2 += jx2 * fx + jy2 * fy + Cz * fn

@@ -253,3 +253,17 @@ def test_runtime_models_need_no_numpy():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('numpy', 'scipy')]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_unrolled_four_stage_step_equals_the_generic_one():
+    plant = RobotPlant(PlantParameters(disturbance_amplitude=0.05))
+    for x, du in ((state_at(0.45, 0.05, 1e-3), (0.0, 0.0, 0.0)),
+                  (state_at(0.21, -0.02, 1.2e-3), (1.0, -2.0, 0.5))):   # in the defect's edge too
+        x[3:] = [0.03, -0.02, 0.04]
+        for tol in (1e-7, 0.0):
+            a = RosenbrockIntegrator(plant, 1e-3, ROS34PW2, tol)
+            b = RosenbrockIntegrator(plant, 1e-3, ROS34PW2, tol)
+            b._step = b._step_generic
+            u = (0.1, 4.0, 1.0)
+            assert a.advance(x, 2.0, 2.01, u, du) == b.advance(x, 2.0, 2.01, u, du)
+            assert a.steps_taken == b.steps_taken

@@ -1,0 +1,179 @@
+"""Master overhead, FMI overhead and real-time factor, measured side by side in one run.
+
+Three loops run the same Gauss-Seidel co-simulation of the paper system (plant first, H = 1 ms,
+every output recorded at every communication point into a preallocated array):
+
+* ``master``: ``orchestration.cosimulate``;
+* ``raw FMPy``: a hand-written loop making the same FMI calls through FMPy's ctypes functions
+  with preallocated arrays (the floor for any master on FMPy);
+* ``in-process``: the same loop on the two slave classes called directly (no FMI at all).
+
+Targets (issue 4): master / raw FMPy <= 1.15, master / in-process <= 1.5, real-time factor of the
+80 s scenario >= 10. Each short loop is run three times interleaved and the best is kept.
+
+    python benchmarks/master_overhead.py [--seconds 5] [--full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2True
+
+from orchestration.fmu_build import build_fmus
+from orchestration.master import cosimulate
+from orchestration.system import paper_system
+
+H = 1e-3
+
+
+def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
+    """Wall time of the hand-written loop."""
+    opened = {}
+    for name, fname in (("plant", "RobotPlant"), ("controller", "CooperativeController")):
+        path = fmu_dir / f"{fname}.fmu"
+        md = read_model_description(str(path))
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f.instantiate(loggingOn=True)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        outs = [v.name for v in md.modelVariables if v.causality == "output"]
+        ins = [v.name for v in md.modelVariables if v.causality == "input"]
+        opened[name] = (f, vr, outs, ins)
+    (p, pvr, pout, pin), (c, cvr, cout, cin) = opened["plant"], opened["controller"]
+    fn = {k: (p._functions[k], c._functions[k]) for k in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
+
+    def arr(vrs, typ=ctypes.c_uint):
+        return (typ * len(vrs))(*vrs)
+
+    p_out_vr, c_out_vr = arr([pvr[n] for n in pout]), arr([cvr[n] for n in cout])
+    c_in_vr, p_in_vr = arr([cvr[n] for n in cin]), arr([pvr[n] for n in pin])
+    p_vals, c_vals = (ctypes.c_double * len(pout))(), (ctypes.c_double * len(cout))()
+    c_in_vals, p_in_vals = (ctypes.c_double * len(cin))(), (ctypes.c_double * len(pin))()
+    meas_idx = [pout.index(n) for n in cin]
+    u_idx = [cout.index(n) for n in pin]
+    for f in (p, c):
+        f.setupExperiment(startTime=0.0, stopTime=seconds)
+        f.enterInitializationMode()
+    gp, gc = fn["fmi2GetReal"]
+    sp, sc = fn["fmi2SetReal"]
+    dp, dc = fn["fmi2DoStep"]
+    pc, cc = p.component, c.component
+    gp(pc, p_out_vr, len(pout), p_vals)
+    c_in_vals[:] = [p_vals[i] for i in meas_idx]
+    sc(cc, c_in_vr, len(cin), c_in_vals)
+    gc(cc, c_out_vr, len(cout), c_vals)
+    p_in_vals[:] = [c_vals[i] for i in u_idx]
+    sp(pc, p_in_vr, len(pin), p_in_vals)
+    for f in (p, c):
+        f.exitInitializationMode()
+    n = int(round(seconds / H))
+    data = np.empty((n + 1, 1 + len(pout) + len(cout)))
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k / 1000
+        h = (k + 1) / 1000 - t
+        if dp(pc, t, h, fmi2True) > 1:
+            raise RuntimeError("plant doStep failed")
+        gp(pc, p_out_vr, len(pout), p_vals)
+        pv = list(p_vals)
+        c_in_vals[:] = [pv[i] for i in meas_idx]
+        sc(cc, c_in_vr, len(cin), c_in_vals)
+        if dc(cc, t, h, fmi2True) > 1:
+            raise RuntimeError("controller doStep failed")
+        gc(cc, c_out_vr, len(cout), c_vals)
+        cv = list(c_vals)
+        p_in_vals[:] = [cv[i] for i in u_idx]
+        sp(pc, p_in_vr, len(pin), p_in_vals)
+        data[k + 1] = [t + h, *pv, *cv]
+    wall = time.perf_counter() - t0
+    for f in (p, c):
+        f.terminate()
+        f.freeInstance()
+    return wall
+
+
+def in_process_loop(seconds: float) -> float:
+    """The same loop on the slave classes directly (no FMI)."""
+    from controller_src.CooperativeController import CooperativeController
+    from plant_src.RobotPlant import RobotPlant
+
+    p = RobotPlant(instance_name="plant", resources=None)
+    c = CooperativeController(instance_name="controller", resources=None)
+
+    def refs(slave, causality):
+        return [v.value_reference for v in slave.vars.values()
+                if v.causality is not None and v.causality.name == causality]
+
+    p_out, c_out, c_in, p_in = refs(p, "output"), refs(c, "output"), refs(c, "input"), refs(p, "input")
+    names_p = [p.vars[v].name for v in p_out]
+    names_c = [c.vars[v].name for v in c_out]
+    meas_idx = [names_p.index(c.vars[v].name) for v in c_in]
+    u_idx = [names_c.index(p.vars[v].name) for v in p_in]
+    for s in (p, c):
+        s.setup_experiment(0.0, seconds, None)
+        s.enter_initialization_mode()
+    pv = p.get_real(p_out)
+    c.set_real(c_in, [pv[i] for i in meas_idx])
+    cv = c.get_real(c_out)
+    p.set_real(p_in, [cv[i] for i in u_idx])
+    for s in (p, c):
+        s.exit_initialization_mode()
+    n = int(round(seconds / H))
+    data = np.empty((n + 1, 1 + len(p_out) + len(c_out)))
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k / 1000
+        h = (k + 1) / 1000 - t
+        p.do_step(t, h)
+        pv = p.get_real(p_out)
+        c.set_real(c_in, [pv[i] for i in meas_idx])
+        c.do_step(t, h)
+        cv = c.get_real(c_out)
+        p.set_real(p_in, [cv[i] for i in u_idx])
+        data[k + 1] = [t + h, *pv, *cv]
+    return time.perf_counter() - t0
+
+
+def master_loop(fmu_dir: Path, seconds: float) -> tuple[float, dict]:
+    """Wall time of the master's stepping loop (like the other two: without unzip/instantiate)."""
+    r = cosimulate(paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=seconds)
+    return r.metadata["stepping_wall_time_s"], r.metadata
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0, help="simulated time of the short loops")
+    ap.add_argument("--full", action="store_true", help="also run the full 80 s scenario")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        fmu_dir = Path(d)
+        build_fmus(fmu_dir)
+        best = {"master": [], "raw FMPy": [], "in-process": []}
+        for _ in range(3):
+            best["master"].append(master_loop(fmu_dir, args.seconds)[0])
+            best["raw FMPy"].append(raw_fmpy_loop(fmu_dir, args.seconds))
+            best["in-process"].append(in_process_loop(args.seconds))
+        steps = args.seconds / H
+        us = {k: min(v) / steps * 1e6 for k, v in best.items()}
+        print(f"Gauss-Seidel, H = 1 ms, {args.seconds:g} s simulated, all outputs recorded "
+              f"(best of 3, interleaved)")
+        for k, v in us.items():
+            print(f"  {k:12s} {v:8.1f} us per macro step   real-time factor {1e6 * H / v:6.2f}")
+        print(f"  master / raw FMPy   = {us['master'] / us['raw FMPy']:.3f}   (target <= 1.15)")
+        print(f"  master / in-process = {us['master'] / us['in-process']:.3f}   (target <= 1.5)")
+        if args.full:
+            _, meta = master_loop(fmu_dir, 80.0)
+            print(f"  full 80 s scenario: {meta['wall_time_s']:.1f} s wall in all (unzip, "
+                  f"instantiate, run, free), real-time factor {meta['real_time_factor']:.2f} "
+                  f"(target >= 10)")
+
+
+if __name__ == "__main__":
+    main()
