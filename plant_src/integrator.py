@@ -287,8 +287,8 @@ class RosenbrockIntegrator:
     def _step4(self, y, t, tn, u, du, tau):
         """``_step_generic`` unrolled for four stages (about twice as fast in CPython).
 
-        Same operations in the same order per stage, so results agree with the generic step to
-        rounding; tests/test_plant.py compares the two.
+        The same stages; only the order in which a stage's sums are added differs, so results agree
+        with the generic step to rounding (tests/test_plant.py compares the two).
         """
         evaluate = self.plant.evaluate
         meth = self.method

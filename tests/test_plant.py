@@ -265,5 +265,6 @@ def test_unrolled_four_stage_step_equals_the_generic_one():
             b = RosenbrockIntegrator(plant, 1e-3, ROS34PW2, tol)
             b._step = b._step_generic
             u = (0.1, 4.0, 1.0)
-            assert a.advance(x, 2.0, 2.01, u, du) == b.advance(x, 2.0, 2.01, u, du)
+            ya, yb = a.advance(x, 2.0, 2.01, u, du), b.advance(x, 2.0, 2.01, u, du)
+            np.testing.assert_allclose(ya, yb, rtol=1e-12, atol=1e-15)   # sums associate differently
             assert a.steps_taken == b.steps_taken
