@@ -57,13 +57,14 @@ def write_results(signals: np.ndarray, out_dir: Path, metadata: dict, figures: b
 
 
 def _ensure_fmus(fmu_dir: Path) -> None:
-    """Build the paper's FMUs into ``fmu_dir`` if they are missing."""
-    if all((fmu_dir / f"{n}.fmu").is_file() for n in ("RobotPlant", "CooperativeController")):
-        return
-    from .fmu_build import build_fmus
+    """Build the paper's FMUs into ``fmu_dir`` if they are missing or older than the sources."""
+    from .fmu_build import build_fmus, stale_fmus
 
-    print(f"building the FMUs into {fmu_dir}/ ...", flush=True)
-    build_fmus(fmu_dir)
+    stale = stale_fmus(fmu_dir)
+    if stale:
+        print(f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
+              f"sources) ...", flush=True)
+        build_fmus(fmu_dir, stale)
 
 
 def _parse_rates(items: list[str]) -> dict[str, int]:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "BuildError", "UNIT_BASE"]
+__all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "stale_fmus", "BuildError", "UNIT_BASE"]
 
 FMU_NAMES = ("RobotPlant", "CooperativeController")
 
@@ -171,6 +171,24 @@ def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> P
         tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
         raise BuildError(f"pythonfmu could not build {script.name}: {tail}")
     return Path(r.stdout.strip().splitlines()[-1])
+
+
+def stale_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> list[str]:
+    """Names of the FMUs in ``out_dir`` that are missing or were built from other sources."""
+    from plant_src.fmi_support import BUILD_INFO_FILE, package_fingerprint
+
+    stale = []
+    for name in names:
+        path = Path(out_dir) / f"{name}.fmu"
+        try:
+            with zipfile.ZipFile(path) as z:
+                info = json.loads(z.read(f"resources/{BUILD_INFO_FILE}"))["packages"]
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            stale.append(name)
+            continue
+        if any(info.get(p.name) != package_fingerprint(p) for p in _sources()[name].packages):
+            stale.append(name)
+    return stale
 
 
 def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str, Path]:

@@ -77,3 +77,18 @@ def test_inspect_missing_or_corrupt_fmu_is_one_line(tmp_path, content):
     assert r.returncode == 2
     assert "Broken.fmu" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_run_rebuilds_missing_or_stale_fmus(tmp_path):
+    from orchestration.fmu_build import build_fmus, stale_fmus
+
+    d = tmp_path / "fmus"
+    assert stale_fmus(d) == ["RobotPlant", "CooperativeController"]
+    build_fmus(d, ["RobotPlant"])
+    assert stale_fmus(d) == ["CooperativeController"]
+    (d / "RobotPlant.fmu").write_bytes(b"corrupt")
+    r = robocosim("run", "--fmu-dir", str(d), "--stop-time", "0.01", "--record", "plant.F_n",
+                  "--output", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    assert "building RobotPlant, CooperativeController" in r.stdout
+    assert stale_fmus(d) == []
