@@ -1,9 +1,9 @@
-"""Memory of the master's recording: peak traced allocation against the number of rows.
+"""Memory of the master's recording: peak resident memory against the number of recorded rows.
 
 The master preallocates one float64 array (rows x columns) for the recorded outputs, so memory grows
-linearly with the recorded rows, 8 bytes per value and nothing per row beyond that. This measures the
-peak (tracemalloc, which sees NumPy's buffers) of runs of increasing length at H = 1e-4 s and, with
-``--full``, the 80 s scenario at H = 1e-4 s (800 001 rows; about two minutes).
+linearly with the rows, 8 bytes per value and nothing per row beyond that. Each run below is a fresh
+process (peak RSS from getrusage); the first, 10 ms long, is the baseline of interpreter, FMUs and
+buffers. ``--full`` adds the 80 s scenario at H = 1e-4 s (800 001 rows, several minutes).
 
     python benchmarks/recording_memory.py [--full]
 """
@@ -11,41 +11,54 @@ peak (tracemalloc, which sees NumPy's buffers) of runs of increasing length at H
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 import tempfile
-import tracemalloc
 from pathlib import Path
 
-from orchestration.fmu_build import build_fmus
+CHILD = """
+import json, resource, sys
 from orchestration.master import cosimulate
 from orchestration.system import paper_system
+seconds, record, dec = float(sys.argv[2]), json.loads(sys.argv[3]), int(sys.argv[4])
+r = cosimulate(paper_system(sys.argv[1]), "0.0001", stop_time=seconds, record=record,
+               decimation=dec)
+print(json.dumps([len(r.signals), len(r.signals.dtype.names),
+                  resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                  r.metadata["real_time_factor"]]))
+"""
 
 
-def peak(fmu_dir: Path, seconds: float, record=None, decimation: int = 1) -> tuple[int, int, int]:
-    tracemalloc.start()
-    r = cosimulate(paper_system(fmu_dir), "0.0001", stop_time=seconds, record=record,
-                   decimation=decimation)
-    _, top = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    return len(r.signals), len(r.signals.dtype.names), top
+def run(fmu_dir: Path, seconds: float, record, dec: int):
+    out = subprocess.run([sys.executable, "-c", CHILD, str(fmu_dir), str(seconds),
+                          json.dumps(record), str(dec)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
+    from orchestration.fmu_build import build_fmus
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         fmu_dir = Path(d)
         build_fmus(fmu_dir)
-        runs = [(0.5, None, 1), (1.0, None, 1), (2.0, None, 1), (2.0, ["plant.*"], 1),
-                (2.0, None, 10)]
+        base = run(fmu_dir, 0.01, None, 1)[2]
+        runs = [(2.0, None, 1), (4.0, None, 1), (8.0, None, 1), (8.0, ["plant.*"], 1),
+                (8.0, None, 10)]
         if args.full:
             runs += [(80.0, None, 1), (80.0, None, 10)]
-        print(f"{'simulated':>9} {'record':>10} {'decim.':>6} {'rows':>8} {'columns':>7} "
-              f"{'peak MB':>8} {'bytes/value':>11}")
+        print(f"baseline (10 ms run): peak RSS {base / 1e6:.1f} MB")
+        print(f"{'simulated':>9} {'record':>8} {'decim.':>6} {'rows':>8} {'columns':>7} "
+              f"{'RSS growth MB':>13} {'bytes/value':>11} {'values x 8 B, MB':>16}")
         for seconds, record, dec in runs:
-            rows, cols, top = peak(fmu_dir, seconds, record, dec)
-            print(f"{seconds:8.1f}s {('all' if record is None else ','.join(record)):>10} "
-                  f"{dec:6d} {rows:8d} {cols:7d} {top / 1e6:8.1f} {top / (rows * cols):11.2f}")
+            rows, cols, rss, _ = run(fmu_dir, seconds, record, dec)
+            grow = rss - base
+            print(f"{seconds:8.1f}s {('all' if record is None else ','.join(record)):>8} {dec:6d} "
+                  f"{rows:8d} {cols:7d} {grow / 1e6:13.1f} {grow / (rows * cols):11.2f} "
+                  f"{rows * cols * 8 / 1e6:16.1f}")
 
 
 if __name__ == "__main__":

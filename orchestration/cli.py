@@ -122,8 +122,9 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
           flush=True)
     out = Path(args.output)
     try:
+        order = [s.strip() for s in args.order.split(",")] if args.order else None
         result = cosimulate(resolved, args.step, scheme, args.stop_time, record=args.record or None,
-                            decimation=args.decimation, progress=progress)
+                            decimation=args.decimation, order=order, progress=progress)
         failed = None
     except CoSimError as exc:
         result, failed = exc.result, exc
@@ -147,8 +148,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if not args.monolithic:
         return _cmd_cosim(args)
-    if args.system or args.rate or args.record:
-        raise UsageError("--system, --rate and --record apply to co-simulation, not --monolithic")
+    if args.system or args.rate or args.record or args.order:
+        raise UsageError("--system, --rate, --record and --order apply to co-simulation, not "
+                         "--monolithic")
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
     scenario = Scenario.paper(args.preset, _parse_sets(args.set), args.stop_time)
@@ -224,6 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default 0.001)")
     run.add_argument("--scheme", default="gauss-seidel", choices=["jacobi", "gauss-seidel"],
                      help="coupling scheme (default gauss-seidel)")
+    run.add_argument("--order", default=None, metavar="A,B,...",
+                     help="explicit Gauss-Seidel order of instances (default: from the connections "
+                          "and the declared feedthrough)")
     run.add_argument("--rate", action="append", default=[], metavar="INSTANCE=K",
                      help="instance steps K base steps at a time (repeatable)")
     run.add_argument("--system", default=None, metavar="FILE",

@@ -202,3 +202,16 @@ def test_failure_keeps_results_and_names_instance_call_time(test_fmus):
     assert len(kept) == 3 and kept["time"][-1] == 0.2 and np.all(np.isfinite(kept["integ.y"]))
     assert "instance 'gain': non-finite output y after fmi2DoStep to t = 0.3 s" \
         in msg
+
+
+def test_explicit_order_is_used_and_checked(test_fmus):
+    a = cosimulate(loop(test_fmus), "0.1", "gauss-seidel", stop_time=0.5, record=["integ.y"])
+    b = cosimulate(loop(test_fmus), "0.1", "gauss-seidel", stop_time=0.5, record=["integ.y"],
+                   order=["gain", "integ"])
+    assert b.metadata["order"] == ["gain", "integ"]
+    # gain first: it sees the integrator's old value, the integrator the gain's new output of it:
+    # the same explicit Euler recurrence, one exchange later -> identical here
+    np.testing.assert_array_equal(a.signals["integ.y"], b.signals["integ.y"])
+    with pytest.raises(SystemError_, match="unknown instance 'nope'"):
+        cosimulate(loop(test_fmus), "0.1", "gauss-seidel", stop_time=0.5, order=["nope"])
+    assert coupling_order(loop(test_fmus).resolve()) == ["integ", "gain"]
