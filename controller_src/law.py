@@ -96,6 +96,7 @@ class ControllerOutputs(NamedTuple):
 
 
 OUTPUT_NAMES = ControllerOutputs._fields
+_new_outputs = tuple.__new__   # builds a ControllerOutputs from a tuple without argument parsing
 
 INPUT_PORTS = (
     Port("q1", "rad", "measured angle of joint 1"),
@@ -179,7 +180,7 @@ class CooperativeController:
         (L1, L2, Ln, z_nom, Ke_nom, wd, R, vs, cx, cy, fs, g1, g2, gn, kt1, kt2, kn, K_tau,
          eps_tau, K_n, eps_n, KD1, KD2, KDn) = self._k
         n = self.n_hidden
-        ref = self.reference(t)
+        x_d, y_d, vx_d, vy_d, F_d, dF_d = self.reference.law_values(t)
         (x, y, z), J = forward_and_jacobian(self.geometry, m[0], m[1], m[2])
         (j11, j12, j13), (j21, j22, j23), (j31, j32, j33) = J
         w1, w2, w3 = m[3], m[4], m[5]
@@ -188,23 +189,23 @@ class CooperativeController:
         vz = j32 * w2 + j33 * w3
         fx, fy, fn, dfn = m[6], m[7], m[8], m[9]
         # errors and filtered errors, Eqs. (5)-(10)
-        ex = ref.x_d - x
-        ey = ref.y_d - y
-        s1 = (ref.vx_d - vx) + L1 * ex
-        s2 = (ref.vy_d - vy) + L2 * ey
-        eF = ref.F_d - fn
-        deF = ref.dF_d - dfn
-        delta = (z_nom - z) - ref.F_d / Ke_nom
-        ddelta = -vz - ref.dF_d / Ke_nom
+        ex = x_d - x
+        ey = y_d - y
+        s1 = (vx_d - vx) + L1 * ex
+        s2 = (vy_d - vy) + L2 * ey
+        eF = F_d - fn
+        deF = dF_d - dfn
+        delta = (z_nom - z) - F_d / Ke_nom
+        ddelta = -vz - dF_d / Ke_nom
         sn = deF - wd * ddelta + Ln * (eF - wd * delta)
         # network inputs and hidden layers
         px, py = (x - cx) / R, (y - cy) / R
-        xdv, ydv = ref.vx_d * vs, ref.vy_d * vs
+        xdv, ydv = vx_d * vs, vy_d * vs
         if self._merged:
             phi_t = hidden_layer4(self._rows_tau, px, py, xdv, ydv)
         else:
             phi_t = hidden_layer(self._rows_tau, (px, py, xdv, ydv, vx * vs, vy * vs))
-        phi_n = hidden_layer(self._rows_n, (px, py, xdv, ydv, fn * fs, ref.F_d * fs))
+        phi_n = hidden_layer(self._rows_n, (px, py, xdv, ydv, fn * fs, F_d * fs))
         # adaptation laws, Eqs. (29)-(30), at the weights w
         Wt1 = w[0:n]
         Wt2 = w[n:2 * n]
@@ -246,9 +247,9 @@ class CooperativeController:
         u3 = j13 * U1 + j23 * U2 + j33 * Uz
         wt_norm = math.hypot(*Wt1, *Wt2)
         wn_norm = math.hypot(*Wn)
-        out = ControllerOutputs(u1, u2, u3, ref.x_d, ref.y_d, ref.vx_d, ref.vy_d, ref.F_d, -z_nom,
-                                delta, ex, ey, eF, s1, s2, sn, pd1, pd2, pd3, f1, f2, f3,
-                                lam1, lam2, lam3, rb1, rb2, rb3, U1, U2, U3, wt_norm, wn_norm)
+        out = _new_outputs(ControllerOutputs, (
+            u1, u2, u3, x_d, y_d, vx_d, vy_d, F_d, -z_nom, delta, ex, ey, eF, s1, s2, sn, pd1, pd2,
+            pd3, f1, f2, f3, lam1, lam2, lam3, rb1, rb2, rb3, U1, U2, U3, wt_norm, wn_norm))
         if step:
             return out, None, Wt1 + Wt2 + Wn
         return out, dw

@@ -74,6 +74,16 @@ class ReferenceGenerator:
         return (p.path_cx + p.path_radius * math.cos(p.path_theta0),
                 p.path_cy + p.path_radius * math.sin(p.path_theta0))
 
+    def law_values(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """(x_d, y_d, vx_d, vy_d, F_d, dF_d): what the control law needs (the hot path)."""
+        p = self.p
+        R = p.path_radius
+        s, ds, _ = self.time_law(t)
+        th = p.path_theta0 + s / R
+        st, ct = math.sin(th), math.cos(th)
+        fd, dfd = self.force(t)
+        return (p.path_cx + R * ct, p.path_cy + R * st, -ds * st, ds * ct, fd, dfd)
+
     def __call__(self, t: float) -> Reference:
         p = self.p
         R = p.path_radius

@@ -215,10 +215,11 @@ class ModelSlave(Fmi2Slave):
             return self._discard(f"communicationStepSize = {step_size!r} at "
                                  f"currentCommunicationPoint = {current_time!r} s must be finite "
                                  f"and > 0")
-        for port, v in zip(self.INPUTS, self._inputs):
-            if not math.isfinite(v):
-                return self._discard(f"input '{port.name}' = {v!r} at t = {current_time!r} s is "
-                                     f"not finite")
+        if not math.isfinite(sum(self._inputs)):   # one check; the loop only to name the input
+            for port, v in zip(self.INPUTS, self._inputs):
+                if not math.isfinite(v):
+                    return self._discard(f"input '{port.name}' = {v!r} at t = {current_time!r} s "
+                                         f"is not finite")
         try:
             self._step(current_time, step_size)
         except Exception:  # noqa: BLE001 - every failure becomes a logged fmi2Discard

@@ -167,3 +167,9 @@ def test_invalid_controller_parameters(name, value):
     with pytest.raises(ParameterError) as exc:
         ControllerParameters({name: value})
     assert f"'{name}'" in str(exc.value) and repr(value) in str(exc.value)
+
+
+def test_law_reference_values_match_the_full_reference():
+    for t in (0.0, 0.7, 1.5, 40.0, 79.2, 81.0):
+        r = REF(t)
+        assert REF.law_values(t) == (r.x_d, r.y_d, r.vx_d, r.vy_d, r.F_d, r.dF_d)
