@@ -85,7 +85,7 @@ class CoSimResult:
 
 
 def parse_step(step: "str | float | Fraction") -> Fraction:
-    """An exact, positive step from ``"0.001"``, ``"1/60"``, ``1e-3`` or a Fraction."""
+    """An exact, positive step from ``"0.001"``, ``"1/60"``, ``1e-3``, ``1/60`` or a Fraction."""
     try:
         if isinstance(step, Fraction):
             h = step
@@ -94,7 +94,11 @@ def parse_step(step: "str | float | Fraction") -> Fraction:
         else:
             if not math.isfinite(step):
                 raise ValueError
-            h = Fraction(repr(float(step)))
+            # a float is the double nearest to the step meant (1/60 -> 0.016666666666666666):
+            # take the simplest fraction that rounds to it
+            h = Fraction(step).limit_denominator(10 ** 9)
+            if float(h) != step:
+                h = Fraction(repr(float(step)))
     except (ValueError, ZeroDivisionError):
         raise SystemError_(f"communication step {step!r} is not a number or a fraction p/q") from None
     if h <= 0:

@@ -215,3 +215,13 @@ def test_explicit_order_is_used_and_checked(test_fmus):
     with pytest.raises(SystemError_, match="unknown instance 'nope'"):
         cosimulate(loop(test_fmus), "0.1", "gauss-seidel", stop_time=0.5, order=["nope"])
     assert coupling_order(loop(test_fmus).resolve()) == ["integ", "gain"]
+
+
+def test_parse_step_is_exact():
+    from orchestration.master import parse_step
+
+    assert parse_step("0.001") == Fraction(1, 1000)
+    assert parse_step("1/60") == Fraction(1, 60)
+    assert parse_step(1 / 60) == Fraction(1, 60)       # the float nearest to 1/60
+    assert parse_step(1e-3) == Fraction(1, 1000)
+    assert parse_step(Fraction(3, 7)) == Fraction(3, 7)
