@@ -99,6 +99,17 @@ def substep_count(interval: float, max_step: float) -> int:
     return max(n, 1)
 
 
+def _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh):
+    """W = M + gh D + gh^2 K with K = hK gK^T (see the module docstring)."""
+    (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
+    gh2 = gh * gh
+    hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
+    g1, g2, g3 = gK
+    return ((m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
+            (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
+            (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3))
+
+
 def _solve3(W, b):
     """Solve the 3x3 system W z = b (Cramer's rule; W is well conditioned here)."""
     (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = W
@@ -218,7 +229,6 @@ class RosenbrockIntegrator:
         meth = self.method
         h = tn - t
         gh = meth.gamma * h
-        gh2 = gh * gh
         if du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0:  # u(t0 + s) = u + du s at the stage times
             stage_u = [(u[0] + du[0] * s, u[1] + du[1] * s, u[2] + du[2] * s)
                        for s in [tau + c * h for c in meth.c]]
@@ -226,12 +236,8 @@ class RosenbrockIntegrator:
             stage_u = [u] * meth.stages
         q1, q2, q3, v1, v2, v3 = y
         (m11, m22, m23, m33), R, D, hK, gK = evaluate(t, y, stage_u[0], True)
-        (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
-        hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
+        W = _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh)
         g1, g2, g3 = gK
-        W = ((m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
-             (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
-             (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3))
         k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
         U = []
         for i in range(meth.stages):
@@ -294,7 +300,6 @@ class RosenbrockIntegrator:
         meth = self.method
         h = tn - t
         gh = meth.gamma * h
-        gh2 = gh * gh
         ih = 1.0 / h
         (a21,), (a31, a32), (a41, a42, a43) = meth.at[1], meth.at[2], meth.at[3]
         (c21,), (c31, c32), (c41, c42, c43) = meth.ct[1], meth.ct[2], meth.ct[3]
@@ -308,12 +313,8 @@ class RosenbrockIntegrator:
             ua = ub = uc = ud = u
         q1, q2, q3, v1, v2, v3 = y
         (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = evaluate(t, y, ua, True)
-        (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
-        hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
+        W = _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh)
         g1, g2, g3 = gK
-        W = ((m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
-             (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
-             (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3))
         k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
 
         # stage 1 at y: r_q = v, M r_v = R
