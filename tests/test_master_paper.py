@@ -140,3 +140,13 @@ def test_cli_system_file_runs_and_inspects(fmu_dir, tmp_path):
     assert "connection plant.F_n -> controller.F_n" in r.stdout
     assert "instance controller" in r.stdout and "(rate 2, direct feedthrough)" in r.stdout
     assert "instance plant" in r.stdout and "no direct feedthrough" in r.stdout
+
+
+def test_master_gauss_seidel_is_bit_identical_to_the_in_process_loop(fmu_dir):
+    from orchestration.inprocess import run_sampled
+
+    r = cosimulate(paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=0.5)
+    ref = run_sampled(Scenario.paper(), 0.001, stop_time=0.5)
+    assert r.signals.dtype.names == ref.dtype.names
+    for name in ref.dtype.names:
+        assert np.array_equal(r.signals[name], ref[name]), name
