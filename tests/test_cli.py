@@ -3,16 +3,11 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-
-def robocosim(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "orchestration", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+from cli_helpers import robocosim
 
 
 def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):

@@ -4,11 +4,11 @@ behaviour, and the CLI's handling of bad input."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+
+from cli_helpers import robocosim
 
 from orchestration.master import Scheme, cosimulate
 from orchestration.metrics import scenario_metrics
@@ -58,11 +58,6 @@ def test_jacobi_also_runs_the_paper_system_but_differs(fmu_dir):
                     record=["plant.F_n"]).signals
     d = np.max(np.abs(gs["plant.F_n"] - ja["plant.F_n"]))
     assert 1e-4 < d < 1.0
-
-
-def robocosim(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "orchestration", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
 
 
 def test_cli_run_writes_csv_and_metadata(fmu_dir, tmp_path):
