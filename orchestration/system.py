@@ -306,10 +306,9 @@ def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
     from .scenario import Scenario
 
     overrides = dict(overrides or {})
+    known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
     model_sets = {k: v for k, v in overrides.items()
-                  if k.split(".", 1)[0] in ("plant", "controller")
-                  and k.split(".", 1)[-1] in (PlantParameters.names() if k.startswith("plant.")
-                                              else ControllerParameters.names())}
+                  if k.partition(".")[2] in known.get(k.partition(".")[0], {})}
     sc = Scenario.paper(preset, model_sets)
     d = Path(fmu_dir)
     plant_defaults = PlantParameters().as_dict()
