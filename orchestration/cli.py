@@ -98,13 +98,41 @@ class _Progress:
         sys.stderr.flush()
 
 
+def _load_any_system(path: str):
+    from .system import load_system
+
+    if Path(path).suffix.lower() == ".ssp":
+        from .ssp import load_ssp
+
+        return load_ssp(path)
+    return load_system(path)
+
+
+def _cmd_export_ssp(args: argparse.Namespace) -> int:
+    from .ssp import export_ssp
+    from .system import paper_system
+
+    if args.system:
+        system = _load_any_system(args.system)
+        for k, v in _parse_sets(args.set).items():
+            system.set(k, v)
+    else:
+        fmu_dir = Path(args.fmu_dir)
+        _ensure_fmus(fmu_dir)
+        system = paper_system(fmu_dir, args.preset, _parse_sets(args.set))
+    out = export_ssp(system, args.file, Path(args.file).stem)
+    print(f"wrote {out} ({out.stat().st_size // 1024} KiB, {len(system.instances)} components, "
+          f"{len(system.connections)} connections)")
+    return 0
+
+
 def _cmd_cosim(args: argparse.Namespace) -> int:
     from .master import CoSimError, Scheme, cosimulate
-    from .system import load_system, paper_system
+    from .system import paper_system
 
     sets = _parse_sets(args.set)
     if args.system:
-        system = load_system(args.system)
+        system = _load_any_system(args.system)
         for k, v in sets.items():
             system.set(k, v)
         title = f"co-simulation of {args.system}"
@@ -192,13 +220,12 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .fmu_info import format_variables
-    from .system import load_system
 
     for i, path in enumerate(args.files):
         if i:
             print()
-        if Path(path).suffix.lower() in (".toml", ".json"):
-            resolved = load_system(path).resolve()
+        if Path(path).suffix.lower() in (".toml", ".json", ".ssp"):
+            resolved = _load_any_system(path).resolve()
             print(f"system {path}: {len(resolved.infos)} instances, "
                   f"{len(resolved.connections)} connections")
             for name, info in resolved.infos.items():
@@ -232,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rate", action="append", default=[], metavar="INSTANCE=K",
                      help="instance steps K base steps at a time (repeatable)")
     run.add_argument("--system", default=None, metavar="FILE",
-                     help="a system description (.toml or .json) instead of the paper system")
+                     help="a system description (.toml, .json or .ssp) instead of the paper system")
     run.add_argument("--record", action="append", default=[], metavar="PATTERN",
                      help="record outputs matching instance.variable patterns, e.g. 'plant.*' "
                           "(repeatable; default all)")
@@ -254,9 +281,17 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
     build.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")
     build.set_defaults(func=_cmd_build)
+    exp = sub.add_parser("export-ssp", help="write the paper system (or --system FILE) as an "
+                                            "SSP 1.0 archive")
+    exp.add_argument("file", metavar="FILE.ssp")
+    exp.add_argument("--system", default=None, metavar="FILE")
+    exp.add_argument("--preset", default="default")
+    exp.add_argument("--set", action="append", default=[], metavar="INSTANCE.NAME=VALUE")
+    exp.add_argument("--fmu-dir", default="fmus")
+    exp.set_defaults(func=_cmd_export_ssp)
     insp = sub.add_parser("inspect", help="list an FMU's variables, or a system's instances, "
                                           "variables and connections")
-    insp.add_argument("files", nargs="+", metavar="FILE.fmu|SYSTEM.toml|SYSTEM.json")
+    insp.add_argument("files", nargs="+", metavar="FILE.fmu|SYSTEM.toml|SYSTEM.json|SYSTEM.ssp")
     insp.set_defaults(func=_cmd_inspect)
     return ap
 

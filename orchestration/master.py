@@ -164,7 +164,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                scheme: "Scheme | str" = Scheme.GAUSS_SEIDEL, stop_time: float | None = None,
                start_time: float = 0.0, record: Sequence[str] | None = None, decimation: int = 1,
                order: Sequence[str] | None = None,
-               progress: Callable[[int, int], None] | None = None) -> CoSimResult:
+               progress: Callable[[int, int], None] | None = None,
+               initial_exchange: bool = True) -> CoSimResult:
     """Run a co-simulation of ``system`` with fixed communication steps.
 
     Parameters
@@ -184,6 +185,10 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
         Explicit Gauss-Seidel order of instance names.
     progress : callable, optional
         Called as ``progress(done_steps, total_steps)`` about a hundred times per run.
+    initial_exchange : bool
+        Exchange connected values in initialization mode and before the first step (default).
+        False leaves every input at its start value for the first step, as importers do that start
+        connectors at zero (FMPy's ``simulate_ssp``); useful only to compare with them.
 
     Returns
     -------
@@ -218,6 +223,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     n_rows = N // decimation + 1 + (1 if N % decimation else 0)
     data = np.full((n_rows, len(columns)), np.nan)
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
+            "initial_exchange": initial_exchange,
             "scheme": sch.value, "order": seq, "start_time_s": float(start_time),
             "stop_time_s": T, "base_steps": N, "decimation": decimation,
             "rates": rates, "guids": {n: i.guid for n, i in infos.items()},
@@ -250,7 +256,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
             for n in infos:
                 instances[n].enter_initialization()
             cur = {n: list(readers[n](float(start_time))) for n in infos}
-            for _ in range(10):
+            for _ in range(10 if initial_exchange else 0):
                 changed = False
                 for n in seq:
                     if n in gathers:
@@ -317,7 +323,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                         h = t1 - t
                         if gs:
                             for n, i, step, read, writer, pick in plan:
-                                if writer is not None:
+                                if writer is not None and (k or initial_exchange):
                                     writer(pick(vals_now), t)
                                 step(t, h)
                                 vals = list(read(t1))
@@ -326,7 +332,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                 vals_now[i] = vals
                         else:
                             for n, i, step, read, writer, pick in plan:
-                                if writer is not None:
+                                if writer is not None and (k or initial_exchange):
                                     writer(pick(vals_now), t)
                             for n, i, step, read, writer, pick in plan:
                                 step(t, h)
@@ -373,12 +379,12 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                     t_k = (A + k * P) / D
                     if gs:
                         for n in due:
-                            if n in gathers:
+                            if n in gathers and (k or initial_exchange):
                                 feed(n, k + rates[n], t_k)
                             advance(n, k, t_k)
                     else:
                         for n in due:
-                            if n in gathers:
+                            if n in gathers and (k or initial_exchange):
                                 feed(n, k, t_k)
                         for n in due:
                             advance(n, k, t_k)

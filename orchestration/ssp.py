@@ -1,0 +1,144 @@
+"""SSP 1.0 exchange: write a system as an ``.ssp`` archive and read one back.
+
+The archive holds ``SystemStructure.ssd`` (one ``ssd:System`` with a ``ssd:Component`` per
+instance, its connectors, its parameter values inline as an ``ssv:ParameterSet`` binding, and the
+connections) and the FMUs under ``resources/``. Reading uses FMPy's SSD reader (which validates the
+file against the SSP schema) and builds a :class:`~orchestration.system.System`.
+
+SSP 1.0 has no rate factors: a multirate system cannot be exported (a clear error).
+"""
+
+from __future__ import annotations
+
+import atexit
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from .system import Connection, Instance, System, SystemError_
+
+__all__ = ["export_ssp", "load_ssp"]
+
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+for _p, _u in NS.items():
+    ET.register_namespace(_p, _u)
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
+    """Write ``system`` (validated first) as an SSP 1.0 archive at ``path``."""
+    resolved = system.resolve()
+    for inst in system.instances:
+        if inst.rate != 1:
+            raise SystemError_(f"instance '{inst.name}' has rate factor {inst.rate}: SSP 1.0 has no "
+                               f"rate factors, export a single-rate system")
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": name})
+    sysel = ET.SubElement(root, _q("ssd", "System"), {"name": name})
+    elements = ET.SubElement(sysel, _q("ssd", "Elements"))
+    sources = {}
+    for inst in system.instances:
+        info = resolved.infos[inst.name]
+        src = f"resources/{inst.name}_{Path(inst.fmu).name}"
+        sources[src] = Path(inst.fmu)
+        comp = ET.SubElement(elements, _q("ssd", "Component"),
+                             {"name": inst.name, "source": src,
+                              "type": "application/x-fmu-sharedlibrary"})
+        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+        for vname, v in info.variables.items():
+            if v.causality not in ("input", "output"):
+                continue
+            c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname, "kind": v.causality})
+            ET.SubElement(c, _q("ssc", v.type if v.type in ("Real", "Integer", "Boolean", "String")
+                                else "Real"))
+        if inst.parameters:
+            pb = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
+                               _q("ssd", "ParameterBinding"))
+            ps = ET.SubElement(ET.SubElement(pb, _q("ssd", "ParameterValues")),
+                               _q("ssv", "ParameterSet"), {"version": "1.0", "name": inst.name})
+            params = ET.SubElement(ps, _q("ssv", "Parameters"))
+            for pname, value in inst.parameters.items():
+                typ = info.variables[pname].type
+                p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": pname})
+                if typ == "Real":
+                    ET.SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
+                elif typ in ("Integer", "Enumeration"):
+                    ET.SubElement(p, _q("ssv", "Integer"), {"value": str(int(float(value)))})
+                elif typ == "Boolean":
+                    ET.SubElement(p, _q("ssv", "Boolean"),
+                                  {"value": "true" if str(value).lower() in ("true", "1") else "false"})
+                else:
+                    ET.SubElement(p, _q("ssv", "String"), {"value": str(value)})
+    connections = ET.SubElement(sysel, _q("ssd", "Connections"))
+    for si, sv, ti, tv in resolved.connections:
+        ET.SubElement(connections, _q("ssd", "Connection"),
+                      {"startElement": si, "startConnector": sv, "endElement": ti,
+                       "endConnector": tv})
+    stop = system.stop_time
+    if stop is None:
+        try:
+            stop = resolved.stop_time()
+        except SystemError_:
+            stop = None
+    exp = {"startTime": "0.0"}
+    if stop is not None:
+        exp["stopTime"] = repr(float(stop))
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
+    ET.indent(root)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", ET.tostring(root, encoding="UTF-8", xml_declaration=True))
+        for arc, src in sorted(sources.items()):
+            z.write(src, arcname=arc)
+    return out
+
+
+def _typed(typ: str | None, value):
+    if typ == "Real":
+        return float(value)
+    if typ in ("Integer", "Enumeration"):
+        return int(value)
+    if typ == "Boolean":
+        return str(value).lower() in ("true", "1")
+    return value
+
+
+def load_ssp(path: str | Path) -> System:
+    """Read an SSP archive into a :class:`System` (its FMUs unpacked to a temporary folder that is
+    removed at exit)."""
+    from fmpy.ssp.ssd import Component, read_ssd
+
+    p = Path(path)
+    if not p.is_file():
+        raise SystemError_(f"SSP file '{p}' does not exist")
+    try:
+        ssd = read_ssd(str(p), validate=True)
+    except Exception as exc:  # noqa: BLE001 - FMPy raises several kinds for a malformed archive
+        text = str(exc).strip().splitlines()
+        raise SystemError_(f"SSP file '{p}' is malformed: {text[0] if text else type(exc).__name__}"
+                           ) from None
+    tmp = Path(tempfile.mkdtemp(prefix="robocosim_ssp_"))
+    atexit.register(shutil.rmtree, tmp, True)
+    with zipfile.ZipFile(p) as z:
+        z.extractall(tmp)
+    instances = []
+    for el in ssd.system.elements:
+        if not isinstance(el, Component):
+            raise SystemError_(f"SSP file '{p}': element '{el.name}' is not a component (nested "
+                               f"systems are not supported)")
+        params = {}
+        for binding in el.parameterBindings:
+            for pset in binding.parameterValues:
+                for par in pset.parameters:
+                    params[par.name] = _typed(par.type, par.value)
+        instances.append(Instance(el.name, tmp / el.source, params))
+    conns = [Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}")
+             for c in ssd.system.connections]
+    return System(instances, conns)
