@@ -99,6 +99,13 @@ def substep_count(interval: float, max_step: float) -> int:
     return max(n, 1)
 
 
+def _input_at(u, du, ddu, s):
+    """u + du s + ddu s^2/2 (the input polynomial at time s into the interval)."""
+    hs2 = 0.5 * s * s
+    return (u[0] + du[0] * s + ddu[0] * hs2, u[1] + du[1] * s + ddu[1] * hs2,
+            u[2] + du[2] * s + ddu[2] * hs2)
+
+
 def _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh):
     """W = M + gh D + gh^2 K with K = hK gK^T (see the module docstring)."""
     (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
@@ -164,10 +171,12 @@ class RosenbrockIntegrator:
     def set_state(self, state) -> None:
         self.h_next, self.steps_taken, self.steps_rejected = state
 
-    def advance(self, x, t0: float, t1: float, u, du=(0.0, 0.0, 0.0)) -> tuple[float, ...]:
-        """State at ``t1`` from state ``x`` at ``t0`` under u(t) = u + du (t - t0).
+    def advance(self, x, t0: float, t1: float, u, du=(0.0, 0.0, 0.0),
+                ddu=(0.0, 0.0, 0.0)) -> tuple[float, ...]:
+        """State at ``t1`` from state ``x`` at ``t0`` under u(t) = u + du s + ddu s^2/2, s = t - t0.
 
-        ``du`` (N m/s) lets a master pass a linear input ramp (input extrapolation); zero holds u.
+        ``du`` (N m/s) and ``ddu`` (N m/s^2) let a master pass an extrapolated input (a linear or
+        quadratic polynomial over the interval); zero holds u.
         With a tolerance, sub-steps are chosen from the embedded error estimate (the last one is cut
         to land on ``t1`` exactly); without, the interval is split into equal sub-steps.
         """
@@ -181,7 +190,7 @@ class RosenbrockIntegrator:
             n = substep_count(interval, self.max_step)
             h = interval / n
             for i in range(n):
-                y = self._step(y, t0 + i * h, t0 + (i + 1) * h, u, du, i * h)[0]
+                y = self._step(y, t0 + i * h, t0 + (i + 1) * h, u, du, ddu, i * h)[0]
             self.steps_taken += n
             return y
         atol_q = self.tolerance
@@ -201,7 +210,7 @@ class RosenbrockIntegrator:
             last = h_prop >= remaining * (1.0 - 1e-9)
             h = remaining if last else h_prop
             tn = t1 if last else t + h
-            y_new, e = self._step(y, t, tn, u, du, t - t0)
+            y_new, e = self._step(y, t, tn, u, du, ddu, t - t0)
             err = max(abs(e[0]) / atol_q, abs(e[1]) / atol_q, abs(e[2]) / atol_q,
                       abs(e[3]) / atol_v, abs(e[4]) / atol_v, abs(e[5]) / atol_v)
             if not math.isfinite(err):
@@ -223,15 +232,14 @@ class RosenbrockIntegrator:
                         f"plant integrator: step size {h_prop:.3g} s below {h_min:.3g} s at t = "
                         f"{t!r} s (error estimate {err:.3g} x tolerance): is the loop diverging?")
 
-    def _step_generic(self, y, t, tn, u, du, tau):
+    def _step_generic(self, y, t, tn, u, du, ddu, tau):
         """One Rosenbrock-W step from t to tn; ``tau`` = t - t0 for the input ramp."""
         evaluate = self.plant.evaluate
         meth = self.method
         h = tn - t
         gh = meth.gamma * h
-        if du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0:  # u(t0 + s) = u + du s at the stage times
-            stage_u = [(u[0] + du[0] * s, u[1] + du[1] * s, u[2] + du[2] * s)
-                       for s in [tau + c * h for c in meth.c]]
+        if any(du) or any(ddu):   # u(t0 + s) = u + du s + ddu s^2/2 at the stage times
+            stage_u = [_input_at(u, du, ddu, tau + c * h) for c in meth.c]
         else:
             stage_u = [u] * meth.stages
         q1, q2, q3, v1, v2, v3 = y
@@ -290,7 +298,7 @@ class RosenbrockIntegrator:
                 err[k] += ei * Ui[k]
         return tuple(out), err
 
-    def _step4(self, y, t, tn, u, du, tau):
+    def _step4(self, y, t, tn, u, du, ddu, tau):
         """``_step_generic`` unrolled for four stages (about twice as fast in CPython).
 
         The same stages; only the order in which a stage's sums are added differs, so results agree
@@ -306,8 +314,8 @@ class RosenbrockIntegrator:
         c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih,
                                         c43 * ih)
         _, ct2, ct3, ct4 = meth.c
-        if du[0] != 0.0 or du[1] != 0.0 or du[2] != 0.0:
-            ua, ub, uc, ud = [(u[0] + du[0] * s, u[1] + du[1] * s, u[2] + du[2] * s)
+        if any(du) or any(ddu):
+            ua, ub, uc, ud = [_input_at(u, du, ddu, s)
                               for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)]
         else:
             ua = ub = uc = ud = u

@@ -224,16 +224,19 @@ def test_adaptive_integrator_error_is_controlled():
     assert errs[1e-8] < errs[1e-6]
 
 
-def test_input_ramp_matches_exact_solution():
+@pytest.mark.parametrize("quadratic", [False, True])
+def test_input_polynomial_matches_exact_solution(quadratic):
     plant = RobotPlant()
     x = state_at(0.45, 0.05, 1e-3)
     u0, du = np.array([0.1, 4.0, 1.0]), np.array([2.0, -3.0, 1.5])
-    sol = solve_ivp(lambda t, y: plant.derivative(t, y.tolist(), tuple(u0 + du * t)), (0, 0.01), x,
-                    method="Radau", rtol=1e-12, atol=1e-14)
-    y = RosenbrockIntegrator(plant, 1e-3, tolerance=1e-10).advance(x, 0.0, 0.01, tuple(u0), tuple(du))
-    y_hold = RosenbrockIntegrator(plant, 1e-3, tolerance=1e-10).advance(x, 0.0, 0.01, tuple(u0))
+    ddu = np.array([-300.0, 200.0, 100.0]) if quadratic else np.zeros(3)
+    sol = solve_ivp(lambda t, y: plant.derivative(t, y.tolist(), tuple(u0 + du * t + ddu * t * t / 2)),
+                    (0, 0.01), x, method="Radau", rtol=1e-12, atol=1e-14)
+    integ = RosenbrockIntegrator(plant, 1e-3, tolerance=1e-10)
+    y = integ.advance(x, 0.0, 0.01, tuple(u0), tuple(du), tuple(ddu))
+    y_lower = integ.advance(x, 0.0, 0.01, tuple(u0), tuple(du) if quadratic else (0, 0, 0))
     assert np.max(np.abs(np.array(y) - sol.y[:, -1])) < 1e-8
-    assert np.max(np.abs(np.array(y_hold) - sol.y[:, -1])) > 1e-6
+    assert np.max(np.abs(np.array(y_lower) - sol.y[:, -1])) > 1e-7
 
 
 @pytest.mark.parametrize("name,value", [("Ke", -1.0), ("m2", 0.0), ("mu", float("nan")),
@@ -265,6 +268,7 @@ def test_unrolled_four_stage_step_equals_the_generic_one():
             b = RosenbrockIntegrator(plant, 1e-3, ROS34PW2, tol)
             b._step = b._step_generic
             u = (0.1, 4.0, 1.0)
-            ya, yb = a.advance(x, 2.0, 2.01, u, du), b.advance(x, 2.0, 2.01, u, du)
+            ya = a.advance(x, 2.0, 2.01, u, du, (30.0, -20.0, 5.0))
+            yb = b.advance(x, 2.0, 2.01, u, du, (30.0, -20.0, 5.0))
             np.testing.assert_allclose(ya, yb, rtol=1e-10, atol=1e-12)   # sums associate differently
             assert a.steps_taken == b.steps_taken
