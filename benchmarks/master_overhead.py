@@ -44,7 +44,7 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
         f.instantiate(loggingOn=True)
         vr = {v.name: v.valueReference for v in md.modelVariables}
         outs = [v.name for v in md.modelVariables if v.causality == "output"]
-        ins = [v.name for v in md.modelVariables if v.causality == "input"]
+        ins = [v.name for v in md.modelVariables if v.causality == "input" and v.derivative is None]
         opened[name] = (f, vr, outs, ins)
     (p, pvr, pout, pin), (c, cvr, cout, cin) = opened["plant"], opened["controller"]
     fn = {k: (p._functions[k], c._functions[k]) for k in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
@@ -111,7 +111,8 @@ def in_process_loop(seconds: float) -> float:
         return [v.value_reference for v in slave.vars.values()
                 if v.causality is not None and v.causality.name == causality]
 
-    p_out, c_out, c_in, p_in = refs(p, "output"), refs(c, "output"), refs(c, "input"), refs(p, "input")
+    p_out, c_out, c_in = refs(p, "output"), refs(c, "output"), refs(c, "input")
+    p_in = [v for v in refs(p, "input") if p.vars[v].name in ("u1", "u2", "u3")]
     names_p = [p.vars[v].name for v in p_out]
     names_c = [c.vars[v].name for v in c_out]
     meas_idx = [names_p.index(c.vars[v].name) for v in c_in]

@@ -39,7 +39,7 @@ UNIT_BASE: dict[str, dict[str, int]] = {
     "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
     "N": {"kg": 1, "m": 1, "s": -2}, "N/s": {"kg": 1, "m": 1, "s": -3},
     "N/m": {"kg": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N.m/s": {"kg": 1, "m": 2, "s": -3}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.m/s": {"kg": 1, "m": 2, "s": -3}, "N.m/s2": {"kg": 1, "m": 2, "s": -4}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
     "kg": {"kg": 1}, "kg.m2": {"kg": 1, "m": 2}, "kg/s": {"kg": 1, "s": -1},
     "s": {"s": 1}, "1/s": {"s": -1}, "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1},
 }
@@ -64,8 +64,9 @@ def _sources() -> dict[str, _FmuSource]:
     }
 
 
-def _units(name: str) -> tuple[dict[str, str], dict[str, float]]:
-    """(variable name -> unit, parameter name -> default) of the model behind FMU ``name``."""
+def _units(name: str) -> tuple[dict[str, str], dict[str, float], dict[str, str]]:
+    """(variable -> unit, parameter -> default, rate port -> the input it is the derivative of)
+    of the model behind FMU ``name``."""
     if name == "RobotPlant":
         from plant_src.model import INPUT_PORTS, OUTPUT_PORTS, PlantParameters as P
     else:
@@ -73,16 +74,19 @@ def _units(name: str) -> tuple[dict[str, str], dict[str, float]]:
         from controller_src.parameters import ControllerParameters as P
     units = {s.name: s.unit for s in P.SPECS}
     units.update({p.name: p.unit for p in INPUT_PORTS + OUTPUT_PORTS})
-    return units, {s.name: s.default for s in P.SPECS}
+    derivatives = {p.name: p.derivative_of for p in INPUT_PORTS if p.derivative_of}
+    return units, {s.name: s.default for s in P.SPECS}, derivatives
 
 
 def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Element:
     root = ET.fromstring(xml)
     root.attrib.pop("generationDateAndTime", None)
-    units, defaults = _units(name)
+    units, defaults, derivatives = _units(name)
     variables = root.find("ModelVariables")
     used = set()
     inputs, outputs = [], []
+    index_of = {sv.get("name"): k for k, sv in enumerate(variables.findall("ScalarVariable"),
+                                                          start=1)}
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
         vname = sv.get("name")
         unit = units.get(vname)
@@ -97,6 +101,8 @@ def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Elemen
                 raise BuildError(f"{name}: unit '{unit}' of '{vname}' has no SI definition")
             real.set("unit", unit)
             used.add(unit)
+        if real is not None and vname in derivatives:
+            real.set("derivative", str(index_of[derivatives[vname]]))
         if sv.get("causality") == "input":
             inputs.append(index)
         elif sv.get("causality") == "output":

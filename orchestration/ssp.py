@@ -51,9 +51,13 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
                              {"name": inst.name, "source": src,
                               "type": "application/x-fmu-sharedlibrary"})
         conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+        connected = {tv for _, _, ti, tv in resolved.connections if ti == inst.name}
         for vname, v in info.variables.items():
             if v.causality not in ("input", "output"):
                 continue
+            if v.causality == "input" and vname not in connected and vname not in inst.parameters:
+                continue   # e.g. input-rate ports left at their start values (FMPy's SSP
+                # simulator wires unconnected input connectors to the last connection it read)
             c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname, "kind": v.causality})
             ET.SubElement(c, _q("ssc", v.type if v.type in ("Real", "Integer", "Boolean", "String")
                                 else "Real"))

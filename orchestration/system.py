@@ -65,6 +65,7 @@ class VariableInfo:
     causality: str
     variability: str
     start: Any
+    derivative_of: str | None = None   # an input-rate port: the input it is the derivative of
 
 
 @dataclass
@@ -155,7 +156,9 @@ class System:
             if md.coSimulation is None:
                 raise SystemError_(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
             variables = {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality,
-                                              v.variability, v.start) for v in md.modelVariables}
+                                              v.variability, v.start,
+                                              v.derivative.name if v.derivative is not None
+                                              else None) for v in md.modelVariables}
             feed = any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs) \
                 if md.outputs else False
             de = md.defaultExperiment
@@ -201,6 +204,8 @@ class System:
         for name, info in infos.items():
             for inp in info.inputs():
                 ref = f"{name}.{inp}"
+                if info.variables[inp].derivative_of is not None and ref not in targets:
+                    continue   # an input-rate port: set by extrapolation, else its start value
                 if ref not in targets and inp not in info.instance.parameters:
                     raise SystemError_(f"input '{ref}' is neither connected nor given a value")
                 if ref in targets and inp in info.instance.parameters:

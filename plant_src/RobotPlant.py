@@ -30,7 +30,8 @@ class RobotPlant(ModelSlave):
         self.x = self.model.initial_state()
 
     def _step(self, t, h):
-        self.x = self.integrator.advance(self.x, t, t + h, tuple(self._inputs))
+        ins = self._inputs   # u1..u3, then their rates and second derivatives (input extrapolation)
+        self.x = self.integrator.advance(self.x, t, t + h, ins[0:3], ins[3:6], ins[6:9])
         self.time = t + h
 
     def _output_values(self):

@@ -119,7 +119,12 @@ INPUT_PORTS = (
     Port("u1", "N.m", "input moment of joint 1 (column)"),
     Port("u2", "N.m", "input moment of joint 2 (shoulder)"),
     Port("u3", "N.m", "input moment of joint 3 (elbow)"),
-)
+) + tuple(
+    Port(f"du{i}", "N.m/s", f"rate of u{i} over the communication step (input extrapolation; "
+         f"0 holds u{i})", derivative_of=f"u{i}") for i in (1, 2, 3)
+) + tuple(
+    Port(f"ddu{i}", "N.m/s2", f"second derivative of u{i} over the communication step "
+         f"(input extrapolation; default 0)", derivative_of=f"du{i}") for i in (1, 2, 3))
 
 OUTPUT_PORTS = (
     Port("x_D", "m", "x of the tool tip D, base frame"),

@@ -35,11 +35,16 @@ _CHECKS = {
 
 @dataclass(frozen=True)
 class Port:
-    """An input or output signal of a model: name (a physics symbol), SI unit, description."""
+    """An input or output signal of a model: name (a physics symbol), SI unit, description.
+
+    ``derivative_of`` names the input this one is the time derivative of (an input-rate port: the
+    FMUs' stand-in for fmi2SetRealInputDerivatives, which pythonfmu does not implement).
+    """
 
     name: str
     unit: str
     description: str
+    derivative_of: str | None = None
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ def closed_loop(plant: Opened, controller: Opened, stop_time: float, step: Fract
         o.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
         o.fmu.enterInitializationMode()
     meas = c.inputs
-    moments = p.inputs
+    moments = [n for n in p.inputs if n in c.outputs]   # u1..u3 (not the rate ports)
 
     def exchange():
         yp = p.get(p.outputs)

@@ -133,13 +133,14 @@ def test_state_get_set_and_serialization_cover_all_state(built_fmus, which):
         o.fmu.setupExperiment(startTime=0.0)
         o.fmu.enterInitializationMode()
         o.fmu.exitInitializationMode()
-    a.set(a.inputs, inputs)
+    names = a.inputs[:len(inputs)]   # the plant's u1..u3, the controller's measurements
+    a.set(names, inputs)
     _run_steps(a, 0.0, 30)
     state = a.fmu.getFMUstate()
     blob = a.fmu.serializeFMUstate(state)
     first = _run_steps(a, 0.03, 20)
     # change inputs and advance further, then roll back
-    a.set(a.inputs, [2 * v for v in inputs])
+    a.set(names, [2 * v for v in inputs])
     _run_steps(a, 0.05, 5)
     a.fmu.setFMUstate(state)
     assert np.array_equal(_run_steps(a, 0.03, 20), first)
