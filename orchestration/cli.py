@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -151,8 +152,13 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
     out = Path(args.output)
     try:
         order = [s.strip() for s in args.order.split(",")] if args.order else None
-        result = cosimulate(resolved, args.step, scheme, args.stop_time, record=args.record or None,
-                            decimation=args.decimation, order=order, progress=progress)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = cosimulate(resolved, args.step, scheme, args.stop_time,
+                                record=args.record or None, decimation=args.decimation,
+                                order=order, progress=progress, extrapolation=args.extrapolation)
+        for w in caught:
+            print(f"robocosim: warning: {w.message}", file=sys.stderr)
         failed = None
     except CoSimError as exc:
         result, failed = exc.result, exc
@@ -176,9 +182,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if not args.monolithic:
         return _cmd_cosim(args)
-    if args.system or args.rate or args.record or args.order:
-        raise UsageError("--system, --rate, --record and --order apply to co-simulation, not "
-                         "--monolithic")
+    if args.system or args.rate or args.record or args.order or args.extrapolation:
+        raise UsageError("--system, --rate, --record, --order and --extrapolation apply to "
+                         "co-simulation, not --monolithic")
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
     scenario = Scenario.paper(args.preset, _parse_sets(args.set), args.stop_time)
@@ -253,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default 0.001)")
     run.add_argument("--scheme", default="gauss-seidel", choices=["jacobi", "gauss-seidel"],
                      help="coupling scheme (default gauss-seidel)")
+    run.add_argument("--extrapolation", type=int, default=0, choices=[0, 1, 2],
+                     help="default input extrapolation order over a step: 0 hold, 1 linear, "
+                          "2 quadratic (needs input-rate ports; default 0)")
     run.add_argument("--order", default=None, metavar="A,B,...",
                      help="explicit Gauss-Seidel order of instances (default: from the connections "
                           "and the declared feedthrough)")

@@ -37,6 +37,7 @@ import fnmatch
 import math
 import platform
 import time
+import warnings
 from dataclasses import dataclass, field
 from fractions import Fraction
 from operator import itemgetter
@@ -47,7 +48,7 @@ import numpy as np
 from .fmu_instance import FmuCallError, FmuInstance
 from .system import ResolvedSystem, System, SystemError_
 
-__all__ = ["Scheme", "CoSimResult", "CoSimError", "cosimulate", "parse_step", "coupling_order",
+__all__ = ["Scheme", "Extrapolation", "CoSimResult", "CoSimError", "cosimulate", "parse_step", "coupling_order",
            "time_grid"]
 
 
@@ -65,6 +66,92 @@ class Scheme(enum.Enum):
             if s.value == str(text).lower().replace("_", "-"):
                 return s
         raise SystemError_(f"unknown coupling scheme '{text}' (known: jacobi, gauss-seidel)")
+
+
+class Extrapolation(enum.IntEnum):
+    """Order of the polynomial a receiving input follows over a communication step."""
+
+    HOLD = 0
+    LINEAR = 1
+    QUADRATIC = 2
+
+
+def _extrapolation_plan(resolved: ResolvedSystem, default) -> tuple[dict, dict, list[str]]:
+    """Per connection target: its order, its rate ports, and warnings for feedthrough loops."""
+    try:
+        default = int(Extrapolation(int(default)))
+    except (ValueError, TypeError):
+        raise SystemError_(f"extrapolation order {default!r} must be 0, 1 or 2") from None
+    orders, rate_names, warnings_ = {}, {}, []
+    edges: dict[str, set[str]] = {}
+    for si, _, ti, _ in resolved.connections:
+        edges.setdefault(si, set()).add(ti)
+
+    def reach(a: str) -> set[str]:
+        seen, todo = set(), [a]
+        while todo:
+            x = todo.pop()
+            for y in edges.get(x, ()):
+                if y not in seen:
+                    seen.add(y)
+                    todo.append(y)
+        return seen
+
+    held = []
+    for si, sv, ti, tv in resolved.connections:
+        own = resolved.extrapolation.get((ti, tv))
+        ports = resolved.rate_ports(ti, tv)
+        k = default if own is None else own
+        if own is None and len(ports) < k:
+            k = len(ports)   # the run's default applies as far as the input's rate ports allow
+            held.append(f"{ti}.{tv}")
+        orders[(ti, tv)] = k
+        if k == 0:
+            continue
+        if len(ports) < k:
+            raise SystemError_(f"input '{ti}.{tv}' has {len(ports)} input-rate port(s): "
+                               f"extrapolation order {k} needs {k} (variables declared as its "
+                               f"derivatives, e.g. du1 for u1 on RobotPlant)")
+        rate_names[(ti, tv)] = ports[:k]
+        loop = {x for x in reach(ti) if si in reach(x) or x == si}
+        if si in reach(ti) and any(resolved.infos[x].feedthrough for x in loop | {ti}):
+            warnings_.append(f"connection {si}.{sv} -> {ti}.{tv} is extrapolated (order {k}) in a "
+                             f"loop with direct feedthrough: extrapolation can destabilise a loop "
+                             f"that is stable with hold")
+    if held and default:
+        warnings_.append(f"extrapolation order {default} lowered to what the inputs' rate ports "
+                         f"allow for {', '.join(held)}")
+    return orders, rate_names, warnings_
+
+
+def _extrapolating(writer, ext: list[tuple[int, int]], h: float):
+    """Wrap ``writer`` so that, after the transferred values, it sends the slopes of the polynomial
+    through the last transferred values (backward differences over the receiver's step h)."""
+    hist: list = [None, None]   # the two previous transfers
+
+    def write(values, t):
+        y1, y2 = hist
+        out = list(values)
+        for j, k in ext:   # per connection, in the writer's order: slope, then curvature
+            y0 = values[j]
+            if y1 is None:
+                d = 0.0
+            elif k == 1 or y2 is None:
+                d = (y0 - y1[j]) / h
+            else:
+                d = (3.0 * y0 - 4.0 * y1[j] + y2[j]) / (2.0 * h)
+            out.append(d)
+            if k == 2:
+                out.append(0.0 if y2 is None else (y0 - 2.0 * y1[j] + y2[j]) / (h * h))
+        hist[0], hist[1] = tuple(values), y1
+        writer(out, t)
+
+    def reset():
+        """Forget the history (after the exchanges of initialization mode)."""
+        hist[0] = hist[1] = None
+
+    write.reset = reset
+    return write
 
 
 class CoSimError(RuntimeError):
@@ -165,7 +252,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                start_time: float = 0.0, record: Sequence[str] | None = None, decimation: int = 1,
                order: Sequence[str] | None = None,
                progress: Callable[[int, int], None] | None = None,
-               initial_exchange: bool = True) -> CoSimResult:
+               initial_exchange: bool = True,
+               extrapolation: "int | Extrapolation" = 0) -> CoSimResult:
     """Run a co-simulation of ``system`` with fixed communication steps.
 
     Parameters
@@ -185,6 +273,12 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
         Explicit Gauss-Seidel order of instance names.
     progress : callable, optional
         Called as ``progress(done_steps, total_steps)`` about a hundred times per run.
+    extrapolation : int
+        Default order of the input extrapolation of every connection (0 hold, 1 linear, 2
+        quadratic); a connection's own ``extrapolation`` overrides it. Orders >= 1 need input-rate
+        ports on the receiving input (variables declared as its derivatives): the master sends the
+        held value and the slopes of the polynomial through the last transferred values, so the
+        FMU sees the input vary inside the step at no extra doStep call.
     initial_exchange : bool
         Exchange connected values in initialization mode and before the first step (default).
         False leaves every input at its start value for the first step, as importers do that start
@@ -205,6 +299,9 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     rates = {n: i.instance.rate for n, i in infos.items()}
     N = time_grid(start_time, T, H, rates)
     seq = coupling_order(resolved, order) if sch is Scheme.GAUSS_SEIDEL else list(infos)
+    orders, rate_names, warnings_ = _extrapolation_plan(resolved, extrapolation)
+    for w in warnings_:
+        warnings.warn(w, stacklevel=2)
     t0 = Fraction(repr(float(start_time)))
 
     # what to read from each instance: connection sources and recorded outputs
@@ -224,6 +321,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     data = np.full((n_rows, len(columns)), np.nan)
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
             "initial_exchange": initial_exchange,
+            "extrapolation": {f"{ti}.{tv}": k for (ti, tv), k in orders.items()},
+            "warnings": warnings_,
             "scheme": sch.value, "order": seq, "start_time_s": float(start_time),
             "stop_time_s": T, "base_steps": N, "decimation": decimation,
             "rates": rates, "guids": {n: i.guid for n, i in infos.items()},
@@ -247,8 +346,14 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
             for n in infos:
                 ins = [(tv, si, pos[si][sv]) for si, sv, ti, tv in resolved.connections if ti == n]
                 if ins:
-                    gathers[n] = (instances[n].real_writer([tv for tv, _, _ in ins]),
-                                  [(si, k) for _, si, k in ins])
+                    ext = [(j, orders[(n, tv)]) for j, (tv, _, _) in enumerate(ins)
+                           if orders[(n, tv)] > 0]
+                    names = [tv for tv, _, _ in ins] + [p for tv, _, _ in ins
+                                                        for p in rate_names.get((n, tv), [])]
+                    writer = instances[n].real_writer(names)
+                    if ext:
+                        writer = _extrapolating(writer, ext, float(rates[n] * H))
+                    gathers[n] = (writer, [(si, k) for _, si, k in ins])
             steppers = {n: instances[n].stepper() for n in infos}
             rec_len = {n: len(recorded[n]) for n in infos}
 
@@ -270,6 +375,9 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                     break
             for n in infos:
                 instances[n].exit_initialization()
+            for writer, _ in gathers.values():
+                if hasattr(writer, "reset"):
+                    writer.reset()
             cur = {n: list(readers[n](float(start_time))) for n in infos}
             cur_idx = {n: 0 for n in infos}   # base index of the time of cur[n]
             prev = {n: cur[n] for n in infos}  # the values before (always at most the current time)

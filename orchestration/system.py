@@ -51,10 +51,12 @@ class Instance:
 
 @dataclass(frozen=True)
 class Connection:
-    """Output ``source`` ("instance.variable") feeds input ``target``."""
+    """Output ``source`` ("instance.variable") feeds input ``target``; ``extrapolation`` (0, 1, 2 or
+    None for the run's default) is the order of the polynomial the receiver sees over its step."""
 
     source: str
     target: str
+    extrapolation: int | None = None
 
 
 @dataclass
@@ -93,6 +95,19 @@ class ResolvedSystem:
     system: "System"
     infos: dict[str, InstanceInfo]
     connections: list[tuple[str, str, str, str]]   # (src inst, src var, dst inst, dst var)
+    extrapolation: dict[tuple[str, str], int | None] = field(default_factory=dict)  # per target
+
+    def rate_ports(self, instance: str, variable: str) -> list[str]:
+        """The input-rate ports of ``instance.variable``: [first derivative, second, ...]."""
+        variables = self.infos[instance].variables
+        chain, cur = [], variable
+        while True:
+            nxt = [n for n, v in variables.items()
+                   if v.causality == "input" and v.derivative_of == cur]
+            if not nxt:
+                return chain
+            chain.append(nxt[0])
+            cur = nxt[0]
 
     def stop_time(self) -> float:
         if self.system.stop_time is not None:
@@ -177,8 +192,12 @@ class System:
                                        f"or input: its value cannot be set")
                 _check_value(f"{inst.name}.{pname}", v, value)
         conns = []
+        orders: dict[tuple[str, str], int | None] = {}
         targets: dict[str, str] = {}
         for c in self.connections:
+            if c.extrapolation is not None and c.extrapolation not in (0, 1, 2):
+                raise SystemError_(f"connection {c.source} -> {c.target}: extrapolation order "
+                                   f"{c.extrapolation!r} must be 0, 1 or 2")
             si, sv = _split(c.source, "connection source")
             ti, tv = _split(c.target, "connection target")
             for i_, v_, role, causality in ((si, sv, "source", "output"), (ti, tv, "target", "input")):
@@ -201,6 +220,7 @@ class System:
                                    f"and {c.source})")
             targets[c.target] = c.source
             conns.append((si, sv, ti, tv))
+            orders[(ti, tv)] = c.extrapolation
         for name, info in infos.items():
             for inp in info.inputs():
                 ref = f"{name}.{inp}"
@@ -210,7 +230,7 @@ class System:
                     raise SystemError_(f"input '{ref}' is neither connected nor given a value")
                 if ref in targets and inp in info.instance.parameters:
                     raise SystemError_(f"input '{ref}' is connected and also given a value")
-        return ResolvedSystem(self, infos, conns)
+        return ResolvedSystem(self, infos, conns, orders)
 
     # ------------------------------------------------------------------ files
     def to_dict(self, base: Path | None = None) -> dict:
@@ -227,7 +247,10 @@ class System:
             d["stop_time"] = self.stop_time
         d["instances"] = [{"name": i.name, "fmu": rel(i.fmu), "rate": i.rate,
                            "parameters": dict(i.parameters)} for i in self.instances]
-        d["connections"] = [{"from": c.source, "to": c.target} for c in self.connections]
+        d["connections"] = [dict({"from": c.source, "to": c.target},
+                                 **({"extrapolation": c.extrapolation}
+                                    if c.extrapolation is not None else {}))
+                            for c in self.connections]
         return d
 
 
@@ -290,7 +313,10 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
     for k, c in enumerate(data.get("connections", [])):
         if not isinstance(c, Mapping) or "from" not in c or "to" not in c:
             raise SystemError_(f"{origin}: connection #{k + 1} needs 'from' and 'to'")
-        conns.append(Connection(str(c["from"]), str(c["to"])))
+        bad = set(c) - {"from", "to", "extrapolation"}
+        if bad:
+            raise SystemError_(f"{origin}: connection #{k + 1}: unknown key '{sorted(bad)[0]}'")
+        conns.append(Connection(str(c["from"]), str(c["to"]), c.get("extrapolation")))
     stop = data.get("stop_time")
     return System(instances, conns, None if stop is None else float(stop))
 

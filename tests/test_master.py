@@ -13,19 +13,26 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from orchestration.fmu_build import build_script_fmu
-from orchestration.master import CoSimError, Scheme, coupling_order, cosimulate
+from orchestration.master import CoSimError, Extrapolation, Scheme, coupling_order, cosimulate
 from orchestration.system import Connection, Instance, System, SystemError_
 
 HERE = Path(__file__).resolve().parent
 
 
 def declare_no_feedthrough(path: Path) -> None:
-    """Rewrite an FMU's model description: its outputs depend on no input."""
+    """Rewrite an FMU's model description: its outputs depend on no input, and inputs named d<x>
+    / dd<x> are declared as the derivatives of <x> / d<x> (input-rate ports)."""
     with zipfile.ZipFile(path) as z:
         entries = {n: z.read(n) for n in z.namelist()}
     root = ET.fromstring(entries["modelDescription.xml"])
     for u in root.find("ModelStructure").find("Outputs"):
         u.set("dependencies", "")
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    index = {sv.get("name"): k for k, sv in enumerate(svs, start=1)}
+    for sv in svs:
+        name = sv.get("name")
+        if sv.get("causality") == "input" and name.startswith("d") and name[1:] in index:
+            sv.find("Real").set("derivative", str(index[name[1:]]))
     entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     with zipfile.ZipFile(path, "w") as z:
         for n, data in entries.items():
@@ -225,3 +232,58 @@ def test_parse_step_is_exact():
     assert parse_step(1 / 60) == Fraction(1, 60)       # the float nearest to 1/60
     assert parse_step(1e-3) == Fraction(1, 1000)
     assert parse_step(Fraction(3, 7)) == Fraction(3, 7)
+
+
+
+def _final_error(fmus, step, scheme, k):
+    """|y(1) - e^-1| of y' = -y closed through the integrator-gain loop, extrapolation order k."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = cosimulate(loop(fmus, k=-1.0), step, scheme, stop_time=1.0, extrapolation=k,
+                       record=["integ.y"])
+    # k >= 1 in this loop with direct feedthrough (the gain) is warned about
+    assert any("direct feedthrough" in str(w.message) for w in caught) == (k > 0)
+    return abs(r.signals["integ.y"][-1] - np.exp(-1.0))
+
+
+@pytest.mark.parametrize("k", [0, 1])
+def test_gauss_seidel_global_error_falls_as_H_to_the_k_plus_1(test_fmus, k):
+    steps = ["1/10", "1/20", "1/40", "1/80"]
+    errs = [_final_error(test_fmus, h, "gauss-seidel", k) for h in steps]
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 0.8 * (k + 1)) & (orders < 1.2 * (k + 1))), (errs, orders)
+
+
+def test_quadratic_extrapolation_and_jacobi_orders_are_reported(test_fmus):
+    """What k = 2 and Jacobi reach (reported in the README): k = 2 is second order here, because
+    its first two steps have no history yet (hold, then linear) and their local errors dominate;
+    Jacobi stays first order for every k (the receiving FMU lags one step behind its source)."""
+    steps = ["1/20", "1/40", "1/80"]
+    gs2 = [_final_error(test_fmus, h, "gauss-seidel", 2) for h in steps]
+    o_gs2 = np.log2(np.array(gs2[:-1]) / np.array(gs2[1:]))
+    assert np.all((o_gs2 > 1.6) & (o_gs2 < 2.4)), o_gs2
+    for k in (0, 1, 2):
+        ja = [_final_error(test_fmus, h, "jacobi", k) for h in steps]
+        o = np.log2(np.array(ja[:-1]) / np.array(ja[1:]))
+        assert np.all((o > 0.8) & (o < 1.2)), (k, o)
+
+
+def test_extrapolation_needs_rate_ports(test_fmus):
+    s = loop(test_fmus)
+    s.connections = [Connection("integ.y", "gain.u", extrapolation=1),
+                     Connection("gain.y", "integ.u")]
+    with pytest.raises(SystemError_, match="input 'gain.u' has 0 input-rate port"):
+        cosimulate(s, "0.1", stop_time=1.0)
+    # the run's default is lowered where an input has no rate port, with a note
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = cosimulate(loop(test_fmus), "0.1", stop_time=1.0, extrapolation=Extrapolation.LINEAR)
+    texts = [str(w.message) for w in caught]
+    assert any("lowered to what the inputs' rate ports allow for gain.u" in t for t in texts)
+    assert any("gain.y -> integ.u is extrapolated (order 1)" in t for t in texts)
+    assert r.metadata["extrapolation"] == {"gain.u": 0, "integ.u": 1}
+    assert r.metadata["warnings"] == texts

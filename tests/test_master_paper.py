@@ -145,3 +145,16 @@ def test_master_gauss_seidel_is_bit_identical_to_the_in_process_loop(fmu_dir):
     assert r.signals.dtype.names == ref.dtype.names
     for name in ref.dtype.names:
         assert np.array_equal(r.signals[name], ref[name]), name
+
+
+def test_paper_system_with_linear_extrapolation_of_the_moments(fmu_dir, tmp_path):
+    r = robocosim("run", "--fmu-dir", str(fmu_dir), "--stop-time", "0.3", "--extrapolation", "1",
+                  "--record", "plant.F_n", "--output", str(tmp_path / "e"))
+    assert r.returncode == 0, r.stderr
+    assert "extrapolated (order 1) in a loop with direct feedthrough" in r.stderr
+    meta = json.loads((tmp_path / "e" / "metadata.json").read_text())
+    assert meta["extrapolation"]["plant.u1"] == 1 and meta["extrapolation"]["controller.F_n"] == 0
+    hold = cosimulate(paper_system(fmu_dir), "0.001", stop_time=0.3, record=["plant.F_n"]).signals
+    data = np.genfromtxt(tmp_path / "e" / "results.csv", delimiter=",", names=True, deletechars="")
+    d = np.max(np.abs(data["plant.F_n"] - hold["plant.F_n"]))
+    assert 1e-6 < d < 0.5   # the moments now ramp inside each step
