@@ -20,6 +20,7 @@ File format (TOML; JSON is the same structure)::
     [[connections]]
     from = "plant.F_n"
     to = "controller.F_n"
+    extrapolation = 0                # optional: 0 hold, 1 linear, 2 quadratic (needs rate ports)
 """
 
 from __future__ import annotations
