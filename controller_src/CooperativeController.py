@@ -12,8 +12,11 @@ from controller_src.law import INPUT_PORTS, OUTPUT_PORTS, ControllerOutputs
 from controller_src.law import CooperativeController as ControlLaw
 from controller_src.parameters import ControllerParameters
 from controller_src.sampled import SampledController
-from plant_src.fmi_support import ModelSlave
+from plant_src.fmi_support import ModelSlave, pin_script_globals
 from pythonfmu.default_experiment import DefaultExperiment
+
+# pythonfmu 0.7 drops one reference to this dictionary per instantiation (see pin_script_globals)
+pin_script_globals(globals())
 
 
 class CooperativeController(ModelSlave):

@@ -6,10 +6,13 @@ plant's Rosenbrock-W integrator to exactly t + h.
 """
 
 import plant_src
-from plant_src.fmi_support import ModelSlave
+from plant_src.fmi_support import ModelSlave, pin_script_globals
 from plant_src.integrator import RosenbrockIntegrator
 from plant_src.model import INPUT_PORTS, OUTPUT_PORTS, PlantParameters, RobotPlant as PlantModel
 from pythonfmu.default_experiment import DefaultExperiment
+
+# pythonfmu 0.7 drops one reference to this dictionary per instantiation (see pin_script_globals)
+pin_script_globals(globals())
 
 
 class RobotPlant(ModelSlave):

@@ -39,10 +39,29 @@ from pythonfmu.enums import Fmi2Status
 
 from .parameters import ParameterError, ParameterSet
 
-__all__ = ["ModelSlave", "package_fingerprint", "BUILD_INFO_FILE"]
+__all__ = ["ModelSlave", "package_fingerprint", "pin_script_globals", "BUILD_INFO_FILE"]
 
 #: file in an FMU's resources/ that records the fingerprints of the bundled packages
 BUILD_INFO_FILE = "robocosim_build.json"
+
+
+#: extra references to the adapter scripts' module dictionaries, see pin_script_globals
+_PINNED_GLOBALS: list = []
+
+
+def pin_script_globals(namespace: dict) -> None:
+    """Compensate pythonfmu 0.7's reference-count error on the FMU script's module dictionary.
+
+    On every ``fmi2Instantiate``, pythonfmu's native ``findClass`` executes the script once more in
+    the globals of the (cached) script module and then calls ``Py_DECREF`` on that dictionary, a
+    borrowed reference from ``PyModule_GetDict``: each instance leaves the dictionary one reference
+    short. The dictionary is then freed while the module still uses it, and the host dies with a
+    heap-corruption abort ("corrupted double-linked list"), at the latest at interpreter exit and in
+    a hash-seed-dependent way. The adapter scripts call this at their top level, which runs once per
+    execution of the script, so every missing reference is replaced by one held here for the life of
+    the process (tests/test_fmus.py measures the balance).
+    """
+    _PINNED_GLOBALS.append(namespace)
 
 
 def package_fingerprint(package_dir: str | Path) -> str:

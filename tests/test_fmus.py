@@ -230,6 +230,40 @@ def test_many_refusals_in_one_process_do_not_crash_the_host(built_fmus):
         o.fmu.freeInstance()
 
 
+_REFERENCE_BALANCE = """
+import gc, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, n = sys.argv[1], int(sys.argv[2])
+md = read_model_description(path)
+unzipped = extract(path)
+for k in range(n):
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, instanceName=f"i{k}",
+                    modelIdentifier=md.coSimulation.modelIdentifier)
+    fmu.instantiate()
+    fmu.freeInstance()
+gc.collect()
+namespace = sys.modules[md.coSimulation.modelIdentifier].__dict__
+pins = sys.modules["plant_src.fmi_support"]._PINNED_GLOBALS
+holders = [r for r in gc.get_referrers(namespace) if r is not pins]
+print(sys.getrefcount(namespace) - 1 - len(holders))
+"""
+
+
+@pytest.mark.parametrize("which", ["RobotPlant", "CooperativeController"])
+def test_repeated_instantiation_leaves_the_script_namespace_referenced(built_fmus, which):
+    """pythonfmu 0.7 drops a reference to the script's module dict per instance (heap corruption at
+    exit, seen as 'corrupted double-linked list' in a fmpy CLI run); the adapters make up for it."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _REFERENCE_BALANCE, str(built_fmus[which]), "4"],
+                       capture_output=True, text=True, timeout=120, cwd=built_fmus[which].parent)
+    assert r.returncode == 0, r.stderr[-1500:]
+    # references the dict's holders are owed minus those it has: negative means it will be freed early
+    assert int(r.stdout.split()[-1]) >= 0
+
+
 def test_stale_bundled_package_is_refused(built_fmus, tmp_path):
     """An FMU whose bundled plant_src differs from the one this process already imported."""
     import json
