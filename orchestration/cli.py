@@ -302,6 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
                                           "variables and connections")
     insp.add_argument("files", nargs="+", metavar="FILE.fmu|SYSTEM.toml|SYSTEM.json|SYSTEM.ssp")
     insp.set_defaults(func=_cmd_inspect)
+    from .study.cli import add_study_parser
+
+    add_study_parser(sub)
     return ap
 
 
