@@ -147,32 +147,86 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
     resolved = system.resolve()
     scheme = Scheme.parse(args.scheme)
     progress = _Progress() if sys.stderr.isatty() else None
-    print(f"co-simulation: {len(resolved.infos)} instances, step {args.step} s, {scheme.value}",
-          flush=True)
+    if args.adaptive and args.step is not None:
+        raise UsageError("--step applies to fixed steps; with --adaptive give --min-step, "
+                         "--max-step (and --initial-step)")
+    step = "0.001" if args.step is None else args.step
+    print(f"co-simulation: {len(resolved.infos)} instances, "
+          f"{'adaptive step' if args.adaptive else f'step {step} s'}, {scheme.value}", flush=True)
     out = Path(args.output)
+    adaptive = None
+    if args.adaptive:
+        from .adaptive import cosimulate_adaptive
+
+        if args.decimation != 1:
+            raise UsageError("--decimation applies to fixed steps, not --adaptive")
+        if args.extrapolation:
+            raise UsageError(f"--adaptive holds inputs over a step: --extrapolation "
+                             f"{args.extrapolation} is not supported with it")
+        adaptive = dict(rtol=1e-3 if args.rtol is None else args.rtol,
+                        atol=1e-4 if args.atol is None else args.atol,
+                        min_step=args.min_step, max_step=args.max_step,
+                        initial_step=args.initial_step,
+                        error_signals=args.error_signal or None)
+    elif args.atol is not None or args.rtol is not None:
+        raise UsageError("--rtol and --atol apply to --adaptive (or --monolithic)")
     try:
         order = [s.strip() for s in args.order.split(",")] if args.order else None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            result = cosimulate(resolved, args.step, scheme, args.stop_time,
-                                record=args.record or None, decimation=args.decimation,
-                                order=order, progress=progress, extrapolation=args.extrapolation)
+            if adaptive is not None:
+                result = cosimulate_adaptive(resolved, scheme=scheme, stop_time=args.stop_time,
+                                             record=args.record or None, order=order,
+                                             progress=progress, **adaptive)
+            else:
+                result = cosimulate(resolved, step, scheme, args.stop_time,
+                                    record=args.record or None, decimation=args.decimation,
+                                    order=order, progress=progress,
+                                    extrapolation=args.extrapolation)
         for w in caught:
             print(f"robocosim: warning: {w.message}", file=sys.stderr)
         failed = None
     except CoSimError as exc:
         result, failed = exc.result, exc
-    meta = dict(result.metadata, title=title + f", H = {args.step} s, {scheme.value}")
+    step_text = (f"adaptive H {args.min_step} .. {args.max_step} s" if adaptive is not None
+                 else f"H = {step} s")
+    meta = dict(result.metadata, title=title + f", {step_text}, {scheme.value}")
+    if adaptive is not None:   # the per-trial log goes to its own CSV
+        a = meta["adaptive"] = dict(meta["adaptive"])
+        trials = a.pop("log")
     written = write_results(result.signals, out, meta, figures=not args.no_figures)
+    if adaptive is not None:
+        written.append(_write_trials(out / "adaptive_steps.csv", trials))
     if failed is not None:
         print(f"robocosim: run failed: {failed}", file=sys.stderr)
         print(f"kept {len(result.signals)} rows up to t = {result.signals['time'][-1]:g} s in "
               f"{out}/", file=sys.stderr)
         return 1
     m = result.metadata
+    if adaptive is not None:
+        a = m["adaptive"]
+        print(f"done: {a['accepted']} steps accepted, {a['rejected']} rejected ({a['trials']} "
+              f"trials, {a['rollbacks']} rollbacks; H {a['smallest_accepted_step_s']:.3g} .. "
+              f"{a['largest_accepted_step_s']:.3g} s; doStep calls "
+              f"{sum(m['do_step_calls'].values())}) in {m['wall_time_s']:.1f} s; wrote "
+              f"{len(written)} files to {out}/")
+        return 0
     print(f"done: {m['base_steps']} steps in {m['wall_time_s']:.1f} s (real-time factor "
           f"{m['real_time_factor']:.1f}); wrote {len(written)} files to {out}/")
     return 0
+
+
+def _write_trials(path: Path, trials: list[dict]) -> Path:
+    """The adaptive run's trials: start time, step, error estimate, accepted, reason."""
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "H", "error", "accepted", "reason"])
+        for e in trials:
+            w.writerow([repr(e["t"]), repr(e["H"]), repr(e["error"]), int(e["accepted"]),
+                        e["reason"]])
+    return path
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -182,16 +236,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if not args.monolithic:
         return _cmd_cosim(args)
-    if args.system or args.rate or args.record or args.order or args.extrapolation:
-        raise UsageError("--system, --rate, --record, --order and --extrapolation apply to "
-                         "co-simulation, not --monolithic")
+    if args.system or args.rate or args.record or args.order or args.extrapolation or \
+            args.adaptive or args.atol is not None:
+        raise UsageError("--system, --rate, --record, --order, --extrapolation, --adaptive and "
+                         "--atol apply to co-simulation, not --monolithic")
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
     scenario = Scenario.paper(args.preset, _parse_sets(args.set), args.stop_time)
     print(f"monolithic run: preset '{scenario.preset}', 0 .. {scenario.stop_time:g} s, "
-          f"solve_ivp {args.method} rtol {args.rtol:g}", flush=True)
+          f"solve_ivp {args.method} rtol {1e-8 if args.rtol is None else args.rtol:g}",
+          flush=True)
     wall = time.perf_counter()
-    result = run_monolithic(scenario, output_interval=args.output_interval, rtol=args.rtol,
+    rtol = 1e-8 if args.rtol is None else args.rtol
+    result = run_monolithic(scenario, output_interval=args.output_interval, rtol=rtol,
                             method=args.method)
     wall = time.perf_counter() - wall
     metrics = scenario_metrics(result.signals)
@@ -254,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "FMUs, or run the monolithic reference")
     run.add_argument("--monolithic", action="store_true",
                      help="plant and controller as one ODE (solve_ivp), the reference solution")
-    run.add_argument("--step", default="0.001",
+    run.add_argument("--step", default=None,
                      help="communication step H, s; exact decimals or fractions like 1/60 "
                           "(default 0.001)")
     run.add_argument("--scheme", default="gauss-seidel", choices=["jacobi", "gauss-seidel"],
@@ -283,7 +340,25 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--output", default="results", help="output folder (default results/)")
     run.add_argument("--output-interval", type=float, default=0.01,
                      help="--monolithic: spacing of recorded rows, s (default 0.01)")
-    run.add_argument("--rtol", type=float, default=1e-8, help="solve_ivp rtol (default 1e-8)")
+    run.add_argument("--adaptive", action="store_true",
+                     help="error-controlled communication step: step doubling with rollback "
+                          "(needs FMU state support in every FMU)")
+    run.add_argument("--rtol", type=float, default=None,
+                     help="relative tolerance: of the adaptive step's error estimate (default "
+                          "1e-3), or of solve_ivp with --monolithic (default 1e-8)")
+    run.add_argument("--atol", type=float, default=None,
+                     help="--adaptive: absolute tolerance in the error signals' units "
+                          "(default 1e-4)")
+    run.add_argument("--min-step", default="1e-5", metavar="H0",
+                     help="--adaptive: smallest step, s; every step is a multiple of it "
+                          "(default 1e-5)")
+    run.add_argument("--max-step", default="0.01", metavar="H1",
+                     help="--adaptive: largest step, s (default 0.01)")
+    run.add_argument("--initial-step", default=None, metavar="H",
+                     help="--adaptive: first step tried, s (default: the minimum step)")
+    run.add_argument("--error-signal", action="append", default=[], metavar="PATTERN",
+                     help="--adaptive: output whose error controls the step (repeatable; default: "
+                          "the system's error_signals, for the paper system F_n and x_D, y_D, z_D)")
     run.add_argument("--method", default="LSODA", choices=["LSODA", "Radau", "BDF"])
     run.add_argument("--no-figures", action="store_true", help="write CSV and JSON only")
     run.set_defaults(func=_cmd_run)

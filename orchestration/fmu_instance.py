@@ -18,8 +18,9 @@ from typing import Sequence
 
 from fmpy import calloc, extract, free
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2False, fmi2True)
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2False, fmi2FMUstate, fmi2Terminated, fmi2True)
 
 from .system import InstanceInfo
 
@@ -208,3 +209,46 @@ class FmuInstance:
                 check(status, "fmi2DoStep", t)
 
         return step
+
+    # ------------------------------------------------------------------ rollback
+    def trial_stepper(self):
+        """A function ``step(t, h) -> status`` for steps that may be rolled back: the raw fmi2DoStep
+        with noSetFMUStatePriorToCurrentPoint = fmi2False; returns OK (0), Warning (1) or Discard
+        (2) and raises on Error and Fatal."""
+        do, comp, check = self._do_step, self._component, self._check
+
+        def step(t: float, h: float) -> int:
+            status = do(comp, t, h, fmi2False)
+            if status > 2:
+                check(status, "fmi2DoStep", t)
+            return status
+
+        return step
+
+    def get_state(self, time: float | None = None) -> fmi2FMUstate:
+        """fmi2GetFMUstate: a new saved state (free it with :meth:`free_state`)."""
+        state = fmi2FMUstate()
+        self._check(self.fmu._functions["fmi2GetFMUstate"](self._component, ctypes.byref(state)),
+                    "fmi2GetFMUstate", time)
+        return state
+
+    def set_state(self, state: fmi2FMUstate, time: float | None = None) -> None:
+        """fmi2SetFMUstate: restore a saved state."""
+        self._check(self.fmu._functions["fmi2SetFMUstate"](self._component, state),
+                    "fmi2SetFMUstate", time)
+
+    def free_state(self, state: fmi2FMUstate) -> None:
+        """fmi2FreeFMUstate (status ignored: nothing is left to do about a failure)."""
+        if self.fmu is not None and state:
+            self.fmu._functions["fmi2FreeFMUstate"](self._component, ctypes.byref(state))
+
+    def terminated(self) -> bool:
+        """fmi2GetBooleanStatus(fmi2Terminated), after a step returned fmi2Discard (False if the FMU
+        cannot say)."""
+        value = fmi2Boolean(fmi2False)
+        try:
+            status = self.fmu._functions["fmi2GetBooleanStatus"](self._component, fmi2Terminated,
+                                                                  ctypes.byref(value))
+        except (KeyError, AttributeError):
+            return False
+        return status <= 1 and bool(value.value)

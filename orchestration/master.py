@@ -154,6 +154,80 @@ def _extrapolating(writer, ext: list[tuple[int, int]], h: float):
     return write
 
 
+
+def _selection(resolved: ResolvedSystem, record: Sequence[str] | None):
+    """Recorded outputs per instance, what to read per instance (recorded, then connection sources
+    not recorded) and the result columns."""
+    infos = resolved.infos
+    patterns = list(record) if record else ["*"]
+    recorded = {n: [o for o in info.outputs() if any(fnmatch.fnmatchcase(f"{n}.{o}", p)
+                                                     for p in patterns)]
+                for n, info in infos.items()}
+    if record and not any(recorded.values()):
+        raise SystemError_(f"--record {', '.join(record)} matches no output")
+    sources = {n: [] for n in infos}
+    for si, sv, _, _ in resolved.connections:
+        if sv not in sources[si]:
+            sources[si].append(sv)
+    read_names = {n: recorded[n] + [s for s in sources[n] if s not in recorded[n]] for n in infos}
+    columns = ["time"] + [f"{n}.{o}" for n in infos for o in recorded[n]]
+    return recorded, read_names, columns
+
+
+def _open_and_initialize(resolved: ResolvedSystem, seq: list[str], read_names: dict,
+                         orders: dict, rate_names: dict, receiver_step: dict[str, float],
+                         start_time: float, stop_time: float, initial_exchange: bool,
+                         instances: dict[str, FmuInstance]):
+    """Open every instance (into ``instances``, which the caller closes), build a reader per
+    instance and a writer per receiver, and run initialization mode.
+
+    Returns ``readers`` (instance -> read()) and ``gathers`` (receiver -> (writer, [(source
+    instance, index in the source's reader), ...])). A writer of extrapolated inputs also sends the
+    slopes over ``receiver_step[instance]``.
+    """
+    infos = resolved.infos
+    for n, info in infos.items():
+        inst = FmuInstance(info, start_time, stop_time)
+        instances[n] = inst
+        inst.__enter__()
+    readers = {n: instances[n].real_reader(read_names[n]) for n in infos}
+    pos = {n: {v: k for k, v in enumerate(read_names[n])} for n in infos}
+    gathers = {}
+    for n in infos:
+        ins = [(tv, si, pos[si][sv]) for si, sv, ti, tv in resolved.connections if ti == n]
+        if ins:
+            ext = [(j, orders.get((n, tv), 0)) for j, (tv, _, _) in enumerate(ins)
+                   if orders.get((n, tv), 0) > 0]
+            names = [tv for tv, _, _ in ins] + [p for tv, _, _ in ins
+                                                for p in rate_names.get((n, tv), [])]
+            writer = instances[n].real_writer(names)
+            if ext:
+                writer = _extrapolating(writer, ext, receiver_step[n])
+            gathers[n] = (writer, [(si, k) for _, si, k in ins])
+
+    for n in infos:
+        instances[n].enter_initialization()
+    cur = {n: list(readers[n](start_time)) for n in infos}
+    for _ in range(10 if initial_exchange else 0):
+        changed = False
+        for n in seq:
+            if n in gathers:
+                writer, refs = gathers[n]
+                writer([cur[s][k] for s, k in refs], start_time)
+            new = list(readers[n](start_time))
+            if new != cur[n]:
+                changed = True
+                cur[n] = new
+        if not changed:
+            break
+    for n in infos:
+        instances[n].exit_initialization()
+    for writer, _ in gathers.values():
+        if hasattr(writer, "reset"):
+            writer.reset()
+    return readers, gathers
+
+
 class CoSimError(RuntimeError):
     """A run that stopped early; ``result`` holds everything recorded until then."""
 
@@ -304,19 +378,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
         warnings.warn(w, stacklevel=2)
     t0 = Fraction(repr(float(start_time)))
 
-    # what to read from each instance: connection sources and recorded outputs
-    patterns = list(record) if record else ["*"]
-    recorded = {n: [o for o in info.outputs() if any(fnmatch.fnmatchcase(f"{n}.{o}", p)
-                                                     for p in patterns)]
-                for n, info in infos.items()}
-    if record and not any(recorded.values()):
-        raise SystemError_(f"--record {', '.join(record)} matches no output")
-    sources = {n: [] for n in infos}
-    for si, sv, _, _ in resolved.connections:
-        if sv not in sources[si]:
-            sources[si].append(sv)
-    read_names = {n: recorded[n] + [s for s in sources[n] if s not in recorded[n]] for n in infos}
-    columns = ["time"] + [f"{n}.{o}" for n in infos for o in recorded[n]]
+    recorded, read_names, columns = _selection(resolved, record)
     n_rows = N // decimation + 1 + (1 if N % decimation else 0)
     data = np.full((n_rows, len(columns)), np.nan)
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
@@ -335,49 +397,12 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     instances: dict[str, FmuInstance] = {}
     try:
         try:
-            for n, info in infos.items():
-                inst = FmuInstance(info, float(start_time), T)
-                instances[n] = inst
-                inst.__enter__()
-            readers = {n: instances[n].real_reader(read_names[n]) for n in infos}
-            pos = {n: {v: k for k, v in enumerate(read_names[n])} for n in infos}
-            # per receiver: writer and (source, index) of each connected input
-            gathers = {}
-            for n in infos:
-                ins = [(tv, si, pos[si][sv]) for si, sv, ti, tv in resolved.connections if ti == n]
-                if ins:
-                    ext = [(j, orders[(n, tv)]) for j, (tv, _, _) in enumerate(ins)
-                           if orders[(n, tv)] > 0]
-                    names = [tv for tv, _, _ in ins] + [p for tv, _, _ in ins
-                                                        for p in rate_names.get((n, tv), [])]
-                    writer = instances[n].real_writer(names)
-                    if ext:
-                        writer = _extrapolating(writer, ext, float(rates[n] * H))
-                    gathers[n] = (writer, [(si, k) for _, si, k in ins])
+            readers, gathers = _open_and_initialize(
+                resolved, seq, read_names, orders, rate_names,
+                {n: float(rates[n] * H) for n in infos}, float(start_time), T, initial_exchange,
+                instances)
             steppers = {n: instances[n].stepper() for n in infos}
             rec_len = {n: len(recorded[n]) for n in infos}
-
-            # ---------------------------------------------------------- initialization
-            for n in infos:
-                instances[n].enter_initialization()
-            cur = {n: list(readers[n](float(start_time))) for n in infos}
-            for _ in range(10 if initial_exchange else 0):
-                changed = False
-                for n in seq:
-                    if n in gathers:
-                        writer, refs = gathers[n]
-                        writer([cur[s][k] for s, k in refs], float(start_time))
-                    new = list(readers[n](float(start_time)))
-                    if new != cur[n]:
-                        changed = True
-                        cur[n] = new
-                if not changed:
-                    break
-            for n in infos:
-                instances[n].exit_initialization()
-            for writer, _ in gathers.values():
-                if hasattr(writer, "reset"):
-                    writer.reset()
             cur = {n: list(readers[n](float(start_time))) for n in infos}
             cur_idx = {n: 0 for n in infos}   # base index of the time of cur[n]
             prev = {n: cur[n] for n in infos}  # the values before (always at most the current time)

@@ -9,6 +9,8 @@ or given a value, and errors name the offending ``instance.variable``.
 File format (TOML; JSON is the same structure)::
 
     stop_time = 80.0                 # optional, s (default: the FMUs' default experiment)
+    error_signals = ["plant.F_n"]    # optional: outputs whose error controls the adaptive step
+                                     # (default: every connected output)
 
     [[instances]]
     name = "plant"
@@ -132,11 +134,13 @@ def _split(ref: str, what: str) -> tuple[str, str]:
 
 @dataclass
 class System:
-    """Instances, connections and an optional stop time."""
+    """Instances, connections, an optional stop time and the outputs whose error controls an
+    adaptive communication step (``instance.variable`` patterns; empty: every connected output)."""
 
     instances: list[Instance]
     connections: list[Connection] = field(default_factory=list)
     stop_time: float | None = None
+    error_signals: list[str] = field(default_factory=list)
 
     def instance(self, name: str) -> Instance:
         for inst in self.instances:
@@ -252,6 +256,8 @@ class System:
                                  **({"extrapolation": c.extrapolation}
                                     if c.extrapolation is not None else {}))
                             for c in self.connections]
+        if self.error_signals:
+            d["error_signals"] = list(self.error_signals)
         return d
 
 
@@ -295,7 +301,7 @@ def load_system(path: str | Path) -> System:
 def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> System:
     if not isinstance(data, Mapping):
         raise SystemError_(f"{origin}: the top level must be a table/object")
-    unknown = set(data) - {"instances", "connections", "stop_time"}
+    unknown = set(data) - {"instances", "connections", "stop_time", "error_signals"}
     if unknown:
         raise SystemError_(f"{origin}: unknown key '{sorted(unknown)[0]}'")
     instances = []
@@ -319,7 +325,11 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
             raise SystemError_(f"{origin}: connection #{k + 1}: unknown key '{sorted(bad)[0]}'")
         conns.append(Connection(str(c["from"]), str(c["to"]), c.get("extrapolation")))
     stop = data.get("stop_time")
-    return System(instances, conns, None if stop is None else float(stop))
+    signals = data.get("error_signals", [])
+    if not isinstance(signals, list) or not all(isinstance(x, str) for x in signals):
+        raise SystemError_(f"{origin}: 'error_signals' must be a list of 'instance.variable' "
+                           f"patterns")
+    return System(instances, conns, None if stop is None else float(stop), list(signals))
 
 
 def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
@@ -351,7 +361,9 @@ def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
                     {k: v for k, v in sc.controller.as_dict().items() if v != ctrl_defaults[k]})
     conns = [Connection(f"plant.{n}", f"controller.{n}") for n in INPUT_NAMES]
     conns += [Connection(f"controller.u{i}", f"plant.u{i}") for i in (1, 2, 3)]
-    system = System([plant, ctrl], conns)
+    # the adaptive step's default error control: the contact force and the tool position
+    system = System([plant, ctrl], conns,
+                    error_signals=["plant.F_n", "plant.x_D", "plant.y_D", "plant.z_D"])
     for k, v in overrides.items():
         if k not in model_sets:
             system.set(k, v)
