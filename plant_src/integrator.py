@@ -321,13 +321,23 @@ class RosenbrockIntegrator:
             ua = ub = uc = ud = u
         q1, q2, q3, v1, v2, v3 = y
         (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = evaluate(t, y, ua, True)
-        W = _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh)
+        (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = _iteration_matrix(
+            m11, m22, m23, m33, D, hK, gK, gh)
+        # W^-1 = adj(W) / det(W), once for the four stages (the arithmetic of _solve3, so the
+        # results are the same to the bit)
+        i11, i12, i13 = w22 * w33 - w23 * w32, w13 * w32 - w12 * w33, w12 * w23 - w13 * w22
+        i21, i22, i23 = w23 * w31 - w21 * w33, w11 * w33 - w13 * w31, w13 * w21 - w11 * w23
+        i31, i32, i33 = w21 * w32 - w22 * w31, w12 * w31 - w11 * w32, w11 * w22 - w12 * w21
+        inv = 1.0 / (w11 * i11 + w12 * i21 + w13 * i31)
         g1, g2, g3 = gK
         k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
 
         # stage 1 at y: r_q = v, M r_v = R
         kg = g1 * v1 + g2 * v2 + g3 * v3
-        s1, s2, s3 = _solve3(W, (gh * (R1 - k1 * kg), gh * (R2 - k2 * kg), gh * (R3 - k3 * kg)))
+        b1, b2, b3 = gh * (R1 - k1 * kg), gh * (R2 - k2 * kg), gh * (R3 - k3 * kg)
+        s1 = (i11 * b1 + i12 * b2 + i13 * b3) * inv
+        s2 = (i21 * b1 + i22 * b2 + i23 * b3) * inv
+        s3 = (i31 * b1 + i32 * b2 + i33 * b3) * inv
         A1, A2, A3, B1, B2, B3 = gh * (v1 + s1), gh * (v2 + s2), gh * (v3 + s3), s1, s2, s3
 
         def stage(Yq1, Yq2, Yq3, Yv1, Yv2, Yv3, ti, ui, rq1, rq2, rq3, rv1, rv2, rv3):
@@ -342,9 +352,11 @@ class RosenbrockIntegrator:
             rq3 += Yv3
             f1, f2, f3 = m11 * f1, m22 * f2 + m23 * f3, m23 * f2 + m33 * f3
             kg_ = g1 * rq1 + g2 * rq2 + g3 * rq3
-            w1, w2, w3 = _solve3(W, (gh * (f1 - k1 * kg_), gh * (f2 - k2 * kg_),
-                                     gh * (f3 - k3 * kg_)))
-            return gh * (rq1 + w1), gh * (rq2 + w2), gh * (rq3 + w3), w1, w2, w3
+            b1, b2, b3 = gh * (f1 - k1 * kg_), gh * (f2 - k2 * kg_), gh * (f3 - k3 * kg_)
+            z1 = (i11 * b1 + i12 * b2 + i13 * b3) * inv
+            z2 = (i21 * b1 + i22 * b2 + i23 * b3) * inv
+            z3 = (i31 * b1 + i32 * b2 + i33 * b3) * inv
+            return gh * (rq1 + z1), gh * (rq2 + z2), gh * (rq3 + z3), z1, z2, z3
 
         # stage 2
         C1, C2, C3, E1, E2, E3 = stage(
