@@ -296,6 +296,8 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
                       f"{'direct feedthrough' if info.feedthrough else 'no direct feedthrough'})")
             for si, sv, ti, tv in resolved.connections:
                 print(f"  connection {si}.{sv} -> {ti}.{tv}")
+            if resolved.system.error_signals:
+                print(f"  error signals (--adaptive): {', '.join(resolved.system.error_signals)}")
             for name, info in resolved.infos.items():
                 print()
                 print(format_variables(info.instance.fmu))
