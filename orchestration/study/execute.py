@@ -1,0 +1,457 @@
+"""One study run, and the worker processes that execute runs in isolation.
+
+Why worker processes. A pythonfmu FMU runs inside the host's interpreter and its modules are cached
+there: a rebuilt FMU loaded again in the same process runs the old code, and a segfault in an FMU
+kills the process (TOOLCHAIN.md). So every run executes in a worker process, a fresh interpreter
+started as ``python -c "from orchestration.study.execute import worker_main; ..."`` (not forked
+from a host that may already have loaded FMUs, and not re-importing the caller's ``__main__`` as
+multiprocessing's spawn would), that
+
+* receives each task with the bytes of the FMUs it needs (no shared file system assumed: the same
+  task runs on a Dask worker elsewhere), writes them once into a temporary folder named by their
+  SHA-256 and runs from there;
+* remembers which content each FMU model identifier was loaded with and, asked to run another
+  content under the same identifier, answers ``stale`` and exits, so its owner starts a fresh one;
+* reports a crash by dying: its owner (:class:`WorkerProcess`) sees the exit signal and records the
+  run as failed with it, and starts a new worker for the next run.
+
+Protocol on the worker's stdin/stdout: 8-byte little-endian length, then a pickle. The worker moves
+its own stdout to stderr first, so nothing an FMU prints can corrupt the protocol.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import pickle
+import re
+import select
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import traceback
+import warnings
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["execute_task", "fmu_sha256", "WorkerProcess", "WorkerDied", "run_isolated",
+           "worker_main", "ROW_KEYS"]
+
+NAN = float("nan")
+
+#: the fixed keys of every study row, in CSV order
+ROW_KEYS = ("run_id", "scheme", "step", "step_exact", "extrapolation", "params", "status", "reason",
+            "fail_time", "max_force_error", "rms_force_error", "max_path_error", "max_delta",
+            "ref_max_force_diff", "ref_rms_force_diff", "ref_max_position_diff",
+            "ref_rms_position_diff", "final_W_tau_norm", "final_W_n_norm", "observed_order",
+            "coupling_defect_max", "coupling_energy", "do_step_calls", "wall_time_s",
+            "real_time_factor")
+
+_HEADER = struct.Struct("<Q")
+_WORKER_CODE = "from orchestration.study.execute import worker_main; worker_main()"
+
+
+def fmu_sha256(data: bytes) -> str:
+    """SHA-256 (hex) of an FMU file's bytes."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def _model_identifier(path: Path) -> str:
+    with zipfile.ZipFile(path) as z:
+        xml = z.read("modelDescription.xml").decode("utf-8", "replace")
+    m = re.search(r'<CoSimulation[^>]*modelIdentifier="([^"]+)"', xml)
+    return m.group(1) if m else path.stem
+
+
+_FMU_ROOT = Path(tempfile.gettempdir()) / (
+    f"robocosim-study-fmus-{os.getuid() if hasattr(os, 'getuid') else 0}")
+_PATHS: dict[str, Path] = {}        # sha -> materialized file, this process
+_LOADED: dict[str, str] = {}        # model identifier -> sha, this process
+
+
+def _materialize(fmus: dict[str, tuple[str, bytes]] | None,
+                 needed: dict[str, str]) -> dict[str, Path]:
+    """Write the FMUs a task needs (sha -> file name) into the content-addressed folder."""
+    out = {}
+    for sha, name in needed.items():
+        path = _PATHS.get(sha)
+        if path is None or not path.is_file():
+            path = _FMU_ROOT / sha[:32] / name
+            if not path.is_file():
+                if not fmus or sha not in fmus:
+                    raise RuntimeError(f"FMU {name} (sha256 {sha[:12]}) was not sent to this "
+                                       f"worker")
+                data = fmus[sha][1]
+                if fmu_sha256(data) != sha:
+                    raise RuntimeError(f"FMU {name}: received bytes do not match sha256 {sha[:12]}")
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(f".tmp{os.getpid()}")
+                tmp.write_bytes(data)
+                os.replace(tmp, path)
+            _PATHS[sha] = path
+        out[sha] = path
+    return out
+
+
+class StaleFmu(Exception):
+    """This process already loaded another content under the same FMU model identifier."""
+
+
+def _check_fresh(paths: dict[str, Path]) -> None:
+    for sha, path in paths.items():
+        ident = _model_identifier(path)
+        other = _LOADED.get(ident)
+        if other is not None and other != sha:
+            raise StaleFmu(f"FMU model '{ident}' was loaded in this process with other content "
+                           f"(sha256 {other[:12]}, now {sha[:12]})")
+
+
+def _mark_loaded(paths: dict[str, Path]) -> None:
+    for sha, path in paths.items():
+        _LOADED[_model_identifier(path)] = sha
+
+
+def _decimate(signals: np.ndarray, names: list[str] | None, rows: int) -> dict[str, np.ndarray]:
+    if len(signals) == 0:
+        return {}
+    stride = max(1, math.ceil(len(signals) / rows))
+    idx = np.arange(0, len(signals), stride)
+    if idx[-1] != len(signals) - 1:
+        idx = np.append(idx, len(signals) - 1)
+    cols = ["time"] + [n for n in (names if names is not None else signals.dtype.names[1:])
+                       if n in signals.dtype.names]
+    return {c: np.ascontiguousarray(signals[c][idx]) for c in cols}
+
+
+def _base_row(task: dict) -> dict:
+    from .metrics import NAN_TRACKING
+
+    row = {k: NAN for k in ROW_KEYS}
+    row.update(NAN_TRACKING)
+    row.update({"run_id": task["run_id"], "scheme": task["scheme"], "step": float(
+        _fraction(task["step"])), "step_exact": task["step"],
+        "extrapolation": int(task["extrapolation"]), "params": dict(task["params"]),
+        "status": "failed", "reason": "", "fail_time": None, "do_step_calls": 0,
+        "coupling_defects": {}, "coupling_energy_residual": NAN, "ref_max_output_diff": NAN,
+        "ref_max_diff": {}})
+    return row
+
+
+def _fraction(text: str):
+    from fractions import Fraction
+
+    return Fraction(text)
+
+
+def _build_system(task: dict, paths: dict[str, Path]):
+    from ..system import system_from_dict
+
+    spec = task["system"]
+    if spec["paper"]:
+        from ..system import paper_system
+
+        system = paper_system(Path("."), spec["preset"], task["params"])
+        for inst in system.instances:
+            inst.fmu = paths[spec["fmus"][inst.name]]
+        return system
+    d = dict(spec["dict"])
+    d["instances"] = [dict(i, fmu=str(paths[spec["fmus"][i["name"]]])) for i in d["instances"]]
+    system = system_from_dict(d, Path("."), "study system")
+    for k, v in task["params"].items():
+        system.set(k, v)
+    return system
+
+
+def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -> dict:
+    """Run one task of a study in this process and return its result (never raises for a run
+    that fails: the row says why).
+
+    Parameters
+    ----------
+    task : dict
+        Built by :mod:`orchestration.study.runner`: ``kind`` ("cosim" or "monolithic"),
+        ``run_id``, ``system``, ``params``, ``step``, ``scheme``, ``extrapolation``,
+        ``stop_time`` (s), ``metrics``, ``verdict``, ``reference`` (compared signals or None),
+        ``want_compare``, ``plot_rows``.
+    fmus : dict, optional
+        sha256 -> (file name, bytes) of FMUs not yet written on this machine.
+
+    Returns
+    -------
+    dict
+        ``row`` (the study row without ``observed_order``), ``plot`` (decimated signals for the
+        report), ``compare`` (the compared signals, if ``want_compare``).
+    """
+    if task["kind"] == "monolithic":
+        return _execute_monolithic(task)
+    from ..master import CoSimError, cosimulate
+    from ..system import SystemError_
+    from .config import MetricSpec, VerdictSpec
+    from .metrics import (bond_energy, coupling_defects, reference_diffs, tracking_metrics,
+                          verdict)
+
+    row = _base_row(task)
+    spec = MetricSpec(**task["metrics"])
+    vspec = VerdictSpec(**task["verdict"])
+    paths = _materialize(fmus, {sha: name for sha, name in task["system"]["names"].items()})
+    _check_fresh(paths)
+    signals = None
+    try:
+        resolved = _build_system(task, paths).resolve()
+        _mark_loaded(paths)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                result = cosimulate(resolved, task["step"], task["scheme"], task["stop_time"],
+                                    start_time=task.get("start_time", 0.0),
+                                    extrapolation=task["extrapolation"])
+                error = None
+            except CoSimError as exc:
+                result, error = exc.result, str(exc)
+    except (SystemError_, ValueError) as exc:
+        row["reason"] = f"could not start: {exc}"
+        return {"row": row, "plot": {}, "compare": None}
+    signals, meta = result.signals, result.metadata
+    status, reason, fail_time = verdict(signals, vspec, error)
+    row.update(status=status, reason=reason, fail_time=fail_time,
+               do_step_calls=int(sum(meta["do_step_calls"].values())),
+               wall_time_s=float(meta["wall_time_s"]))
+    span = float(task["stop_time"]) - float(task.get("start_time", 0.0))
+    row["real_time_factor"] = span / row["wall_time_s"] if status == "stable" and \
+        row["wall_time_s"] > 0 else NAN
+    row.update(tracking_metrics(signals, spec) if status == "stable" else {})
+    defects = coupling_defects(signals, meta, resolved.connections)
+    row["coupling_defects"] = defects
+    row["coupling_defect_max"] = max(defects.values()) if defects else NAN
+    e_r, e_s = bond_energy(signals, meta, resolved.connections, spec.power_bonds)
+    row["coupling_energy"], row["coupling_energy_residual"] = e_r, e_r - e_s
+    compare_names = _compare_names(spec, resolved)
+    compare = {c: np.ascontiguousarray(signals[c]) for c in ["time"] + compare_names}
+    if status == "stable":
+        row.update(reference_diffs(compare, task.get("reference"), spec))
+    return {"row": row, "plot": _decimate(signals, spec.plot_signals, task["plot_rows"]),
+            "compare": compare if task.get("want_compare") and status == "stable" else None}
+
+
+def _compare_names(spec, resolved) -> list[str]:
+    names = list(dict.fromkeys(spec.force + spec.position + list(spec.compare or [])))
+    if spec.compare is None:
+        names += [f"{si}.{sv}" for si, sv, _, _ in resolved.connections
+                  if f"{si}.{sv}" not in names]
+    return names
+
+
+def _execute_monolithic(task: dict) -> dict:
+    """The paper system's monolithic reference (solve_ivp) of one parameter set."""
+    from controller_src.parameters import ControllerParameters
+    from plant_src import PlantParameters
+
+    from ..monolithic import run_monolithic
+    from ..scenario import Scenario
+    from .config import MetricSpec
+
+    spec = MetricSpec(**task["metrics"])
+    known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
+    model = {k: v for k, v in task["params"].items()
+             if k.partition(".")[2] in known.get(k.partition(".")[0], {})}
+    wall = time.perf_counter()
+    try:
+        res = run_monolithic(Scenario.paper(task["system"]["preset"], model, task["stop_time"]),
+                             output_interval=task["reference_interval"],
+                             rtol=task["reference_rtol"])
+    except Exception as exc:   # a failing reference is reported by the caller as one line
+        return {"row": None, "error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
+    wall = time.perf_counter() - wall
+    sig = res.signals
+    names = list(dict.fromkeys(spec.force + spec.position + list(spec.compare or [])))
+    return {"row": None, "error": None, "info": dict(res.info, wall_time_s=wall),
+            "compare": {c: np.ascontiguousarray(sig[c]) for c in ["time"] + names},
+            "plot": _decimate(sig, spec.plot_signals, task["plot_rows"])}
+
+
+# ---------------------------------------------------------------------- worker processes
+def _send(stream, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(_HEADER.pack(len(data)))
+    stream.write(data)
+    stream.flush()
+
+
+def _recv(stream):
+    head = stream.read(_HEADER.size)
+    if len(head) < _HEADER.size:
+        raise EOFError("worker stream closed")
+    (n,) = _HEADER.unpack(head)
+    data = stream.read(n)
+    if len(data) < n:
+        raise EOFError("worker stream closed")
+    return pickle.loads(data)
+
+
+def worker_main() -> None:
+    """Loop of a worker process: read (task, fmus), answer ("done", result) or ("stale", msg)."""
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)                      # stray prints (also from C) go to stderr
+    sys.stdout = sys.stderr
+    inp = os.fdopen(os.dup(0), "rb")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the owner decides about interrupts
+    while True:
+        try:
+            msg = _recv(inp)
+        except EOFError:
+            return
+        if msg is None:
+            return
+        task, fmus = msg
+        try:
+            result = execute_task(task, fmus)
+            _send(out, ("done", result))
+        except StaleFmu as exc:
+            _send(out, ("stale", str(exc)))
+            return
+        except BaseException as exc:   # a bug, not a run result: report it with the traceback
+            _send(out, ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+
+
+class WorkerDied(RuntimeError):
+    """The worker process ended during a task (crash, kill, timeout)."""
+
+
+def _signal_name(code: int) -> str:
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+class WorkerProcess:
+    """Owner's handle of one worker process (see the module docstring).
+
+    Parameters
+    ----------
+    python : str
+        Interpreter to start (default: this one).
+    """
+
+    def __init__(self, python: str = sys.executable) -> None:
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self.started = time.perf_counter()
+        self.proc = subprocess.Popen([python, "-c", _WORKER_CODE],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
+                                     start_new_session=True)
+        self.known: set[str] = set()     # FMU shas already sent
+        self.task: dict | None = None
+        self.task_started = 0.0
+
+    def fileno(self) -> int:
+        return self.proc.stdout.fileno()
+
+    def send(self, task: dict, fmus: dict[str, tuple[str, bytes]]) -> None:
+        """Start ``task`` (FMU bytes are sent only the first time this worker needs them)."""
+        needed = task.get("system", {}).get("names", {})
+        extra = {sha: fmus[sha] for sha in needed if sha not in self.known and sha in fmus}
+        self.task, self.task_started = task, time.perf_counter()
+        try:
+            _send(self.proc.stdin, (task, extra))
+        except (BrokenPipeError, OSError):
+            pass                      # it died; receive() reports how
+        self.known |= set(extra)
+
+    def receive(self) -> tuple[str, Any]:
+        """The answer to the current task (blocks); raises WorkerDied with the reason."""
+        try:
+            kind, payload = _recv(self.proc.stdout)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            code = self.proc.wait()
+            self.task = None
+            if code < 0:
+                raise WorkerDied(f"worker process died: {_signal_name(code)}") from None
+            raise WorkerDied(f"worker process exited with status {code}") from None
+        self.task = None
+        if kind == "stale":
+            self.proc.wait()
+        return kind, payload
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                self.proc.kill()
+        self.proc.wait()
+
+    def close(self) -> None:
+        """Ask the worker to finish and wait for it."""
+        if self.proc.poll() is None:
+            try:
+                _send(self.proc.stdin, None)
+                self.proc.stdin.close()
+                self.proc.wait(timeout=10)
+            except (OSError, subprocess.TimeoutExpired):
+                self.kill()
+        for s in (self.proc.stdin, self.proc.stdout):
+            try:
+                s.close()
+            except OSError:
+                pass
+
+
+def run_isolated(task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None,
+                 worker: WorkerProcess | None = None) -> tuple[dict, WorkerProcess | None]:
+    """Run ``task`` in a worker process (``worker`` or a new one) and return (result, the worker
+    to reuse or None if it ended). A crash, a timeout or a stale FMU never raises: a crash or a
+    timeout gives a failed row, a stale worker is replaced and the task run again."""
+    for _ in range(3):
+        if worker is None or worker.proc.poll() is not None:
+            worker = WorkerProcess()
+        worker.send(task, fmus)
+        ready = select.select([worker], [], [], timeout)[0] if timeout else [worker]
+        if not ready:
+            worker.kill()
+            return failed_result(task, f"timed out after {timeout:g} s"), None
+        try:
+            kind, payload = worker.receive()
+        except WorkerDied as exc:
+            return failed_result(task, str(exc)), None
+        if kind == "done":
+            return payload, worker
+        if kind == "error":
+            return failed_result(task, payload.splitlines()[0]), worker
+        worker = None               # stale: a fresh process
+    return failed_result(task, "stale FMU content could not be avoided"), None
+
+
+def failed_result(task: dict, reason: str) -> dict:
+    """The result of a task whose process failed (no signals)."""
+    if task["kind"] == "monolithic":
+        return {"row": None, "error": reason}
+    row = _base_row(task)
+    row.update(status="failed", reason=reason)
+    return {"row": row, "plot": {}, "compare": None}
+
+
+_DASK_LOCAL = threading.local()
+
+
+def run_on_dask_worker(task: dict, fmus: dict[str, tuple[str, bytes]],
+                       timeout: float | None = None) -> dict:
+    """The function a Dask worker runs: the task goes to a worker process of its own (one per
+    Dask worker thread), kept for the next task, so a crash or stale FMU code never touches the
+    Dask worker itself."""
+    result, _DASK_LOCAL.worker = run_isolated(task, fmus, timeout,
+                                              getattr(_DASK_LOCAL, "worker", None))
+    return result
+
+
+if __name__ == "__main__":
+    worker_main()

@@ -1,0 +1,305 @@
+"""Metrics of one study run, from the signals the master recorded (every output, every point).
+
+Three groups, so that the FMI-generic part knows nothing about robots:
+
+* verdict (:func:`verdict`): stable, diverged or failed, with the reason and the time;
+* generic coupling indicators: the coupling defect (:func:`coupling_defects`), the energy through
+  power bonds (:func:`bond_energy`), the distance from a reference run (:func:`reference_diffs`)
+  and the observed order between neighbouring steps (:func:`observed_orders`);
+* the paper system's tracking metrics (:func:`tracking_metrics`, through
+  :func:`orchestration.metrics.scenario_metrics`), NaN for any other system.
+
+Reconstructing what a receiver was given. With one rate, decimation 1 and the initial exchange
+(what the study runs), row n holds every output at t_n. Over step n (t_n -> t_{n+1}) a connected
+input receives the source's value of row m(n) = n + 1 if the scheme is Gauss-Seidel and the source
+is stepped before the receiver, else m(n) = n (Jacobi; or a Gauss-Seidel source stepped after),
+and with extrapolation order k it follows the polynomial through rows m, m-1, ..., m-k (the master's
+backward differences; order min(k, n) while the history is short). At the step's end that
+polynomial is u_end = y_m (k = 0), 2 y_m - y_{m-1} (k = 1), 3 y_m - 3 y_{m-1} + y_{m-2} (k = 2),
+its mean over the step u_mean = y_m, y_m + (y_m - y_{m-1})/2, y_m + (3 y_m - 4 y_{m-1} +
+y_{m-2})/4 + (y_m - 2 y_{m-1} + y_{m-2})/6.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import math
+
+import numpy as np
+
+__all__ = ["verdict", "tracking_metrics", "reference_diffs", "coupling_defects", "bond_energy",
+           "received_values", "observed_orders", "NAN_TRACKING"]
+
+NAN = float("nan")
+NAN_TRACKING = {"max_force_error": NAN, "rms_force_error": NAN, "max_path_error": NAN,
+                "max_delta": NAN, "final_W_tau_norm": NAN, "final_W_n_norm": NAN,
+                "mean_force_in_defect": NAN, "force_drop_in_defect": NAN,
+                "mean_delta_in_defect": NAN}
+
+
+def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, float | None]:
+    """Classify a run as ``stable``, ``diverged`` or ``failed``.
+
+    Diverged: an output became non-finite, exceeded ``spec.max_abs`` or its bound in
+    ``spec.bounds``, or an output in ``spec.growth`` grew (its largest |value| in the last tenth
+    of the rows exceeds that in the first tenth); the time is the first row where it happened.
+    Failed: the run stopped early for another reason (an FMU error status, a crash, a timeout):
+    ``error`` is that reason. Stable: it finished and none of the above happened.
+
+    Returns
+    -------
+    (status, reason, fail_time)
+        fail_time (s) is None for a stable run.
+    """
+    names = [n for n in signals.dtype.names if n != "time"]
+    t = signals["time"]
+    first: tuple[float, str] | None = None
+    for n in names:
+        x = signals[n]
+        limit = spec.max_abs
+        for pattern, b in spec.bounds.items():
+            if fnmatch.fnmatchcase(n, pattern):
+                limit = min(limit, b)
+        bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=np.inf)) > limit)
+        if bad.any():
+            i = int(np.argmax(bad))
+            what = (f"{n} = {x[i]:.6g} exceeds the bound {limit:g}" if np.isfinite(x[i])
+                    else f"{n} became non-finite")
+            if first is None or t[i] < first[0]:
+                first = (float(t[i]), what)
+    if first is not None:
+        return "diverged", f"{first[1]} at t = {first[0]:.6g} s", first[0]
+    if error is not None:
+        lowered = error.lower()
+        if "non-finite output" in lowered:
+            return "diverged", error.splitlines()[0], float(t[-1]) if len(t) else None
+        return "failed", error.splitlines()[0], float(t[-1]) if len(t) else None
+    if len(t) >= 8 and spec.growth:
+        w = max(2, int(round(spec.growth_window * len(t))))
+        for n in spec.growth:
+            a = float(np.max(np.abs(signals[n][:w])))
+            b = float(np.max(np.abs(signals[n][-w:])))
+            if b > (1 + spec.growth_tol) * a:
+                return ("diverged", f"{n} grew: max |value| {a:.6g} in the first "
+                        f"{spec.growth_window:g} of the run, {b:.6g} in the last",
+                        float(t[-w]))
+    return "stable", "finished within bounds", None
+
+
+def tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:
+    """The paper system's tracking quality (NaN for other systems or too short runs).
+
+    Windows: t >= ``spec.settle_time`` and off the surface defect (where the cooperation law
+    lowers the force on purpose; the defect has its own numbers ``force_drop_in_defect`` (N, mean
+    F_d - F_n there) and ``mean_delta_in_defect`` (m)).
+
+    Returns
+    -------
+    dict
+        ``max_force_error``, ``rms_force_error`` (N, F_d - F_n), ``max_path_error`` (m,
+        tangential), ``max_delta`` (m, normal deviation), ``final_W_tau_norm``,
+        ``final_W_n_norm`` (-), ``mean_force_in_defect`` (N), ``force_drop_in_defect`` (N),
+        ``mean_delta_in_defect`` (m).
+    """
+    if spec.kind != "paper" or len(signals) < 2:
+        return dict(NAN_TRACKING)
+    from ..metrics import scenario_metrics
+
+    with np.errstate(all="ignore"):
+        m = scenario_metrics(signals, settle_time=spec.settle_time)
+    return {"max_force_error": m["max_abs_force_error_off_defect"],
+            "rms_force_error": m["rms_force_error_off_defect"],
+            "max_path_error": m["max_tangential_error"],
+            "max_delta": m["max_abs_delta_off_defect"],
+            "final_W_tau_norm": float(signals["controller.W_tau_norm"][-1]),
+            "final_W_n_norm": float(signals["controller.W_n_norm"][-1]),
+            "mean_force_in_defect": m["mean_force_in_defect"],
+            "force_drop_in_defect": m["force_drop_in_defect"],
+            "mean_delta_in_defect": m["mean_delta_in_defect"]}
+
+
+def _on_common_grid(t_a, a, t_b, b):
+    """Both series at the points of the coarser one (the finer interpolated linearly), within
+    the common time span."""
+    if len(t_a) > len(t_b):
+        t_a, a, t_b, b = t_b, b, t_a, a
+        swap = True
+    else:
+        swap = False
+    keep = (t_a >= t_b[0]) & (t_a <= t_b[-1])
+    ta = t_a[keep]
+    va = a[keep] if a.ndim == 1 else a[keep, :]
+    if b.ndim == 1:
+        vb = np.interp(ta, t_b, b)
+    else:
+        vb = np.column_stack([np.interp(ta, t_b, b[:, j]) for j in range(b.shape[1])])
+    return (vb, va) if swap else (va, vb)
+
+
+def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | None,
+                    spec) -> dict:
+    """Distance of a run from the reference, on the points of the coarser of the two (the finer
+    interpolated linearly), over the whole run.
+
+    Parameters
+    ----------
+    run, ref : dict
+        ``time`` and the compared signals (ref None: everything NaN).
+
+    Returns
+    -------
+    dict
+        ``ref_max_force_diff``, ``ref_rms_force_diff`` (N: the largest over ``spec.force``),
+        ``ref_max_position_diff``, ``ref_rms_position_diff`` (m: Euclidean distance over
+        ``spec.position``), ``ref_max_output_diff`` (the largest over the compared signals) and
+        ``ref_max_diff`` (dict: signal -> max |difference|).
+    """
+    out = {"ref_max_force_diff": NAN, "ref_rms_force_diff": NAN, "ref_max_position_diff": NAN,
+           "ref_rms_position_diff": NAN, "ref_max_output_diff": NAN, "ref_max_diff": {}}
+    if ref is None or len(run["time"]) < 2:
+        return out
+    t, tr = run["time"], ref["time"]
+    compared = [s for s in run if s != "time" and s in ref]
+    per = {}
+    for s in compared:
+        a, b = _on_common_grid(t, run[s], tr, ref[s])
+        per[s] = float(np.max(np.abs(a - b))) if len(a) else NAN
+    out["ref_max_diff"] = per
+    if per:
+        out["ref_max_output_diff"] = max(per.values())
+    forces = [s for s in spec.force if s in compared]
+    if forces:
+        a, b = _on_common_grid(t, np.column_stack([run[s] for s in forces]), tr,
+                               np.column_stack([ref[s] for s in forces]))
+        d = np.abs(a - b)
+        out["ref_max_force_diff"] = float(np.max(d))
+        out["ref_rms_force_diff"] = float(np.max(np.sqrt(np.mean(d ** 2, axis=0))))
+    pos = [s for s in spec.position if s in compared]
+    if pos:
+        a, b = _on_common_grid(t, np.column_stack([run[s] for s in pos]), tr,
+                               np.column_stack([ref[s] for s in pos]))
+        d = np.sqrt(np.sum((a - b) ** 2, axis=1))
+        out["ref_max_position_diff"] = float(np.max(d))
+        out["ref_rms_position_diff"] = float(np.sqrt(np.mean(d ** 2)))
+    return out
+
+
+def received_values(y: np.ndarray, order: int, ahead: bool) -> tuple[np.ndarray, np.ndarray]:
+    """What a receiver was given over each step, from the source's recorded values ``y`` (rows
+    0..N): the input at the step's end and its mean over the step (module docstring).
+
+    Parameters
+    ----------
+    y : array, shape (N + 1,)
+    order : int
+        Extrapolation order of the connection (0, 1, 2).
+    ahead : bool
+        The source is stepped before the receiver (Gauss-Seidel): m(n) = n + 1, else n.
+
+    Returns
+    -------
+    (u_end, u_mean) : arrays, shape (N,)
+    """
+    N = len(y) - 1
+    n = np.arange(N)
+    m = n + 1 if ahead else n
+    y0 = y[m]
+    k = np.minimum(order, n)          # transfers so far: n + 1
+    y1 = y[np.maximum(m - 1, 0)]
+    y2 = y[np.maximum(m - 2, 0)]
+    u_end = np.where(k == 0, y0, np.where(k == 1, 2 * y0 - y1, 3 * y0 - 3 * y1 + y2))
+    lin = y0 + (y0 - y1) / 2
+    quad = y0 + (3 * y0 - 4 * y1 + y2) / 4 + (y0 - 2 * y1 + y2) / 6
+    u_mean = np.where(k == 0, y0, np.where(k == 1, lin, quad))
+    return u_end, u_mean
+
+
+def _ahead(meta: dict, source: str, target: str) -> bool:
+    if meta["scheme"] != "gauss-seidel":
+        return False
+    seq = meta["order"]
+    return source != target and seq.index(source) < seq.index(target)
+
+
+def _single_rate(meta: dict) -> bool:
+    return all(k == 1 for k in meta["rates"].values()) and meta["decimation"] == 1
+
+
+def coupling_defects(signals: np.ndarray, meta: dict,
+                     connections: list[tuple[str, str, str, str]]) -> dict[str, float]:
+    """Per connection ``"src -> dst"``: max over the steps of |u_end(n) - y(t_{n+1})|, the jump
+    between the (held or extrapolated) input the receiver had at the end of a step and the
+    source's actual value there (rollback-free connection defect, COSIM_NOTES 3.4). Units: the
+    signal's. Empty if the run is multirate or decimated."""
+    if not _single_rate(meta) or len(signals) < 2:
+        return {}
+    out = {}
+    for si, sv, ti, tv in connections:
+        y = signals[f"{si}.{sv}"]
+        k = int(meta["extrapolation"].get(f"{ti}.{tv}", 0))
+        u_end, _ = received_values(y, k, _ahead(meta, si, ti))
+        with np.errstate(invalid="ignore"):
+            d = np.abs(u_end - y[1:])
+        out[f"{si}.{sv} -> {ti}.{tv}"] = float(np.max(d)) if np.all(np.isfinite(d)) else NAN
+    return out
+
+
+def bond_energy(signals: np.ndarray, meta: dict, connections: list[tuple[str, str, str, str]],
+                bonds: list[dict]) -> tuple[float, float]:
+    """Energy through the power bonds, J, seen from the receiver and from the source.
+
+    For a bond (effort input e of the receiver, fed by source output y; the receiver's flow f,
+    displacement x = integral of f):
+
+    * receiver: E_r = sum_n u_mean(n) (x_{n+1} - x_n), the work of the effort the receiver was
+      actually given (held or extrapolated) over the displacement it made;
+    * source: E_s = sum_n (y_n + y_{n+1})/2 (x_{n+1} - x_n), the work of the source's own
+      (continuous, trapezoidal) effort over the same displacement.
+
+    Without a displacement output, x_{n+1} - x_n = (f_n + f_{n+1})/2 (t_{n+1} - t_n). E_r - E_s is
+    the energy residual the coupling creates (ECCO, COSIM_NOTES 3.4). Summed over bonds; NaN if
+    there are none or the run is multirate or decimated.
+    """
+    if not bonds or not _single_rate(meta) or len(signals) < 2:
+        return NAN, NAN
+    src_of = {f"{ti}.{tv}": (si, sv) for si, sv, ti, tv in connections}
+    t = signals["time"]
+    e_r = e_s = 0.0
+    for bond in bonds:
+        si, sv = src_of[bond["effort"]]
+        ti, tv = bond["effort"].split(".", 1)
+        y = signals[f"{si}.{sv}"]
+        if bond.get("displacement"):
+            dx = np.diff(signals[bond["displacement"]])
+        else:
+            f = signals[bond["flow"]]
+            dx = (f[1:] + f[:-1]) / 2 * np.diff(t)
+        k = int(meta["extrapolation"].get(bond["effort"], 0))
+        _, u_mean = received_values(y, k, _ahead(meta, si, ti))
+        e_r += float(np.sum(u_mean * dx))
+        e_s += float(np.sum((y[1:] + y[:-1]) / 2 * dx))
+    return e_r, e_s
+
+
+def observed_orders(rows: list[dict], metric: str) -> None:
+    """Set ``observed_order`` of each row: p = log(e(H)/e(H'))/log(H/H') with H' the next finer
+    step of the same scheme, extrapolation and parameters and e the row field ``metric``; NaN for
+    the finest step or where an error is missing, zero or not finite."""
+    import json
+
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        key = (r["scheme"], r["extrapolation"], json.dumps(r["params"], sort_keys=True))
+        groups.setdefault(key, []).append(r)
+    for group in groups.values():
+        group.sort(key=lambda r: r["step"])
+        for i, r in enumerate(group):
+            r["observed_order"] = NAN
+            if i == 0:
+                continue
+            fine = group[i - 1]
+            e, ef = r.get(metric, NAN), fine.get(metric, NAN)
+            if (r["status"] == fine["status"] == "stable" and e is not None and ef is not None
+                    and math.isfinite(e) and math.isfinite(ef) and e > 0 and ef > 0
+                    and r["step"] > fine["step"]):
+                r["observed_order"] = math.log(e / ef) / math.log(r["step"] / fine["step"])

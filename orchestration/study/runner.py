@@ -1,0 +1,711 @@
+"""The study engine: tasks from a configuration, a resumable cache, local or Dask execution,
+reference runs, stability bisection and the study folder's files.
+
+Flow of :func:`run_study`:
+
+1. references: the monolithic solution of each parameter set (or, with ``reference = "finest"``,
+   the finest step of each scheme, extrapolation order and parameter set) — a reference that fails
+   stops the study with one line, before the other runs;
+2. every configuration of the sweep, each an independent :func:`orchestration.master.cosimulate`
+   in a worker process (:mod:`.execute`), compared with its reference there;
+3. optionally the largest stable step per scheme, order and parameter set, by bisection
+   (:func:`orchestration.study.stability.stability_limit`), each evaluation a run of its own;
+4. observed orders, ``runs.csv``, ``runs.json``, ``study.json``, ``config.json`` and the report.
+
+Each finished run is stored under ``cache/<run_id>.json`` (and its decimated signals in
+``cache/<run_id>.npz``), where the run id is the SHA-256 of the run's configuration together with
+the SHA-256 of every FMU file's bytes (and, for the monolithic reference, the fingerprints of the
+model packages): rerunning a study skips what is cached, an interrupted one continues, and a
+rebuilt FMU makes new ids. Crashes, timeouts and worker deaths by SIGKILL are not cached.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import hashlib
+import json
+import math
+import os
+import queue
+import select
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Callable, TextIO
+
+import numpy as np
+
+from .config import StudyConfig
+from .execute import ROW_KEYS, WorkerDied, WorkerProcess, failed_result, fmu_sha256
+from .metrics import observed_orders
+
+__all__ = ["run_study", "prepare", "StudyResult", "Progress", "LocalExecutor", "DaskExecutor",
+           "Cache", "ENGINE_VERSION"]
+
+#: part of every run id: bump when the meaning of a row changes
+ENGINE_VERSION = 1
+NAN = float("nan")
+PLOT_ROWS = 2000   # rows of each run's signals kept for the report's overlays
+
+
+# ---------------------------------------------------------------------- progress
+class Progress:
+    """Counts of a study's runs and a one-line bar on ``stream`` (only if it is a terminal).
+
+    Parameters
+    ----------
+    total : int
+        Runs expected (more can be added with :meth:`add`, e.g. bisection evaluations).
+    stream : file, optional
+        Where to draw (default sys.stderr); nothing is drawn unless ``stream.isatty()``.
+    clock : callable
+        Time source, s (tests pass a fake one).
+    """
+
+    def __init__(self, total: int, stream: TextIO | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.total, self.done, self.cached = total, 0, 0
+        self.failed = self.diverged = 0
+        self.stream = sys.stderr if stream is None else stream
+        self.clock = clock
+        self.start = clock()
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._lock = threading.Lock()
+
+    def add(self, n: int) -> None:
+        with self._lock:
+            self.total += n
+
+    def update(self, status: str, cached: bool = False) -> None:
+        """One run finished with ``status`` (from the cache if ``cached``)."""
+        with self._lock:
+            self.done += 1
+            self.failed += status == "failed"
+            self.diverged += status == "diverged"
+            self.cached += cached
+            if self.enabled:
+                self.stream.write("\r" + self.text())
+                if self.done >= self.total:
+                    self.stream.write("\n")
+                self.stream.flush()
+
+    def eta(self) -> float | None:
+        """Seconds left, from the mean wall time of the runs executed so far (not cached)."""
+        ran = self.done - self.cached
+        if ran <= 0:
+            return None
+        return (self.clock() - self.start) / ran * max(0, self.total - self.done)
+
+    def text(self) -> str:
+        frac = self.done / self.total if self.total else 1.0
+        eta = self.eta()
+        bar = "#" * int(24 * frac)
+        left = "?" if eta is None else _duration(eta)
+        return (f"[{bar:24s}] {self.done}/{self.total} runs, {self.failed} failed, "
+                f"{self.diverged} diverged, "
+                f"{self.cached} cached, {_duration(self.clock() - self.start)} elapsed, "
+                f"{left} left")
+
+
+def _duration(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else (
+        f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
+
+
+# ---------------------------------------------------------------------- executors
+class LocalExecutor:
+    """Runs tasks in ``workers`` worker processes on this machine.
+
+    A worker that crashes or exceeds ``timeout`` (s) fails only its task and is replaced; one
+    that reports stale FMU content is replaced and the task is given to the new one. ``submit``
+    returns a :class:`concurrent.futures.Future` of the task's result (never an exception).
+    """
+
+    def __init__(self, workers: int, fmus: dict[str, tuple[str, bytes]],
+                 timeout: float | None = None) -> None:
+        self.n, self.fmus, self.timeout = workers, fmus, timeout
+        self._inbox: queue.Queue = queue.Queue()
+        self._closed = False
+        self._all: list[WorkerProcess] = []
+        self._thread = threading.Thread(target=self._loop, daemon=True, name="study-executor")
+        self._thread.start()
+
+    def submit(self, task: dict) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        self._inbox.put((task, fut))
+        return fut
+
+    def _loop(self) -> None:
+        pending: deque = deque()
+        idle: list[WorkerProcess] = [self._new() for _ in range(self.n)]   # start-up in parallel
+        busy: dict[WorkerProcess, tuple[dict, cf.Future]] = {}
+        while True:
+            try:
+                while True:
+                    item = self._inbox.get(block=not (pending or busy), timeout=None)
+                    if item is None:
+                        self._closed = True
+                    else:
+                        pending.append(item)
+                    if self._inbox.empty():
+                        break
+            except queue.Empty:
+                pass
+            if self._closed and not pending and not busy:
+                break
+            while pending and len(busy) < self.n:
+                task, fut = pending.popleft()
+                w = idle.pop() if idle else self._new()
+                w.send(task, self.fmus)
+                busy[w] = (task, fut)
+            if not busy:
+                continue
+            ready = select.select(list(busy), [], [], 0.2)[0]
+            for w in ready:
+                task, fut = busy.pop(w)
+                try:
+                    kind, payload = w.receive()
+                except WorkerDied as exc:
+                    fut.set_result(failed_result(task, str(exc)))
+                    continue
+                if kind == "done":
+                    fut.set_result(payload)
+                    idle.append(w)
+                elif kind == "stale":
+                    pending.appendleft((task, fut))     # again, in a fresh process
+                else:
+                    fut.set_result(failed_result(task, payload.splitlines()[0]))
+                    idle.append(w)
+            if self.timeout:
+                now = time.perf_counter()
+                for w in [w for w in busy if now - w.task_started > self.timeout]:
+                    task, fut = busy.pop(w)
+                    w.kill()
+                    fut.set_result(failed_result(task, f"timed out after {self.timeout:g} s"))
+        for w in idle:
+            w.close()
+
+    def _new(self) -> WorkerProcess:
+        w = WorkerProcess()
+        self._all.append(w)
+        return w
+
+    def shutdown(self, kill: bool = False) -> None:
+        """Finish (or, with ``kill``, kill the workers at once) and wait."""
+        if kill:
+            for w in self._all:
+                w.kill()
+        self._inbox.put(None)
+        self._thread.join(timeout=None if not kill else 10)
+
+
+class DaskExecutor:
+    """Runs tasks on a Dask cluster (``scheduler`` address): the FMU bytes are scattered to every
+    worker once and each task runs in a worker process of that Dask worker
+    (:func:`orchestration.study.execute.run_on_dask_worker`)."""
+
+    def __init__(self, scheduler: str, fmus: dict[str, tuple[str, bytes]],
+                 timeout: float | None = None) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            from ..cli import UsageError
+
+            raise UsageError("--scheduler needs the optional Dask extra: pip install "
+                             "'robocosim[dask]'") from None
+        try:
+            self.client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise OSError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+        self.timeout = timeout
+        self._fmus = self.client.scatter([fmus], broadcast=True)[0]
+        self._keep: list = []
+
+    def submit(self, task: dict) -> cf.Future:
+        from .execute import run_on_dask_worker
+
+        out: cf.Future = cf.Future()
+        dfut = self.client.submit(run_on_dask_worker, task, self._fmus, self.timeout, pure=False)
+        self._keep.append(dfut)
+
+        def done(f) -> None:
+            try:
+                out.set_result(f.result())
+            except Exception as exc:     # KilledWorker, cancelled, lost connection
+                out.set_result(failed_result(task, f"dask: {type(exc).__name__}: {exc}"
+                                             .splitlines()[0]))
+
+        dfut.add_done_callback(done)
+        return out
+
+    def shutdown(self, kill: bool = False) -> None:
+        if kill:
+            self.client.cancel(self._keep)
+        self.client.close()
+
+
+# ---------------------------------------------------------------------- cache
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, Fraction):
+        return str(x)
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _no_nan(x):
+    """NaN and inf -> None, for standard JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _no_nan(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_no_nan(v) for v in x]
+    return x
+
+
+class Cache:
+    """Finished runs in ``folder``: ``<run_id>.json`` (row) and ``<run_id>.npz`` (signals)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def get(self, run_id: str, need_compare: bool = False) -> dict | None:
+        j, z = self.folder / f"{run_id}.json", self.folder / f"{run_id}.npz"
+        try:
+            data = json.loads(j.read_text())
+            arrays = dict(np.load(z)) if z.is_file() else {}
+        except (OSError, ValueError):
+            return None
+        plot = {k[5:]: v for k, v in arrays.items() if k.startswith("plot:")}
+        compare = {k[8:]: v for k, v in arrays.items() if k.startswith("compare:")} or None
+        if need_compare and compare is None:
+            return None
+        return dict(data["result"], plot=plot, compare=compare)
+
+    def put(self, run_id: str, result: dict, description: dict) -> None:
+        reason = (result.get("row") or {}).get("reason", "") or result.get("error") or ""
+        if reason.startswith(("timed out", "worker process died: SIGKILL", "worker process exited",
+                              "dask:")):
+            return      # not a property of the configuration
+        keep = {k: v for k, v in result.items() if k not in ("plot", "compare")}
+        arrays = {f"plot:{k}": v for k, v in (result.get("plot") or {}).items()}
+        arrays.update({f"compare:{k}": v for k, v in (result.get("compare") or {}).items()})
+        tmp = self.folder / f"{run_id}.tmp{os.getpid()}"
+        if arrays:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, self.folder / f"{run_id}.npz")
+        tmp.write_text(json.dumps({"result": _jsonable(keep), "task": _jsonable(description)},
+                                  indent=1))
+        os.replace(tmp, self.folder / f"{run_id}.json")
+
+
+# ---------------------------------------------------------------------- tasks
+def _run_id(description: dict) -> str:
+    text = json.dumps(_jsonable(dict(description, engine=ENGINE_VERSION)), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass
+class _Study:
+    cfg: StudyConfig
+    system_spec: dict
+    fmus: dict[str, tuple[str, bytes]]
+    fmu_files: dict[str, str]          # file -> sha256
+
+    def cosim_task(self, params: dict, step: Fraction, scheme: str, extrapolation: int,
+                   reference_id: str | None) -> dict:
+        cfg = self.cfg
+        step_s = f"{step.numerator}/{step.denominator}" if step.denominator != 1 else str(step)
+        desc = {"kind": "cosim", "system": self.system_spec, "params": params, "step": step_s,
+                "scheme": scheme, "extrapolation": extrapolation, "stop_time": cfg.stop_time,
+                "start_time": cfg.start_time, "metrics": vars(cfg.metrics),
+                "verdict": vars(cfg.verdict), "reference_id": reference_id,
+                "plot_rows": PLOT_ROWS}
+        return dict(desc, run_id=_run_id(desc), reference=None, want_compare=False)
+
+    def monolithic_task(self, params: dict) -> dict:
+        from plant_src.fmi_support import package_fingerprint
+
+        import controller_src
+        import plant_src
+
+        cfg = self.cfg
+        desc = {"kind": "monolithic", "system": {"paper": True, "preset": cfg.preset},
+                "params": params, "stop_time": cfg.stop_time,
+                "reference_interval": cfg.reference_interval,
+                "reference_rtol": cfg.reference_rtol, "metrics": vars(cfg.metrics),
+                "plot_rows": PLOT_ROWS,
+                "sources": {m.__name__: package_fingerprint(Path(m.__file__).parent)
+                            for m in (plant_src, controller_src)}}
+        return dict(desc, run_id=_run_id(desc))
+
+
+def _ensure_paper_fmus(fmu_dir: Path) -> None:
+    from ..fmu_build import build_fmus, stale_fmus
+
+    stale = stale_fmus(fmu_dir)
+    if stale:
+        print(f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
+              f"sources) ...", file=sys.stderr, flush=True)
+        build_fmus(fmu_dir, stale)
+
+
+def prepare(cfg: StudyConfig) -> StudyConfig:
+    """Build the paper FMUs if missing or stale, then validate the configuration."""
+    if cfg.paper:
+        _ensure_paper_fmus(Path(cfg.fmu_dir))
+    return cfg.validate()
+
+
+def _system_spec(cfg: StudyConfig) -> tuple[dict, dict, dict]:
+    system = cfg.build_system(cfg.param_sets()[0])
+    fmus: dict[str, tuple[str, bytes]] = {}
+    by_instance, files = {}, {}
+    for inst in system.instances:
+        path = Path(inst.fmu)
+        data = path.read_bytes()
+        sha = fmu_sha256(data)
+        fmus[sha] = (path.name, data)
+        by_instance[inst.name] = sha
+        files[str(path.resolve())] = sha
+    names = {sha: name for sha, (name, _) in fmus.items()}
+    if cfg.paper:
+        spec = {"paper": True, "preset": cfg.preset, "fmus": by_instance, "names": names}
+    else:
+        d = system.to_dict()
+        for i in d["instances"]:
+            i["fmu"] = by_instance[i["name"]]
+            i["parameters"] = {k: v for k, v in i["parameters"].items() if f"{i['name']}.{k}"
+                               not in cfg.params}
+        d.pop("stop_time", None)
+        spec = {"paper": False, "dict": d, "fmus": by_instance, "names": names}
+    return spec, fmus, files
+
+
+# ---------------------------------------------------------------------- the study
+@dataclass
+class StudyResult:
+    """What :func:`run_study` produced."""
+
+    rows: list[dict]
+    limits: list = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)
+    references: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    cached: int = 0
+
+
+def _signals_array(d: dict[str, np.ndarray]) -> np.ndarray:
+    names = list(d)
+    arr = np.empty(len(d["time"]), dtype=[(n, "f8") for n in names])
+    for n in names:
+        arr[n] = d[n]
+    return arr
+
+
+def _params_label(params: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in params.items())
+
+
+def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None = None,
+              report: bool = True) -> StudyResult:
+    """Run a validated study (see :func:`prepare`) and write its folder.
+
+    Parameters
+    ----------
+    cfg : StudyConfig
+        Validated configuration.
+    stream : file, optional
+        Progress and messages (default sys.stderr; the bar only on a terminal).
+    limit : int, optional
+        Run at most this many sweep configurations not yet cached, then stop (a deliberate
+        interruption, as a test of resuming does); the files are written for what is done.
+    report : bool
+        Call the report writer (:func:`orchestration.study.report.write_report`).
+
+    Returns
+    -------
+    StudyResult
+    """
+    stream = sys.stderr if stream is None else stream
+    wall = time.perf_counter()
+    out = Path(cfg.output)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = Cache(out / "cache")
+    # the resolved configuration first: an interrupted study can be continued from it
+    (out / "config.json").write_text(json.dumps(_jsonable(cfg.to_dict()), indent=2) + "\n")
+    spec, fmus, files = _system_spec(cfg)
+    study = _Study(cfg, spec, fmus, files)
+    executor = DaskExecutor(cfg.scheduler, fmus, cfg.timeout) if cfg.scheduler else \
+        LocalExecutor(max(1, cfg.workers), fmus, cfg.timeout)
+    param_sets = cfg.param_sets()
+    groups = [(p, s, k) for p in param_sets for s in cfg.schemes for k in cfg.extrapolations]
+    n_sweep = len(groups) * len(cfg.resolved_steps)
+    progress = Progress(n_sweep + (len(param_sets) if cfg.reference == "monolithic" else 0),
+                        stream)
+    results: dict[str, dict] = {}
+    cached = 0
+
+    def run(tasks: list[dict], need_compare: bool = False, rows: bool = True) -> list[dict]:
+        """Results of ``tasks`` in order: from the cache or executed (and then cached); ``rows``:
+        they become rows of the study (counted in ``cached``)."""
+        nonlocal cached
+        outs: dict[int, dict] = {}
+        running: dict[cf.Future, dict] = {}
+        # the most expensive first (most steps), so that the last runs are short ones
+        for t in sorted(tasks, key=lambda t: -_cost(t)):
+            hit = cache.get(t["run_id"], need_compare)
+            if hit is not None:
+                cached += rows and t["kind"] == "cosim"
+                progress.update(_status(hit), cached=True)
+                outs[id(t)] = hit
+            else:
+                running[executor.submit(t)] = t
+        for f in cf.as_completed(running):
+            t, r = running[f], f.result()
+            desc = {k: v for k, v in t.items() if k not in ("reference",)}
+            cache.put(t["run_id"], r, desc)
+            progress.update(_status(r))
+            outs[id(t)] = r
+        return [outs[id(t)] for t in tasks]
+
+    killed = False
+    try:
+        # 1. references
+        references: dict = {}
+        ref_info: dict = {}
+        ref_ids: dict = {}
+        if cfg.reference == "monolithic":
+            tasks = [study.monolithic_task(p) for p in param_sets]
+            for p, t, r in zip(param_sets, tasks, run(tasks, need_compare=True)):
+                if r.get("error") or not r.get("compare"):
+                    what = _params_label(p) or "no parameter changed"
+                    raise RuntimeError(f"the monolithic reference run ({what}) failed: "
+                                       f"{r.get('error')}")
+                key = json.dumps(p, sort_keys=True)
+                references[key], ref_ids[key] = r, t["run_id"]
+                ref_info[t["run_id"]] = {"params": p, **_jsonable(r.get("info") or {})}
+        else:
+            finest = cfg.resolved_steps[0]
+            tasks = [study.cosim_task(p, finest, s, k, None) for p, s, k in groups]
+            for t in tasks:
+                t["want_compare"] = True
+            for (p, s, k), t, r in zip(groups, tasks, run(tasks, need_compare=True)):
+                results[t["run_id"]] = r
+                row = r["row"]
+                if row["status"] != "stable" or not r.get("compare"):
+                    _write_outputs(cfg, study, out, list(_rows(results)), [], ref_info, wall,
+                                   cached, report=False)
+                    raise RuntimeError(f"the reference run (finest step {t['step']} s, {s}, "
+                                       f"extrapolation {k}{', ' + _params_label(p) if p else ''}) "
+                                       f"is {row['status']}: {row['reason']}")
+                references[(json.dumps(p, sort_keys=True), s, k)] = r
+                ref_ids[(json.dumps(p, sort_keys=True), s, k)] = t["run_id"]
+                ref_info[t["run_id"]] = {"params": p, "scheme": s, "extrapolation": k,
+                                         "step": t["step"]}
+
+        # 2. the sweep
+        tasks = []
+        for p, s, k in groups:
+            key = json.dumps(p, sort_keys=True) if cfg.reference == "monolithic" else \
+                (json.dumps(p, sort_keys=True), s, k)
+            for h in cfg.resolved_steps:
+                if cfg.reference == "finest" and h == cfg.resolved_steps[0]:
+                    continue
+                t = study.cosim_task(p, h, s, k, ref_ids[key])
+                t["reference"] = references[key]["compare"]
+                tasks.append(t)
+        if limit is not None:
+            todo = [t for t in tasks if cache.get(t["run_id"]) is None][:limit]
+            keep = {t["run_id"] for t in todo}
+            tasks = [t for t in tasks if t["run_id"] in keep or cache.get(t["run_id"]) is not None]
+        for t, r in zip(tasks, run(tasks)):
+            results[t["run_id"]] = r
+
+        # 3. stability limits
+        limits = []
+        if cfg.stability and limit is None:
+            limits = _stability(cfg, study, groups, run, progress)
+    except KeyboardInterrupt:
+        killed = True
+        executor.shutdown(kill=True)
+        raise
+    finally:
+        if not killed:
+            executor.shutdown()
+    rows = list(_rows(results))
+    signals = _selected_signals(cfg, results, references)
+    files_written = _write_outputs(cfg, study, out, rows, limits, ref_info, wall, cached,
+                                   report=report, signals=signals)
+    return StudyResult(rows, limits, files_written, ref_info, time.perf_counter() - wall, cached)
+
+
+def _cost(task: dict) -> float:
+    """Relative cost of a task: its number of communication steps (a monolithic run first)."""
+    if task["kind"] != "cosim":
+        return math.inf
+    return (task["stop_time"] - task.get("start_time", 0.0)) / float(Fraction(task["step"]))
+
+
+def _status(result: dict) -> str:
+    row = result.get("row")
+    if row is None:
+        return "stable" if not result.get("error") else "failed"
+    return row["status"]
+
+
+def _rows(results: dict[str, dict]):
+    for r in results.values():
+        if r.get("row") is not None:
+            yield dict(r["row"])
+
+
+def _stability(cfg, study: _Study, groups, run, progress) -> list:
+    from .stability import stability_limit
+
+    def bisect(group):
+        p, s, k = group
+
+        def is_stable(step: Fraction) -> tuple[bool, str]:
+            progress.add(1)
+            t = study.cosim_task(p, Fraction(step), s, k, None)
+            row = run([t], rows=False)[0]["row"]
+            return row["status"] == "stable", f"{row['status']}: {row['reason']}"
+
+        label = f"{s}, extrapolation {k}" + (f", {_params_label(p)}" if p else "")
+        return stability_limit(is_stable, cfg.start_time, cfg.stop_time, cfg.stability_lo,
+                               cfg.stability_hi, cfg.stability_rel_tol, label, scheme=s,
+                               extrapolation=k)
+
+    with cf.ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
+        return list(pool.map(bisect, groups))
+
+
+def _selected_signals(cfg, results, references) -> dict[str, np.ndarray]:
+    """The overlays for the report, by run id: per scheme (lowest extrapolation order, first
+    parameter set) the finest, the middle and the coarsest stable step; and the monolithic
+    reference, under the key "monolithic reference"."""
+    out: dict[str, np.ndarray] = {}
+    p0 = cfg.param_sets()[0]
+    if cfg.reference == "monolithic":
+        ref = references.get(json.dumps(p0, sort_keys=True))
+        if ref and ref.get("plot"):
+            out["monolithic reference"] = _signals_array(ref["plot"])
+    k0 = min(cfg.extrapolations)
+    for s in cfg.schemes:
+        stable = sorted((r for r in results.values() if r.get("row") and r["row"]["scheme"] == s
+                         and r["row"]["extrapolation"] == k0 and r["row"]["params"] == p0
+                         and r["row"]["status"] == "stable" and r.get("plot")),
+                        key=lambda r: r["row"]["step"])
+        if not stable:
+            continue
+        for i in sorted({0, len(stable) // 2, len(stable) - 1}):
+            r = stable[i]
+            out[r["row"]["run_id"]] = _signals_array(r["plot"])
+    return out
+
+
+def _versions() -> dict:
+    import platform
+
+    import fmpy
+    import pythonfmu
+
+    from .. import __version__
+
+    v = {"robocosim": __version__, "fmpy": fmpy.__version__, "pythonfmu": pythonfmu.__version__,
+         "numpy": np.__version__, "python": platform.python_version()}
+    try:
+        import dask
+        import distributed
+
+        v.update(dask=dask.__version__, distributed=distributed.__version__)
+    except ImportError:
+        pass
+    return v
+
+
+def _flat_columns(rows: list[dict]) -> list[str]:
+    cols = []
+    for k in ROW_KEYS:
+        if k == "params":
+            cols += sorted({f"param.{p}" for r in rows for p in r["params"]})
+        else:
+            cols.append(k)
+    cols += ["coupling_energy_residual", "ref_max_output_diff", "mean_force_in_defect",
+             "force_drop_in_defect", "mean_delta_in_defect"]
+    cols += sorted({f"defect.{c}" for r in rows for c in r.get("coupling_defects", {})})
+    cols += sorted({f"ref_max_diff.{c}" for r in rows for c in r.get("ref_max_diff", {})})
+    return cols
+
+
+def _flat(row: dict) -> dict:
+    d = {k: v for k, v in row.items() if k not in ("params", "coupling_defects", "ref_max_diff")}
+    d.update({f"param.{k}": v for k, v in row["params"].items()})
+    d.update({f"defect.{k}": v for k, v in row.get("coupling_defects", {}).items()})
+    d.update({f"ref_max_diff.{k}": v for k, v in row.get("ref_max_diff", {}).items()})
+    return d
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else repr(v))
+    return str(v)
+
+
+def _write_outputs(cfg, study: _Study, out: Path, rows: list[dict], limits: list, ref_info: dict,
+                   wall: float, cached: int, report: bool = True,
+                   signals: dict | None = None) -> list[Path]:
+    rows.sort(key=lambda r: (json.dumps(r["params"], sort_keys=True), r["scheme"],
+                             r["extrapolation"], r["step"]))
+    observed_orders(rows, cfg.metrics.order_metric)
+    cols = _flat_columns(rows)
+    csv_path = out / "runs.csv"
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for r in rows:
+            fr = _flat(r)
+            w.writerow([_cell(fr.get(c)) for c in cols])
+    json_path = out / "runs.json"
+    json_path.write_text(json.dumps(_no_nan(_jsonable(rows)), indent=1) + "\n")
+    config = cfg.to_dict()
+    cfg_path = out / "config.json"
+    cfg_path.write_text(json.dumps(_jsonable(config), indent=2) + "\n")
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("stable", "diverged", "failed")}
+    limit_summary = [{"label": L.label,
+                      "largest_stable": None if L.largest_stable is None else str(L.largest_stable),
+                      "smallest_unstable": None if L.smallest_unstable is None
+                      else str(L.smallest_unstable),
+                      "evaluations": [[str(h), bool(ok), why] for h, ok, why in L.evaluations]}
+                     for L in limits]
+    study_path = out / "study.json"
+    wall_s = time.perf_counter() - wall
+    study_path.write_text(json.dumps(_no_nan(_jsonable({
+        "config": config, "versions": _versions(), "fmus": study.fmu_files,
+        "runs": len(rows), "status_counts": counts, "cached_runs": cached,
+        "wall_time_s": wall_s, "references": ref_info, "stability_limits": limit_summary,
+        "engine_version": ENGINE_VERSION})), indent=2) + "\n")
+    written = [csv_path, json_path, study_path, cfg_path]
+    if report:
+        from .report import write_report
+
+        written += list(write_report(out, rows, limits, config, signals or None))
+    return written
