@@ -146,9 +146,11 @@ def test_w_delta_sweep_gives_the_tradeoff_curve(tmp_path):
     rows = []
     for h in (Fraction(1, 1000), Fraction(1, 500)):
         for w in (0.0, 5000.0, 10000.0, 20000.0):
+            # the coarser step loses 0.01 N of the drop at w = 20000 (the step-size dependence)
+            loss = 0.01 if (w == 20000.0 and h == Fraction(1, 500)) else 0.0
             rows.append(row(f"w{w:g}-{h}", "gauss-seidel", h, 0,
                             params={"controller.w_delta": w}, ref_max_force_diff=100 * float(h),
-                            force_drop_in_defect=ke * depth * w / (ke + w),
+                            force_drop_in_defect=ke * depth * w / (ke + w) - loss,
                             mean_delta_in_defect=ke * depth / (ke + w)))
     config = dict(CONFIG, params={"controller.w_delta": [0.0, 5000.0, 10000.0, 20000.0]})
     lim = StabilityLimit("gauss-seidel k=0, w_delta=5000", Fraction(1, 100), Fraction(1, 99),
@@ -160,6 +162,9 @@ def test_w_delta_sweep_gives_the_tradeoff_curve(tmp_path):
     assert "## Cooperation gain (w_delta) in the defect" in md
     assert "| 20000 | 0.001 | gauss-seidel | 0 | 6.667 | 0.3333 |" in md
     assert "force drop in the defect goes from 0 to 6.67 N and the mean deviation from 1 to 0.333 mm" in md
+    assert ("over H = 0.001 .. 0.002 s the force drop at one w_delta varies by at most 0.01 N and "
+            "the mean deviation by at most 0 mm") in md
+    assert "controller.w_delta = 0.0, 5000.0, 10000.0, 20000.0" in md   # by value, not as text
     # one curve per configuration and w_delta value: each has two steps and order 1
     fits = fitted_orders(rows, "ref_max_force_diff", config)
     assert len(fits) == 4 and all(f["order"] == pytest.approx(1.0) for f in fits)

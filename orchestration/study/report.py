@@ -490,7 +490,12 @@ def _summary(rows: list[dict], config: dict, varying: list[str]) -> list[str]:
                      f"({len(steps)} values); schemes: {', '.join(schemes)}; extrapolation "
                      f"orders: {', '.join(map(str, ks)) or 'n/a'}.")
     if varying:
-        vals = {v: sorted({json.dumps((r.get('params') or {}).get(v), default=str) for r in rows})
+        def order(text: str):   # numbers by value (0, 5000, 10000), anything else after them
+            x = _num(json.loads(text)) if text not in ("null", "") else math.nan
+            return (0, x, text) if math.isfinite(x) else (1, 0.0, text)
+
+        vals = {v: sorted({json.dumps((r.get('params') or {}).get(v), default=str) for r in rows},
+                          key=order)
                 for v in varying}
         lines.append("Swept parameters: " + "; ".join(f"{v} = {', '.join(vs)}"
                                                        for v, vs in vals.items()) + ".")
@@ -569,6 +574,21 @@ def _findings(rows, limits, orders, metric, varying, tradeoff) -> list[str]:
                    f"{format_value(1e3 * _num(lo['mean_delta_in_defect']))} to "
                    f"{format_value(1e3 * _num(hi['mean_delta_in_defect']))} mm "
                    f"(H = {format_value(lo['step'], 4)} s, {lo.get('scheme')}).")
+        by_w: dict[float, list[dict]] = {}
+        for r in tradeoff:
+            by_w.setdefault(_num(r["params"][_W_DELTA]), []).append(r)
+        spread = [(max(_num(r["force_drop_in_defect"]) for r in rs)
+                   - min(_num(r["force_drop_in_defect"]) for r in rs),
+                   1e3 * (max(_num(r["mean_delta_in_defect"]) for r in rs)
+                          - min(_num(r["mean_delta_in_defect"]) for r in rs)))
+                  for rs in by_w.values() if len({_num(r["step"]) for r in rs}) > 1]
+        if spread:
+            steps_ = sorted({_num(r["step"]) for r in tradeoff})
+            out.append(f"- Step-size dependence of the trade-off: over H = "
+                       f"{format_value(steps_[0], 4)} .. {format_value(steps_[-1], 4)} s the force "
+                       f"drop at one w_delta varies by at most "
+                       f"{format_value(max(f for f, _ in spread))} N and the mean deviation by at "
+                       f"most {format_value(max(d for _, d in spread))} mm.")
     return out or ["- No stable run and no stability limit: nothing to state."]
 
 
