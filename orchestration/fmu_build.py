@@ -30,7 +30,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "stale_fmus", "BuildError", "UNIT_BASE"]
+__all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "stale_fmus", "BuildError", "UNIT_BASE",
+           "complete_description", "read_raw_fmu", "write_fmu"]
 
 FMU_NAMES = ("RobotPlant", "CooperativeController")
 
@@ -79,9 +80,25 @@ def _units(name: str) -> tuple[dict[str, str], dict[str, float], dict[str, str]]
 
 
 def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Element:
+    units, defaults, derivatives = _units(name)
+    return complete_description(xml, name, units, feedthrough, defaults, derivatives)
+
+
+def complete_description(xml: bytes, name: str, units: dict[str, str], feedthrough: bool,
+                         defaults: dict[str, float] | None = None,
+                         derivatives: dict[str, str] | None = None,
+                         unit_base: dict[str, dict[str, int]] = UNIT_BASE) -> ET.Element:
+    """What pythonfmu's model description lacks, added: SI units with their UnitDefinitions,
+    full-precision parameter starts, input-rate ports (``derivative``), output dependencies (all
+    inputs with ``feedthrough``, else none) and InitialUnknowns.
+
+    ``units`` maps every variable to its unit ("1" for none; a missing one is a BuildError),
+    ``defaults`` parameters to their start values, ``derivatives`` a rate port to the input it is
+    the derivative of; ``unit_base`` gives each unit's SI base exponents.
+    """
+    defaults, derivatives = defaults or {}, derivatives or {}
     root = ET.fromstring(xml)
     root.attrib.pop("generationDateAndTime", None)
-    units, defaults, derivatives = _units(name)
     variables = root.find("ModelVariables")
     used = set()
     inputs, outputs = [], []
@@ -97,7 +114,7 @@ def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Elemen
             # pythonfmu writes %.16g, which does not round-trip every double: write repr()
             real.set("start", repr(float(defaults[vname])))
         if real is not None and unit != "1":
-            if unit not in UNIT_BASE:
+            if unit not in unit_base:
                 raise BuildError(f"{name}: unit '{unit}' of '{vname}' has no SI definition")
             real.set("unit", unit)
             used.add(unit)
@@ -111,7 +128,7 @@ def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Elemen
     defs = ET.Element("UnitDefinitions")
     for unit in sorted(used):
         u = ET.SubElement(defs, "Unit", name=unit)
-        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_BASE[unit].items()})
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in unit_base[unit].items()})
     children = list(root)
     pos = children.index(root.find("CoSimulation")) + 1
     root.insert(pos, defs)
@@ -125,6 +142,32 @@ def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Elemen
         ET.SubElement(out_node, "Unknown", index=str(index), dependencies=deps)
         ET.SubElement(init_node, "Unknown", index=str(index))
     return root
+
+
+def read_raw_fmu(raw_fmu: Path) -> dict[str, bytes]:
+    """The files of a pythonfmu build, without folders and byte-code caches."""
+    with zipfile.ZipFile(raw_fmu) as z:
+        return {n: z.read(n) for n in z.namelist()
+                if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")}
+
+
+def write_fmu(dest: Path, entries: dict[str, bytes], md: ET.Element) -> Path:
+    """Write ``entries`` plus the model description ``md`` as ``dest``: the GUID derived from the
+    content, the archive in a fixed order with fixed dates (identical content, identical bytes),
+    replaced atomically."""
+    md.set("guid", "")
+    h = hashlib.sha256()
+    for arcname in sorted(entries):
+        h.update(arcname.encode() + b"\0" + entries[arcname])
+    ET.indent(md)
+    h.update(ET.tostring(md, encoding="UTF-8"))
+    md.set("guid", "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}")
+    entries = dict(entries, **{"modelDescription.xml": ET.tostring(md, encoding="UTF-8",
+                                                                   xml_declaration=True)})
+    tmp = dest.with_name(dest.name + ".tmp")
+    tmp.write_bytes(_deterministic_zip(entries))
+    tmp.replace(dest)
+    return dest
 
 
 def _deterministic_zip(entries: dict[str, bytes]) -> bytes:
@@ -141,9 +184,7 @@ def _deterministic_zip(entries: dict[str, bytes]) -> bytes:
 def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
     from plant_src.fmi_support import BUILD_INFO_FILE, package_fingerprint
 
-    with zipfile.ZipFile(raw_fmu) as z:
-        entries = {n: z.read(n) for n in z.namelist()
-                   if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")}
+    entries = read_raw_fmu(raw_fmu)
     # every FMU carries complete, identical copies of the packages (pythonfmu leaves the script out
     # of its own folder), so the fingerprints of source and copies agree
     for pkg in src.packages:
@@ -154,16 +195,7 @@ def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
     info = {"packages": {p.name: package_fingerprint(p) for p in src.packages}}
     entries[f"resources/{BUILD_INFO_FILE}"] = (json.dumps(info, indent=1, sort_keys=True) + "\n").encode()
     md = _complete_description(entries.pop("modelDescription.xml"), name, src.feedthrough)
-    md.set("guid", "")
-    h = hashlib.sha256()
-    for arcname in sorted(entries):
-        h.update(arcname.encode() + b"\0" + entries[arcname])
-    ET.indent(md)
-    h.update(ET.tostring(md, encoding="UTF-8"))
-    md.set("guid", "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}")
-    entries["modelDescription.xml"] = ET.tostring(md, encoding="UTF-8", xml_declaration=True)
-    dest.write_bytes(_deterministic_zip(entries))
-    return dest
+    return write_fmu(dest, entries, md)
 
 
 def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> Path:

@@ -32,7 +32,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 __all__ = ["SystemError_", "Instance", "Connection", "System", "ResolvedSystem", "load_system",
            "paper_system"]
@@ -281,21 +281,26 @@ def _check_value(ref: str, var: VariableInfo, value: Any) -> None:
             raise SystemError_(f"value {value!r} of '{ref}' is not a Boolean")
 
 
+def read_toml_or_json(path: str | Path, what: str = "system file",
+                      error: "Callable[[str], Exception]" = SystemError_) -> Any:
+    """The content of a TOML (``.toml``) or JSON (``.json``) file; a missing, unknown or malformed
+    file raises ``error`` with a one-line message that names ``what`` and the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{what} '{p}' does not exist")
+    suffix = p.suffix.lower()
+    if suffix not in (".json", ".toml"):
+        raise error(f"{what} '{p}': unknown format (use .toml or .json)")
+    try:
+        return json.loads(p.read_text()) if suffix == ".json" else tomllib.loads(p.read_text())
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise error(f"{what} '{p}' is malformed: {str(exc).splitlines()[0]}") from None
+
+
 def load_system(path: str | Path) -> System:
     """Read a system from a TOML (``.toml``) or JSON (``.json``) file."""
     p = Path(path)
-    if not p.is_file():
-        raise SystemError_(f"system file '{p}' does not exist")
-    try:
-        if p.suffix.lower() == ".json":
-            data = json.loads(p.read_text())
-        elif p.suffix.lower() == ".toml":
-            data = tomllib.loads(p.read_text())
-        else:
-            raise SystemError_(f"system file '{p}': unknown format (use .toml or .json)")
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise SystemError_(f"system file '{p}' is malformed: {exc}") from None
-    return system_from_dict(data, p.parent, str(p))
+    return system_from_dict(read_toml_or_json(p), p.parent, str(p))
 
 
 def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> System:

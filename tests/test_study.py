@@ -11,8 +11,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import xml.etree.ElementTree as ET
-import zipfile
 from fractions import Fraction
 from pathlib import Path
 
@@ -27,6 +25,7 @@ from orchestration.study.config import geometric_steps
 from orchestration.study.metrics import coupling_defects, bond_energy, received_values
 from orchestration.study.runner import Progress
 from orchestration.system import load_system
+from test_master import declare_no_feedthrough
 
 HERE = Path(__file__).resolve().parent
 
@@ -63,32 +62,13 @@ class StudyCrasher(Fmi2Slave):
 TIMING = {"wall_time_s", "real_time_factor"}
 
 
-def _declare_rate_ports(path: Path) -> None:
-    """Outputs depend on no input; inputs d<x> / dd<x> are the derivatives of <x> / d<x>."""
-    with zipfile.ZipFile(path) as z:
-        entries = {n: z.read(n) for n in z.namelist()}
-    root = ET.fromstring(entries["modelDescription.xml"])
-    for u in root.find("ModelStructure").find("Outputs"):
-        u.set("dependencies", "")
-    svs = root.find("ModelVariables").findall("ScalarVariable")
-    index = {sv.get("name"): k for k, sv in enumerate(svs, start=1)}
-    for sv in svs:
-        name = sv.get("name")
-        if sv.get("causality") == "input" and name.startswith("d") and name[1:] in index:
-            sv.find("Real").set("derivative", str(index[name[1:]]))
-    entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    with zipfile.ZipFile(path, "w") as z:
-        for n, data in entries.items():
-            z.writestr(n, data)
-
-
 @pytest.fixture(scope="module")
 def loop_files(tmp_path_factory):
     """System files: the integrator-gain loop, and the crasher-gain loop."""
     d = tmp_path_factory.mktemp("study_fmus")
     integ = build_script_fmu(HERE / "fmus_src" / "TestIntegrator.py", dest_dir=d)
     gain = build_script_fmu(HERE / "fmus_src" / "TestGain.py", dest_dir=d)
-    _declare_rate_ports(integ)
+    declare_no_feedthrough(integ)
     script = d / "StudyCrasher.py"
     script.write_text(CRASHER)
     crasher = build_script_fmu(script, dest_dir=d)

@@ -48,10 +48,8 @@ File format (TOML; JSON is the same structure; every key optional)::
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -595,17 +593,11 @@ class StudyConfig:
 
 def load_config(path: str | Path) -> StudyConfig:
     """Read a study from a TOML (``.toml``) or JSON (``.json``) file."""
+    from ..system import read_toml_or_json
+
     p = Path(path)
-    if not p.is_file():
-        raise _usage(f"study file '{p}' does not exist")
-    try:
-        if p.suffix.lower() == ".json":
-            data = json.loads(p.read_text())
-        elif p.suffix.lower() == ".toml":
-            data = tomllib.loads(p.read_text())
-        else:
-            raise _usage(f"study file '{p}': unknown format (use .toml or .json)")
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise _usage(f"study file '{p}' is malformed: {str(exc).splitlines()[0]}") from None
+    data = read_toml_or_json(p, "study file", _usage)
+    if not isinstance(data, dict):
+        raise _usage(f"study file '{p}': the top level must be a table/object")
     data = {k: v for k, v in data.items() if v is not None}
     return StudyConfig.from_dict(data, p.parent, str(p))

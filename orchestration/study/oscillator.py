@@ -43,18 +43,16 @@ The FMU scripts live in ``oscillator_fmus/`` (unique module names ``MassBody`` a
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import tempfile
-import uuid
-import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from ..fmu_build import UNIT_BASE, build_script_fmu
+from ..fmu_build import (UNIT_BASE, build_script_fmu, complete_description, read_raw_fmu,
+                         write_fmu)
 from ..system import Connection, Instance, System, SystemError_
 
 __all__ = ["FMU_SCRIPTS", "OSCILLATOR_SIGNALS", "build_oscillator_fmus", "oscillator_system",
@@ -85,56 +83,15 @@ def _script_hash(script: Path) -> str:
 
 def _complete(raw: Path, dest: Path, name: str, feedthrough: bool, script_hash: str) -> Path:
     """Units, output dependencies, initial unknowns, input-rate ports, a content GUID, fixed bytes."""
-    with zipfile.ZipFile(raw) as z:
-        entries = {n: z.read(n) for n in z.namelist()
-                   if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")}
-    root = ET.fromstring(entries.pop("modelDescription.xml"))
-    root.attrib.pop("generationDateAndTime", None)
-    svs = root.find("ModelVariables").findall("ScalarVariable")
-    index = {sv.get("name"): k for k, sv in enumerate(svs, start=1)}
-    inputs = [index[sv.get("name")] for sv in svs if sv.get("causality") == "input"]
-    outputs = [index[sv.get("name")] for sv in svs if sv.get("causality") == "output"]
-    used = set()
-    for sv in svs:
-        vname, real = sv.get("name"), sv.find("Real")
-        unit = _UNITS[name][vname]
-        real.set("unit", unit)
-        used.add(unit)
-        # an input d<x> is the derivative of the input <x> (input-rate ports)
-        if sv.get("causality") == "input" and vname.startswith("d") and vname[1:] in index:
-            real.set("derivative", str(index[vname[1:]]))
-    defs = ET.Element("UnitDefinitions")
-    for unit in sorted(used):
-        u = ET.SubElement(defs, "Unit", name=unit)
-        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in _UNIT_BASE[unit].items()})
-    root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
-    structure = root.find("ModelStructure")
-    for child in list(structure):
-        structure.remove(child)
-    deps = " ".join(map(str, inputs)) if feedthrough else ""
-    out_node = ET.SubElement(structure, "Outputs")
-    init_node = ET.SubElement(structure, "InitialUnknowns")
-    for k in outputs:
-        ET.SubElement(out_node, "Unknown", index=str(k), dependencies=deps)
-        ET.SubElement(init_node, "Unknown", index=str(k))
+    entries = read_raw_fmu(raw)
+    xml = entries.pop("modelDescription.xml")
+    units = _UNITS[name]
+    # an input d<x> is the derivative of the input <x> (input-rate ports)
+    derivatives = {v: v[1:] for v in units if v.startswith("d") and v[1:] in units}
+    md = complete_description(xml, name, units, feedthrough, derivatives=derivatives,
+                              unit_base=_UNIT_BASE)
     entries[f"resources/{_BUILD_INFO}"] = json.dumps({"script_sha256": script_hash}).encode()
-    digest = hashlib.sha256()
-    for n in sorted(entries):
-        digest.update(n.encode() + b"\0" + entries[n])
-    root.set("guid", "{" + str(uuid.uuid5(uuid.NAMESPACE_URL,
-                                         f"robocosim:{name}:{digest.hexdigest()}")) + "}")
-    entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for n in sorted(entries):
-            info = zipfile.ZipInfo(n, date_time=(1980, 1, 1, 0, 0, 0))
-            info.external_attr = 0o644 << 16
-            info.compress_type = zipfile.ZIP_DEFLATED
-            z.writestr(info, entries[n])
-    tmp = dest.with_suffix(".fmu.tmp")
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(dest)
-    return dest
+    return write_fmu(dest, entries, md)
 
 
 def _up_to_date(path: Path, script_hash: str) -> bool:
