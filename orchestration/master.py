@@ -1,5 +1,6 @@
 """The co-simulation master: fixed communication steps on an exact time grid, Jacobi or
-Gauss-Seidel coupling, integer rate factors per instance (multirate).
+Gauss-Seidel coupling, integer rate factors per instance (multirate). Error-controlled steps with
+rollback: :mod:`orchestration.adaptive`, which shares this module's set-up and initialization.
 
 Time. The communication step H is an exact fraction (``0.001`` is 1/1000, ``1/60`` is 1/60). The
 run has exactly N = (T - t0)/H base steps, N must be an integer (otherwise a clear error, never a
@@ -152,7 +153,6 @@ def _extrapolating(writer, ext: list[tuple[int, int]], h: float):
 
     write.reset = reset
     return write
-
 
 
 def _selection(resolved: ResolvedSystem, record: Sequence[str] | None):
