@@ -82,13 +82,13 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
         if dp(pc, t, h, fmi2True) > 1:
             raise RuntimeError("plant doStep failed")
         gp(pc, p_out_vr, len(pout), p_vals)
-        pv = list(p_vals)
+        pv = p_vals[:]
         c_in_vals[:] = [pv[i] for i in meas_idx]
         sc(cc, c_in_vr, len(cin), c_in_vals)
         if dc(cc, t, h, fmi2True) > 1:
             raise RuntimeError("controller doStep failed")
         gc(cc, c_out_vr, len(cout), c_vals)
-        cv = list(c_vals)
+        cv = c_vals[:]
         p_in_vals[:] = [cv[i] for i in u_idx]
         sp(pc, p_in_vr, len(pin), p_in_vals)
         data[k + 1] = [t + h, *pv, *cv]

@@ -201,7 +201,7 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                      gathers[n][0] if n in gathers else None,
                      [(index[s], k) for s, k in gathers[n][1]] if n in gathers else None)
                     for n in seq]
-            vals_now = [list(readers[n](float(t0))) for n in seq]
+            vals_now = [readers[n](float(t0))[:] for n in seq]
 
             def row(t: float) -> list[float]:
                 r = [t]
@@ -224,7 +224,7 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                     steps_done[n] += 1
                     if status == 2:
                         return n, "discard"
-                    vals = list(read(fb))
+                    vals = read(fb)[:]
                     if not math.isfinite(sum(vals)):
                         bad = [read_names[n][j] for j, v in enumerate(vals) if not math.isfinite(v)]
                         return n, f"non-finite output {', '.join(bad)}"

@@ -207,14 +207,14 @@ def _open_and_initialize(resolved: ResolvedSystem, seq: list[str], read_names: d
 
     for n in infos:
         instances[n].enter_initialization()
-    cur = {n: list(readers[n](start_time)) for n in infos}
+    cur = {n: readers[n](start_time)[:] for n in infos}
     for _ in range(10 if initial_exchange else 0):
         changed = False
         for n in seq:
             if n in gathers:
                 writer, refs = gathers[n]
                 writer([cur[s][k] for s, k in refs], start_time)
-            new = list(readers[n](start_time))
+            new = readers[n](start_time)[:]
             if new != cur[n]:
                 changed = True
                 cur[n] = new
@@ -403,7 +403,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                 instances)
             steppers = {n: instances[n].stepper() for n in infos}
             rec_len = {n: len(recorded[n]) for n in infos}
-            cur = {n: list(readers[n](float(start_time))) for n in infos}
+            cur = {n: readers[n](float(start_time))[:] for n in infos}
             cur_idx = {n: 0 for n in infos}   # base index of the time of cur[n]
             prev = {n: cur[n] for n in infos}  # the values before (always at most the current time)
 
@@ -459,7 +459,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                 if writer is not None and (k or initial_exchange):
                                     writer(pick(vals_now), t)
                                 step(t, h)
-                                vals = list(read(t1))
+                                vals = read(t1)[:]
                                 if not math.isfinite(sum(vals)):
                                     raise non_finite(n, vals, t1)
                                 vals_now[i] = vals
@@ -469,7 +469,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                     writer(pick(vals_now), t)
                             for n, i, step, read, writer, pick in plan:
                                 step(t, h)
-                                vals = list(read(t1))
+                                vals = read(t1)[:]
                                 if not math.isfinite(sum(vals)):
                                     raise non_finite(n, vals, t1)
                                 vals_now[i] = vals
@@ -496,7 +496,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                     end = k + rates[n]
                     t_end = (A + end * P) / D
                     steppers[n](t_k, t_end - t_k)
-                    vals = list(readers[n](t_end))
+                    vals = readers[n](t_end)[:]
                     if not math.isfinite(sum(vals)):
                         raise non_finite(n, vals, t_end)
                     prev[n] = cur[n]

@@ -119,6 +119,7 @@ class ModelSlave(Fmi2Slave):
                 description=f"{port.description} [{port.unit}]",
                 getter=(lambda i=i: self._output(i))))
         self._nan_outputs = (math.nan,) * len(self.OUTPUTS)
+        self._get_plan = self._set_plan = (None, None)   # (value references, plan), see _plan
 
     # ------------------------------------------------------------------ checks and logging
     def _check_packages(self) -> None:
@@ -196,23 +197,45 @@ class ModelSlave(Fmi2Slave):
         return self._all_outputs()[i]
 
     # fast paths for the calls of every communication step: outputs read together, inputs set
-    # together (pythonfmu's generic versions call one Python getter/setter per variable)
+    # together (pythonfmu's generic versions call one Python getter/setter per variable). A master
+    # repeats the same value-reference list every step, so the plan for the last list is kept:
+    # a slice when the references are consecutive, else one index per reference, else generic.
+    def _plan(self, vrs, lo: int, hi: int):
+        vrs = list(vrs)
+        if not vrs or min(vrs) < lo or max(vrs) >= hi:
+            return vrs, None
+        a = vrs[0] - lo
+        if vrs == list(range(vrs[0], vrs[0] + len(vrs))):
+            return vrs, (a, a + len(vrs))
+        return vrs, [vr - lo for vr in vrs]
+
     def get_real(self, vrs):
-        out0 = self._out0
-        if vrs and min(vrs) >= out0:
-            values = self._all_outputs()
-            return [values[vr - out0] for vr in vrs]
-        return super().get_real(vrs)
+        if vrs != self._get_plan[0]:
+            self._get_plan = self._plan(vrs, self._out0, self._out0 + len(self.OUTPUTS))
+        plan = self._get_plan[1]
+        if plan is None:
+            return super().get_real(vrs)
+        values = self._all_outputs()
+        if type(plan) is tuple:
+            return list(values[plan[0]:plan[1]])
+        return [values[i] for i in plan]
 
     def set_real(self, vrs, values):
-        in0, out0 = self._in0, self._out0
-        if vrs and min(vrs) >= in0 and max(vrs) < out0:
-            inputs = self._inputs
-            for vr, v in zip(vrs, values):
-                inputs[vr - in0] = float(v)
-            self._inputs_changed()
-            return
-        super().set_real(vrs, values)
+        if vrs != self._set_plan[0]:
+            self._set_plan = self._plan(vrs, self._in0, self._out0)
+        plan = self._set_plan[1]
+        if plan is None:
+            return super().set_real(vrs, values)
+        inputs = self._inputs
+        if type(plan) is tuple:
+            if len(values) != plan[1] - plan[0]:
+                return super().set_real(vrs, values)
+            # floats: a NumPy scalar would slow every model operation down
+            inputs[plan[0]:plan[1]] = map(float, values)
+        else:
+            for i, v in zip(plan, values):
+                inputs[i] = float(v)
+        self._inputs_changed()
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
