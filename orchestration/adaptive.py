@@ -33,13 +33,13 @@ order 0) and rate factor 1 are supported here.
 
 from __future__ import annotations
 
+import fnmatch
 import logging
 import math
 import time
 from fractions import Fraction
 from typing import Callable, Sequence
 
-import fnmatch
 import numpy as np
 
 from .fmu_instance import FmuCallError, FmuInstance

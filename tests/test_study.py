@@ -72,14 +72,18 @@ def loop_files(tmp_path_factory):
     script = d / "StudyCrasher.py"
     script.write_text(CRASHER)
     crasher = build_script_fmu(script, dest_dir=d)
-    loop = d / "loop.toml"
-    loop.write_text(f'''stop_time = 1.0
+    return {"loop": _loop_toml(d / "loop.toml", integ, gain, "y0 = 1.0"),
+            "crash": _loop_toml(d / "crash.toml", crasher, gain)}
+
+
+def _loop_toml(path: Path, integ: Path, gain: Path, integ_parameters: str = "") -> Path:
+    """A system file: instance 'integ' of ``integ`` closed through ``gain`` (k = -1), 0-1 s."""
+    params = f"[instances.parameters]\n{integ_parameters}\n" if integ_parameters else ""
+    path.write_text(f'''stop_time = 1.0
 [[instances]]
 name = "integ"
 fmu = "{integ.name}"
-[instances.parameters]
-y0 = 1.0
-[[instances]]
+{params}[[instances]]
 name = "gain"
 fmu = "{gain.name}"
 [instances.parameters]
@@ -91,24 +95,7 @@ to = "gain.u"
 from = "gain.y"
 to = "integ.u"
 ''')
-    crash = d / "crash.toml"
-    crash.write_text(f'''stop_time = 1.0
-[[instances]]
-name = "integ"
-fmu = "{crasher.name}"
-[[instances]]
-name = "gain"
-fmu = "{gain.name}"
-[instances.parameters]
-k = -1.0
-[[connections]]
-from = "integ.y"
-to = "gain.u"
-[[connections]]
-from = "gain.y"
-to = "integ.u"
-''')
-    return {"loop": loop, "crash": crash}
+    return path
 
 
 def _cfg(system: Path, out: Path, **kw) -> StudyConfig:
