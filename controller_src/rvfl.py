@@ -45,11 +45,10 @@ def scaled_rows(rows, half_beta: float, merge: tuple[tuple[int, int], ...] = ())
 def hidden_layer(rows, x) -> list[float]:
     """Phi(x) for pre-scaled rows (``scaled_rows``) and a 6-element input ``x``."""
     x1, x2, x3, x4, x5, x6 = x
-    return list(map(tanh, [d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4 + d5 * x5 + d6 * x6
-                           for d0, d1, d2, d3, d4, d5, d6 in rows]))
+    return [tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4 + d5 * x5 + d6 * x6)
+            for d0, d1, d2, d3, d4, d5, d6 in rows]
 
 
 def hidden_layer4(rows, x1: float, x2: float, x3: float, x4: float) -> list[float]:
     """Phi(x) for pre-scaled rows with four inputs."""
-    return list(map(tanh, [d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4
-                           for d0, d1, d2, d3, d4 in rows]))
+    return [tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4) for d0, d1, d2, d3, d4 in rows]

@@ -403,7 +403,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                 instances)
             steppers = {n: instances[n].stepper() for n in infos}
             rec_len = {n: len(recorded[n]) for n in infos}
-            cur = {n: readers[n](float(start_time))[:] for n in infos}
+            raw = {n: readers[n](float(start_time)) for n in infos}   # each reader's buffer
+            cur = {n: raw[n][:] for n in infos}
             cur_idx = {n: 0 for n in infos}   # base index of the time of cur[n]
             prev = {n: cur[n] for n in infos}  # the values before (always at most the current time)
 
@@ -447,7 +448,16 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                          gathers[n][0] if n in gathers else None,
                          picker(gathers[n][1]) if n in gathers else None)
                         for n in seq]
-                rec = [(index[n], rec_len[n]) for n in infos]
+                # a row is copied from the readers' ctypes buffers (each instance is read once
+                # per base step, at its end) into the preallocated array, buffer to buffer
+                flat = memoryview(data).cast("B").cast("d")
+                width = len(columns)
+                rec = []
+                col = 1
+                for n in infos:
+                    rec.append((col, col + rec_len[n],
+                                memoryview(raw[n]).cast("B").cast("d")[:rec_len[n]]))
+                    col += rec_len[n]
                 done = 0   # complete base steps
                 try:
                     for k in range(N):
@@ -474,10 +484,10 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                     raise non_finite(n, vals, t1)
                                 vals_now[i] = vals
                         if (k + 1) % decimation == 0 or k + 1 == N:
-                            r_vals = [t1]
-                            for i, m in rec:
-                                r_vals += vals_now[i][:m]
-                            data[row] = r_vals
+                            base = row * width
+                            flat[base] = t1
+                            for a, b, view in rec:
+                                flat[base + a:base + b] = view
                             row += 1
                         if progress is not None and (k + 1) % every == 0:
                             progress(k + 1, N)

@@ -161,6 +161,15 @@ class RosenbrockIntegrator:
         tol = float(tolerance if tolerance is not None else pp.internal_tolerance)
         #: absolute error tolerance on q (rad) and, times 100 1/s, on q' (rad/s); 0 = fixed grid
         self.tolerance = tol if self.method.e is not None else 0.0
+        # weights of the scaled error norm max(|e_q|, |e_v|/100)/tol, folded into the error weights
+        self._err_weights = (None if not self.tolerance else
+                             tuple(w / self.tolerance for w in self.method.e))
+        if self.method.stages == 4:
+            m = self.method
+            (a21,), (a31, a32), (a41, a42, a43) = m.at[1], m.at[2], m.at[3]
+            (c21,), (c31, c32), (c41, c42, c43) = m.ct[1], m.ct[2], m.ct[3]
+            self._tableau4 = (m.gamma, a21, a31, a32, a41, a42, a43, c21, c31, c32, c41, c42, c43,
+                              m.c[1], m.c[2], m.c[3], *m.m)
         self.h_next = self.max_step
         self.steps_taken = 0
         self.steps_rejected = 0
@@ -193,27 +202,25 @@ class RosenbrockIntegrator:
                 y = self._step(y, t0 + i * h, t0 + (i + 1) * h, u, du, ddu, i * h)[0]
             self.steps_taken += n
             return y
-        atol_q = self.tolerance
-        atol_v = 100.0 * atol_q
         h_min = max(self.MIN_STEP, 1e-12 * abs(t1))
         budget = 1000 + 100 * substep_count(interval, self.max_step)   # attempts for this call
+        attempts = budget
         t = t0
         h_prop = min(self.h_next, self.max_step)
+        step = self._step
         while True:
-            budget -= 1
-            if budget < 0:
+            attempts -= 1
+            if attempts < 0:
                 raise FloatingPointError(
-                    f"plant integrator: more than {1000 + 100 * substep_count(interval, self.max_step)}"
-                    f" sub-steps needed from t = {t0!r} s to {t1!r} s (stuck at t = {t!r} s, step "
-                    f"{h_prop:.3g} s): the motion is no longer resolved, is the loop diverging?")
+                    f"plant integrator: more than {budget} sub-steps needed from t = {t0!r} s to "
+                    f"{t1!r} s (stuck at t = {t!r} s, step {h_prop:.3g} s): the motion is no longer "
+                    f"resolved, is the loop diverging?")
             remaining = t1 - t
             last = h_prop >= remaining * (1.0 - 1e-9)
             h = remaining if last else h_prop
             tn = t1 if last else t + h
-            y_new, e = self._step(y, t, tn, u, du, ddu, t - t0)
-            err = max(abs(e[0]) / atol_q, abs(e[1]) / atol_q, abs(e[2]) / atol_q,
-                      abs(e[3]) / atol_v, abs(e[4]) / atol_v, abs(e[5]) / atol_v)
-            if not math.isfinite(err):
+            y_new, err = step(y, t, tn, u, du, ddu, t - t0)
+            if not err <= 1e30:   # NaN
                 err = 1e30
             fac = 5.0 if err < 1e-12 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             if err <= 1.0:
@@ -231,6 +238,13 @@ class RosenbrockIntegrator:
                     raise FloatingPointError(
                         f"plant integrator: step size {h_prop:.3g} s below {h_min:.3g} s at t = "
                         f"{t!r} s (error estimate {err:.3g} x tolerance): is the loop diverging?")
+
+    @staticmethod
+    def _error_norm(weights, U) -> float:
+        """max(|e_q|, |e_v| / 100) / tol for e = sum_i weights_i U_i (weights already / tol)."""
+        e = [sum(w * Ui[k] for w, Ui in zip(weights, U)) for k in range(6)]
+        return max(abs(e[0]), abs(e[1]), abs(e[2]), 0.01 * abs(e[3]), 0.01 * abs(e[4]),
+                   0.01 * abs(e[5]))
 
     def _step_generic(self, y, t, tn, u, du, ddu, tau):
         """One Rosenbrock-W step from t to tn; ``tau`` = t - t0 for the input ramp."""
@@ -290,13 +304,9 @@ class RosenbrockIntegrator:
         for mi, Ui in zip(meth.m, U):
             for k in range(6):
                 out[k] += mi * Ui[k]
-        if meth.e is None or not self.tolerance:
-            return tuple(out), None
-        err = [0.0] * 6
-        for ei, Ui in zip(meth.e, U):
-            for k in range(6):
-                err[k] += ei * Ui[k]
-        return tuple(out), err
+        if self._err_weights is None:
+            return tuple(out), 0.0
+        return tuple(out), self._error_norm(self._err_weights, U)
 
     def _step4(self, y, t, tn, u, du, ddu, tau):
         """``_step_generic`` unrolled for four stages (about twice as fast in CPython).
@@ -305,16 +315,14 @@ class RosenbrockIntegrator:
         with the generic step to rounding (tests/test_plant.py compares the two).
         """
         evaluate = self.plant.evaluate
-        meth = self.method
+        (gamma, a21, a31, a32, a41, a42, a43, c21, c31, c32, c41, c42, c43, ct2, ct3, ct4,
+         m1, m2, m3, m4) = self._tableau4
         h = tn - t
-        gh = meth.gamma * h
+        gh = gamma * h
         ih = 1.0 / h
-        (a21,), (a31, a32), (a41, a42, a43) = meth.at[1], meth.at[2], meth.at[3]
-        (c21,), (c31, c32), (c41, c42, c43) = meth.ct[1], meth.ct[2], meth.ct[3]
         c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih,
                                         c43 * ih)
-        _, ct2, ct3, ct4 = meth.c
-        if any(du) or any(ddu):
+        if du[0] or du[1] or du[2] or ddu[0] or ddu[1] or ddu[2]:
             ua, ub, uc, ud = [_input_at(u, du, ddu, s)
                               for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)]
         else:
@@ -323,39 +331,41 @@ class RosenbrockIntegrator:
         (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = evaluate(t, y, ua, True)
         (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = _iteration_matrix(
             m11, m22, m23, m33, D, hK, gK, gh)
-        # W^-1 = adj(W) / det(W), once for the four stages (the arithmetic of _solve3, so the
-        # results are the same to the bit)
+        # gh W^-1 = gh adj(W) / det(W), once for the four stages
         i11, i12, i13 = w22 * w33 - w23 * w32, w13 * w32 - w12 * w33, w12 * w23 - w13 * w22
         i21, i22, i23 = w23 * w31 - w21 * w33, w11 * w33 - w13 * w31, w13 * w21 - w11 * w23
         i31, i32, i33 = w21 * w32 - w22 * w31, w12 * w31 - w11 * w32, w11 * w22 - w12 * w21
-        inv = 1.0 / (w11 * i11 + w12 * i21 + w13 * i31)
+        s_ = gh / (w11 * i11 + w12 * i21 + w13 * i31)
+        i11, i12, i13, i21, i22, i23, i31, i32, i33 = (
+            i11 * s_, i12 * s_, i13 * s_, i21 * s_, i22 * s_, i23 * s_, i31 * s_, i32 * s_, i33 * s_)
         g1, g2, g3 = gK
         k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
 
         # stage 1 at y: r_q = v, M r_v = R
         kg = g1 * v1 + g2 * v2 + g3 * v3
-        b1, b2, b3 = gh * (R1 - k1 * kg), gh * (R2 - k2 * kg), gh * (R3 - k3 * kg)
-        s1 = (i11 * b1 + i12 * b2 + i13 * b3) * inv
-        s2 = (i21 * b1 + i22 * b2 + i23 * b3) * inv
-        s3 = (i31 * b1 + i32 * b2 + i33 * b3) * inv
-        A1, A2, A3, B1, B2, B3 = gh * (v1 + s1), gh * (v2 + s2), gh * (v3 + s3), s1, s2, s3
+        b1, b2, b3 = R1 - k1 * kg, R2 - k2 * kg, R3 - k3 * kg
+        B1 = i11 * b1 + i12 * b2 + i13 * b3
+        B2 = i21 * b1 + i22 * b2 + i23 * b3
+        B3 = i31 * b1 + i32 * b2 + i33 * b3
+        A1, A2, A3 = gh * (v1 + B1), gh * (v2 + B2), gh * (v3 + B3)
 
         def stage(Yq1, Yq2, Yq3, Yv1, Yv2, Yv3, ti, ui, rq1, rq2, rq3, rv1, rv2, rv3):
             """U of a later stage; (rq, rv) are the sum_j ct_ij/h U_j terms."""
             (n11, n22, n23, n33), (r1, r2, r3) = evaluate(ti, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), ui)
-            det = n22 * n33 - n23 * n23
+            idet = 1.0 / (n22 * n33 - n23 * n23)
             f1 = r1 / n11 + rv1
-            f2 = (n33 * r2 - n23 * r3) / det + rv2
-            f3 = (n22 * r3 - n23 * r2) / det + rv3
+            f2 = (n33 * r2 - n23 * r3) * idet + rv2
+            f3 = (n22 * r3 - n23 * r2) * idet + rv3
             rq1 += Yv1
             rq2 += Yv2
             rq3 += Yv3
-            f1, f2, f3 = m11 * f1, m22 * f2 + m23 * f3, m23 * f2 + m33 * f3
             kg_ = g1 * rq1 + g2 * rq2 + g3 * rq3
-            b1, b2, b3 = gh * (f1 - k1 * kg_), gh * (f2 - k2 * kg_), gh * (f3 - k3 * kg_)
-            z1 = (i11 * b1 + i12 * b2 + i13 * b3) * inv
-            z2 = (i21 * b1 + i22 * b2 + i23 * b3) * inv
-            z3 = (i31 * b1 + i32 * b2 + i33 * b3) * inv
+            b1 = m11 * f1 - k1 * kg_
+            b2 = m22 * f2 + m23 * f3 - k2 * kg_
+            b3 = m23 * f2 + m33 * f3 - k3 * kg_
+            z1 = i11 * b1 + i12 * b2 + i13 * b3
+            z2 = i21 * b1 + i22 * b2 + i23 * b3
+            z3 = i31 * b1 + i32 * b2 + i33 * b3
             return gh * (rq1 + z1), gh * (rq2 + z2), gh * (rq3 + z3), z1, z2, z3
 
         # stage 2
@@ -379,16 +389,19 @@ class RosenbrockIntegrator:
             c41 * A1 + c42 * C1 + c43 * F1, c41 * A2 + c42 * C2 + c43 * F2,
             c41 * A3 + c42 * C3 + c43 * F3, c41 * B1 + c42 * E1 + c43 * G1,
             c41 * B2 + c42 * E2 + c43 * G2, c41 * B3 + c42 * E3 + c43 * G3)
-        m1, m2, m3, m4 = meth.m
         out = (q1 + m1 * A1 + m2 * C1 + m3 * F1 + m4 * H1,
                q2 + m1 * A2 + m2 * C2 + m3 * F2 + m4 * H2,
                q3 + m1 * A3 + m2 * C3 + m3 * F3 + m4 * H3,
                v1 + m1 * B1 + m2 * E1 + m3 * G1 + m4 * I1,
                v2 + m1 * B2 + m2 * E2 + m3 * G2 + m4 * I2,
                v3 + m1 * B3 + m2 * E3 + m3 * G3 + m4 * I3)
-        if meth.e is None or not self.tolerance:
-            return out, None
-        e1, e2, e3, e4 = meth.e
-        return out, (e1 * A1 + e2 * C1 + e3 * F1 + e4 * H1, e1 * A2 + e2 * C2 + e3 * F2 + e4 * H2,
-                     e1 * A3 + e2 * C3 + e3 * F3 + e4 * H3, e1 * B1 + e2 * E1 + e3 * G1 + e4 * I1,
-                     e1 * B2 + e2 * E2 + e3 * G2 + e4 * I2, e1 * B3 + e2 * E3 + e3 * G3 + e4 * I3)
+        ew = self._err_weights
+        if ew is None:
+            return out, 0.0
+        e1, e2, e3, e4 = ew
+        return out, max(abs(e1 * A1 + e2 * C1 + e3 * F1 + e4 * H1),
+                        abs(e1 * A2 + e2 * C2 + e3 * F2 + e4 * H2),
+                        abs(e1 * A3 + e2 * C3 + e3 * F3 + e4 * H3),
+                        0.01 * abs(e1 * B1 + e2 * E1 + e3 * G1 + e4 * I1),
+                        0.01 * abs(e1 * B2 + e2 * E2 + e3 * G2 + e4 * I2),
+                        0.01 * abs(e1 * B3 + e2 * E3 + e3 * G3 + e4 * I3))

@@ -147,6 +147,8 @@ OUTPUT_PORTS = (
     Port("penetration", "m", "z_s - z_D: surface deformation while in contact (negative: gap)"),
 )
 
+_new_outputs = tuple.__new__   # builds a PlantOutputs from a tuple without argument parsing
+
 OUTPUT_NAMES = ("x_D", "y_D", "z_D", "vx_D", "vy_D", "vz_D", "F_x", "F_y", "F_n", "dF_n",
                 "q1", "q2", "q3", "dq1", "dq2", "dq3", "z_s", "penetration")
 
@@ -199,7 +201,8 @@ class RobotPlant:
         )
         # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
         self._k = (p.l1, p.l2, L3, p.d1, p.b1, p.b2, p.b3, p.fc1, p.fc2, p.fc3, p.eps_q, p.Ke, p.mu,
-                   p.eps_v, p.defect_x + p.defect_edge_width, p.z0)
+                   p.eps_v, p.defect_x + p.defect_edge_width, p.z0,
+                   p.disturbance_amplitude != 0.0)
 
     # ----------------------------------------------------------------- initial state
     def initial_state(self) -> tuple[float, ...]:
@@ -313,9 +316,8 @@ class RobotPlant:
           implicitly,
         * the rank-one contact stiffness -dR/dq ~= Ke hK gK^T (normal spring and its friction).
         """
-        p = self.params
         a1, a2, a3, a4, a5, a6, a7, a8 = self.a
-        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0 = self._k
+        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0, disturbed = self._k
         q1, q2, q3, w1, w2, w3 = x
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
@@ -347,7 +349,7 @@ class RobotPlant:
         # joint friction
         th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
         # disturbance
-        if p.disturbance_amplitude != 0.0:
+        if disturbed:
             d1_, d2_, d3_ = self.disturbance(t)
         else:
             d1_ = d2_ = d3_ = 0.0
@@ -376,13 +378,13 @@ class RobotPlant:
         if not jacobians:
             return M, R
         # damping D = -dR/dq': joint friction (diagonal) + surface friction mu Fn Jt^T P Jt
-        d11 = p.b1 + p.fc1 / eq * (1.0 - th1 * th1)
-        d22 = p.b2 + p.fc2 / eq * (1.0 - th2 * th2)
-        d33 = p.b3 + p.fc3 / eq * (1.0 - th3 * th3)
+        d11 = b1 + fc1 / eq * (1.0 - th1 * th1)
+        d22 = b2 + fc2 / eq * (1.0 - th2 * th2)
+        d33 = b3 + fc3 / eq * (1.0 - th3 * th3)
         d12 = d13 = d23 = 0.0
         if in_contact:
             # P = mu Fn (I/rho - v v^T / rho^3)
-            c = p.mu * fn / rho
+            c = mu * fn / rho
             inv2 = 1.0 / (rho * rho)
             pxx = c * (1.0 - vx * vx * inv2)
             pyy = c * (1.0 - vy * vy * inv2)
@@ -399,10 +401,10 @@ class RobotPlant:
             d23 = jx2 * t3x + jy2 * t3y
             # stiffness -dR/dq ~= Ke h g^T, g = dz/dq - slope dx/dq, h = jz - mu (jx vx + jy vy)/rho
             g = (-slope * jx1, Cz - slope * jx2, Dz - slope * jx3)
-            mr = p.mu / rho
-            hK = (p.Ke * (-mr * (jx1 * vx + jy1 * vy)),
-                  p.Ke * (Cz - mr * (jx2 * vx + jy2 * vy)),
-                  p.Ke * (Dz - mr * (jx3 * vx + jy3 * vy)))
+            mr = mu / rho
+            hK = (Ke * (-mr * (jx1 * vx + jy1 * vy)),
+                  Ke * (Cz - mr * (jx2 * vx + jy2 * vy)),
+                  Ke * (Dz - mr * (jx3 * vx + jy3 * vy)))
         else:
             g = hK = (0.0, 0.0, 0.0)
         D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
@@ -433,5 +435,5 @@ class RobotPlant:
         vy = r * c1 * w1 + rd * s1
         vz = (l2 * c2 + L3 * c23) * w2 + L3 * c23 * w3
         fx, fy, fn, dfn, zs = self._contact(xD, zD, vx, vy, vz)
-        return PlantOutputs(xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs,
-                            zs - zD)
+        return _new_outputs(PlantOutputs, (xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1,
+                                           w2, w3, zs, zs - zD))
