@@ -115,14 +115,21 @@ def main() -> None:
         val18 = (ctypes.c_double * len(outs))()
         comp = f.fmu.component
         get_raw = f.fmu.fmi2GetReal
+        # the master's calls: a pointer without declared argument types, ctypes-typed arguments
+        get_bare = f.fmu.dll["fmi2GetReal"]
+        comp_ptr, n1, n18 = ctypes.c_void_p(comp), ctypes.c_size_t(1), ctypes.c_size_t(len(outs))
         rows += [
             ("getReal, 1 value, FMPy method", per_call(lambda: f.fmu.getReal(one))),
             ("getReal, 1 value, raw fmi2GetReal, preallocated", per_call(
                 lambda: get_raw(comp, arr1, 1, val1))),
+            ("getReal, 1 value, unprototyped fmi2GetReal (the master's call)", per_call(
+                lambda: get_bare(comp_ptr, arr1, n1, val1))),
             ("get_real, 1 value, slave class directly", per_call(lambda: dr.slave.get_real(one))),
             ("getReal, 18 values, FMPy method", per_call(lambda: f.fmu.getReal(outs))),
             ("getReal, 18 values, raw fmi2GetReal, preallocated", per_call(
                 lambda: get_raw(comp, arr18, len(outs), val18))),
+            ("getReal, 18 values, unprototyped fmi2GetReal (the master's call)", per_call(
+                lambda: get_bare(comp_ptr, arr18, n18, val18))),
             ("get_real, 18 values, slave class directly", per_call(lambda: dr.slave.get_real(outs))),
         ]
         step_raw = f.fmu.fmi2DoStep

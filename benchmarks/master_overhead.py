@@ -4,14 +4,17 @@ Three loops run the same Gauss-Seidel co-simulation of the paper system (plant f
 every output recorded at every communication point into a preallocated array):
 
 * ``master``: ``orchestration.cosimulate``;
-* ``raw FMPy``: a hand-written loop making the same FMI calls through FMPy's ctypes functions
-  with preallocated arrays (the floor for any master on FMPy);
+* ``raw FMPy``: a hand-written loop making the same FMI calls on the library FMPy loaded, with
+  preallocated arrays and the master's call mechanism (function pointers without declared argument
+  types, arguments already of the exact ctypes types), the floor for any master on FMPy;
 * ``in-process``: the same loop on the two slave classes called directly (no FMI at all).
 
 Targets (issue 4): master / raw FMPy <= 1.15, master / in-process <= 1.5, real-time factor of the
-80 s scenario >= 10. Each short loop is run three times interleaved and the best is kept.
+80 s scenario >= 10. Each short loop is run three times interleaved and the best is kept; with
+``--full`` the 80 s scenario is run ``--repeat`` times and every run is reported, beside the
+in-process loop measured just before it (the machine's speed at that moment).
 
-    python benchmarks/master_overhead.py [--seconds 5] [--full]
+    python benchmarks/master_overhead.py [--seconds 5] [--full [--repeat 3]]
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
         ins = [v.name for v in md.modelVariables if v.causality == "input" and v.derivative is None]
         opened[name] = (f, vr, outs, ins)
     (p, pvr, pout, pin), (c, cvr, cout, cin) = opened["plant"], opened["controller"]
-    fn = {k: (p._functions[k], c._functions[k]) for k in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
+    fn = {k: (p.dll[k], c.dll[k]) for k in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
 
     def arr(vrs, typ=ctypes.c_uint):
         return (typ * len(vrs))(*vrs)
@@ -64,34 +67,47 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
     gp, gc = fn["fmi2GetReal"]
     sp, sc = fn["fmi2SetReal"]
     dp, dc = fn["fmi2DoStep"]
-    pc, cc = p.component, c.component
-    gp(pc, p_out_vr, len(pout), p_vals)
+    pc, cc = ctypes.c_void_p(p.component), ctypes.c_void_p(c.component)
+    n_pout, n_cout = ctypes.c_size_t(len(pout)), ctypes.c_size_t(len(cout))
+    n_cin, n_pin = ctypes.c_size_t(len(cin)), ctypes.c_size_t(len(pin))
+    t_, h_, true_ = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(fmi2True)
+    gp(pc, p_out_vr, n_pout, p_vals)
     c_in_vals[:] = [p_vals[i] for i in meas_idx]
-    sc(cc, c_in_vr, len(cin), c_in_vals)
-    gc(cc, c_out_vr, len(cout), c_vals)
+    sc(cc, c_in_vr, n_cin, c_in_vals)
+    gc(cc, c_out_vr, n_cout, c_vals)
     p_in_vals[:] = [c_vals[i] for i in u_idx]
-    sp(pc, p_in_vr, len(pin), p_in_vals)
+    sp(pc, p_in_vr, n_pin, p_in_vals)
     for f in (p, c):
         f.exitInitializationMode()
     n = int(round(seconds / H))
-    data = np.empty((n + 1, 1 + len(pout) + len(cout)))
+    width = 1 + len(pout) + len(cout)
+    data = np.empty((n + 1, width))
+    flat = memoryview(data).cast("B").cast("d")     # rows copied buffer to buffer, as the master
+    p_view = memoryview(p_vals).cast("B").cast("d")
+    c_view = memoryview(c_vals).cast("B").cast("d")
+    a, b = 1 + len(pout), width
     t0 = time.perf_counter()
     for k in range(n):
         t = k / 1000
         h = (k + 1) / 1000 - t
-        if dp(pc, t, h, fmi2True) > 1:
+        t_.value = t
+        h_.value = h
+        if dp(pc, t_, h_, true_) > 1:
             raise RuntimeError("plant doStep failed")
-        gp(pc, p_out_vr, len(pout), p_vals)
+        gp(pc, p_out_vr, n_pout, p_vals)
         pv = p_vals[:]
         c_in_vals[:] = [pv[i] for i in meas_idx]
-        sc(cc, c_in_vr, len(cin), c_in_vals)
-        if dc(cc, t, h, fmi2True) > 1:
+        sc(cc, c_in_vr, n_cin, c_in_vals)
+        if dc(cc, t_, h_, true_) > 1:
             raise RuntimeError("controller doStep failed")
-        gc(cc, c_out_vr, len(cout), c_vals)
+        gc(cc, c_out_vr, n_cout, c_vals)
         cv = c_vals[:]
         p_in_vals[:] = [cv[i] for i in u_idx]
-        sp(pc, p_in_vr, len(pin), p_in_vals)
-        data[k + 1] = [t + h, *pv, *cv]
+        sp(pc, p_in_vr, n_pin, p_in_vals)
+        base = (k + 1) * width
+        flat[base] = t + h
+        flat[base + 1:base + a] = p_view
+        flat[base + a:base + b] = c_view
     wall = time.perf_counter() - t0
     for f in (p, c):
         f.terminate()
@@ -152,6 +168,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated time of the short loops")
     ap.add_argument("--full", action="store_true", help="also run the full 80 s scenario")
+    ap.add_argument("--repeat", type=int, default=3, help="--full: number of 80 s runs")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         fmu_dir = Path(d)
@@ -170,10 +187,18 @@ def main() -> None:
         print(f"  master / raw FMPy   = {us['master'] / us['raw FMPy']:.3f}   (target <= 1.15)")
         print(f"  master / in-process = {us['master'] / us['in-process']:.3f}   (target <= 1.5)")
         if args.full:
-            _, meta = master_loop(fmu_dir, 80.0)
-            print(f"  full 80 s scenario: {meta['wall_time_s']:.1f} s wall in all (unzip, "
-                  f"instantiate, run, free), real-time factor {meta['real_time_factor']:.2f} "
-                  f"(target >= 10)")
+            print("full 80 s scenario (wall time in all: unzip, instantiate, run, free), target "
+                  "real-time factor >= 10:")
+            factors = []
+            for i in range(args.repeat):
+                speed = in_process_loop(2.0) / 2.0 * 1e3   # us per step, the machine's speed now
+                _, meta = master_loop(fmu_dir, 80.0)
+                factors.append(meta["real_time_factor"])
+                print(f"  run {i + 1}: {meta['wall_time_s']:5.2f} s wall, real-time factor "
+                      f"{meta['real_time_factor']:6.2f}   (in-process loop just before: "
+                      f"{speed:.1f} us per step)")
+            print(f"  real-time factor: best {max(factors):.2f}, median "
+                  f"{float(np.median(factors)):.2f}, worst {min(factors):.2f}")
 
 
 if __name__ == "__main__":

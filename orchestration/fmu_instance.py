@@ -122,13 +122,23 @@ class FmuInstance:
         # FMPy's fmi2* methods raise on any non-OK status and log; the ctypes functions behind
         # them (argument types already declared by FMPy) return the status for us to check
         raw = self.fmu._functions
-        self._get_real = raw["fmi2GetReal"]
-        self._set_real = raw["fmi2SetReal"]
-        self._do_step = raw["fmi2DoStep"]
         self._enter = raw["fmi2EnterInitializationMode"]
         self._exit = raw["fmi2ExitInitializationMode"]
         self._setup = raw["fmi2SetupExperiment"]
         self._component = self.fmu.component
+        # The calls of every step go through fresh function pointers of the same library without
+        # declared argument types, and get arguments that are already ctypes objects of the exact
+        # C types (fmi2Component, arrays, size_t, fmi2Real, fmi2Boolean): ctypes then converts
+        # nothing, which saves about 0.7-1 us a call (benchmarks/fmu_overhead.py)
+        self._component_ptr = ctypes.c_void_p(self.fmu.component)
+        self._get_real = self._bare("fmi2GetReal")
+        self._set_real = self._bare("fmi2SetReal")
+        self._do_step = self._bare("fmi2DoStep")
+
+    def _bare(self, name: str):
+        function = self.fmu.dll[name]   # item access makes a new pointer (attributes are cached)
+        function.restype = ctypes.c_int
+        return function
 
     def _check(self, status: int, call: str, time: float | None) -> None:
         if status > 1:
@@ -165,10 +175,11 @@ class FmuInstance:
         n = len(names)
         vrs = (ctypes.c_uint * n)(*[self.vr(x) for x in names])
         vals = (ctypes.c_double * n)()
-        get, comp, check, name = self._get_real, self._component, self._check, self.name
+        size = ctypes.c_size_t(n)
+        get, comp, check = self._get_real, self._component_ptr, self._check
 
         def read(time: float | None = None) -> ctypes.Array:
-            status = get(comp, vrs, n, vals)
+            status = get(comp, vrs, size, vals)
             if status > 1:
                 check(status, "fmi2GetReal", time)
             return vals
@@ -180,11 +191,12 @@ class FmuInstance:
         n = len(names)
         vrs = (ctypes.c_uint * n)(*[self.vr(x) for x in names])
         vals = (ctypes.c_double * n)()
-        set_, comp, check = self._set_real, self._component, self._check
+        size = ctypes.c_size_t(n)
+        set_, comp, check = self._set_real, self._component_ptr, self._check
 
         def write(values, time: float | None = None) -> None:
             vals[:] = values
-            status = set_(comp, vrs, n, vals)
+            status = set_(comp, vrs, size, vals)
             if status > 1:
                 check(status, "fmi2SetReal", time)
 
@@ -201,10 +213,13 @@ class FmuInstance:
 
     def stepper(self):
         """A function ``step(t, h)`` calling the raw fmi2DoStep with status checks."""
-        do, comp, check = self._do_step, self._component, self._check
+        do, comp, check = self._do_step, self._component_ptr, self._check
+        t_, h_, true_ = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(fmi2True)
 
         def step(t: float, h: float) -> None:
-            status = do(comp, t, h, fmi2True)
+            t_.value = t
+            h_.value = h
+            status = do(comp, t_, h_, true_)
             if status > 1:
                 check(status, "fmi2DoStep", t)
 
@@ -215,10 +230,13 @@ class FmuInstance:
         """A function ``step(t, h) -> status`` for steps that may be rolled back: the raw fmi2DoStep
         with noSetFMUStatePriorToCurrentPoint = fmi2False; returns OK (0), Warning (1) or Discard
         (2) and raises on Error and Fatal."""
-        do, comp, check = self._do_step, self._component, self._check
+        do, comp, check = self._do_step, self._component_ptr, self._check
+        t_, h_, false_ = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(fmi2False)
 
         def step(t: float, h: float) -> int:
-            status = do(comp, t, h, fmi2False)
+            t_.value = t
+            h_.value = h
+            status = do(comp, t_, h_, false_)
             if status > 2:
                 check(status, "fmi2DoStep", t)
             return status
