@@ -324,11 +324,11 @@ class RobotPlant:
         s3, c3 = math.sin(q3), math.cos(q3)
         q23 = q2 + q3
         s23, c23 = math.sin(q23), math.cos(q23)
-        r = l1 + l2 * c2 + L3 * c23
-        A = l2 * s2 + L3 * s23
         B = L3 * s23
-        Cz = l2 * c2 + L3 * c23
+        A = l2 * s2 + B
         Dz = L3 * c23
+        Cz = l2 * c2 + Dz
+        r = l1 + Cz
         # Jacobian rows: jx = (-r s1, -A c1, -B c1), jy = (r c1, -A s1, -B s1), jz = (0, Cz, Dz)
         jx1, jx2, jx3 = -r * s1, -A * c1, -B * c1
         jy1, jy2, jy3 = r * c1, -A * s1, -B * s1
@@ -337,8 +337,9 @@ class RobotPlant:
         vz = Cz * w2 + Dz * w3
         # inertia
         m11 = a1 + a2 * c2 * c2 + a3 * c23 * c23 + 2.0 * (a4 * c2 * c23 + a5 * c2 + a6 * c23)
-        m22 = a2 + a3 + 2.0 * a4 * c3
-        m23 = a3 + a4 * c3
+        a4c3 = a4 * c3
+        m23 = a3 + a4c3
+        m22 = a2 + m23 + a4c3
         # Coriolis/centrifugal C q'
         h12 = -(a2 * s2 * c2 + a3 * s23 * c23 + a4 * (s2 * c23 + c2 * s23) + a5 * s2 + a6 * s23)
         h13 = -(a3 * c23 + a4 * c2 + a6) * s23
@@ -348,17 +349,18 @@ class RobotPlant:
         cq3 = -h13 * w1 * w1 + as3 * w2 * w2
         # joint friction
         th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
+        g23 = a8 * c23   # gravity
         # disturbance
         if disturbed:
             d1_, d2_, d3_ = self.disturbance(t)
         else:
             d1_ = d2_ = d3_ = 0.0
         R1 = u[0] - cq1 - (b1 * w1 + fc1 * th1) - d1_
-        R2 = u[1] - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + a8 * c23) - d2_
-        R3 = u[2] - cq3 - (b3 * w3 + fc3 * th3) - a8 * c23 - d3_
+        R2 = u[1] - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23) - d2_
+        R3 = u[2] - cq3 - (b3 * w3 + fc3 * th3) - g23 - d3_
         # contact (the flat part of the surface inline: the common case)
-        xD = r * c1
-        zD = d1 + l2 * s2 + L3 * s23
+        xD = jy1   # r c1
+        zD = d1 + A
         if xD > x_flat:
             zs, slope = z0, 0.0
         else:
