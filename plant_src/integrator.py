@@ -1,31 +1,36 @@
-"""The plant's internal integrator: a two-stage Rosenbrock-W method (ROS2) on an exact sub-step grid.
+"""The plant's internal integrator: linearly implicit Rosenbrock-W methods on exact sub-steps.
 
-Why this method
----------------
-The smoothed friction laws make the plant stiff (time constants of 18-64 us, FEASIBILITY.md) while the
-motion itself (a 19 Hz contact mode, a 80 s path) would allow steps of milliseconds. An explicit method
-has to resolve the stiff friction relaxation (about 5e-5 s steps); a linearly implicit method does not.
-ROS2 (Verwer, Spee, Blom, Hundsdorfer, SIAM J. Sci. Comput. 20, 1999) is L-stable, second order for ANY
-approximation W of the Jacobian (a W-method), and needs per step two evaluations of the model and two
-3x3 linear solves: no Newton iteration, no step rejection, a fixed cost per step.
+Why these methods
+-----------------
+The smoothed friction laws make the plant stiff (time constants of 18-64 us, FEASIBILITY.md) while
+the motion itself (a 19 Hz contact mode, a 80 s path) would allow steps of milliseconds. An explicit
+method has to resolve the stiff friction relaxation (about 5e-5 s steps); a linearly implicit method
+does not. A W-method keeps its order for ANY approximation W of the Jacobian, which lets the
+iteration matrix hold only the stiff terms (friction damping, contact stiffness): no Newton
+iteration, a fixed number of model evaluations and 3x3 solves per step.
+
+* ROS34PW2 (Rang & Angermann, BIT 45, 2005), the default: 4 stages, order 3, L-stable, with an
+  embedded order-2 estimate that chooses the sub-steps. The cheaper 3-stage methods do not fit:
+  ROS3Pw (a W-method) is not L-stable (R(inf) = 0.73), and ROS3 (Sandu et al. 1997, 2 model
+  evaluations a step) needs the exact Jacobian: it misses the W-method condition
+  sum_i b_i alpha_i = 1/2 (0.765), so with this W it is first order.
+* ROS2 (Verwer, Spee, Blom, Hundsdorfer, SIAM J. Sci. Comput. 20, 1999): 2 stages, order 2,
+  L-stable, fixed grid.
 
 For the mechanical state y = (q, v), v = q', with M(q) v' = R(q, v, t), the approximate Jacobian is
 
     T = [[0, I], [-M^-1 K, -M^-1 D]]
 
-with D = -dR/dv (joint and surface friction) and K = -dR/dq (contact spring), both from the model. The
-stage equations (I - gamma h T) k = f reduce to one 3x3 system per stage,
+with D = -dR/dv (joint and surface friction) and K = -dR/dq (contact spring), both from the model.
+The stage equations (I - gamma h T) k = f reduce to one 3x3 system per stage,
 
-    (M + gamma h D + (gamma h)^2 K) k_v = M f_v - gamma h K f_q,     k_q = f_q + gamma h k_v.
+    (M + gamma h D + (gamma h)^2 K) k_v = M f_v - gamma h K f_q,     k_q = f_q + gamma h k_v,
 
-ROS2 with gamma = 1 + 1/sqrt(2):
+with the same matrix for every stage of a step (inverted once per step).
 
-    (I - gamma h T) k1 = f(t, y)
-    (I - gamma h T) k2 = f(t + h, y + h k1) - 2 k1
-    y+ = y + h (3/2 k1 + 1/2 k2)
-
-A communication interval [t0, t1] is split into n = ceil((t1 - t0)/max_step) equal sub-steps whose
-times are t0 + i (t1 - t0)/n; the last one is t1 exactly.
+Sub-steps: with a tolerance (the default), from the embedded estimate, the last one cut to land on
+the interval end exactly; without, the interval [t0, t1] is split into n = ceil((t1 - t0)/max_step)
+equal sub-steps at t0 + i (t1 - t0)/n, the last one t1 exactly.
 """
 
 from __future__ import annotations
@@ -349,46 +354,69 @@ class RosenbrockIntegrator:
         B3 = i31 * b1 + i32 * b2 + i33 * b3
         A1, A2, A3 = gh * (v1 + B1), gh * (v2 + B2), gh * (v3 + B3)
 
-        def stage(Yq1, Yq2, Yq3, Yv1, Yv2, Yv3, ti, ui, rq1, rq2, rq3, rv1, rv2, rv3):
-            """U of a later stage; (rq, rv) are the sum_j ct_ij/h U_j terms."""
-            (n11, n22, n23, n33), (r1, r2, r3) = evaluate(ti, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), ui)
-            idet = 1.0 / (n22 * n33 - n23 * n23)
-            f1 = r1 / n11 + rv1
-            f2 = (n33 * r2 - n23 * r3) * idet + rv2
-            f3 = (n22 * r3 - n23 * r2) * idet + rv3
-            rq1 += Yv1
-            rq2 += Yv2
-            rq3 += Yv3
-            kg_ = g1 * rq1 + g2 * rq2 + g3 * rq3
-            b1 = m11 * f1 - k1 * kg_
-            b2 = m22 * f2 + m23 * f3 - k2 * kg_
-            b3 = m23 * f2 + m33 * f3 - k3 * kg_
-            z1 = i11 * b1 + i12 * b2 + i13 * b3
-            z2 = i21 * b1 + i22 * b2 + i23 * b3
-            z3 = i31 * b1 + i32 * b2 + i33 * b3
-            return gh * (rq1 + z1), gh * (rq2 + z2), gh * (rq3 + z3), z1, z2, z3
-
+        # stages 2-4 written out (a nested function would make the constants above cell variables,
+        # slower to read than locals); (rq, rv) add the sum_j ct_ij/h U_j terms to f(Y_i)
         # stage 2
-        C1, C2, C3, E1, E2, E3 = stage(
-            q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, v1 + a21 * B1, v2 + a21 * B2,
-            v3 + a21 * B3, t + ct2 * h, ub,
-            c21 * A1, c21 * A2, c21 * A3, c21 * B1, c21 * B2, c21 * B3)
+        Yv1, Yv2, Yv3 = v1 + a21 * B1, v2 + a21 * B2, v3 + a21 * B3
+        (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+            t + ct2 * h, (q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, Yv1, Yv2, Yv3), ub)
+        idet = 1.0 / (n22 * n33 - n23 * n23)
+        f1 = r1 / n11 + c21 * B1
+        f2 = (n33 * r2 - n23 * r3) * idet + c21 * B2
+        f3 = (n22 * r3 - n23 * r2) * idet + c21 * B3
+        rq1 = c21 * A1 + Yv1
+        rq2 = c21 * A2 + Yv2
+        rq3 = c21 * A3 + Yv3
+        kg = g1 * rq1 + g2 * rq2 + g3 * rq3
+        b1 = m11 * f1 - k1 * kg
+        b2 = m22 * f2 + m23 * f3 - k2 * kg
+        b3 = m23 * f2 + m33 * f3 - k3 * kg
+        E1 = i11 * b1 + i12 * b2 + i13 * b3
+        E2 = i21 * b1 + i22 * b2 + i23 * b3
+        E3 = i31 * b1 + i32 * b2 + i33 * b3
+        C1, C2, C3 = gh * (rq1 + E1), gh * (rq2 + E2), gh * (rq3 + E3)
         # stage 3
-        F1, F2, F3, G1, G2, G3 = stage(
-            q1 + a31 * A1 + a32 * C1, q2 + a31 * A2 + a32 * C2, q3 + a31 * A3 + a32 * C3,
-            v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3,
-            t + ct3 * h, uc,
-            c31 * A1 + c32 * C1, c31 * A2 + c32 * C2, c31 * A3 + c32 * C3,
-            c31 * B1 + c32 * E1, c31 * B2 + c32 * E2, c31 * B3 + c32 * E3)
+        Yv1, Yv2, Yv3 = v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3
+        (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+            t + ct3 * h, (q1 + a31 * A1 + a32 * C1, q2 + a31 * A2 + a32 * C2,
+                          q3 + a31 * A3 + a32 * C3, Yv1, Yv2, Yv3), uc)
+        idet = 1.0 / (n22 * n33 - n23 * n23)
+        f1 = r1 / n11 + c31 * B1 + c32 * E1
+        f2 = (n33 * r2 - n23 * r3) * idet + c31 * B2 + c32 * E2
+        f3 = (n22 * r3 - n23 * r2) * idet + c31 * B3 + c32 * E3
+        rq1 = c31 * A1 + c32 * C1 + Yv1
+        rq2 = c31 * A2 + c32 * C2 + Yv2
+        rq3 = c31 * A3 + c32 * C3 + Yv3
+        kg = g1 * rq1 + g2 * rq2 + g3 * rq3
+        b1 = m11 * f1 - k1 * kg
+        b2 = m22 * f2 + m23 * f3 - k2 * kg
+        b3 = m23 * f2 + m33 * f3 - k3 * kg
+        G1 = i11 * b1 + i12 * b2 + i13 * b3
+        G2 = i21 * b1 + i22 * b2 + i23 * b3
+        G3 = i31 * b1 + i32 * b2 + i33 * b3
+        F1, F2, F3 = gh * (rq1 + G1), gh * (rq2 + G2), gh * (rq3 + G3)
         # stage 4
-        H1, H2, H3, I1, I2, I3 = stage(
-            q1 + a41 * A1 + a42 * C1 + a43 * F1, q2 + a41 * A2 + a42 * C2 + a43 * F2,
-            q3 + a41 * A3 + a42 * C3 + a43 * F3, v1 + a41 * B1 + a42 * E1 + a43 * G1,
-            v2 + a41 * B2 + a42 * E2 + a43 * G2, v3 + a41 * B3 + a42 * E3 + a43 * G3,
-            t + ct4 * h, ud,
-            c41 * A1 + c42 * C1 + c43 * F1, c41 * A2 + c42 * C2 + c43 * F2,
-            c41 * A3 + c42 * C3 + c43 * F3, c41 * B1 + c42 * E1 + c43 * G1,
-            c41 * B2 + c42 * E2 + c43 * G2, c41 * B3 + c42 * E3 + c43 * G3)
+        Yv1 = v1 + a41 * B1 + a42 * E1 + a43 * G1
+        Yv2 = v2 + a41 * B2 + a42 * E2 + a43 * G2
+        Yv3 = v3 + a41 * B3 + a42 * E3 + a43 * G3
+        (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+            t + ct4 * h, (q1 + a41 * A1 + a42 * C1 + a43 * F1, q2 + a41 * A2 + a42 * C2 + a43 * F2,
+                          q3 + a41 * A3 + a42 * C3 + a43 * F3, Yv1, Yv2, Yv3), ud)
+        idet = 1.0 / (n22 * n33 - n23 * n23)
+        f1 = r1 / n11 + c41 * B1 + c42 * E1 + c43 * G1
+        f2 = (n33 * r2 - n23 * r3) * idet + c41 * B2 + c42 * E2 + c43 * G2
+        f3 = (n22 * r3 - n23 * r2) * idet + c41 * B3 + c42 * E3 + c43 * G3
+        rq1 = c41 * A1 + c42 * C1 + c43 * F1 + Yv1
+        rq2 = c41 * A2 + c42 * C2 + c43 * F2 + Yv2
+        rq3 = c41 * A3 + c42 * C3 + c43 * F3 + Yv3
+        kg = g1 * rq1 + g2 * rq2 + g3 * rq3
+        b1 = m11 * f1 - k1 * kg
+        b2 = m22 * f2 + m23 * f3 - k2 * kg
+        b3 = m23 * f2 + m33 * f3 - k3 * kg
+        I1 = i11 * b1 + i12 * b2 + i13 * b3
+        I2 = i21 * b1 + i22 * b2 + i23 * b3
+        I3 = i31 * b1 + i32 * b2 + i33 * b3
+        H1, H2, H3 = gh * (rq1 + I1), gh * (rq2 + I2), gh * (rq3 + I3)
         out = (q1 + m1 * A1 + m2 * C1 + m3 * F1 + m4 * H1,
                q2 + m1 * A2 + m2 * C2 + m3 * F2 + m4 * H2,
                q3 + m1 * A3 + m2 * C3 + m3 * F3 + m4 * H3,
