@@ -92,12 +92,25 @@ runs in it (plain Python, no NumPy/SciPy at run time). A Python host (FMPy) need
 non-Python host (C/C++ importer, other tools) on Linux needs:
 
 * `libpython3.11.so` loaded before the FMU (`LD_PRELOAD=$(python3 -c 'import sysconfig; print(sysconfig.get_config_var("LIBDIR"))')/libpython3.11.so`),
-* `PYTHONHOME` pointing to that interpreter's prefix if it is not the system's, and
+* `PYTHONHOME` pointing to that interpreter's prefix if it is not the system's,
+* a call of each FMU library's exported `finalizePythonInterpreter()` after its last
+  `fmi2FreeInstance` and before the process exits (see below), and
 * nothing else: pythonfmu and the model packages travel in `resources/`.
 
 `tests/test_fmu_c_host.py` proves it: `tests/c_host/host.c` (compiled with gcc in the test) loads both
 FMUs with `dlopen`, runs 200 Gauss-Seidel steps of the closed loop, matches the FMPy run and exits
 with status 0. Platforms: linux64 and win64 binaries are included; no macOS.
+
+pythonfmu 0.7.0's library cannot be unloaded (`dlclose` keeps it), and at process exit it writes
+into freed memory: its C++ static destructor frees the interpreter state first, then its ELF
+destructor `finalizePythonInterpreter` decrements a reference count inside the freed block
+(valgrind shows it for every process that instantiated one of these FMUs). Now and then that
+corrupts glibc's free lists and the process aborts at exit with "corrupted double-linked list".
+In a Python host the adapters avoid it themselves: each instance registers its library's
+`finalizePythonInterpreter` as a Python exit handler, which runs before the C exit handlers while
+the state is still valid (`plant_src.fmi_support.reset_native_state_at_exit`). In a non-Python host
+the library itself runs the interpreter and finalizes it from that destructor, so the host has to
+make the call, as `host.c` does.
 
 ## Status of refused input
 

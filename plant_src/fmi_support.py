@@ -28,9 +28,12 @@ failure inside the model during a step                 fmi2DoStep: Discard, trac
 
 from __future__ import annotations
 
+import atexit
+import ctypes
 import hashlib
 import json
 import math
+import sys
 import traceback
 from pathlib import Path
 
@@ -39,7 +42,8 @@ from pythonfmu.enums import Fmi2Status
 
 from .parameters import ParameterError, ParameterSet
 
-__all__ = ["ModelSlave", "package_fingerprint", "pin_script_globals", "BUILD_INFO_FILE"]
+__all__ = ["ModelSlave", "package_fingerprint", "pin_script_globals", "reset_native_state_at_exit",
+           "BUILD_INFO_FILE"]
 
 #: file in an FMU's resources/ that records the fingerprints of the bundled packages
 BUILD_INFO_FILE = "robocosim_build.json"
@@ -62,6 +66,50 @@ def pin_script_globals(namespace: dict) -> None:
     the process (tests/test_fmus.py measures the balance).
     """
     _PINNED_GLOBALS.append(namespace)
+
+
+#: FMU libraries whose interpreter-state pointer is reset at exit, see reset_native_state_at_exit
+_EXIT_RESETS: set[str] = set()
+
+
+def reset_native_state_at_exit(resources: str | None) -> str | None:
+    """Work around pythonfmu 0.7's use-after-free at process exit; returns the library handled.
+
+    The native wrapper keeps its interpreter state in a static ``std::shared_ptr`` and also resets
+    that pointer in an ELF destructor function, ``finalizePythonInterpreter``. The library cannot
+    be unloaded (it has GNU-unique symbols, so ``dlclose`` keeps it loaded), so both run at
+    process exit, in this order: the C++ static destructor frees the state, then
+    ``finalizePythonInterpreter`` decrements the reference count inside the freed block (valgrind:
+    an invalid 4-byte access at exit of every process that instantiated such an FMU). When that
+    chunk sits in one of glibc's bins the write corrupts its links and the process aborts with
+    "corrupted double-linked list" at exit, rarely and depending on the heap's history. Calling
+    ``finalizePythonInterpreter`` from a Python exit handler, which runs before the C exit
+    handlers, resets the pointer while it is valid; both exit-time resets then find it null.
+    Only in a Python host (``sys.orig_argv`` is empty in an interpreter that the library itself
+    started for a non-Python host, and finalizes from inside that destructor: resetting it there
+    aborts the host, measured) and on Linux (measured there); the library is the one loaded from
+    the FMU's ``binaries/``.
+    """
+    if not resources or not sys.platform.startswith("linux") or not sys.orig_argv:
+        return None
+    try:
+        binaries = Path(resources).resolve().parent / "binaries" / "linux64"
+        loaded = open("/proc/self/maps").read()
+        for lib in sorted(binaries.glob("*.so")):
+            path = str(lib)
+            if path in _EXIT_RESETS or path not in loaded:
+                continue
+            finalize = getattr(ctypes.CDLL(path), "finalizePythonInterpreter", None)
+            if finalize is None:
+                continue
+            finalize.restype = None
+            finalize.argtypes = []
+            atexit.register(finalize)
+            _EXIT_RESETS.add(path)
+            return path
+    except OSError:
+        return None
+    return None
 
 
 def package_fingerprint(package_dir: str | Path) -> str:
@@ -92,6 +140,7 @@ class ModelSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._rejected: list[str] = []   # logged refusals that block stepping
         self._check_packages()
+        reset_native_state_at_exit(self.resources)
         self._values = self.PARAMETERS().as_dict()
         self._inputs = [0.0] * len(self.INPUTS)
         self._initialized = False

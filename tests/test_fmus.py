@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
 from fractions import Fraction
 from pathlib import Path
 
@@ -262,6 +265,51 @@ def test_repeated_instantiation_leaves_the_script_namespace_referenced(built_fmu
     assert r.returncode == 0, r.stderr[-1500:]
     # references the dict's holders are owed minus those it has: negative means it will be freed early
     assert int(r.stdout.split()[-1]) >= 0
+
+
+_SIMULATE_AND_EXIT = """
+import sys
+from fmpy import simulate_fmu
+from orchestration.master import cosimulate
+from orchestration.study.oscillator import build_oscillator_fmus, oscillator_system
+simulate_fmu(sys.argv[1], stop_time=0.002, output_interval=0.001)   # FMPy alone: the adapters
+build_oscillator_fmus(sys.argv[2])                                   # other pythonfmu FMUs
+cosimulate(oscillator_system(sys.argv[2]), "0.01", stop_time=0.03)   # through the master
+"""
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None or not sys.platform.startswith("linux"),
+                    reason="needs valgrind on Linux")
+def test_python_host_exits_without_touching_freed_memory(built_fmus, tmp_path):
+    """pythonfmu 0.7's finalizePythonInterpreter writes into the freed interpreter state at exit
+    (heap corruption, now and then 'corrupted double-linked list'). The paper FMUs reset it from
+    an exit handler, the master after freeing any pythonfmu instance. Without either fix valgrind
+    reports an invalid access in that function here (measured)."""
+    import subprocess
+
+    r = subprocess.run(["valgrind", sys.executable, "-c", _SIMULATE_AND_EXIT,
+                        str(built_fmus["RobotPlant"]), str(tmp_path)],
+                       capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONMALLOC": "malloc"})
+    assert r.returncode == 0, r.stderr[-1500:]
+    assert "ERROR SUMMARY" in r.stderr   # valgrind did run
+    assert "finalizePythonInterpreter" not in r.stderr, r.stderr[-3000:]
+
+
+def test_exit_reset_is_registered_once_per_loaded_library(built_fmus, tmp_path):
+    """The mechanism behind the previous test, checked without valgrind: in a Python host every
+    loaded FMU library gets one exit-time reset, and instances of the same library share it."""
+    import subprocess
+
+    code = ("import sys; from fmpy import simulate_fmu; "
+            "[simulate_fmu(sys.argv[1], stop_time=0.002, output_interval=0.001) for _ in range(2)]; "
+            "from plant_src import fmi_support as f; print(sorted(f._EXIT_RESETS))")
+    r = subprocess.run([sys.executable, "-c", code, str(built_fmus["RobotPlant"])],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-1500:]
+    libs = eval(r.stdout.strip().splitlines()[-1])
+    # simulate_fmu extracts the FMU afresh each time: two libraries, one reset each
+    assert len(libs) == 2 and all(lib.endswith("/binaries/linux64/RobotPlant.so") for lib in libs)
 
 
 def test_stale_bundled_package_is_refused(built_fmus, tmp_path):
