@@ -1,11 +1,13 @@
-"""Error of the plant's internal integrator (ROS2) inside the sampled closed loop.
+"""Error of the plant's internal integrator inside the sampled closed loop.
 
-The same Gauss-Seidel loop is run twice at one communication step H: once with the plant advanced by
-ROS2 (internal step = min(H, max_internal_step)), once by scipy's Radau at rtol 1e-11 on every
-communication interval (the "exact" plant). Their difference is the integrator's contribution to a
-co-simulation's error; it must be far below the coupling error (sampled vs monolithic).
+The same Gauss-Seidel loop is run at one communication step H with the plant advanced by each
+integrator set-up (ROS2 and ROS34PW2 on a fixed 1 ms grid, ROS34PW2 with adaptive sub-steps, the
+default), and once with the plant solved by scipy's Radau at rtol 1e-11 on every communication
+interval (the "exact" plant). Their difference is the integrator's contribution to a
+co-simulation's error; it must be far below the coupling error (sampled loop vs monolithic run),
+printed in the last row. The README's table comes from the default command.
 
-    python benchmarks/integrator_accuracy.py [--stop-time 6] [--step 0.001]
+    python benchmarks/integrator_accuracy.py [--stop-time 3] [--step 0.001]
 """
 
 from __future__ import annotations
@@ -21,6 +23,14 @@ from orchestration.monolithic import run_monolithic
 from orchestration.scenario import Scenario
 from plant_src import RobotPlant
 
+#: (label, plant parameter overrides)
+SETUPS = (
+    ("ROS2, fixed 1 ms", {"plant.integrator_method": 0, "plant.internal_tolerance": 0.0}),
+    ("ROS34PW2, fixed 1 ms", {"plant.integrator_method": 1, "plant.internal_tolerance": 0.0}),
+    ("ROS34PW2, adaptive 1e-7 (default)", {}),
+)
+WINDOWS = ((0.0, 0.2), (0.2, 1.0), (1.0, 3.0))
+
 
 def exact_advance(plant: RobotPlant):
     def advance(x, t0, t1, u):
@@ -30,33 +40,37 @@ def exact_advance(plant: RobotPlant):
     return advance
 
 
+def window_max(t, d, lo, hi) -> float:
+    sel = (t >= lo) & (t <= hi)
+    return float(np.max(d[sel])) if np.any(sel) else float("nan")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--stop-time", type=float, default=6.0)
+    ap.add_argument("--stop-time", type=float, default=3.0)
     ap.add_argument("--step", type=float, default=0.001)
-    ap.add_argument("--start-time", type=float, default=0.0,
-                    help="only compare rows from this time on")
     args = ap.parse_args()
     sc = Scenario.paper(stop_time=args.stop_time)
-    plant = RobotPlant(sc.plant)
     t = time.perf_counter()
-    ref = run_sampled(sc, args.step, advance=exact_advance(plant))
+    ref = run_sampled(sc, args.step, advance=exact_advance(RobotPlant(sc.plant)))
     t_ref = time.perf_counter() - t
     mono = run_monolithic(sc, output_interval=args.step).signals
+    tt = ref["time"]
+    windows = [(lo, min(hi, args.stop_time)) for lo, hi in WINDOWS if lo < args.stop_time]
     print(f"H = {args.step} s over {args.stop_time} s; exact-plant loop took {t_ref:.1f} s")
-    print(f"{'internal step [s]':>18} {'max|dF_n| ROS2 [N]':>19} {'max|dz_D| [m]':>14} "
-          f"{'coupling max|dF_n| [N]':>23} {'us/macro step':>14}")
-    for hmax in (1e-3, 5e-4, 2.5e-4, 1e-4):
-        hi = min(hmax, args.step)
-        sc_i = Scenario.paper(stop_time=args.stop_time, overrides={"plant.max_internal_step": hi})
+    head = " ".join(f"{f'{lo:g}-{hi:g} s':>11s}" for lo, hi in windows)
+    print(f"{'max |dF_n| against the exact plant':36s} {head} {'us/macro step':>14s}")
+    for label, overrides in SETUPS:
+        sc_i = Scenario.paper(stop_time=args.stop_time, overrides=overrides)
         t = time.perf_counter()
         r = run_sampled(sc_i, args.step)
         wall = time.perf_counter() - t
-        sel = r["time"] >= args.start_time
-        dF = np.max(np.abs(r["plant.F_n"] - ref["plant.F_n"])[sel])
-        dz = np.max(np.abs(r["plant.z_D"] - ref["plant.z_D"])[sel])
-        dC = np.max(np.abs(ref["plant.F_n"] - mono["plant.F_n"])[sel])
-        print(f"{hi:18.2e} {dF:19.3e} {dz:14.3e} {dC:23.3e} {wall / (len(r) - 1) * 1e6:14.1f}")
+        d = np.abs(r["plant.F_n"] - ref["plant.F_n"])
+        cells = " ".join(f"{window_max(tt, d, lo, hi):9.2e} N" for lo, hi in windows)
+        print(f"{label:36s} {cells} {wall / (len(r) - 1) * 1e6:14.1f}")
+    d = np.abs(ref["plant.F_n"] - mono["plant.F_n"])
+    cells = " ".join(f"{window_max(tt, d, lo, hi):9.2e} N" for lo, hi in windows)
+    print(f"{'coupling: exact plant vs monolithic':36s} {cells}")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ import argparse
 import ctypes
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +159,27 @@ def in_process_loop(seconds: float) -> float:
     return time.perf_counter() - t0
 
 
+def fmi_call_cost(fmu_dir: Path) -> float:
+    """us per raw fmi2GetReal of the plant's 18 outputs through FMPy's prototyped function, the
+    call TOOLCHAIN.md measured at 3-4 us (a gauge of the machine's speed against the issue's
+    budget)."""
+    path = fmu_dir / "RobotPlant.fmu"
+    md = read_model_description(str(path))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="gauge")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    vrs, vals = (ctypes.c_uint * len(outs))(*outs), (ctypes.c_double * len(outs))()
+    get, comp, n = f._functions["fmi2GetReal"], f.component, len(outs)
+    us = min(timeit.repeat(lambda: get(comp, vrs, n, vals), number=5000, repeat=3)) / 5000 * 1e6
+    f.terminate()
+    f.freeInstance()
+    return us
+
+
 def master_loop(fmu_dir: Path, seconds: float) -> tuple[float, dict]:
     """Wall time of the master's stepping loop (like the other two: without unzip/instantiate)."""
     r = cosimulate(paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=seconds)
@@ -191,12 +213,15 @@ def main() -> None:
                   "real-time factor >= 10:")
             factors = []
             for i in range(args.repeat):
-                speed = in_process_loop(2.0) / 2.0 * 1e3   # us per step, the machine's speed now
+                # the machine's speed just before: the in-process loop (models and adapters,
+                # no FMI) and one raw FMI call (TOOLCHAIN.md: 3-4 us)
+                speed = in_process_loop(2.0) / 2.0 * 1e3
+                call = fmi_call_cost(fmu_dir)
                 _, meta = master_loop(fmu_dir, 80.0)
                 factors.append(meta["real_time_factor"])
                 print(f"  run {i + 1}: {meta['wall_time_s']:5.2f} s wall, real-time factor "
-                      f"{meta['real_time_factor']:6.2f}   (in-process loop just before: "
-                      f"{speed:.1f} us per step)")
+                      f"{meta['real_time_factor']:6.2f}   (just before: in-process loop "
+                      f"{speed:.1f} us per step, raw fmi2GetReal of 18 values {call:.2f} us)")
             print(f"  real-time factor: best {max(factors):.2f}, median "
                   f"{float(np.median(factors)):.2f}, worst {min(factors):.2f}")
 
