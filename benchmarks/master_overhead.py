@@ -10,11 +10,13 @@ every output recorded at every communication point into a preallocated array):
 * ``in-process``: the same loop on the two slave classes called directly (no FMI at all).
 
 Targets (issue 4): master / raw FMPy <= 1.15, master / in-process <= 1.5, real-time factor of the
-80 s scenario >= 10. Each short loop is run three times interleaved and the best is kept; with
-``--full`` the 80 s scenario is run ``--repeat`` times and every run is reported, beside the
-in-process loop measured just before it (the machine's speed at that moment).
+80 s scenario >= 10. The short loops run in interleaved rounds; the ratios are the medians of the
+ratios within a round (robust to the machine's speed changing between rounds), beside the ratio of
+the best times. With ``--full`` the 80 s scenario is run ``--repeat`` times and every run is
+reported beside two gauges of the machine's speed measured just before it: the in-process loop and
+one raw FMI call (TOOLCHAIN.md measured 3-4 us for it; the issue's budget assumes that speed).
 
-    python benchmarks/master_overhead.py [--seconds 5] [--full [--repeat 3]]
+    python benchmarks/master_overhead.py [--seconds 2] [--rounds 7] [--full [--repeat 3]]
 """
 
 from __future__ import annotations
@@ -188,26 +190,37 @@ def master_loop(fmu_dir: Path, seconds: float) -> tuple[float, dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0, help="simulated time of the short loops")
+    ap.add_argument("--seconds", type=float, default=2.0, help="simulated time of the short loops")
+    ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the three loops")
     ap.add_argument("--full", action="store_true", help="also run the full 80 s scenario")
     ap.add_argument("--repeat", type=int, default=3, help="--full: number of 80 s runs")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         fmu_dir = Path(d)
         build_fmus(fmu_dir)
-        best = {"master": [], "raw FMPy": [], "in-process": []}
-        for _ in range(3):
-            best["master"].append(master_loop(fmu_dir, args.seconds)[0])
-            best["raw FMPy"].append(raw_fmpy_loop(fmu_dir, args.seconds))
-            best["in-process"].append(in_process_loop(args.seconds))
+        loops = {"master": lambda: master_loop(fmu_dir, args.seconds)[0],
+                 "raw FMPy": lambda: raw_fmpy_loop(fmu_dir, args.seconds),
+                 "in-process": lambda: in_process_loop(args.seconds)}
+        names = list(loops)
+        walls = {k: [] for k in names}
+        for r in range(args.rounds):   # rotated order: no loop always runs first
+            for k in names[r % 3:] + names[:r % 3]:
+                walls[k].append(loops[k]())
         steps = args.seconds / H
-        us = {k: min(v) / steps * 1e6 for k, v in best.items()}
+        us = {k: min(v) / steps * 1e6 for k, v in walls.items()}
+        # the ratio within each round (loops seconds apart) is robust to the machine's speed
+        # changing between rounds; its median is the figure to compare with the targets
+        r_raw = float(np.median([m / w for m, w in zip(walls["master"], walls["raw FMPy"])]))
+        r_in = float(np.median([m / w for m, w in zip(walls["master"], walls["in-process"])]))
         print(f"Gauss-Seidel, H = 1 ms, {args.seconds:g} s simulated, all outputs recorded "
-              f"(best of 3, interleaved)")
+              f"({args.rounds} interleaved rounds)")
         for k, v in us.items():
-            print(f"  {k:12s} {v:8.1f} us per macro step   real-time factor {1e6 * H / v:6.2f}")
-        print(f"  master / raw FMPy   = {us['master'] / us['raw FMPy']:.3f}   (target <= 1.15)")
-        print(f"  master / in-process = {us['master'] / us['in-process']:.3f}   (target <= 1.5)")
+            print(f"  {k:12s} {v:8.1f} us per macro step (best)   real-time factor "
+                  f"{1e6 * H / v:6.2f}")
+        print(f"  master / raw FMPy   = {r_raw:.3f} (median over rounds; of the bests "
+              f"{us['master'] / us['raw FMPy']:.3f})   target <= 1.15")
+        print(f"  master / in-process = {r_in:.3f} (median over rounds; of the bests "
+              f"{us['master'] / us['in-process']:.3f})   target <= 1.5")
         if args.full:
             print("full 80 s scenario (wall time in all: unzip, instantiate, run, free), target "
                   "real-time factor >= 10:")
