@@ -199,7 +199,7 @@ class RosenbrockIntegrator:
             if interval == 0.0:
                 return tuple(x)
             raise ValueError(f"t1 = {t1!r} precedes t0 = {t0!r}")
-        y = tuple(x)
+        y = x if type(x) is tuple else tuple(x)
         if self.tolerance <= 0.0:
             n = substep_count(interval, self.max_step)
             h = interval / n
@@ -207,8 +207,7 @@ class RosenbrockIntegrator:
                 y = self._step(y, t0 + i * h, t0 + (i + 1) * h, u, du, ddu, i * h)[0]
             self.steps_taken += n
             return y
-        h_min = max(self.MIN_STEP, 1e-12 * abs(t1))
-        budget = 1000 + 100 * substep_count(interval, self.max_step)   # attempts for this call
+        budget = 1100 + 100 * int(interval / self.max_step)   # attempts allowed for this call
         attempts = budget
         t = t0
         h_prop = min(self.h_next, self.max_step)
@@ -239,6 +238,7 @@ class RosenbrockIntegrator:
             else:
                 self.steps_rejected += 1
                 h_prop = h * fac
+                h_min = max(self.MIN_STEP, 1e-12 * abs(t1))
                 if h_prop < h_min:
                     raise FloatingPointError(
                         f"plant integrator: step size {h_prop:.3g} s below {h_min:.3g} s at t = "
