@@ -94,7 +94,7 @@ def reset_native_state_at_exit(resources: str | None) -> str | None:
         return None
     try:
         binaries = Path(resources).resolve().parent / "binaries" / "linux64"
-        loaded = open("/proc/self/maps").read()
+        loaded = Path("/proc/self/maps").read_text()
         for lib in sorted(binaries.glob("*.so")):
             path = str(lib)
             if path in _EXIT_RESETS or path not in loaded:

@@ -66,6 +66,7 @@ def test_cli_run_writes_csv_and_metadata(fmu_dir, tmp_path):
                   "--scheme", "jacobi", "--record", "plant.*", "--record", "controller.u?",
                   "--set", "controller.w_delta=0", "--output", str(out))
     assert r.returncode == 0, r.stderr
+    assert "warning" not in r.stderr, r.stderr   # e.g. a file left open inside an FMU
     data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
     assert data.dtype.names[0] == "time" and len(data) == 201
     assert "controller.u1" in data.dtype.names and "controller.F_d" not in data.dtype.names
