@@ -459,9 +459,11 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                 memoryview(raw[n]).cast("B").cast("d")[:rec_len[n]]))
                     col += rec_len[n]
                 done = 0   # complete base steps
+                isfinite = math.isfinite
+                t1 = A / D   # t_0
                 try:
                     for k in range(N):
-                        t = (A + k * P) / D
+                        t = t1   # (A + k P) / D, computed at the previous step
                         t1 = (A + (k + 1) * P) / D
                         h = t1 - t
                         if gs:
@@ -470,7 +472,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                     writer(pick(vals_now), t)
                                 step(t, h)
                                 vals = read(t1)[:]
-                                if not math.isfinite(sum(vals)):
+                                if not isfinite(sum(vals)):
                                     raise non_finite(n, vals, t1)
                                 vals_now[i] = vals
                         else:
@@ -480,7 +482,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                             for n, i, step, read, writer, pick in plan:
                                 step(t, h)
                                 vals = read(t1)[:]
-                                if not math.isfinite(sum(vals)):
+                                if not isfinite(sum(vals)):
                                     raise non_finite(n, vals, t1)
                                 vals_now[i] = vals
                         if (k + 1) % decimation == 0 or k + 1 == N:
