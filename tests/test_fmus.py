@@ -296,9 +296,11 @@ def test_python_host_exits_without_touching_freed_memory(built_fmus, tmp_path):
     assert "finalizePythonInterpreter" not in r.stderr, r.stderr[-3000:]
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the reset is Linux-only")
 def test_exit_reset_is_registered_once_per_loaded_library(built_fmus, tmp_path):
     """The mechanism behind the previous test, checked without valgrind: in a Python host every
-    loaded FMU library gets one exit-time reset, and instances of the same library share it."""
+    loaded FMU library gets its exit-time reset, once."""
+    import ast
     import subprocess
 
     code = ("import sys; from fmpy import simulate_fmu; "
@@ -307,7 +309,7 @@ def test_exit_reset_is_registered_once_per_loaded_library(built_fmus, tmp_path):
     r = subprocess.run([sys.executable, "-c", code, str(built_fmus["RobotPlant"])],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-1500:]
-    libs = eval(r.stdout.strip().splitlines()[-1])
+    libs = ast.literal_eval(r.stdout.strip().splitlines()[-1])
     # simulate_fmu extracts the FMU afresh each time: two libraries, one reset each
     assert len(libs) == 2 and all(lib.endswith("/binaries/linux64/RobotPlant.so") for lib in libs)
 
