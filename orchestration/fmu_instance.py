@@ -233,31 +233,26 @@ class FmuInstance:
 
     def stepper(self):
         """A function ``step(t, h)`` calling the raw fmi2DoStep with status checks."""
-        do, comp, check = self._do_step, self._component_ptr, self._check
-        t_, h_, true_ = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(fmi2True)
-
-        def step(t: float, h: float) -> None:
-            t_.value = t
-            h_.value = h
-            status = do(comp, t_, h_, true_)
-            if status > 1:
-                check(status, "fmi2DoStep", t)
-
-        return step
+        return self._step_function(fmi2True, 1)
 
     # ------------------------------------------------------------------ rollback
     def trial_stepper(self):
         """A function ``step(t, h) -> status`` for steps that may be rolled back: the raw fmi2DoStep
         with noSetFMUStatePriorToCurrentPoint = fmi2False; returns OK (0), Warning (1) or Discard
         (2) and raises on Error and Fatal."""
+        return self._step_function(fmi2False, 2)
+
+    def _step_function(self, no_set_prior: int, worst_accepted: int):
+        """``step(t, h) -> status``: fmi2DoStep with ready ctypes arguments; a status above
+        ``worst_accepted`` raises."""
         do, comp, check = self._do_step, self._component_ptr, self._check
-        t_, h_, false_ = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(fmi2False)
+        t_, h_, flag = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(no_set_prior)
 
         def step(t: float, h: float) -> int:
             t_.value = t
             h_.value = h
-            status = do(comp, t_, h_, false_)
-            if status > 2:
+            status = do(comp, t_, h_, flag)
+            if status > worst_accepted:
                 check(status, "fmi2DoStep", t)
             return status
 
