@@ -39,13 +39,17 @@ def declare_no_feedthrough(path: Path) -> None:
             z.writestr(n, data)
 
 
-@pytest.fixture(scope="module")
-def test_fmus(tmp_path_factory):
-    d = tmp_path_factory.mktemp("test_fmus")
+def build_test_fmus(d: Path) -> dict[str, Path]:
+    """The analytical test FMUs in ``d``: an integrator (no feedthrough) and a gain."""
     integ = build_script_fmu(HERE / "fmus_src" / "TestIntegrator.py", dest_dir=d)
     gain = build_script_fmu(HERE / "fmus_src" / "TestGain.py", dest_dir=d)
     declare_no_feedthrough(integ)
     return {"integrator": integ, "gain": gain}
+
+
+@pytest.fixture(scope="module")
+def test_fmus(tmp_path_factory):
+    return build_test_fmus(tmp_path_factory.mktemp("test_fmus"))
 
 
 def loop(fmus, k=2.0, y0=1.0, rate_i=1, rate_g=1):

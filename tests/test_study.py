@@ -25,7 +25,7 @@ from orchestration.study.config import geometric_steps
 from orchestration.study.metrics import coupling_defects, bond_energy, received_values
 from orchestration.study.runner import Progress
 from orchestration.system import load_system
-from test_master import declare_no_feedthrough
+from test_master import build_test_fmus
 
 HERE = Path(__file__).resolve().parent
 
@@ -66,9 +66,8 @@ TIMING = {"wall_time_s", "real_time_factor"}
 def loop_files(tmp_path_factory):
     """System files: the integrator-gain loop, and the crasher-gain loop."""
     d = tmp_path_factory.mktemp("study_fmus")
-    integ = build_script_fmu(HERE / "fmus_src" / "TestIntegrator.py", dest_dir=d)
-    gain = build_script_fmu(HERE / "fmus_src" / "TestGain.py", dest_dir=d)
-    declare_no_feedthrough(integ)
+    fmus = build_test_fmus(d)
+    integ, gain = fmus["integrator"], fmus["gain"]
     script = d / "StudyCrasher.py"
     script.write_text(CRASHER)
     crasher = build_script_fmu(script, dest_dir=d)
