@@ -6,17 +6,12 @@ update of ``controller_src.sampled`` and the outputs are those at t + h. Outputs
 the inputs: set new measurements and the outputs are recomputed.
 """
 
-import controller_src
-import plant_src
 from controller_src.law import INPUT_PORTS, OUTPUT_PORTS, ControllerOutputs
 from controller_src.law import CooperativeController as ControlLaw
 from controller_src.parameters import ControllerParameters
 from controller_src.sampled import SampledController
-from plant_src.fmi_support import ModelSlave, pin_script_globals
+from orchestration.fmu_runtime.slave import ModelSlave
 from pythonfmu.default_experiment import DefaultExperiment
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation (see pin_script_globals)
-pin_script_globals(globals())
 
 
 class CooperativeController(ModelSlave):
@@ -25,7 +20,6 @@ class CooperativeController(ModelSlave):
     PARAMETERS = ControllerParameters
     INPUTS = INPUT_PORTS
     OUTPUTS = OUTPUT_PORTS
-    PACKAGES = (controller_src, plant_src)
     description = ("Cooperative neural position/force controller: filtered errors, RVFL networks "
                    "with online adaptation, robust term, interaction-force compensation")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=80.0, step_size=1e-3)

@@ -1,15 +1,23 @@
-"""Build ``RobotPlant.fmu`` and ``CooperativeController.fmu`` with pythonfmu, then complete them.
+"""Build ``RobotPlant.fmu`` and ``CooperativeController.fmu``, and any pythonfmu slave script, as
+FMUs that run in any FMI 2.0 host.
 
-pythonfmu 0.7 writes no units, no output dependencies, no initial unknowns, a random GUID and a
-time stamp. After its build each FMU is rewritten so that
+pythonfmu 0.7 writes the model description from the slave class. Its native binary is not used:
+each FMU gets this project's binary (``fmu_runtime/fmi2.c``, compiled here with the C compiler,
+``$CC`` or ``gcc``), which loads libpython by itself when the host has no Python and loads the FMU's
+code from its own ``resources/`` under private module names (``fmu_runtime/loader.py``). The build
+records the Python it was made with (version, shared library, installation prefix): the host
+machine needs that Python version installed, nothing else. Besides, pythonfmu writes no units, no
+output dependencies, no initial unknowns, a random GUID and a time stamp; after its build each FMU is
+rewritten so that
 
 * every Real variable carries its SI unit (``UnitDefinitions`` with base-unit exponents),
 * ``ModelStructure/Outputs`` declares the dependencies: the plant's outputs depend on no input (no
   direct feedthrough), the controller's on all of its inputs; ``InitialUnknowns`` lists the outputs,
 * the GUID is derived from the FMU's content and the archive is written in a fixed order with fixed
-  time stamps, so identical sources give identical bytes,
-* ``resources/robocosim_build.json`` records the fingerprints of the bundled packages, which the
-  adapters compare with the packages a shared interpreter already imported (TOOLCHAIN.md).
+  time stamps, so identical sources give identical bytes (on one machine: the recorded Python
+  paths are part of the content),
+* ``resources/robocosim_build.json`` records the fingerprint of the sources, so a stale FMU is
+  rebuilt.
 
 The pythonfmu build runs in a child process, so the builder's imports never leak into the caller.
 """
@@ -19,8 +27,11 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
+import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -29,9 +40,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+RUNTIME = Path(__file__).resolve().parent / "fmu_runtime"
+#: file in an FMU's resources/ that records the fingerprint of its sources
+BUILD_INFO_FILE = "robocosim_build.json"
 
 __all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "stale_fmus", "BuildError", "UNIT_BASE",
-           "complete_description", "read_raw_fmu", "write_fmu"]
+           "complete_description", "read_raw_fmu", "write_fmu", "compile_binary", "python_config",
+           "BUILD_INFO_FILE"]
 
 FMU_NAMES = ("RobotPlant", "CooperativeController")
 
@@ -63,6 +78,77 @@ def _sources() -> dict[str, _FmuSource]:
         "CooperativeController": _FmuSource(ROOT / "controller_src" / "CooperativeController.py",
                                             (ROOT / "controller_src", ROOT / "plant_src"), True),
     }
+
+
+def _bundle(packages: tuple[Path, ...]) -> dict[str, bytes]:
+    """resources/ entries of the packages an adapter imports, and of ``ModelSlave``'s runtime."""
+    files = {}
+    for pkg in packages:
+        for f in sorted(pkg.rglob("*.py")):
+            if "__pycache__" not in f.parts:
+                files[f"resources/{pkg.name}/{f.relative_to(pkg).as_posix()}"] = f.read_bytes()
+    files["resources/orchestration/__init__.py"] = (ROOT / "orchestration" / "__init__.py").read_bytes()
+    for name in ("__init__.py", "slave.py"):
+        files[f"resources/orchestration/fmu_runtime/{name}"] = (RUNTIME / name).read_bytes()
+    return files
+
+
+# ------------------------------------------------------------------ the binary
+def python_config() -> dict[str, str]:
+    """What the FMU binary records of the building Python: its version, shared library (path and
+    soname) and installation prefix (the home of an interpreter the binary starts)."""
+    soname = sysconfig.get_config_var("INSTSONAME") or \
+        f"libpython{sys.version_info.major}.{sys.version_info.minor}.so.1.0"
+    libdir = sysconfig.get_config_var("LIBDIR") or os.path.join(sys.base_prefix, "lib")
+    return {"version": f"{sys.version_info.major}.{sys.version_info.minor}",
+            "libpython": os.path.join(libdir, soname), "soname": soname,
+            "home": sys.base_prefix}
+
+
+def _c_string(text: str | bytes) -> str:
+    data = text.encode() if isinstance(text, str) else text
+    return '"' + "".join(chr(b) if 32 <= b < 127 and chr(b) not in '"\\?' else f"\\{b:03o}"
+                         for b in data) + '"'
+
+
+def compile_binary(dest: Path, guid: str, model_identifier: str) -> Path:
+    """Compile ``fmu_runtime/fmi2.c`` for one FMU into ``dest`` (a shared library)."""
+    cc = os.environ.get("CC") or "gcc"
+    if shutil.which(cc) is None:
+        raise BuildError(f"no C compiler '{cc}' found (set CC): the FMU binary is compiled at build time")
+    import fmpy
+    include = Path(fmpy.__file__).parent / "c-code"
+    loader = (RUNTIME / "loader.py").read_bytes()
+    cfg = python_config()
+    header = "\n".join([
+        f"#define ROBOCOSIM_GUID {_c_string(guid)}",
+        f"#define ROBOCOSIM_MODEL_IDENTIFIER {_c_string(model_identifier)}",
+        f"#define ROBOCOSIM_PY_VERSION {_c_string(cfg['version'])}",
+        f"#define ROBOCOSIM_LIBPYTHON {_c_string(cfg['libpython'])}",
+        f"#define ROBOCOSIM_LIBPYTHON_SONAME {_c_string(cfg['soname'])}",
+        f"#define ROBOCOSIM_PYTHON_HOME {_c_string(cfg['home'])}",
+        f"#define ROBOCOSIM_LOADER_MODULE "
+        f"{_c_string('_robocosim_fmu_loader_' + hashlib.sha256(loader).hexdigest()[:16])}",
+        f"static const char ROBOCOSIM_LOADER[] = {_c_string(loader)};", ""])
+    with tempfile.TemporaryDirectory(prefix="robocosim_cc_") as tmp:
+        config = Path(tmp) / "robocosim_config.h"
+        config.write_text(header)
+        cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=gnu11", "-Wall",
+               "-I", str(include), f'-DROBOCOSIM_CONFIG="{config}"', "-o", str(dest),
+               str(RUNTIME / "fmi2.c"), "-ldl", "-lpthread"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise BuildError(f"compiling the FMU binary failed: {(r.stderr.strip() or 'no output').splitlines()[-1]}")
+    return dest
+
+
+def runtime_fingerprint() -> str:
+    """SHA-256 of what the binary is made of: its source, the loader and the recorded Python."""
+    h = hashlib.sha256()
+    for f in ("fmi2.c", "loader.py"):
+        h.update((RUNTIME / f).read_bytes())
+    h.update(json.dumps(python_config(), sort_keys=True).encode())
+    return h.hexdigest()
 
 
 def _units(name: str) -> tuple[dict[str, str], dict[str, float], dict[str, str]]:
@@ -145,25 +231,33 @@ def complete_description(xml: bytes, name: str, units: dict[str, str], feedthrou
 
 
 def read_raw_fmu(raw_fmu: Path) -> dict[str, bytes]:
-    """The files of a pythonfmu build, without folders and byte-code caches."""
+    """The files of a pythonfmu build, without folders, byte-code caches and binaries (write_fmu
+    compiles the binary)."""
     with zipfile.ZipFile(raw_fmu) as z:
         return {n: z.read(n) for n in z.namelist()
-                if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")}
+                if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")
+                and not n.startswith("binaries/")}
 
 
 def write_fmu(dest: Path, entries: dict[str, bytes], md: ET.Element) -> Path:
-    """Write ``entries`` plus the model description ``md`` as ``dest``: the GUID derived from the
-    content, the archive in a fixed order with fixed dates (identical content, identical bytes),
-    replaced atomically."""
+    """Write ``entries`` plus the model description ``md`` and the compiled binary as ``dest``: the
+    GUID derived from the content and the binary's sources, the archive in a fixed order with fixed
+    dates (identical content, identical bytes), replaced atomically."""
     md.set("guid", "")
+    entries = {n: b for n, b in entries.items() if not n.startswith("binaries/")}
     h = hashlib.sha256()
     for arcname in sorted(entries):
         h.update(arcname.encode() + b"\0" + entries[arcname])
     ET.indent(md)
     h.update(ET.tostring(md, encoding="UTF-8"))
-    md.set("guid", "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}")
-    entries = dict(entries, **{"modelDescription.xml": ET.tostring(md, encoding="UTF-8",
-                                                                   xml_declaration=True)})
+    h.update(runtime_fingerprint().encode())
+    guid = "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
+    md.set("guid", guid)
+    identifier = md.find("CoSimulation").get("modelIdentifier")
+    with tempfile.TemporaryDirectory(prefix="robocosim_bin_") as tmp:
+        lib = compile_binary(Path(tmp) / f"{identifier}.so", guid, identifier)
+        entries[f"binaries/linux64/{identifier}.so"] = lib.read_bytes()
+    entries["modelDescription.xml"] = ET.tostring(md, encoding="UTF-8", xml_declaration=True)
     tmp = dest.with_name(dest.name + ".tmp")
     tmp.write_bytes(_deterministic_zip(entries))
     tmp.replace(dest)
@@ -181,24 +275,24 @@ def _deterministic_zip(entries: dict[str, bytes]) -> bytes:
     return buf.getvalue()
 
 
-def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
-    from plant_src.fmi_support import BUILD_INFO_FILE, package_fingerprint
+def _source_fingerprint(src: _FmuSource) -> str:
+    h = hashlib.sha256(runtime_fingerprint().encode())
+    for arcname, data in sorted(_bundle(src.packages).items()):
+        h.update(arcname.encode() + b"\0" + data)
+    h.update(src.script.read_bytes())
+    return h.hexdigest()
 
+
+def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
     entries = read_raw_fmu(raw_fmu)
-    # every FMU carries complete, identical copies of the packages (pythonfmu leaves the script out
-    # of its own folder), so the fingerprints of source and copies agree
-    for pkg in src.packages:
-        for f in sorted(pkg.rglob("*.py")):
-            if "__pycache__" not in f.parts:
-                entries.setdefault(f"resources/{pkg.name}/{f.relative_to(pkg).as_posix()}",
-                                   f.read_bytes())
-    info = {"packages": {p.name: package_fingerprint(p) for p in src.packages}}
+    entries.update(_bundle(src.packages))
+    info = {"sources": _source_fingerprint(src)}
     entries[f"resources/{BUILD_INFO_FILE}"] = (json.dumps(info, indent=1, sort_keys=True) + "\n").encode()
     md = _complete_description(entries.pop("modelDescription.xml"), name, src.feedthrough)
     return write_fmu(dest, entries, md)
 
 
-def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> Path:
+def _pythonfmu_build(script: Path, packages, dest_dir: Path) -> Path:
     """Run pythonfmu's builder on ``script`` in a child process; return the raw FMU's path."""
     code = ("import sys; from pythonfmu import FmuBuilder; "
             "print(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2], project_files=sys.argv[3:], "
@@ -211,20 +305,31 @@ def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> P
     return Path(r.stdout.strip().splitlines()[-1])
 
 
-def stale_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> list[str]:
-    """Names of the FMUs in ``out_dir`` that are missing or were built from other sources."""
-    from plant_src.fmi_support import BUILD_INFO_FILE, package_fingerprint
+def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> Path:
+    """Build the pythonfmu slave ``script`` (with ``packages`` in its resources) into
+    ``dest_dir/<class name>.fmu``, with this project's binary; return its path."""
+    dest_dir = Path(dest_dir)
+    with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
+        raw = _pythonfmu_build(Path(script), packages, Path(tmp))
+        entries = read_raw_fmu(raw)
+        md = ET.fromstring(entries.pop("modelDescription.xml"))
+        md.attrib.pop("generationDateAndTime", None)
+        return write_fmu(dest_dir / raw.name, entries, md)
 
+
+def stale_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> list[str]:
+    """Names of the FMUs in ``out_dir`` that are missing or were built from other sources (or for
+    another Python)."""
     stale = []
     for name in names:
         path = Path(out_dir) / f"{name}.fmu"
         try:
             with zipfile.ZipFile(path) as z:
-                info = json.loads(z.read(f"resources/{BUILD_INFO_FILE}"))["packages"]
+                info = json.loads(z.read(f"resources/{BUILD_INFO_FILE}"))["sources"]
         except (OSError, KeyError, ValueError, zipfile.BadZipFile):
             stale.append(name)
             continue
-        if any(info.get(p.name) != package_fingerprint(p) for p in _sources()[name].packages):
+        if info != _source_fingerprint(_sources()[name]):
             stale.append(name)
     return stale
 
@@ -240,7 +345,7 @@ def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str
             raise BuildError(f"unknown FMU '{name}' (known: {', '.join(FMU_NAMES)})")
         src = sources[name]
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
-            raw = build_script_fmu(src.script, src.packages, Path(tmp))
+            raw = _pythonfmu_build(src.script, src.packages, Path(tmp))
             built[name] = _finish(raw, out / f"{name}.fmu", name, src)
     return built
 

@@ -40,25 +40,6 @@ class FmuCallError(RuntimeError):
                          f"fmi2{STATUS_NAMES.get(status, status)}{last}")
 
 
-def _reset_pythonfmu_state(dll) -> None:
-    """Reset a pythonfmu 0.7 library's interpreter-state pointer while it is valid.
-
-    Such a library cannot be unloaded, and at process exit its ELF destructor
-    ``finalizePythonInterpreter`` decrements a reference count inside the state that the C++ static
-    destructors have already freed (heap corruption, now and then "corrupted double-linked list";
-    fmus/README.md). Called after the instance is freed, the pointer is null by then. Only pythonfmu
-    libraries export the function; every FmuInstance has its own copy of the library (its own
-    unzip folder), so no other instance shares the state, and a Python host started the
-    interpreter, so there is nothing to finalize.
-    """
-    try:
-        finalize = dll["finalizePythonInterpreter"]
-    except AttributeError:
-        return
-    finalize.restype = None
-    finalize()
-
-
 class FmuInstance:
     """Lifecycle of one FMU instance (use ``with``)."""
 
@@ -107,12 +88,11 @@ class FmuInstance:
                 if self._alive and not self._fatal:
                     self.fmu._functions["fmi2Terminate"](self.fmu.component)   # status irrelevant
             finally:
-                # after fmi2Fatal the FMI pseudo-code frees nothing (and freeing a pythonfmu
-                # instance then crashes the host): the instance and library are left loaded
+                # after fmi2Fatal the FMI pseudo-code frees nothing: the instance and library
+                # are left loaded
                 if not self._fatal:
                     if self._alive:
                         self.fmu._functions["fmi2FreeInstance"](self.fmu.component)
-                        _reset_pythonfmu_state(self.fmu.dll)
                     self.fmu.freeLibrary()
                 self._alive = False
                 self.fmu = None

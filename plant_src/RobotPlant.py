@@ -5,14 +5,10 @@ communication step [t, t + h] the input moments u1..u3 are held and the state is
 plant's Rosenbrock-W integrator to exactly t + h.
 """
 
-import plant_src
-from plant_src.fmi_support import ModelSlave, pin_script_globals
 from plant_src.integrator import RosenbrockIntegrator
 from plant_src.model import INPUT_PORTS, OUTPUT_PORTS, PlantParameters, RobotPlant as PlantModel
+from orchestration.fmu_runtime.slave import ModelSlave
 from pythonfmu.default_experiment import DefaultExperiment
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation (see pin_script_globals)
-pin_script_globals(globals())
 
 
 class RobotPlant(ModelSlave):
@@ -21,7 +17,6 @@ class RobotPlant(ModelSlave):
     PARAMETERS = PlantParameters
     INPUTS = INPUT_PORTS
     OUTPUTS = OUTPUT_PORTS
-    PACKAGES = (plant_src,)
     description = ("3-DOF arm (paper Fig. 4) on a compliant surface with a 1 mm depression and dry "
                    "friction; inputs: joint moments; outputs: tool position, velocity, contact force")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=80.0, step_size=1e-3)

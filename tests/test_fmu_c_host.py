@@ -6,7 +6,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 from fractions import Fraction
 from pathlib import Path
 
@@ -26,12 +25,9 @@ pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or not sys.platform.
 
 
 def host_environment() -> dict[str, str]:
-    """What a non-Python host needs for a pythonfmu FMU (documented in fmus/README.md)."""
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
-    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-    env["LD_PRELOAD"] = str(libpython)
-    env["PYTHONHOME"] = sys.base_prefix
-    return env
+    """A plain C process: no Python variables, nothing preloaded (the FMU finds Python itself)."""
+    return {k: v for k, v in os.environ.items()
+            if not k.startswith("PYTHON") and k not in ("LD_PRELOAD", "LD_LIBRARY_PATH")}
 
 
 def test_c_host_runs_both_fmus_matches_fmpy_and_exits_cleanly(built_fmus, tmp_path):

@@ -135,12 +135,5 @@ int main(int argc, char **argv) {
     CHECK(c.terminate(c.c));
     p.free_(p.c);
     c.free_(c.c);
-    /* pythonfmu 0.7 resets its interpreter-state pointer in an ELF destructor that runs at exit
-     * after the C++ static destructor has freed the state (a write into freed memory, which can
-     * abort the process with "corrupted double-linked list"); resetting it here, while it is
-     * valid, makes both exit-time resets find it null. The plant's library started Python and
-     * finalizes it now. */
-    ((void (*)(void))sym(c.lib, "finalizePythonInterpreter"))();
-    ((void (*)(void))sym(p.lib, "finalizePythonInterpreter"))();
     return 0;
 }

@@ -1,12 +1,5 @@
 """Test FMU: y = k u (direct feedthrough); do_step only counts."""
-import sys
-
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation: hold one more each time
-# the script runs (plant_src.fmi_support.pin_script_globals explains; not imported, to keep
-# this FMU free of robocosim)
-sys.__dict__.setdefault("_test_fmu_pinned_globals", []).append(globals())
 
 
 class TestGain(Fmi2Slave):

@@ -5,14 +5,7 @@ are input-rate ports (the test declares them as derivatives in the model descrip
 Outputs also report its own time (t0 plus the sum of nothing: the last t + h) and its step count, so
 tests can check the master's grid.
 """
-import sys
-
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation: hold one more each time
-# the script runs (plant_src.fmi_support.pin_script_globals explains; not imported, to keep
-# this FMU free of robocosim)
-sys.__dict__.setdefault("_test_fmu_pinned_globals", []).append(globals())
 
 
 class TestIntegrator(Fmi2Slave):

@@ -10,15 +10,8 @@ m [kg] (default 1), x0 [m] (default 0.1), v0 [m/s] (default 0). No direct feedth
 communication point do not depend on the inputs set at that point. Plain floats only (no numpy:
 see TOOLCHAIN.md).
 """
-import sys
-
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.default_experiment import DefaultExperiment
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation: hold one more each time
-# the script runs (plant_src.fmi_support.pin_script_globals explains; not imported, to keep
-# this FMU free of robocosim)
-sys.__dict__.setdefault("_test_fmu_pinned_globals", []).append(globals())
 
 
 class MassBody(Fmi2Slave):

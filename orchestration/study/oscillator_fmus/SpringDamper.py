@@ -7,15 +7,8 @@ from the inputs set at that point); parameters k [N/m] (default 100), c [N s/m] 
 Coupled to MassBody (m = 1 kg) it is the oscillator with omega = 10 rad/s and damping ratio 0.1.
 Plain floats only (no numpy: see TOOLCHAIN.md).
 """
-import sys
-
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.default_experiment import DefaultExperiment
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation: hold one more each time
-# the script runs (plant_src.fmi_support.pin_script_globals explains; not imported, to keep
-# this FMU free of robocosim)
-sys.__dict__.setdefault("_test_fmu_pinned_globals", []).append(globals())
 
 
 class SpringDamper(Fmi2Slave):

@@ -1,16 +1,15 @@
-"""FMI plumbing shared by the two pythonfmu adapters (no physics, no control law).
+"""The base of the paper FMUs' slave classes (no physics, no control law).
 
 ``ModelSlave`` exposes a :class:`ParameterSet` as FMI parameters and a model's ports as inputs and
 outputs, validates what the importer sets, turns failures into FMI statuses with a logged message,
-and saves and restores the complete internal state. Only the adapter scripts import this module
-(it needs pythonfmu); the models themselves do not.
+and saves and restores the complete internal state. It runs inside the FMU, loaded by the FMU's
+binary from the FMU's own resources (``loader.py``); only the adapter scripts import it.
 
-Where each check runs and what status it gives. pythonfmu 0.7 turns an exception in any callback
-into fmi2Fatal, and freeing such an instance crashes the host process at its next FMU call (measured
-here), so no callback of these adapters raises: every refusal is logged at once with status
-fmi2Error (naming the variable, the value and, for steps, the time), and ``do_step``, the only
-callback that can return a non-OK status without an exception, refuses to advance with fmi2Discard
-(and fmi2Terminated) for as long as the cause stands.
+Where each check runs and what status it gives. No callback raises (the binary would turn an
+exception into fmi2Error): every refusal is logged at once with status fmi2Error (naming the
+variable, the value and, for steps, the time), and ``do_step``, the only callback that can return a
+non-OK status without an exception, refuses to advance with fmi2Discard (and fmi2Terminated) for as
+long as the cause stands.
 
 =====================================================  ===============================================
 case                                                   what the importer sees
@@ -28,119 +27,30 @@ failure inside the model during a step                 fmi2DoStep: Discard, trac
 
 from __future__ import annotations
 
-import atexit
-import ctypes
-import hashlib
-import json
 import math
-import sys
 import traceback
-from pathlib import Path
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .parameters import ParameterError, ParameterSet
+from plant_src.parameters import ParameterError, ParameterSet
 
-__all__ = ["ModelSlave", "package_fingerprint", "pin_script_globals", "reset_native_state_at_exit",
-           "BUILD_INFO_FILE"]
-
-#: file in an FMU's resources/ that records the fingerprints of the bundled packages
-BUILD_INFO_FILE = "robocosim_build.json"
-
-
-#: extra references to the adapter scripts' module dictionaries, see pin_script_globals
-_PINNED_GLOBALS: list = []
-
-
-def pin_script_globals(namespace: dict) -> None:
-    """Compensate pythonfmu 0.7's reference-count error on the FMU script's module dictionary.
-
-    On every ``fmi2Instantiate``, pythonfmu's native ``findClass`` executes the script once more in
-    the globals of the (cached) script module and then calls ``Py_DECREF`` on that dictionary, a
-    borrowed reference from ``PyModule_GetDict``: each instance leaves the dictionary one reference
-    short. The dictionary is then freed while the module still uses it, and the host dies with a
-    heap-corruption abort ("corrupted double-linked list"), at the latest at interpreter exit and in
-    a hash-seed-dependent way. The adapter scripts call this at their top level, which runs once per
-    execution of the script, so every missing reference is replaced by one held here for the life of
-    the process (tests/test_fmus.py measures the balance).
-    """
-    _PINNED_GLOBALS.append(namespace)
-
-
-#: FMU libraries whose interpreter-state pointer is reset at exit, see reset_native_state_at_exit
-_EXIT_RESETS: set[str] = set()
-
-
-def reset_native_state_at_exit(resources: str | None) -> str | None:
-    """Work around pythonfmu 0.7's use-after-free at process exit; returns the library handled.
-
-    The native wrapper keeps its interpreter state in a static ``std::shared_ptr`` and also resets
-    that pointer in an ELF destructor function, ``finalizePythonInterpreter``. The library cannot
-    be unloaded (it has GNU-unique symbols, so ``dlclose`` keeps it loaded), so both run at
-    process exit, in this order: the C++ static destructor frees the state, then
-    ``finalizePythonInterpreter`` decrements the reference count inside the freed block (valgrind:
-    an invalid 4-byte access at exit of every process that instantiated such an FMU). When that
-    chunk sits in one of glibc's bins the write corrupts its links and the process aborts with
-    "corrupted double-linked list" at exit, rarely and depending on the heap's history. Calling
-    ``finalizePythonInterpreter`` from a Python exit handler, which runs before the C exit
-    handlers, resets the pointer while it is valid; both exit-time resets then find it null.
-    Only in a Python host (``sys.orig_argv`` is empty in an interpreter that the library itself
-    started for a non-Python host, and finalizes from inside that destructor: resetting it there
-    aborts the host, measured) and on Linux (measured there); the library is the one loaded from
-    the FMU's ``binaries/``.
-    """
-    if not resources or not sys.platform.startswith("linux") or not sys.orig_argv:
-        return None
-    try:
-        binaries = Path(resources).resolve().parent / "binaries" / "linux64"
-        loaded = Path("/proc/self/maps").read_text()
-        for lib in sorted(binaries.glob("*.so")):
-            path = str(lib)
-            if path in _EXIT_RESETS or path not in loaded:
-                continue
-            finalize = getattr(ctypes.CDLL(path), "finalizePythonInterpreter", None)
-            if finalize is None:
-                continue
-            finalize.restype = None
-            finalize.argtypes = []
-            atexit.register(finalize)
-            _EXIT_RESETS.add(path)
-            return path
-    except OSError:
-        return None
-    return None
-
-
-def package_fingerprint(package_dir: str | Path) -> str:
-    """SHA-256 over the ``*.py`` files of a package (relative names and contents)."""
-    root = Path(package_dir)
-    h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
-        if "__pycache__" in f.parts:
-            continue
-        h.update(f.relative_to(root).as_posix().encode())
-        h.update(b"\0")
-        h.update(f.read_bytes())
-    return h.hexdigest()
+__all__ = ["ModelSlave"]
 
 
 class ModelSlave(Fmi2Slave):
     """Base of the adapters. Subclasses set ``PARAMETERS`` (a ParameterSet class), ``INPUTS`` and
-    ``OUTPUTS`` (tuples of ``Port``), ``PACKAGES`` (bundled package modules) and implement
+    ``OUTPUTS`` (tuples of ``Port``) and implement
     ``_build(params)`` (model at ``self._start_time``), ``_step(t, h)``, ``_output_values()``, ``_model_state()`` and
     ``_restore_model_state(state)``."""
 
     PARAMETERS: type[ParameterSet]
     INPUTS: tuple = ()
     OUTPUTS: tuple = ()
-    PACKAGES: tuple = ()
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self._rejected: list[str] = []   # logged refusals that block stepping
-        self._check_packages()
-        reset_native_state_at_exit(self.resources)
         self._values = self.PARAMETERS().as_dict()
         self._inputs = [0.0] * len(self.INPUTS)
         self._initialized = False
@@ -171,21 +81,6 @@ class ModelSlave(Fmi2Slave):
         self._get_plan = self._set_plan = (None, None)   # (value references, plan), see _plan
 
     # ------------------------------------------------------------------ checks and logging
-    def _check_packages(self) -> None:
-        """Refuse to run if a bundled package was already imported from a different source."""
-        info = Path(self.resources or ".") / BUILD_INFO_FILE
-        if not info.is_file():
-            return  # at build time
-        expected = json.loads(info.read_text())["packages"]
-        for module in self.PACKAGES:
-            found = package_fingerprint(Path(module.__file__).parent)
-            if found != expected.get(module.__name__):
-                self._reject(
-                    f"package '{module.__name__}' already loaded in this process from "
-                    f"{Path(module.__file__).parent} differs from the copy this FMU was built with "
-                    f"(fingerprint {found[:12]} != {str(expected.get(module.__name__))[:12]}); "
-                    f"rebuild all FMUs from one source or run them in a fresh process")
-
     def _reject(self, message: str) -> None:
         """Log a refusal; from now on every do_step is refused with it."""
         self.log(message, Fmi2Status.error)

@@ -1,0 +1,171 @@
+"""Loads an FMU's Python code for its binary (``fmi2.c``), isolated from the host's modules.
+
+The FMU binary executes this file once per process (it carries it as a string) and calls
+:func:`instantiate` from ``fmi2Instantiate``. That reads every file of the FMU's ``resources/``
+into memory, keys the content by its SHA-256 and imports the slave script and the packages it
+bundles from memory, under module names private to that content
+(``_robocosim_fmu_<key>.plant_src.model`` ...):
+
+* the host's ``sys.path`` and ``sys.modules`` play no part: a checkout of the same packages, another
+  build of the FMU or a module of the same name that fails on import are never used, and the host's
+  modules of those names are untouched afterwards;
+* two builds with different content run side by side, each on its own code; instances of the same
+  content share it (the code keeps no state between instances);
+* after instantiation nothing is read from the unzip folder, so the host may delete it and unzip
+  the FMU again for the next run.
+
+Only the standard library is used here: this runs before any of the FMU's code.
+"""
+
+import hashlib
+import importlib.machinery
+import os
+import sys
+import traceback
+import types
+from urllib.parse import unquote, urlparse
+
+_PREFIX = "_robocosim_fmu_"
+
+
+def resource_path(uri):
+    """Local folder of an FMI ``fmuResourceLocation`` (a ``file:`` URI, or a plain path)."""
+    if uri.startswith("file:"):
+        parsed = urlparse(uri)
+        if parsed.netloc not in ("", "localhost"):
+            raise ValueError(f"fmuResourceLocation {uri!r} is not on this machine")
+        return unquote(parsed.path)
+    return uri
+
+
+def _read_bundle(root):
+    """{relative posix path: bytes} of every file below ``root``, byte-code caches left out."""
+    files = {}
+    for folder, dirs, names in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(names):
+            if name.endswith(".pyc"):
+                continue
+            path = os.path.join(folder, name)
+            with open(path, "rb") as f:
+                files[os.path.relpath(path, root).replace(os.sep, "/")] = f.read()
+    return files
+
+
+def _content_key(files):
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name] + b"\0")
+    return h.hexdigest()[:24]
+
+
+class _BundleImporter:
+    """Meta-path finder and loader of the modules in one bundle, served from memory."""
+
+    def __init__(self, files, root):
+        self.files, self.root = files, root
+        self.top = {n.split("/")[0][:-3] for n in files if "/" not in n and n.endswith(".py")}
+        self.top |= {n.split("/")[0] for n in files if n.count("/") == 1
+                     and n.endswith("/__init__.py")}
+
+    def _source_name(self, fullname):
+        base = fullname.replace(".", "/")
+        if base + "/__init__.py" in self.files:
+            return base + "/__init__.py", True
+        if base + ".py" in self.files:
+            return base + ".py", False
+        return None, False
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname.split(".")[0] not in self.top:
+            return None
+        name, package = self._source_name(fullname)
+        if name is None:
+            raise ModuleNotFoundError(f"No module named {fullname!r} in this FMU's resources",
+                                      name=fullname)
+        spec = importlib.machinery.ModuleSpec(fullname, self, is_package=package,
+                                              origin=os.path.join(self.root, name))
+        spec.has_location = True
+        if package:
+            spec.submodule_search_locations = []   # submodules come from this finder only
+        return spec
+
+    def create_module(self, spec):
+        return None
+
+    def exec_module(self, module):
+        name, _ = self._source_name(module.__name__)
+        code = compile(self.files[name], module.__spec__.origin, "exec", dont_inherit=True)
+        exec(code, module.__dict__)
+
+    def get_source(self, fullname):   # for tracebacks once the unzip folder is gone
+        name, _ = self._source_name(fullname)
+        return None if name is None else self.files[name].decode("utf-8")
+
+
+def _import_private(files, root, script, key):
+    """Import ``script`` and the bundled packages from ``files``; return the script module."""
+    importer = _BundleImporter(files, root)
+    if script not in importer.top:
+        raise ImportError(f"the FMU's resources have no slave script {script}.py")
+    private = _PREFIX + key
+
+    def bundled(name):
+        return name.split(".")[0] in importer.top
+
+    import _imp
+    _imp.acquire_lock()
+    try:
+        saved = {n: sys.modules.pop(n) for n in list(sys.modules) if bundled(n)}
+        sys.meta_path.insert(0, importer)
+        try:
+            __import__(script)
+            module = sys.modules[script]
+        finally:
+            sys.meta_path.remove(importer)
+            loaded = {n: sys.modules.pop(n) for n in list(sys.modules) if bundled(n)}
+            sys.modules.update(saved)
+        for n, m in loaded.items():
+            sys.modules[f"{private}.{n}"] = m
+        holder = types.ModuleType(private, "modules of one FMU content, loaded from memory")
+        holder.slave_module = module
+        sys.modules[private] = holder
+    finally:
+        _imp.release_lock()
+    return module
+
+
+def _slave_class(module, model_identifier):
+    """The Fmi2Slave subclass of the script: the one named like the model, else the only one."""
+    cls = getattr(module, model_identifier, None)
+    if isinstance(cls, type):
+        return cls
+    found = [v for v in vars(module).values() if isinstance(v, type)
+             and v.__module__ == module.__name__ and hasattr(v, "do_step")]
+    if len(found) != 1:
+        raise ImportError(f"the slave script defines no class {model_identifier!r} "
+                          f"(found {[c.__name__ for c in found] or 'none'})")
+    return found[0]
+
+
+def instantiate(resource_uri, instance_name, model_identifier, visible):
+    """A callable that makes a new slave instance (called again by fmi2Reset)."""
+    root = resource_path(resource_uri)
+    if not os.path.isdir(root):
+        raise FileNotFoundError(f"fmuResourceLocation {resource_uri!r}: no folder {root!r}")
+    files = _read_bundle(root)
+    script_file = files.get("slavemodule.txt", b"").decode().strip() or model_identifier
+    key = _content_key(files)
+    holder = sys.modules.get(_PREFIX + key)
+    module = holder.slave_module if holder is not None else \
+        _import_private(files, root, script_file, key)
+    cls = _slave_class(module, model_identifier)
+
+    def make():
+        return cls(instance_name=instance_name, resources=root, visible=bool(visible))
+    return make
+
+
+def describe(exc_type, exc, tb):
+    """The traceback text of an exception raised into the binary."""
+    return "".join(traceback.format_exception(exc_type, exc, tb)).rstrip()
