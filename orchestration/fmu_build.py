@@ -111,15 +111,17 @@ def _c_string(text: str | bytes) -> str:
                          for b in data) + '"'
 
 
-def compile_binary(dest: Path, guid: str, model_identifier: str) -> Path:
-    """Compile ``fmu_runtime/fmi2.c`` for one FMU into ``dest`` (a shared library)."""
+def compile_binary(dest: Path, guid: str, model_identifier: str,
+                   python: dict[str, str] | None = None) -> Path:
+    """Compile ``fmu_runtime/fmi2.c`` for one FMU into ``dest`` (a shared library); ``python``
+    overrides entries of :func:`python_config` (the Python the binary looks for)."""
     cc = os.environ.get("CC") or "gcc"
     if shutil.which(cc) is None:
         raise BuildError(f"no C compiler '{cc}' found (set CC): the FMU binary is compiled at build time")
     import fmpy
     include = Path(fmpy.__file__).parent / "c-code"
     loader = (RUNTIME / "loader.py").read_bytes()
-    cfg = python_config()
+    cfg = {**python_config(), **(python or {})}
     header = "\n".join([
         f"#define ROBOCOSIM_GUID {_c_string(guid)}",
         f"#define ROBOCOSIM_MODEL_IDENTIFIER {_c_string(model_identifier)}",

@@ -22,6 +22,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2False, fmi2FMUstate, fmi2Terminated, fmi2True)
 
+from .fmu_info import FmuFileError
 from .system import InstanceInfo
 
 __all__ = ["FmuInstance", "FmuCallError", "STATUS_NAMES"]
@@ -65,7 +66,12 @@ class FmuInstance:
             self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir,
                                  modelIdentifier=self._model_identifier(), instanceName=self.name)
             self._callbacks = self._make_callbacks()
-            self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
+            try:
+                self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
+            except Exception:   # FMPy: "Failed to instantiate model"; the reason is in the log
+                why = self.log[-1].strip() if self.log else "fmi2Instantiate failed and logged nothing"
+                raise FmuFileError(f"instance '{self.name}': {self.info.instance.fmu} cannot be "
+                                   f"instantiated: {why}") from None
             self._alive = True
             self._raw()
             self._check(self._setup(

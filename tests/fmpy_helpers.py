@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from fractions import Fraction
 
 import numpy as np
@@ -35,6 +36,13 @@ class Opened:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
+
+    def close(self) -> None:
+        """Free the instance and remove the unzip folder."""
+        if self.fmu is not None:
+            self.fmu.freeInstance()
+            self.fmu = None
+        shutil.rmtree(self.dir, ignore_errors=True)
 
     def log_text(self) -> str:
         return "\n".join(m for _, m in self.messages)

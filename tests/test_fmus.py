@@ -32,14 +32,14 @@ ROOT = Path(__file__).resolve().parent.parent
 def plant(built_fmus):
     o = Opened(built_fmus["RobotPlant"], "plant")
     yield o
-    o.fmu.freeInstance()
+    o.close()
 
 
 @pytest.fixture
 def controller(built_fmus):
     o = Opened(built_fmus["CooperativeController"], "controller")
     yield o
-    o.fmu.freeInstance()
+    o.close()
 
 
 @pytest.mark.parametrize("name", ["RobotPlant", "CooperativeController"])
@@ -152,7 +152,7 @@ def test_state_get_set_and_serialization_cover_all_state(built_fmus, which):
     assert np.array_equal(_run_steps(b, 0.03, 20), first)
     a.fmu.freeFMUstate(state)
     for o in (a, b):
-        o.fmu.freeInstance()
+        o.close()
 
 
 def _step_refused(o: Opened, t: float, h: float, *needles: str):
@@ -230,7 +230,7 @@ def test_many_refusals_in_one_process_do_not_crash_the_host(built_fmus):
         _initialized(o, Ke=-1.0)
         _step_refused(o, 0.0, 1e-3, "'Ke' = -1.0")
         o.fmu.terminate()
-        o.fmu.freeInstance()
+        o.close()
 
 
 def test_readme_commands_run_each_fmu_in_its_own_process(built_fmus, tmp_path):
@@ -276,4 +276,4 @@ def test_fast_and_generic_variable_access_agree(built_fmus, which):
     assert one_by_one == every
     params = [v.name for v in o.md.modelVariables if v.causality == "parameter" and v.type == "Real"]
     assert o.get(params[:3] + o.outputs[:2]) == o.get(params[:3]) + every[:2]   # mixed: generic
-    o.fmu.freeInstance()
+    o.close()

@@ -128,13 +128,13 @@ def test_multirate_transfer_is_held_between_the_receivers_points(test_fmus):
         assert g[n] == k * y[n if n % 2 == 0 else n - 1]
 
 
-def test_identical_to_a_hand_written_fmpy_loop(test_fmus):
+def test_identical_to_a_hand_written_fmpy_loop(test_fmus, tmp_path):
     h = Fraction(1, 20)
     r = cosimulate(loop(test_fmus, 3.0, 0.5), h, Scheme.GAUSS_SEIDEL, stop_time=1.0)
 
     def open_(path, name):
         md = read_model_description(str(path))
-        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / name)),
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         f.instantiate()
         return f, {v.name: v.valueReference for v in md.modelVariables}
