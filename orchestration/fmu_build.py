@@ -17,7 +17,7 @@ rewritten so that
   time stamps, so identical sources give identical bytes (on one machine: the recorded Python
   paths are part of the content),
 * ``resources/robocosim_build.json`` records the fingerprint of the sources, so a stale FMU is
-  rebuilt.
+  rebuilt, and the Python the binary looks for.
 
 The pythonfmu build runs in a child process, so the builder's imports never leak into the caller.
 """
@@ -46,7 +46,7 @@ BUILD_INFO_FILE = "robocosim_build.json"
 
 __all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "stale_fmus", "BuildError", "UNIT_BASE",
            "complete_description", "read_raw_fmu", "write_fmu", "compile_binary", "python_config",
-           "BUILD_INFO_FILE"]
+           "package_fingerprint", "BUILD_INFO_FILE"]
 
 FMU_NAMES = ("RobotPlant", "CooperativeController")
 
@@ -142,6 +142,16 @@ def compile_binary(dest: Path, guid: str, model_identifier: str,
     if r.returncode != 0:
         raise BuildError(f"compiling the FMU binary failed: {(r.stderr.strip() or 'no output').splitlines()[-1]}")
     return dest
+
+
+def package_fingerprint(package_dir: str | Path) -> str:
+    """SHA-256 over the ``*.py`` files of a package (relative names and contents)."""
+    root = Path(package_dir)
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        if "__pycache__" not in f.parts:
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
 
 
 def runtime_fingerprint() -> str:
@@ -288,7 +298,7 @@ def _source_fingerprint(src: _FmuSource) -> str:
 def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
     entries = read_raw_fmu(raw_fmu)
     entries.update(_bundle(src.packages))
-    info = {"sources": _source_fingerprint(src)}
+    info = {"sources": _source_fingerprint(src), "python": python_config()}
     entries[f"resources/{BUILD_INFO_FILE}"] = (json.dumps(info, indent=1, sort_keys=True) + "\n").encode()
     md = _complete_description(entries.pop("modelDescription.xml"), name, src.feedthrough)
     return write_fmu(dest, entries, md)

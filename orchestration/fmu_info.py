@@ -87,35 +87,39 @@ approximates the closed-loop trajectory.
 
 ## What a host needs
 
-These are pythonfmu FMUs: the binary embeds the host's Python 3.11 interpreter, and the model code
-runs in it (plain Python, no NumPy/SciPy at run time). A Python host (FMPy) needs nothing more. A
-non-Python host (C/C++ importer, other tools) on Linux needs:
+Any FMI 2.0 co-simulation host on Linux x86-64 (FMPy, libcosim, a C/C++ importer, an out-of-process
+FMU proxy), and on the machine an installation of the Python version that built the FMUs (3.11
+or newer, recorded in the FMU's `resources/robocosim_build.json`) with its shared library (`libpython3.X.so.1.0`). Nothing else: no Python packages, no `LD_PRELOAD`, no
+`PYTHONPATH`, no call of any function of this project.
 
-* `libpython3.11.so` loaded before the FMU (`LD_PRELOAD=$(python3 -c 'import sysconfig; print(sysconfig.get_config_var("LIBDIR"))')/libpython3.11.so`),
-* `PYTHONHOME` pointing to that interpreter's prefix if it is not the system's,
-* a call of each FMU library's exported `finalizePythonInterpreter()` after its last
-  `fmi2FreeInstance` and before the process exits (see below), and
-* nothing else: pythonfmu and the model packages travel in `resources/`.
+* The FMU's binary is robocosim's own (`orchestration/fmu_runtime/fmi2.c`, compiled by
+  `robocosim build`); the model description comes from pythonfmu 0.7.0. The binary links no
+  Python: in a Python host it uses the host's interpreter, otherwise it loads the libpython whose
+  path was recorded at build time, else the one its soname finds, and starts an interpreter with
+  the building Python's prefix as home (else the first folder above libpython that holds the
+  standard library, or `PYTHONHOME` if set). It installs no signal handlers and never finalizes
+  that interpreter; nothing of it runs at exit.
+* The model code runs from the FMU's own `resources/` (`plant_src/`, `controller_src/`,
+  pythonfmu's Python package and the slave base), read into memory at `fmi2Instantiate` and
+  imported under module names private to the FMU's content. Modules of the same names in the host
+  (a checkout, another build of the FMU) are neither used nor touched; two different builds run side
+  by side in one process; the unzip folder may be deleted after instantiation. Plain Python only
+  (no NumPy/SciPy at run time).
+* Instantiate, run and free any number of times in one process.
+* Refused at `fmi2Instantiate` with one logged message that names what is missing: no libpython of
+  the build's Python version, a host process running another Python version, a GUID of another
+  build, model exchange.
 
-`tests/test_fmu_c_host.py` proves it: `tests/c_host/host.c` (compiled with gcc in the test) loads both
-FMUs with `dlopen`, runs 200 Gauss-Seidel steps of the closed loop, matches the FMPy run and exits
-with status 0. Platforms: linux64 and win64 binaries are included; no macOS.
-
-pythonfmu 0.7.0's library cannot be unloaded (`dlclose` keeps it), and at process exit it writes
-into freed memory: its C++ static destructor frees the interpreter state first, then its ELF
-destructor `finalizePythonInterpreter` decrements a reference count inside the freed block
-(valgrind shows it for every process that instantiated one of these FMUs). Now and then that
-corrupts glibc's free lists and the process aborts at exit with "corrupted double-linked list".
-In a Python host the adapters avoid it themselves: each instance registers its library's
-`finalizePythonInterpreter` as a Python exit handler, which runs before the C exit handlers while
-the state is still valid (`plant_src.fmi_support.reset_native_state_at_exit`). In a non-Python host
-the library itself runs the interpreter and finalizes it from that destructor, so the host has to
-make the call, as `host.c` does.
+Tests that prove it (`tests/test_fmu_hosts.py`, `tests/test_fmu_c_host.py`): `fmpy.simulate_fmu`
+three times in a venv with only fmpy and pythonfmu; host packages of the same names that fail on
+import; `tests/c_host/host.c`, a plain C program that loads both FMUs with `dlopen`, runs the
+closed loop bit for bit equal to the Python run and exits 0, also under valgrind without an invalid
+access in the FMUs' libraries.
 
 ## Status of refused input
 
-pythonfmu 0.7 turns an exception in any callback into fmi2Fatal, and freeing such an instance
-crashes the host at its next FMU call (measured here), so these adapters never raise. Every refusal
+The binary turns an exception in a callback into fmi2Error with the traceback logged, but these
+adapters never raise: every refusal
 is logged at once through the FMI logger with status fmi2Error, naming the variable and the value,
 and `fmi2DoStep`, the one call that can return a non-OK status without an exception, returns
 fmi2Discard (with fmi2Terminated) for as long as the cause stands:
@@ -125,7 +129,6 @@ fmi2Discard (with fmi2Terminated) for as long as the cause stands:
 | invalid parameter value (negative stiffness, NaN gain, non-positive internal step, ...); the value is not taken | `fmi2SetReal` / `fmi2SetInteger` | every `fmi2DoStep`: fmi2Discard |
 | a parameter set after initialization | `fmi2SetReal` / `fmi2SetInteger` | every `fmi2DoStep`: fmi2Discard |
 | inconsistent parameters (e.g. `lc2 > l2`); outputs read NaN | `fmi2ExitInitializationMode` | every `fmi2DoStep`: fmi2Discard |
-| a bundled package already imported in this process from a different source | `fmi2Instantiate` | every `fmi2DoStep`: fmi2Discard |
 | a non-finite input | `fmi2DoStep` | fmi2Discard (stepping resumes once the input is finite) |
 | a non-positive or non-finite communication step | `fmi2DoStep` | fmi2Discard |
 | a failure inside the model (traceback logged) | `fmi2DoStep` | fmi2Discard |
@@ -140,9 +143,9 @@ def fmus_readme(fmu_dir: str | Path) -> str:
     d = Path(fmu_dir)
     parts = ["# FMUs", "",
              "Build output of `robocosim build` (or `make fmus`): `RobotPlant.fmu` and "
-             "`CooperativeController.fmu`, FMI 2.0 co-simulation, built with pythonfmu 0.7.0 from "
-             "`plant_src/` and `controller_src/`. This file is generated from their model "
-             "descriptions by the same command; do not edit it.", "",
+             "`CooperativeController.fmu`, FMI 2.0 co-simulation, from `plant_src/` and "
+             "`controller_src/`. This file is generated from their model descriptions by the "
+             "same command; do not edit it.", "",
              "Connect plant outputs to the controller's inputs of the same names (`q1 .. dq3`, "
              "`F_x`, `F_y`, `F_n`, `dF_n`) and the controller's `u1..u3` to the plant's inputs.", "",
              STANDALONE]

@@ -1,8 +1,51 @@
-"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder.
+
+The session runs with a temporary folder of its own (``TMPDIR``, also for the processes it starts):
+whatever is left in it when the session ends, other than pytest's own folder, was left behind by
+the code under test (an FMU unzip folder of a failed or killed run, say) and fails the session.
+"""
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
 import pytest
+
+_TMP = Path(tempfile.mkdtemp(prefix="robocosim-tests-"))
+os.environ["TMPDIR"] = str(_TMP)
+tempfile.tempdir = str(_TMP)
+
+
+#: removed at exit by the code under test (load_ssp's unpacked archives), checked then
+_AT_EXIT = ("robocosim_ssp_",)
+
+
+def _left(*ignore: str) -> list[str]:
+    return sorted(p.name for p in _TMP.iterdir()
+                  if not p.name.startswith(("pytest-of-", *ignore)))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    left = _left(*_AT_EXIT)
+    if left:
+        session.config.get_terminal_writer().line(
+            f"left behind in the temporary folder {_TMP}: {', '.join(left)}", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+@atexit.register   # registered first, so it runs after every exit handler of the code under test
+def _check_at_exit() -> None:
+    left = _left()
+    shutil.rmtree(_TMP, ignore_errors=True)
+    if left:
+        sys.stderr.write(f"left behind at exit in the temporary folder {_TMP}: {', '.join(left)}\n")
+        sys.stderr.flush()
+        os._exit(1)
 
 
 @pytest.fixture(scope="session")

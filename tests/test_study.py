@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import tempfile
 from fractions import Fraction
 from pathlib import Path
 
@@ -309,6 +310,10 @@ def test_a_segfaulting_run_is_failed_and_the_others_finish(loop_files, tmp_path)
         assert by_step[h]["status"] == "stable", by_step[h]["reason"]
     csv_text = (tmp_path / "s" / "runs.csv").read_text()
     assert csv_text.count("SIGSEGV") == 2 and "param.integ.crash_above" in csv_text
+    # the crashed workers' FMU unzip folders went with their temporary folders
+    tmp = Path(tempfile.gettempdir())
+    assert not [p.name for p in tmp.iterdir() if p.name.startswith(("robocosim_fmu_",
+                                                                    "robocosim-worker-"))]
     # the crash is a property of the configuration: cached, not run again
     again = run_study(cfg, stream=_quiet(), report=False)
     assert again.cached == 4
@@ -360,8 +365,11 @@ def test_dask_cluster_on_loopback_gives_the_local_results(loop_files, tmp_path):
     kw = dict(steps="1/40,1/20,1/10", schemes="jacobi,gauss-seidel")
     local = run_study(_cfg(loop_files["loop"], tmp_path / "local", **kw), stream=_quiet(),
                       report=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
+    import dask
+
+    with dask.config.set({"temporary-directory": str(tmp_path / "dask")}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     host="127.0.0.1", dashboard_address=None) as cluster:
         cfg = _cfg(loop_files["loop"], tmp_path / "dask", scheduler=cluster.scheduler_address,
                    **kw)
         remote = run_study(cfg, stream=_quiet(), report=False)

@@ -27,6 +27,7 @@ import os
 import pickle
 import re
 import select
+import shutil
 import signal
 import struct
 import subprocess
@@ -298,6 +299,15 @@ def _recv(stream):
 
 def worker_main() -> None:
     """Loop of a worker process: read (task, fmus), answer ("done", result) or ("stale", msg)."""
+    try:
+        _worker_loop()
+    finally:   # the temporary folder its owner made for it (the owner removes it after a kill)
+        tmp = tempfile.gettempdir()
+        if os.path.basename(tmp).startswith("robocosim-worker-"):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _worker_loop() -> None:
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)                      # stray prints (also from C) go to stderr
     sys.stdout = sys.stderr
@@ -345,6 +355,10 @@ class WorkerProcess:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        # the worker's temporary files (FMU unzip folders) go into a folder of its own, removed
+        # when it ends, also when it was killed or crashed before removing them itself
+        self.tmp = tempfile.mkdtemp(prefix="robocosim-worker-")
+        env["TMPDIR"] = self.tmp
         self.started = time.perf_counter()
         self.proc = subprocess.Popen([python, "-c", _WORKER_CODE],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
@@ -374,12 +388,14 @@ class WorkerProcess:
         except (EOFError, OSError, pickle.UnpicklingError):
             code = self.proc.wait()
             self.task = None
+            self._remove_tmp()
             if code < 0:
                 raise WorkerDied(f"worker process died: {_signal_name(code)}") from None
             raise WorkerDied(f"worker process exited with status {code}") from None
         self.task = None
         if kind == "stale":
             self.proc.wait()
+            self._remove_tmp()
         return kind, payload
 
     def kill(self) -> None:
@@ -389,6 +405,10 @@ class WorkerProcess:
             except (ProcessLookupError, PermissionError):
                 self.proc.kill()
         self.proc.wait()
+        self._remove_tmp()
+
+    def _remove_tmp(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
 
     def close(self) -> None:
         """Ask the worker to finish and wait for it."""
@@ -404,6 +424,7 @@ class WorkerProcess:
                 s.close()
             except OSError:
                 pass
+        self._remove_tmp()
 
 
 def run_isolated(task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None,

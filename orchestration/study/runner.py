@@ -339,7 +339,7 @@ class _Study:
         return dict(desc, run_id=_run_id(desc), reference=None, want_compare=False)
 
     def monolithic_task(self, params: dict) -> dict:
-        from plant_src.fmi_support import package_fingerprint
+        from ..fmu_build import package_fingerprint
 
         import controller_src
         import plant_src
