@@ -129,7 +129,7 @@ def _cmd_export_ssp(args: argparse.Namespace) -> int:
 
 def _cmd_cosim(args: argparse.Namespace) -> int:
     from .master import CoSimError, Scheme, cosimulate
-    from .system import paper_system
+    from .system import algebraic_loop_warnings, paper_system
 
     sets = _parse_sets(args.set)
     if args.system:
@@ -151,6 +151,15 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
         raise UsageError("--step applies to fixed steps; with --adaptive give --min-step, "
                          "--max-step (and --initial-step)")
     step = "0.001" if args.step is None else args.step
+    if not args.adaptive:
+        from .master import parse_step
+
+        parse_step(step)                  # a bad step is one line before anything is printed
+    if args.stop_time is not None and not (np.isfinite(args.stop_time) and args.stop_time > 0):
+        raise UsageError(f"--stop-time {args.stop_time!r} must be finite and > 0 s")
+    for w in algebraic_loop_warnings(resolved, scheme, args.order and [
+            s.strip() for s in args.order.split(",")]):
+        print(f"robocosim: warning: {w}", file=sys.stderr)
     print(f"co-simulation: {len(resolved.infos)} instances, "
           f"{'adaptive step' if args.adaptive else f'step {step} s'}, {scheme.value}", flush=True)
     out = Path(args.output)

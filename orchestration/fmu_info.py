@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FmuFileError", "variable_rows", "format_variables", "fmus_readme", "write_examples"]
+__all__ = ["FmuFileError", "check_fmu_archive", "variable_rows", "format_variables", "fmus_readme",
+           "write_examples"]
 
 
 class FmuFileError(ValueError):
@@ -30,6 +31,89 @@ def _model_description(path: str | Path):
         raise FmuFileError(f"'{p}' is not a readable FMU: {exc}") from None
 
 
+_ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686": 3, "i386": 3}
+_CHECKED: dict[tuple, None] = {}
+
+
+def _unsafe_entry(name: str) -> bool:
+    """An archive entry that would be written outside the folder it is extracted into."""
+    import re
+    from pathlib import PurePosixPath
+
+    n = name.replace("\\", "/")
+    return n.startswith("/") or bool(re.match(r"^[A-Za-z]:", n)) or ".." in PurePosixPath(n).parts
+
+
+def _elf_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a loadable ELF shared library for this machine (None if it looks
+    whole): its header, word size, machine, and program and section tables within the file."""
+    import platform
+    import struct
+
+    if len(data) < 64 or data[:4] != b"\x7fELF":
+        return "not an ELF shared library"
+    if data[4] != 2 or data[5] != 1:
+        return "not a 64-bit little-endian ELF library"
+    machine = struct.unpack_from("<H", data, 18)[0]
+    want = _ELF_MACHINES.get(platform.machine().lower())
+    if want is not None and machine != want:
+        return f"built for another processor (ELF machine {machine})"
+    phoff, shoff = struct.unpack_from("<QQ", data, 0x20)
+    phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 0x36)
+    if phoff + phnum * phentsize > len(data) or shoff + shnum * shentsize > len(data):
+        return "truncated (its headers point past the end of the file)"
+    for k in range(phnum):
+        base = phoff + k * phentsize
+        off, filesz = struct.unpack_from("<Q", data, base + 8)[0], \
+            struct.unpack_from("<Q", data, base + 32)[0]
+        if off + filesz > len(data):
+            return "truncated (a segment extends past the end of the file)"
+    return None
+
+
+def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None = None) -> None:
+    """Check what FMPy would trip over only when the FMU is opened, with a one-line
+    :class:`FmuFileError` naming ``label`` (default: the path): an archive entry with an absolute
+    path or ``..`` (it would be written outside the extraction folder), no co-simulation binary for
+    this platform, or a binary that is damaged (on Linux: not a whole ELF library for this
+    processor)."""
+    import sys
+    import zipfile
+
+    from fmpy import platform as fmi_platform
+    from fmpy import sharedLibraryExtension
+
+    p = Path(path)
+    name = label or str(p)
+    try:
+        st = p.stat()
+        key = (str(p.resolve()), st.st_mtime_ns, st.st_size, model_identifier)
+    except OSError:
+        raise FmuFileError(f"FMU file '{name}' does not exist") from None
+    if key in _CHECKED:
+        return
+    try:
+        with zipfile.ZipFile(p) as z:
+            names = z.namelist()
+            bad = [n for n in names if _unsafe_entry(n)]
+            if bad:
+                raise FmuFileError(f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
+                                   f"outside the FMU (an absolute path or '..')")
+            binary = f"binaries/{fmi_platform}/{model_identifier}{sharedLibraryExtension}"
+            if binary not in names:
+                have = sorted({n.split("/")[1] for n in names
+                               if n.startswith("binaries/") and n.count("/") >= 2})
+                raise FmuFileError(f"'{name}' has no binary for this platform: '{binary}' is "
+                                   f"missing (binaries for: {', '.join(have) or 'none'})")
+            if sys.platform.startswith("linux"):
+                why = _elf_problem(z.read(binary))
+                if why:
+                    raise FmuFileError(f"'{name}': its binary '{binary}' is damaged: {why}")
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise FmuFileError(f"'{name}' is not a readable FMU: {exc}") from None
+    _CHECKED[key] = None
+
+
 def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
     """(name, causality, unit, start, description) of every variable, in model-description order."""
     md = _model_description(path)
@@ -41,9 +125,11 @@ def format_variables(path: str | Path) -> str:
     """Plain-text table for ``robocosim inspect``."""
     md = _model_description(path)
     rows = variable_rows(path)
+    de = md.defaultExperiment
+    experiment = (f"default experiment 0 .. {de.stopTime} s, step "
+                  f"{de.stepSize} s" if de is not None else "no default experiment")
     head = (f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid}, "
-            f"{len(rows)} variables; default experiment 0 .. {md.defaultExperiment.stopTime} s, "
-            f"step {md.defaultExperiment.stepSize} s)")
+            f"{len(rows)} variables; {experiment})")
     widths = [max(len(r[i]) for r in rows + [("name", "causality", "unit", "start", "")])
               for i in range(4)]
     lines = [head, "  ".join(h.ljust(w) for h, w in zip(("name", "causality", "unit", "start"),

@@ -11,11 +11,12 @@ SSP 1.0 has no rate factors: a multirate system cannot be exported (a clear erro
 from __future__ import annotations
 
 import atexit
+import re
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from .system import Connection, Instance, System, SystemError_
 
@@ -114,6 +115,30 @@ def _typed(typ: str | None, value):
     return value
 
 
+def _check_source(ssp: Path, el, names: set[str], tmp: Path) -> None:
+    """A component's ``source`` must be a file inside the archive (a relative path that stays
+    inside it) holding a usable FMU; errors name the entry in the archive, not the temporary copy."""
+    from .fmu_info import FmuFileError, _model_description, check_fmu_archive
+
+    src = str(el.source or "")
+    where = f"SSP file '{ssp}': component '{el.name}'"
+    parts = PurePosixPath(src.replace("\\", "/")).parts
+    if not src or "://" in src or src.startswith(("/", "\\", "file:")) or \
+            re.match(r"^[A-Za-z]:", src) or ".." in parts:
+        raise SystemError_(f"{where}: source '{src}' lies outside the archive (it must be a "
+                           f"relative path to a file inside it, e.g. resources/x.fmu)")
+    entry = "/".join(p for p in parts if p != ".")
+    if entry not in names:
+        raise SystemError_(f"{where}: source '{src}' is not in the archive")
+    label = f"{ssp}:{entry}"
+    try:
+        md = _model_description(tmp / entry)
+        if md.coSimulation is not None:
+            check_fmu_archive(tmp / entry, md.coSimulation.modelIdentifier, label)
+    except FmuFileError as exc:
+        raise SystemError_(f"{where}: {str(exc).replace(str(tmp / entry), label)}") from None
+
+
 def load_ssp(path: str | Path) -> System:
     """Read an SSP archive into a :class:`System` (its FMUs unpacked to a temporary folder that is
     removed at exit)."""
@@ -131,12 +156,14 @@ def load_ssp(path: str | Path) -> System:
     tmp = Path(tempfile.mkdtemp(prefix="robocosim_ssp_"))
     atexit.register(shutil.rmtree, tmp, True)
     with zipfile.ZipFile(p) as z:
+        names = set(z.namelist())
         z.extractall(tmp)
     instances = []
     for el in ssd.system.elements:
         if not isinstance(el, Component):
             raise SystemError_(f"SSP file '{p}': element '{el.name}' is not a component (nested "
                                f"systems are not supported)")
+        _check_source(p, el, names, tmp)
         params = {}
         for binding in el.parameterBindings:
             for pset in binding.parameterValues:

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 __all__ = ["SystemError_", "Instance", "Connection", "System", "ResolvedSystem", "load_system",
-           "paper_system"]
+           "paper_system", "algebraic_loops", "algebraic_loop_warnings"]
 
 
 class SystemError_(ValueError):
@@ -83,6 +83,9 @@ class InstanceInfo:
     default_stop_time: float | None
     can_get_set_state: bool
     can_variable_step: bool
+    #: output -> the inputs it depends on directly (None: every input, as an FMU that declares
+    #: no dependencies)
+    dependencies: dict[str, list[str] | None] = field(default_factory=dict)
 
     def outputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "output"]
@@ -156,9 +159,11 @@ class System:
 
     def resolve(self) -> ResolvedSystem:
         """Read every FMU's model description and check the whole description."""
-        from .fmu_info import FmuFileError, _model_description
+        from .fmu_info import FmuFileError, _model_description, check_fmu_archive
 
         names = [i.name for i in self.instances]
+        if self.stop_time is not None:
+            _check_stop_time(self.stop_time, "the system's stop time")
         if not names:
             raise SystemError_("the system has no instances")
         dup = {n for n in names if names.count(n) > 1}
@@ -175,25 +180,32 @@ class System:
                 raise SystemError_(f"instance '{inst.name}': {exc}") from None
             if md.coSimulation is None:
                 raise SystemError_(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
+            try:
+                check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier)
+            except FmuFileError as exc:
+                raise SystemError_(f"instance '{inst.name}': {exc}") from None
             variables = {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality,
                                               v.variability, v.start,
                                               v.derivative.name if v.derivative is not None
                                               else None) for v in md.modelVariables}
             feed = any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs) \
                 if md.outputs else False
+            deps = {o.variable.name: None if o.dependencies is None else
+                    [d.name for d in o.dependencies if d.causality == "input"]
+                    for o in md.outputs}
             de = md.defaultExperiment
             stop = float(de.stopTime) if de is not None and de.stopTime is not None else None
             infos[inst.name] = InstanceInfo(
                 inst, md.modelName, md.guid, variables, feed, stop,
                 bool(md.coSimulation.canGetAndSetFMUstate),
-                bool(md.coSimulation.canHandleVariableCommunicationStepSize))
+                bool(md.coSimulation.canHandleVariableCommunicationStepSize), deps)
             for pname, value in inst.parameters.items():
                 v = variables.get(pname)
                 if v is None:
                     raise SystemError_(f"unknown variable '{inst.name}.{pname}' in the parameters "
                                        f"of instance '{inst.name}'")
                 if v.causality not in ("parameter", "input"):
-                    raise SystemError_(f"'{inst.name}.{pname}' is a {v.causality}, not a parameter "
+                    raise SystemError_(f"'{inst.name}.{pname}' is {_a(v.causality)}, not a parameter "
                                        f"or input: its value cannot be set")
                 _check_value(f"{inst.name}.{pname}", v, value)
         conns = []
@@ -215,7 +227,7 @@ class System:
                                        f"'{i_}.{v_}'")
                 if var.causality != causality:
                     raise SystemError_(f"connection {c.source} -> {c.target}: {role} '{i_}.{v_}' "
-                                       f"is a {var.causality}, not an {causality}")
+                                       f"is {_a(var.causality)}, not {_a(causality)}")
             st, tt = infos[si].variables[sv].type, infos[ti].variables[tv].type
             if st != tt:
                 raise SystemError_(f"connection {c.source} -> {c.target}: types differ ({st} -> "
@@ -259,6 +271,118 @@ class System:
         if self.error_signals:
             d["error_signals"] = list(self.error_signals)
         return d
+
+
+def _a(word: str | None) -> str:
+    """``word`` with its indefinite article: "an output", "a parameter"."""
+    word = word or "local"
+    return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
+
+
+def _check_stop_time(value: Any, what: str) -> float:
+    """``value`` as a finite number of seconds, else a one-line error naming ``what``."""
+    if isinstance(value, bool):
+        raise SystemError_(f"{what} {value!r} is not a number of seconds")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SystemError_(f"{what} {value!r} is not a number of seconds") from None
+    if not math.isfinite(v):
+        raise SystemError_(f"{what} {value!r} must be finite")
+    return v
+
+
+def algebraic_loops(resolved: "ResolvedSystem") -> list[dict]:
+    """The algebraic loops of a system: cycles of connections whose every receiver passes the
+    value straight on to an output (direct feedthrough, from the declared output dependencies).
+
+    Returns one dict per loop (a strongly connected set of variables): ``instances`` (sorted),
+    ``connections`` (``(source, target)`` as "instance.variable", in system order) and
+    ``variables`` (every input and output in the loop, sorted).
+    """
+    edges: dict[str, set[str]] = {}
+    conns = [(f"{si}.{sv}", f"{ti}.{tv}") for si, sv, ti, tv in resolved.connections]
+    for a, b in conns:
+        edges.setdefault(a, set()).add(b)
+    for name, info in resolved.infos.items():
+        for out in info.outputs():
+            deps = info.dependencies.get(out, None if info.feedthrough else [])
+            for inp in (info.inputs() if deps is None else deps):
+                edges.setdefault(f"{name}.{inp}", set()).add(f"{name}.{out}")
+    # Tarjan's strongly connected components, iteratively
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    sccs: list[set[str]] = []
+    for root in sorted(edges):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(edges.get(root, ()))))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            nxt = next(it, None)
+            if nxt is not None:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = len(index)
+                    stack.append(nxt)
+                    on.add(nxt)
+                    work.append((nxt, iter(sorted(edges.get(nxt, ())))))
+                elif nxt in on:
+                    low[v] = min(low[v], index[nxt])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = set()
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.add(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    sccs.append(comp)
+    loops = []
+    for comp in sccs:
+        inside = [(a, b) for a, b in conns if a in comp and b in comp]
+        loops.append({"instances": sorted({v.split(".", 1)[0] for v in comp}),
+                      "connections": inside, "variables": sorted(comp)})
+    return loops
+
+
+def algebraic_loop_warnings(resolved: "ResolvedSystem", scheme: Any = "gauss-seidel",
+                            order: list[str] | None = None) -> list[str]:
+    """One warning per algebraic loop (:func:`algebraic_loops`), naming its instances and
+    connections and what the scheme makes of it: the master does not iterate a loop, so one
+    connection in it (Gauss-Seidel: the one into the instance that steps first) or every one of
+    them (Jacobi) carries its source's value of the previous step, a one-step delay in the loop."""
+    from .master import Scheme, coupling_order
+
+    loops = algebraic_loops(resolved)
+    if not loops:
+        return []
+    sch = Scheme.parse(scheme)
+    seq = coupling_order(resolved, order) if sch is Scheme.GAUSS_SEIDEL else list(resolved.infos)
+    pos = {n: k for k, n in enumerate(seq)}
+    out = []
+    for loop in loops:
+        text = ", ".join(f"{a} -> {b}" for a, b in loop["connections"])
+        if sch is Scheme.GAUSS_SEIDEL:
+            late = [b for a, b in loop["connections"]
+                    if pos[a.split(".", 1)[0]] >= pos[b.split(".", 1)[0]]]
+            how = (f"under gauss-seidel {', '.join(late)} receive{'s' if len(late) == 1 else ''} "
+                   f"the value of the previous step")
+        else:
+            how = "under jacobi every connection in it carries the value of the previous step"
+        out.append(f"algebraic loop through instances {', '.join(loop['instances'])} ({text}): "
+                   f"each passes its input directly to its output (direct feedthrough) and the "
+                   f"master does not iterate the loop; {how}, a one-step delay in the loop")
+    return out
 
 
 def _check_value(ref: str, var: VariableInfo, value: Any) -> None:
@@ -309,6 +433,9 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
     unknown = set(data) - {"instances", "connections", "stop_time", "error_signals"}
     if unknown:
         raise SystemError_(f"{origin}: unknown key '{sorted(unknown)[0]}'")
+    if not isinstance(data.get("instances", []), list) or \
+            not isinstance(data.get("connections", []), list):
+        raise SystemError_(f"{origin}: 'instances' and 'connections' must be arrays of tables")
     instances = []
     for k, d in enumerate(data.get("instances", [])):
         if not isinstance(d, Mapping) or "name" not in d or "fmu" not in d:
@@ -316,6 +443,11 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
         bad = set(d) - {"name", "fmu", "rate", "parameters"}
         if bad:
             raise SystemError_(f"{origin}: instance '{d['name']}': unknown key '{sorted(bad)[0]}'")
+        if not isinstance(d["fmu"], str) or not d["fmu"].strip():
+            raise SystemError_(f"{origin}: instance '{d['name']}': fmu = {d['fmu']!r} must be the "
+                               f"path of an FMU file (a string)")
+        if not isinstance(d.get("parameters", {}), Mapping):
+            raise SystemError_(f"{origin}: instance '{d['name']}': 'parameters' must be a table")
         fmu = Path(d["fmu"])
         if not fmu.is_absolute():
             fmu = base / fmu
@@ -334,7 +466,9 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
     if not isinstance(signals, list) or not all(isinstance(x, str) for x in signals):
         raise SystemError_(f"{origin}: 'error_signals' must be a list of 'instance.variable' "
                            f"patterns")
-    return System(instances, conns, None if stop is None else float(stop), list(signals))
+    if stop is not None:
+        stop = _check_stop_time(stop, f"{origin}: stop_time")
+    return System(instances, conns, stop, list(signals))
 
 
 def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
