@@ -198,14 +198,18 @@ def test_unknown_paper_parameter_is_refused_before_running(built_fmus, tmp_path)
     assert len(r.stderr.strip().splitlines()) == 1 and "w_nope" in r.stderr
 
 
-def test_a_failing_reference_is_one_line(loop_files, tmp_path):
-    # the finest step, the reference of the others, crashes
+def test_a_reference_that_never_finishes_leaves_failed_rows(loop_files, tmp_path):
+    # every step crashes: the finest, then the next one tried as the reference, is a failed row
     r = robocosim("study", "--system", str(loop_files["crash"]), "--output", str(tmp_path / "o"),
                   "--steps", "1/10,1/20", "--param", "integ.crash_above=0.01",
                   "--schemes", "gauss-seidel", "--extrapolation", "0")
-    assert r.returncode == 1, (r.stdout, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "reference run" in lines[0] and "SIGSEGV" in lines[0], r.stderr
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    notes = [line for line in r.stderr.splitlines() if "reference run" in line]
+    assert len(notes) == 2 and all("SIGSEGV" in line for line in notes), r.stderr
+    assert "no step finished" in notes[1]
+    rows = json.loads((tmp_path / "o" / "runs.json").read_text())
+    assert sorted(r["step_exact"] for r in rows) == ["1/10", "1/20"]
+    assert all(r["status"] == "failed" and "SIGSEGV" in r["reason"] for r in rows)
 
 
 # ---------------------------------------------------------------------- progress

@@ -52,7 +52,8 @@ def add_study_parser(subparsers) -> None:
                    help="folder of the paper FMUs, built if missing or stale (default fmus/)")
     p.add_argument("--preset", default=None, help="controller gains: default | paper-table1")
     p.add_argument("--timeout", type=float, default=None,
-                   help="wall-time limit per run, s (default none)")
+                   help="wall-time limit per run, s (default: 10 times the projected wall time "
+                        "from the runs finished so far, at least 60 s; 1 h until one has finished)")
     p.add_argument("--no-report", action="store_true",
                    help="write runs.csv, runs.json and study.json only")
     p.set_defaults(func=run_study)

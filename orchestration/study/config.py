@@ -23,7 +23,7 @@ File format (TOML; JSON is the same structure; every key optional)::
     system = "my_system.toml"          # another system (.toml, .json, .ssp; relative to this file)
     fmu_dir = "fmus"                   # the paper FMUs (built if missing or stale)
     preset = "default"
-    timeout = 3600                     # s per run
+    timeout = 3600                     # s per run (default: derived, see runner.AutoTimeout)
     [params]
     "controller.w_delta" = [0, 5000, 10000, 20000]
     [metrics]                          # signals of the tracking and reference metrics
@@ -332,7 +332,9 @@ class StudyConfig:
     preset : str
         Controller gain preset of the paper system (default "default").
     timeout : float or None
-        Wall-time limit per run, s (None: none); a run that exceeds it is failed.
+        Wall-time limit per run, s (None: derived from the runs finished so far, see
+        :class:`orchestration.study.runner.AutoTimeout`); a run that exceeds it is failed with
+        reason "timeout" (and not cached).
     reference_interval : float
         Output interval of the monolithic reference, s (default 1e-3).
     reference_rtol : float

@@ -8,12 +8,19 @@ from a host that may already have loaded FMUs, and not re-importing the caller's
 multiprocessing's spawn would), that
 
 * receives each task with the bytes of the FMUs it needs (no shared file system assumed: the same
-  task runs on a Dask worker elsewhere), writes them once into a temporary folder named by their
-  SHA-256 and runs from there;
+  task runs on a Dask worker elsewhere), writes them once into a folder of its own (created by
+  ``tempfile.mkdtemp``: mode 0700, an unpredictable name, removed when the worker ends) and checks
+  each copy's SHA-256 every time before it runs from it;
 * remembers which content each FMU model identifier was loaded with and, asked to run another
   content under the same identifier, answers ``stale`` and exits, so its owner starts a fresh one;
 * reports a crash by dying: its owner (:class:`WorkerProcess`) sees the exit signal and records the
-  run as failed with it, and starts a new worker for the next run.
+  run as failed with it, and starts a new worker for the next run;
+* dies with its owner: on Linux the kernel sends it SIGKILL when the owner's thread that started
+  it ends (``prctl(PR_SET_PDEATHSIG)``), elsewhere a watchdog thread exits once the parent is gone.
+
+Results that say something about the environment rather than the configuration (a timeout, a
+worker killed or exited, an exception outside the run such as MemoryError, a damaged FMU copy)
+carry ``transient = True`` and are never cached.
 
 Protocol on the worker's stdin/stdout: 8-byte little-endian length, then a pickle. The worker moves
 its own stdout to stderr first, so nothing an FMU prints can corrupt the protocol.
@@ -21,12 +28,15 @@ its own stdout to stderr first, so nothing an FMU prints can corrupt the protoco
 
 from __future__ import annotations
 
+import atexit
+import ctypes
 import hashlib
 import math
 import os
 import pickle
 import re
 import select
+import shutil
 import signal
 import struct
 import subprocess
@@ -56,7 +66,7 @@ ROW_KEYS = ("run_id", "scheme", "step", "step_exact", "extrapolation", "params",
             "real_time_factor")
 
 _HEADER = struct.Struct("<Q")
-_WORKER_CODE = "from orchestration.study.execute import worker_main; worker_main()"
+_WORKER_CODE = "from orchestration.study.execute import worker_main; worker_main({parent})"
 
 
 def fmu_sha256(data: bytes) -> str:
@@ -71,32 +81,64 @@ def _model_identifier(path: Path) -> str:
     return m.group(1) if m else path.stem
 
 
-_FMU_ROOT = Path(tempfile.gettempdir()) / (
-    f"robocosim-study-fmus-{os.getuid() if hasattr(os, 'getuid') else 0}")
+_ROOT: list[Path] = []              # this process's private folder of FMU copies
 _PATHS: dict[str, Path] = {}        # sha -> materialized file, this process
+_BYTES: dict[str, bytes] = {}       # sha -> the FMU bytes received, to rewrite a damaged copy
 _LOADED: dict[str, str] = {}        # model identifier -> sha, this process
+
+
+class EnvironmentFailure(RuntimeError):
+    """Something outside the run's configuration went wrong (e.g. a damaged FMU copy): the task's
+    result is not cached."""
+
+
+def _private_root() -> Path:
+    """The folder of this process's FMU copies: made by mkdtemp (mode 0700, a random name), so
+    nobody else can plant or swap a file there, and removed at exit."""
+    if not _ROOT or not _ROOT[0].is_dir():
+        root = Path(tempfile.mkdtemp(prefix="robocosim-study-fmus-"))
+        atexit.register(shutil.rmtree, root, True)
+        _ROOT[:] = [root]
+    return _ROOT[0]
+
+
+def _file_sha256(path: Path) -> str | None:
+    try:
+        with open(path, "rb") as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError:
+        return None
 
 
 def _materialize(fmus: dict[str, tuple[str, bytes]] | None,
                  needed: dict[str, str]) -> dict[str, Path]:
-    """Write the FMUs a task needs (sha -> file name) into the content-addressed folder."""
+    """Write the FMUs a task needs (sha -> file name) into this process's private folder, or
+    reuse a copy written before once its SHA-256 is checked again (a copy that no longer matches
+    is written anew from the bytes received)."""
     out = {}
     for sha, name in needed.items():
+        if fmus and sha in fmus and sha not in _BYTES:
+            data = fmus[sha][1]
+            if fmu_sha256(data) != sha:
+                raise EnvironmentFailure(f"FMU {name}: received bytes do not match sha256 "
+                                         f"{sha[:12]}")
+            _BYTES[sha] = data
         path = _PATHS.get(sha)
-        if path is None or not path.is_file():
-            path = _FMU_ROOT / sha[:32] / name
-            if not path.is_file():
-                if not fmus or sha not in fmus:
-                    raise RuntimeError(f"FMU {name} (sha256 {sha[:12]}) was not sent to this "
-                                       f"worker")
-                data = fmus[sha][1]
-                if fmu_sha256(data) != sha:
-                    raise RuntimeError(f"FMU {name}: received bytes do not match sha256 {sha[:12]}")
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(f".tmp{os.getpid()}")
-                tmp.write_bytes(data)
-                os.replace(tmp, path)
-            _PATHS[sha] = path
+        if path is not None and _file_sha256(path) == sha:
+            out[sha] = path
+            continue
+        if sha not in _BYTES:
+            raise EnvironmentFailure(f"FMU {name} (sha256 {sha[:12]}) was not sent to this worker"
+                                     + (" and its copy here is damaged" if path else ""))
+        path = _private_root() / sha[:32] / name
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_bytes(_BYTES[sha])
+        os.replace(tmp, path)
+        if _file_sha256(path) != sha:
+            raise EnvironmentFailure(f"FMU {name}: the copy written in {path.parent} does not "
+                                     f"match sha256 {sha[:12]}")
+        _PATHS[sha] = path
         out[sha] = path
     return out
 
@@ -267,6 +309,8 @@ def _execute_monolithic(task: dict) -> dict:
         res = run_monolithic(Scenario.paper(task["system"]["preset"], model, task["stop_time"]),
                              output_interval=task["reference_interval"],
                              rtol=task["reference_rtol"])
+    except (MemoryError, OSError):
+        raise                  # the environment's failure: reported by the worker, not cached
     except Exception as exc:   # a failing reference is reported by the caller as one line
         return {"row": None, "error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
     wall = time.perf_counter() - wall
@@ -296,8 +340,37 @@ def _recv(stream):
     return pickle.loads(data)
 
 
-def worker_main() -> None:
-    """Loop of a worker process: read (task, fmus), answer ("done", result) or ("stale", msg)."""
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int | None) -> None:
+    """End this process when its parent ends: on Linux the kernel sends SIGKILL when the parent
+    thread that started it exits (even by SIGKILL); elsewhere a daemon thread polls the parent."""
+    if parent is None:
+        return
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+                raise OSError(ctypes.get_errno(), "prctl")
+        except (OSError, AttributeError):
+            pass                       # the watchdog below still runs
+    if os.getppid() != parent:         # the parent ended before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+def worker_main(parent: int | None = None) -> None:
+    """Loop of a worker process: read (task, fmus), answer ("done", result) or ("stale", msg).
+    ``parent``: the owner's process id; the worker ends when the owner ends."""
+    _die_with_parent(parent)
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)                      # stray prints (also from C) go to stderr
     sys.stdout = sys.stderr
@@ -317,7 +390,7 @@ def worker_main() -> None:
         except StaleFmu as exc:
             _send(out, ("stale", str(exc)))
             return
-        except BaseException as exc:   # a bug, not a run result: report it with the traceback
+        except BaseException as exc:   # not a run result (MemoryError, a damaged copy, a bug)
             _send(out, ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
 
 
@@ -346,7 +419,7 @@ class WorkerProcess:
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self.started = time.perf_counter()
-        self.proc = subprocess.Popen([python, "-c", _WORKER_CODE],
+        self.proc = subprocess.Popen([python, "-c", _WORKER_CODE.format(parent=os.getpid())],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
                                      start_new_session=True)
         self.known: set[str] = set()     # FMU shas already sent
@@ -418,26 +491,43 @@ def run_isolated(task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float 
         ready = select.select([worker], [], [], timeout)[0] if timeout else [worker]
         if not ready:
             worker.kill()
-            return failed_result(task, f"timed out after {timeout:g} s"), None
+            return failed_result(task, timeout_reason(timeout), transient=True), None
         try:
             kind, payload = worker.receive()
         except WorkerDied as exc:
-            return failed_result(task, str(exc)), None
+            return died_result(task, exc), None
         if kind == "done":
             return payload, worker
         if kind == "error":
-            return failed_result(task, payload.splitlines()[0]), worker
+            return failed_result(task, payload.splitlines()[0], transient=True), worker
         worker = None               # stale: a fresh process
     return failed_result(task, "stale FMU content could not be avoided"), None
 
 
-def failed_result(task: dict, reason: str) -> dict:
-    """The result of a task whose process failed (no signals)."""
+def failed_result(task: dict, reason: str, transient: bool = False) -> dict:
+    """The result of a task whose process failed (no signals); ``transient``: caused by the
+    environment, not by the configuration (never cached)."""
     if task["kind"] == "monolithic":
-        return {"row": None, "error": reason}
+        return {"row": None, "error": reason, "transient": transient}
     row = _base_row(task)
     row.update(status="failed", reason=reason)
-    return {"row": row, "plot": {}, "compare": None}
+    return {"row": row, "plot": {}, "compare": None, "transient": transient}
+
+
+def timeout_reason(seconds: float) -> str:
+    return f"timeout: no result within {seconds:.3g} s (worker killed)"
+
+
+#: deaths that say something about the FMU and its configuration (cached); any other signal
+#: (SIGKILL from the OOM killer or a user, SIGTERM, ...) or an exit is the environment's
+_CRASH_SIGNALS = {"SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGABRT", "SIGSYS", "SIGTRAP"}
+
+
+def died_result(task: dict, exc: "WorkerDied") -> dict:
+    """The failed result of a task whose worker died; transient unless it crashed."""
+    text = str(exc)
+    crashed = any(text.endswith(f": {s}") for s in _CRASH_SIGNALS)
+    return failed_result(task, text, transient=not crashed)
 
 
 _DASK_LOCAL = threading.local()

@@ -3,9 +3,11 @@ reference runs, stability bisection and the study folder's files.
 
 Flow of :func:`run_study`:
 
-1. references: the monolithic solution of each parameter set (or, with ``reference = "finest"``,
-   the finest step of each scheme, extrapolation order and parameter set) — a reference that fails
-   stops the study with one line, before the other runs;
+1. references: the monolithic solution of each parameter set (a monolithic reference that fails
+   stops the study with one line, before the other runs) or, with ``reference = "finest"``, the
+   finest step of each scheme, extrapolation order and parameter set that finished stable: a finest
+   run that fails, diverges or times out is a row of its own, noted in one line, and the next step
+   becomes the reference;
 2. every configuration of the sweep, each an independent :func:`orchestration.master.cosimulate`
    in a worker process (:mod:`.execute`), compared with its reference there;
 3. optionally the largest stable step per scheme, order and parameter set, by bisection
@@ -16,7 +18,13 @@ Each finished run is stored under ``cache/<run_id>.json`` (and its decimated sig
 ``cache/<run_id>.npz``), where the run id is the SHA-256 of the run's configuration together with
 the SHA-256 of every FMU file's bytes (and, for the monolithic reference, the fingerprints of the
 model packages): rerunning a study skips what is cached, an interrupted one continues, and a
-rebuilt FMU makes new ids. Crashes, timeouts and worker deaths by SIGKILL are not cached.
+rebuilt FMU makes new ids. Only results that belong to the configuration are cached: a timeout, a
+worker killed or exited, an exception outside the run (MemoryError, a damaged FMU copy) or a Dask
+failure is not (``transient`` results). A damaged entry (unreadable JSON or ``.npz``) is removed
+with a one-line note and the run is done again.
+
+Runs without a ``timeout`` get one derived from the study's own runs (:class:`AutoTimeout`), so a
+hung FMU never holds a study for ever.
 """
 
 from __future__ import annotations
@@ -41,11 +49,12 @@ from typing import Callable, TextIO
 import numpy as np
 
 from .config import StudyConfig
-from .execute import ROW_KEYS, WorkerDied, WorkerProcess, failed_result, fmu_sha256
+from .execute import (ROW_KEYS, WorkerDied, WorkerProcess, died_result, failed_result, fmu_sha256,
+                      timeout_reason)
 from .metrics import observed_orders
 
 __all__ = ["run_study", "prepare", "StudyResult", "Progress", "LocalExecutor", "DaskExecutor",
-           "Cache", "ENGINE_VERSION"]
+           "Cache", "AutoTimeout", "ENGINE_VERSION"]
 
 #: part of every run id: bump when the meaning of a row changes
 ENGINE_VERSION = 1
@@ -118,18 +127,74 @@ def _duration(s: float) -> str:
         f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
 
 
+# ---------------------------------------------------------------------- timeouts
+#: without a configured timeout: the limit of a run before any run of its kind has finished (s),
+#: the factor on the projected wall time, and the smallest limit (s); see :class:`AutoTimeout`
+AUTO_TIMEOUT_FIRST = 3600.0
+AUTO_TIMEOUT_FACTOR = 10.0
+AUTO_TIMEOUT_MIN = 60.0
+
+
+def _steps(task: dict) -> float:
+    if task.get("kind") != "cosim":
+        return 1.0
+    return (task["stop_time"] - task.get("start_time", 0.0)) / float(Fraction(task["step"]))
+
+
+class AutoTimeout:
+    """The per-run wall-time limit of a study without ``timeout``: AUTO_TIMEOUT_FACTOR (10) times
+    the projected wall time of the run, at least AUTO_TIMEOUT_MIN (60 s); before any run of the
+    same kind (co-simulation or monolithic) has finished, AUTO_TIMEOUT_FIRST (1 h).
+
+    The projection is the longest wall time of a finished run, scaled up by the ratio of
+    communication steps when the run has more of them (a coarser step is assumed to cost no
+    more). Limits are evaluated while a run is going, so a run that hangs from the start is ended
+    as soon as other runs have shown what a run costs.
+    """
+
+    def __init__(self, fixed: float | None = None) -> None:
+        self.fixed = fixed
+        self._seen: dict[str, list[tuple[float, float]]] = {}
+        self._lock = threading.Lock()
+
+    def record(self, task: dict, result: dict) -> None:
+        """Learn from a finished (not failed by its process) run's own wall time."""
+        if result.get("transient"):
+            return
+        row = result.get("row") or {}
+        wall = row.get("wall_time_s") if row else (result.get("info") or {}).get("wall_time_s")
+        if wall is None or not (isinstance(wall, (int, float)) and math.isfinite(wall)):
+            return
+        with self._lock:
+            self._seen.setdefault(task.get("kind", "cosim"), []).append((_steps(task),
+                                                                          float(wall)))
+
+    def limit(self, task: dict) -> float:
+        if self.fixed is not None:
+            return self.fixed
+        with self._lock:
+            seen = list(self._seen.get(task.get("kind", "cosim"), ()))
+        if not seen:
+            return AUTO_TIMEOUT_FIRST
+        n = _steps(task)
+        projected = max(wall * max(1.0, n / m) for m, wall in seen)
+        return max(AUTO_TIMEOUT_MIN, AUTO_TIMEOUT_FACTOR * projected)
+
+
 # ---------------------------------------------------------------------- executors
 class LocalExecutor:
     """Runs tasks in ``workers`` worker processes on this machine.
 
-    A worker that crashes or exceeds ``timeout`` (s) fails only its task and is replaced; one
-    that reports stale FMU content is replaced and the task is given to the new one. ``submit``
-    returns a :class:`concurrent.futures.Future` of the task's result (never an exception).
+    A worker that crashes or exceeds ``timeout`` (s; None: an :class:`AutoTimeout`) fails only
+    its task and is replaced; one that reports stale FMU content is replaced and the task is given
+    to the new one. ``submit`` returns a :class:`concurrent.futures.Future` of the task's result
+    (never an exception).
     """
 
     def __init__(self, workers: int, fmus: dict[str, tuple[str, bytes]],
                  timeout: float | None = None) -> None:
         self.n, self.fmus, self.timeout = workers, fmus, timeout
+        self.limits = AutoTimeout(timeout)
         self._inbox: queue.Queue = queue.Queue()
         self._closed = False
         self._all: list[WorkerProcess] = []
@@ -172,22 +237,24 @@ class LocalExecutor:
                 try:
                     kind, payload = w.receive()
                 except WorkerDied as exc:
-                    fut.set_result(failed_result(task, str(exc)))
+                    fut.set_result(died_result(task, exc))
                     continue
                 if kind == "done":
+                    self.limits.record(task, payload)
                     fut.set_result(payload)
                     idle.append(w)
                 elif kind == "stale":
                     pending.appendleft((task, fut))     # again, in a fresh process
                 else:
-                    fut.set_result(failed_result(task, payload.splitlines()[0]))
+                    fut.set_result(failed_result(task, payload.splitlines()[0], transient=True))
                     idle.append(w)
-            if self.timeout:
-                now = time.perf_counter()
-                for w in [w for w in busy if now - w.task_started > self.timeout]:
+            now = time.perf_counter()
+            for w in list(busy):
+                limit = self.limits.limit(busy[w][0])
+                if now - w.task_started > limit:
                     task, fut = busy.pop(w)
                     w.kill()
-                    fut.set_result(failed_result(task, f"timed out after {self.timeout:g} s"))
+                    fut.set_result(failed_result(task, timeout_reason(limit), transient=True))
         for w in idle:
             w.close()
 
@@ -224,6 +291,7 @@ class DaskExecutor:
         except (OSError, TimeoutError) as exc:
             raise OSError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
         self.timeout = timeout
+        self.limits = AutoTimeout(timeout)
         self._fmus = self.client.scatter([fmus], broadcast=True)[0]
         self._keep: list = []
 
@@ -231,15 +299,18 @@ class DaskExecutor:
         from .execute import run_on_dask_worker
 
         out: cf.Future = cf.Future()
-        dfut = self.client.submit(run_on_dask_worker, task, self._fmus, self.timeout, pure=False)
+        dfut = self.client.submit(run_on_dask_worker, task, self._fmus, self.limits.limit(task),
+                                  pure=False)
         self._keep.append(dfut)
 
         def done(f) -> None:
             try:
-                out.set_result(f.result())
+                result = f.result()
+                self.limits.record(task, result)
+                out.set_result(result)
             except Exception as exc:     # KilledWorker, cancelled, lost connection
                 out.set_result(failed_result(task, f"dask: {type(exc).__name__}: {exc}"
-                                             .splitlines()[0]))
+                                             .splitlines()[0], transient=True))
 
         dfut.add_done_callback(done)
         return out
@@ -277,30 +348,48 @@ def _no_nan(x):
 
 
 class Cache:
-    """Finished runs in ``folder``: ``<run_id>.json`` (row) and ``<run_id>.npz`` (signals)."""
+    """Finished runs in ``folder``: ``<run_id>.json`` (row) and ``<run_id>.npz`` (signals).
 
-    def __init__(self, folder: Path) -> None:
+    ``note`` receives a one-line message when an entry is damaged (the entry is then removed and
+    the run counts as not cached)."""
+
+    def __init__(self, folder: Path, note: Callable[[str], None] | None = None) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
+        self.note = note or (lambda text: print(text, file=sys.stderr, flush=True))
 
     def get(self, run_id: str, need_compare: bool = False) -> dict | None:
         j, z = self.folder / f"{run_id}.json", self.folder / f"{run_id}.npz"
+        if not j.exists():
+            return None
         try:
             data = json.loads(j.read_text())
-            arrays = dict(np.load(z)) if z.is_file() else {}
-        except (OSError, ValueError):
+            result = data["result"]
+            if not isinstance(result, dict) or not isinstance(result.get("row", {}), (dict, type(None))):
+                raise ValueError("no result object")
+            arrays = {}
+            if data.get("npz", z.exists()):    # entries written before "npz": the file if any
+                with np.load(z, allow_pickle=False) as f:
+                    arrays = {k: f[k] for k in f.files}
+        except Exception as exc:  # noqa: BLE001 - truncated zip, bad JSON, missing keys, ...
+            what = str(exc).strip().splitlines()
+            self.note(f"robocosim: note: cache entry {self.folder / run_id}.* is damaged "
+                      f"({type(exc).__name__}{': ' + what[0] if what else ''}): running it again")
+            for f in (j, z):
+                try:
+                    f.unlink()
+                except OSError:
+                    pass
             return None
         plot = {k[5:]: v for k, v in arrays.items() if k.startswith("plot:")}
         compare = {k[8:]: v for k, v in arrays.items() if k.startswith("compare:")} or None
-        if need_compare and compare is None:
+        if need_compare and compare is None and _status(result) == "stable":
             return None
-        return dict(data["result"], plot=plot, compare=compare)
+        return dict(result, plot=plot, compare=compare)
 
     def put(self, run_id: str, result: dict, description: dict) -> None:
-        reason = (result.get("row") or {}).get("reason", "") or result.get("error") or ""
-        if reason.startswith(("timed out", "worker process died: SIGKILL", "worker process exited",
-                              "dask:")):
-            return      # not a property of the configuration
+        if result.get("transient"):
+            return      # the environment's failure, not a property of the configuration
         keep = {k: v for k, v in result.items() if k not in ("plot", "compare")}
         arrays = {f"plot:{k}": v for k, v in (result.get("plot") or {}).items()}
         arrays.update({f"compare:{k}": v for k, v in (result.get("compare") or {}).items()})
@@ -309,8 +398,8 @@ class Cache:
             with open(tmp, "wb") as f:
                 np.savez(f, **arrays)
             os.replace(tmp, self.folder / f"{run_id}.npz")
-        tmp.write_text(json.dumps({"result": _jsonable(keep), "task": _jsonable(description)},
-                                  indent=1))
+        tmp.write_text(json.dumps({"result": _jsonable(keep), "task": _jsonable(description),
+                                   "npz": bool(arrays)}, indent=1))
         os.replace(tmp, self.folder / f"{run_id}.json")
 
 
@@ -446,7 +535,7 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
     wall = time.perf_counter()
     out = Path(cfg.output)
     out.mkdir(parents=True, exist_ok=True)
-    cache = Cache(out / "cache")
+    cache = Cache(out / "cache", lambda text: print(text, file=stream, flush=True))
     # the resolved configuration first: an interrupted study can be continued from it
     (out / "config.json").write_text(json.dumps(_jsonable(cfg.to_dict()), indent=2) + "\n")
     spec, fmus, files = _system_spec(cfg)
@@ -501,31 +590,48 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
                 references[key], ref_ids[key] = r, t["run_id"]
                 ref_info[t["run_id"]] = {"params": p, **_jsonable(r.get("info") or {})}
         else:
-            finest = cfg.resolved_steps[0]
-            tasks = [study.cosim_task(p, finest, s, k, None) for p, s, k in groups]
-            for t in tasks:
-                t["want_compare"] = True
-            for (p, s, k), t, r in zip(groups, tasks, run(tasks, need_compare=True)):
-                results[t["run_id"]] = r
-                row = r["row"]
-                if row["status"] != "stable" or not r.get("compare"):
-                    _write_outputs(cfg, study, out, list(_rows(results)), [], ref_info, wall,
-                                   cached, report=False)
-                    raise RuntimeError(f"the reference run (finest step {t['step']} s, {s}, "
-                                       f"extrapolation {k}{', ' + _params_label(p) if p else ''}) "
-                                       f"is {row['status']}: {row['reason']}")
-                references[(json.dumps(p, sort_keys=True), s, k)] = r
-                ref_ids[(json.dumps(p, sort_keys=True), s, k)] = t["run_id"]
-                ref_info[t["run_id"]] = {"params": p, "scheme": s, "extrapolation": k,
-                                         "step": t["step"]}
+            # the finest step that finishes stable is the reference of its group; the steps
+            # tried before it are rows of their own
+            ref_step: dict = {}
+            failed: dict = {}
+            todo, i = list(groups), 0
+            while todo and i < len(cfg.resolved_steps):
+                h = cfg.resolved_steps[i]
+                tasks = [study.cosim_task(p, h, s, k, None) for p, s, k in todo]
+                for t in tasks:
+                    t["want_compare"] = True
+                left = []
+                for (p, s, k), t, r in zip(todo, tasks, run(tasks, need_compare=True)):
+                    results[t["run_id"]] = r
+                    row, key = r["row"], (json.dumps(p, sort_keys=True), s, k)
+                    if row["status"] == "stable" and r.get("compare"):
+                        references[key], ref_ids[key], ref_step[key] = r, t["run_id"], h
+                        ref_info[t["run_id"]] = {"params": p, "scheme": s, "extrapolation": k,
+                                                 "step": t["step"],
+                                                 "finer_steps_not_finished": failed.get(key, [])}
+                        continue
+                    failed.setdefault(key, []).append({"step": t["step"],
+                                                       "status": row["status"],
+                                                       "reason": row["reason"]})
+                    nxt = (f"the reference is the next step, "
+                           f"{_fraction_label(cfg.resolved_steps[i + 1])} s"
+                           if i + 1 < len(cfg.resolved_steps) else
+                           "no step finished: these runs have no reference")
+                    print(f"robocosim: note: the reference run (step {t['step']} s, {s}, "
+                          f"extrapolation {k}{', ' + _params_label(p) if p else ''}) is "
+                          f"{row['status']}: {row['reason']}; {nxt}", file=stream, flush=True)
+                    left.append((p, s, k))
+                todo, i = left, i + 1
 
         # 2. the sweep
         tasks = []
         for p, s, k in groups:
             key = json.dumps(p, sort_keys=True) if cfg.reference == "monolithic" else \
                 (json.dumps(p, sort_keys=True), s, k)
+            if key not in references:
+                continue              # finest reference: every step already ran, none finished
             for h in cfg.resolved_steps:
-                if cfg.reference == "finest" and h == cfg.resolved_steps[0]:
+                if cfg.reference == "finest" and h <= ref_step[key]:
                     continue
                 t = study.cosim_task(p, h, s, k, ref_ids[key])
                 t["reference"] = references[key]["compare"]
@@ -553,6 +659,10 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
     files_written = _write_outputs(cfg, study, out, rows, limits, ref_info, wall, cached,
                                    report=report, signals=signals)
     return StudyResult(rows, limits, files_written, ref_info, time.perf_counter() - wall, cached)
+
+
+def _fraction_label(h: Fraction) -> str:
+    return f"{h.numerator}/{h.denominator}" if h.denominator != 1 else str(h.numerator)
 
 
 def _cost(task: dict) -> float:
