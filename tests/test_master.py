@@ -175,7 +175,7 @@ def test_system_validation_names_the_offender(test_fmus):
     bad(s, "unknown variable 'integ.nope'")
     s = loop(test_fmus)
     s.connections = [Connection("gain.u", "integ.u"), Connection("integ.y", "gain.u")]
-    bad(s, "source 'gain.u' is a input, not an output")
+    bad(s, "source 'gain.u' is an input, not an output")
     s = loop(test_fmus)
     s.connections = s.connections[:1]
     bad(s, "input 'integ.u' is neither connected nor given a value")
