@@ -1,0 +1,112 @@
+"""Start-up: a 1-step co-simulation with robocosim against libcosim's 1-step run of the same FMUs.
+
+Both are whole processes, timed from start to exit:
+
+* ``robocosim``: ``robocosim run --stop-time 0.001 --step 0.001 --no-figures`` on the paper system
+  (the FMUs already built; it writes results.csv and metadata.json);
+* ``libcosim``: ``benchmarks/libcosim_one_step.py``, libcosimpy loading the same two FMUs, wiring
+  them as the paper system and taking one 1 ms step.
+
+Target (issue 10): robocosim / libcosim <= 1.5. The two run in interleaved rounds (the order
+alternates); the ratio is the median of the ratios within a round (robust to the machine's speed
+changing between rounds), beside the ratio of the best times.
+
+    python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+TARGET = 1.5
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def timed(cmd: list[str]) -> float:
+    """Wall time of ``cmd`` from process start to exit; a failing command stops the benchmark."""
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"startup: {' '.join(cmd)} failed ({proc.returncode}): "
+                         f"{proc.stderr.strip().splitlines()[-1:] or ''}")
+    return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=9, help="interleaved rounds (default 9)")
+    ap.add_argument("--fmu-dir", default=None,
+                    help="the built paper FMUs (default: build them into a temporary folder)")
+    args = ap.parse_args()
+    if args.rounds < 1:
+        print(f"startup: --rounds {args.rounds} must be >= 1", file=sys.stderr)
+        sys.exit(2)
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        print("startup: libcosimpy is not installed (pip install -e '.[test]')", file=sys.stderr)
+        sys.exit(2)
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.fmu_dir is None:
+            from orchestration.fmu_build import build_fmus
+
+            fmu_dir = Path(tmp) / "fmus"
+            build_fmus(fmu_dir)
+        else:
+            fmu_dir = Path(args.fmu_dir)
+            missing = [f for f in ("RobotPlant.fmu", "CooperativeController.fmu")
+                       if not (fmu_dir / f).is_file()]
+            if missing:
+                print(f"startup: {fmu_dir}/{missing[0]} does not exist", file=sys.stderr)
+                sys.exit(2)
+        commands = {
+            "robocosim": [sys.executable, "-m", "orchestration", "run", "--stop-time", "0.001",
+                          "--step", "0.001", "--no-figures", "--fmu-dir", str(fmu_dir),
+                          "--output", str(Path(tmp) / "results")],
+            "libcosim": [sys.executable, str(HERE / "libcosim_one_step.py"), str(fmu_dir)],
+        }
+        python_only = [sys.executable, "-c", "pass"]
+        names = list(commands)
+        walls: dict[str, list[float]] = {k: [] for k in names + ["python -c pass"]}
+        for _ in range(2):   # warm the page cache and __pycache__; not counted
+            for cmd in commands.values():
+                timed(cmd)
+        for r in range(args.rounds):   # alternating order: neither always runs first
+            for k in (names if r % 2 == 0 else names[::-1]):
+                walls[k].append(timed(commands[k]))
+            walls["python -c pass"].append(timed(python_only))
+    ratios = [a / b for a, b in zip(walls["robocosim"], walls["libcosim"])]
+    median = statistics.median(ratios)
+    best = min(walls["robocosim"]) / min(walls["libcosim"])
+    print(f"start-up, 1 step of 1 ms of the paper system, whole processes "
+          f"({args.rounds} interleaved rounds)")
+    print(f"  {datetime.datetime.now().isoformat(timespec='seconds')}  {platform.node()}  "
+          f"{cpu_model()}  Python {platform.python_version()}")
+    print(f"  {'':16s} {'best':>8s} {'median':>8s} {'worst':>8s}")
+    for k, v in walls.items():
+        print(f"  {k:16s} {min(v):7.3f}s {statistics.median(v):7.3f}s {max(v):7.3f}s")
+    print(f"  robocosim / libcosim = {median:.2f} (median over rounds; of the bests {best:.2f}, "
+          f"rounds {min(ratios):.2f} .. {max(ratios):.2f})   target <= {TARGET}")
+
+
+if __name__ == "__main__":
+    main()
