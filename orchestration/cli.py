@@ -230,12 +230,13 @@ def _write_trials(path: Path, trials: list[dict]) -> Path:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    if not args.monolithic:
+        return _cmd_cosim(args)
+    # only here: the monolithic reference imports SciPy (solve_ivp), which co-simulation never needs
     from .metrics import format_metrics, scenario_metrics
     from .monolithic import run_monolithic
     from .scenario import Scenario
 
-    if not args.monolithic:
-        return _cmd_cosim(args)
     if args.system or args.rate or args.record or args.order or args.extrapolation or \
             args.adaptive or args.atol is not None:
         raise UsageError("--system, --rate, --record, --order, --extrapolation, --adaptive and "

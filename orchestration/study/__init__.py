@@ -8,9 +8,28 @@ largest stable step by bisection, and writes a study folder with a tidy CSV/JSON
 
 Entry points: :class:`StudyConfig` / :func:`load_config` (what to run), :func:`prepare` (build and
 validate), :func:`run_study` (run and write), and ``robocosim study`` on the command line.
+
+The names below are imported on first use (PEP 562), so that ``robocosim``, which registers the
+``study`` subcommand from :mod:`orchestration.study.cli` on every start, does not import the study
+engine (configuration, runner, metrics) unless it runs a study.
 """
 
-from .config import StudyConfig, load_config
-from .runner import StudyResult, prepare, run_study
+from importlib import import_module
 
-__all__ = ["StudyConfig", "StudyResult", "load_config", "prepare", "run_study"]
+_LAZY = {"StudyConfig": "config", "load_config": "config",
+         "StudyResult": "runner", "prepare": "runner", "run_study": "runner"}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'orchestration.study' has no attribute '{name}'")
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
