@@ -1,15 +1,15 @@
-"""Result figures in the spirit of the paper's Figs. 7-12 (PNG, headless Agg backend)."""
+"""Result figures in the spirit of the paper's Figs. 7-12 (PNG, headless Agg backend).
+
+Matplotlib is imported when figures are drawn, not with this module: ``robocosim run`` looks up
+:data:`REQUIRED` here to decide whether the columns allow figures at all.
+"""
 
 from __future__ import annotations
 
 import pathlib
 from typing import Callable
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 __all__ = ["write_figures"]
 
@@ -182,6 +182,11 @@ def write_figures(signals: np.ndarray, out_dir: str | pathlib.Path,
                                f"from the signals")
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     s = _Signals(signals)
     t = s("time")
     written: list[pathlib.Path] = []

@@ -87,3 +87,31 @@ def test_run_rebuilds_missing_or_stale_fmus(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "building RobotPlant, CooperativeController" in r.stdout
     assert stale_fmus(d) == []
+
+
+_IMPORTS_AFTER_RUN = """
+import sys
+from orchestration.cli import main
+status = main(sys.argv[1:])
+print(status, ' '.join(m for m in ('scipy', 'matplotlib') if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("extra,imported", [
+    (["--no-figures"], ""),
+    (["--record", "plant.F_n"], ""),        # not the paper's columns: no figures to draw
+    ([], "matplotlib"),                     # the figures, and only they, need matplotlib
+])
+def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(tmp_path, built_fmus,
+                                                                          extra, imported):
+    import subprocess
+    import sys
+
+    fmu_dir = next(iter(built_fmus.values())).parent
+    r = subprocess.run([sys.executable, "-c", _IMPORTS_AFTER_RUN, "run", "--stop-time", "0.002",
+                        "--fmu-dir", str(fmu_dir), "--output", str(tmp_path / "res"), *extra],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    status, _, modules = r.stdout.strip().splitlines()[-1].partition(" ")
+    assert status == "0" and modules == imported
+    assert (tmp_path / "res" / "figures").is_dir() == bool(imported)
