@@ -101,6 +101,8 @@ class FmuInstance:
             self._dir = None
 
     def _model_identifier(self) -> str:
+        if self.info.model_identifier is not None:   # read with the model description by resolve
+            return self.info.model_identifier
         from fmpy import read_model_description
 
         return read_model_description(str(self.info.instance.fmu)).coSimulation.modelIdentifier

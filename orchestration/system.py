@@ -83,6 +83,7 @@ class InstanceInfo:
     default_stop_time: float | None
     can_get_set_state: bool
     can_variable_step: bool
+    model_identifier: str | None = None   # the co-simulation binary's name (None: read it again)
 
     def outputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "output"]
@@ -186,7 +187,8 @@ class System:
             infos[inst.name] = InstanceInfo(
                 inst, md.modelName, md.guid, variables, feed, stop,
                 bool(md.coSimulation.canGetAndSetFMUstate),
-                bool(md.coSimulation.canHandleVariableCommunicationStepSize))
+                bool(md.coSimulation.canHandleVariableCommunicationStepSize),
+                md.coSimulation.modelIdentifier)
             for pname, value in inst.parameters.items():
                 v = variables.get(pname)
                 if v is None:
