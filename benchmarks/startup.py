@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import platform
 import statistics
 import subprocess
@@ -40,10 +41,16 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+# Python's ordinary behaviour, cached bytecode: without it (PYTHONDONTWRITEBYTECODE set, as on some
+# CI machines) every process recompiles robocosim's editable sources, while libcosimpy's, installed
+# by pip, come compiled; the FMUs' own code is compiled at every start in both.
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd: list[str]) -> float:
     """Wall time of ``cmd`` from process start to exit; a failing command stops the benchmark."""
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"startup: {' '.join(cmd)} failed ({proc.returncode}): "
@@ -87,7 +94,7 @@ def main() -> None:
         python_only = [sys.executable, "-c", "pass"]
         names = list(commands)
         walls: dict[str, list[float]] = {k: [] for k in names + ["python -c pass"]}
-        for _ in range(2):   # warm the page cache and __pycache__; not counted
+        for _ in range(2):   # warm the page cache and write __pycache__; not counted
             for cmd in commands.values():
                 timed(cmd)
         for r in range(args.rounds):   # alternating order: neither always runs first
