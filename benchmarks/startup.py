@@ -9,7 +9,8 @@ Both are whole processes, timed from start to exit:
 
 Target (issue 10): robocosim / libcosim <= 1.5. The two run in interleaved rounds (the order
 alternates); the ratio is the median of the ratios within a round (robust to the machine's speed
-changing between rounds), beside the ratio of the best times.
+changing between rounds), beside the ratio of the best times. Both run with Python's bytecode cache
+on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
 
     python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR]
 """
