@@ -22,6 +22,7 @@ libcosimpy = pytest.importorskip("libcosimpy")
 from libcosimpy._internal import libcosimc, wrap_function  # noqa: E402
 from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
 from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
 from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
@@ -69,6 +70,7 @@ def run_libcosim(fmu_dir) -> dict[str, np.ndarray]:
     """The paper system (robocosim's ``paper_system``: its FMUs, parameters and connections) in
     libcosim, 10 s at 1 ms; the plant's F_n, x_D, y_D, z_D at every communication point."""
     resolved = paper_system(fmu_dir).resolve()
+    log_output_level(CosimLogLevel.WARNING)   # libcosim logs every FMU load at debug level
     execution = CosimExecution.from_step_size(H_NS)
     index = {}
     for name, info in resolved.infos.items():
