@@ -86,6 +86,7 @@ class InstanceInfo:
     #: output -> the inputs it depends on directly (None: every input, as an FMU that declares
     #: no dependencies)
     dependencies: dict[str, list[str] | None] = field(default_factory=dict)
+    model_identifier: str | None = None   # the co-simulation binary's name (None: read it again)
 
     def outputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "output"]
@@ -198,7 +199,8 @@ class System:
             infos[inst.name] = InstanceInfo(
                 inst, md.modelName, md.guid, variables, feed, stop,
                 bool(md.coSimulation.canGetAndSetFMUstate),
-                bool(md.coSimulation.canHandleVariableCommunicationStepSize), deps)
+                bool(md.coSimulation.canHandleVariableCommunicationStepSize), deps,
+                md.coSimulation.modelIdentifier)
             for pname, value in inst.parameters.items():
                 v = variables.get(pname)
                 if v is None:
