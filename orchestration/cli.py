@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_src import ParameterError
+from plant_src.parameters import ParameterError
 
 from .fmu_info import FmuFileError
 from .system import SystemError_

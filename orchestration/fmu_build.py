@@ -242,13 +242,37 @@ def complete_description(xml: bytes, name: str, units: dict[str, str], feedthrou
     return root
 
 
+#: the part of pythonfmu's package that the FMUs carry: what a slave class needs at run time (its
+#: builder, CSV builder, deploy and CLI modules are left out)
+PYTHONFMU_RUNTIME = ("_version.py", "default_experiment.py", "enums.py", "fmi2slave.py",
+                     "logmsg.py", "osutil.py", "variables.py")
+_PYTHONFMU_INIT = b"""\"\"\"pythonfmu's run-time modules, as carried by a robocosim FMU (no builder).\"\"\"
+from ._version import __version__
+from .default_experiment import DefaultExperiment
+from .enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from .fmi2slave import Fmi2Slave
+from .variables import Boolean, Integer, Real, String
+"""
+
+
 def read_raw_fmu(raw_fmu: Path) -> dict[str, bytes]:
     """The files of a pythonfmu build, without folders, byte-code caches and binaries (write_fmu
-    compiles the binary)."""
+    compiles the binary), with pythonfmu's run-time modules only."""
+    entries = {}
     with zipfile.ZipFile(raw_fmu) as z:
-        return {n: z.read(n) for n in z.namelist()
-                if not n.endswith("/") and "__pycache__" not in n and not n.endswith(".pyc")
-                and not n.startswith("binaries/")}
+        for n in z.namelist():
+            if n.endswith("/") or "__pycache__" in n or n.endswith(".pyc") or \
+                    n.startswith("binaries/"):
+                continue
+            if n.startswith("resources/pythonfmu/") and n.count("/") == 2:
+                base = n.rsplit("/", 1)[1]
+                if base == "__init__.py":
+                    entries[n] = _PYTHONFMU_INIT
+                    continue
+                if base not in PYTHONFMU_RUNTIME:
+                    continue
+            entries[n] = z.read(n)
+    return entries
 
 
 def write_fmu(dest: Path, entries: dict[str, bytes], md: ET.Element) -> Path:

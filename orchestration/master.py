@@ -312,12 +312,17 @@ def coupling_order(resolved: ResolvedSystem, explicit: Sequence[str] | None = No
 
 
 def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
     import fmpy
-    import pythonfmu
 
     from . import __version__
 
-    return {"robocosim": __version__, "fmpy": fmpy.__version__, "pythonfmu": pythonfmu.__version__,
+    try:   # from the metadata: importing pythonfmu would cost more than the run of a short system
+        pythonfmu = version("pythonfmu")
+    except PackageNotFoundError:
+        pythonfmu = "not installed"
+    return {"robocosim": __version__, "fmpy": fmpy.__version__, "pythonfmu": pythonfmu,
             "python": platform.python_version(), "numpy": np.__version__}
 
 

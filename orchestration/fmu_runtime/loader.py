@@ -26,6 +26,9 @@ import types
 from urllib.parse import unquote, urlparse
 
 _PREFIX = "_robocosim_fmu_"
+#: compiled code by the SHA-256 of its source: a module that several FMUs carry (plant_src in both
+#: paper FMUs, pythonfmu in every one) or that an FMU loaded again is compiled once per process
+_CODE = {}
 
 
 def resource_path(uri):
@@ -95,7 +98,12 @@ class _BundleImporter:
 
     def exec_module(self, module):
         name, _ = self._source_name(module.__name__)
-        code = compile(self.files[name], module.__spec__.origin, "exec", dont_inherit=True)
+        source = self.files[name]
+        key = hashlib.sha256(source).digest()
+        code = _CODE.get(key)
+        if code is None:   # named for tracebacks; their lines come from get_source
+            code = _CODE[key] = compile(source, f"<FMU resources>/{name}", "exec",
+                                        dont_inherit=True)
         exec(code, module.__dict__)
 
     def get_source(self, fullname):   # for tracebacks once the unzip folder is gone
