@@ -43,8 +43,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .fmu_instance import FmuCallError, FmuInstance
-from .master import (CoSimError, CoSimResult, Scheme, _open_and_initialize, _selection, _versions,
-                     coupling_order, parse_step)
+from .master import (CoSimError, CoSimResult, Scheme, _open_and_initialize, _selection,
+                     _structured, _types, _versions, coupling_order, parse_step)
 from .system import ResolvedSystem, System, SystemError_
 
 __all__ = ["cosimulate_adaptive"]
@@ -84,11 +84,11 @@ def _error_signals(resolved: ResolvedSystem, patterns: Sequence[str] | None) -> 
     if not pats:
         out = []
         for si, sv, _, _ in resolved.connections:
-            if (si, sv) not in out:
+            if (si, sv) not in out and resolved.infos[si].variables[sv].type == "Real":
                 out.append((si, sv))
         if not out:
-            raise SystemError_("--adaptive needs error signals: the system has no connections; "
-                               "name outputs with error_signals")
+            raise SystemError_("--adaptive needs error signals: the system has no Real "
+                               "connections; name Real outputs with error_signals")
         return out
     out = []
     for p in pats:
@@ -96,7 +96,13 @@ def _error_signals(resolved: ResolvedSystem, patterns: Sequence[str] | None) -> 
                 if fnmatch.fnmatchcase(f"{n}.{o}", p)]
         if not hits:
             raise SystemError_(f"error signal '{p}' matches no output of the system")
-        out += [h for h in hits if h not in out]
+        real = [h for h in hits if resolved.infos[h[0]].variables[h[1]].type == "Real"]
+        if not real:
+            n, o = hits[0]
+            raise SystemError_(f"error signal '{p}': '{n}.{o}' is "
+                               f"{resolved.infos[n].variables[o].type}; the step's error is "
+                               f"estimated on Real outputs only")
+        out += [h for h in real if h not in out]
     return out
 
 
@@ -176,12 +182,15 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
     for n, o in err_refs:
         if o not in read_names[n]:
             read_names[n].append(o)
+    all_real, real_pos, col_types = _types(resolved, read_names, columns)
     index = {n: i for i, n in enumerate(seq)}
     err_at = [(index[n], read_names[n].index(o)) for n, o in err_refs]
     rec = [(index[n], len(recorded[n])) for n in infos]
     meta = {"system": resolved.system.to_dict(), "step": "adaptive", "scheme": sch.value,
             "order": seq, "start_time_s": float(start_time), "stop_time_s": T,
             "guids": {n: i.guid for n, i in infos.items()}, "versions": _versions(),
+            "inputs_at_start_value": list(resolved.start_inputs),
+            "column_types": dict(zip(columns, col_types)),
             "extrapolation": {}, "warnings": []}
     trials: list[dict] = []
     counts = {"trials": 0, "accepted": 0, "rejected": 0, "rollbacks": 0}
@@ -196,7 +205,8 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
     try:
         try:
             readers, gathers = _open_and_initialize(resolved, seq, read_names, {}, {},
-                                                    {}, float(t0), T, True, instances)
+                                                    {}, float(t0), T, True, instances,
+                                                    typed=not all_real)
             plan = [(n, instances[n].trial_stepper(), readers[n],
                      gathers[n][0] if n in gathers else None,
                      [(index[s], k) for s, k in gathers[n][1]] if n in gathers else None)
@@ -225,8 +235,10 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                     if status == 2:
                         return n, "discard"
                     vals = read(fb)[:]
-                    if not math.isfinite(sum(vals)):
-                        bad = [read_names[n][j] for j, v in enumerate(vals) if not math.isfinite(v)]
+                    rp = real_pos[n]
+                    if not math.isfinite(sum(vals) if rp is None else sum([vals[j] for j in rp])):
+                        bad = [read_names[n][j] for j, v in enumerate(vals)
+                               if (rp is None or j in rp) and not math.isfinite(v)]
                         return n, f"non-finite output {', '.join(bad)}"
                     vals_now[index[n]] = vals
                 return None
@@ -330,8 +342,12 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                          smallest_accepted_step_s=float(min(accepted_h)) if accepted_h else None,
                          largest_accepted_step_s=float(max(accepted_h)) if accepted_h else None,
                          log=trials)})
-    data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
-    signals = np.ascontiguousarray(data).view(np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    if all_real:
+        data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
+        signals = np.ascontiguousarray(data).view(
+            np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    else:
+        signals = _structured(rows, columns, col_types)
     result = CoSimResult(signals, meta, error)
     if error:
         raise CoSimError(error, result)

@@ -28,6 +28,19 @@ __all__ = ["FmuInstance", "FmuCallError", "STATUS_NAMES"]
 
 STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
+# the FMI 2.0 call family of each variable type (an Enumeration is read and set as an Integer),
+# its C type, and the conversions between C values and Python values
+_CALL = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
+         "String": "String"}
+_CALLS = ("Real", "Integer", "Boolean", "String")
+_CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
+          "String": ctypes.c_char_p}
+_FROM_C = {"Real": lambda a: a[:], "Integer": lambda a: a[:],
+           "Boolean": lambda a: [v != 0 for v in a],
+           "String": lambda a: ["" if v is None else v.decode("utf-8", "replace") for v in a]}
+_TO_C = {"Real": float, "Integer": int, "Boolean": lambda v: fmi2True if v else fmi2False,
+         "String": lambda v: str(v).encode("utf-8")}
+
 
 class FmuCallError(RuntimeError):
     """An FMI call returned a status other than OK/Warning."""
@@ -221,6 +234,62 @@ class FmuInstance:
                 check(status, "fmi2SetReal", time)
 
         return write
+
+    def typed_reader(self, names: Sequence[str]):
+        """A function returning the current values of ``names``, of any FMI 2.0 type, as a list of
+        Python values in the order of ``names`` (float; int for Integer and Enumeration; bool;
+        str): one raw fmi2Get<Type> call per type present, each with its own value references."""
+        groups = [(call, [k for k, x in enumerate(names) if _CALL[self._type(x)] == call])
+                  for call in _CALLS]
+        plan = []
+        for call, pos in groups:
+            if not pos:
+                continue
+            n = len(pos)
+            vrs = (ctypes.c_uint * n)(*[self.vr(names[k]) for k in pos])
+            vals = (_CTYPE[call] * n)()
+            plan.append((f"fmi2Get{call}", _FROM_C[call], pos, self._bare(f"fmi2Get{call}"), vrs,
+                         ctypes.c_size_t(n), vals))
+        comp, check, width = self._component_ptr, self._check, len(names)
+
+        def read(time: float | None = None) -> list:
+            out = [None] * width
+            for call, convert, pos, get, vrs, size, vals in plan:
+                status = get(comp, vrs, size, vals)
+                if status > 1:
+                    check(status, call, time)
+                for k, v in zip(pos, convert(vals)):
+                    out[k] = v
+            return out
+
+        return read
+
+    def typed_writer(self, names: Sequence[str]):
+        """A function setting ``names``, of any FMI 2.0 type, from a sequence of Python values in
+        the order of ``names``: one raw fmi2Set<Type> call per type present."""
+        plan = []
+        for call in _CALLS:
+            pos = [k for k, x in enumerate(names) if _CALL[self._type(x)] == call]
+            if not pos:
+                continue
+            n = len(pos)
+            vrs = (ctypes.c_uint * n)(*[self.vr(names[k]) for k in pos])
+            plan.append((f"fmi2Set{call}", _TO_C[call], pos, self._bare(f"fmi2Set{call}"), vrs,
+                         ctypes.c_size_t(n), (_CTYPE[call] * n)()))
+        comp, check = self._component_ptr, self._check
+
+        def write(values, time: float | None = None) -> None:
+            for call, convert, pos, set_, vrs, size, vals in plan:
+                # the array keeps the encoded strings alive until the next write
+                vals[:] = [convert(values[k]) for k in pos]
+                status = set_(comp, vrs, size, vals)
+                if status > 1:
+                    check(status, call, time)
+
+        return write
+
+    def _type(self, name: str) -> str:
+        return self.info.variables[name].type
 
     # ------------------------------------------------------------------ calls
     def enter_initialization(self) -> None:

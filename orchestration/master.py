@@ -29,6 +29,14 @@ instance sees consistent inputs; then all exit initialization mode.
 Results are recorded at t0 and at every communication point (or every ``decimation``-th one, and
 always the last), each row stamped with the time whose values it holds; an instance between its
 own communication points contributes its last values (held).
+
+Types. Connections, values and recording cover every FMI 2.0 type: each variable is read and set
+with the call of its type (fmi2GetReal, fmi2GetInteger (also Enumeration), fmi2GetBoolean,
+fmi2GetString) and recorded in a field of its type (float64, int32, bool, str). Extrapolation and
+the non-finite check apply to Real variables. A system whose exchanged and recorded variables are
+all Real runs on the Real-only path (one fmi2GetReal per instance and step, rows copied buffer to
+buffer); any other type switches the run to the typed path. An unconnected input without a given
+value keeps its start value (listed in the metadata as ``inputs_at_start_value``).
 """
 
 from __future__ import annotations
@@ -84,6 +92,12 @@ def _extrapolation_plan(resolved: ResolvedSystem, default) -> tuple[dict, dict, 
     except (ValueError, TypeError):
         raise SystemError_(f"extrapolation order {default!r} must be 0, 1 or 2") from None
     orders, rate_names, warnings_ = {}, {}, []
+    for (ti, tv), own in resolved.extrapolation.items():
+        typ = resolved.infos[ti].variables[tv].type
+        if own and typ != "Real":
+            raise SystemError_(f"connection to '{ti}.{tv}' asks for extrapolation order {own}: "
+                               f"extrapolation applies to Real variables only ('{ti}.{tv}' is "
+                               f"{typ})")
     edges: dict[str, set[str]] = {}
     for si, _, ti, _ in resolved.connections:
         edges.setdefault(si, set()).add(ti)
@@ -101,6 +115,9 @@ def _extrapolation_plan(resolved: ResolvedSystem, default) -> tuple[dict, dict, 
     held = []
     for si, sv, ti, tv in resolved.connections:
         own = resolved.extrapolation.get((ti, tv))
+        if resolved.infos[ti].variables[tv].type != "Real":
+            orders[(ti, tv)] = 0   # the run's default extrapolates Real connections only
+            continue
         ports = resolved.rate_ports(ti, tv)
         k = default if own is None else own
         if own is None and len(ports) < k:
@@ -174,12 +191,46 @@ def _selection(resolved: ResolvedSystem, record: Sequence[str] | None):
     return recorded, read_names, columns
 
 
+#: the result field's dtype of each FMI 2.0 type (a String field's width is set at the end)
+FIELD_DTYPES = {"Real": "f8", "Integer": "i4", "Enumeration": "i4", "Boolean": "?", "String": "U"}
+
+
+def _types(resolved: ResolvedSystem, read_names: dict, columns: list[str]):
+    """(all_real, real positions per instance (None: all Real), FMI type per column)."""
+    infos = resolved.infos
+    real_pos = {}
+    for n in infos:
+        types = [infos[n].variables[v].type for v in read_names[n]]
+        real_pos[n] = None if all(t == "Real" for t in types) else \
+            [j for j, t in enumerate(types) if t == "Real"]
+    col_types = ["Real"] + [infos[c.split(".", 1)[0]].variables[c.split(".", 1)[1]].type
+                            for c in columns[1:]]
+    return all(p is None for p in real_pos.values()), real_pos, col_types
+
+
+def _structured(rows, columns: list[str], col_types: list[str]) -> np.ndarray:
+    """A structured array with a field of each column's type from ``rows`` (an object array or a
+    list of rows of Python values); a String field is as wide as its longest value."""
+    data = np.array(rows, dtype=object).reshape(len(rows), len(columns))
+    fields = []
+    for j, (c, t) in enumerate(zip(columns, col_types)):
+        dt = FIELD_DTYPES[t]
+        if dt == "U":
+            dt = f"U{max([1] + [len(x) for x in data[:, j]])}"
+        fields.append((c, dt))
+    out = np.empty(len(rows), dtype=np.dtype(fields))
+    for j, c in enumerate(columns):
+        out[c] = data[:, j].tolist()
+    return out
+
+
 def _open_and_initialize(resolved: ResolvedSystem, seq: list[str], read_names: dict,
                          orders: dict, rate_names: dict, receiver_step: dict[str, float],
                          start_time: float, stop_time: float, initial_exchange: bool,
-                         instances: dict[str, FmuInstance]):
+                         instances: dict[str, FmuInstance], typed: bool = False):
     """Open every instance (into ``instances``, which the caller closes), build a reader per
-    instance and a writer per receiver, and run initialization mode.
+    instance and a writer per receiver, and run initialization mode. ``typed``: the readers and
+    writers handle every FMI type (lists of Python values); otherwise Real only (ctypes buffers).
 
     Returns ``readers`` (instance -> read()) and ``gathers`` (receiver -> (writer, [(source
     instance, index in the source's reader), ...])). A writer of extrapolated inputs also sends the
@@ -190,7 +241,8 @@ def _open_and_initialize(resolved: ResolvedSystem, seq: list[str], read_names: d
         inst = FmuInstance(info, start_time, stop_time)
         instances[n] = inst
         inst.__enter__()
-    readers = {n: instances[n].real_reader(read_names[n]) for n in infos}
+    readers = {n: (instances[n].typed_reader if typed else instances[n].real_reader)(read_names[n])
+               for n in infos}
     pos = {n: {v: k for k, v in enumerate(read_names[n])} for n in infos}
     gathers = {}
     for n in infos:
@@ -200,7 +252,7 @@ def _open_and_initialize(resolved: ResolvedSystem, seq: list[str], read_names: d
                    if orders.get((n, tv), 0) > 0]
             names = [tv for tv, _, _ in ins] + [p for tv, _, _ in ins
                                                 for p in rate_names.get((n, tv), [])]
-            writer = instances[n].real_writer(names)
+            writer = (instances[n].typed_writer if typed else instances[n].real_writer)(names)
             if ext:
                 writer = _extrapolating(writer, ext, receiver_step[n])
             gathers[n] = (writer, [(si, k) for _, si, k in ins])
@@ -379,8 +431,10 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     t0 = Fraction(repr(float(start_time)))
 
     recorded, read_names, columns = _selection(resolved, record)
+    all_real, real_pos, col_types = _types(resolved, read_names, columns)
     n_rows = N // decimation + 1 + (1 if N % decimation else 0)
-    data = np.full((n_rows, len(columns)), np.nan)
+    data = np.full((n_rows, len(columns)), np.nan) if all_real else \
+        np.empty((n_rows, len(columns)), dtype=object)
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
             "initial_exchange": initial_exchange,
             "extrapolation": {f"{ti}.{tv}": k for (ti, tv), k in orders.items()},
@@ -388,6 +442,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
             "scheme": sch.value, "order": seq, "start_time_s": float(start_time),
             "stop_time_s": T, "base_steps": N, "decimation": decimation,
             "rates": rates, "guids": {n: i.guid for n, i in infos.items()},
+            "inputs_at_start_value": list(resolved.start_inputs),
+            "column_types": dict(zip(columns, col_types)),
             "versions": _versions()}
     steps_done = {n: 0 for n in infos}
     row = 0
@@ -400,7 +456,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
             readers, gathers = _open_and_initialize(
                 resolved, seq, read_names, orders, rate_names,
                 {n: float(rates[n] * H) for n in infos}, float(start_time), T, initial_exchange,
-                instances)
+                instances, typed=not all_real)
             steppers = {n: instances[n].stepper() for n in infos}
             rec_len = {n: len(recorded[n]) for n in infos}
             raw = {n: readers[n](float(start_time)) for n in infos}   # each reader's buffer
@@ -428,9 +484,10 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
 
             def non_finite(n: str, vals, t: float) -> _NonFinite:
                 return _NonFinite(n, [read_names[n][j] for j, v in enumerate(vals)
-                                      if not math.isfinite(v)], t)
+                                      if (real_pos[n] is None or j in real_pos[n])
+                                      and not math.isfinite(v)], t)
 
-            if all(r == 1 for r in rates.values()):
+            if all_real and all(r == 1 for r in rates.values()):
                 # single rate: every instance steps every base step; a plan per instance in order
                 index = {n: i for i, n in enumerate(seq)}
                 vals_now = [cur[n] for n in seq]
@@ -509,7 +566,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                     t_end = (A + end * P) / D
                     steppers[n](t_k, t_end - t_k)
                     vals = readers[n](t_end)[:]
-                    if not math.isfinite(sum(vals)):
+                    rp = real_pos[n]
+                    if not math.isfinite(sum(vals) if rp is None else sum([vals[j] for j in rp])):
                         raise non_finite(n, vals, t_end)
                     prev[n] = cur[n]
                     cur[n], cur_idx[n] = vals, end
@@ -555,8 +613,11 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                  "do_step_calls": steps_done, "rows": row,
                  "real_time_factor": (T - float(start_time)) / wall if wall > 0 and not error
                  else None, "error": error})
-    signals = np.ascontiguousarray(data[:row]).view(
-        np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    if all_real:
+        signals = np.ascontiguousarray(data[:row]).view(
+            np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    else:
+        signals = _structured(data[:row], columns, col_types)
     result = CoSimResult(signals, meta, error)
     if error:
         raise CoSimError(error, result)

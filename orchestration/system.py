@@ -3,8 +3,10 @@
 A system is independent of robots: any FMI 2.0 co-simulation FMUs. It comes from Python
 (:class:`System`), from a TOML or JSON file (:func:`load_system`), or is the paper's default
 (:func:`paper_system`). It is validated when built (:meth:`System.resolve`): instance and variable
-names exist, connections go from an output to an input of the same type, every input is connected
-or given a value, and errors name the offending ``instance.variable``.
+names exist, connections go from an output to an input of the same type (Real, Integer, Boolean,
+String or Enumeration), every input is connected, given a value or has a start value in its model
+description (it then keeps that value), values fit their variable's type, and errors name the
+offending ``instance.variable``.
 
 File format (TOML; JSON is the same structure)::
 
@@ -17,7 +19,7 @@ File format (TOML; JSON is the same structure)::
     fmu = "fmus/RobotPlant.fmu"      # relative to the file
     rate = 1                         # optional rate factor: steps of rate * H
     [instances.parameters]           # optional start values of parameters or unconnected inputs
-    Ke = 2.0e4
+    Ke = 2.0e4                       # (of any type: 3, true, "text"; an Enumeration's integer)
 
     [[connections]]
     from = "plant.F_n"
@@ -71,6 +73,8 @@ class VariableInfo:
     variability: str
     start: Any
     derivative_of: str | None = None   # an input-rate port: the input it is the derivative of
+    declared_type: str | None = None   # an Enumeration's type name
+    items: dict[int, str] | None = None   # an Enumeration's items: value -> name
 
 
 @dataclass
@@ -99,6 +103,7 @@ class ResolvedSystem:
     infos: dict[str, InstanceInfo]
     connections: list[tuple[str, str, str, str]]   # (src inst, src var, dst inst, dst var)
     extrapolation: dict[tuple[str, str], int | None] = field(default_factory=dict)  # per target
+    start_inputs: list[str] = field(default_factory=list)   # unconnected, at their start values
 
     def rate_ports(self, instance: str, variable: str) -> list[str]:
         """The input-rate ports of ``instance.variable``: [first derivative, second, ...]."""
@@ -175,10 +180,7 @@ class System:
                 raise SystemError_(f"instance '{inst.name}': {exc}") from None
             if md.coSimulation is None:
                 raise SystemError_(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
-            variables = {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality,
-                                              v.variability, v.start,
-                                              v.derivative.name if v.derivative is not None
-                                              else None) for v in md.modelVariables}
+            variables = {v.name: _variable_info(v) for v in md.modelVariables}
             feed = any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs) \
                 if md.outputs else False
             de = md.defaultExperiment
@@ -226,16 +228,20 @@ class System:
             targets[c.target] = c.source
             conns.append((si, sv, ti, tv))
             orders[(ti, tv)] = c.extrapolation
+        at_start = []
         for name, info in infos.items():
             for inp in info.inputs():
                 ref = f"{name}.{inp}"
                 if info.variables[inp].derivative_of is not None and ref not in targets:
                     continue   # an input-rate port: set by extrapolation, else its start value
                 if ref not in targets and inp not in info.instance.parameters:
-                    raise SystemError_(f"input '{ref}' is neither connected nor given a value")
+                    if info.variables[inp].start is None:
+                        raise SystemError_(f"input '{ref}' is neither connected nor given a "
+                                           f"value, and has no start value")
+                    at_start.append(ref)   # the FMU holds its start value (FMI 2.0 3.2.2)
                 if ref in targets and inp in info.instance.parameters:
                     raise SystemError_(f"input '{ref}' is connected and also given a value")
-        return ResolvedSystem(self, infos, conns, orders)
+        return ResolvedSystem(self, infos, conns, orders, at_start)
 
     # ------------------------------------------------------------------ files
     def to_dict(self, base: Path | None = None) -> dict:
@@ -261,6 +267,16 @@ class System:
         return d
 
 
+def _variable_info(v) -> VariableInfo:
+    """One of FMPy's model variables as a VariableInfo."""
+    declared, items = None, None
+    if v.type == "Enumeration" and v.declaredType is not None:
+        declared = v.declaredType.name
+        items = {int(i.value): i.name for i in v.declaredType.items}
+    return VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
+                        v.derivative.name if v.derivative is not None else None, declared, items)
+
+
 def _check_value(ref: str, var: VariableInfo, value: Any) -> None:
     if var.type == "Real":
         try:
@@ -274,8 +290,14 @@ def _check_value(ref: str, var: VariableInfo, value: Any) -> None:
             f = float(value)
         except (TypeError, ValueError):
             raise SystemError_(f"value {value!r} of '{ref}' is not an integer") from None
-        if not math.isfinite(f) or f != int(f):
+        if isinstance(value, bool) or not math.isfinite(f) or f != int(f):
             raise SystemError_(f"value {value!r} of '{ref}' is not an integer")
+        if not -2 ** 31 <= f < 2 ** 31:
+            raise SystemError_(f"value {value!r} of '{ref}' does not fit a 32-bit fmi2Integer")
+        if var.type == "Enumeration" and var.items and int(f) not in var.items:
+            known = ", ".join(f"{k} {n}" for k, n in sorted(var.items.items()))
+            raise SystemError_(f"value {value!r} of '{ref}' is not an item of the enumeration "
+                               f"{var.declared_type} ({known})")
     elif var.type == "Boolean":
         if str(value).lower() not in ("true", "false", "1", "0"):
             raise SystemError_(f"value {value!r} of '{ref}' is not a Boolean")

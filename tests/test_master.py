@@ -177,8 +177,8 @@ def test_system_validation_names_the_offender(test_fmus):
     s.connections = [Connection("gain.u", "integ.u"), Connection("integ.y", "gain.u")]
     bad(s, "source 'gain.u' is a input, not an output")
     s = loop(test_fmus)
-    s.connections = s.connections[:1]
-    bad(s, "input 'integ.u' is neither connected nor given a value")
+    s.connections = s.connections[:1]   # integ.u unconnected: it keeps its start value
+    assert s.resolve().start_inputs == ["integ.u"]
     s = loop(test_fmus)
     s.instances[0].parameters["zzz"] = 1.0
     bad(s, "unknown variable 'integ.zzz'")
