@@ -20,7 +20,7 @@ from plant_src import ParameterError
 from .fmu_info import FmuFileError
 from .system import SystemError_
 
-__all__ = ["main", "write_results"]
+__all__ = ["main", "write_results", "write_csv", "read_results"]
 
 
 class UsageError(Exception):
@@ -37,13 +37,47 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
     return out
 
 
+def write_csv(signals: np.ndarray, path: Path) -> Path:
+    """``signals`` as CSV, each column in its field's type: floats with the digits that round-trip
+    (``repr``), integers as integers, booleans as 0/1, strings quoted (the csv module's quoting, so
+    commas and quotes inside survive); a header line of the field names."""
+    import csv
+
+    names = signals.dtype.names
+    columns = [signals[n].astype(np.uint8) if signals.dtype[n].kind == "b" else signals[n]
+               for n in names]
+    with open(path, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerow(names)
+        # QUOTE_NONNUMERIC quotes exactly the str values; tolist() gives Python float/int/str
+        csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n").writerows(
+            zip(*[c.tolist() for c in columns]))
+    return path
+
+
+def read_results(out_dir: Path) -> np.ndarray:
+    """``results.csv`` of ``out_dir`` back as the structured array it was written from, each field
+    of the type ``metadata.json`` records for its column (all float64 without that record)."""
+    import csv
+
+    from .master import FIELD_DTYPES, _structured
+
+    meta = json.loads((out_dir / "metadata.json").read_text())
+    with open(out_dir / "results.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    names, rows = rows[0], rows[1:]
+    kinds = meta.get("column_types") or {}
+    types = [kinds.get(n, "Real") for n in names]
+    parse = {"Real": float, "Integer": int, "Enumeration": int, "Boolean": lambda x: int(x) != 0,
+             "String": str}
+    assert set(types) <= set(FIELD_DTYPES)
+    return _structured([[parse[t](x) for t, x in zip(types, r)] for r in rows], names, types)
+
+
 def write_results(signals: np.ndarray, out_dir: Path, metadata: dict, figures: bool = True) -> list[Path]:
     """Write ``results.csv``, ``metadata.json`` and (optionally) the PNG figures into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     names = signals.dtype.names
-    csv = out_dir / "results.csv"
-    data = np.column_stack([signals[n] for n in names]) if len(signals) else np.empty((0, len(names)))
-    np.savetxt(csv, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    csv = write_csv(signals, out_dir / "results.csv")
     meta = out_dir / "metadata.json"
     meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
     written = [csv, meta]
@@ -153,6 +187,9 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
     step = "0.001" if args.step is None else args.step
     print(f"co-simulation: {len(resolved.infos)} instances, "
           f"{'adaptive step' if args.adaptive else f'step {step} s'}, {scheme.value}", flush=True)
+    if resolved.start_inputs:
+        print(f"note: unconnected inputs at their start values: "
+              f"{', '.join(resolved.start_inputs)}", flush=True)
     out = Path(args.output)
     adaptive = None
     if args.adaptive:
@@ -199,8 +236,12 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
         written.append(_write_trials(out / "adaptive_steps.csv", trials))
     if failed is not None:
         print(f"robocosim: run failed: {failed}", file=sys.stderr)
-        print(f"kept {len(result.signals)} rows up to t = {result.signals['time'][-1]:g} s in "
-              f"{out}/", file=sys.stderr)
+        if len(result.signals):
+            print(f"kept {len(result.signals)} rows up to t = {result.signals['time'][-1]:g} s in "
+                  f"{out}/", file=sys.stderr)
+        else:
+            print(f"no rows were kept (the run failed before its first recorded point); "
+                  f"metadata in {out}/", file=sys.stderr)
         return 1
     m = result.metadata
     if adaptive is not None:

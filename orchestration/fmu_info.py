@@ -27,7 +27,9 @@ def _model_description(path: str | Path):
     try:
         return read_model_description(str(p))
     except Exception as exc:  # noqa: BLE001 - FMPy raises many kinds for a corrupt archive
-        raise FmuFileError(f"'{p}' is not a readable FMU: {exc}") from None
+        # one line: FMPy's validation lists one problem per line
+        text = "; ".join(x.strip(" -") for x in str(exc).splitlines() if x.strip(" -"))
+        raise FmuFileError(f"'{p}' is not a readable FMU: {text}") from None
 
 
 def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
@@ -40,16 +42,25 @@ def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
 def format_variables(path: str | Path) -> str:
     """Plain-text table for ``robocosim inspect``."""
     md = _model_description(path)
-    rows = variable_rows(path)
+    types = [v.type + (f" {v.declaredType.name}" if v.type == "Enumeration" and v.declaredType
+                       else "") for v in md.modelVariables]
+    rows = [r[:3] + (t,) + r[3:] for r, t in zip(variable_rows(path), types)]
     head = (f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid}, "
-            f"{len(rows)} variables; default experiment 0 .. {md.defaultExperiment.stopTime} s, "
-            f"step {md.defaultExperiment.stepSize} s)")
-    widths = [max(len(r[i]) for r in rows + [("name", "causality", "unit", "start", "")])
-              for i in range(4)]
-    lines = [head, "  ".join(h.ljust(w) for h, w in zip(("name", "causality", "unit", "start"),
-                                                        widths)) + "  description"]
-    lines += ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths)) + "  " + r[4] for r in rows]
+            f"{len(rows)} variables; {_default_experiment(md.defaultExperiment)})")
+    cols = ("name", "causality", "unit", "type", "start")
+    widths = [max(len(r[i]) for r in rows + [cols]) for i in range(len(cols))]
+    lines = [head, "  ".join(h.ljust(w) for h, w in zip(cols, widths)) + "  description"]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r[:5], widths)) + "  " + r[5] for r in rows]
     return "\n".join(lines)
+
+
+def _default_experiment(de) -> str:
+    """"default experiment 0 .. 10 s, step 0.1 s", leaving out what the FMU does not declare."""
+    if de is None or (de.startTime, de.stopTime, de.stepSize) == (None, None, None):
+        return "no default experiment"
+    text = f"default experiment {de.startTime or 0} .. {de.stopTime} s" if de.stopTime is not None \
+        else f"default experiment from {de.startTime or 0} s (no stop time)"
+    return text + (f", step {de.stepSize} s" if de.stepSize is not None else ", no step size")
 
 
 def _markdown(path: Path) -> str:
