@@ -5,6 +5,11 @@ instance, its connectors, its parameter values inline as an ``ssv:ParameterSet``
 connections) and the FMUs under ``resources/``. Reading uses FMPy's SSD reader (which validates the
 file against the SSP schema) and builds a :class:`~orchestration.system.System`.
 
+Every FMI 2.0 type maps to its SSP type: connectors ``ssc:Real``, ``ssc:Integer``,
+``ssc:Boolean``, ``ssc:String`` and ``ssc:Enumeration`` (its items defined once in the SSD's
+``ssd:Enumerations``), parameter values likewise (an Enumeration's value is its item name, mapped
+back to the FMU's number on reading).
+
 SSP 1.0 has no rate factors: a multirate system cannot be exported (a clear error).
 """
 
@@ -43,6 +48,7 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
     sysel = ET.SubElement(root, _q("ssd", "System"), {"name": name})
     elements = ET.SubElement(sysel, _q("ssd", "Elements"))
     sources = {}
+    enums: dict[str, dict[int, str]] = {}   # enumeration type -> items, for ssd:Enumerations
     for inst in system.instances:
         info = resolved.infos[inst.name]
         src = f"resources/{inst.name}_{Path(inst.fmu).name}"
@@ -59,8 +65,10 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
                 continue   # e.g. input-rate ports left at their start values (FMPy's SSP
                 # simulator wires unconnected input connectors to the last connection it read)
             c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname, "kind": v.causality})
-            ET.SubElement(c, _q("ssc", v.type if v.type in ("Real", "Integer", "Boolean", "String")
-                                else "Real"))
+            if v.type == "Enumeration":
+                ET.SubElement(c, _q("ssc", "Enumeration"), {"name": _enum_name(v, enums)})
+            else:
+                ET.SubElement(c, _q("ssc", v.type))
         if inst.parameters:
             pb = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
                                _q("ssd", "ParameterBinding"))
@@ -68,10 +76,15 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
                                _q("ssv", "ParameterSet"), {"version": "1.0", "name": inst.name})
             params = ET.SubElement(ps, _q("ssv", "Parameters"))
             for pname, value in inst.parameters.items():
-                typ = info.variables[pname].type
+                var = info.variables[pname]
+                typ = var.type
                 p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": pname})
                 if typ == "Real":
                     ET.SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
+                elif typ == "Enumeration" and var.items:
+                    ET.SubElement(p, _q("ssv", "Enumeration"),
+                                  {"value": var.items[int(float(value))],
+                                   "name": _enum_name(var, enums)})
                 elif typ in ("Integer", "Enumeration"):
                     ET.SubElement(p, _q("ssv", "Integer"), {"value": str(int(float(value)))})
                 elif typ == "Boolean":
@@ -90,6 +103,12 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
             stop = resolved.stop_time()
         except SystemError_:
             stop = None
+    if enums:
+        defs = ET.SubElement(root, _q("ssd", "Enumerations"))
+        for ename, items in enums.items():
+            e = ET.SubElement(defs, _q("ssc", "Enumeration"), {"name": ename})
+            for value, iname in sorted(items.items()):
+                ET.SubElement(e, _q("ssc", "Item"), {"name": iname, "value": str(value)})
     exp = {"startTime": "0.0"}
     if stop is not None:
         exp["stopTime"] = repr(float(stop))
@@ -102,6 +121,35 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
         for arc, src in sorted(sources.items()):
             z.write(src, arcname=arc)
     return out
+
+
+def _enum_name(var, enums: dict[str, dict[int, str]]) -> str:
+    """The SSD name of ``var``'s enumeration type (registered in ``enums``); types of the same name
+    and other items get distinct names."""
+    items = var.items or {}
+    base = var.declared_type or var.name
+    name, k = base, 1
+    while name in enums and enums[name] != items:
+        k += 1
+        name = f"{base}_{k}"
+    enums[name] = items
+    return name
+
+
+def _enum_value(fmu: Path, component: str, pname: str, item: str) -> int:
+    """The number of enumeration item ``item`` of variable ``pname`` in ``fmu``."""
+    from fmpy import read_model_description
+
+    for v in read_model_description(str(fmu)).modelVariables:
+        if v.name == pname and v.type == "Enumeration" and v.declaredType is not None:
+            for it in v.declaredType.items:
+                if it.name == item:
+                    return int(it.value)
+            names = ", ".join(it.name for it in v.declaredType.items)
+            raise SystemError_(f"SSP parameter '{component}.{pname}': '{item}' is not an item of "
+                               f"{v.declaredType.name} ({names})")
+    raise SystemError_(f"SSP parameter '{component}.{pname}' is an Enumeration but the FMU has no "
+                       f"enumeration variable of that name")
 
 
 def _typed(typ: str | None, value):
@@ -132,6 +180,9 @@ def load_ssp(path: str | Path) -> System:
     atexit.register(shutil.rmtree, tmp, True)
     with zipfile.ZipFile(p) as z:
         z.extractall(tmp)
+        # FMPy's reader leaves out the default experiment: its stop time is the system's
+        de = ET.fromstring(z.read("SystemStructure.ssd")).find("ssd:DefaultExperiment", NS)
+    stop = de.get("stopTime") if de is not None else None
     instances = []
     for el in ssd.system.elements:
         if not isinstance(el, Component):
@@ -141,8 +192,13 @@ def load_ssp(path: str | Path) -> System:
         for binding in el.parameterBindings:
             for pset in binding.parameterValues:
                 for par in pset.parameters:
-                    params[par.name] = _typed(par.type, par.value)
+                    params[par.name] = _enum_value(tmp / el.source, el.name, par.name, par.value) \
+                        if par.type == "Enumeration" else _typed(par.type, par.value)
         instances.append(Instance(el.name, tmp / el.source, params))
     conns = [Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}")
              for c in ssd.system.connections]
-    return System(instances, conns)
+    try:
+        stop_time = None if stop is None else float(stop)
+    except ValueError:
+        raise SystemError_(f"SSP file '{p}': stopTime {stop!r} is not a number") from None
+    return System(instances, conns, stop_time)
