@@ -547,6 +547,12 @@ class StudyConfig:
                      + self.verdict.growth):
             if name not in outputs:
                 raise _usage(f"metric signal '{name}' is not an output of the system")
+        for name in m.force + m.position + list(m.compare or []) + self.verdict.growth:
+            inst, var = name.split(".", 1)
+            typ = r0.infos[inst].variables[var].type
+            if typ != "Real":
+                raise _usage(f"metric signal '{name}' is {typ}: metrics are computed on Real "
+                             f"signals only")
         for bond in m.power_bonds:
             if bond["effort"] not in targets:
                 raise _usage(f"power bond effort '{bond['effort']}' is not a connected input"

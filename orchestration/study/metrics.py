@@ -9,6 +9,9 @@ Three groups, so that the FMI-generic part knows nothing about robots:
 * the paper system's tracking metrics (:func:`tracking_metrics`, through
   :func:`orchestration.metrics.scenario_metrics`), NaN for any other system.
 
+Every metric is computed on Real signals (float fields); signals of the other FMI types (Integer,
+Boolean, String, Enumeration) are carried in the results but enter no metric and no verdict.
+
 Reconstructing what a receiver was given. With one rate, decimation 1 and the initial exchange
 (what the study runs), row n holds every output at t_n. Over step n (t_n -> t_{n+1}) a connected
 input receives the source's value of row m(n) = n + 1 if the scheme is Gauss-Seidel and the source
@@ -51,7 +54,7 @@ def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, flo
     (status, reason, fail_time)
         fail_time (s) is None for a stable run.
     """
-    names = [n for n in signals.dtype.names if n != "time"]
+    names = [n for n in signals.dtype.names if n != "time" and signals.dtype[n].kind == "f"]
     t = signals["time"]
     first: tuple[float, str] | None = None
     for n in names:
@@ -159,7 +162,7 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
     if ref is None or len(run["time"]) < 2:
         return out
     t, tr = run["time"], ref["time"]
-    compared = [s for s in run if s != "time" and s in ref]
+    compared = [s for s in run if s != "time" and s in ref and run[s].dtype.kind == "f"]
     per = {}
     for s in compared:
         a, b = _on_common_grid(t, run[s], tr, ref[s])
@@ -236,6 +239,8 @@ def coupling_defects(signals: np.ndarray, meta: dict,
     out = {}
     for si, sv, ti, tv in connections:
         y = signals[f"{si}.{sv}"]
+        if y.dtype.kind != "f":
+            continue   # not a Real connection
         k = int(meta["extrapolation"].get(f"{ti}.{tv}", 0))
         u_end, _ = received_values(y, k, _ahead(meta, si, ti))
         with np.errstate(invalid="ignore"):

@@ -385,7 +385,8 @@ def _signal_columns(signals: dict, config: dict) -> list[str]:
     if not arrays:
         return []
     common = [n for n in arrays[0].dtype.names if n != "time"
-              and all(n in a.dtype.names for a in arrays)]
+              and all(n in a.dtype.names for a in arrays)
+              and arrays[0].dtype[n].kind in "fiub"]   # strings are not plotted
     if wanted:
         return [n for n in wanted if n in common][:3]
     for preferred in (["plant.F_n", "controller.delta"], ["mass.x", "mass.v"]):

@@ -412,7 +412,7 @@ class StudyResult:
 
 def _signals_array(d: dict[str, np.ndarray]) -> np.ndarray:
     names = list(d)
-    arr = np.empty(len(d["time"]), dtype=[(n, "f8") for n in names])
+    arr = np.empty(len(d["time"]), dtype=[(n, d[n].dtype) for n in names])   # each its type
     for n in names:
         arr[n] = d[n]
     return arr
