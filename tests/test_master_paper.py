@@ -108,8 +108,14 @@ def test_cli_missing_corrupt_fmu_and_unconnected_input(fmu_dir, tmp_path):
     sysfile = tmp_path / "u.json"
     sysfile.write_text(json.dumps({"instances": [
         {"name": "plant", "fmu": str(fmu_dir / "RobotPlant.fmu")}]}))
-    r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "z"))
-    assert r.returncode == 2 and "input 'plant.u1' is neither connected nor given a value" in r.stderr
+    # the plant alone: its unconnected inputs keep their start values, with a note naming them
+    r = robocosim("run", "--system", str(sysfile), "--stop-time", "0.01", "--no-figures",
+                  "--output", str(tmp_path / "z"))
+    assert r.returncode == 0, r.stderr
+    assert "note: unconnected inputs at their start values: plant.u1, plant.u2, plant.u3" \
+        in r.stdout
+    meta = json.loads((tmp_path / "z" / "metadata.json").read_text())
+    assert meta["inputs_at_start_value"] == ["plant.u1", "plant.u2", "plant.u3"]
     sysfile.write_text("{ not json")
     r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "z"))
     assert r.returncode == 2 and "is malformed" in r.stderr and "Traceback" not in r.stderr
