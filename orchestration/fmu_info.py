@@ -28,7 +28,8 @@ def _model_description(path: str | Path):
         return read_model_description(str(p))
     except Exception as exc:  # noqa: BLE001 - FMPy raises many kinds for a corrupt archive
         # one line: FMPy's validation lists one problem per line
-        text = "; ".join(x.strip(" -") for x in str(exc).splitlines() if x.strip(" -"))
+        lines = [x.strip(" -") for x in str(exc).splitlines() if x.strip(" -")] or [repr(exc)]
+        text = " ".join(lines[:1] + ["; ".join(lines[1:])] if len(lines) > 1 else lines)
         raise FmuFileError(f"'{p}' is not a readable FMU: {text}") from None
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -125,7 +126,8 @@ def test_unconnected_inputs_keep_their_start_values_and_are_listed(cf, tmp_path)
     with pytest.raises(SystemError_) as exc:
         bad.resolve()
     assert str(exc.value).startswith("instance 'q': ")
-    assert 'Variable "int_in" (line 19) has no start value' in str(exc.value)
+    assert re.search(r'modelDescription.xml: Variable "int_in" \(line \d+\) has no start value',
+                     str(exc.value))
     assert "\n" not in str(exc.value)
     r = robocosim("inspect", str(cf["no_start"]))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
@@ -249,6 +251,29 @@ def test_extrapolation_and_error_signals_are_for_real_variables(cf):
         cosimulate_adaptive(flags, error_signals=["c.count"])
     with pytest.raises(SystemError_, match="error signal 'c.\\*': 'c.count' is Integer"):
         cosimulate_adaptive(flags, error_signals=["c.*"])
+
+
+def test_an_adaptive_run_records_every_type(cf, tmp_path):
+    """Leaky (Real, rollback) in a loop through the pass-through, which saves its state too: the
+    error control uses the Real connections, the other types are recorded in their dtypes."""
+    from test_adaptive import _leaky_fmu
+
+    values = {k: v for k, v in VALUES.items() if k != "real_in"}
+    s = System([Instance("l", _leaky_fmu(tmp_path)), Instance("p", cf["passthrough"], values)],
+               [Connection("l.y", "p.real_in"), Connection("p.real_out", "l.u")], stop_time=1.0)
+    r = cosimulate_adaptive(s, rtol=1e-4, atol=1e-6, min_step="1/1024", max_step="0.25")
+    sig, a = r.signals, r.metadata["adaptive"]
+    assert a["error_signals"] == ["l.y", "p.real_out"] and a["rollbacks"] > 0
+    t = sig["time"]
+    assert len(t) == 2 * a["accepted"] + 1 and t[-1] == 1.0
+    # y' = y with the input held: y_{n+1} = (1 + h_n) y_n on the accepted points, exactly
+    np.testing.assert_allclose(sig["l.y"], np.cumprod(np.concatenate([[1.0], 1.0 + np.diff(t)])),
+                               rtol=1e-13)
+    np.testing.assert_array_equal(sig["p.real_out"], sig["l.y"])
+    for t_ in ("int", "enum", "bool", "string"):
+        assert list(sig[f"p.{t_}_out"]) == [VALUES[f"{t_}_in"]] * len(t), t_
+    assert sig["p.int_out"].dtype == np.int32 and sig["p.bool_out"].dtype == np.bool_
+    assert sig["p.string_out"].dtype.kind == "U"
 
 
 # ---------------------------------------------------------------------- failures

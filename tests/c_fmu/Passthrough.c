@@ -7,7 +7,10 @@
  * Enumeration (through fmi2GetInteger/fmi2SetInteger) 5 enum_in, 6 enum_out; Boolean 7 bool_in,
  * 8 bool_out; String 9 string_in, 10 string_out. The inputs start at the model description's start
  * values: 1.5, 7, 2, true and the text  say "hi", twice  (a comma and quotes, for CSV quoting).
+ * It saves and restores its values (fmi2GetFMUstate / fmi2SetFMUstate), so it can take part in
+ * an adaptive run with rollback.
  */
+#define TEST_FMU_HAS_STATE
 #include "common.h"
 
 #define START_TEXT "say \"hi\", twice"
@@ -148,4 +151,42 @@ FMI2_Export fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference v
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
     (void)c; (void)t; (void)no_prior;
     return h > 0 ? fmi2OK : fmi2Error;
+}
+
+typedef struct {
+    double r;
+    int i, e;
+    fmi2Boolean b;
+    char *s;
+} PassState;
+
+FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Pass *p = c;
+    PassState *st = *state ? (PassState *)*state : calloc(1, sizeof(PassState));
+    if (!st) return fmi2Error;
+    char *s = copy(p->s);
+    if (!s) return fmi2Error;
+    free(st->s);
+    st->r = p->r; st->i = p->i; st->e = p->e; st->b = p->b; st->s = s;
+    *state = st;
+    return fmi2OK;
+}
+FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    Pass *p = c;
+    PassState *st = state;
+    if (!st) return fmi2Error;
+    char *s = copy(st->s);
+    if (!s) return fmi2Error;
+    free(p->s);
+    p->r = st->r; p->i = st->i; p->e = st->e; p->b = st->b; p->s = s;
+    return fmi2OK;
+}
+FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    (void)c;
+    if (state && *state) {
+        free(((PassState *)*state)->s);
+        free(*state);
+        *state = NULL;
+    }
+    return fmi2OK;
 }

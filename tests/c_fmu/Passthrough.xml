@@ -2,7 +2,8 @@
 <fmiModelDescription fmiVersion="2.0" modelName="Passthrough" guid="{5b1e8e59-0c55-4d0e-9d56-4c0ffee00003}"
     description="every output equals its input of the same type (direct feedthrough)"
     generationTool="robocosim tests" variableNamingConvention="flat" numberOfEventIndicators="0">
-  <CoSimulation modelIdentifier="Passthrough" canHandleVariableCommunicationStepSize="true"/>
+  <CoSimulation modelIdentifier="Passthrough" canHandleVariableCommunicationStepSize="true"
+      canGetAndSetFMUstate="true"/>
   <TypeDefinitions>
     <SimpleType name="Colour">
       <Enumeration>

@@ -21,6 +21,7 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size
     (void)c; (void)on; (void)n; (void)cat; return fmi2OK;
 }
 FMI2_Export fmi2Status fmi2Reset(fmi2Component c) { (void)c; return fmi2Error; }
+#ifndef TEST_FMU_HAS_STATE   /* an FMU that saves its state defines these three itself */
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     (void)c; (void)s; return fmi2Error;
 }
@@ -30,6 +31,7 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     (void)c; (void)s; return fmi2Error;
 }
+#endif
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
     (void)c; (void)s; (void)n; return fmi2Error;
 }
