@@ -116,7 +116,8 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                         error_signals: Sequence[str] | None = None,
                         order: Sequence[str] | None = None,
                         safety: float = 0.9, min_factor: float = 0.2, max_factor: float = 2.0,
-                        progress: Callable[[int, int], None] | None = None) -> CoSimResult:
+                        progress: Callable[[int, int], None] | None = None,
+                        control: "RunControl | None" = None) -> CoSimResult:
     """Co-simulate ``system`` with error-controlled communication steps (see the module docstring).
 
     Parameters
@@ -195,6 +196,10 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
     trials: list[dict] = []
     counts = {"trials": 0, "accepted": 0, "rejected": 0, "rollbacks": 0}
     rows: list[list[float]] = []
+    if control is not None:   # the accepted rows so far and the FMU folders, for a watchdog
+        control.partial = lambda: CoSimResult(
+            _signals(list(rows), columns, col_types, all_real), dict(meta, rows=len(rows)), None)
+        control.unzip_dirs = lambda: [i.unzip_dir for i in list(instances.values()) if i.unzip_dir]
     steps_done = {n: 0 for n in infos}
     accepted_h: list[Fraction] = []
     error: str | None = None
@@ -305,6 +310,10 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                     no_growth = False
                     if progress is not None:
                         progress(int(1000 * (t - t0) / total), 1000)
+                    if control is not None and control.reason is not None:
+                        meta["interrupted"] = {"reason": control.reason, "time_s": float(t),
+                                               "signal": control.signum}
+                        raise _Stop(f"{control.reason} at t = {float(t)!r} s")
                 else:
                     counts["rejected"] += 1
                     if moved:
@@ -342,12 +351,7 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
                          smallest_accepted_step_s=float(min(accepted_h)) if accepted_h else None,
                          largest_accepted_step_s=float(max(accepted_h)) if accepted_h else None,
                          log=trials)})
-    if all_real:
-        data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
-        signals = np.ascontiguousarray(data).view(
-            np.dtype([(c, "f8") for c in columns])).reshape(-1)
-    else:
-        signals = _structured(rows, columns, col_types)
+    signals = _signals(rows, columns, col_types, all_real)
     result = CoSimResult(signals, meta, error)
     if error:
         raise CoSimError(error, result)
@@ -356,3 +360,11 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
 
 class _Stop(Exception):
     """The adaptive run cannot go on (message says why)."""
+
+
+def _signals(rows: list, columns: list[str], col_types: list[str], all_real: bool) -> np.ndarray:
+    if all_real:
+        data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
+        return np.ascontiguousarray(data).view(
+            np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    return _structured(rows, columns, col_types)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import shutil
 import sys
 import time
 import warnings
@@ -18,6 +20,8 @@ import numpy as np
 from plant_src.parameters import ParameterError
 
 from .fmu_info import FmuFileError
+from .output import RunFolder
+from .run_control import RunControl
 from .system import SystemError_
 
 __all__ = ["main", "write_results", "write_csv", "read_results"]
@@ -222,33 +226,67 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
                         error_signals=args.error_signal or None)
     elif args.atol is not None or args.rtol is not None:
         raise UsageError("--rtol and --atol apply to --adaptive (or --monolithic)")
-    try:
-        order = [s.strip() for s in args.order.split(",")] if args.order else None
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            if adaptive is not None:
-                result = cosimulate_adaptive(resolved, scheme=scheme, stop_time=args.stop_time,
-                                             record=args.record or None, order=order,
-                                             progress=progress, **adaptive)
-            else:
-                result = cosimulate(resolved, step, scheme, args.stop_time,
-                                    record=args.record or None, decimation=args.decimation,
-                                    order=order, progress=progress,
-                                    extrapolation=args.extrapolation)
-        for w in caught:
-            print(f"robocosim: warning: {w.message}", file=sys.stderr)
-        failed = None
-    except CoSimError as exc:
-        result, failed = exc.result, exc
+    order = [s.strip() for s in args.order.split(",")] if args.order else None
+    if args.timeout is not None and not (np.isfinite(args.timeout) and args.timeout > 0):
+        raise UsageError(f"--timeout {args.timeout!r} must be finite and > 0 s")
     step_text = (f"adaptive H {args.min_step} .. {args.max_step} s" if adaptive is not None
                  else f"H = {step} s")
-    meta = dict(result.metadata, title=title + f", {step_text}, {scheme.value}")
-    if adaptive is not None:   # the per-trial log goes to its own CSV
-        a = meta["adaptive"] = dict(meta["adaptive"])
-        trials = a.pop("log")
-    written = write_results(result.signals, out, meta, figures=not args.no_figures)
-    if adaptive is not None:
-        written.append(_write_trials(out / "adaptive_steps.csv", trials))
+    with RunFolder(out) as folder:   # checked and locked before the first step
+
+        def finish(result, figures: bool) -> list[Path]:
+            meta = dict(result.metadata, title=title + f", {step_text}, {scheme.value}")
+            if adaptive is not None:   # the per-trial log goes to its own CSV
+                a = meta["adaptive"] = dict(meta["adaptive"])
+                trials = a.pop("log")
+            written = write_results(result.signals, folder.path, meta,
+                                    figures=figures and not args.no_figures)
+            if adaptive is not None:
+                written.append(_write_trials(folder.path / "adaptive_steps.csv", trials))
+            folder.commit()
+            return [out / p.name for p in written]
+
+        def on_hang(ctl: RunControl) -> None:   # the watchdog's thread: an FMU call hangs
+            partial = ctl.partial() if ctl.partial is not None else None
+            if partial is not None:
+                t = partial.signals["time"][-1] if len(partial.signals) else None
+                partial.metadata["interrupted"] = {"reason": ctl.reason, "time_s": t,
+                                                   "signal": ctl.signum, "hung": True}
+                partial.metadata["error"] = f"{ctl.reason}; an FMU call did not return"
+                finish(partial, figures=False)   # no plotting outside the main thread
+            for d in ctl.unzip_dirs():
+                shutil.rmtree(d, ignore_errors=True)
+            print(f"robocosim: {ctl.reason}, but an FMU call did not return within "
+                  f"{ctl.grace:g} s: ended; kept {len(partial.signals) if partial else 0} rows "
+                  f"in {out}/", file=sys.stderr, flush=True)
+
+        control = RunControl(timeout=args.timeout, on_hang=on_hang)
+        try:
+            with warnings.catch_warnings(record=True) as caught, control:
+                warnings.simplefilter("always")
+                if adaptive is not None:
+                    result = cosimulate_adaptive(resolved, scheme=scheme, stop_time=args.stop_time,
+                                                 record=args.record or None, order=order,
+                                                 progress=progress, control=control, **adaptive)
+                else:
+                    result = cosimulate(resolved, step, scheme, args.stop_time,
+                                        record=args.record or None, decimation=args.decimation,
+                                        order=order, progress=progress,
+                                        extrapolation=args.extrapolation, control=control)
+            for w in caught:
+                print(f"robocosim: warning: {w.message}", file=sys.stderr)
+            failed = None
+        except CoSimError as exc:
+            result, failed = exc.result, exc
+        # a signal while the results are written is answered once they are complete
+        with RunControl(grace=math.inf) as writing:
+            written = finish(result, figures=True)
+    if control.reason is not None or writing.reason is not None:
+        stop = control if control.reason is not None else writing
+        rows = len(result.signals)
+        when = f" at t = {result.signals['time'][-1]:g} s" if rows and stop is control else \
+            " while the results were written (they are complete)"
+        print(f"robocosim: {stop.reason}{when}; kept {rows} rows in {out}/", file=sys.stderr)
+        return stop.exit_status
     if failed is not None:
         print(f"robocosim: run failed: {failed}", file=sys.stderr)
         if len(result.signals):
@@ -289,8 +327,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not args.monolithic:
         return _cmd_cosim(args)
     # only here: the monolithic reference imports SciPy (solve_ivp), which co-simulation never needs
-    from .metrics import format_metrics, scenario_metrics
-    from .monolithic import run_monolithic
     from .scenario import Scenario
 
     if args.system or args.rate or args.record or args.order or args.extrapolation or \
@@ -299,7 +335,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
                          "--atol apply to co-simulation, not --monolithic")
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
+    if args.timeout is not None:
+        raise UsageError("--timeout applies to co-simulation, not --monolithic")
     scenario = Scenario.paper(args.preset, _parse_sets(args.set), args.stop_time)
+    out = Path(args.output)
+    with RunFolder(out) as folder:   # checked and locked before the run
+        return _monolithic(args, scenario, folder, out)
+
+
+def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path) -> int:
+    from .metrics import format_metrics, scenario_metrics
+    from .monolithic import run_monolithic
+
     print(f"monolithic run: preset '{scenario.preset}', 0 .. {scenario.stop_time:g} s, "
           f"solve_ivp {args.method} rtol {1e-8 if args.rtol is None else args.rtol:g}",
           flush=True)
@@ -315,8 +362,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "stop_time_s": scenario.stop_time, "solver": result.info, "wall_time_s": wall,
         "parameters": scenario.parameters(), "metrics": metrics,
     }
-    out = Path(args.output)
-    written = write_results(result.signals, out, metadata, figures=not args.no_figures)
+    written = write_results(result.signals, folder.path, metadata, figures=not args.no_figures)
+    folder.commit()
     print(f"done in {wall:.1f} s ({result.info['nfev']} evaluations); wrote {len(written)} files "
           f"to {out}/")
     print(format_metrics(metrics))
@@ -420,6 +467,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "the system's error_signals, for the paper system F_n and x_D, y_D, z_D)")
     run.add_argument("--method", default="LSODA", choices=["LSODA", "Radau", "BDF"])
     run.add_argument("--no-figures", action="store_true", help="write CSV and JSON only")
+    run.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                     help="stop a co-simulation after this wall-clock time and keep its rows "
+                          "(exit status 1)")
     run.set_defaults(func=_cmd_run)
     build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
     build.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")

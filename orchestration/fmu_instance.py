@@ -119,6 +119,11 @@ class FmuInstance:
             shutil.rmtree(self._dir, ignore_errors=True)
             self._dir = None
 
+    @property
+    def unzip_dir(self) -> str | None:
+        """The folder the FMU is unzipped into (None once removed)."""
+        return self._dir
+
     def _model_identifier(self) -> str:
         if self.info.model_identifier is not None:   # read with the model description by resolve
             return self.info.model_identifier

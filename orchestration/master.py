@@ -44,18 +44,22 @@ from __future__ import annotations
 import enum
 import fnmatch
 import math
+import os
 import platform
 import time
 import warnings
 from dataclasses import dataclass, field
 from fractions import Fraction
 from operator import itemgetter
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from .fmu_instance import FmuCallError, FmuInstance
 from .system import ResolvedSystem, System, SystemError_
+
+if TYPE_CHECKING:
+    from .run_control import RunControl
 
 __all__ = ["Scheme", "Extrapolation", "CoSimResult", "CoSimError", "cosimulate", "parse_step", "coupling_order",
            "time_grid"]
@@ -384,7 +388,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                order: Sequence[str] | None = None,
                progress: Callable[[int, int], None] | None = None,
                initial_exchange: bool = True,
-               extrapolation: "int | Extrapolation" = 0) -> CoSimResult:
+               extrapolation: "int | Extrapolation" = 0,
+               control: "RunControl | None" = None) -> CoSimResult:
     """Run a co-simulation of ``system`` with fixed communication steps.
 
     Parameters
@@ -414,6 +419,11 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
         Exchange connected values in initialization mode and before the first step (default).
         False leaves every input at its start value for the first step, as importers do that start
         connectors at zero (FMPy's ``simulate_ssp``); useful only to compare with them.
+    control : RunControl, optional
+        Checked after every base step: once its ``reason`` is set (a signal, a wall-clock limit),
+        stepping stops and :class:`CoSimError` is raised with the rows so far and
+        ``metadata["interrupted"]``. Its ``partial`` is set to a function returning those rows
+        (for a watchdog, while an FMU call does not return).
 
     Returns
     -------
@@ -438,6 +448,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     recorded, read_names, columns = _selection(resolved, record)
     all_real, real_pos, col_types = _types(resolved, read_names, columns)
     n_rows = N // decimation + 1 + (1 if N % decimation else 0)
+    check_recording_fits(n_rows, len(columns), all_real)
     data = np.full((n_rows, len(columns)), np.nan) if all_real else \
         np.empty((n_rows, len(columns)), dtype=object)
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
@@ -456,6 +467,10 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     error: str | None = None
     loop_start = None
     instances: dict[str, FmuInstance] = {}
+    if control is not None:
+        control.partial = lambda: _partial_result(data, columns, col_types, all_real, meta)
+        control.unzip_dirs = lambda: [i.unzip_dir for i in list(instances.values()) if i.unzip_dir]
+    ctl = control
     try:
         try:
             readers, gathers = _open_and_initialize(
@@ -556,6 +571,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                         if progress is not None and (k + 1) % every == 0:
                             progress(k + 1, N)
                         done = k + 1
+                        if ctl is not None and ctl.reason is not None:
+                            raise _Stopped(ctl.reason, t1)
                 finally:
                     for n, i, *_ in plan:
                         steps_done[n] = done
@@ -601,6 +618,12 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                         row += 1
                     if progress is not None and (k + 1) % every == 0:
                         progress(k + 1, N)
+                    if ctl is not None and ctl.reason is not None:
+                        raise _Stopped(ctl.reason, (A + (k + 1) * P) / D)
+        except _Stopped as exc:
+            error = f"{exc.reason} at t = {exc.time!r} s"
+            meta["interrupted"] = {"reason": exc.reason, "time_s": exc.time,
+                                   "signal": control.signum}
         except FmuCallError as exc:
             log = "\n".join(exc.log[-20:])
             error = f"{exc}" + (f"\nFMU log of '{exc.instance}':\n{log}" if log else "")
@@ -627,6 +650,67 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     if error:
         raise CoSimError(error, result)
     return result
+
+
+def _partial_result(data: np.ndarray, columns: list[str], col_types: list[str], all_real: bool,
+                    meta: dict) -> CoSimResult:
+    """The rows recorded so far (those with a time), while the run may still be going on."""
+    times = data[:, 0]
+    done = ~np.isnan(times.astype(float)) if all_real else \
+        np.array([v is not None for v in times], dtype=bool)
+    row = int(np.argmin(done)) if not done.all() else len(done)
+    if all_real:
+        signals = np.ascontiguousarray(data[:row]).view(
+            np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    else:
+        signals = _structured(data[:row], columns, col_types)
+    return CoSimResult(signals, dict(meta, rows=row), None)
+
+
+#: the share of the available memory a recording may take
+MEMORY_SHARE = 0.8
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_recording_fits(rows: int, columns: int, all_real: bool = True) -> None:
+    """Refuse, before anything runs, a recording larger than :data:`MEMORY_SHARE` of the available
+    memory, with one line naming its size and the way out."""
+    per_value = 8 if all_real else 16     # a float, or a reference and a small object
+    need = rows * columns * per_value
+    have = available_memory()
+    if have is not None and need > MEMORY_SHARE * have:
+        raise SystemError_(f"the recording needs {_bytes(need)} ({rows} rows x {columns} columns), "
+                           f"more than {MEMORY_SHARE:.0%} of the {_bytes(have)} of memory "
+                           f"available; record less: --decimation K keeps every K-th row, "
+                           f"--record 'instance.variable' patterns keep fewer columns")
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} PB"
+
+
+class _Stopped(Exception):
+    def __init__(self, reason: str, t: float) -> None:
+        super().__init__(reason)
+        self.reason, self.time = reason, t
 
 
 class _NonFinite(Exception):

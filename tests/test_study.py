@@ -34,11 +34,8 @@ HERE = Path(__file__).resolve().parent
 # crash_above seconds; otherwise the integrator y' = u
 CRASHER = '''
 import ctypes
-import sys
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-
-sys.__dict__.setdefault("_test_fmu_pinned_globals", []).append(globals())
 
 
 class StudyCrasher(Fmi2Slave):

@@ -15,8 +15,9 @@ multiprocessing's spawn would), that
   content under the same identifier, answers ``stale`` and exits, so its owner starts a fresh one;
 * reports a crash by dying: its owner (:class:`WorkerProcess`) sees the exit signal and records the
   run as failed with it, and starts a new worker for the next run;
-* dies with its owner: on Linux the kernel sends it SIGKILL when the owner's thread that started
-  it ends (``prctl(PR_SET_PDEATHSIG)``), elsewhere a watchdog thread exits once the parent is gone.
+* dies with its owner, removing its temporary folder: on Linux the kernel sends it SIGTERM when the
+  owner's thread that started it ends (``prctl(PR_SET_PDEATHSIG)``), and a watchdog thread also
+  exits once the parent is gone.
 
 Results that say something about the environment rather than the configuration (a timeout, a
 worker killed or exited, an exception outside the run such as MemoryError, a damaged FMU copy)
@@ -344,27 +345,42 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent(parent: int | None) -> None:
-    """End this process when its parent ends: on Linux the kernel sends SIGKILL when the parent
-    thread that started it exits (even by SIGKILL); elsewhere a daemon thread polls the parent."""
+    """End this process when its parent ends, removing its temporary folder first: on Linux the
+    kernel sends SIGTERM when the parent thread that started it exits (even by SIGKILL), and the
+    handler ends the process; a daemon thread also polls the parent (it runs while the main thread
+    waits in an FMU call that released the GIL)."""
     if parent is None:
         return
+
+    def end(*_) -> None:
+        _remove_own_tmp()
+        os._exit(1)
+
+    signal.signal(signal.SIGTERM, end)
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)
-            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
                 raise OSError(ctypes.get_errno(), "prctl")
         except (OSError, AttributeError):
             pass                       # the watchdog below still runs
     if os.getppid() != parent:         # the parent ended before prctl took effect
-        os._exit(1)
+        end()
 
     def watch() -> None:
         while True:
             time.sleep(1.0)
             if os.getppid() != parent:
-                os._exit(1)
+                end()
 
     threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+def _remove_own_tmp() -> None:
+    """Remove the temporary folder the owner made for this worker (if it is one)."""
+    tmp = tempfile.gettempdir()
+    if os.path.basename(tmp).startswith("robocosim-worker-"):
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def worker_main(parent: int | None = None) -> None:
@@ -374,9 +390,7 @@ def worker_main(parent: int | None = None) -> None:
     try:
         _worker_loop()
     finally:   # the temporary folder its owner made for it (the owner removes it after a kill)
-        tmp = tempfile.gettempdir()
-        if os.path.basename(tmp).startswith("robocosim-worker-"):
-            shutil.rmtree(tmp, ignore_errors=True)
+        _remove_own_tmp()
 
 
 def _worker_loop() -> None:

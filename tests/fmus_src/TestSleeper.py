@@ -1,12 +1,8 @@
 """Test FMU: the integrator y' = u whose do_step hangs (sleeps sleep_s seconds) when the step is
 above hang_above or below hang_below, as an FMU that never returns."""
-import sys
 import time
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-
-# pythonfmu 0.7 drops one reference to this dictionary per instantiation (see TestGain.py)
-sys.__dict__.setdefault("_test_fmu_pinned_globals", []).append(globals())
 
 
 class TestSleeper(Fmi2Slave):
