@@ -46,6 +46,8 @@ import fnmatch
 import math
 import os
 import platform
+import shutil
+import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -448,9 +450,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     recorded, read_names, columns = _selection(resolved, record)
     all_real, real_pos, col_types = _types(resolved, read_names, columns)
     n_rows = N // decimation + 1 + (1 if N % decimation else 0)
-    check_recording_fits(n_rows, len(columns), all_real)
-    data = np.full((n_rows, len(columns)), np.nan) if all_real else \
-        np.empty((n_rows, len(columns)), dtype=object)
+    rec_ = _Recording(n_rows, columns, col_types, all_real)
+    data = rec_.data
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
             "initial_exchange": initial_exchange,
             "extrapolation": {f"{ti}.{tv}": k for (ti, tv), k in orders.items()},
@@ -468,7 +469,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     loop_start = None
     instances: dict[str, FmuInstance] = {}
     if control is not None:
-        control.partial = lambda: _partial_result(data, columns, col_types, all_real, meta)
+        control.partial = lambda: CoSimResult(rec_.partial(), dict(meta), None)
         control.unzip_dirs = lambda: [i.unzip_dir for i in list(instances.values()) if i.unzip_dir]
     ctl = control
     try:
@@ -494,7 +495,7 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                 for n in infos:
                     src = cur[n] if cur_idx[n] <= k else prev[n]
                     vals.extend(src[:rec_len[n]])
-                data[r] = vals
+                rec_.put(r, vals)
 
             record_row(0, row)
             row += 1
@@ -537,6 +538,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                     col += rec_len[n]
                 done = 0   # complete base steps
                 isfinite = math.isfinite
+                cap = rec_.cap   # rows in the buffer; when streaming, it goes to disk when full
+                off = 0          # rows before the buffer (on disk)
                 t1 = A / D   # t_0
                 try:
                     for k in range(N):
@@ -563,11 +566,13 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                                     raise non_finite(n, vals, t1)
                                 vals_now[i] = vals
                         if (k + 1) % decimation == 0 or k + 1 == N:
-                            base = row * width
+                            base = (row - off) * width
                             flat[base] = t1
                             for a, b, view in rec:
                                 flat[base + a:base + b] = view
                             row += 1
+                            if row - off == cap:
+                                off = rec_.flush(row)
                         if progress is not None and (k + 1) % every == 0:
                             progress(k + 1, N)
                         done = k + 1
@@ -641,30 +646,79 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
                  "do_step_calls": steps_done, "rows": row,
                  "real_time_factor": (T - float(start_time)) / wall if wall > 0 and not error
                  else None, "error": error})
-    if all_real:
-        signals = np.ascontiguousarray(data[:row]).view(
-            np.dtype([(c, "f8") for c in columns])).reshape(-1)
-    else:
-        signals = _structured(data[:row], columns, col_types)
+    signals = rec_.signals(row)
+    meta["recording"] = "streamed to disk" if rec_.stream else "in memory"
     result = CoSimResult(signals, meta, error)
     if error:
         raise CoSimError(error, result)
     return result
 
 
-def _partial_result(data: np.ndarray, columns: list[str], col_types: list[str], all_real: bool,
-                    meta: dict) -> CoSimResult:
-    """The rows recorded so far (those with a time), while the run may still be going on."""
-    times = data[:, 0]
-    done = ~np.isnan(times.astype(float)) if all_real else \
-        np.array([v is not None for v in times], dtype=bool)
-    row = int(np.argmin(done)) if not done.all() else len(done)
-    if all_real:
-        signals = np.ascontiguousarray(data[:row]).view(
-            np.dtype([(c, "f8") for c in columns])).reshape(-1)
-    else:
-        signals = _structured(data[:row], columns, col_types)
-    return CoSimResult(signals, dict(meta, rows=row), None)
+#: a recording larger than this is streamed to a temporary file in chunks of _CHUNK_ROWS rows;
+#: its result is a read-only memory map of that file (memory stays bounded)
+STREAM_BYTES = 512 * 1024 ** 2
+_CHUNK_ROWS = 16384
+
+
+class _Recording:
+    """The recorded rows: one preallocated array, or, for a large all-Real recording, a buffer of
+    ``_CHUNK_ROWS`` rows written to an unnamed temporary file whenever it is full."""
+
+    def __init__(self, n_rows: int, columns: list[str], col_types: list[str],
+                 all_real: bool) -> None:
+        self.columns, self.col_types, self.all_real = columns, col_types, all_real
+        width = len(columns)
+        self.stream = all_real and n_rows * width * 8 > STREAM_BYTES
+        check_recording_fits(n_rows, width, all_real, on_disk=self.stream)
+        self.cap = _CHUNK_ROWS if self.stream else n_rows + 1   # + 1: never full in memory
+        rows = _CHUNK_ROWS if self.stream else n_rows
+        self.data = np.full((rows, width), np.nan) if all_real else \
+            np.empty((rows, width), dtype=object)
+        self.file = tempfile.TemporaryFile(prefix="robocosim_rec_") if self.stream else None
+        self.off = 0   # rows already in the file
+
+    def put(self, r: int, vals: list) -> None:
+        """Row ``r`` (counted from the start of the run)."""
+        self.data[r - self.off] = vals
+        if r + 1 - self.off == self.cap:
+            self.flush(r + 1)
+
+    def flush(self, rows: int) -> int:
+        """Write the buffer's first ``rows - off`` rows to the file; return the new offset."""
+        n = rows - self.off
+        self.file.write(memoryview(self.data[:n]).cast("B"))
+        self.data[:n] = np.nan
+        self.off = rows
+        return rows
+
+    def _dtype(self) -> np.dtype:
+        return np.dtype([(c, "f8") for c in self.columns])
+
+    def signals(self, rows: int) -> np.ndarray:
+        if not self.stream:
+            if self.all_real:
+                return np.ascontiguousarray(self.data[:rows]).view(self._dtype()).reshape(-1)
+            return _structured(self.data[:rows], self.columns, self.col_types)
+        if rows > self.off:
+            self.flush(rows)
+        self.file.flush()
+        if rows == 0:
+            return np.empty(0, dtype=self._dtype())
+        return np.memmap(self.file, dtype=self._dtype(), mode="r", shape=(rows,))
+
+    def partial(self) -> np.ndarray:
+        """The rows recorded so far (those with a time), while the run may still be going on."""
+        times = self.data[:, 0]
+        done = ~np.isnan(times.astype(float)) if self.all_real else \
+            np.array([v is not None for v in times], dtype=bool)
+        in_buffer = int(np.argmin(done)) if not done.all() else len(done)
+        if not self.stream:
+            return self.signals(in_buffer)
+        head = np.fromfile(self.file.name if isinstance(self.file.name, str) else
+                           f"/proc/self/fd/{self.file.fileno()}", dtype=self._dtype(),
+                           count=self.off)
+        tail = np.ascontiguousarray(self.data[:in_buffer]).view(self._dtype()).reshape(-1)
+        return np.concatenate([head, tail])
 
 
 #: the share of the available memory a recording may take
@@ -686,16 +740,25 @@ def available_memory() -> int | None:
         return None
 
 
-def check_recording_fits(rows: int, columns: int, all_real: bool = True) -> None:
+def check_recording_fits(rows: int, columns: int, all_real: bool = True,
+                         on_disk: bool = False) -> None:
     """Refuse, before anything runs, a recording larger than :data:`MEMORY_SHARE` of the available
-    memory, with one line naming its size and the way out."""
+    memory (or, ``on_disk``, of the free space of the temporary folder), with one line naming its
+    size and the way out."""
     per_value = 8 if all_real else 16     # a float, or a reference and a small object
     need = rows * columns * per_value
-    have = available_memory()
+    if on_disk:
+        try:
+            have, where = shutil.disk_usage(tempfile.gettempdir()).free, \
+                f"free space in {tempfile.gettempdir()}"
+        except OSError:
+            return
+    else:
+        have, where = available_memory(), "memory available"
     if have is not None and need > MEMORY_SHARE * have:
         raise SystemError_(f"the recording needs {_bytes(need)} ({rows} rows x {columns} columns), "
-                           f"more than {MEMORY_SHARE:.0%} of the {_bytes(have)} of memory "
-                           f"available; record less: --decimation K keeps every K-th row, "
+                           f"more than {MEMORY_SHARE:.0%} of the {_bytes(have)} of {where}; "
+                           f"record less: --decimation K keeps every K-th row, "
                            f"--record 'instance.variable' patterns keep fewer columns")
 
 

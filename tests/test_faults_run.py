@@ -12,6 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cli_helpers import robocosim
@@ -222,3 +223,22 @@ def test_the_recording_size_is_checked_against_the_available_memory(fmus, monkey
     with pytest.raises(SystemError_, match=r"needs 1.12 MB \(20001 rows x 7 columns\)"):
         master.cosimulate(system, "1/20000")
     assert len(master.cosimulate(system, "1/100").signals) == 101   # 5.7 kB fit
+
+
+@pytest.mark.parametrize("rate", [1, 2])   # the single-rate loop and the multirate one
+def test_a_large_recording_streams_to_disk_with_the_same_rows(fmus, monkeypatch, rate):
+    from orchestration import master
+    from orchestration.system import Connection, Instance, System
+
+    system = System([Instance("integ", fmus["integrator"], rate=rate),
+                     Instance("gain", fmus["gain"])],
+                    [Connection("integ.y", "gain.u"), Connection("gain.y", "integ.u")],
+                    stop_time=1.0)
+    in_memory = master.cosimulate(system, "1/1000")
+    monkeypatch.setattr(master, "STREAM_BYTES", 10_000)
+    monkeypatch.setattr(master, "_CHUNK_ROWS", 64)     # 1001 rows: 15 full chunks and a rest
+    streamed = master.cosimulate(system, "1/1000")
+    assert streamed.metadata["recording"] == "streamed to disk"
+    assert in_memory.metadata["recording"] == "in memory"
+    assert isinstance(streamed.signals, np.memmap) and len(streamed.signals) == 1001
+    assert streamed.signals.tobytes() == in_memory.signals.tobytes()
