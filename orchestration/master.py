@@ -328,9 +328,10 @@ def parse_step(step: "str | float | Fraction") -> Fraction:
 def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) -> int:
     """Number of base steps N = (stop - start)/step; raises if it is not an integer or a rate
     factor does not divide it."""
-    t0, T = Fraction(repr(float(start))), Fraction(repr(float(stop)))
-    if not (math.isfinite(stop) and T > t0):
+    if not (math.isfinite(start) and math.isfinite(stop)) or \
+            Fraction(repr(float(stop))) <= Fraction(repr(float(start))):
         raise SystemError_(f"stop time {stop!r} s must be finite and after the start time {start!r} s")
+    t0, T = Fraction(repr(float(start))), Fraction(repr(float(stop)))
     n = (T - t0) / step
     if n.denominator != 1:
         raise SystemError_(f"communication step {step} s does not fit the interval {start!r} .. "

@@ -242,3 +242,14 @@ def test_a_large_recording_streams_to_disk_with_the_same_rows(fmus, monkeypatch,
     assert in_memory.metadata["recording"] == "in memory"
     assert isinstance(streamed.signals, np.memmap) and len(streamed.signals) == 1001
     assert streamed.signals.tobytes() == in_memory.signals.tobytes()
+
+
+@pytest.mark.parametrize("stop", [float("nan"), float("inf"), -1.0])
+def test_cosimulate_refuses_a_non_finite_stop_time_in_one_line(fmus, stop):
+    from orchestration import master
+    from orchestration.system import Connection, Instance, System, SystemError_
+
+    system = System([Instance("integ", fmus["integrator"]), Instance("gain", fmus["gain"])],
+                    [Connection("integ.y", "gain.u"), Connection("gain.y", "integ.u")])
+    with pytest.raises(SystemError_, match="must be finite and after the start time"):
+        master.cosimulate(system, "1/10", stop_time=stop)
