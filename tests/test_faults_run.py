@@ -18,6 +18,7 @@ import pytest
 from cli_helpers import robocosim
 from orchestration.fmu_build import build_script_fmu
 from orchestration.output import MARKER
+from system_files import loop_toml
 from test_master import build_test_fmus
 
 HERE = Path(__file__).resolve().parent
@@ -34,26 +35,7 @@ def sleeper_system(fmus, tmp_path_factory):
     """Integrator (its do_step hangs for a step below 0.15 s) and gain in a loop, 1 s."""
     d = tmp_path_factory.mktemp("sleeper")
     sleeper = build_script_fmu(HERE / "fmus_src" / "TestSleeper.py", dest_dir=d)
-    path = d / "sleep.toml"
-    path.write_text(f'''stop_time = 1.0
-[[instances]]
-name = "integ"
-fmu = "{sleeper}"
-[instances.parameters]
-hang_below = 0.15
-[[instances]]
-name = "gain"
-fmu = "{fmus["gain"]}"
-[instances.parameters]
-k = -1.0
-[[connections]]
-from = "integ.y"
-to = "gain.u"
-[[connections]]
-from = "gain.y"
-to = "integ.u"
-''')
-    return path
+    return loop_toml(d / "sleep.toml", sleeper, fmus["gain"], integ_parameters="hang_below = 0.15")
 
 
 def _start(*args, cwd) -> subprocess.Popen:
@@ -100,21 +82,7 @@ def test_a_second_run_into_a_folder_being_written_is_refused(built_fmus, tmp_pat
 
 
 def test_an_earlier_runs_files_do_not_survive_a_new_run(fmus, tmp_path):
-    system = tmp_path / "loop.toml"
-    system.write_text(f'''stop_time = 1.0
-[[instances]]
-name = "integ"
-fmu = "{fmus["integrator"]}"
-[[instances]]
-name = "gain"
-fmu = "{fmus["gain"]}"
-[[connections]]
-from = "integ.y"
-to = "gain.u"
-[[connections]]
-from = "gain.y"
-to = "integ.u"
-''')
+    system = loop_toml(tmp_path / "loop.toml", fmus["integrator"], fmus["gain"])
     r = robocosim("run", "--system", str(system), "--adaptive", "--min-step", "1/1000",
                   "--max-step", "0.1", "--output", "o", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -7,41 +7,31 @@ Every test here failed on the code before the fix it covers.
 
 from __future__ import annotations
 
+import io
+import json
+import os
 import re
 import shutil
+import signal
+import subprocess
+import sys
+import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from orchestration.cli import main
+from orchestration.fmu_build import build_script_fmu
 from orchestration.ssp import export_ssp
+from orchestration.study import StudyConfig, prepare, run_study
+from orchestration.study import runner
 from orchestration.system import load_system
+from system_files import loop_toml
 from test_master import build_test_fmus
 
 HERE = Path(__file__).resolve().parent
-
-
-def _loop_toml(path: Path, integ: str, gain: str, head: str = "stop_time = 1.0") -> Path:
-    path.write_text(f'''{head}
-[[instances]]
-name = "integ"
-fmu = "{integ}"
-[instances.parameters]
-y0 = 1.0
-[[instances]]
-name = "gain"
-fmu = "{gain}"
-[instances.parameters]
-k = -1.0
-[[connections]]
-from = "integ.y"
-to = "gain.u"
-[[connections]]
-from = "gain.y"
-to = "integ.u"
-''')
-    return path
 
 
 def _rewrite(src: Path, dest: Path, change) -> Path:
@@ -92,7 +82,7 @@ def _one_line_exit_2(capsys, *argv) -> str:
 # ---------------------------------------------------------------------- point 9: one line, exit 2
 @pytest.mark.parametrize("stop", ["nan", "inf"])
 def test_run_stop_time_nan_or_inf(fmus, tmp_path, capsys, stop):
-    system = _loop_toml(tmp_path / "s.toml", fmus["integrator"].name, fmus["gain"].name)
+    system = loop_toml(tmp_path / "s.toml", fmus["integrator"].name, fmus["gain"].name)
     shutil.copy(fmus["integrator"], tmp_path)
     shutil.copy(fmus["gain"], tmp_path)
     line = _one_line_exit_2(capsys, "run", "--system", str(system), "--stop-time", stop,
@@ -106,13 +96,13 @@ def test_run_stop_time_nan_or_inf(fmus, tmp_path, capsys, stop):
     ('stop_time = "abc"', "stop_time 'abc' is not a number"),
 ])
 def test_system_file_bad_stop_time(fmus, tmp_path, capsys, head, needle):
-    system = _loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]), head)
+    system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]), head)
     line = _one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
     assert needle in line and "s.toml" in line
 
 
 def test_system_file_fmu_not_a_string(fmus, tmp_path, capsys):
-    system = _loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), "X")
+    system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), "X")
     system.write_text(system.read_text().replace('fmu = "X"', "fmu = 3"))
     line = _one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
     assert "instance 'gain'" in line and "fmu = 3" in line
@@ -124,7 +114,7 @@ def test_system_file_fmu_not_a_string(fmus, tmp_path, capsys):
     ("damaged", "binary 'binaries/linux64/TestGain.so' is damaged: truncated"),
 ])
 def test_unusable_fmu_archives(fmus, tmp_path, capsys, which, needle):
-    system = _loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus[which]))
+    system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus[which]))
     line = _one_line_exit_2(capsys, "run", "--system", str(system), "--stop-time", "0.1",
                             "--output", str(tmp_path / "o"))
     assert needle in line and fmus[which].name in line and "instance 'gain'" in line
@@ -132,7 +122,7 @@ def test_unusable_fmu_archives(fmus, tmp_path, capsys, which, needle):
 
 
 def test_damaged_binary_inside_an_ssp_is_named_by_its_entry(fmus, tmp_path, capsys):
-    ssp = export_ssp(load_system(_loop_toml(tmp_path / "s.toml", str(fmus["integrator"]),
+    ssp = export_ssp(load_system(loop_toml(tmp_path / "s.toml", str(fmus["integrator"]),
                                             str(fmus["gain"]))), tmp_path / "s.ssp")
     bad = _rewrite(ssp, tmp_path / "bad.ssp", lambda e: e.__setitem__(
         "resources/gain_TestGain.fmu", fmus["damaged"].read_bytes()))
@@ -152,7 +142,7 @@ def test_inspect_fmu_without_default_experiment(fmus, capsys):
 
 # ---------------------------------------------------------------------- point 12: messages
 def test_header_is_not_printed_before_the_step_is_checked(fmus, tmp_path, capsys):
-    system = _loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
+    system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
     code = main(["run", "--system", str(system), "--step", "abc", "--output", str(tmp_path / "o")])
     out, err = capsys.readouterr()
     assert code == 2 and "step abc s" not in out, out
@@ -164,7 +154,7 @@ def test_header_is_not_printed_before_the_step_is_checked(fmus, tmp_path, capsys
     (('to = "gain.u"', 'to = "gain.y"'), "target 'gain.y' is an output, not an input"),
 ])
 def test_causality_messages_have_the_right_article(fmus, tmp_path, capsys, edit, needle):
-    system = _loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
+    system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
     system.write_text(system.read_text().replace(*edit))
     line = _one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
     assert needle in line, line
@@ -173,7 +163,7 @@ def test_causality_messages_have_the_right_article(fmus, tmp_path, capsys, edit,
 # ---------------------------------------------------------------------- point 11: SSP sources
 @pytest.mark.parametrize("source", ["../outside.fmu", "ABSOLUTE", "resources/missing.fmu"])
 def test_ssp_source_must_lie_inside_the_archive(fmus, tmp_path, capsys, source):
-    ssp = export_ssp(load_system(_loop_toml(tmp_path / "s.toml", str(fmus["integrator"]),
+    ssp = export_ssp(load_system(loop_toml(tmp_path / "s.toml", str(fmus["integrator"]),
                                             str(fmus["gain"]))), tmp_path / "s.ssp")
     outside = tmp_path / "outside.fmu"
     shutil.copy(fmus["gain"], outside)      # a readable FMU that must not be used
@@ -231,7 +221,7 @@ def test_an_algebraic_loop_is_warned_about_under_both_schemes(fmus, tmp_path, ca
     assert "a.u receives the value of the previous step" in gs
     assert "every connection" in jac
     # the integrator-gain loop is none: the integrator has no direct feedthrough
-    loop = _loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
+    loop = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
     assert algebraic_loop_warnings(load_system(loop).resolve(), "jacobi") == []
     for scheme in ("gauss-seidel", "jacobi"):
         code = main(["run", "--system", str(_gain_loop(fmus, tmp_path)), "--scheme", scheme,
@@ -243,21 +233,6 @@ def test_an_algebraic_loop_is_warned_about_under_both_schemes(fmus, tmp_path, ca
 
 
 # ---------------------------------------------------------------------- study: points 2, 3, 5
-import io  # noqa: E402
-import json  # noqa: E402
-import os  # noqa: E402
-import signal  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from orchestration.fmu_build import build_script_fmu  # noqa: E402
-from orchestration.study import StudyConfig, prepare, run_study  # noqa: E402
-from orchestration.study import runner  # noqa: E402
-
-
 @pytest.fixture(scope="module")
 def study_files(fmus, tmp_path_factory):
     """The integrator-gain loop, a sleeper-gain loop, and a rogue gain FMU (y = k u + 100) under
@@ -270,8 +245,8 @@ def study_files(fmus, tmp_path_factory):
     assert rogue_src != src
     (d / "rogue" / "TestGain.py").write_text(rogue_src)
     rogue = build_script_fmu(d / "rogue" / "TestGain.py", dest_dir=d / "rogue")
-    return {"loop": _loop_toml(d / "loop.toml", str(fmus["integrator"]), str(fmus["gain"])),
-            "sleep": _loop_toml(d / "sleep.toml", str(sleeper), str(fmus["gain"])),
+    return {"loop": loop_toml(d / "loop.toml", str(fmus["integrator"]), str(fmus["gain"])),
+            "sleep": loop_toml(d / "sleep.toml", str(sleeper), str(fmus["gain"])),
             "rogue": rogue, "gain": fmus["gain"]}
 
 

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from cli_helpers import robocosim
+from system_files import loop_toml
 from orchestration.fmu_build import build_script_fmu
 from orchestration.master import cosimulate
 from orchestration.study import StudyConfig, load_config, prepare, run_study
@@ -69,30 +70,9 @@ def loop_files(tmp_path_factory):
     script = d / "StudyCrasher.py"
     script.write_text(CRASHER)
     crasher = build_script_fmu(script, dest_dir=d)
-    return {"loop": _loop_toml(d / "loop.toml", integ, gain, "y0 = 1.0"),
-            "crash": _loop_toml(d / "crash.toml", crasher, gain)}
-
-
-def _loop_toml(path: Path, integ: Path, gain: Path, integ_parameters: str = "") -> Path:
-    """A system file: instance 'integ' of ``integ`` closed through ``gain`` (k = -1), 0-1 s."""
-    params = f"[instances.parameters]\n{integ_parameters}\n" if integ_parameters else ""
-    path.write_text(f'''stop_time = 1.0
-[[instances]]
-name = "integ"
-fmu = "{integ.name}"
-{params}[[instances]]
-name = "gain"
-fmu = "{gain.name}"
-[instances.parameters]
-k = -1.0
-[[connections]]
-from = "integ.y"
-to = "gain.u"
-[[connections]]
-from = "gain.y"
-to = "integ.u"
-''')
-    return path
+    # FMU file names relative to the system file
+    return {"loop": loop_toml(d / "loop.toml", integ.name, gain.name),
+            "crash": loop_toml(d / "crash.toml", crasher.name, gain.name, integ_parameters="")}
 
 
 def _cfg(system: Path, out: Path, **kw) -> StudyConfig:
