@@ -325,3 +325,28 @@ def test_fmu_for_another_python_is_refused_in_one_line(built_fmus, tmp_path):
     line = r.stderr.strip()
     assert "\n" not in line and "instance 'plant'" in line
     assert "this FMU was built for Python 3.10, the host process runs Python 3.11" in line
+
+
+#: every function an FMI 2.0 co-simulation FMU exports (the standard's common and CS functions)
+FMI2_CS_FUNCTIONS = """fmi2GetTypesPlatform fmi2GetVersion fmi2SetDebugLogging fmi2Instantiate
+fmi2FreeInstance fmi2SetupExperiment fmi2EnterInitializationMode fmi2ExitInitializationMode
+fmi2Terminate fmi2Reset fmi2GetReal fmi2GetInteger fmi2GetBoolean fmi2GetString fmi2SetReal
+fmi2SetInteger fmi2SetBoolean fmi2SetString fmi2GetFMUstate fmi2SetFMUstate fmi2FreeFMUstate
+fmi2SerializedFMUstateSize fmi2SerializeFMUstate fmi2DeSerializeFMUstate
+fmi2GetDirectionalDerivative fmi2SetRealInputDerivatives fmi2GetRealOutputDerivatives
+fmi2DoStep fmi2CancelStep fmi2GetStatus fmi2GetRealStatus fmi2GetIntegerStatus
+fmi2GetBooleanStatus fmi2GetStringStatus""".split()
+
+
+@pytest.mark.skipif(shutil.which("nm") is None, reason="needs nm")
+@pytest.mark.parametrize("name", ["RobotPlant", "CooperativeController"])
+def test_the_binary_exports_the_fmi2_functions_and_nothing_of_python(built_fmus, tmp_path, name):
+    with zipfile.ZipFile(built_fmus[name]) as z:
+        lib = tmp_path / f"{name}.so"
+        lib.write_bytes(z.read(f"binaries/linux64/{name}.so"))
+    defined = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True,
+                             text=True, check=True).stdout.split()
+    assert sorted(n for n in defined if n.startswith("fmi2")) == sorted(FMI2_CS_FUNCTIONS)
+    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True,
+                               text=True, check=True).stdout
+    assert "Py" not in undefined    # Python is looked up at run time, not linked
