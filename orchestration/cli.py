@@ -255,9 +255,13 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
                 finish(partial, figures=False)   # no plotting outside the main thread
             for d in ctl.unzip_dirs():
                 shutil.rmtree(d, ignore_errors=True)
+            folder.release()
             print(f"robocosim: {ctl.reason}, but an FMU call did not return within "
                   f"{ctl.grace:g} s: ended; kept {len(partial.signals) if partial else 0} rows "
                   f"in {out}/", file=sys.stderr, flush=True)
+
+        def abandon(ctl: RunControl) -> None:   # a second signal while the results are written
+            folder.release()
 
         control = RunControl(timeout=args.timeout, on_hang=on_hang)
         try:
@@ -278,7 +282,7 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
         except CoSimError as exc:
             result, failed = exc.result, exc
         # a signal while the results are written is answered once they are complete
-        with RunControl(grace=math.inf) as writing:
+        with RunControl(grace=math.inf, on_hang=abandon) as writing:
             written = finish(result, figures=True)
     if control.reason is not None or writing.reason is not None:
         stop = control if control.reason is not None else writing

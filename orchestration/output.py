@@ -96,6 +96,10 @@ class RunFolder:
         return self.target
 
     def __exit__(self, *exc) -> None:
+        self.release()
+
+    def release(self) -> None:
+        """Remove the new folder if it was not committed, and unlock the target."""
         if self.path is not None:
             shutil.rmtree(self.path, ignore_errors=True)
             self.path = None

@@ -167,6 +167,7 @@ def test_a_hung_fmu_is_ended_with_its_rows_kept(sleeper_system, tmp_path, how):
     assert meta["interrupted"]["hung"] is True
     assert _rows(tmp_path / "o") == 1             # t = 0; the first step hangs
     assert set(_unzip_folders()) <= before
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]   # no lock, no unfinished folder
 
 
 # ------------------------------------------------------------------ memory
