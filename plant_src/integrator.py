@@ -2,12 +2,12 @@
 
 Why these methods
 -----------------
-The smoothed friction laws make the plant stiff (time constants of 18-64 us, FEASIBILITY.md) while
-the motion itself (a 19 Hz contact mode, a 80 s path) would allow steps of milliseconds. An explicit
-method has to resolve the stiff friction relaxation (about 5e-5 s steps); a linearly implicit method
-does not. A W-method keeps its order for ANY approximation W of the Jacobian, which lets the
-iteration matrix hold only the stiff terms (friction damping, contact stiffness): no Newton
-iteration, a fixed number of model evaluations and 3x3 solves per step.
+The smoothed friction laws make the plant stiff (time constants of 18-64 us, docs/model.md 3.4)
+while the motion itself (a 19 Hz contact mode, a 80 s path) would allow steps of milliseconds. An
+explicit method has to resolve the stiff friction relaxation (about 5e-5 s steps); a linearly
+implicit method does not. A W-method keeps its order for ANY approximation W of the Jacobian,
+which lets the iteration matrix hold only the stiff terms (friction damping, contact stiffness): no
+Newton iteration, a fixed number of model evaluations and 3x3 solves per step.
 
 * ROS34PW2 (Rang & Angermann, BIT 45, 2005), the default: 4 stages, order 3, L-stable, with an
   embedded order-2 estimate that chooses the sub-steps. The cheaper 3-stage methods do not fit:

@@ -1,6 +1,6 @@
-"""Kinematics of the 3-DOF arm of the paper's Fig. 4 (ROBOT_MODEL.md section 1), plain floats.
+"""Kinematics of the 3-DOF arm of the paper's Fig. 4 (docs/model.md section 1), plain floats.
 
-Joint conventions (ROBOT_MODEL.md 1.2): q1 turns the column about the vertical z0 axis, q2 is the
+Joint conventions (docs/model.md 1.2): q1 turns the column about the vertical z0 axis, q2 is the
 shoulder angle of AB above the horizontal, q3 the elbow angle of BC relative to AB (elbow-up: q3 < 0).
 CD is collinear with BC, so the forearm to the tool tip has length L3 = l3 + d5.
 
@@ -31,7 +31,7 @@ class Geometry(NamedTuple):
 
 
 def forward(g: Geometry, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
-    """Position of the tool tip D in the base frame, m (ROBOT_MODEL.md 1.4).
+    """Position of the tool tip D in the base frame, m (docs/model.md 1.3).
 
     r = l1 + l2 cos q2 + L3 cos(q2+q3), x = r cos q1, y = r sin q1, z = d1 + l2 sin q2 + L3 sin(q2+q3).
     """
@@ -42,7 +42,7 @@ def forward(g: Geometry, q1: float, q2: float, q3: float) -> tuple[float, float,
 
 
 def jacobian(g: Geometry, q1: float, q2: float, q3: float) -> tuple[tuple[float, float, float], ...]:
-    """Kinematic Jacobian J(q) with dp_D/dt = J q', rows x, y, z (ROBOT_MODEL.md 1.5), m/rad.
+    """Kinematic Jacobian J(q) with dp_D/dt = J q', rows x, y, z (docs/model.md 1.4), m/rad.
 
     J = [[-r s1, -A c1, -B c1], [r c1, -A s1, -B s1], [0, l2 c2 + L3 c23, L3 c23]] with
     A = l2 s2 + L3 s23, B = L3 s23.
@@ -88,7 +88,7 @@ def jacobian_dot_qdot(g: Geometry, q: tuple[float, float, float],
 
 
 def inverse(g: Geometry, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Joint angles (elbow up, q3 < 0) that put D at (x, y, z), rad (ROBOT_MODEL.md 1.6).
+    """Joint angles (elbow up, q3 < 0) that put D at (x, y, z), rad (docs/model.md 1.5).
 
     Raises
     ------

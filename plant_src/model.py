@@ -3,7 +3,7 @@
 State  x = (q1, q2, q3, q1', q2', q3')                       rad, rad/s
 Input  u = (u1, u2, u3)                                      N m (joint moments, paper Fig. 4)
 
-Dynamics (paper Eq. 1 in joint space, ROBOT_MODEL.md 2):
+Dynamics (paper Eq. 1 in joint space, docs/model.md 2):
 
     M(q) q'' + C(q, q') q' + F(q') + G(q) + tau_d(t) = u + J(q)^T lambda
 
@@ -33,13 +33,13 @@ EDGE_LINEAR = 1
 
 _P = Parameter
 PLANT_SPECS: tuple[Parameter, ...] = (
-    # geometry (Scorbot-ER 4u DH table, ROBOT_MODEL.md 1.1)
+    # geometry (Scorbot-ER 4u DH table, docs/model.md 1.1)
     _P("d1", 0.349, "m", "O0E: height of the shoulder axis above the base plane"),
     _P("l1", 0.016, "m", "EA: shoulder offset from the column axis", "nonnegative"),
     _P("l2", 0.221, "m", "AB: upper arm length", "positive"),
     _P("l3", 0.221, "m", "BC: forearm length", "positive"),
     _P("d5", 0.145, "m", "CD: wrist-to-tool length, collinear with BC", "nonnegative"),
-    # inertia (ROBOT_MODEL.md 2.3, assumed Scorbot-like)
+    # inertia (docs/model.md 2.3, assumed Scorbot-like)
     _P("I1", 0.05, "kg.m2", "moment of inertia of the column about z0", "nonnegative"),
     _P("m2", 2.0, "kg", "mass of link AB", "positive"),
     _P("lc2", 0.10, "m", "centre of mass of AB, distance from A", "nonnegative"),
@@ -59,7 +59,7 @@ PLANT_SPECS: tuple[Parameter, ...] = (
     _P("fc3", 0.3, "N.m", "Coulomb friction of joint 3 (a14)", "nonnegative"),
     _P("eps_q", 1e-3, "rad/s", "velocity scale of the smoothed joint Coulomb friction tanh(q'/eps_q)",
        "positive"),
-    # environment (ROBOT_MODEL.md 4)
+    # environment (docs/model.md 3)
     _P("z0", 0.10, "m", "height of the nominal (undisturbed) surface plane"),
     _P("Ke", 1.0e4, "N/m", "surface stiffness Ke = 1/Pe (paper Section 6: Pe = 1e-4 m/N)", "positive",
        assumed=False),
@@ -95,7 +95,7 @@ PLANT_SPECS: tuple[Parameter, ...] = (
 
 
 class PlantParameters(ParameterSet):
-    """All plant parameters; defaults from ROBOT_MODEL.md (assumed unless the paper gives them)."""
+    """All plant parameters; defaults as in docs/model.md (assumed unless the paper gives them)."""
 
     SPECS = PLANT_SPECS
     OWNER = "plant"
@@ -188,7 +188,7 @@ class RobotPlant:
         self.geometry = p.geometry
         L3 = p.l3 + p.d5
         self._L3 = L3
-        # lumped dynamic parameters a1..a8 (ROBOT_MODEL.md 2.2)
+        # lumped dynamic parameters a1..a8 (docs/model.md 2.2)
         self.a = (
             p.I1 + (p.m2 + p.m3) * p.l1 ** 2,
             p.m2 * p.lc2 ** 2 + p.I2 + p.m3 * p.l2 ** 2,
@@ -430,7 +430,7 @@ class RobotPlant:
         r = p.l1 + l2 * c2 + L3 * c23
         A = l2 * s2 + L3 * s23
         B = L3 * s23
-        # p_D and v_D = J q' (ROBOT_MODEL.md 1.4-1.5)
+        # p_D and v_D = J q' (docs/model.md 1.3-1.4)
         xD, yD, zD = r * c1, r * s1, p.d1 + A
         rd = -A * w2 - B * w3
         vx = -r * s1 * w1 + rd * c1

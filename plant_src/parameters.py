@@ -66,7 +66,7 @@ class Parameter:
     kind : type
         ``float`` or ``int``; integers are also range-checked with ``minimum``/``maximum``.
     assumed : bool
-        True where the value is an assumption (ROBOT_MODEL.md / FEASIBILITY.md), not the paper's.
+        True where the value is an assumption (docs/model.md), not the paper's.
     """
 
     name: str
