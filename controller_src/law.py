@@ -1,9 +1,10 @@
 """The cooperative neural position/force control law (paper Eqs. 5-30), continuous-time form.
 
-Conventions (FEASIBILITY.md): task coordinates (c_tau1, c_tau2, c_n) = (x_D, y_D, -z_D), c_n along the
-inward surface normal, E = diag(1, 1, Pe) (Eq. 4). U of Eq. (14) is a Cartesian force in those
-coordinates, mapped to joint moments by u = J^T (U1, U2, -Un) with the controller's own kinematic
-model. lambda = (F_x, F_y, -F_n) in task coordinates, so -lambda feeds the measured force forward.
+Conventions (docs/model.md 5.1): task coordinates (c_tau1, c_tau2, c_n) = (x_D, y_D, -z_D), c_n
+along the inward surface normal, E = diag(1, 1, Pe) (Eq. 4). U of Eq. (14) is a Cartesian force in
+those coordinates, mapped to joint moments by u = J^T (U1, U2, -Un) with the controller's own
+kinematic model. lambda = (F_x, F_y, -F_n) in task coordinates, so -lambda feeds the measured force
+forward.
 
     e_tau   = c_taud - c_tau                                           (5)
     e_F     = F_d - F_n                                                (6)
@@ -17,7 +18,7 @@ model. lambda = (F_x, F_y, -F_n) in task coordinates, so -lambda feeds the measu
     W_tau_j' = Gamma_tau_j (Phi_tau s_tau_j - k_tau_j ||s_tau|| W_tau_j)   (29, column j)
     W_n'    = Gamma_n (Phi_n s_n - k_n |s_n| W_n)                      (30)
 
-Network inputs (FEASIBILITY.md), scaled to O(1) with R, v_max and F_max:
+Network inputs (docs/model.md 5.2), scaled to O(1) with R, v_max and F_max:
     x_tau = ((x - cx)/R, (y - cy)/R, x_d'/v, y_d'/v, vx/v, vy/v)   (vx, vy desired or measured)
     x_n   = ((x - cx)/R, (y - cy)/R, x_d'/v, y_d'/v, F_n/F_max, F_d/F_max)
 

@@ -5,8 +5,8 @@ surface (height ``z_nom``, stiffness ``Ke_nom``); never the robot's dynamics or 
 
 Presets (``PRESETS``):
 
-* ``default``: FEASIBILITY.md's working set-up: Table 1 with K_Dtau, Gamma_tau and Gamma_n raised
-  100-fold, network inputs normalised to O(1), desired velocities as network inputs, input weights
+* ``default`` (docs/model.md 5.3): Table 1 with K_Dtau, Gamma_tau and Gamma_n raised 100-fold,
+  network inputs normalised to O(1), desired velocities as network inputs, input weights
   uniform on [-1, 1], path start angle 0.2 rad. These are the parameter defaults.
 * ``paper-table1``: Table 1 exactly (K_Dtau = 1 kg/s, Gamma_tau = 5 I, Gamma_n = 0.003 I), everything
   else as ``default``. On this (assumed) robot the soft gains cannot hold the arm against gravity
@@ -35,7 +35,7 @@ CONTROLLER_SPECS: tuple[Parameter, ...] = (
     # nominal surface (theoretical constraints)
     _P("z_nom", 0.10, "m", "nominal surface height; c_n_nom = -z_nom (Eq. 7)"),
     _P("Ke_nom", 1.0e4, "N/m", "nominal stiffness used in delta_0 = F_end/Ke_nom (Eq. 7)", "positive"),
-    # desired path: circle, cosine-blended trapezoidal time law (ROBOT_MODEL.md 5)
+    # desired path: circle, cosine-blended trapezoidal time law (docs/model.md 4)
     _P("path_cx", 0.35, "m", "x of the centre of the circular path"),
     _P("path_cy", 0.0, "m", "y of the centre of the circular path"),
     _P("path_radius", 0.15, "m", "radius R of the circular path", "positive"),

@@ -1,4 +1,4 @@
-"""Reference trajectory: desired path, time law, desired force (ROBOT_MODEL.md 5, assumed).
+"""Reference trajectory: desired path, time law, desired force (docs/model.md 4, assumed).
 
 * Path: circle of radius R about (cx, cy), counter-clockwise from angle theta0:
   c_taud = (cx + R cos theta, cy + R sin theta), theta = theta0 + s(t)/R.
