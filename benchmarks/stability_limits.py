@@ -4,7 +4,7 @@ and a small step-size study of it written as a report (orchestration.study.repor
 For each damping ratio zeta (m = 1 kg, k = 100 N/m, c = 2 zeta sqrt(k m)), scheme and
 extrapolation order: the largest stable step by bisection over N = T/H (amplitude of x and v in
 the last quarter of the run against the first), compared with the exact limit of the one-step map
-(orchestration.study.oscillator.theoretical_limit) and the closed forms of COSIM_NOTES.md 3.3
+(orchestration.study.oscillator.theoretical_limit) and the closed forms of docs/cosimulation.md 2.2
 (Gauss-Seidel 2c/k, Jacobi (2/3)c/k, zero-order hold). Then, at the first zeta, a sweep of steps
 x schemes x orders with the error against the exact continuous solution, into ``--output``.
 

@@ -26,7 +26,8 @@ def workspace_samples(n=200):
 
 
 def test_documented_values_at_start_pose():
-    # ROBOT_MODEL.md 5.4 and 2.3 (theta0 = 0): q(0), M(q0), G(q0)
+    # start pose of the path started at theta0 = 0 (docs/model.md 4.4), and M and G there from
+    # the lumped terms of docs/model.md 2.2 with the parameters of 2.3, derived independently
     q0 = inverse(GEOM, 0.5, 0.0, 0.10)
     np.testing.assert_allclose(q0, [0.0, 0.02472, -0.79350], atol=5e-6)
     np.testing.assert_allclose(PLANT.mass_matrix(q0), [[0.19525, 0, 0], [0, 0.13974, 0.04416],

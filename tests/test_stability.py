@@ -1,6 +1,6 @@
 """Stability limits (orchestration.study.stability) and the analytical oscillator
 (orchestration.study.oscillator): step grid, bisection, run verdict, theory, and the measured
-limit through the MassBody and SpringDamper FMUs against COSIM_NOTES.md 3.3."""
+limit through the MassBody and SpringDamper FMUs against docs/cosimulation.md 2.2."""
 
 from __future__ import annotations
 
@@ -207,7 +207,7 @@ def test_theory_matches_the_notes():
     A = one_step_matrix("gauss-seidel", h, 1.0, 100.0, 2.0)[:2, :2]
     zeta, mu = 0.1, 10.0 * h
     assert np.linalg.det(A) == pytest.approx(1 - 2 * zeta * mu + mu ** 2 / 2, rel=1e-12)
-    # Jacobi: mu*/zeta = 1.333 at zeta = 0.01, 1.32 at 0.1, 1.27 at 0.2 (COSIM_NOTES.md 3.3)
+    # Jacobi: mu*/zeta = 1.333 at zeta = 0.01, 1.32 at 0.1, 1.27 at 0.2 (docs/cosimulation.md 2.2)
     for zeta, ratio in ((0.01, 1.333), (0.1, 1.32), (0.2, 1.27)):
         c = 2 * zeta * math.sqrt(100.0)
         mu_star = 10.0 * theoretical_limit("jacobi", 1.0, 100.0, c)

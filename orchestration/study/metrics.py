@@ -232,8 +232,8 @@ def coupling_defects(signals: np.ndarray, meta: dict,
                      connections: list[tuple[str, str, str, str]]) -> dict[str, float]:
     """Per connection ``"src -> dst"``: max over the steps of |u_end(n) - y(t_{n+1})|, the jump
     between the (held or extrapolated) input the receiver had at the end of a step and the
-    source's actual value there (rollback-free connection defect, COSIM_NOTES 3.4). Units: the
-    signal's. Empty if the run is multirate or decimated."""
+    source's actual value there (rollback-free connection defect, docs/cosimulation.md 3.1).
+    Units: the signal's. Empty if the run is multirate or decimated."""
     if not _single_rate(meta) or len(signals) < 2:
         return {}
     out = {}
@@ -262,7 +262,7 @@ def bond_energy(signals: np.ndarray, meta: dict, connections: list[tuple[str, st
       (continuous, trapezoidal) effort over the same displacement.
 
     Without a displacement output, x_{n+1} - x_n = (f_n + f_{n+1})/2 (t_{n+1} - t_n). E_r - E_s is
-    the energy residual the coupling creates (ECCO, COSIM_NOTES 3.4). Summed over bonds; NaN if
+    the energy residual the coupling creates (docs/cosimulation.md 3.2). Summed over bonds; NaN if
     there are none or the run is multirate or decimated.
     """
     if not bonds or not _single_rate(meta) or len(signals) < 2:

@@ -6,7 +6,7 @@ feedthrough) form a damped oscillator closed through the master:
 
     omega = sqrt(k/m),    zeta = c / (2 sqrt(k m)),    mu = omega H.
 
-Coupled explicitly (COSIM_NOTES.md 3.3), the loop is stable for
+Coupled explicitly (docs/cosimulation.md 2.2), the loop is stable for
 
 * Gauss-Seidel (mass, then spring; the mass gets F_n = F(x_n, v_n)): the one-step map has
   det = 1 - 2 zeta mu + mu^2/2, so H < 2 c/k exactly in the underdamped range, whatever m;
@@ -14,7 +14,7 @@ Coupled explicitly (COSIM_NOTES.md 3.3), the loop is stable for
   mu* ~ (4/3) zeta, i.e. H ~ (2/3) c/k (mu*/zeta = 1.3175 at zeta = 0.1).
 
 :func:`theoretical_limit` computes the exact limits from the spectral radius of the one-step map
-(also with linear or quadratic input extrapolation); :func:`limit_formula` gives the notes'
+(also with linear or quadratic input extrapolation); :func:`limit_formula` gives the
 closed forms. Measured with :func:`orchestration.study.stability.stability_limit` through the FMUs
 (m = 1 kg, k = 100 N/m, x0 = 0.1 m, 0-20 s; bisection over N = 20 s / H to 1 %; verdict: the
 amplitude of x and v in the last quarter of the run against the first; bracket [largest stable,
@@ -365,6 +365,6 @@ def theoretical_limit(scheme, m: float = 1.0, k: float = 100.0, c: float = 2.0,
 
 
 def limit_formula(scheme, k: float = 100.0, c: float = 2.0) -> float:
-    """COSIM_NOTES.md 3.3's closed forms, s: Gauss-Seidel 2c/k, Jacobi (2/3)c/k (k in N/m, c in
-    N s/m; zero-order hold, light damping)."""
+    """The closed forms of docs/cosimulation.md 2.2, s: Gauss-Seidel 2c/k, Jacobi (2/3)c/k (k in
+    N/m, c in N s/m; zero-order hold, light damping)."""
     return (2.0 if _scheme_name(scheme) == "gauss-seidel" else 2.0 / 3.0) * c / k
