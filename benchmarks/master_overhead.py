@@ -14,7 +14,7 @@ Targets (issue 4): master / raw FMPy <= 1.15, master / in-process <= 1.5, real-t
 ratios within a round (robust to the machine's speed changing between rounds), beside the ratio of
 the best times. With ``--full`` the 80 s scenario is run ``--repeat`` times and every run is
 reported beside two gauges of the machine's speed measured just before it: the in-process loop and
-one raw FMI call (TOOLCHAIN.md measured 3-4 us for it; the issue's budget assumes that speed).
+one raw FMI call (3-4 us on a machine as fast as the issue's budget assumes).
 
     python benchmarks/master_overhead.py [--seconds 2] [--rounds 7] [--full [--repeat 3]]
 """
@@ -162,9 +162,9 @@ def in_process_loop(seconds: float) -> float:
 
 
 def fmi_call_cost(fmu_dir: Path) -> float:
-    """us per raw fmi2GetReal of the plant's 18 outputs through FMPy's prototyped function, the
-    call TOOLCHAIN.md measured at 3-4 us (a gauge of the machine's speed against the issue's
-    budget)."""
+    """us per raw fmi2GetReal of the plant's 18 outputs through FMPy's prototyped function, a
+    call of 3-4 us on a machine as fast as the issue's budget assumes (a gauge of the machine's
+    speed)."""
     path = fmu_dir / "RobotPlant.fmu"
     md = read_model_description(str(path))
     f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
@@ -227,7 +227,7 @@ def main() -> None:
             factors = []
             for i in range(args.repeat):
                 # the machine's speed just before: the in-process loop (models and adapters,
-                # no FMI) and one raw FMI call (TOOLCHAIN.md: 3-4 us)
+                # no FMI) and one raw FMI call (3-4 us at the budget's speed)
                 speed = in_process_loop(2.0) / 2.0 * 1e3
                 call = fmi_call_cost(fmu_dir)
                 _, meta = master_loop(fmu_dir, 80.0)

@@ -2,7 +2,7 @@
 
 Why worker processes. A pythonfmu FMU runs inside the host's interpreter and its modules are cached
 there: a rebuilt FMU loaded again in the same process runs the old code, and a segfault in an FMU
-kills the process (TOOLCHAIN.md). So every run executes in a worker process, a fresh interpreter
+kills the process that hosts it. So every run executes in a worker process, a fresh interpreter
 started as ``python -c "from orchestration.study.execute import worker_main; ..."`` (not forked
 from a host that may already have loaded FMUs, and not re-importing the caller's ``__main__`` as
 multiprocessing's spawn would), that

@@ -37,7 +37,8 @@ can destabilise it is a caution, not a rule. With k = 0 the Gauss-Seidel limit s
 boundary (|eigenvalue| = 1 at H = 2c/k, a neutral oscillation that the verdict counts as stable).
 
 The FMU scripts live in ``oscillator_fmus/`` (unique module names ``MassBody`` and
-``SpringDamper``: a shared interpreter caches FMU scripts by name, TOOLCHAIN.md).
+``SpringDamper``: pythonfmu's own binary imports an FMU's script by its file name into the host's
+interpreter, where a second FMU whose script has the same name fails to instantiate).
 """
 
 from __future__ import annotations
