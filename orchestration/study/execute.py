@@ -1,8 +1,9 @@
 """One study run, and the worker processes that execute runs in isolation.
 
-Why worker processes. A pythonfmu FMU runs inside the host's interpreter and its modules are cached
-there: a rebuilt FMU loaded again in the same process runs the old code, and a segfault in an FMU
-kills the process that hosts it. So every run executes in a worker process, a fresh interpreter
+Why worker processes. A Python FMU runs inside the host's interpreter (this project's FMUs load
+their code under names private to its content, but an FMU with pythonfmu's own binary runs whatever
+module of its name the process loaded first), and a segfault in an FMU kills the process that hosts
+it. So every run executes in a worker process, a fresh interpreter
 started as ``python -c "from orchestration.study.execute import worker_main; ..."`` (not forked
 from a host that may already have loaded FMUs, and not re-importing the caller's ``__main__`` as
 multiprocessing's spawn would), that

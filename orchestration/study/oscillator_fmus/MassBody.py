@@ -8,8 +8,8 @@ Input F [N] and its input-rate ports dF [N/s], ddF [N/s^2] (declared as derivati
 when the FMU is completed: orchestration.study.oscillator); outputs x [m], v [m/s]; parameters
 m [kg] (default 1), x0 [m] (default 0.1), v0 [m/s] (default 0). No direct feedthrough: x and v at a
 communication point do not depend on the inputs set at that point. Plain floats only: no NumPy in
-code an FMU runs (the Fortran runtime NumPy's wheel bundles can make a non-Python host abort at
-exit), and floats are faster for a model this small.
+code an FMU runs (a host machine then needs no Python packages), and floats are faster for a model
+this small.
 """
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.default_experiment import DefaultExperiment

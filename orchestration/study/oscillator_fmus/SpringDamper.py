@@ -5,8 +5,8 @@
 Inputs x [m], v [m/s]; output F [N] (direct feedthrough: F at a communication point is computed
 from the inputs set at that point); parameters k [N/m] (default 100), c [N s/m] (default 2).
 Coupled to MassBody (m = 1 kg) it is the oscillator with omega = 10 rad/s and damping ratio 0.1.
-Plain floats only: no NumPy in code an FMU runs (the Fortran runtime NumPy's wheel bundles can make
-a non-Python host abort at exit).
+Plain floats only: no NumPy in code an FMU runs (a host machine then needs no Python packages, and
+floats are faster for a model this small).
 """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.default_experiment import DefaultExperiment
