@@ -18,6 +18,7 @@ import numpy as np
 from plant_src.parameters import ParameterError
 
 from .fmu_info import FmuFileError
+from .output import FormatUnavailable, read_results, write_csv
 from .system import SystemError_
 
 __all__ = ["main", "write_results", "write_csv", "read_results"]
@@ -37,64 +38,50 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
     return out
 
 
-def write_csv(signals: np.ndarray, path: Path) -> Path:
-    """``signals`` as CSV, each column in its field's type: floats with 17 significant digits
-    (all-float arrays, the common case, through np.savetxt, three times faster than the csv module)
-    or repr's round-trip digits, integers as integers, booleans as 0/1, strings quoted (the csv
-    module's quoting, so commas and quotes inside survive); a header line of the field names."""
-    import csv
+def write_results(signals: np.ndarray, out_dir: Path, metadata: dict, figures: bool = True,
+                  fmt: str = "csv", figure_format: str = "png") -> list[Path]:
+    """Write ``results.<fmt>`` (csv, npz or parquet), ``metadata.json`` and (optionally) the
+    figures (``figure_format``: png, pdf or svg) into ``out_dir``; print their sizes."""
+    from .output import write_table
 
-    names = signals.dtype.names
-    if all(signals.dtype[n].kind == "f" for n in names):
-        data = np.column_stack([signals[n] for n in names]) if len(signals) else \
-            np.empty((0, len(names)))
-        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-        return path
-    columns = [signals[n].astype(np.uint8) if signals.dtype[n].kind == "b" else signals[n]
-               for n in names]
-    with open(path, "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerow(names)
-        # QUOTE_NONNUMERIC quotes exactly the str values; tolist() gives Python float/int/str
-        csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n").writerows(
-            zip(*[c.tolist() for c in columns]))
-    return path
-
-
-def read_results(out_dir: Path) -> np.ndarray:
-    """``results.csv`` of ``out_dir`` back as the structured array it was written from, each field
-    of the type ``metadata.json`` records for its column (all float64 without that record)."""
-    import csv
-
-    from .master import FIELD_DTYPES, _structured
-
-    meta = json.loads((out_dir / "metadata.json").read_text())
-    with open(out_dir / "results.csv", newline="") as f:
-        rows = list(csv.reader(f))
-    names, rows = rows[0], rows[1:]
-    kinds = meta.get("column_types") or {}
-    types = [kinds.get(n, "Real") for n in names]
-    parse = {"Real": float, "Integer": int, "Enumeration": int, "Boolean": lambda x: int(x) != 0,
-             "String": str}
-    assert set(types) <= set(FIELD_DTYPES)
-    return _structured([[parse[t](x) for t, x in zip(types, r)] for r in rows], names, types)
-
-
-def write_results(signals: np.ndarray, out_dir: Path, metadata: dict, figures: bool = True) -> list[Path]:
-    """Write ``results.csv``, ``metadata.json`` and (optionally) the PNG figures into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     names = signals.dtype.names
-    csv = write_csv(signals, out_dir / "results.csv")
     meta = out_dir / "metadata.json"
     meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
-    written = [csv, meta]
+    tables: list[Path] = []
+
+    def table() -> None:
+        tables.append(write_table(signals, out_dir, fmt))
+
+    figs: list[Path] = []
     if figures and len(signals) > 1:
-        from .figures import REQUIRED, write_figures
+        from .figures import REQUIRED, caption_from_metadata, write_figures
 
-        if not {f for fields in REQUIRED.values() for f in fields} <= set(names):
-            return written   # not the paper's columns (another system, or --record)
+        if {f for fields in REQUIRED.values() for f in fields} <= set(names):
+            # a child process draws a share of the figures while this one writes the table
+            figs = write_figures(signals, out_dir / "figures", title=metadata.get("title", ""),
+                                 caption=caption_from_metadata(metadata), fmt=figure_format,
+                                 processes=2, meanwhile=table)
+    if not tables:
+        table()
+    written = [tables[0], meta]
+    sizes = [f"{p.name} {_size(p.stat().st_size)}" for p in written]
+    if figs:
+        sizes.append(f"{len(figs)} figures ({figure_format}) "
+                     f"{_size(sum(p.stat().st_size for p in figs))}")
+    print(f"outputs in {out_dir}/: {', '.join(sizes)}", flush=True)
+    return written + figs
 
-        written += write_figures(signals, out_dir / "figures", title=metadata.get("title", ""))
-    return written
+
+def _size(n: int) -> str:
+    """Bytes in B, kB, MB or GB (powers of 1000)."""
+    if n < 1000:
+        return f"{n} B"
+    for unit in ("kB", "MB", "GB"):
+        n /= 1000
+        if n < 1000 or unit == "GB":
+            return f"{n:.1f} {unit}"
+    raise AssertionError
 
 
 def _ensure_fmus(fmu_dir: Path) -> None:
@@ -246,7 +233,8 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
     if adaptive is not None:   # the per-trial log goes to its own CSV
         a = meta["adaptive"] = dict(meta["adaptive"])
         trials = a.pop("log")
-    written = write_results(result.signals, out, meta, figures=not args.no_figures)
+    written = write_results(result.signals, out, meta, figures=not args.no_figures,
+                            fmt=args.format, figure_format=args.figure_format)
     if adaptive is not None:
         written.append(_write_trials(out / "adaptive_steps.csv", trials))
     if failed is not None:
@@ -316,7 +304,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "parameters": scenario.parameters(), "metrics": metrics,
     }
     out = Path(args.output)
-    written = write_results(result.signals, out, metadata, figures=not args.no_figures)
+    written = write_results(result.signals, out, metadata, figures=not args.no_figures,
+                            fmt=args.format, figure_format=args.figure_format)
     print(f"done in {wall:.1f} s ({result.info['nfev']} evaluations); wrote {len(written)} files "
           f"to {out}/")
     print(format_metrics(metrics))
@@ -419,7 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="--adaptive: output whose error controls the step (repeatable; default: "
                           "the system's error_signals, for the paper system F_n and x_D, y_D, z_D)")
     run.add_argument("--method", default="LSODA", choices=["LSODA", "Radau", "BDF"])
-    run.add_argument("--no-figures", action="store_true", help="write CSV and JSON only")
+    run.add_argument("--no-figures", action="store_true", help="write results and JSON only")
+    run.add_argument("--format", default="csv", choices=["csv", "npz", "parquet"],
+                     help="results file: csv (default), npz (NumPy, compact and fast) or parquet "
+                          "(needs pyarrow)")
+    run.add_argument("--figure-format", default="png", choices=["png", "pdf", "svg"],
+                     help="figure files (default png; pdf and svg are vector graphics)")
     run.set_defaults(func=_cmd_run)
     build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
     build.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")
@@ -446,8 +440,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "format", None):
+            from .output import check_format
+
+            check_format(args.format)     # before the run: a missing package is bad input
         return args.func(args)
-    except (ParameterError, UsageError, FmuFileError, SystemError_) as exc:
+    except (ParameterError, UsageError, FmuFileError, SystemError_, FormatUnavailable) as exc:
         print(f"robocosim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -26,7 +26,8 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["parameters"]["controller"]["w_delta"] == 0.0
     assert meta["parameters"]["plant"]["mu"] == 0.2
-    assert len(list((out / "figures").glob("*.png"))) == 8
+    assert len(list((out / "figures").glob("*.png"))) == 9
+    assert "outputs in " in r.stdout and "results.csv" in r.stdout
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -1,14 +1,17 @@
-"""Tests for orchestration.figures.write_figures."""
+"""Tests for orchestration.figures: files, content (labels, caption, panels, axis limits after
+the start-up transient), the min/max envelope."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from orchestration.figures import REQUIRED, write_figures
+from orchestration.figures import (INSET_LABEL, REQUIRED, TRANSIENT_S, build_figures,
+                                   caption_from_metadata, envelope, panels, write_figures)
 
-FILES = ["path.png", "force.png", "surface.png", "normal_deviation.png",
-         "control_components.png", "errors.png", "weights.png", "joint_moments.png"]
+NAMES = ["path", "force", "surface", "normal_deviation", "control_components",
+         "task_space_control", "errors", "weights", "joint_moments"]
+FILES = [f"{n}.png" for n in NAMES]
 
 
 def _fields() -> list[str]:
@@ -53,7 +56,7 @@ def test_writes_all_figures(tmp_path):
 def test_missing_field_raises(tmp_path):
     with pytest.raises(KeyError, match="controller.F_d") as info:
         write_figures(_signals(drop="controller.F_d"), tmp_path)
-    assert "force.png" in str(info.value)
+    assert "'force'" in str(info.value)
     assert not list(tmp_path.iterdir())
 
 
@@ -65,3 +68,135 @@ def test_non_finite_values_plot(tmp_path):
     paths = write_figures(sig, tmp_path)
     assert [p.name for p in paths] == FILES
     assert all(p.read_bytes().startswith(b"\x89PNG") for p in paths)
+
+
+def _with_transient(n: int = 4000) -> np.ndarray:
+    """Tangential errors of 4 mm in the first second, 0.1-0.2 mm on the path afterwards."""
+    sig = _signals(n=n)
+    t = sig["time"]
+    sig["controller.e_x"] = np.where(t < 1.0, -4e-3, 1e-4 * np.sin(t))
+    sig["controller.e_y"] = np.where(t < 1.0, 1e-3, 2e-4 * np.cos(t))
+    sig["controller.U_PD1"] = np.where(t < 0.5, 8.0, 0.2 * np.sin(t))
+    return sig
+
+
+CAPTION = ("system plant = RobotPlant.fmu, controller = CooperativeController.fmu; jacobi, "
+           "H = 1/500 s; rates controller = 2; non-default parameters: controller.w_delta = 0")
+
+
+@pytest.fixture(scope="module")
+def figures():
+    figs = build_figures(_with_transient(), title="synthetic run", caption=CAPTION)
+    yield figs
+
+
+def test_figures_have_their_panels_labels_and_caption(figures):
+    assert list(figures) == NAMES
+    counts = {"path": 2, "force": 2, "surface": 2, "normal_deviation": 1,
+              "control_components": 8, "task_space_control": 3, "errors": 1, "weights": 1,
+              "joint_moments": 1}
+    for name, fig in figures.items():
+        assert len(panels(fig)) == counts[name], name
+        texts = [t.get_text() for t in fig.texts]
+        assert "synthetic run" in texts and CAPTION in texts, name
+        for ax in panels(fig):
+            assert ax.get_ylabel(), (name, ax)
+            # SI units (or a prefixed one) in brackets
+            assert ax.get_ylabel().endswith("]"), ax.get_ylabel()
+    ylabels = {n: [ax.get_ylabel() for ax in panels(f)] for n, f in figures.items()}
+    assert ylabels["task_space_control"] == ["U1 [N]", "U2 [N]", "U3 [N]"]
+    assert ylabels["errors"] == ["tangential error [mm]"]
+    # the force error is drawn once, in force, not again in errors
+    drawn = [line.get_label() for f in figures.values() for ax in panels(f)
+             for line in ax.get_lines()]
+    assert drawn.count("e_F") == 1
+
+
+def test_desired_curves_lie_above_the_realised_ones(figures):
+    for name in ("path", "force", "surface"):
+        for ax in panels(figures[name]):
+            lines = ax.get_lines()
+            desired = [ln for ln in lines if ln.get_linestyle() == "--"]
+            realised = [ln for ln in lines if ln.get_linestyle() == "-"]
+            if desired and realised:
+                assert min(ln.get_zorder() for ln in desired) > \
+                    max(ln.get_zorder() for ln in realised), name
+
+
+def test_in_path_panels_are_scaled_after_the_transient(figures):
+    ax, = panels(figures["errors"])
+    lo, hi = ax.get_ylim()
+    # the path's errors span -0.2 .. 0.2 mm; the 4 mm of the transient do not set the range
+    assert -0.3 < lo < -0.19 and 0.19 < hi < 0.6, (lo, hi)
+    inset, = ax.child_axes
+    assert inset.get_label() == INSET_LABEL
+    assert inset.get_xlim() == (0.0, TRANSIENT_S)
+    ilo, ihi = inset.get_ylim()
+    assert ilo <= -4.0 and ihi >= 1.0          # the transient in full in the inset
+    pd = panels(figures["control_components"])[0]
+    assert pd.get_ylabel() == "PD [N]" and pd.get_ylim()[1] < 1.0 and pd.child_axes
+    # a panel without a transient keeps matplotlib's own limits and no inset
+    weights, = panels(figures["weights"])
+    assert not weights.child_axes
+
+
+@pytest.mark.parametrize("fmt,magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_vector_formats(tmp_path, fmt, magic):
+    paths = write_figures(_signals(), tmp_path, caption=CAPTION, fmt=fmt)
+    assert [p.name for p in paths] == [f"{n}.{fmt}" for n in NAMES]
+    assert all(p.read_bytes().startswith(magic) for p in paths)
+    assert b"non-default parameters" in (tmp_path / "errors.svg").read_bytes() \
+        if fmt == "svg" else True
+
+
+def test_unknown_figure_format_raises(tmp_path):
+    with pytest.raises(ValueError, match="'jpg'"):
+        write_figures(_signals(), tmp_path, fmt="jpg")
+
+
+def test_two_processes_write_the_same_files(tmp_path):
+    calls = []
+    paths = write_figures(_signals(), tmp_path, processes=2, meanwhile=lambda: calls.append(1))
+    assert calls == [1]
+    assert [p.name for p in paths] == FILES
+    assert all(p.read_bytes().startswith(b"\x89PNG") for p in paths)
+
+
+def test_envelope_keeps_every_peak_and_gap():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 80.0, 80001)
+    y = np.sin(t) + 0.01 * rng.standard_normal(t.size)
+    y[12345] = 7.0                                  # a one-sample spike
+    y[50000] = -5.0
+    y[60000:60500] = np.nan                         # a gap of several columns
+    tt, yy = envelope(t, y, 1000)
+    assert len(tt) == 2000 and np.all(np.diff(tt) >= 0)
+    assert np.nanmax(yy) == 7.0 and np.nanmin(yy) == -5.0
+    # every column keeps its own extremes
+    cols = np.searchsorted(t, np.linspace(0, 80, 1001)[:-1])
+    for a, b in zip(cols[::37], np.r_[cols[1:], len(t)][::37]):
+        part = y[a:b]
+        if np.isfinite(part).any():
+            keep = yy[(tt >= t[a]) & (tt <= t[b - 1])]
+            assert np.nanmax(keep) == np.nanmax(part) and np.nanmin(keep) == np.nanmin(part)
+    assert np.isnan(yy[(tt > 60.05) & (tt < 60.45)]).all()
+    short_t, short_y = envelope(t[:100], y[:100], 1000)
+    assert short_t is not None and np.array_equal(short_y, y[:100])
+
+
+def test_caption_names_scheme_step_rates_and_parameters():
+    meta = {"system": {"instances": [
+        {"name": "plant", "fmu": "fmus/RobotPlant.fmu", "parameters": {}},
+        {"name": "controller", "fmu": "fmus/CooperativeController.fmu",
+         "parameters": {"w_delta": 0.0, "K_Dn": 12.5}}]},
+        "scheme": "jacobi", "step": "1/500", "rates": {"plant": 1, "controller": 2},
+        "extrapolation": {"plant.u1": 0}, "decimation": 1}
+    cap = caption_from_metadata(meta)
+    assert cap == ("system plant = RobotPlant.fmu, controller = CooperativeController.fmu; "
+                   "jacobi, H = 1/500 s; rates controller = 2; non-default parameters: "
+                   "controller.w_delta = 0, controller.K_Dn = 12.5")
+    mono = caption_from_metadata({"mode": "monolithic", "preset": "paper-table1",
+                                  "overrides": {"plant.mu": 0.2},
+                                  "solver": {"method": "LSODA", "rtol": 1e-8}})
+    assert "monolithic" in mono and "LSODA rtol 1e-08" in mono
+    assert mono.endswith("non-default parameters: preset paper-table1, plant.mu = 0.2")
