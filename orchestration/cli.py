@@ -451,6 +451,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("robocosim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader left (``robocosim inspect ... | head``): quiet, as a tool killed by SIGPIPE;
+        # stdout to /dev/null so that the interpreter's last flush does not complain either
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except (RuntimeError, FloatingPointError, OSError) as exc:  # BuildError is a RuntimeError
         print(f"robocosim: run failed: {exc}", file=sys.stderr)
         return 1

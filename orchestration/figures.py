@@ -29,13 +29,14 @@ from typing import Callable
 
 import numpy as np
 
+from .metrics import SETTLE_TIME_S as TRANSIENT_S   # the start-up transient, s
+
 __all__ = ["REQUIRED", "FORMATS", "TRANSIENT_S", "build_figure", "build_figures",
            "write_figures", "caption_from_metadata", "envelope", "panels"]
 
 DPI = 120
 MM = 1e3                  # m -> mm
 FORMATS = ("png", "pdf", "svg")
-TRANSIENT_S = 3.0         # the start-up transient (as the metrics' settle time)
 COLUMNS = 2000            # envelope columns per line (more than any axes is wide in pixels)
 INSET_LABEL = "transient"
 _DESIRED_Z, _REALISED_Z = 3, 2

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["scenario_metrics", "format_metrics"]
+__all__ = ["SETTLE_TIME_S", "scenario_metrics", "format_metrics"]
+
+SETTLE_TIME_S = 3.0      # the start-up transient: metrics "after settling" cover t >= this
 
 
-def scenario_metrics(signals: np.ndarray, settle_time: float = 3.0) -> dict[str, float]:
+def scenario_metrics(signals: np.ndarray, settle_time: float = SETTLE_TIME_S) -> dict[str, float]:
     """Metrics of a result array with ``plant.*`` and ``controller.*`` columns.
 
     Regions, from the true surface height under the tool ``plant.z_s``:
@@ -56,10 +58,30 @@ def scenario_metrics(signals: np.ndarray, settle_time: float = 3.0) -> dict[str,
     }
 
 
-def format_metrics(m: dict[str, float]) -> str:
-    units = {"force": "N", "delta": "m", "tangential": "m", "time": "s"}
+# printed unit, scale from the metric's SI value, and the window the metric covers
+_SHOWN = {
+    "max_abs_force_error_off_defect": ("N", 1.0, "off the defect, t >= {T:g} s"),
+    "rms_force_error_off_defect": ("N", 1.0, "off the defect, t >= {T:g} s"),
+    "mean_force_in_defect": ("N", 1.0, "in the defect: z_s at least 90 % of the way down"),
+    "force_drop_in_defect": ("N", 1.0, "mean F_d - F_n in the defect"),
+    "mean_delta_in_defect": ("mm", 1e3, "in the defect"),
+    "max_abs_delta_off_defect": ("mm", 1e3, "off the defect, t >= {T:g} s"),
+    "max_tangential_error": ("mm", 1e3, "t >= {T:g} s"),
+    "max_abs_force_error": ("N", 1.0, "t >= {T:g} s: after the start-up transient, whose "
+                                      "contact peak it leaves out"),
+    "max_W_tau_norm": ("", 1.0, "whole run"),
+    "max_W_n_norm": ("", 1.0, "whole run"),
+    "defect_time_s": ("s", 1.0, "time in the defect window above, shorter than the tool's "
+                                "whole passage over the depression"),
+}
+
+
+def format_metrics(m: dict[str, float], settle_time: float = SETTLE_TIME_S) -> str:
+    """One line per metric: name, value in the unit it is printed in (forces N, deviations and
+    errors mm, times s) and the window it covers."""
     lines = []
     for k, v in m.items():
-        unit = next((u for key, u in units.items() if key in k), "")
-        lines.append(f"  {k:34s} {v:12.6g} {unit}")
+        unit, scale, window = _SHOWN.get(k, ("", 1.0, ""))
+        note = f"  ({window.format(T=settle_time)})" if window else ""
+        lines.append(f"  {k:34s} {v * scale:12.6g} {unit:2s}{note}")
     return "\n".join(lines)

@@ -496,8 +496,13 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
 
 
 def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
-                 overrides: Mapping[str, Any] | None = None) -> System:
+                 overrides: Mapping[str, Any] | None = None, build: bool = False) -> System:
     """The paper's system: instances ``plant`` and ``controller`` of the two FMUs, connected by name.
+
+    ``fmu_dir`` is where ``RobotPlant.fmu`` and ``CooperativeController.fmu`` are (relative to the
+    current folder). With ``build=True`` missing or stale ones are built there first (as
+    ``robocosim run`` does); otherwise a missing one raises :class:`FmuFileError` naming both ways
+    to build them.
 
     Parameters come from :class:`orchestration.scenario.Scenario` (preset, overrides, and the plant's
     initial pose derived from the path start), so the names and values match the monolithic run.
@@ -510,12 +515,27 @@ def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
 
     from .scenario import Scenario
 
+    d = Path(fmu_dir)
+    if build:
+        from .fmu_build import build_fmus, stale_fmus
+
+        stale = stale_fmus(d)
+        if stale:
+            build_fmus(d, stale)
+    else:
+        missing = [f for f in ("RobotPlant.fmu", "CooperativeController.fmu")
+                   if not (d / f).is_file()]
+        if missing:
+            from .fmu_info import FmuFileError
+
+            raise FmuFileError(
+                f"{' and '.join(missing)} not in '{d}' (seen from {Path.cwd()}): build them with "
+                f"paper_system({str(fmu_dir)!r}, build=True) or `robocosim build --output-dir {d}`")
     overrides = dict(overrides or {})
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
     model_sets = {k: v for k, v in overrides.items()
                   if k.partition(".")[2] in known.get(k.partition(".")[0], {})}
     sc = Scenario.paper(preset, model_sets)
-    d = Path(fmu_dir)
     plant_defaults = PlantParameters().as_dict()
     ctrl_defaults = ControllerParameters().as_dict()
     plant = Instance("plant", d / "RobotPlant.fmu",
