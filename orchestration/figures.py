@@ -13,7 +13,7 @@
 * ``joint_moments``: the joint moments u1-u3.
 
 Every line is drawn as its min/max envelope per pixel column (every peak stays, 2 points a column
-instead of one per recorded row). A panel whose start-up transient (t < :data:`TRANSIENT_S`)
+instead of one per recorded row); the path in the plane keeps a point per 1/8000 of its length. A panel whose start-up transient (t < :data:`TRANSIENT_S`)
 would set its y-range is scaled to the path after it, and the transient is drawn in an inset
 (axes label ``"transient"``). Desired curves are dashed and drawn above the realised ones. A
 caption line names the system, scheme, step and every non-default parameter.
@@ -32,7 +32,7 @@ import numpy as np
 from .metrics import SETTLE_TIME_S as TRANSIENT_S   # the start-up transient, s
 
 __all__ = ["REQUIRED", "FORMATS", "TRANSIENT_S", "build_figure", "build_figures",
-           "write_figures", "caption_from_metadata", "envelope", "panels"]
+           "write_figures", "caption_from_metadata", "envelope", "thin_path", "panels"]
 
 DPI = 120
 MM = 1e3                  # m -> mm
@@ -79,6 +79,28 @@ def envelope(t: np.ndarray, y: np.ndarray, columns: int = COLUMNS) -> tuple[np.n
     tt[0::2], tt[1::2] = t[starts], t[ends]
     yy[0::2], yy[1::2] = first, second
     return tt, yy
+
+
+def thin_path(x: np.ndarray, y: np.ndarray, points: int = 4 * COLUMNS) -> tuple[np.ndarray, np.ndarray]:
+    """A plane curve reduced to a point every ``L / points`` of its arc length ``L`` (each left-out
+    point lies within that distance of a kept one), its ends and its gaps (non-finite points and
+    their neighbours) kept."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(x) <= points:
+        return x, y
+    seg = np.hypot(np.diff(x), np.diff(y))
+    bad = ~np.isfinite(seg)
+    seg[bad] = 0.0
+    arc = np.r_[0.0, np.cumsum(seg)]
+    step = arc[-1] / points
+    keep = np.zeros(len(x), bool)
+    if step > 0:
+        keep[1:] = np.diff(np.floor(arc / step)) != 0
+    keep[[0, -1]] = True
+    keep[:-1] |= bad
+    keep[1:] |= bad
+    return x[keep], y[keep]
 
 
 class _Signals:
@@ -128,8 +150,8 @@ def _scale_after_transient(ax) -> None:
     if not (whole[1] - whole[0] > 1.5 * span):
         return
     span = span if span > 0 else max(abs(late[0]), 1e-12)
-    # the data fill the lower 60 %: the legend (upper left) and the inset (upper right) above
-    ax.set_ylim(late[0] - 0.05 * span, late[1] + 0.75 * span)
+    # the data fill the lower half: the legend (upper left) and the inset (upper right) above
+    ax.set_ylim(late[0] - 0.05 * span, late[1] + 1.0 * span)
     ax.set_xlim(t[0], t[-1])
     inset = ax.inset_axes([0.62, 0.6, 0.36, 0.36])
     inset.set_label(INSET_LABEL)
@@ -158,8 +180,10 @@ def _finish(ax, ylabel: str, xlabel: str = "time [s]") -> None:
 
 def _path(fig, t, s) -> None:
     ax1, ax2 = fig.subplots(1, 2)
-    ax1.plot(s("plant.x_D"), s("plant.y_D"), "-", label="realised", zorder=_REALISED_Z)
-    ax1.plot(s("controller.x_d"), s("controller.y_d"), "--", label="desired", zorder=_DESIRED_Z)
+    ax1.plot(*thin_path(s("plant.x_D"), s("plant.y_D")), "-", label="realised",
+             zorder=_REALISED_Z)
+    ax1.plot(*thin_path(s("controller.x_d"), s("controller.y_d")), "--", label="desired",
+             zorder=_DESIRED_Z)
     ax1.set_aspect("equal", adjustable="datalim")
     _finish(ax1, "y [m]", "x [m]")
     _line(ax2, t, s("plant.x_D"), "x_D")
@@ -273,8 +297,9 @@ def caption_from_metadata(meta: dict) -> str:
             f"{i['name']} = {pathlib.Path(str(i['fmu'])).name}" for i in instances))
         if "adaptive" in meta:
             a = meta["adaptive"]
-            step = (f"adaptive H {_format_value(a.get('min_step_s', '?'))} .. "
-                    f"{_format_value(a.get('max_step_s', '?'))} s")
+            step = (f"adaptive H {a.get('min_step', '?')} .. {a.get('max_step', '?')} s, "
+                    f"rtol {_format_value(a.get('rtol', '?'))}, "
+                    f"atol {_format_value(a.get('atol', '?'))}")
         else:
             step = f"H = {meta.get('step', '?')} s"
         parts.append(f"{meta.get('scheme', '?')}, {step}")

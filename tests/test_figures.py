@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from orchestration.figures import (INSET_LABEL, REQUIRED, TRANSIENT_S, build_figures,
-                                   caption_from_metadata, envelope, panels, write_figures)
+                                   caption_from_metadata, envelope, panels, thin_path,
+                                   write_figures)
 
 NAMES = ["path", "force", "surface", "normal_deviation", "control_components",
          "task_space_control", "errors", "weights", "joint_moments"]
@@ -127,7 +128,7 @@ def test_in_path_panels_are_scaled_after_the_transient(figures):
     ax, = panels(figures["errors"])
     lo, hi = ax.get_ylim()
     # the path's errors span -0.2 .. 0.2 mm; the 4 mm of the transient do not set the range
-    assert -0.3 < lo < -0.19 and 0.19 < hi < 0.6, (lo, hi)
+    assert -0.3 < lo < -0.19 and 0.19 < hi < 0.65, (lo, hi)
     inset, = ax.child_axes
     assert inset.get_label() == INSET_LABEL
     assert inset.get_xlim() == (0.0, TRANSIENT_S)
@@ -200,3 +201,26 @@ def test_caption_names_scheme_step_rates_and_parameters():
                                   "solver": {"method": "LSODA", "rtol": 1e-8}})
     assert "monolithic" in mono and "LSODA rtol 1e-08" in mono
     assert mono.endswith("non-default parameters: preset paper-table1, plant.mu = 0.2")
+    adaptive = caption_from_metadata({"system": {"instances": []}, "scheme": "gauss-seidel",
+                                      "step": "adaptive", "adaptive": {
+                                          "min_step": "1/100000", "max_step": "1/100",
+                                          "rtol": 1e-3, "atol": 1e-4}})
+    assert "gauss-seidel, adaptive H 1/100000 .. 1/100 s, rtol 0.001, atol 0.0001" in adaptive
+
+
+def test_thin_path_stays_within_its_spacing_of_the_curve():
+    t = np.linspace(0.0, 80.0, 80001)
+    x, y = 0.35 + 0.15 * np.cos(t / 12.7), 0.15 * np.sin(t / 12.7) + 1e-4 * np.sin(40 * t)
+    x[30000:30010] = np.nan
+    tx, ty = thin_path(x, y, 2000)
+    assert 1900 < len(tx) < 2100
+    assert (tx[0], ty[0], tx[-1], ty[-1]) == (x[0], y[0], x[-1], y[-1])
+    assert np.isnan(tx).sum() == 10
+    seg = np.hypot(np.diff(x), np.diff(y))
+    length = np.nansum(seg)
+    ok = np.isfinite(x)
+    kept = np.column_stack([tx, ty])[np.isfinite(tx)]
+    pts = np.column_stack([x, y])[ok][::97]
+    dist = np.min(np.hypot(pts[:, None, 0] - kept[None, :, 0], pts[:, None, 1] - kept[None, :, 1]),
+                  axis=1)
+    assert dist.max() <= length / 2000 * 1.01
