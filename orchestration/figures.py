@@ -13,10 +13,12 @@
 * ``joint_moments``: the joint moments u1-u3.
 
 Every line is drawn as its min/max envelope per pixel column (every peak stays, 2 points a column
-instead of one per recorded row); the path in the plane keeps a point per 1/8000 of its length. A panel whose start-up transient (t < :data:`TRANSIENT_S`)
-would set its y-range is scaled to the path after it, and the transient is drawn in an inset
-(axes label ``"transient"``). Desired curves are dashed and drawn above the realised ones. A
-caption line names the system, scheme, step and every non-default parameter.
+instead of one per recorded row); the path in the plane keeps a point per 1/8000 of its length.
+In a run of at least twice :data:`TRANSIENT_S`, a panel whose start-up transient
+(t < :data:`TRANSIENT_S`) would set its y-range is scaled to the path after it, and the transient
+is drawn in an inset (axes label ``"transient"``). Desired curves are dashed and drawn above the
+realised ones. A caption line names the system, scheme, step, rates and every non-default
+parameter.
 
 Matplotlib is imported when figures are drawn, not with this module: ``robocosim run`` looks up
 :data:`REQUIRED` here to decide whether the columns allow figures at all.
@@ -134,14 +136,15 @@ def _range(ys: list[np.ndarray]) -> tuple[float, float] | None:
 
 def _scale_after_transient(ax) -> None:
     """Scale a time panel to t >= TRANSIENT_S when the transient would set its range (more than
-    1.5 times the later span), and draw t < TRANSIENT_S in an inset in the upper right."""
+    1.5 times the later span) and the run lasts at least twice the transient, and draw
+    t < TRANSIENT_S in an inset in the upper right."""
     series = getattr(ax, "_series", [])
     if not series:
         return
     t = series[0][0]
     after = t >= TRANSIENT_S
-    if not after.any() or after.all():
-        return
+    if not after.any() or after.all() or t[-1] < 2 * TRANSIENT_S:
+        return             # no transient, or a run too short to have a path after it
     whole = _range([s[1] for s in series])
     late = _range([s[1][after] for s in series])
     if whole is None or late is None:

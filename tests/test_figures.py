@@ -141,6 +141,14 @@ def test_in_path_panels_are_scaled_after_the_transient(figures):
     assert not weights.child_axes
 
 
+def test_a_run_shorter_than_twice_the_transient_is_not_rescaled():
+    sig = _with_transient()
+    sig = sig[sig["time"] <= 1.9 * TRANSIENT_S]
+    fig = build_figures(sig)["errors"]
+    ax, = panels(fig)
+    assert not ax.child_axes and ax.get_ylim()[0] < -4.0
+
+
 @pytest.mark.parametrize("fmt,magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
 def test_vector_formats(tmp_path, fmt, magic):
     paths = write_figures(_signals(), tmp_path, caption=CAPTION, fmt=fmt)
