@@ -47,6 +47,7 @@ def write_results(signals: np.ndarray, out_dir: Path, metadata: dict, figures: b
     out_dir.mkdir(parents=True, exist_ok=True)
     names = signals.dtype.names
     meta = out_dir / "metadata.json"
+    metadata = dict(metadata, results_file=f"results.{fmt}")
     meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
     tables: list[Path] = []
 

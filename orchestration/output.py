@@ -93,6 +93,9 @@ def write_table(signals: np.ndarray, out_dir: Path, fmt: str = "csv") -> Path:
     column, named as the column; strings as NumPy unicode) or ``parquet`` (one column each)."""
     check_format(fmt)
     path = out_dir / f"results.{fmt}"
+    for other in FORMATS:      # a previous run's results in another format would be read instead
+        if other != fmt:
+            (out_dir / f"results.{other}").unlink(missing_ok=True)
     if fmt == "csv":
         return write_csv(signals, path)
     if fmt == "npz":
@@ -124,9 +127,9 @@ def read_results(out_dir: Path) -> np.ndarray:
     from .master import FIELD_DTYPES
 
     out_dir = Path(out_dir)
-    path = results_file(out_dir)
     meta_path = out_dir / "metadata.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    path = out_dir / meta["results_file"] if "results_file" in meta else results_file(out_dir)
     kinds = meta.get("column_types") or {}
     if path.suffix == ".npz":
         with np.load(path) as z:

@@ -121,6 +121,12 @@ def test_run_writes_npz_and_prints_the_sizes(tmp_path, built_fmus):
     assert len(list((out / "figures").glob("*.svg"))) == 9
     back = read_results(out)
     assert len(back) == 51 and back["time"][-1] == 0.05
+    assert json.loads((out / "metadata.json").read_text())["results_file"] == "results.npz"
+    # the same folder again as CSV: the npz of the run before goes
+    r = _run("run", "--stop-time", "0.02", "--fmu-dir", str(fmu_dir), "--output", str(out),
+             "--no-figures")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "results.npz").exists() and len(read_results(out)) == 21
 
 
 def test_parquet_without_pyarrow_is_one_line_naming_it(tmp_path, built_fmus):
