@@ -413,8 +413,8 @@ def write_figures(signals: np.ndarray, out_dir: str | pathlib.Path, title: str =
     fmt : str, optional
         ``png`` (default), ``pdf`` or ``svg``.
     processes : int, optional
-        2: draw a share of the figures in a forked child process (where ``os.fork`` exists),
-        the rest here. 1 (default): all here.
+        2: draw a share of the figures in a forked child process (on Linux), the rest here.
+        1 (default): all here.
     meanwhile : callable, optional
         Called here before this process draws its share (while the child draws), e.g. to write
         the results file.
@@ -438,6 +438,7 @@ def write_figures(signals: np.ndarray, out_dir: str | pathlib.Path, title: str =
     Non-finite values (e.g. a diverged run) are left out of the plots.
     """
     import os
+    import sys
 
     if fmt not in FORMATS:
         raise ValueError(f"figure format {fmt!r} is not one of {', '.join(FORMATS)}")
@@ -448,7 +449,7 @@ def write_figures(signals: np.ndarray, out_dir: str | pathlib.Path, title: str =
     import matplotlib.figure  # noqa: F401  (imported once, before the fork: the child has it)
 
     pid = None
-    if processes > 1 and hasattr(os, "fork"):
+    if processes > 1 and sys.platform.startswith("linux"):   # fork is safe with Agg there
         child, mine = _share(names, head_start=3 if meanwhile else 0)
         read_end, write_end = os.pipe()
         pid = os.fork()

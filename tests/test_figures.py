@@ -232,3 +232,15 @@ def test_thin_path_stays_within_its_spacing_of_the_curve():
     dist = np.min(np.hypot(pts[:, None, 0] - kept[None, :, 0], pts[:, None, 1] - kept[None, :, 1]),
                   axis=1)
     assert dist.max() <= length / 2000 * 1.01
+
+
+def test_a_failure_in_the_child_process_is_reported(tmp_path, monkeypatch):
+    import orchestration.figures as figures
+
+    def broken(fig, t, s):
+        raise ValueError("cannot draw this")
+
+    size = figures._FIGURES["control_components"][1]
+    monkeypatch.setitem(figures._FIGURES, "control_components", (broken, size))
+    with pytest.raises(RuntimeError, match="ValueError: cannot draw this"):
+        write_figures(_signals(), tmp_path, processes=2)
