@@ -19,12 +19,21 @@ class FmuFileError(ValueError):
     """A missing or unreadable FMU file (the message names it)."""
 
 
+def _build_hint(p: Path) -> str:
+    """For a missing paper FMU: how to build it (relative paths count from the current folder)."""
+    if p.name not in ("RobotPlant.fmu", "CooperativeController.fmu"):
+        return ""
+    d = str(p.parent)
+    return (f" (seen from {Path.cwd()}): build the paper FMUs with paper_system({d!r}, "
+            f"build=True) or `robocosim build --output-dir {d}`")
+
+
 def _model_description(path: str | Path):
     from fmpy import read_model_description
 
     p = Path(path)
     if not p.is_file():
-        raise FmuFileError(f"FMU file '{p}' does not exist")
+        raise FmuFileError(f"FMU file '{p}' does not exist{_build_hint(p)}")
     try:
         return read_model_description(str(p))
     except Exception as exc:  # noqa: BLE001 - FMPy raises many kinds for a corrupt archive
@@ -92,7 +101,7 @@ def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None
         st = p.stat()
         key = (str(p.resolve()), st.st_mtime_ns, st.st_size, model_identifier)
     except OSError:
-        raise FmuFileError(f"FMU file '{name}' does not exist") from None
+        raise FmuFileError(f"FMU file '{name}' does not exist{_build_hint(p)}") from None
     if key in _CHECKED:
         return
     try:

@@ -501,8 +501,9 @@ def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
 
     ``fmu_dir`` is where ``RobotPlant.fmu`` and ``CooperativeController.fmu`` are (relative to the
     current folder). With ``build=True`` missing or stale ones are built there first (as
-    ``robocosim run`` does); otherwise a missing one raises :class:`FmuFileError` naming both ways
-    to build them.
+    ``robocosim run`` does); otherwise the system is only a description (a study fills in its own
+    copies), and a missing FMU raises :class:`FmuFileError`, naming both ways to build it, where
+    it is first read (``resolve()``, ``cosimulate``).
 
     Parameters come from :class:`orchestration.scenario.Scenario` (preset, overrides, and the plant's
     initial pose derived from the path start), so the names and values match the monolithic run.
@@ -522,15 +523,6 @@ def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
         stale = stale_fmus(d)
         if stale:
             build_fmus(d, stale)
-    else:
-        missing = [f for f in ("RobotPlant.fmu", "CooperativeController.fmu")
-                   if not (d / f).is_file()]
-        if missing:
-            from .fmu_info import FmuFileError
-
-            raise FmuFileError(
-                f"{' and '.join(missing)} not in '{d}' (seen from {Path.cwd()}): build them with "
-                f"paper_system({str(fmu_dir)!r}, build=True) or `robocosim build --output-dir {d}`")
     overrides = dict(overrides or {})
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
     model_sets = {k: v for k, v in overrides.items()

@@ -29,15 +29,17 @@ def test_readme_jacobi_quick_start_command_runs(tmp_path, built_fmus):
 
 
 def test_paper_system_from_another_folder_says_how_to_build(tmp_path, monkeypatch):
-    from orchestration.fmu_info import FmuFileError
-    from orchestration.system import paper_system
+    from orchestration import cosimulate
+    from orchestration.system import SystemError_, paper_system
 
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(FmuFileError) as info:
-        paper_system("fmus")
+    system = paper_system("fmus")           # a description: nothing read yet (studies use this)
+    with pytest.raises(SystemError_) as info:
+        cosimulate(system, "1/1000", stop_time=0.01)
     msg = str(info.value)
-    assert "RobotPlant.fmu and CooperativeController.fmu not in 'fmus'" in msg
-    assert "build=True" in msg and "robocosim build --output-dir fmus" in msg
+    assert "FMU file 'fmus/RobotPlant.fmu' does not exist" in msg
+    assert f"seen from {tmp_path}" in msg
+    assert "paper_system('fmus', build=True)" in msg and "robocosim build --output-dir fmus" in msg
     assert "\n" not in msg
 
 
