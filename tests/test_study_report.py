@@ -174,3 +174,50 @@ def test_w_delta_sweep_gives_the_tradeoff_curve(tmp_path):
         del r["force_drop_in_defect"]
     write_report(tmp_path / "no_defect", rows, [], config)
     assert "no trade-off curve" in (tmp_path / "no_defect" / "report.md").read_text()
+
+
+def _with_reference():
+    """A monolithic reference and two runs whose F_n differ from it most at t = 0.1 s (the
+    coarse one by 0.5 N), z_D in m."""
+    out = {}
+    for rid, h, bump in (("monolithic reference", 1e-3, 0.0), ("gs-0", 5e-4, 0.01),
+                         ("gs-3", 4e-3, 0.5)):
+        t = np.arange(0.0, 10.0 + h / 2, h)
+        a = np.zeros(len(t), dtype=[("time", "f8"), ("plant.F_n", "f8"), ("plant.z_D", "f8")])
+        a["time"] = t
+        a["plant.F_n"] = 10 * (1 - np.exp(-t)) + bump * np.exp(-((t - 0.1) / 0.02) ** 2) \
+            + (1e-4 * bump) * np.sin(t)
+        a["plant.z_D"] = 1e-4 * t
+        out[rid] = a
+    return out
+
+
+def test_signals_show_the_difference_to_the_reference_and_where_it_is_largest(tmp_path):
+    from orchestration.study.report import largest_difference, signals_figure
+
+    rows, sig = sweep(), _with_reference()
+    config = dict(CONFIG, report={"signals": ["plant.F_n", "plant.z_D"]})
+    where = largest_difference(sig, rows, config)
+    assert where["run_id"] == "gs-3" and where["column"] == "plant.F_n"
+    assert where["time"] == pytest.approx(0.1, abs=4e-3)
+    assert where["value"] == pytest.approx(0.5, rel=0.01) and where["unit"] == "N"
+    lo, hi = where["window"]
+    assert lo <= 0.1 <= hi and hi - lo <= 0.5
+    fig = signals_figure(sig, rows, config)
+    axes = fig.axes
+    assert len(axes) == 6                                  # 2 signals x (values, diff, zoom)
+    assert [ax.get_ylabel() for ax in axes[::3]] == ["plant.F_n [N]", "plant.z_D [mm]"]
+    assert all(ax.get_yscale() == "log" for i, ax in enumerate(axes) if i % 3)
+    assert axes[2].get_xlim() == pytest.approx(where["window"])
+    zlo, zhi = axes[2].get_ylim()
+    assert zlo < 0.01 and zhi > 0.5                        # both runs' peaks inside the zoom
+    labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert "monolithic reference (solve_ivp)" in labels
+    assert not any("?" in lab or "n/a" in lab for lab in labels)
+    ref_line = [ln for ln in axes[0].get_lines()
+                if ln.get_label() == "monolithic reference (solve_ivp)"][0]
+    assert ref_line.get_linestyle() == "--" and ref_line.get_zorder() > 2
+    write_report(tmp_path / "study", rows, [], config, sig)
+    md = (tmp_path / "study" / "report.md").read_text()
+    assert "## Where the largest difference is made" in md
+    assert "gs-3 differs most from the monolithic reference in plant.F_n: 0.5 N at t = 0.1" in md

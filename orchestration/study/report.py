@@ -10,7 +10,10 @@ configuration into, in the study folder,
 * ``work_precision.png``: the same error against the doStep calls and the wall time;
 * ``stability_map.png``: every run at its step, per configuration, marked stable, diverged or
   failed, with the bisection brackets of the largest stable step and the theory where given;
-* ``signals.png``: recorded signals of selected runs overlaid (if ``signals`` are passed);
+* ``signals.png``: recorded signals of selected runs overlaid (if ``signals`` are passed), in SI
+  units (positions and deviations in mm); with a reference among them, the difference to it on a
+  log scale, whole run and zoomed into the window of the largest difference, which ``report.md``
+  states with its time;
 * ``tradeoff.png``: for a sweep of ``controller.w_delta``, the force drop in the defect against
   the path deviation there, one curve per step size (if the rows carry
   ``force_drop_in_defect`` and ``mean_delta_in_defect``);
@@ -37,7 +40,7 @@ from matplotlib.lines import Line2D
 from .stability import StabilityLimit
 
 __all__ = ["write_report", "fit_order", "fitted_orders", "error_metrics", "format_value",
-           "REQUIRED_KEYS", "METRIC_LABELS"]
+           "largest_difference", "signals_figure", "REQUIRED_KEYS", "METRIC_LABELS"]
 
 #: keys every row has (NaN or None where they do not apply)
 REQUIRED_KEYS = ("run_id", "scheme", "step", "step_exact", "extrapolation", "params", "status",
@@ -396,18 +399,102 @@ def _signal_columns(signals: dict, config: dict) -> list[str]:
     return common[:2]
 
 
-def _plot_signals(path: Path, signals: dict, rows: list[dict], config: dict) -> Path | None:
+#: signal -> (unit shown, scale from SI); positions and deviations in mm
+_SIGNAL_UNITS = {"plant.F_n": ("N", 1.0), "controller.F_d": ("N", 1.0),
+                 "controller.e_F": ("N", 1.0), "controller.delta": ("mm", 1e3),
+                 "plant.x_D": ("mm", 1e3), "plant.y_D": ("mm", 1e3), "plant.z_D": ("mm", 1e3),
+                 "plant.penetration": ("mm", 1e3), "controller.e_x": ("mm", 1e3),
+                 "controller.e_y": ("mm", 1e3), "mass.x": ("m", 1.0), "mass.v": ("m/s", 1.0)}
+REFERENCE_KEY = "monolithic reference"
+
+
+def _unit(column: str) -> tuple[str, float]:
+    return _SIGNAL_UNITS.get(column, ("", 1.0))
+
+
+def _axis_label(column: str, prefix: str = "") -> str:
+    unit = _unit(column)[0]
+    return f"{prefix}{column}" + (f" [{unit}]" if unit else " (unit not recorded)")
+
+
+def _reference_of(signals: dict, rows: list[dict]):
+    """(run id, array) of the reference: the monolithic one, else the finest stable run."""
+    if signals.get(REFERENCE_KEY) is not None and len(signals[REFERENCE_KEY]):
+        return REFERENCE_KEY, signals[REFERENCE_KEY]
+    by_id = {r.get("run_id"): r for r in rows}
+    stable = [(by_id[k]["step"], k) for k, v in signals.items() if v is not None and len(v)
+              and by_id.get(k, {}).get("status") == "stable" and _finite(by_id[k].get("step"))]
+    if len(stable) < 2:
+        return None, None
+    _, key = min(stable)
+    return key, signals[key]
+
+
+def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | None:
+    """Where the runs differ most from the reference, per plotted signal: for the first signal
+    column, the run, the time and the value (in the shown unit) of the largest |y - y_ref|
+    (the reference interpolated onto the run's times), and the window around it that the
+    signals figure zooms into. None without a reference or other runs."""
+    cols = _signal_columns(signals, config)
+    ref_id, ref = _reference_of(signals, rows)
+    if not cols or ref is None:
+        return None
+    c = cols[0]
+    unit, scale = _unit(c)
+    best = None
+    for run_id, sig in signals.items():
+        if run_id == ref_id or sig is None or len(sig) < 2:
+            continue
+        t = np.asarray(sig["time"], dtype=float)
+        d = np.abs(np.asarray(sig[c], dtype=float)
+                   - np.interp(t, np.asarray(ref["time"], float), np.asarray(ref[c], float)))
+        if not np.isfinite(d).any():
+            continue
+        i = int(np.nanargmax(d))
+        if best is None or d[i] > best["value"]:
+            best = {"column": c, "run_id": run_id, "time": float(t[i]), "value": float(d[i])}
+    if best is None:
+        return None
+    t_ref = np.asarray(ref["time"], dtype=float)
+    duration = float(t_ref[-1] - t_ref[0]) if len(t_ref) > 1 else 0.0
+    half = max(0.02 * duration, 0.05)
+    lo = max(float(t_ref[0]), best["time"] - half)
+    best.update(value=best["value"] * scale, unit=unit, reference=ref_id,
+                window=(lo, min(float(t_ref[-1]), lo + 2 * half)))
+    return best
+
+
+def _run_label(run_id: str, r: dict) -> str:
+    if run_id == REFERENCE_KEY:
+        return "monolithic reference (solve_ivp)"
+    label = f"{run_id}: {r.get('scheme', '?')}, H = {format_value(r.get('step'), 4)} s"
+    if _finite(r.get("extrapolation")):
+        label += f", k = {int(_num(r['extrapolation']))}"
+    if r.get("status") and r.get("status") != "stable":
+        label += f" ({r['status']})"
+    return label
+
+
+def signals_figure(signals: dict, rows: list[dict], config: dict) -> Figure | None:
+    """Per signal column: the runs and the reference (dashed, on top); with a reference, also
+    |y - y_ref| on a log scale over the whole run and zoomed into the window of the largest
+    difference (:func:`largest_difference`). None if there is nothing to plot."""
     cols = _signal_columns(signals, config)
     if not cols:
         return None
     by_id = {r.get("run_id"): r for r in rows}
-    fig = Figure(figsize=(10, 2.8 * len(cols) + 0.6), layout="constrained")
-    axes = [fig.add_subplot(len(cols), 1, i + 1) for i in range(len(cols))]
+    ref_id, ref = _reference_of(signals, rows)
+    where = largest_difference(signals, rows, config)
+    ncol = 3 if where else 1
+    fig = Figure(figsize=(5 * ncol if where else 10, 2.8 * len(cols) + 0.8),
+                 layout="constrained")
+    grid = fig.subplots(len(cols), ncol, squeeze=False)
     stable_range = {c: [math.inf, -math.inf] for c in cols}
     for run_id, sig in signals.items():
-        if sig is not None and len(sig) and by_id.get(run_id, {}).get("status") == "stable":
+        if sig is not None and len(sig) and (run_id == ref_id or
+                                            by_id.get(run_id, {}).get("status") == "stable"):
             for c in cols:
-                y = np.asarray(sig[c], dtype=float)
+                y = np.asarray(sig[c], dtype=float) * _unit(c)[1]
                 y = y[np.isfinite(y)]
                 if len(y):
                     stable_range[c] = [min(stable_range[c][0], y.min()),
@@ -415,16 +502,25 @@ def _plot_signals(path: Path, signals: dict, rows: list[dict], config: dict) -> 
     for i, (run_id, sig) in enumerate(signals.items()):
         if sig is None or not len(sig):
             continue
-        r = by_id.get(run_id, {})
-        label = f"{run_id}: {r.get('scheme', '?')}, H = {format_value(r.get('step'), 4)} s"
-        if _finite(r.get("extrapolation")):
-            label += f", k = {int(_num(r['extrapolation']))}"
-        if r.get("status") and r.get("status") != "stable":
-            label += f" ({r['status']})"
-        for ax, c in zip(axes, cols):
-            ax.plot(sig["time"], sig[c], lw=0.9, color=f"C{i % 10}", label=label)
-    for ax, c in zip(axes, cols):
-        ax.set_ylabel(c)
+        is_ref = run_id == ref_id
+        style = dict(lw=1.2, ls="--", color="black", zorder=3) if is_ref else \
+            dict(lw=0.9, color=f"C{i % 10}", zorder=2)
+        label = _run_label(run_id, by_id.get(run_id, {})) + (" = reference" if is_ref and
+                                                               run_id != REFERENCE_KEY else "")
+        t = np.asarray(sig["time"], dtype=float)
+        for row_axes, c in zip(grid, cols):
+            scale = _unit(c)[1]
+            y = np.asarray(sig[c], dtype=float) * scale
+            row_axes[0].plot(t, y, label=label, **style)
+            if where and not is_ref:
+                d = np.abs(y - np.interp(t, np.asarray(ref["time"], float),
+                                         np.asarray(ref[c], float) * scale))
+                d = np.where(d > 0, d, np.nan)        # exact agreement has no logarithm
+                for ax in row_axes[1:]:
+                    ax.plot(t, d, lw=0.9, color=style["color"], label=label)
+    for row_axes, c in zip(grid, cols):
+        ax = row_axes[0]
+        ax.set_ylabel(_axis_label(c))
         ax.grid(True, alpha=0.3)
         lo, hi = stable_range[c]
         y0, y1 = ax.get_ylim()
@@ -432,10 +528,42 @@ def _plot_signals(path: Path, signals: dict, rows: list[dict], config: dict) -> 
             pad = 0.15 * (hi - lo)
             ax.set_ylim(lo - pad, hi + pad)     # a diverged run would hide the stable ones
             ax.set_title("y range of the stable runs (diverged runs clipped)", fontsize="small")
-    axes[0].legend(fontsize="small", loc="best")
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle("signals of selected runs")
-    return _save(fig, path)
+        if where:
+            unit = _unit(c)[0]
+            for ax in row_axes[1:]:
+                ax.set_yscale("log")
+                ax.set_ylabel(f"|{c} - reference|" + (f" [{unit}]" if unit else ""))
+                ax.grid(True, which="both", alpha=0.3)
+            row_axes[2].set_xlim(*where["window"])
+            _autoscale_visible_log(row_axes[2])
+    if where:
+        grid[0][1].set_title("difference to the reference, whole run", fontsize="small")
+        grid[0][2].set_title(f"zoom: {where['window'][0]:.3g} .. {where['window'][1]:.3g} s "
+                             f"(largest difference)", fontsize="small")
+    grid[0][0].legend(fontsize="small", loc="best")
+    for ax in grid[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle("signals of selected runs" + (" and their difference to the reference"
+                                               if where else ""))
+    return fig
+
+
+def _autoscale_visible_log(ax) -> None:
+    """The y range of a log axis from the data inside its x window."""
+    lo, hi = ax.get_xlim()
+    ys = []
+    for line in ax.get_lines():
+        x, y = (np.asarray(v, dtype=float) for v in line.get_data())
+        y = y[(x >= lo) & (x <= hi) & np.isfinite(y) & (y > 0)]
+        if y.size:
+            ys.append(y)
+    if ys:
+        ax.set_ylim(min(y.min() for y in ys) / 2, max(y.max() for y in ys) * 2)
+
+
+def _plot_signals(path: Path, signals: dict, rows: list[dict], config: dict) -> Path | None:
+    fig = signals_figure(signals, rows, config)
+    return None if fig is None else _save(fig, path)
 
 
 def _tradeoff_rows(rows: list[dict]) -> list[dict]:
@@ -702,6 +830,18 @@ def _markdown(out_dir: Path, rows: list[dict], limits: list[StabilityLimit], con
     return "\n".join(md)
 
 
+def _difference_section(where: dict) -> list[str]:
+    ref = "the monolithic reference" if where["reference"] == REFERENCE_KEY else \
+        f"the reference run {where['reference']}"
+    unit = f" {where['unit']}" if where["unit"] else ""
+    lo, hi = where["window"]
+    return ["## Where the largest difference is made", "",
+            f"Of the runs in `signals.png`, {where['run_id']} differs most from {ref} in "
+            f"{where['column']}: {format_value(where['value'])}{unit} at t = "
+            f"{where['time']:.4g} s. `signals.png` zooms into {lo:.4g} .. {hi:.4g} s around it "
+            f"(the difference on a log scale)."]
+
+
 def write_report(out_dir: Path, rows: list[dict], limits: list[StabilityLimit], config: dict,
                  signals: dict[str, np.ndarray] | None = None) -> list[Path]:
     """Write the plots and ``report.md`` of a study into ``out_dir``.
@@ -752,6 +892,10 @@ def write_report(out_dir: Path, rows: list[dict], limits: list[StabilityLimit], 
         path.write_text(json.dumps([lim.as_dict() for lim in limits], indent=2) + "\n")
         written.append(path)
     path = out / "report.md"
-    path.write_text(_markdown(out, rows, limits, config, metrics, figures))
+    text = _markdown(out, rows, limits, config, metrics, figures)
+    where = largest_difference(signals, rows, config) if signals else None
+    if where:
+        text = text.rstrip("\n") + "\n\n" + "\n".join(_difference_section(where)) + "\n"
+    path.write_text(text)
     written.append(path)
     return written
