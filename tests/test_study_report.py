@@ -94,7 +94,8 @@ def test_report_states_fitted_orders_limits_and_failures(tmp_path):
     md = (tmp_path / "study" / "report.md").read_text()
     # the summary, the fitted orders and the error range (300 * 1/250 = 1.2 N at the largest step)
     assert "10 runs: 8 stable, 1 diverged, 1 failed." in md
-    assert "gauss-seidel k=0: max |F_n - F_n,ref| falls with order p = 1.00 (4 steps, 1.2 at H = 0.004 s" in md
+    assert ("gauss-seidel k=0: max |F_n - F_n,ref| falls with order p = 1.00 (4 steps, 1.2 N at "
+            "H = 0.004 s") in md
     assert "| jacobi k=1 | ref_max_force_diff | 0.0005 .. 0.004 | 4 | 2.00 |" in md
     # the position metric (NaN for Jacobi) is fitted for Gauss-Seidel only
     assert "| gauss-seidel k=0 | ref_max_position_diff | 0.0005 .. 0.004 | 4 | 1.00 |" in md
@@ -117,7 +118,7 @@ def test_report_is_robust_to_a_single_step_one_scheme_and_no_stable_run(tmp_path
     one = [row("a", "jacobi", Fraction(1, 100), ref_max_force_diff=0.3)]
     paths = write_report(tmp_path / "one", one, [], {"schemes": ["jacobi"]})
     md = (tmp_path / "one" / "report.md").read_text()
-    assert "one stable step only (H = 0.01 s, 0.3); no order can be fitted." in md
+    assert "one stable step only (H = 0.01 s, 0.3 N); no order can be fitted." in md
     assert "No bisection was run." in md and {p.name for p in paths} >= {"report.md",
                                                                          "stability_map.png"}
     bad = [row("x", "gauss-seidel", Fraction(1, 10), status="failed", reason="FMU error",
@@ -221,3 +222,23 @@ def test_signals_show_the_difference_to_the_reference_and_where_it_is_largest(tm
     md = (tmp_path / "study" / "report.md").read_text()
     assert "## Where the largest difference is made" in md
     assert "gs-3 differs most from the monolithic reference in plant.F_n: 0.5 N at t = 0.1" in md
+
+
+def test_two_point_fits_are_flagged_positions_are_in_mm_constant_columns_explained(tmp_path):
+    rows = [row(f"gs-{i}", "gauss-seidel", h, 0, ref_max_force_diff=300.0 * float(h),
+                ref_max_position_diff=2e-3 * float(h) / 1e-3 * 1e-3, max_force_error=9.74)
+            for i, h in enumerate(STEPS[:2])]
+    config = dict(CONFIG, steps=[str(h) for h in STEPS[:2]], schemes=["gauss-seidel"])
+    write_report(tmp_path / "s", rows, [], config)
+    md = (tmp_path / "s" / "report.md").read_text()
+    assert "(2 steps, 0.3 N at H = 0.001 s to 0.15 N at H = 0.0005 s); through 2 points only" in md
+    assert "| gauss-seidel k=0 | ref_max_force_diff | 0.0005 .. 0.001 | 2 | 1.00 (2 points, no fit) |" in md
+    # positions in mm: 2e-3 * H / 1e-3 mm -> 0.002 mm at H = 1 ms
+    assert "max |p - p_ref| [mm]" in md
+    line = [ln for ln in md.splitlines()
+            if ln.startswith("| gauss-seidel k=0 | ref_max_position_diff")][0]
+    assert line.split("|")[6].strip() == "0.001" and line.split("|")[7].strip() == "0.002"
+    # max |F_d - F_n| is 9.74 N in both runs: left out of the table, with a note
+    assert "max |F_d - F_n| [N] is 9.74 in every stable run" in md
+    best = md.split("## Best and worst runs")[1].split("## Stability limits")[0]
+    assert "| max |F_d - F_n| [N] |" not in best.splitlines()[2]

@@ -22,7 +22,9 @@ configuration into, in the study folder,
 Rows may hold NaN or None for metrics that do not apply; failed and diverged runs are left out of
 fits and error plots and listed with their reasons; one step, one scheme or no stable run at all
 still give a report. The fitted order is the least-squares slope of log e against log H over the
-stable runs of a configuration with a finite, positive error.
+stable runs of a configuration with a finite, positive error; one through 2 points only is the
+slope of a line and says so. Positions and deviations are shown in mm (the rows hold m). A column
+of the best/worst table with one value in every stable run is left out with a note.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ from matplotlib.lines import Line2D
 from .stability import StabilityLimit
 
 __all__ = ["write_report", "fit_order", "fitted_orders", "error_metrics", "format_value",
-           "largest_difference", "signals_figure", "REQUIRED_KEYS", "METRIC_LABELS"]
+           "largest_difference", "signals_figure", "REQUIRED_KEYS", "METRIC_LABELS",
+           "METRIC_SCALE"]
 
 #: keys every row has (NaN or None where they do not apply)
 REQUIRED_KEYS = ("run_id", "scheme", "step", "step_exact", "extrapolation", "params", "status",
@@ -50,21 +53,29 @@ REQUIRED_KEYS = ("run_id", "scheme", "step", "step_exact", "extrapolation", "par
                  "coupling_defect_max", "coupling_energy", "do_step_calls", "wall_time_s",
                  "real_time_factor")
 
-#: metric -> (what, unit)
+#: metric -> (what, unit shown); the rows hold SI values, shown times :data:`METRIC_SCALE`
 METRIC_LABELS: dict[str, tuple[str, str]] = {
     "ref_max_force_diff": ("max |F_n - F_n,ref|", "N"),
     "ref_rms_force_diff": ("RMS of F_n - F_n,ref", "N"),
-    "ref_max_position_diff": ("max |p - p_ref|", "m"),
-    "ref_rms_position_diff": ("RMS of p - p_ref", "m"),
+    "ref_max_position_diff": ("max |p - p_ref|", "mm"),
+    "ref_rms_position_diff": ("RMS of p - p_ref", "mm"),
     "max_force_error": ("max |F_d - F_n|", "N"),
     "rms_force_error": ("RMS of F_d - F_n", "N"),
-    "max_path_error": ("max tangential path error", "m"),
-    "max_delta": ("max normal deviation delta", "m"),
+    "max_path_error": ("max tangential path error", "mm"),
+    "max_delta": ("max normal deviation delta", "mm"),
     "coupling_defect_max": ("max coupling defect", ""),
     "coupling_energy": ("energy through the coupling", "J"),
     "force_drop_in_defect": ("force drop in the defect", "N"),
-    "mean_delta_in_defect": ("mean delta in the defect", "m"),
+    "mean_delta_in_defect": ("mean delta in the defect", "mm"),
 }
+#: metric -> factor from the row's SI value to the unit shown (positions m -> mm)
+METRIC_SCALE: dict[str, float] = {m: 1e3 for m, (_, unit) in METRIC_LABELS.items()
+                                  if unit == "mm"}
+
+
+def _shown(metric: str, value: Any) -> float:
+    """A row's SI value of ``metric`` in the unit the report shows."""
+    return _num(value) * METRIC_SCALE.get(metric, 1.0)
 _PREFERRED_ERRORS = ("ref_max_force_diff", "ref_rms_force_diff", "ref_max_position_diff",
                      "ref_rms_position_diff")
 _SCHEME_ORDER = {"gauss-seidel": 0, "jacobi": 1}
@@ -265,15 +276,18 @@ def _plot_errors(path: Path, rows: list[dict], metrics: list[str], config: dict)
                 continue
             good = [r for r in rs if _stable(r) and _finite(r.get(metric)) and _num(r[metric]) > 0]
             h = np.array([_num(r["step"]) for r in good])
-            e = np.array([_num(r[metric]) for r in good])
+            e = np.array([_shown(metric, r[metric]) for r in good])
             f = fits[key]
             color = f"C{i % 10}"
             label = f"{f['label']}: p = {f['order']:.2f}" if math.isfinite(f["order"]) \
                 else f"{f['label']}: one step"
+            if f["points"] == 2:
+                label += " (2 points, no fit)"
             ax.loglog(h, e, "o-", color=color, label=label)
             if math.isfinite(f["order"]):
                 hh = np.geomspace(h.min(), h.max(), 20)
-                ax.loglog(hh, f["constant"] * hh ** f["order"], "--", color=color, lw=0.8)
+                ax.loglog(hh, _shown(metric, f["constant"]) * hh ** f["order"], "--", color=color,
+                          lw=0.8)
         ax.set_xlabel("communication step H [s]")
         ax.set_ylabel(_label_of(metric))
         ax.grid(True, which="both", alpha=0.3)
@@ -299,7 +313,7 @@ def _plot_work_precision(path: Path, rows: list[dict], metric: str | None, confi
             if not good:
                 continue
             good.sort(key=lambda r: _num(r[cost]))
-            ax.loglog([_num(r[cost]) for r in good], [_num(r[metric]) for r in good], "o-",
+            ax.loglog([_num(r[cost]) for r in good], [_shown(metric, r[metric]) for r in good], "o-",
                       color=f"C{i % 10}", label=_key_label(key))
             drawn = True
         if not drawn:
@@ -453,8 +467,8 @@ def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | 
         i = int(np.nanargmax(d))
         if best is None or d[i] > best["value"]:
             best = {"column": c, "run_id": run_id, "time": float(t[i]), "value": float(d[i])}
-    if best is None:
-        return None
+    if best is None or not best["value"] > 0:
+        return None                     # no run differs from the reference anywhere
     t_ref = np.asarray(ref["time"], dtype=float)
     duration = float(t_ref[-1] - t_ref[0]) if len(t_ref) > 1 else 0.0
     half = max(0.02 * duration, 0.05)
@@ -658,15 +672,23 @@ def _limits_section(limits: list[StabilityLimit]) -> list[str]:
 def _findings(rows, limits, orders, metric, varying, tradeoff) -> list[str]:
     out = []
     for f in orders:
+        unit = METRIC_LABELS.get(metric, (metric, ""))[1]
+        unit = f" {unit}" if unit else ""
         if math.isfinite(f["order"]):
-            out.append(f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
-                       f"order p = {f['order']:.2f} ({f['points']} steps, "
-                       f"{format_value(f['error_at_max'])} at H = {format_value(f['step_max'], 4)} s"
-                       f" to {format_value(f['error_at_min'])} at H = "
-                       f"{format_value(f['step_min'], 4)} s).")
+            text = (f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
+                    f"order p = {f['order']:.2f} ({f['points']} steps, "
+                    f"{format_value(_shown(metric, f['error_at_max']))}{unit} at H = "
+                    f"{format_value(f['step_max'], 4)} s to "
+                    f"{format_value(_shown(metric, f['error_at_min']))}{unit} at H = "
+                    f"{format_value(f['step_min'], 4)} s)")
+            if f["points"] == 2:
+                text += ("; through 2 points only, the slope of a line, not a fit: a third step "
+                         "would check it")
+            out.append(text + ".")
         else:
             out.append(f"- {f['label']}: one stable step only (H = {format_value(f['step_min'], 4)}"
-                       f" s, {format_value(f['error_at_min'])}); no order can be fitted.")
+                       f" s, {format_value(_shown(metric, f['error_at_min']))}{unit}); no order "
+                       f"can be fitted.")
     for lim in limits:
         a, b = lim.bracket
         if a is not None and b is not None:
@@ -748,8 +770,10 @@ def _markdown(out_dir: Path, rows: list[dict], limits: list[StabilityLimit], con
             for f in fitted_orders(rows, m, config):
                 body.append([f["label"], m, f"{format_value(f['step_min'], 4)} .. "
                              f"{format_value(f['step_max'], 4)}", f["points"],
-                             "n/a" if not math.isfinite(f["order"]) else f"{f['order']:.2f}",
-                             format_value(f["error_at_min"]), format_value(f["error_at_max"])])
+                             "n/a" if not math.isfinite(f["order"]) else f"{f['order']:.2f}"
+                             + (" (2 points, no fit)" if f["points"] == 2 else ""),
+                             format_value(_shown(m, f["error_at_min"])),
+                             format_value(_shown(m, f["error_at_max"]))])
         md += _table(["configuration", "metric", "steps [s]", "points", "order p",
                       "error at smallest step", "error at largest step"], body) + [""]
         # observed orders between neighbouring steps, as the rows give them
@@ -767,14 +791,24 @@ def _markdown(out_dir: Path, rows: list[dict], limits: list[StabilityLimit], con
         picks += [("worst", r) for r in ranked[::-1][:3] if r not in ranked[:3]]
         cols = [c for c in ("ref_max_force_diff", "ref_max_position_diff", "max_force_error",
                             "max_delta") if c != metric and any(_finite(r.get(c)) for _, r in picks)]
+        # a column with one value in every stable run says nothing about the step: a note
+        stable_rows = [r for r in rows if _stable(r)]
+        constant = [c for c in cols if len(stable_rows) > 1 and len({_num(r.get(c)) for r in
+                                                                     stable_rows}) == 1
+                    and _finite(stable_rows[0].get(c))]
+        cols = [c for c in cols if c not in constant]
         md += _table(["rank", "run", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
                      + [_label_of(c) for c in cols] + ["doStep calls", "wall time [s]"],
                      [[w, r.get("run_id"), r.get("scheme"), format_value(r.get("extrapolation")),
                        r.get("step_exact") or format_value(r.get("step"), 4),
-                       _params_text(r, varying), format_value(r[metric])]
-                      + [format_value(r.get(c)) for c in cols]
+                       _params_text(r, varying), format_value(_shown(metric, r[metric]))]
+                      + [format_value(_shown(c, r.get(c))) for c in cols]
                       + [format_value(r.get("do_step_calls"), 9), format_value(r.get("wall_time_s"))]
                       for w, r in picks]) + [""]
+        for c in constant:
+            md += [f"{_label_of(c)} is {format_value(_shown(c, stable_rows[0][c]))} in every "
+                   f"stable run, so the table leaves it out: it does not change with the step "
+                   f"(for the paper system it is set by the start-up transient).", ""]
 
     md += ["## Stability limits", ""]
     if limits:
