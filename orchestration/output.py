@@ -26,24 +26,22 @@ class FormatUnavailable(Exception):
     """The chosen output format needs a package that is not installed."""
 
 
-def _float_rows_csv(data: np.ndarray) -> bytes:
-    """A 2-D float64 array as CSV lines, each value in its shortest round-trip text."""
+def _write_float_rows(f, data: np.ndarray) -> None:
+    """A 2-D float64 array as CSV lines into the binary file ``f``, each value in its shortest
+    round-trip text, block by block (no second copy of the whole text)."""
     try:
         import orjson
     except ImportError:
         orjson = None
-    parts = []
     for i in range(0, len(data), _CHUNK):
         block = np.ascontiguousarray(data[i:i + _CHUNK])
-        bad = ~np.isfinite(block).all(axis=1)
-        if orjson is None or bad.any():
+        if orjson is None or not np.isfinite(block).all():
             # JSON has no nan/inf (orjson writes null): such blocks go through repr
-            lines = [",".join(map(repr, row)) for row in block.tolist()]
-            parts.append("\n".join(lines).encode())
+            f.write("".join([",".join(map(repr, row)) + "\n" for row in block.tolist()]).encode())
             continue
         text = orjson.dumps(block, option=orjson.OPT_SERIALIZE_NUMPY)
-        parts.append(text[2:-2].replace(b"],[", b"\n"))
-    return b"\n".join(parts) + (b"\n" if parts else b"")
+        f.write(text[2:-2].replace(b"],[", b"\n"))
+        f.write(b"\n")
 
 
 def write_csv(signals: np.ndarray, path: Path) -> Path:
@@ -58,7 +56,7 @@ def write_csv(signals: np.ndarray, path: Path) -> Path:
             else np.empty((0, len(names)))
         with open(path, "wb") as f:
             f.write((",".join(names) + "\n").encode())
-            f.write(_float_rows_csv(data))
+            _write_float_rows(f, data)
         return path
     columns = [signals[n].astype(np.uint8) if signals.dtype[n].kind == "b" else signals[n]
                for n in names]
