@@ -496,8 +496,14 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
 
 
 def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
-                 overrides: Mapping[str, Any] | None = None) -> System:
+                 overrides: Mapping[str, Any] | None = None, build: bool = False) -> System:
     """The paper's system: instances ``plant`` and ``controller`` of the two FMUs, connected by name.
+
+    ``fmu_dir`` is where ``RobotPlant.fmu`` and ``CooperativeController.fmu`` are (relative to the
+    current folder). With ``build=True`` missing or stale ones are built there first (as
+    ``robocosim run`` does); otherwise the system is only a description (a study fills in its own
+    copies), and a missing FMU raises :class:`FmuFileError`, naming both ways to build it, where
+    it is first read (``resolve()``, ``cosimulate``).
 
     Parameters come from :class:`orchestration.scenario.Scenario` (preset, overrides, and the plant's
     initial pose derived from the path start), so the names and values match the monolithic run.
@@ -510,12 +516,18 @@ def paper_system(fmu_dir: str | Path = "fmus", preset: str = "default",
 
     from .scenario import Scenario
 
+    d = Path(fmu_dir)
+    if build:
+        from .fmu_build import build_fmus, stale_fmus
+
+        stale = stale_fmus(d)
+        if stale:
+            build_fmus(d, stale)
     overrides = dict(overrides or {})
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
     model_sets = {k: v for k, v in overrides.items()
                   if k.partition(".")[2] in known.get(k.partition(".")[0], {})}
     sc = Scenario.paper(preset, model_sets)
-    d = Path(fmu_dir)
     plant_defaults = PlantParameters().as_dict()
     ctrl_defaults = ControllerParameters().as_dict()
     plant = Instance("plant", d / "RobotPlant.fmu",
