@@ -45,8 +45,8 @@ def _new_folder(target: Path) -> Path:
 def _is_run_folder(path: Path) -> bool:
     """A folder written by a run: with the marker, or the files of a run before the marker."""
     return (path / MARKER).is_file() or \
-        {p.name for p in path.iterdir()} <= {"results.csv", "metadata.json", "figures",
-                                            "adaptive_steps.csv"}
+        {p.name for p in path.iterdir()} <= {"results.csv", "results.npz", "results.parquet",
+                                            "metadata.json", "figures", "adaptive_steps.csv"}
 
 
 class OutputError(SystemError_):
