@@ -688,6 +688,7 @@ class _Recording:
         """Write the buffer's first ``rows - off`` rows to the file; return the new offset."""
         n = rows - self.off
         self.file.write(memoryview(self.data[:n]).cast("B"))
+        self.file.flush()   # on disk before the offset moves: partial() reads the file directly
         self.data[:n] = np.nan
         self.off = rows
         return rows
