@@ -222,3 +222,18 @@ def test_cosimulate_refuses_a_non_finite_stop_time_in_one_line(fmus, stop):
                     [Connection("integ.y", "gain.u"), Connection("gain.y", "integ.u")])
     with pytest.raises(SystemError_, match="must be finite and after the start time"):
         master.cosimulate(system, "1/10", stop_time=stop)
+
+
+def test_rows_so_far_of_a_streamed_recording_for_the_watchdog(monkeypatch):
+    """What a watchdog writes while the run hangs: the rows on disk and the buffer's complete ones."""
+    from orchestration import master
+
+    monkeypatch.setattr(master, "STREAM_BYTES", 0)
+    monkeypatch.setattr(master, "_CHUNK_ROWS", 4)
+    rec = master._Recording(100, ["time", "a.y"], ["Real", "Real"], all_real=True)
+    assert rec.stream
+    for r in range(10):           # two chunks on disk, two rows in the buffer
+        rec.put(r, [r / 10, float(r * r)])
+    part = rec.partial()
+    assert part["time"].tolist() == [r / 10 for r in range(10)]
+    assert part["a.y"].tolist() == [float(r * r) for r in range(10)]
