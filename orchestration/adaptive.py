@@ -45,7 +45,7 @@ import numpy as np
 from .fmu_instance import FmuCallError, FmuInstance
 from .master import (CoSimError, CoSimResult, Scheme, _open_and_initialize, _selection,
                      _structured, _types, _versions, coupling_order, parse_step)
-from .system import ResolvedSystem, System, SystemError_
+from .system import ResolvedSystem, System, SystemError_, algebraic_loop_warnings
 
 __all__ = ["cosimulate_adaptive"]
 
@@ -192,7 +192,7 @@ def cosimulate_adaptive(system: System | ResolvedSystem, rtol: float = 1e-3, ato
             "guids": {n: i.guid for n, i in infos.items()}, "versions": _versions(),
             "inputs_at_start_value": list(resolved.start_inputs),
             "column_types": dict(zip(columns, col_types)),
-            "extrapolation": {}, "warnings": []}
+            "extrapolation": {}, "warnings": algebraic_loop_warnings(resolved, sch, order)}
     trials: list[dict] = []
     counts = {"trials": 0, "accepted": 0, "rejected": 0, "rollbacks": 0}
     rows: list[list[float]] = []

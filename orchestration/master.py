@@ -58,7 +58,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 
 from .fmu_instance import FmuCallError, FmuInstance
-from .system import ResolvedSystem, System, SystemError_
+from .system import ResolvedSystem, System, SystemError_, algebraic_loop_warnings
 
 if TYPE_CHECKING:
     from .run_control import RunControl
@@ -456,7 +456,8 @@ def cosimulate(system: System | ResolvedSystem, step: "str | float | Fraction" =
     meta = {"system": resolved.system.to_dict(), "step": str(H), "step_s": float(H),
             "initial_exchange": initial_exchange,
             "extrapolation": {f"{ti}.{tv}": k for (ti, tv), k in orders.items()},
-            "warnings": warnings_,
+            # the algebraic loops too (the command line prints them before the run)
+            "warnings": warnings_ + algebraic_loop_warnings(resolved, sch, order),
             "scheme": sch.value, "order": seq, "start_time_s": float(start_time),
             "stop_time_s": T, "base_steps": N, "decimation": decimation,
             "rates": rates, "guids": {n: i.guid for n, i in infos.items()},

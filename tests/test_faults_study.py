@@ -223,6 +223,10 @@ def test_an_algebraic_loop_is_warned_about_under_both_schemes(fmus, tmp_path, ca
     # the integrator-gain loop is none: the integrator has no direct feedthrough
     loop = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
     assert algebraic_loop_warnings(load_system(loop).resolve(), "jacobi") == []
+    # a run from Python keeps the warning in its metadata (studies see it there)
+    from orchestration.master import cosimulate
+
+    assert cosimulate(resolved, "1/100", "jacobi").metadata["warnings"] == [jac]
     for scheme in ("gauss-seidel", "jacobi"):
         code = main(["run", "--system", str(_gain_loop(fmus, tmp_path)), "--scheme", scheme,
                      "--output", str(tmp_path / scheme)])
