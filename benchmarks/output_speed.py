@@ -25,19 +25,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from startup import cpu_model   # this folder is on sys.path when a benchmark runs as a script
+
 HERE = Path(__file__).resolve().parent
 TARGET = 1.3
 ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def one_round(args: argparse.Namespace, out: Path) -> tuple[float, float, int]:
