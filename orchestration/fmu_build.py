@@ -46,7 +46,7 @@ BUILD_INFO_FILE = "robocosim_build.json"
 
 __all__ = ["FMU_NAMES", "build_fmus", "build_script_fmu", "stale_fmus", "BuildError", "UNIT_BASE",
            "complete_description", "read_raw_fmu", "write_fmu", "compile_binary", "python_config",
-           "package_fingerprint", "BUILD_INFO_FILE"]
+           "package_fingerprint", "pythonfmu_build", "BUILD_INFO_FILE"]
 
 FMU_NAMES = ("RobotPlant", "CooperativeController")
 
@@ -328,8 +328,9 @@ def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
     return write_fmu(dest, entries, md)
 
 
-def _pythonfmu_build(script: Path, packages, dest_dir: Path) -> Path:
-    """Run pythonfmu's builder on ``script`` in a child process; return the raw FMU's path."""
+def pythonfmu_build(script: Path, packages=(), dest_dir: Path = Path(".")) -> Path:
+    """Run pythonfmu's builder on ``script`` in a child process; return the raw FMU's path (its
+    model description and resources, for :func:`read_raw_fmu` and :func:`write_fmu`)."""
     code = ("import sys; from pythonfmu import FmuBuilder; "
             "print(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2], project_files=sys.argv[3:], "
             "canGetAndSetFMUstate=True, canSerializeFMUstate=True))")
@@ -346,7 +347,7 @@ def build_script_fmu(script: Path, packages=(), dest_dir: Path = Path(".")) -> P
     ``dest_dir/<class name>.fmu``, with this project's binary; return its path."""
     dest_dir = Path(dest_dir)
     with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
-        raw = _pythonfmu_build(Path(script), packages, Path(tmp))
+        raw = pythonfmu_build(Path(script), packages, Path(tmp))
         entries = read_raw_fmu(raw)
         md = ET.fromstring(entries.pop("modelDescription.xml"))
         md.attrib.pop("generationDateAndTime", None)
@@ -381,7 +382,7 @@ def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str
             raise BuildError(f"unknown FMU '{name}' (known: {', '.join(FMU_NAMES)})")
         src = sources[name]
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
-            raw = _pythonfmu_build(src.script, src.packages, Path(tmp))
+            raw = pythonfmu_build(src.script, src.packages, Path(tmp))
             built[name] = _finish(raw, out / f"{name}.fmu", name, src)
     return built
 

@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..fmu_build import (UNIT_BASE, build_script_fmu, complete_description, read_raw_fmu,
+from ..fmu_build import (UNIT_BASE, complete_description, pythonfmu_build, read_raw_fmu,
                          write_fmu)
 from ..system import Connection, Instance, System, SystemError_
 
@@ -128,7 +128,8 @@ def build_oscillator_fmus(dest_dir: str | Path, force: bool = False) -> dict[str
         h = _script_hash(script)
         if force or not _up_to_date(dest, h):
             with tempfile.TemporaryDirectory(prefix="robocosim_osc_") as tmp:
-                raw = build_script_fmu(script, dest_dir=Path(tmp))
+                # pythonfmu's build only: write_fmu compiles the binary once, with the units in
+                raw = pythonfmu_build(script, dest_dir=Path(tmp))
                 _complete(raw, dest, name, feedthrough, h)
         built[name] = dest
     return built
