@@ -62,13 +62,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fmu-dir", default=str(HERE.parent / "fmus"))
     ap.add_argument("--no-figures", action="store_true")
     args = ap.parse_args(argv)
-    # build the FMUs first if needed (not timed)
-    subprocess.run([sys.executable, "-m", "orchestration", "run", "--stop-time", "0.001",
-                    "--no-figures", "--fmu-dir", args.fmu_dir, "--output",
-                    tempfile.mkdtemp(prefix="robocosim-bench-")], check=True,
-                   capture_output=True, env=ENV)
     walls, steps, ratios = [], [], []
     with tempfile.TemporaryDirectory(prefix="robocosim-output-speed-") as tmp:
+        # build the FMUs first if needed (not timed)
+        subprocess.run([sys.executable, "-m", "orchestration", "run", "--stop-time", "0.001",
+                        "--no-figures", "--fmu-dir", args.fmu_dir, "--output",
+                        str(Path(tmp) / "warm-up")], check=True, capture_output=True, env=ENV)
         for i in range(args.rounds):
             wall, step, size = one_round(args, Path(tmp) / f"r{i}")
             walls.append(wall)
