@@ -20,6 +20,8 @@ demo: $(STAMP)
 	$(PY) -m orchestration run --output results
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -q
 
 fmus: $(STAMP)

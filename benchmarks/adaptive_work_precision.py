@@ -24,15 +24,22 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestration.adaptive import cosimulate_adaptive
-from orchestration.fmu_build import build_fmus
-from orchestration.master import cosimulate
-from orchestration.monolithic import run_monolithic
-from orchestration.scenario import Scenario
-from orchestration.system import paper_system
+from orchestration.cosim.adaptive import cosimulate_adaptive
+from orchestration.cosim.master import cosimulate
+from orchestration.paper.fmus import build_fmus
+from orchestration.paper.monolithic import run_monolithic
+from orchestration.paper.scenario import Scenario
+from orchestration.paper.wiring import paper_system
 
 FIXED = ["0.002", "0.001", "0.0005", "0.00025", "0.0002", "0.0001", "0.00005"]
-ADAPTIVE = [(1e-2, 1e-2), (1e-3, 1e-3), (1e-4, 1e-4), (3e-5, 3e-5), (1e-5, 1e-5), (3e-6, 3e-6)]   # (rtol, atol)
+ADAPTIVE = [
+    (1e-2, 1e-2),
+    (1e-3, 1e-3),
+    (1e-4, 1e-4),
+    (3e-5, 3e-5),
+    (1e-5, 1e-5),
+    (3e-6, 3e-6),
+]  # (rtol, atol)
 
 
 def force_error(signals: np.ndarray, ref: np.ndarray) -> float:
@@ -47,7 +54,7 @@ def main() -> None:
     args = ap.parse_args()
     T = 80.0 if args.full else args.stop_time
     with tempfile.TemporaryDirectory() as d:
-        fmus = build_fmus(Path(d))
+        build_fmus(Path(d))
         system = paper_system(Path(d))
         t = time.perf_counter()
         ref = run_monolithic(Scenario.paper(stop_time=T), output_interval=1e-4).signals
@@ -63,26 +70,39 @@ def main() -> None:
             print(f"{'fixed H = ' + h:>24s} {e:15.4g} {calls:13d} {r.metadata['wall_time_s']:9.1f}")
         rows = []
         for rtol, atol in ADAPTIVE:
-            r = cosimulate_adaptive(system, rtol=rtol, atol=atol, min_step="1e-5",
-                                    max_step="0.01", stop_time=T, record=rec)
+            r = cosimulate_adaptive(
+                system,
+                rtol=rtol,
+                atol=atol,
+                min_step="1e-5",
+                max_step="0.01",
+                stop_time=T,
+                record=rec,
+            )
             a = r.metadata["adaptive"]
             calls = sum(r.metadata["do_step_calls"].values())
             e = force_error(r.signals, ref)
             ok = [f for f in fixed if f[1] <= e]
             best = max(ok, key=lambda f: f[0]) if ok else None
             rows.append((rtol, atol, e, calls, a, best))
-            print(f"{f'adaptive tol {rtol:g}/{atol:g}':>24s} {e:15.4g} {calls:13d} "
-                  f"{r.metadata['wall_time_s']:9.1f}   trials {a['trials']}, rejected "
-                  f"{a['rejected']}, H {a['smallest_accepted_step_s']:.2g} .. "
-                  f"{a['largest_accepted_step_s']:.2g} s")
-        print(f"\n{'tolerance':>14s} {'error (N)':>10s} {'best fixed H':>13s} {'fixed calls':>12s} "
-              f"{'adaptive calls':>15s} {'saving':>8s}")
+            print(
+                f"{f'adaptive tol {rtol:g}/{atol:g}':>24s} {e:15.4g} {calls:13d} "
+                f"{r.metadata['wall_time_s']:9.1f}   trials {a['trials']}, rejected "
+                f"{a['rejected']}, H {a['smallest_accepted_step_s']:.2g} .. "
+                f"{a['largest_accepted_step_s']:.2g} s"
+            )
+        print(
+            f"\n{'tolerance':>14s} {'error (N)':>10s} {'best fixed H':>13s} {'fixed calls':>12s} "
+            f"{'adaptive calls':>15s} {'saving':>8s}"
+        )
         for rtol, atol, e, calls, a, best in rows:
             if best is None:
                 print(f"{rtol:>14g} {e:10.4g} {'none reaches it':>13s}")
                 continue
-            print(f"{rtol:>14g} {e:10.4g} {best[0]:13g} {best[2]:12d} {calls:15d} "
-                  f"{100 * (1 - calls / best[2]):7.0f}%")
+            print(
+                f"{rtol:>14g} {e:10.4g} {best[0]:13g} {best[2]:12d} {calls:15d} "
+                f"{100 * (1 - calls / best[2]):7.0f}%"
+            )
 
 
 if __name__ == "__main__":

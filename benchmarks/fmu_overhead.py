@@ -19,9 +19,9 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2True
 
 from controller_src import INPUT_NAMES
-from orchestration.fmu_build import build_fmus
-from orchestration.inprocess import run_sampled
-from orchestration.scenario import Scenario
+from orchestration.paper.fmus import build_fmus
+from orchestration.paper.sampled import run_sampled
+from orchestration.paper.scenario import Scenario
 
 N_STEPS = 2000
 H = 1e-3
@@ -32,8 +32,12 @@ class Fmpy:
         md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.outputs = [self.vr[v.name] for v in md.modelVariables if v.causality == "output"]
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=extract(str(path)),
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
@@ -46,8 +50,11 @@ class Direct:
     def __init__(self, cls) -> None:
         self.slave = cls(instance_name="direct", resources=None)
         self.vr = {v.name: v.value_reference for v in self.slave.vars.values()}
-        self.outputs = [v.value_reference for v in self.slave.vars.values()
-                        if v.causality is not None and v.causality.name == "output"]
+        self.outputs = [
+            v.value_reference
+            for v in self.slave.vars.values()
+            if v.causality is not None and v.causality.name == "output"
+        ]
         self.slave.setup_experiment(0.0, None, None)
         self.slave.enter_initialization_mode()
         self.slave.exit_initialization_mode()
@@ -77,21 +84,27 @@ def per_call(fn, n=20000) -> float:
 
 
 def main() -> None:
-    from controller_src.CooperativeController import CooperativeController
-    from plant_src.RobotPlant import RobotPlant
+    from orchestration.paper.adapters.CooperativeController import CooperativeController
+    from orchestration.paper.adapters.RobotPlant import RobotPlant
 
     rec = run_sampled(Scenario.paper(), H, stop_time=N_STEPS * H)
     u = [[float(row[f"controller.u{i}"]) for i in (1, 2, 3)] for row in rec[:N_STEPS]]
-    m = [[float(row[f"plant.{n}"]) for n in INPUT_NAMES] for row in rec[1:N_STEPS + 1]]
+    m = [[float(row[f"plant.{n}"]) for n in INPUT_NAMES] for row in rec[1 : N_STEPS + 1]]
     with tempfile.TemporaryDirectory() as d:
         fmus = build_fmus(d)
         rows = []
         for label, path, cls, names, series in (
-                ("RobotPlant", fmus["RobotPlant"], RobotPlant, ["u1", "u2", "u3"], u),
-                ("CooperativeController", fmus["CooperativeController"], CooperativeController,
-                 list(INPUT_NAMES), m)):
+            ("RobotPlant", fmus["RobotPlant"], RobotPlant, ["u1", "u2", "u3"], u),
+            (
+                "CooperativeController",
+                fmus["CooperativeController"],
+                CooperativeController,
+                list(INPUT_NAMES),
+                m,
+            ),
+        ):
             f_us, d_us = [], []
-            for _ in range(3):   # interleaved, best of three: the machine is shared and noisy
+            for _ in range(3):  # interleaved, best of three: the machine is shared and noisy
                 fo, do = Fmpy(path, label), Direct(cls)
                 f_us.append(replay_fmpy(fo, names, series))
                 d_us.append(replay_direct(do, names, series))
@@ -120,26 +133,39 @@ def main() -> None:
         comp_ptr, n1, n18 = ctypes.c_void_p(comp), ctypes.c_size_t(1), ctypes.c_size_t(len(outs))
         rows += [
             ("getReal, 1 value, FMPy method", per_call(lambda: f.fmu.getReal(one))),
-            ("getReal, 1 value, raw fmi2GetReal, preallocated", per_call(
-                lambda: get_raw(comp, arr1, 1, val1))),
-            ("getReal, 1 value, unprototyped fmi2GetReal (the master's call)", per_call(
-                lambda: get_bare(comp_ptr, arr1, n1, val1))),
+            (
+                "getReal, 1 value, raw fmi2GetReal, preallocated",
+                per_call(lambda: get_raw(comp, arr1, 1, val1)),
+            ),
+            (
+                "getReal, 1 value, unprototyped fmi2GetReal (the master's call)",
+                per_call(lambda: get_bare(comp_ptr, arr1, n1, val1)),
+            ),
             ("get_real, 1 value, slave class directly", per_call(lambda: dr.slave.get_real(one))),
             ("getReal, 18 values, FMPy method", per_call(lambda: f.fmu.getReal(outs))),
-            ("getReal, 18 values, raw fmi2GetReal, preallocated", per_call(
-                lambda: get_raw(comp, arr18, len(outs), val18))),
-            ("getReal, 18 values, unprototyped fmi2GetReal (the master's call)", per_call(
-                lambda: get_bare(comp_ptr, arr18, n18, val18))),
-            ("get_real, 18 values, slave class directly", per_call(lambda: dr.slave.get_real(outs))),
+            (
+                "getReal, 18 values, raw fmi2GetReal, preallocated",
+                per_call(lambda: get_raw(comp, arr18, len(outs), val18)),
+            ),
+            (
+                "getReal, 18 values, unprototyped fmi2GetReal (the master's call)",
+                per_call(lambda: get_bare(comp_ptr, arr18, n18, val18)),
+            ),
+            (
+                "get_real, 18 values, slave class directly",
+                per_call(lambda: dr.slave.get_real(outs)),
+            ),
         ]
         step_raw = f.fmu.fmi2DoStep
         t = [0.0]
 
         def raw_step():
             step_raw(comp, t[0], 1e-6, fmi2True)
-            t[0] += 1e-6   # benchmark only: the time value does not matter here
+            t[0] += 1e-6  # benchmark only: the time value does not matter here
 
-        rows.append(("doStep of 1 us (one plant sub-step), raw fmi2DoStep", per_call(raw_step, 5000)))
+        rows.append(
+            ("doStep of 1 us (one plant sub-step), raw fmi2DoStep", per_call(raw_step, 5000))
+        )
     print(f"{'item':64s} {'us':>9s}")
     for k, v in rows:
         print(f"{k:64s} {v:9.2f}")

@@ -18,9 +18,9 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from orchestration.inprocess import run_sampled
-from orchestration.monolithic import run_monolithic
-from orchestration.scenario import Scenario
+from orchestration.paper.monolithic import run_monolithic
+from orchestration.paper.sampled import run_sampled
+from orchestration.paper.scenario import Scenario
 from plant_src import RobotPlant
 
 #: (label, plant parameter overrides)
@@ -34,9 +34,16 @@ WINDOWS = ((0.0, 0.2), (0.2, 1.0), (1.0, 3.0))
 
 def exact_advance(plant: RobotPlant):
     def advance(x, t0, t1, u):
-        sol = solve_ivp(lambda t, y: plant.derivative(t, y.tolist(), u), (t0, t1), x,
-                        method="Radau", rtol=1e-11, atol=1e-13)
+        sol = solve_ivp(
+            lambda t, y: plant.derivative(t, y.tolist(), u),
+            (t0, t1),
+            x,
+            method="Radau",
+            rtol=1e-11,
+            atol=1e-13,
+        )
         return tuple(sol.y[:, -1].tolist())
+
     return advance
 
 

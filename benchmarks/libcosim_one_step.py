@@ -19,11 +19,13 @@ from libcosimpy.CosimSlave import CosimLocalSlave
 
 def main(fmu_dir: str) -> int:
     log_output_level(CosimLogLevel.WARNING)
-    ex = CosimExecution.from_step_size(1_000_000)   # 1 ms in ns
-    plant = ex.add_local_slave(CosimLocalSlave(fmu_path=f"{fmu_dir}/RobotPlant.fmu",
-                                               instance_name="plant"))
-    ctrl = ex.add_local_slave(CosimLocalSlave(fmu_path=f"{fmu_dir}/CooperativeController.fmu",
-                                              instance_name="controller"))
+    ex = CosimExecution.from_step_size(1_000_000)  # 1 ms in ns
+    plant = ex.add_local_slave(
+        CosimLocalSlave(fmu_path=f"{fmu_dir}/RobotPlant.fmu", instance_name="plant")
+    )
+    ctrl = ex.add_local_slave(
+        CosimLocalSlave(fmu_path=f"{fmu_dir}/CooperativeController.fmu", instance_name="controller")
+    )
     if plant < 0 or ctrl < 0:
         print("libcosim_one_step: could not load the FMUs", file=sys.stderr)
         return 1
@@ -33,16 +35,20 @@ def main(fmu_dir: str) -> int:
 
     pv, cv = variables(plant), variables(ctrl)
     inp, out = CosimVariableCausality.INPUT.value, CosimVariableCausality.OUTPUT.value
-    pairs = [(plant, pv[n], ctrl, v) for n, v in cv.items()   # plant outputs -> controller inputs
-             if v.causality == inp and n in pv and pv[n].causality == out]
-    pairs += [(ctrl, cv[n], plant, pv[n]) for n in ("u1", "u2", "u3")]   # torques -> plant
+    pairs = [
+        (plant, pv[n], ctrl, v)
+        for n, v in cv.items()  # plant outputs -> controller inputs
+        if v.causality == inp and n in pv and pv[n].causality == out
+    ]
+    pairs += [(ctrl, cv[n], plant, pv[n]) for n in ("u1", "u2", "u3")]  # torques -> plant
     for src, s, dst, d in pairs:
         if ex.connect_real_variables(src, s.reference, dst, d.reference) != 0:
             print(f"libcosim_one_step: cannot connect {s.name.decode()}", file=sys.stderr)
             return 1
     if len(pairs) != 13:
-        print(f"libcosim_one_step: {len(pairs)} connections, the paper system has 13",
-              file=sys.stderr)
+        print(
+            f"libcosim_one_step: {len(pairs)} connections, the paper system has 13", file=sys.stderr
+        )
         return 1
     observer = CosimObserver.create_last_value()
     ex.add_observer(observer)

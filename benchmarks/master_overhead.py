@@ -32,9 +32,9 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2True
 
-from orchestration.fmu_build import build_fmus
-from orchestration.master import cosimulate
-from orchestration.system import paper_system
+from orchestration.cosim.master import cosimulate
+from orchestration.paper.fmus import build_fmus
+from orchestration.paper.wiring import paper_system
 
 H = 1e-3
 
@@ -45,8 +45,12 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
     for name, fname in (("plant", "RobotPlant"), ("controller", "CooperativeController")):
         path = fmu_dir / f"{fname}.fmu"
         md = read_model_description(str(path))
-        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=extract(str(path)),
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
         f.instantiate(loggingOn=True)
         vr = {v.name: v.valueReference for v in md.modelVariables}
         outs = [v.name for v in md.modelVariables if v.causality == "output"]
@@ -85,7 +89,7 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
     n = int(round(seconds / H))
     width = 1 + len(pout) + len(cout)
     data = np.empty((n + 1, width))
-    flat = memoryview(data).cast("B").cast("d")     # rows copied buffer to buffer, as the master
+    flat = memoryview(data).cast("B").cast("d")  # rows copied buffer to buffer, as the master
     p_view = memoryview(p_vals).cast("B").cast("d")
     c_view = memoryview(c_vals).cast("B").cast("d")
     a, b = 1 + len(pout), width
@@ -109,8 +113,8 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
         sp(pc, p_in_vr, n_pin, p_in_vals)
         base = (k + 1) * width
         flat[base] = t + h
-        flat[base + 1:base + a] = p_view
-        flat[base + a:base + b] = c_view
+        flat[base + 1 : base + a] = p_view
+        flat[base + a : base + b] = c_view
     wall = time.perf_counter() - t0
     for f in (p, c):
         f.terminate()
@@ -120,15 +124,18 @@ def raw_fmpy_loop(fmu_dir: Path, seconds: float) -> float:
 
 def in_process_loop(seconds: float) -> float:
     """The same loop on the slave classes directly (no FMI)."""
-    from controller_src.CooperativeController import CooperativeController
-    from plant_src.RobotPlant import RobotPlant
+    from orchestration.paper.adapters.CooperativeController import CooperativeController
+    from orchestration.paper.adapters.RobotPlant import RobotPlant
 
     p = RobotPlant(instance_name="plant", resources=None)
     c = CooperativeController(instance_name="controller", resources=None)
 
     def refs(slave, causality):
-        return [v.value_reference for v in slave.vars.values()
-                if v.causality is not None and v.causality.name == causality]
+        return [
+            v.value_reference
+            for v in slave.vars.values()
+            if v.causality is not None and v.causality.name == causality
+        ]
 
     p_out, c_out, c_in = refs(p, "output"), refs(c, "output"), refs(c, "input")
     p_in = [v for v in refs(p, "input") if p.vars[v].name in ("u1", "u2", "u3")]
@@ -167,8 +174,12 @@ def fmi_call_cost(fmu_dir: Path) -> float:
     speed)."""
     path = fmu_dir / "RobotPlant.fmu"
     md = read_model_description(str(path))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="gauge")
+    f = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="gauge",
+    )
     f.instantiate()
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
@@ -198,13 +209,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         fmu_dir = Path(d)
         build_fmus(fmu_dir)
-        loops = {"master": lambda: master_loop(fmu_dir, args.seconds)[0],
-                 "raw FMPy": lambda: raw_fmpy_loop(fmu_dir, args.seconds),
-                 "in-process": lambda: in_process_loop(args.seconds)}
+        loops = {
+            "master": lambda: master_loop(fmu_dir, args.seconds)[0],
+            "raw FMPy": lambda: raw_fmpy_loop(fmu_dir, args.seconds),
+            "in-process": lambda: in_process_loop(args.seconds),
+        }
         names = list(loops)
         walls = {k: [] for k in names}
-        for r in range(args.rounds):   # rotated order: no loop always runs first
-            for k in names[r % 3:] + names[:r % 3]:
+        for r in range(args.rounds):  # rotated order: no loop always runs first
+            for k in names[r % 3 :] + names[: r % 3]:
                 walls[k].append(loops[k]())
         steps = args.seconds / H
         us = {k: min(v) / steps * 1e6 for k, v in walls.items()}
@@ -212,18 +225,27 @@ def main() -> None:
         # changing between rounds; its median is the figure to compare with the targets
         r_raw = float(np.median([m / w for m, w in zip(walls["master"], walls["raw FMPy"])]))
         r_in = float(np.median([m / w for m, w in zip(walls["master"], walls["in-process"])]))
-        print(f"Gauss-Seidel, H = 1 ms, {args.seconds:g} s simulated, all outputs recorded "
-              f"({args.rounds} interleaved rounds)")
+        print(
+            f"Gauss-Seidel, H = 1 ms, {args.seconds:g} s simulated, all outputs recorded "
+            f"({args.rounds} interleaved rounds)"
+        )
         for k, v in us.items():
-            print(f"  {k:12s} {v:8.1f} us per macro step (best)   real-time factor "
-                  f"{1e6 * H / v:6.2f}")
-        print(f"  master / raw FMPy   = {r_raw:.3f} (median over rounds; of the bests "
-              f"{us['master'] / us['raw FMPy']:.3f})   target <= 1.15")
-        print(f"  master / in-process = {r_in:.3f} (median over rounds; of the bests "
-              f"{us['master'] / us['in-process']:.3f})   target <= 1.5")
+            print(
+                f"  {k:12s} {v:8.1f} us per macro step (best)   real-time factor {1e6 * H / v:6.2f}"
+            )
+        print(
+            f"  master / raw FMPy   = {r_raw:.3f} (median over rounds; of the bests "
+            f"{us['master'] / us['raw FMPy']:.3f})   target <= 1.15"
+        )
+        print(
+            f"  master / in-process = {r_in:.3f} (median over rounds; of the bests "
+            f"{us['master'] / us['in-process']:.3f})   target <= 1.5"
+        )
         if args.full:
-            print("full 80 s scenario (wall time in all: unzip, instantiate, run, free), target "
-                  "real-time factor >= 10:")
+            print(
+                "full 80 s scenario (wall time in all: unzip, instantiate, run, free), target "
+                "real-time factor >= 10:"
+            )
             factors = []
             for i in range(args.repeat):
                 # the machine's speed just before: the in-process loop (models and adapters,
@@ -232,11 +254,15 @@ def main() -> None:
                 call = fmi_call_cost(fmu_dir)
                 _, meta = master_loop(fmu_dir, 80.0)
                 factors.append(meta["real_time_factor"])
-                print(f"  run {i + 1}: {meta['wall_time_s']:5.2f} s wall, real-time factor "
-                      f"{meta['real_time_factor']:6.2f}   (just before: in-process loop "
-                      f"{speed:.1f} us per step, raw fmi2GetReal of 18 values {call:.2f} us)")
-            print(f"  real-time factor: best {max(factors):.2f}, median "
-                  f"{float(np.median(factors)):.2f}, worst {min(factors):.2f}")
+                print(
+                    f"  run {i + 1}: {meta['wall_time_s']:5.2f} s wall, real-time factor "
+                    f"{meta['real_time_factor']:6.2f}   (just before: in-process loop "
+                    f"{speed:.1f} us per step, raw fmi2GetReal of 18 values {call:.2f} us)"
+                )
+            print(
+                f"  real-time factor: best {max(factors):.2f}, median "
+                f"{float(np.median(factors)):.2f}, worst {min(factors):.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -11,10 +11,9 @@ import time
 import timeit
 
 from controller_src import CooperativeController
-from orchestration.inprocess import run_sampled
-from orchestration.monolithic import measurements
-from orchestration.monolithic import run_monolithic
-from orchestration.scenario import Scenario
+from orchestration.paper.monolithic import measurements, run_monolithic
+from orchestration.paper.sampled import run_sampled
+from orchestration.paper.scenario import Scenario
 from plant_src import ROS2, ROS34PW2, RobotPlant, RosenbrockIntegrator
 
 
@@ -42,29 +41,46 @@ def main() -> None:
     m = measurements(plant.outputs(20.0, x))
     n = args.repeat
     rows = [
-        ("plant derivative (state derivative)", per_call_us(lambda: plant.derivative(20.0, x, u), n)),
+        (
+            "plant derivative (state derivative)",
+            per_call_us(lambda: plant.derivative(20.0, x, u), n),
+        ),
         ("plant outputs", per_call_us(lambda: plant.outputs(20.0, x), n)),
-        ("controller evaluation (outputs + derivative)",
-         per_call_us(lambda: ctrl.evaluate(20.0, w, m), n)),
-        ("controller sampled step (outputs + Euler update)",
-         per_call_us(lambda: ctrl.evaluate(20.0, w, m, 1e-3), n)),
+        (
+            "controller evaluation (outputs + derivative)",
+            per_call_us(lambda: ctrl.evaluate(20.0, w, m), n),
+        ),
+        (
+            "controller sampled step (outputs + Euler update)",
+            per_call_us(lambda: ctrl.evaluate(20.0, w, m, 1e-3), n),
+        ),
     ]
     for meth, tol in ((ROS2, 0.0), (ROS34PW2, 0.0), (ROS34PW2, sc.plant.internal_tolerance)):
-        def interval(integ=RosenbrockIntegrator(plant, 1e-3, meth, tol)):
+
+        def interval(integ=RosenbrockIntegrator(plant, 1e-3, meth, tol)):  # noqa: B008 (bound once per method)
             integ.h_next = 1e-3
             return integ.advance(x, 20.0, 20.001, u)
-        label = f"plant 1 ms interval, {meth.name}" + (f" adaptive tol {tol:g}" if tol else " fixed")
+
+        label = f"plant 1 ms interval, {meth.name}" + (
+            f" adaptive tol {tol:g}" if tol else " fixed"
+        )
         rows.append((label, per_call_us(interval, n // 10)))
     t = time.perf_counter()
     loop = run_sampled(Scenario.paper(stop_time=5.0), 1e-3)
-    rows.append(("in-process sampled loop, GS, H = 1 ms, per macro step (0-5 s)",
-                 (time.perf_counter() - t) / (len(loop) - 1) * 1e6))
+    rows.append(
+        (
+            "in-process sampled loop, GS, H = 1 ms, per macro step (0-5 s)",
+            (time.perf_counter() - t) / (len(loop) - 1) * 1e6,
+        )
+    )
     print(f"{'item':64s} {'us/call':>9s}")
     for k_, v in rows:
         print(f"{k_:64s} {v:9.2f}")
-    print(f"monolithic 80 s run (LSODA rtol 1e-8, {res.info['nfev']} RHS evaluations): "
-          f"{wall:.2f} s wall, {res.info['wall_time_s'] / res.info['nfev'] * 1e6:.1f} us per "
-          f"coupled RHS")
+    print(
+        f"monolithic 80 s run (LSODA rtol 1e-8, {res.info['nfev']} RHS evaluations): "
+        f"{wall:.2f} s wall, {res.info['wall_time_s'] / res.info['nfev'] * 1e6:.1f} us per "
+        f"coupled RHS"
+    )
 
 
 if __name__ == "__main__":

@@ -14,10 +14,10 @@ from pathlib import Path
 
 from fmpy.ssp.simulation import simulate_ssp
 
-from orchestration.fmu_build import build_fmus
-from orchestration.master import cosimulate
-from orchestration.ssp import export_ssp, load_ssp
-from orchestration.system import paper_system
+from orchestration.cosim.master import cosimulate
+from orchestration.paper.fmus import build_fmus
+from orchestration.paper.wiring import paper_system
+from orchestration.system.ssp import export_ssp, load_ssp
 
 
 def main() -> None:

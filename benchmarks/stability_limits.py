@@ -4,7 +4,7 @@ and a small step-size study of it written as a report (orchestration.study.repor
 For each damping ratio zeta (m = 1 kg, k = 100 N/m, c = 2 zeta sqrt(k m)), scheme and
 extrapolation order: the largest stable step by bisection over N = T/H (amplitude of x and v in
 the last quarter of the run against the first), compared with the exact limit of the one-step map
-(orchestration.study.oscillator.theoretical_limit) and the closed forms of docs/cosimulation.md 2.2
+(orchestration.oscillator.system.theoretical_limit) and the closed forms of docs/cosimulation.md 2.2
 (Gauss-Seidel 2c/k, Jacobi (2/3)c/k, zero-order hold). Then, at the first zeta, a sweep of steps
 x schemes x orders with the error against the exact continuous solution, into ``--output``.
 
@@ -22,14 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestration.master import CoSimError, cosimulate
-from orchestration.study.oscillator import (OSCILLATOR_SIGNALS, limit_formula, oscillator_system,
-                                            theoretical_limit)
+from orchestration.cosim.master import cosimulate
+from orchestration.errors import CoSimError
+from orchestration.oscillator.system import (
+    OSCILLATOR_SIGNALS,
+    limit_formula,
+    oscillator_system,
+    theoretical_limit,
+)
 from orchestration.study.report import REQUIRED_KEYS, write_report
 from orchestration.study.stability import assess_run, snap_step, stability_limit
 
-M, K = 1.0, 100.0          # kg, N/m: omega = 10 rad/s
-X0, V0 = 0.1, 0.0          # m, m/s
+M, K = 1.0, 100.0  # kg, N/m: omega = 10 rad/s
+X0, V0 = 0.1, 0.0  # m, m/s
 
 
 def exact_x(t: np.ndarray, c: float) -> np.ndarray:
@@ -42,11 +47,17 @@ def exact_x(t: np.ndarray, c: float) -> np.ndarray:
 
 def run(system, h, scheme, k, stop):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")        # "extrapolated in a loop with feedthrough"
+        warnings.simplefilter("ignore")  # "extrapolated in a loop with feedthrough"
         t0 = time.perf_counter()
         try:
-            r = cosimulate(system, h, scheme, stop_time=stop, extrapolation=k,
-                           record=list(OSCILLATOR_SIGNALS) + ["spring.F"])
+            r = cosimulate(
+                system,
+                h,
+                scheme,
+                stop_time=stop,
+                extrapolation=k,
+                record=list(OSCILLATOR_SIGNALS) + ["spring.F"],
+            )
             err = None
         except CoSimError as exc:
             r, err = exc.result, str(exc)
@@ -60,15 +71,21 @@ def main() -> None:
     ap.add_argument("--zeta", type=float, nargs="+", default=[0.1, 0.05])
     ap.add_argument("--stop-time", type=float, default=20.0, help="s (default 20)")
     ap.add_argument("--orders", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--output", type=Path, default=None,
-                    help="report folder (default: a temporary one, removed)")
+    ap.add_argument(
+        "--output",
+        type=Path,
+        default=None,
+        help="report folder (default: a temporary one, removed)",
+    )
     args = ap.parse_args()
     T = args.stop_time
     with tempfile.TemporaryDirectory() as tmp:
         fmu_dir = Path(tmp) / "fmus"
-        print(f"{'zeta':>5} {'scheme':>12} {'k':>2} {'largest stable':>15} {'smallest unst.':>15}"
-              f" {'exact':>10} {'vs exact':>9} {'formula':>9} {'vs formula':>10} {'runs':>4}"
-              f" {'wall':>6}")
+        print(
+            f"{'zeta':>5} {'scheme':>12} {'k':>2} {'largest stable':>15} {'smallest unst.':>15}"
+            f" {'exact':>10} {'vs exact':>9} {'formula':>9} {'vs formula':>10} {'runs':>4}"
+            f" {'wall':>6}"
+        )
         limits = []
         for zeta in args.zeta:
             c = 2 * zeta * math.sqrt(K * M)
@@ -79,18 +96,31 @@ def main() -> None:
                     t0 = time.perf_counter()
                     lim = stability_limit(
                         lambda h: (lambda v: (v.stable, v.reason))(run(system, h, scheme, k, T)[1]),
-                        0.0, T, exact / 4, min(exact * 2, T / 20), rel_tol=0.01,
-                        label=f"{scheme} k={k}" + (f", zeta={zeta:g}" if len(args.zeta) > 1
-                                                   else ""),
-                        scheme=scheme, extrapolation=k, theory=exact)
+                        0.0,
+                        T,
+                        exact / 4,
+                        min(exact * 2, T / 20),
+                        rel_tol=0.01,
+                        label=f"{scheme} k={k}"
+                        + (f", zeta={zeta:g}" if len(args.zeta) > 1 else ""),
+                        scheme=scheme,
+                        extrapolation=k,
+                        theory=exact,
+                    )
                     wall = time.perf_counter() - t0
                     a, b = lim.bracket
                     formula = limit_formula(scheme, K, c) if k == 0 else math.nan
-                    vs_formula = (f"{formula:9.4g} {100 * (lim.estimate - formula) / formula:+9.2f}%"
-                                  if k == 0 else f"{'-':>9} {'-':>10}")
-                    print(f"{zeta:5.3g} {scheme:>12} {k:2d} {a:15.6g} {b:15.6g} {exact:10.6g} "
-                          f"{100 * lim.relative_difference():+8.2f}% {vs_formula} "
-                          f"{len(lim.evaluations):4d} {wall:5.1f}s", flush=True)
+                    vs_formula = (
+                        f"{formula:9.4g} {100 * (lim.estimate - formula) / formula:+9.2f}%"
+                        if k == 0
+                        else f"{'-':>9} {'-':>10}"
+                    )
+                    print(
+                        f"{zeta:5.3g} {scheme:>12} {k:2d} {a:15.6g} {b:15.6g} {exact:10.6g} "
+                        f"{100 * lim.relative_difference():+8.2f}% {vs_formula} "
+                        f"{len(lim.evaluations):4d} {wall:5.1f}s",
+                        flush=True,
+                    )
                     if zeta == args.zeta[0]:
                         limits.append(lim)
 
@@ -108,22 +138,36 @@ def main() -> None:
                     dx = s["mass.x"] - exact_x(s["time"], c)
                     row = {key: math.nan for key in REQUIRED_KEYS}
                     rid = f"{scheme[0]}{k}-{h}"
-                    row.update(run_id=rid, scheme=scheme, step=float(h), step_exact=str(h),
-                               extrapolation=k, params={}, status=v.status, reason=v.reason,
-                               fail_time=v.time, do_step_calls=sum(r.metadata["do_step_calls"]
-                                                                    .values()),
-                               wall_time_s=wall, real_time_factor=T / wall,
-                               ref_max_position_diff=float(np.max(np.abs(dx))),
-                               ref_rms_position_diff=float(np.sqrt(np.mean(dx ** 2))))
+                    row.update(
+                        run_id=rid,
+                        scheme=scheme,
+                        step=float(h),
+                        step_exact=str(h),
+                        extrapolation=k,
+                        params={},
+                        status=v.status,
+                        reason=v.reason,
+                        fail_time=v.time,
+                        do_step_calls=sum(r.metadata["do_step_calls"].values()),
+                        wall_time_s=wall,
+                        real_time_factor=T / wall,
+                        ref_max_position_diff=float(np.max(np.abs(dx))),
+                        ref_rms_position_diff=float(np.sqrt(np.mean(dx**2))),
+                    )
                     rows.append(row)
                     if scheme == "gauss-seidel" and k == 0 and h in steps[-3:]:
                         signals[rid] = s
         out = args.output or Path(tmp) / "report"
-        config = {"name": f"oscillator, zeta = {zeta:g} (m = {M:g} kg, k = {K:g} N/m, "
-                          f"c = {c:g} N s/m)", "steps": [str(h) for h in steps],
-                  "schemes": ["gauss-seidel", "jacobi"], "extrapolation": list(args.orders),
-                  "params": {}, "stop_time": T, "reference": "exact continuous solution",
-                  "report": {"signals": ["mass.x", "spring.F"]}}
+        config = {
+            "name": f"oscillator, zeta = {zeta:g} (m = {M:g} kg, k = {K:g} N/m, c = {c:g} N s/m)",
+            "steps": [str(h) for h in steps],
+            "schemes": ["gauss-seidel", "jacobi"],
+            "extrapolation": list(args.orders),
+            "params": {},
+            "stop_time": T,
+            "reference": "exact continuous solution",
+            "report": {"signals": ["mass.x", "spring.F"]},
+        }
         paths = write_report(out, rows, limits, config, signals)
         print(f"\nreport: {', '.join(p.name for p in paths)} in {out}")
         if args.output is None:

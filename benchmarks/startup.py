@@ -54,16 +54,21 @@ def timed(cmd: list[str]) -> float:
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise SystemExit(f"startup: {' '.join(cmd)} failed ({proc.returncode}): "
-                         f"{proc.stderr.strip().splitlines()[-1:] or ''}")
+        raise SystemExit(
+            f"startup: {' '.join(cmd)} failed ({proc.returncode}): "
+            f"{proc.stderr.strip().splitlines()[-1:] or ''}"
+        )
     return wall
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=9, help="interleaved rounds (default 9)")
-    ap.add_argument("--fmu-dir", default=None,
-                    help="the built paper FMUs (default: build them into a temporary folder)")
+    ap.add_argument(
+        "--fmu-dir",
+        default=None,
+        help="the built paper FMUs (default: build them into a temporary folder)",
+    )
     args = ap.parse_args()
     if args.rounds < 1:
         print(f"startup: --rounds {args.rounds} must be >= 1", file=sys.stderr)
@@ -75,45 +80,66 @@ def main() -> None:
         sys.exit(2)
     with tempfile.TemporaryDirectory() as tmp:
         if args.fmu_dir is None:
-            from orchestration.fmu_build import build_fmus
+            from orchestration.paper.fmus import build_fmus
 
             fmu_dir = Path(tmp) / "fmus"
             build_fmus(fmu_dir)
         else:
             fmu_dir = Path(args.fmu_dir)
-            missing = [f for f in ("RobotPlant.fmu", "CooperativeController.fmu")
-                       if not (fmu_dir / f).is_file()]
+            missing = [
+                f
+                for f in ("RobotPlant.fmu", "CooperativeController.fmu")
+                if not (fmu_dir / f).is_file()
+            ]
             if missing:
                 print(f"startup: {fmu_dir}/{missing[0]} does not exist", file=sys.stderr)
                 sys.exit(2)
         commands = {
-            "robocosim": [sys.executable, "-m", "orchestration", "run", "--stop-time", "0.001",
-                          "--step", "0.001", "--no-figures", "--fmu-dir", str(fmu_dir),
-                          "--output", str(Path(tmp) / "results")],
+            "robocosim": [
+                sys.executable,
+                "-m",
+                "orchestration",
+                "run",
+                "--stop-time",
+                "0.001",
+                "--step",
+                "0.001",
+                "--no-figures",
+                "--fmu-dir",
+                str(fmu_dir),
+                "--output",
+                str(Path(tmp) / "results"),
+            ],
             "libcosim": [sys.executable, str(HERE / "libcosim_one_step.py"), str(fmu_dir)],
         }
         python_only = [sys.executable, "-c", "pass"]
         names = list(commands)
         walls: dict[str, list[float]] = {k: [] for k in names + ["python -c pass"]}
-        for _ in range(2):   # warm the page cache and write __pycache__; not counted
+        for _ in range(2):  # warm the page cache and write __pycache__; not counted
             for cmd in commands.values():
                 timed(cmd)
-        for r in range(args.rounds):   # alternating order: neither always runs first
-            for k in (names if r % 2 == 0 else names[::-1]):
+        for r in range(args.rounds):  # alternating order: neither always runs first
+            for k in names if r % 2 == 0 else names[::-1]:
                 walls[k].append(timed(commands[k]))
             walls["python -c pass"].append(timed(python_only))
     ratios = [a / b for a, b in zip(walls["robocosim"], walls["libcosim"])]
     median = statistics.median(ratios)
     best = min(walls["robocosim"]) / min(walls["libcosim"])
-    print(f"start-up, 1 step of 1 ms of the paper system, whole processes "
-          f"({args.rounds} interleaved rounds)")
-    print(f"  {datetime.datetime.now().isoformat(timespec='seconds')}  {platform.node()}  "
-          f"{cpu_model()}  Python {platform.python_version()}")
+    print(
+        f"start-up, 1 step of 1 ms of the paper system, whole processes "
+        f"({args.rounds} interleaved rounds)"
+    )
+    print(
+        f"  {datetime.datetime.now().isoformat(timespec='seconds')}  {platform.node()}  "
+        f"{cpu_model()}  Python {platform.python_version()}"
+    )
     print(f"  {'':16s} {'best':>8s} {'median':>8s} {'worst':>8s}")
     for k, v in walls.items():
         print(f"  {k:16s} {min(v):7.3f}s {statistics.median(v):7.3f}s {max(v):7.3f}s")
-    print(f"  robocosim / libcosim = {median:.2f} (median over rounds; of the bests {best:.2f}, "
-          f"rounds {min(ratios):.2f} .. {max(ratios):.2f})   target <= {TARGET}")
+    print(
+        f"  robocosim / libcosim = {median:.2f} (median over rounds; of the bests {best:.2f}, "
+        f"rounds {min(ratios):.2f} .. {max(ratios):.2f})   target <= {TARGET}"
+    )
 
 
 if __name__ == "__main__":

@@ -33,9 +33,19 @@ def worker_startup(n: int = 3) -> float:
     for _ in range(n):
         t = time.perf_counter()
         w = WorkerProcess()
-        w.send({"kind": "monolithic", "system": {"preset": "no-such-preset"}, "params": {},
-                "stop_time": 1.0, "reference_interval": 0.1, "reference_rtol": 1e-6,
-                "metrics": {}, "plot_rows": 10}, {})
+        w.send(
+            {
+                "kind": "monolithic",
+                "system": {"preset": "no-such-preset"},
+                "params": {},
+                "stop_time": 1.0,
+                "reference_interval": 0.1,
+                "reference_rtol": 1e-6,
+                "metrics": {},
+                "plot_rows": 10,
+            },
+            {},
+        )
         w.receive()
         times.append(time.perf_counter() - t)
         w.close()
@@ -44,9 +54,17 @@ def worker_startup(n: int = 3) -> float:
 
 def study(workers: int, stop_time: float, fmu_dir: Path, out: Path) -> tuple[float, list[dict]]:
     cfg = StudyConfig()
-    cfg.update({"fmu_dir": str(fmu_dir), "output": str(out), "stop_time": stop_time,
-                "steps": "1/2000,1/1000", "schemes": "jacobi,gauss-seidel",
-                "extrapolation": "0,1", "workers": workers})
+    cfg.update(
+        {
+            "fmu_dir": str(fmu_dir),
+            "output": str(out),
+            "stop_time": stop_time,
+            "steps": "1/2000,1/1000",
+            "schemes": "jacobi,gauss-seidel",
+            "extrapolation": "0,1",
+            "workers": workers,
+        }
+    )
     prepare(cfg)
     t = time.perf_counter()
     res = run_study(cfg, stream=io.StringIO(), report=False)
@@ -65,8 +83,9 @@ def main() -> None:
         serial, parallel, rows = [], [], []
         for i in range(args.repeats):
             for workers, acc in ((1, serial), (args.workers, parallel)):
-                wall, rs = study(workers, args.stop_time, Path(args.fmu_dir),
-                                 tmp / f"w{workers}_{i}")
+                wall, rs = study(
+                    workers, args.stop_time, Path(args.fmu_dir), tmp / f"w{workers}_{i}"
+                )
                 acc.append(wall)
                 rows = rs
                 print(f"  repeat {i + 1}, {workers} worker(s): {wall:6.2f} s", flush=True)
@@ -74,15 +93,19 @@ def main() -> None:
     runs = [r for r in rows]
     per_run = statistics.mean(r["wall_time_s"] for r in runs)
     bad = [r for r in runs if r["status"] != "stable"]
-    print(f"study of {len(runs)} runs (0-{args.stop_time:g} s, H = 1/2000 and 1/1000 s) plus the "
-          f"monolithic reference; {len(bad)} not stable")
+    print(
+        f"study of {len(runs)} runs (0-{args.stop_time:g} s, H = 1/2000 and 1/1000 s) plus the "
+        f"monolithic reference; {len(bad)} not stable"
+    )
     print("| workers | best wall time [s] |")
     print("|---|---|")
     print(f"| 1 | {min(serial):.2f} |")
     print(f"| {args.workers} | {min(parallel):.2f} |")
     print(f"speedup {min(serial) / min(parallel):.2f}x (target >= 1.7x)")
-    print(f"worker process start-up {startup:.2f} s; one run {per_run:.2f} s on average "
-          f"(the master's wall time, in a parallel study)")
+    print(
+        f"worker process start-up {startup:.2f} s; one run {per_run:.2f} s on average "
+        f"(the master's wall time, in a parallel study)"
+    )
 
 
 if __name__ == "__main__":

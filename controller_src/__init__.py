@@ -8,10 +8,16 @@ names below are imported on first use (PEP 562).
 from importlib import import_module
 
 _LAZY = {
-    "INPUT_NAMES": "law", "OUTPUT_NAMES": "law", "ControllerOutputs": "law",
-    "CooperativeController": "law", "Measurements": "law",
-    "PRESETS": "parameters", "ControllerParameters": "parameters", "preset": "parameters",
-    "Reference": "reference", "ReferenceGenerator": "reference",
+    "INPUT_NAMES": "law",
+    "OUTPUT_NAMES": "law",
+    "ControllerOutputs": "law",
+    "CooperativeController": "law",
+    "Measurements": "law",
+    "PRESETS": "parameters",
+    "ControllerParameters": "parameters",
+    "preset": "parameters",
+    "Reference": "reference",
+    "ReferenceGenerator": "reference",
 }
 
 __all__ = sorted(_LAZY)

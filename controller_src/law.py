@@ -31,15 +31,21 @@ import math
 from operator import mul
 from typing import NamedTuple
 
+from controller_src.parameters import VELOCITY_MEASURED, ControllerParameters
+from controller_src.reference import ReferenceGenerator
+from controller_src.rvfl import hidden_layer, hidden_layer4, input_weights, scaled_rows
 from plant_src.kinematics import Geometry, forward_and_jacobian
 from plant_src.parameters import Port
 
-from .parameters import VELOCITY_MEASURED, ControllerParameters
-from .reference import ReferenceGenerator
-from .rvfl import hidden_layer, hidden_layer4, input_weights, scaled_rows
-
-__all__ = ["CooperativeController", "Measurements", "ControllerOutputs", "INPUT_NAMES",
-           "OUTPUT_NAMES", "INPUT_PORTS", "OUTPUT_PORTS"]
+__all__ = [
+    "CooperativeController",
+    "Measurements",
+    "ControllerOutputs",
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
+    "INPUT_PORTS",
+    "OUTPUT_PORTS",
+]
 
 
 class Measurements(NamedTuple):
@@ -61,23 +67,23 @@ INPUT_NAMES = Measurements._fields
 
 
 class ControllerOutputs(NamedTuple):
-    u1: float          # joint moments, N m
+    u1: float  # joint moments, N m
     u2: float
     u3: float
-    x_d: float         # desired path, m
+    x_d: float  # desired path, m
     y_d: float
-    vx_d: float        # desired velocity, m/s
+    vx_d: float  # desired velocity, m/s
     vy_d: float
-    F_d: float         # desired normal force, N
-    c_n_nom: float     # nominal normal coordinate, m
-    delta: float       # deviation from the nominal constraint, Eq. (7), m
-    e_x: float         # tangential errors, Eq. (5), m
+    F_d: float  # desired normal force, N
+    c_n_nom: float  # nominal normal coordinate, m
+    delta: float  # deviation from the nominal constraint, Eq. (7), m
+    e_x: float  # tangential errors, Eq. (5), m
     e_y: float
-    e_F: float         # force error F_d - F_n, Eq. (6), N
-    s_tau1: float      # filtered errors, Eqs. (9)-(10), m/s and N/s
+    e_F: float  # force error F_d - F_n, Eq. (6), N
+    s_tau1: float  # filtered errors, Eqs. (9)-(10), m/s and N/s
     s_tau2: float
     s_n: float
-    U_PD1: float       # components of U, Eq. (14), N
+    U_PD1: float  # components of U, Eq. (14), N
     U_PD2: float
     U_PD3: float
     U_comp1: float
@@ -93,11 +99,11 @@ class ControllerOutputs(NamedTuple):
     U2: float
     U3: float
     W_tau_norm: float  # Frobenius norm of the tangential output weights
-    W_n_norm: float    # Euclidean norm of the normal output weights
+    W_n_norm: float  # Euclidean norm of the normal output weights
 
 
 OUTPUT_NAMES = ControllerOutputs._fields
-_new_outputs = tuple.__new__   # builds a ControllerOutputs from a tuple without argument parsing
+_new_outputs = tuple.__new__  # builds a ControllerOutputs from a tuple without argument parsing
 
 INPUT_PORTS = (
     Port("q1", "rad", "measured angle of joint 1"),
@@ -112,24 +118,36 @@ INPUT_PORTS = (
     Port("dF_n", "N/s", "rate of the measured normal contact force"),
 )
 
-_OUT = [("u1", "N.m", "joint moment u1 = (J^T (U1, U2, -U3))_1"),
-        ("u2", "N.m", "joint moment u2"), ("u3", "N.m", "joint moment u3"),
-        ("x_d", "m", "desired path c_taud, x"), ("y_d", "m", "desired path c_taud, y"),
-        ("vx_d", "m/s", "desired velocity, x"), ("vy_d", "m/s", "desired velocity, y"),
-        ("F_d", "N", "desired normal force F_end"),
-        ("c_n_nom", "m", "nominal normal coordinate c_n_nom = -z_nom"),
-        ("delta", "m", "deviation from the nominal constraint, Eq. (7)"),
-        ("e_x", "m", "tangential error x, Eq. (5)"), ("e_y", "m", "tangential error y, Eq. (5)"),
-        ("e_F", "N", "force error F_end - F_en, Eq. (6)"),
-        ("s_tau1", "m/s", "filtered error s_tau1, Eq. (9)"),
-        ("s_tau2", "m/s", "filtered error s_tau2, Eq. (9)"),
-        ("s_n", "N/s", "filtered error s_n, Eq. (10)")]
-for _k, _what in (("PD", "PD term K_D s"), ("comp", "compensation f_hat"),
-                  ("lambda", "interaction-force compensation -lambda"), ("robust", "robust term -r")):
+_OUT = [
+    ("u1", "N.m", "joint moment u1 = (J^T (U1, U2, -U3))_1"),
+    ("u2", "N.m", "joint moment u2"),
+    ("u3", "N.m", "joint moment u3"),
+    ("x_d", "m", "desired path c_taud, x"),
+    ("y_d", "m", "desired path c_taud, y"),
+    ("vx_d", "m/s", "desired velocity, x"),
+    ("vy_d", "m/s", "desired velocity, y"),
+    ("F_d", "N", "desired normal force F_end"),
+    ("c_n_nom", "m", "nominal normal coordinate c_n_nom = -z_nom"),
+    ("delta", "m", "deviation from the nominal constraint, Eq. (7)"),
+    ("e_x", "m", "tangential error x, Eq. (5)"),
+    ("e_y", "m", "tangential error y, Eq. (5)"),
+    ("e_F", "N", "force error F_end - F_en, Eq. (6)"),
+    ("s_tau1", "m/s", "filtered error s_tau1, Eq. (9)"),
+    ("s_tau2", "m/s", "filtered error s_tau2, Eq. (9)"),
+    ("s_n", "N/s", "filtered error s_n, Eq. (10)"),
+]
+for _k, _what in (
+    ("PD", "PD term K_D s"),
+    ("comp", "compensation f_hat"),
+    ("lambda", "interaction-force compensation -lambda"),
+    ("robust", "robust term -r"),
+):
     _OUT += [(f"U_{_k}{i}", "N", f"{_what}, component {i} of Eq. (14)") for i in (1, 2, 3)]
 _OUT += [(f"U{i}", "N", f"task-space control U, component {i} of Eq. (14)") for i in (1, 2, 3)]
-_OUT += [("W_tau_norm", "1", "Frobenius norm of the tangential network's output weights"),
-         ("W_n_norm", "1", "norm of the normal network's output weights")]
+_OUT += [
+    ("W_tau_norm", "1", "Frobenius norm of the tangential network's output weights"),
+    ("W_n_norm", "1", "norm of the normal network's output weights"),
+]
 OUTPUT_PORTS = tuple(Port(*o) for o in _OUT)
 del _OUT, _k, _what
 
@@ -152,10 +170,32 @@ class CooperativeController:
         self._rows_tau = scaled_rows(self.D_tau, hb, ((3, 5), (4, 6)) if self._merged else ())
         self._rows_n = scaled_rows(self.D_n, hb)
         # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
-        self._k = (p.Lambda_tau1, p.Lambda_tau2, p.Lambda_n, p.z_nom, p.Ke_nom, p.w_delta,
-                   p.path_radius, 1.0 / p.path_v_max, p.path_cx, p.path_cy, 1.0 / p.F_max,
-                   p.Gamma_tau1, p.Gamma_tau2, p.Gamma_n, p.k_tau1, p.k_tau2, p.k_n, p.K_tau,
-                   p.eps_robust_tau, p.K_n, p.eps_robust_n, p.K_Dtau1, p.K_Dtau2, p.K_Dn)
+        self._k = (
+            p.Lambda_tau1,
+            p.Lambda_tau2,
+            p.Lambda_n,
+            p.z_nom,
+            p.Ke_nom,
+            p.w_delta,
+            p.path_radius,
+            1.0 / p.path_v_max,
+            p.path_cx,
+            p.path_cy,
+            1.0 / p.F_max,
+            p.Gamma_tau1,
+            p.Gamma_tau2,
+            p.Gamma_n,
+            p.k_tau1,
+            p.k_tau2,
+            p.k_n,
+            p.K_tau,
+            p.eps_robust_tau,
+            p.K_n,
+            p.eps_robust_n,
+            p.K_Dtau1,
+            p.K_Dtau2,
+            p.K_Dn,
+        )
 
     @property
     def n_states(self) -> int:
@@ -167,8 +207,11 @@ class CooperativeController:
 
     def state_names(self) -> list[str]:
         n = self.n_hidden
-        return ([f"W_tau1_{j}" for j in range(n)] + [f"W_tau2_{j}" for j in range(n)]
-                + [f"W_n_{j}" for j in range(n)])
+        return (
+            [f"W_tau1_{j}" for j in range(n)]
+            + [f"W_tau2_{j}" for j in range(n)]
+            + [f"W_n_{j}" for j in range(n)]
+        )
 
     def evaluate(self, t: float, w, m, step: float = 0.0):
         """Outputs and state derivative at time ``t`` (s), weights ``w``, measurements ``m``.
@@ -178,8 +221,32 @@ class CooperativeController:
         ``w_new`` (everything else, the errors and hidden layers, depends only on ``t`` and ``m``, so
         one evaluation serves both; this is the sampled controller's update, see ``sampled.py``).
         """
-        (L1, L2, Ln, z_nom, Ke_nom, wd, R, vs, cx, cy, fs, g1, g2, gn, kt1, kt2, kn, K_tau,
-         eps_tau, K_n, eps_n, KD1, KD2, KDn) = self._k
+        (
+            L1,
+            L2,
+            Ln,
+            z_nom,
+            Ke_nom,
+            wd,
+            R,
+            vs,
+            cx,
+            cy,
+            fs,
+            g1,
+            g2,
+            gn,
+            kt1,
+            kt2,
+            kn,
+            K_tau,
+            eps_tau,
+            K_n,
+            eps_n,
+            KD1,
+            KD2,
+            KDn,
+        ) = self._k
         n = self.n_hidden
         x_d, y_d, vx_d, vy_d, F_d, dF_d = self.reference.law_values(t)
         (x, y, z), J = forward_and_jacobian(self.geometry, m[0], m[1], m[2])
@@ -209,8 +276,8 @@ class CooperativeController:
         phi_n = hidden_layer(self._rows_n, (px, py, xdv, ydv, fn * fs, F_d * fs))
         # adaptation laws, Eqs. (29)-(30), at the weights w
         Wt1 = w[0:n]
-        Wt2 = w[n:2 * n]
-        Wn = w[2 * n:3 * n]
+        Wt2 = w[n : 2 * n]
+        Wn = w[2 * n : 3 * n]
         st_norm = math.sqrt(s1 * s1 + s2 * s2)
         sn_abs = abs(sn)
         c1, c2 = g1 * s1, g2 * s2
@@ -225,9 +292,11 @@ class CooperativeController:
             Wn = [an * wj + bn * ph for ph, wj in zip(phi_n, Wn)]
             dw = None
         else:
-            dw = ([c1 * ph - e1 * wj for ph, wj in zip(phi_t, Wt1)]
-                  + [c2 * ph - e2 * wj for ph, wj in zip(phi_t, Wt2)]
-                  + [cn * ph - en * wj for ph, wj in zip(phi_n, Wn)])
+            dw = (
+                [c1 * ph - e1 * wj for ph, wj in zip(phi_t, Wt1)]
+                + [c2 * ph - e2 * wj for ph, wj in zip(phi_t, Wt2)]
+                + [cn * ph - en * wj for ph, wj in zip(phi_n, Wn)]
+            )
         f1 = sum(map(mul, Wt1, phi_t))
         f2 = sum(map(mul, Wt2, phi_t))
         f3 = sum(map(mul, Wn, phi_n))
@@ -248,9 +317,44 @@ class CooperativeController:
         u3 = j13 * U1 + j23 * U2 + j33 * Uz
         wt_norm = math.hypot(*Wt1, *Wt2)
         wn_norm = math.hypot(*Wn)
-        out = _new_outputs(ControllerOutputs, (
-            u1, u2, u3, x_d, y_d, vx_d, vy_d, F_d, -z_nom, delta, ex, ey, eF, s1, s2, sn, pd1, pd2,
-            pd3, f1, f2, f3, lam1, lam2, lam3, rb1, rb2, rb3, U1, U2, U3, wt_norm, wn_norm))
+        out = _new_outputs(
+            ControllerOutputs,
+            (
+                u1,
+                u2,
+                u3,
+                x_d,
+                y_d,
+                vx_d,
+                vy_d,
+                F_d,
+                -z_nom,
+                delta,
+                ex,
+                ey,
+                eF,
+                s1,
+                s2,
+                sn,
+                pd1,
+                pd2,
+                pd3,
+                f1,
+                f2,
+                f3,
+                lam1,
+                lam2,
+                lam3,
+                rb1,
+                rb2,
+                rb3,
+                U1,
+                U2,
+                U3,
+                wt_norm,
+                wn_norm,
+            ),
+        )
         if step:
             return out, None, Wt1 + Wt2 + Wn
         return out, dw

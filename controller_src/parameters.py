@@ -34,7 +34,13 @@ CONTROLLER_SPECS: tuple[Parameter, ...] = (
     _P("d5", 0.145, "m", "controller's model of CD", "nonnegative"),
     # nominal surface (theoretical constraints)
     _P("z_nom", 0.10, "m", "nominal surface height; c_n_nom = -z_nom (Eq. 7)"),
-    _P("Ke_nom", 1.0e4, "N/m", "nominal stiffness used in delta_0 = F_end/Ke_nom (Eq. 7)", "positive"),
+    _P(
+        "Ke_nom",
+        1.0e4,
+        "N/m",
+        "nominal stiffness used in delta_0 = F_end/Ke_nom (Eq. 7)",
+        "positive",
+    ),
     # desired path: circle, cosine-blended trapezoidal time law (docs/model.md 4)
     _P("path_cx", 0.35, "m", "x of the centre of the circular path"),
     _P("path_cy", 0.0, "m", "y of the centre of the circular path"),
@@ -49,36 +55,106 @@ CONTROLLER_SPECS: tuple[Parameter, ...] = (
     _P("K_Dtau1", 100.0, "kg/s", "PD gain K_Dtau1 (Eq. 15; Table 1: 1)", "positive"),
     _P("K_Dtau2", 100.0, "kg/s", "PD gain K_Dtau2 (Eq. 15; Table 1: 1)", "positive"),
     _P("K_Dn", 0.002, "s", "PD gain K_Dn (Eq. 15; Table 1)", "positive", assumed=False),
-    _P("Lambda_tau1", 3.0, "1/s", "filter gain Lambda_tau1 (Eq. 9; Table 1)", "positive",
-       assumed=False),
-    _P("Lambda_tau2", 3.0, "1/s", "filter gain Lambda_tau2 (Eq. 9; Table 1)", "positive",
-       assumed=False),
+    _P(
+        "Lambda_tau1",
+        3.0,
+        "1/s",
+        "filter gain Lambda_tau1 (Eq. 9; Table 1)",
+        "positive",
+        assumed=False,
+    ),
+    _P(
+        "Lambda_tau2",
+        3.0,
+        "1/s",
+        "filter gain Lambda_tau2 (Eq. 9; Table 1)",
+        "positive",
+        assumed=False,
+    ),
     _P("Lambda_n", 3.5, "1/s", "filter gain Lambda_n (Eq. 10; Table 1)", "positive", assumed=False),
-    _P("k_tau1", 0.1, "1", "e-modification gain k_tau1 (Eq. 29; Table 1)", "nonnegative",
-       assumed=False),
-    _P("k_tau2", 0.1, "1", "e-modification gain k_tau2 (Eq. 29; Table 1)", "nonnegative",
-       assumed=False),
+    _P(
+        "k_tau1",
+        0.1,
+        "1",
+        "e-modification gain k_tau1 (Eq. 29; Table 1)",
+        "nonnegative",
+        assumed=False,
+    ),
+    _P(
+        "k_tau2",
+        0.1,
+        "1",
+        "e-modification gain k_tau2 (Eq. 29; Table 1)",
+        "nonnegative",
+        assumed=False,
+    ),
     _P("k_n", 0.1, "1", "e-modification gain k_n (Eq. 30; Table 1)", "nonnegative", assumed=False),
     _P("K_tau", 1e-4, "N", "robust gain K_tau (Eq. 25; Table 1)", "nonnegative", assumed=False),
     _P("K_n", 1e-5, "N", "robust gain K_n (Eq. 26; Table 1)", "nonnegative", assumed=False),
-    _P("eps_robust_tau", 1e-5, "m/s", "smoothing of s_tau/||s_tau|| as s/(||s|| + eps)", "positive"),
+    _P(
+        "eps_robust_tau", 1e-5, "m/s", "smoothing of s_tau/||s_tau|| as s/(||s|| + eps)", "positive"
+    ),
     _P("eps_robust_n", 1e-3, "N/s", "smoothing of s_n/|s_n| as s/(|s| + eps)", "positive"),
-    _P("Gamma_tau1", 500.0, "1", "adaptation gain Gamma_tau1 = g I (Eq. 29; Table 1: 5)", "positive"),
-    _P("Gamma_tau2", 500.0, "1", "adaptation gain Gamma_tau2 = g I (Eq. 29; Table 1: 5)", "positive"),
+    _P(
+        "Gamma_tau1",
+        500.0,
+        "1",
+        "adaptation gain Gamma_tau1 = g I (Eq. 29; Table 1: 5)",
+        "positive",
+    ),
+    _P(
+        "Gamma_tau2",
+        500.0,
+        "1",
+        "adaptation gain Gamma_tau2 = g I (Eq. 29; Table 1: 5)",
+        "positive",
+    ),
     _P("Gamma_n", 0.3, "1", "adaptation gain Gamma_n = g I (Eq. 30; Table 1: 0.003)", "positive"),
-    _P("w_delta", 1.0e4, "N/m", "cooperation gain w_delta (Eq. 10; Table 1)", "nonnegative",
-       assumed=False),
+    _P(
+        "w_delta",
+        1.0e4,
+        "N/m",
+        "cooperation gain w_delta (Eq. 10; Table 1)",
+        "nonnegative",
+        assumed=False,
+    ),
     # RVFL networks (Eq. 17): 15 bipolar-sigmoid neurons each (paper), the rest assumed
-    _P("n_hidden", 15, "1", "hidden neurons per network (paper: 15)", kind=int, minimum=1,
-       maximum=1000, assumed=False),
-    _P("network_seed", 0, "1", "seed of the fixed random input weights", kind=int, minimum=0,
-       maximum=2 ** 31 - 1),
+    _P(
+        "n_hidden",
+        15,
+        "1",
+        "hidden neurons per network (paper: 15)",
+        kind=int,
+        minimum=1,
+        maximum=1000,
+        assumed=False,
+    ),
+    _P(
+        "network_seed",
+        0,
+        "1",
+        "seed of the fixed random input weights",
+        kind=int,
+        minimum=0,
+        maximum=2**31 - 1,
+    ),
     _P("input_weight_range", 1.0, "1", "input weights uniform on [-range, range]", "positive"),
-    _P("sigmoid_slope", 2.0, "1", "beta of the bipolar sigmoid 2/(1+exp(-beta z)) - 1 = tanh(beta z/2)",
-       "positive"),
-    _P("velocity_inputs", VELOCITY_DESIRED, "1",
-       "velocities fed to the tangential network: 0 = desired, 1 = measured", kind=int, minimum=0,
-       maximum=1),
+    _P(
+        "sigmoid_slope",
+        2.0,
+        "1",
+        "beta of the bipolar sigmoid 2/(1+exp(-beta z)) - 1 = tanh(beta z/2)",
+        "positive",
+    ),
+    _P(
+        "velocity_inputs",
+        VELOCITY_DESIRED,
+        "1",
+        "velocities fed to the tangential network: 0 = desired, 1 = measured",
+        kind=int,
+        minimum=0,
+        maximum=1,
+    ),
 )
 
 
@@ -94,8 +170,10 @@ class ControllerParameters(ParameterSet):
             raise ParameterError(
                 f"controller parameters path_duration = {self.path_duration!r} s and path_v_max = "
                 f"{self.path_v_max!r} m/s do not fit a circle of radius {self.path_radius!r} m: the "
-                f"ramp time T - 2 pi R/v_max = {ta:.6g} s must lie in (0, T/2]", "path_v_max",
-                self.path_v_max)
+                f"ramp time T - 2 pi R/v_max = {ta:.6g} s must lie in (0, T/2]",
+                "path_v_max",
+                self.path_v_max,
+            )
 
     @property
     def path_length(self) -> float:
@@ -109,8 +187,13 @@ class ControllerParameters(ParameterSet):
 
 PRESETS: dict[str, dict[str, float]] = {
     "default": {},
-    "paper-table1": {"K_Dtau1": 1.0, "K_Dtau2": 1.0, "Gamma_tau1": 5.0, "Gamma_tau2": 5.0,
-                     "Gamma_n": 0.003},
+    "paper-table1": {
+        "K_Dtau1": 1.0,
+        "K_Dtau2": 1.0,
+        "Gamma_tau1": 5.0,
+        "Gamma_tau2": 5.0,
+        "Gamma_n": 0.003,
+    },
 }
 
 
@@ -119,8 +202,9 @@ def preset(name: str) -> dict[str, float]:
     try:
         changes = PRESETS[name]
     except KeyError:
-        raise ParameterError(f"unknown preset '{name}' (known: {', '.join(PRESETS)})", "preset",
-                             name) from None
+        raise ParameterError(
+            f"unknown preset '{name}' (known: {', '.join(PRESETS)})", "preset", name
+        ) from None
     values = ControllerParameters().as_dict()
     values.update(changes)
     return values

@@ -13,22 +13,22 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .parameters import ControllerParameters
+from controller_src.parameters import ControllerParameters
 
 __all__ = ["Reference", "ReferenceGenerator"]
 
 
 class Reference(NamedTuple):
-    x_d: float    # m
+    x_d: float  # m
     y_d: float
-    vx_d: float   # m/s
+    vx_d: float  # m/s
     vy_d: float
-    ax_d: float   # m/s^2
+    ax_d: float  # m/s^2
     ay_d: float
-    F_d: float    # N
-    dF_d: float   # N/s
-    s: float      # arc length travelled, m
-    ds: float     # path speed, m/s
+    F_d: float  # N
+    dF_d: float  # N/s
+    s: float  # arc length travelled, m
+    ds: float  # path speed, m/s
 
 
 class ReferenceGenerator:
@@ -47,15 +47,21 @@ class ReferenceGenerator:
             return 0.0, 0.0, 0.0
         if t < ta:
             a = math.pi * t / ta
-            return (0.5 * v * (t - ta / math.pi * math.sin(a)), 0.5 * v * (1.0 - math.cos(a)),
-                    0.5 * math.pi * v / ta * math.sin(a))
+            return (
+                0.5 * v * (t - ta / math.pi * math.sin(a)),
+                0.5 * v * (1.0 - math.cos(a)),
+                0.5 * math.pi * v / ta * math.sin(a),
+            )
         if t <= T - ta:
             return v * (t - 0.5 * ta), v, 0.0
         if t < T:
             tr = T - t
             a = math.pi * tr / ta
-            return (self.L - 0.5 * v * (tr - ta / math.pi * math.sin(a)),
-                    0.5 * v * (1.0 - math.cos(a)), -0.5 * math.pi * v / ta * math.sin(a))
+            return (
+                self.L - 0.5 * v * (tr - ta / math.pi * math.sin(a)),
+                0.5 * v * (1.0 - math.cos(a)),
+                -0.5 * math.pi * v / ta * math.sin(a),
+            )
         return self.L, 0.0, 0.0
 
     def force(self, t: float) -> tuple[float, float]:
@@ -71,8 +77,10 @@ class ReferenceGenerator:
 
     def start_point(self) -> tuple[float, float]:
         p = self.p
-        return (p.path_cx + p.path_radius * math.cos(p.path_theta0),
-                p.path_cy + p.path_radius * math.sin(p.path_theta0))
+        return (
+            p.path_cx + p.path_radius * math.cos(p.path_theta0),
+            p.path_cy + p.path_radius * math.sin(p.path_theta0),
+        )
 
     def law_values(self, t: float) -> tuple[float, float, float, float, float, float]:
         """(x_d, y_d, vx_d, vy_d, F_d, dF_d): what the control law needs (the hot path)."""
@@ -92,5 +100,15 @@ class ReferenceGenerator:
         st, ct = math.sin(th), math.cos(th)
         w2 = ds * ds / R
         fd, dfd = self.force(t)
-        return Reference(p.path_cx + R * ct, p.path_cy + R * st, -ds * st, ds * ct,
-                         -dds * st - w2 * ct, dds * ct - w2 * st, fd, dfd, s, ds)
+        return Reference(
+            p.path_cx + R * ct,
+            p.path_cy + R * st,
+            -ds * st,
+            ds * ct,
+            -dds * st - w2 * ct,
+            dds * ct - w2 * st,
+            fd,
+            dfd,
+            s,
+            ds,
+        )

@@ -15,15 +15,18 @@ from math import tanh
 __all__ = ["input_weights", "scaled_rows", "hidden_layer", "hidden_layer4"]
 
 
-def input_weights(n_inputs: int, n_hidden: int, seed: int, weight_range: float,
-                  stream: int) -> tuple[tuple[float, ...], ...]:
+def input_weights(
+    n_inputs: int, n_hidden: int, seed: int, weight_range: float, stream: int
+) -> tuple[tuple[float, ...], ...]:
     """Fixed input weights, one row (d_j0, d_j1, ..., d_jn) per hidden neuron.
 
     ``stream`` separates the networks drawn from one seed (0: tangential, 1: normal).
     """
     rng = random.Random(f"robocosim-rvfl:{seed}:{stream}")
-    return tuple(tuple(rng.uniform(-weight_range, weight_range) for _ in range(n_inputs + 1))
-                 for _ in range(n_hidden))
+    return tuple(
+        tuple(rng.uniform(-weight_range, weight_range) for _ in range(n_inputs + 1))
+        for _ in range(n_hidden)
+    )
 
 
 def scaled_rows(rows, half_beta: float, merge: tuple[tuple[int, int], ...] = ()):
@@ -45,8 +48,10 @@ def scaled_rows(rows, half_beta: float, merge: tuple[tuple[int, int], ...] = ())
 def hidden_layer(rows, x) -> list[float]:
     """Phi(x) for pre-scaled rows (``scaled_rows``) and a 6-element input ``x``."""
     x1, x2, x3, x4, x5, x6 = x
-    return [tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4 + d5 * x5 + d6 * x6)
-            for d0, d1, d2, d3, d4, d5, d6 in rows]
+    return [
+        tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4 + d5 * x5 + d6 * x6)
+        for d0, d1, d2, d3, d4, d5, d6 in rows
+    ]
 
 
 def hidden_layer4(rows, x1: float, x2: float, x3: float, x4: float) -> list[float]:

@@ -13,7 +13,7 @@ controller has direct feedthrough from every measurement to every output.
 
 from __future__ import annotations
 
-from .law import ControllerOutputs, CooperativeController
+from controller_src.law import ControllerOutputs, CooperativeController
 
 __all__ = ["SampledController"]
 

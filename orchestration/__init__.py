@@ -1,5 +1,17 @@
-"""Orchestration of the robot plant and the cooperative controller: scenario, monolithic reference,
-in-process sampled loop, metrics, figures and the ``robocosim`` command line.
+"""FMI co-simulation of FMUs from Python: build, couple, run and study them.
+
+Layers, each importing only those below it (checked by ``tests/test_layers.py``):
+
+* ``cli``: the ``robocosim`` command line, one module per subcommand
+* ``paper``, ``oscillator``: two system descriptions (the paper's robot and controller; a
+  mass-spring test system with analytical results) with their reference runs and metrics
+* ``study``: step-size sensitivity studies of any system
+* ``output``: run folders and result files
+* ``cosim``: the master: time grid, coupling plan, fixed-step and adaptive algorithms, recorder
+* ``system``: system descriptions (Python, TOML/JSON, SSP) and their validation
+* ``fmi``: building, inspecting and instantiating FMUs
+* ``fmu_runtime``: what runs inside this project's FMUs (bundled into each of them)
+* ``errors``: every exception, in one hierarchy
 
 The public names below are imported on first use (PEP 562), so that a co-simulation does not pay
 for importing SciPy (about 0.4 s), which only the monolithic reference needs.
@@ -10,11 +22,21 @@ from importlib import import_module
 __version__ = "0.1.0"
 
 _LAZY = {
-    "CoSimError": "master", "CoSimResult": "master", "Scheme": "master", "cosimulate": "master",
-    "MonolithicResult": "monolithic", "run_monolithic": "monolithic",
-    "Scenario": "scenario",
-    "Connection": "system", "Instance": "system", "System": "system", "load_system": "system",
-    "paper_system": "system",
+    "CoSimError": "errors",
+    "CoSimResult": "cosim.result",
+    "Scheme": "cosim.plan",
+    "cosimulate": "cosim.master",
+    "cosimulate_adaptive": "cosim.adaptive",
+    "MonolithicResult": "paper.monolithic",
+    "run_monolithic": "paper.monolithic",
+    "Scenario": "paper.scenario",
+    "paper_system": "paper.wiring",
+    "Connection": "system.model",
+    "Instance": "system.model",
+    "System": "system.model",
+    "load_system": "system.files",
+    "load_ssp": "system.ssp",
+    "export_ssp": "system.ssp",
 }
 
 __all__ = sorted(_LAZY)

@@ -8,13 +8,24 @@ imported on first use (PEP 562): ``from plant_src.parameters import ...`` loads 
 from importlib import import_module
 
 _LAZY = {
-    "ROS2": "integrator", "ROS34PW2": "integrator", "RosenbrockIntegrator": "integrator",
+    "ROS2": "integrator",
+    "ROS34PW2": "integrator",
+    "RosenbrockIntegrator": "integrator",
     "substep_count": "integrator",
-    "Geometry": "kinematics", "ReachError": "kinematics", "forward": "kinematics",
-    "forward_and_jacobian": "kinematics", "inverse": "kinematics", "jacobian": "kinematics",
-    "OUTPUT_NAMES": "model", "STATE_NAMES": "model", "PlantOutputs": "model",
-    "PlantParameters": "model", "RobotPlant": "model",
-    "Parameter": "parameters", "ParameterError": "parameters", "ParameterSet": "parameters",
+    "Geometry": "kinematics",
+    "ReachError": "kinematics",
+    "forward": "kinematics",
+    "forward_and_jacobian": "kinematics",
+    "inverse": "kinematics",
+    "jacobian": "kinematics",
+    "OUTPUT_NAMES": "model",
+    "STATE_NAMES": "model",
+    "PlantOutputs": "model",
+    "PlantParameters": "model",
+    "RobotPlant": "model",
+    "Parameter": "parameters",
+    "ParameterError": "parameters",
+    "ParameterSet": "parameters",
 }
 
 __all__ = sorted(_LAZY)

@@ -37,10 +37,16 @@ from __future__ import annotations
 
 import math
 
-from .model import RobotPlant
+from plant_src.model import RobotPlant
 
-__all__ = ["RosenbrockIntegrator", "RosenbrockTableau", "ROS2", "ROS34PW2", "METHODS",
-           "substep_count"]
+__all__ = [
+    "RosenbrockIntegrator",
+    "RosenbrockTableau",
+    "ROS2",
+    "ROS34PW2",
+    "METHODS",
+    "substep_count",
+]
 
 
 class RosenbrockTableau:
@@ -53,8 +59,10 @@ class RosenbrockTableau:
 
     def __init__(self, name: str, gamma: float, alpha, gamma_offdiag, b, b_embedded=None) -> None:
         s = len(b)
-        G = [[(gamma if i == j else (gamma_offdiag[i][j] if j < i else 0.0)) for j in range(s)]
-             for i in range(s)]
+        G = [
+            [(gamma if i == j else (gamma_offdiag[i][j] if j < i else 0.0)) for j in range(s)]
+            for i in range(s)
+        ]
         Gi = [[0.0] * s for _ in range(s)]  # inverse of the lower-triangular G
         for i in range(s):
             Gi[i][i] = 1.0 / G[i][i]
@@ -63,34 +71,46 @@ class RosenbrockTableau:
         self.name = name
         self.gamma = gamma
         self.stages = s
-        self.at = tuple(tuple(sum(alpha[i][k] * Gi[k][j] for k in range(s)) for j in range(i))
-                        for i in range(s))
+        self.at = tuple(
+            tuple(sum(alpha[i][k] * Gi[k][j] for k in range(s)) for j in range(i)) for i in range(s)
+        )
         self.ct = tuple(tuple(-Gi[i][j] for j in range(i)) for i in range(s))
         self.m = tuple(sum(b[k] * Gi[k][j] for k in range(s)) for j in range(s))
         self.c = tuple(sum(alpha[i]) for i in range(s))
         #: weights of the error estimate y+ - y_embedded (None: no embedded method)
-        self.e = None if b_embedded is None else tuple(
-            self.m[j] - sum(b_embedded[k] * Gi[k][j] for k in range(s)) for j in range(s))
+        self.e = (
+            None
+            if b_embedded is None
+            else tuple(
+                self.m[j] - sum(b_embedded[k] * Gi[k][j] for k in range(s)) for j in range(s)
+            )
+        )
 
 
 _G2 = 1.0 + 1.0 / math.sqrt(2.0)
 #: ROS2 (Verwer et al. 1999): 2 stages, order 2 for any W, L-stable.
-ROS2 = RosenbrockTableau("ROS2", _G2, ((0.0, 0.0), (1.0, 0.0)), ((0.0, 0.0), (-2.0 * _G2, 0.0)),
-                         (0.5, 0.5))
+ROS2 = RosenbrockTableau(
+    "ROS2", _G2, ((0.0, 0.0), (1.0, 0.0)), ((0.0, 0.0), (-2.0 * _G2, 0.0)), (0.5, 0.5)
+)
 #: ROS34PW2 (Rang & Angermann, BIT 45, 2005): 4 stages, order 3, L-stable, stiffly accurate.
 ROS34PW2 = RosenbrockTableau(
-    "ROS34PW2", 4.3586652150845900e-01,
-    ((0.0, 0.0, 0.0, 0.0),
-     (8.7173304301691801e-01, 0.0, 0.0, 0.0),
-     (8.4457060015369423e-01, -1.1299064236484185e-01, 0.0, 0.0),
-     (0.0, 0.0, 1.0, 0.0)),
-    ((0.0, 0.0, 0.0, 0.0),
-     (-8.7173304301691801e-01, 0.0, 0.0, 0.0),
-     (-9.0338057013044082e-01, 5.4180672388095326e-02, 0.0, 0.0),
-     (2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01, 0.0)),
-    (2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00,
-     4.3586652150845900e-01),
-    (3.7810903145819369e-01, -9.6042292212423178e-02, 0.5, 2.1793326075422950e-01))
+    "ROS34PW2",
+    4.3586652150845900e-01,
+    (
+        (0.0, 0.0, 0.0, 0.0),
+        (8.7173304301691801e-01, 0.0, 0.0, 0.0),
+        (8.4457060015369423e-01, -1.1299064236484185e-01, 0.0, 0.0),
+        (0.0, 0.0, 1.0, 0.0),
+    ),
+    (
+        (0.0, 0.0, 0.0, 0.0),
+        (-8.7173304301691801e-01, 0.0, 0.0, 0.0),
+        (-9.0338057013044082e-01, 5.4180672388095326e-02, 0.0, 0.0),
+        (2.4212380706095346e-01, -1.2232505839045147e00, 5.4526025533510214e-01, 0.0),
+    ),
+    (2.4212380706095346e-01, -1.2232505839045147e00, 1.5452602553351020e00, 4.3586652150845900e-01),
+    (3.7810903145819369e-01, -9.6042292212423178e-02, 0.5, 2.1793326075422950e-01),
+)
 METHODS = {0: ROS2, 1: ROS34PW2}
 
 
@@ -107,8 +127,11 @@ def substep_count(interval: float, max_step: float) -> int:
 def _input_at(u, du, ddu, s):
     """u + du s + ddu s^2/2 (the input polynomial at time s into the interval)."""
     hs2 = 0.5 * s * s
-    return (u[0] + du[0] * s + ddu[0] * hs2, u[1] + du[1] * s + ddu[1] * hs2,
-            u[2] + du[2] * s + ddu[2] * hs2)
+    return (
+        u[0] + du[0] * s + ddu[0] * hs2,
+        u[1] + du[1] * s + ddu[1] * hs2,
+        u[2] + du[2] * s + ddu[2] * hs2,
+    )
 
 
 def _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh):
@@ -117,9 +140,11 @@ def _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh):
     gh2 = gh * gh
     hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
     g1, g2, g3 = gK
-    return ((m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
-            (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
-            (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3))
+    return (
+        (m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
+        (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
+        (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3),
+    )
 
 
 def _solve3(W, b):
@@ -153,8 +178,13 @@ class RosenbrockIntegrator:
     #: smallest internal step, s: below it the integrator gives up (a diverging loop)
     MIN_STEP = 1e-8
 
-    def __init__(self, plant: RobotPlant, max_step: float | None = None,
-                 method: RosenbrockTableau | None = None, tolerance: float | None = None) -> None:
+    def __init__(
+        self,
+        plant: RobotPlant,
+        max_step: float | None = None,
+        method: RosenbrockTableau | None = None,
+        tolerance: float | None = None,
+    ) -> None:
         pp = plant.params
         self.plant = plant
         self.max_step = float(max_step if max_step is not None else pp.max_internal_step)
@@ -167,14 +197,32 @@ class RosenbrockIntegrator:
         #: absolute error tolerance on q (rad) and, times 100 1/s, on q' (rad/s); 0 = fixed grid
         self.tolerance = tol if self.method.e is not None else 0.0
         # weights of the scaled error norm max(|e_q|, |e_v|/100)/tol, folded into the error weights
-        self._err_weights = (None if not self.tolerance else
-                             tuple(w / self.tolerance for w in self.method.e))
+        self._err_weights = (
+            None if not self.tolerance else tuple(w / self.tolerance for w in self.method.e)
+        )
         if self.method.stages == 4:
             m = self.method
             (a21,), (a31, a32), (a41, a42, a43) = m.at[1], m.at[2], m.at[3]
             (c21,), (c31, c32), (c41, c42, c43) = m.ct[1], m.ct[2], m.ct[3]
-            self._tableau4 = (m.gamma, a21, a31, a32, a41, a42, a43, c21, c31, c32, c41, c42, c43,
-                              m.c[1], m.c[2], m.c[3], *m.m)
+            self._tableau4 = (
+                m.gamma,
+                a21,
+                a31,
+                a32,
+                a41,
+                a42,
+                a43,
+                c21,
+                c31,
+                c32,
+                c41,
+                c42,
+                c43,
+                m.c[1],
+                m.c[2],
+                m.c[3],
+                *m.m,
+            )
         self.h_next = self.max_step
         self.steps_taken = 0
         self.steps_rejected = 0
@@ -185,8 +233,9 @@ class RosenbrockIntegrator:
     def set_state(self, state) -> None:
         self.h_next, self.steps_taken, self.steps_rejected = state
 
-    def advance(self, x, t0: float, t1: float, u, du=(0.0, 0.0, 0.0),
-                ddu=(0.0, 0.0, 0.0)) -> tuple[float, ...]:
+    def advance(
+        self, x, t0: float, t1: float, u, du=(0.0, 0.0, 0.0), ddu=(0.0, 0.0, 0.0)
+    ) -> tuple[float, ...]:
         """State at ``t1`` from state ``x`` at ``t0`` under u(t) = u + du s + ddu s^2/2, s = t - t0.
 
         ``du`` (N m/s) and ``ddu`` (N m/s^2) let a master pass an extrapolated input (a linear or
@@ -207,7 +256,7 @@ class RosenbrockIntegrator:
                 y = self._step(y, t0 + i * h, t0 + (i + 1) * h, u, du, ddu, i * h)[0]
             self.steps_taken += n
             return y
-        budget = 1100 + 100 * int(interval / self.max_step)   # attempts allowed for this call
+        budget = 1100 + 100 * int(interval / self.max_step)  # attempts allowed for this call
         attempts = budget
         t = t0
         h_prop = min(self.h_next, self.max_step)
@@ -218,13 +267,14 @@ class RosenbrockIntegrator:
                 raise FloatingPointError(
                     f"plant integrator: more than {budget} sub-steps needed from t = {t0!r} s to "
                     f"{t1!r} s (stuck at t = {t!r} s, step {h_prop:.3g} s): the motion is no longer "
-                    f"resolved, is the loop diverging?")
+                    f"resolved, is the loop diverging?"
+                )
             remaining = t1 - t
             last = h_prop >= remaining * (1.0 - 1e-9)
             h = remaining if last else h_prop
             tn = t1 if last else t + h
             y_new, err = step(y, t, tn, u, du, ddu, t - t0)
-            if not err <= 1e30:   # NaN
+            if not err <= 1e30:  # NaN
                 err = 1e30
             fac = 5.0 if err < 1e-12 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             if err <= 1.0:
@@ -242,14 +292,16 @@ class RosenbrockIntegrator:
                 if h_prop < h_min:
                     raise FloatingPointError(
                         f"plant integrator: step size {h_prop:.3g} s below {h_min:.3g} s at t = "
-                        f"{t!r} s (error estimate {err:.3g} x tolerance): is the loop diverging?")
+                        f"{t!r} s (error estimate {err:.3g} x tolerance): is the loop diverging?"
+                    )
 
     @staticmethod
     def _error_norm(weights, U) -> float:
         """max(|e_q|, |e_v| / 100) / tol for e = sum_i weights_i U_i (weights already / tol)."""
         e = [sum(w * Ui[k] for w, Ui in zip(weights, U)) for k in range(6)]
-        return max(abs(e[0]), abs(e[1]), abs(e[2]), 0.01 * abs(e[3]), 0.01 * abs(e[4]),
-                   0.01 * abs(e[5]))
+        return max(
+            abs(e[0]), abs(e[1]), abs(e[2]), 0.01 * abs(e[3]), 0.01 * abs(e[4]), 0.01 * abs(e[5])
+        )
 
     def _step_generic(self, y, t, tn, u, du, ddu, tau):
         """One Rosenbrock-W step from t to tn; ``tau`` = t - t0 for the input ramp."""
@@ -257,7 +309,7 @@ class RosenbrockIntegrator:
         meth = self.method
         h = tn - t
         gh = meth.gamma * h
-        if any(du) or any(ddu):   # u(t0 + s) = u + du s + ddu s^2/2 at the stage times
+        if any(du) or any(ddu):  # u(t0 + s) = u + du s + ddu s^2/2 at the stage times
             stage_u = [_input_at(u, du, ddu, tau + c * h) for c in meth.c]
         else:
             stage_u = [u] * meth.stages
@@ -283,7 +335,8 @@ class RosenbrockIntegrator:
                         Yv2 += a * Uj[4]
                         Yv3 += a * Uj[5]
                 (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
-                    t + meth.c[i] * h, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), stage_u[i])
+                    t + meth.c[i] * h, (Yq1, Yq2, Yq3, Yv1, Yv2, Yv3), stage_u[i]
+                )
                 det = n22 * n33 - n23 * n23
                 fv1 = r1 / n11
                 fv2 = (n33 * r2 - n23 * r3) / det
@@ -302,8 +355,9 @@ class RosenbrockIntegrator:
             if i:  # M_n r_v (stage 0 has it as R already)
                 fv1, fv2, fv3 = m11 * fv1, m22 * fv2 + m23 * fv3, m23 * fv2 + m33 * fv3
             kg = g1 * rq1 + g2 * rq2 + g3 * rq3
-            uv1, uv2, uv3 = _solve3(W, (gh * (fv1 - k1 * kg), gh * (fv2 - k2 * kg),
-                                        gh * (fv3 - k3 * kg)))
+            uv1, uv2, uv3 = _solve3(
+                W, (gh * (fv1 - k1 * kg), gh * (fv2 - k2 * kg), gh * (fv3 - k3 * kg))
+            )
             U.append((gh * (rq1 + uv1), gh * (rq2 + uv2), gh * (rq3 + uv3), uv1, uv2, uv3))
         out = [q1, q2, q3, v1, v2, v3]
         for mi, Ui in zip(meth.m, U):
@@ -320,29 +374,59 @@ class RosenbrockIntegrator:
         with the generic step to rounding (tests/test_plant.py compares the two).
         """
         evaluate = self.plant.evaluate
-        (gamma, a21, a31, a32, a41, a42, a43, c21, c31, c32, c41, c42, c43, ct2, ct3, ct4,
-         m1, m2, m3, m4) = self._tableau4
+        (
+            gamma,
+            a21,
+            a31,
+            a32,
+            a41,
+            a42,
+            a43,
+            c21,
+            c31,
+            c32,
+            c41,
+            c42,
+            c43,
+            ct2,
+            ct3,
+            ct4,
+            m1,
+            m2,
+            m3,
+            m4,
+        ) = self._tableau4
         h = tn - t
         gh = gamma * h
         ih = 1.0 / h
-        c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih,
-                                        c43 * ih)
+        c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih, c43 * ih)
         if du[0] or du[1] or du[2] or ddu[0] or ddu[1] or ddu[2]:
-            ua, ub, uc, ud = [_input_at(u, du, ddu, s)
-                              for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)]
+            ua, ub, uc, ud = [
+                _input_at(u, du, ddu, s) for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)
+            ]
         else:
             ua = ub = uc = ud = u
         q1, q2, q3, v1, v2, v3 = y
         (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = evaluate(t, y, ua, True)
         (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = _iteration_matrix(
-            m11, m22, m23, m33, D, hK, gK, gh)
+            m11, m22, m23, m33, D, hK, gK, gh
+        )
         # gh W^-1 = gh adj(W) / det(W), once for the four stages
         i11, i12, i13 = w22 * w33 - w23 * w32, w13 * w32 - w12 * w33, w12 * w23 - w13 * w22
         i21, i22, i23 = w23 * w31 - w21 * w33, w11 * w33 - w13 * w31, w13 * w21 - w11 * w23
         i31, i32, i33 = w21 * w32 - w22 * w31, w12 * w31 - w11 * w32, w11 * w22 - w12 * w21
         s_ = gh / (w11 * i11 + w12 * i21 + w13 * i31)
         i11, i12, i13, i21, i22, i23, i31, i32, i33 = (
-            i11 * s_, i12 * s_, i13 * s_, i21 * s_, i22 * s_, i23 * s_, i31 * s_, i32 * s_, i33 * s_)
+            i11 * s_,
+            i12 * s_,
+            i13 * s_,
+            i21 * s_,
+            i22 * s_,
+            i23 * s_,
+            i31 * s_,
+            i32 * s_,
+            i33 * s_,
+        )
         g1, g2, g3 = gK
         k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
 
@@ -359,7 +443,8 @@ class RosenbrockIntegrator:
         # stage 2
         Yv1, Yv2, Yv3 = v1 + a21 * B1, v2 + a21 * B2, v3 + a21 * B3
         (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
-            t + ct2 * h, (q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, Yv1, Yv2, Yv3), ub)
+            t + ct2 * h, (q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, Yv1, Yv2, Yv3), ub
+        )
         idet = 1.0 / (n22 * n33 - n23 * n23)
         f1 = r1 / n11 + c21 * B1
         f2 = (n33 * r2 - n23 * r3) * idet + c21 * B2
@@ -378,8 +463,17 @@ class RosenbrockIntegrator:
         # stage 3
         Yv1, Yv2, Yv3 = v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3
         (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
-            t + ct3 * h, (q1 + a31 * A1 + a32 * C1, q2 + a31 * A2 + a32 * C2,
-                          q3 + a31 * A3 + a32 * C3, Yv1, Yv2, Yv3), uc)
+            t + ct3 * h,
+            (
+                q1 + a31 * A1 + a32 * C1,
+                q2 + a31 * A2 + a32 * C2,
+                q3 + a31 * A3 + a32 * C3,
+                Yv1,
+                Yv2,
+                Yv3,
+            ),
+            uc,
+        )
         idet = 1.0 / (n22 * n33 - n23 * n23)
         f1 = r1 / n11 + c31 * B1 + c32 * E1
         f2 = (n33 * r2 - n23 * r3) * idet + c31 * B2 + c32 * E2
@@ -400,8 +494,17 @@ class RosenbrockIntegrator:
         Yv2 = v2 + a41 * B2 + a42 * E2 + a43 * G2
         Yv3 = v3 + a41 * B3 + a42 * E3 + a43 * G3
         (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
-            t + ct4 * h, (q1 + a41 * A1 + a42 * C1 + a43 * F1, q2 + a41 * A2 + a42 * C2 + a43 * F2,
-                          q3 + a41 * A3 + a42 * C3 + a43 * F3, Yv1, Yv2, Yv3), ud)
+            t + ct4 * h,
+            (
+                q1 + a41 * A1 + a42 * C1 + a43 * F1,
+                q2 + a41 * A2 + a42 * C2 + a43 * F2,
+                q3 + a41 * A3 + a42 * C3 + a43 * F3,
+                Yv1,
+                Yv2,
+                Yv3,
+            ),
+            ud,
+        )
         idet = 1.0 / (n22 * n33 - n23 * n23)
         f1 = r1 / n11 + c41 * B1 + c42 * E1 + c43 * G1
         f2 = (n33 * r2 - n23 * r3) * idet + c41 * B2 + c42 * E2 + c43 * G2
@@ -417,19 +520,23 @@ class RosenbrockIntegrator:
         I2 = i21 * b1 + i22 * b2 + i23 * b3
         I3 = i31 * b1 + i32 * b2 + i33 * b3
         H1, H2, H3 = gh * (rq1 + I1), gh * (rq2 + I2), gh * (rq3 + I3)
-        out = (q1 + m1 * A1 + m2 * C1 + m3 * F1 + m4 * H1,
-               q2 + m1 * A2 + m2 * C2 + m3 * F2 + m4 * H2,
-               q3 + m1 * A3 + m2 * C3 + m3 * F3 + m4 * H3,
-               v1 + m1 * B1 + m2 * E1 + m3 * G1 + m4 * I1,
-               v2 + m1 * B2 + m2 * E2 + m3 * G2 + m4 * I2,
-               v3 + m1 * B3 + m2 * E3 + m3 * G3 + m4 * I3)
+        out = (
+            q1 + m1 * A1 + m2 * C1 + m3 * F1 + m4 * H1,
+            q2 + m1 * A2 + m2 * C2 + m3 * F2 + m4 * H2,
+            q3 + m1 * A3 + m2 * C3 + m3 * F3 + m4 * H3,
+            v1 + m1 * B1 + m2 * E1 + m3 * G1 + m4 * I1,
+            v2 + m1 * B2 + m2 * E2 + m3 * G2 + m4 * I2,
+            v3 + m1 * B3 + m2 * E3 + m3 * G3 + m4 * I3,
+        )
         ew = self._err_weights
         if ew is None:
             return out, 0.0
         e1, e2, e3, e4 = ew
-        return out, max(abs(e1 * A1 + e2 * C1 + e3 * F1 + e4 * H1),
-                        abs(e1 * A2 + e2 * C2 + e3 * F2 + e4 * H2),
-                        abs(e1 * A3 + e2 * C3 + e3 * F3 + e4 * H3),
-                        0.01 * abs(e1 * B1 + e2 * E1 + e3 * G1 + e4 * I1),
-                        0.01 * abs(e1 * B2 + e2 * E2 + e3 * G2 + e4 * I2),
-                        0.01 * abs(e1 * B3 + e2 * E3 + e3 * G3 + e4 * I3))
+        return out, max(
+            abs(e1 * A1 + e2 * C1 + e3 * F1 + e4 * H1),
+            abs(e1 * A2 + e2 * C2 + e3 * F2 + e4 * H2),
+            abs(e1 * A3 + e2 * C3 + e3 * F3 + e4 * H3),
+            0.01 * abs(e1 * B1 + e2 * E1 + e3 * G1 + e4 * I1),
+            0.01 * abs(e1 * B2 + e2 * E2 + e3 * G2 + e4 * I2),
+            0.01 * abs(e1 * B3 + e2 * E3 + e3 * G3 + e4 * I3),
+        )

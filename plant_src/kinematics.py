@@ -12,8 +12,15 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-__all__ = ["Geometry", "ReachError", "forward", "jacobian", "forward_and_jacobian",
-           "jacobian_dot_qdot", "inverse"]
+__all__ = [
+    "Geometry",
+    "ReachError",
+    "forward",
+    "jacobian",
+    "forward_and_jacobian",
+    "jacobian_dot_qdot",
+    "inverse",
+]
 
 
 class ReachError(ValueError):
@@ -41,7 +48,9 @@ def forward(g: Geometry, q1: float, q2: float, q3: float) -> tuple[float, float,
     return (r * math.cos(q1), r * math.sin(q1), g.d1 + g.l2 * math.sin(q2) + L3 * math.sin(q23))
 
 
-def jacobian(g: Geometry, q1: float, q2: float, q3: float) -> tuple[tuple[float, float, float], ...]:
+def jacobian(
+    g: Geometry, q1: float, q2: float, q3: float
+) -> tuple[tuple[float, float, float], ...]:
     """Kinematic Jacobian J(q) with dp_D/dt = J q', rows x, y, z (docs/model.md 1.4), m/rad.
 
     J = [[-r s1, -A c1, -B c1], [r c1, -A s1, -B s1], [0, l2 c2 + L3 c23, L3 c23]] with
@@ -61,14 +70,17 @@ def forward_and_jacobian(g: Geometry, q1: float, q2: float, q3: float):
     A = g.l2 * s2 + L3 * s23
     B = L3 * s23
     pos = (r * c1, r * s1, g.d1 + A)
-    J = ((-r * s1, -A * c1, -B * c1),
-         (r * c1, -A * s1, -B * s1),
-         (0.0, g.l2 * c2 + L3 * c23, L3 * c23))
+    J = (
+        (-r * s1, -A * c1, -B * c1),
+        (r * c1, -A * s1, -B * s1),
+        (0.0, g.l2 * c2 + L3 * c23, L3 * c23),
+    )
     return pos, J
 
 
-def jacobian_dot_qdot(g: Geometry, q: tuple[float, float, float],
-                      qd: tuple[float, float, float]) -> tuple[float, float, float]:
+def jacobian_dot_qdot(
+    g: Geometry, q: tuple[float, float, float], qd: tuple[float, float, float]
+) -> tuple[float, float, float]:
     """The velocity-product acceleration J'(q, q') q' of D, m/s^2 (so p'' = J q'' + J' q')."""
     q1, q2, q3 = q
     w1, w2, w3 = qd
@@ -79,7 +91,7 @@ def jacobian_dot_qdot(g: Geometry, q: tuple[float, float, float],
     w23 = w2 + w3
     s23, c23 = math.sin(q23), math.cos(q23)
     r = g.l1 + g.l2 * c2 + L3 * c23
-    rd = -g.l2 * s2 * w2 - L3 * s23 * w23            # r'
+    rd = -g.l2 * s2 * w2 - L3 * s23 * w23  # r'
     rdd_v = -g.l2 * c2 * w2 * w2 - L3 * c23 * w23 * w23  # velocity part of r''
     ax = rdd_v * c1 - 2.0 * rd * s1 * w1 - r * c1 * w1 * w1
     ay = rdd_v * s1 + 2.0 * rd * c1 * w1 - r * s1 * w1 * w1
@@ -109,7 +121,8 @@ def inverse(g: Geometry, x: float, y: float, z: float) -> tuple[float, float, fl
         dist = math.hypot(rho, h)
         raise ReachError(
             f"point ({x:.6g}, {y:.6g}, {z:.6g}) m is out of reach: its distance {dist:.6g} m from the "
-            f"shoulder axis is outside [{abs(g.l2 - L3):.6g}, {g.l2 + L3:.6g}) m")
+            f"shoulder axis is outside [{abs(g.l2 - L3):.6g}, {g.l2 + L3:.6g}) m"
+        )
     q3 = -math.acos(c3)
     q2 = math.atan2(h, rho) - math.atan2(L3 * math.sin(q3), g.l2 + L3 * math.cos(q3))
     return (q1, q2, q3)

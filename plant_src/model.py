@@ -21,12 +21,20 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .kinematics import Geometry, inverse
-from .parameters import Parameter, ParameterError, ParameterSet, Port
+from plant_src.kinematics import Geometry, inverse
+from plant_src.parameters import Parameter, ParameterError, ParameterSet, Port
 
-__all__ = ["PlantParameters", "RobotPlant", "PlantOutputs", "OUTPUT_NAMES", "STATE_NAMES",
-           "INPUT_PORTS", "OUTPUT_PORTS",
-           "EDGE_COSINE", "EDGE_LINEAR"]
+__all__ = [
+    "PlantParameters",
+    "RobotPlant",
+    "PlantOutputs",
+    "OUTPUT_NAMES",
+    "STATE_NAMES",
+    "INPUT_PORTS",
+    "OUTPUT_PORTS",
+    "EDGE_COSINE",
+    "EDGE_LINEAR",
+]
 
 EDGE_COSINE = 0
 EDGE_LINEAR = 1
@@ -43,12 +51,22 @@ PLANT_SPECS: tuple[Parameter, ...] = (
     _P("I1", 0.05, "kg.m2", "moment of inertia of the column about z0", "nonnegative"),
     _P("m2", 2.0, "kg", "mass of link AB", "positive"),
     _P("lc2", 0.10, "m", "centre of mass of AB, distance from A", "nonnegative"),
-    _P("I2", 2.0 * 0.221 ** 2 / 12.0, "kg.m2", "central transverse inertia of AB (m2 l2^2/12)",
-       "nonnegative"),
+    _P(
+        "I2",
+        2.0 * 0.221**2 / 12.0,
+        "kg.m2",
+        "central transverse inertia of AB (m2 l2^2/12)",
+        "nonnegative",
+    ),
     _P("m3", 1.0, "kg", "mass of link BCD (forearm, wrist, gripper)", "positive"),
     _P("lc3", 0.12, "m", "centre of mass of BD, distance from B", "nonnegative"),
-    _P("I3", 1.0 * 0.366 ** 2 / 12.0, "kg.m2", "central transverse inertia of BD (m3 L3^2/12)",
-       "nonnegative"),
+    _P(
+        "I3",
+        1.0 * 0.366**2 / 12.0,
+        "kg.m2",
+        "central transverse inertia of BD (m3 L3^2/12)",
+        "nonnegative",
+    ),
     _P("g", 9.81, "m/s2", "gravitational acceleration along -z0", "nonnegative"),
     # joint friction F(q') = b q' + fc tanh(q'/eps_q)
     _P("b1", 0.5, "N.m.s/rad", "viscous friction of joint 1 (a9)", "nonnegative"),
@@ -57,25 +75,64 @@ PLANT_SPECS: tuple[Parameter, ...] = (
     _P("fc1", 0.3, "N.m", "Coulomb friction of joint 1 (a12)", "nonnegative"),
     _P("fc2", 0.3, "N.m", "Coulomb friction of joint 2 (a13)", "nonnegative"),
     _P("fc3", 0.3, "N.m", "Coulomb friction of joint 3 (a14)", "nonnegative"),
-    _P("eps_q", 1e-3, "rad/s", "velocity scale of the smoothed joint Coulomb friction tanh(q'/eps_q)",
-       "positive"),
+    _P(
+        "eps_q",
+        1e-3,
+        "rad/s",
+        "velocity scale of the smoothed joint Coulomb friction tanh(q'/eps_q)",
+        "positive",
+    ),
     # environment (docs/model.md 3)
     _P("z0", 0.10, "m", "height of the nominal (undisturbed) surface plane"),
-    _P("Ke", 1.0e4, "N/m", "surface stiffness Ke = 1/Pe (paper Section 6: Pe = 1e-4 m/N)", "positive",
-       assumed=False),
+    _P(
+        "Ke",
+        1.0e4,
+        "N/m",
+        "surface stiffness Ke = 1/Pe (paper Section 6: Pe = 1e-4 m/N)",
+        "positive",
+        assumed=False,
+    ),
     _P("mu", 0.1, "1", "coefficient of dry friction between tool and surface", "nonnegative"),
     _P("eps_v", 1e-4, "m/s", "velocity scale of the smoothed surface friction", "positive"),
-    _P("defect_depth", 0.001, "m", "depth h of the depression (paper Section 6: 0.001 m)",
-       "nonnegative", assumed=False),
-    _P("defect_x", 0.215, "m", "x at which the depression starts to rise (full depth for x <= defect_x)"),
+    _P(
+        "defect_depth",
+        0.001,
+        "m",
+        "depth h of the depression (paper Section 6: 0.001 m)",
+        "nonnegative",
+        assumed=False,
+    ),
+    _P(
+        "defect_x",
+        0.215,
+        "m",
+        "x at which the depression starts to rise (full depth for x <= defect_x)",
+    ),
     _P("defect_edge_width", 0.015, "m", "width in x of the depression's edge", "nonnegative"),
-    _P("defect_edge_shape", EDGE_COSINE, "1", "edge profile: 0 = half cosine, 1 = linear ramp",
-       kind=int, minimum=0, maximum=1),
+    _P(
+        "defect_edge_shape",
+        EDGE_COSINE,
+        "1",
+        "edge profile: 0 = half cosine, 1 = linear ramp",
+        kind=int,
+        minimum=0,
+        maximum=1,
+    ),
     # bounded joint disturbance tau_d,i = A sin(omega t + i) (paper Psi, Eq. 1), off by default
-    _P("disturbance_amplitude", 0.0, "N.m", "amplitude A of the joint disturbance (0 = off)",
-       "nonnegative"),
-    _P("disturbance_frequency", 0.5, "rad/s", "angular frequency omega of the joint disturbance",
-       "nonnegative"),
+    _P(
+        "disturbance_amplitude",
+        0.0,
+        "N.m",
+        "amplitude A of the joint disturbance (0 = off)",
+        "nonnegative",
+    ),
+    _P(
+        "disturbance_frequency",
+        0.5,
+        "rad/s",
+        "angular frequency omega of the joint disturbance",
+        "nonnegative",
+    ),
     # initial state; defaults = inverse kinematics of the default path start (theta0 = 0.2 rad) onto
     # the surface, as the paper scenario derives them (tests/test_scenario.py checks the agreement)
     _P("q1_0", 0.0598876586058459, "rad", "initial angle of joint 1"),
@@ -86,11 +143,22 @@ PLANT_SPECS: tuple[Parameter, ...] = (
     _P("dq3_0", 0.0, "rad/s", "initial velocity of joint 3"),
     # integrator
     _P("max_internal_step", 1e-3, "s", "largest internal step of the plant integrator", "positive"),
-    _P("internal_tolerance", 1e-7, "rad",
-       "error tolerance of the adaptive internal steps on q (100x on q' in rad/s); 0 = fixed steps",
-       "nonnegative"),
-    _P("integrator_method", 1, "1", "internal integrator: 0 = ROS2 (order 2), 1 = ROS34PW2 (order 3)",
-       kind=int, minimum=0, maximum=1),
+    _P(
+        "internal_tolerance",
+        1e-7,
+        "rad",
+        "error tolerance of the adaptive internal steps on q (100x on q' in rad/s); 0 = fixed steps",
+        "nonnegative",
+    ),
+    _P(
+        "integrator_method",
+        1,
+        "1",
+        "internal integrator: 0 = ROS2 (order 2), 1 = ROS34PW2 (order 3)",
+        kind=int,
+        minimum=0,
+        maximum=1,
+    ),
 )
 
 
@@ -102,11 +170,15 @@ class PlantParameters(ParameterSet):
 
     def _check_consistency(self) -> None:
         if self.lc2 > self.l2:
-            raise ParameterError(f"plant parameter 'lc2' = {self.lc2!r} exceeds l2 = {self.l2!r}",
-                                 "lc2", self.lc2)
+            raise ParameterError(
+                f"plant parameter 'lc2' = {self.lc2!r} exceeds l2 = {self.l2!r}", "lc2", self.lc2
+            )
         if self.lc3 > self.l3 + self.d5:
-            raise ParameterError(f"plant parameter 'lc3' = {self.lc3!r} exceeds l3 + d5 = "
-                                 f"{self.l3 + self.d5!r}", "lc3", self.lc3)
+            raise ParameterError(
+                f"plant parameter 'lc3' = {self.lc3!r} exceeds l3 + d5 = {self.l3 + self.d5!r}",
+                "lc3",
+                self.lc3,
+            )
 
     @property
     def geometry(self) -> Geometry:
@@ -116,15 +188,31 @@ class PlantParameters(ParameterSet):
 STATE_NAMES = ("q1", "q2", "q3", "dq1", "dq2", "dq3")
 
 INPUT_PORTS = (
-    Port("u1", "N.m", "input moment of joint 1 (column)"),
-    Port("u2", "N.m", "input moment of joint 2 (shoulder)"),
-    Port("u3", "N.m", "input moment of joint 3 (elbow)"),
-) + tuple(
-    Port(f"du{i}", "N.m/s", f"rate of u{i} over the communication step (input extrapolation; "
-         f"0 holds u{i})", derivative_of=f"u{i}") for i in (1, 2, 3)
-) + tuple(
-    Port(f"ddu{i}", "N.m/s2", f"second derivative of u{i} over the communication step "
-         f"(input extrapolation; default 0)", derivative_of=f"du{i}") for i in (1, 2, 3))
+    (
+        Port("u1", "N.m", "input moment of joint 1 (column)"),
+        Port("u2", "N.m", "input moment of joint 2 (shoulder)"),
+        Port("u3", "N.m", "input moment of joint 3 (elbow)"),
+    )
+    + tuple(
+        Port(
+            f"du{i}",
+            "N.m/s",
+            f"rate of u{i} over the communication step (input extrapolation; 0 holds u{i})",
+            derivative_of=f"u{i}",
+        )
+        for i in (1, 2, 3)
+    )
+    + tuple(
+        Port(
+            f"ddu{i}",
+            "N.m/s2",
+            f"second derivative of u{i} over the communication step "
+            f"(input extrapolation; default 0)",
+            derivative_of=f"du{i}",
+        )
+        for i in (1, 2, 3)
+    )
+)
 
 OUTPUT_PORTS = (
     Port("x_D", "m", "x of the tool tip D, base frame"),
@@ -147,10 +235,28 @@ OUTPUT_PORTS = (
     Port("penetration", "m", "z_s - z_D: surface deformation while in contact (negative: gap)"),
 )
 
-_new_outputs = tuple.__new__   # builds a PlantOutputs from a tuple without argument parsing
+_new_outputs = tuple.__new__  # builds a PlantOutputs from a tuple without argument parsing
 
-OUTPUT_NAMES = ("x_D", "y_D", "z_D", "vx_D", "vy_D", "vz_D", "F_x", "F_y", "F_n", "dF_n",
-                "q1", "q2", "q3", "dq1", "dq2", "dq3", "z_s", "penetration")
+OUTPUT_NAMES = (
+    "x_D",
+    "y_D",
+    "z_D",
+    "vx_D",
+    "vy_D",
+    "vz_D",
+    "F_x",
+    "F_y",
+    "F_n",
+    "dF_n",
+    "q1",
+    "q2",
+    "q3",
+    "dq1",
+    "dq2",
+    "dq3",
+    "z_s",
+    "penetration",
+)
 
 
 class PlantOutputs(NamedTuple):
@@ -162,17 +268,17 @@ class PlantOutputs(NamedTuple):
     vx_D: float
     vy_D: float
     vz_D: float
-    F_x: float          # force of the surface on D (force sensor), base frame, N
+    F_x: float  # force of the surface on D (force sensor), base frame, N
     F_y: float
-    F_n: float          # normal contact force (along +z0), N
-    dF_n: float         # its rate, N/s
+    F_n: float  # normal contact force (along +z0), N
+    dF_n: float  # its rate, N/s
     q1: float
     q2: float
     q3: float
     dq1: float
     dq2: float
     dq3: float
-    z_s: float          # true surface height under D, m
+    z_s: float  # true surface height under D, m
     penetration: float  # z_s - z_D (surface deformation while in contact), m
 
 
@@ -190,9 +296,9 @@ class RobotPlant:
         self._L3 = L3
         # lumped dynamic parameters a1..a8 (docs/model.md 2.2)
         self.a = (
-            p.I1 + (p.m2 + p.m3) * p.l1 ** 2,
-            p.m2 * p.lc2 ** 2 + p.I2 + p.m3 * p.l2 ** 2,
-            p.m3 * p.lc3 ** 2 + p.I3,
+            p.I1 + (p.m2 + p.m3) * p.l1**2,
+            p.m2 * p.lc2**2 + p.I2 + p.m3 * p.l2**2,
+            p.m3 * p.lc3**2 + p.I3,
             p.m3 * p.l2 * p.lc3,
             p.l1 * (p.m2 * p.lc2 + p.m3 * p.l2),
             p.m3 * p.l1 * p.lc3,
@@ -200,9 +306,25 @@ class RobotPlant:
             p.m3 * p.lc3 * p.g,
         )
         # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
-        self._k = (p.l1, p.l2, L3, p.d1, p.b1, p.b2, p.b3, p.fc1, p.fc2, p.fc3, p.eps_q, p.Ke, p.mu,
-                   p.eps_v, p.defect_x + p.defect_edge_width, p.z0,
-                   p.disturbance_amplitude != 0.0)
+        self._k = (
+            p.l1,
+            p.l2,
+            L3,
+            p.d1,
+            p.b1,
+            p.b2,
+            p.b3,
+            p.fc1,
+            p.fc2,
+            p.fc3,
+            p.eps_q,
+            p.Ke,
+            p.mu,
+            p.eps_v,
+            p.defect_x + p.defect_edge_width,
+            p.z0,
+            p.disturbance_amplitude != 0.0,
+        )
 
     # ----------------------------------------------------------------- initial state
     def initial_state(self) -> tuple[float, ...]:
@@ -252,9 +374,11 @@ class RobotPlant:
         h12 = -(a2 * s2 * c2 + a3 * s23 * c23 + a4 * (s2 * c23 + c2 * s23) + a5 * s2 + a6 * s23)
         h13 = -(a3 * c23 + a4 * c2 + a6) * s23
         w1, w2, w3 = qd
-        return ((h12 * w2 + h13 * w3, h12 * w1, h13 * w1),
-                (-h12 * w1, -a4 * s3 * w3, -a4 * s3 * (w2 + w3)),
-                (-h13 * w1, a4 * s3 * w2, 0.0))
+        return (
+            (h12 * w2 + h13 * w3, h12 * w1, h13 * w1),
+            (-h12 * w1, -a4 * s3 * w3, -a4 * s3 * (w2 + w3)),
+            (-h13 * w1, a4 * s3 * w2, 0.0),
+        )
 
     def gravity(self, q) -> tuple[float, float, float]:
         """Gravity moments G(q), N m."""
@@ -266,9 +390,11 @@ class RobotPlant:
         """Joint friction F(q') = b q' + fc tanh(q'/eps_q), N m."""
         p = self.params
         e = p.eps_q
-        return (p.b1 * qd[0] + p.fc1 * math.tanh(qd[0] / e),
-                p.b2 * qd[1] + p.fc2 * math.tanh(qd[1] / e),
-                p.b3 * qd[2] + p.fc3 * math.tanh(qd[2] / e))
+        return (
+            p.b1 * qd[0] + p.fc1 * math.tanh(qd[0] / e),
+            p.b2 * qd[1] + p.fc2 * math.tanh(qd[1] / e),
+            p.b3 * qd[2] + p.fc3 * math.tanh(qd[2] / e),
+        )
 
     def disturbance(self, t: float) -> tuple[float, float, float]:
         """Bounded joint disturbance tau_d(t) = A sin(omega t + i), i = 1, 2, 3, N m."""
@@ -317,7 +443,9 @@ class RobotPlant:
         * the rank-one contact stiffness -dR/dq ~= Ke hK gK^T (normal spring and its friction).
         """
         a1, a2, a3, a4, a5, a6, a7, a8 = self.a
-        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0, disturbed = self._k
+        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0, disturbed = (
+            self._k
+        )
         q1, q2, q3, w1, w2, w3 = x
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
@@ -334,7 +462,7 @@ class RobotPlant:
         jy1, jy2, jy3 = r * c1, -A * s1, -B * s1
         vx = jx1 * w1 + jx2 * w2 + jx3 * w3
         vy = jy1 * w1 + jy2 * w2 + jy3 * w3
-        vz = Cz * w2 + Dz * w3
+        Cz * w2 + Dz * w3
         # inertia
         m11 = a1 + a2 * c2 * c2 + a3 * c23 * c23 + 2.0 * (a4 * c2 * c23 + a5 * c2 + a6 * c23)
         a4c3 = a4 * c3
@@ -349,7 +477,7 @@ class RobotPlant:
         cq3 = -h13 * w1 * w1 + as3 * w2 * w2
         # joint friction
         th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
-        g23 = a8 * c23   # gravity
+        g23 = a8 * c23  # gravity
         # disturbance
         if disturbed:
             d1_, d2_, d3_ = self.disturbance(t)
@@ -359,7 +487,7 @@ class RobotPlant:
         R2 = u[1] - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23) - d2_
         R3 = u[2] - cq3 - (b3 * w3 + fc3 * th3) - g23 - d3_
         # contact (the flat part of the surface inline: the common case)
-        xD = jy1   # r c1
+        xD = jy1  # r c1
         zD = d1 + A
         if xD > x_flat:
             zs, slope = z0, 0.0
@@ -404,9 +532,11 @@ class RobotPlant:
             # stiffness -dR/dq ~= Ke h g^T, g = dz/dq - slope dx/dq, h = jz - mu (jx vx + jy vy)/rho
             g = (-slope * jx1, Cz - slope * jx2, Dz - slope * jx3)
             mr = mu / rho
-            hK = (Ke * (-mr * (jx1 * vx + jy1 * vy)),
-                  Ke * (Cz - mr * (jx2 * vx + jy2 * vy)),
-                  Ke * (Dz - mr * (jx3 * vx + jy3 * vy)))
+            hK = (
+                Ke * (-mr * (jx1 * vx + jy1 * vy)),
+                Ke * (Cz - mr * (jx2 * vx + jy2 * vy)),
+                Ke * (Dz - mr * (jx3 * vx + jy3 * vy)),
+            )
         else:
             g = hK = (0.0, 0.0, 0.0)
         D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
@@ -416,7 +546,14 @@ class RobotPlant:
         """State derivative x' = (q', q'') for input moments ``u`` (N m) at time ``t`` (s)."""
         (m11, m22, m23, m33), (R1, R2, R3) = self.evaluate(t, x, u)
         det = m22 * m33 - m23 * m23
-        return (x[3], x[4], x[5], R1 / m11, (m33 * R2 - m23 * R3) / det, (m22 * R3 - m23 * R2) / det)
+        return (
+            x[3],
+            x[4],
+            x[5],
+            R1 / m11,
+            (m33 * R2 - m23 * R3) / det,
+            (m22 * R3 - m23 * R2) / det,
+        )
 
     def outputs(self, t: float, x) -> PlantOutputs:
         """Sensor outputs at state ``x``; they do not depend on the input (no direct feedthrough)."""
@@ -437,5 +574,7 @@ class RobotPlant:
         vy = r * c1 * w1 + rd * s1
         vz = (l2 * c2 + L3 * c23) * w2 + L3 * c23 * w3
         fx, fy, fn, dfn, zs = self._contact(xD, zD, vx, vy, vz)
-        return _new_outputs(PlantOutputs, (xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1,
-                                           w2, w3, zs, zs - zD))
+        return _new_outputs(
+            PlantOutputs,
+            (xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs, zs - zD),
+        )

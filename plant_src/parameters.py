@@ -97,14 +97,21 @@ class Parameter:
             value = float(value)
         ok, text = _CHECKS[self.check]
         if not ok(value):
-            raise ParameterError(f"{where} = {value!r} is invalid: {text} (unit {self.unit})",
-                                 self.name, value)
+            raise ParameterError(
+                f"{where} = {value!r} is invalid: {text} (unit {self.unit})", self.name, value
+            )
         if self.minimum is not None and value < self.minimum:
-            raise ParameterError(f"{where} = {value!r} is invalid: must be >= {self.minimum} "
-                                 f"(unit {self.unit})", self.name, value)
+            raise ParameterError(
+                f"{where} = {value!r} is invalid: must be >= {self.minimum} (unit {self.unit})",
+                self.name,
+                value,
+            )
         if self.maximum is not None and value > self.maximum:
-            raise ParameterError(f"{where} = {value!r} is invalid: must be <= {self.maximum} "
-                                 f"(unit {self.unit})", self.name, value)
+            raise ParameterError(
+                f"{where} = {value!r} is invalid: must be <= {self.maximum} (unit {self.unit})",
+                self.name,
+                value,
+            )
         return value
 
 
@@ -126,7 +133,9 @@ class ParameterSet:
         if unknown:
             raise ParameterError(
                 f"unknown {self.OWNER} parameter '{unknown[0]}' (known: {', '.join(sorted(names))})",
-                unknown[0], given[unknown[0]])
+                unknown[0],
+                given[unknown[0]],
+            )
         for spec in self.SPECS:
             value = given.get(spec.name, spec.default)
             object.__setattr__(self, spec.name, spec.validate(value, self.OWNER))

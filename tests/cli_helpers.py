@@ -8,5 +8,10 @@ import sys
 
 def robocosim(*args, cwd=None) -> subprocess.CompletedProcess:
     """``python -m orchestration ARGS`` in a child process, output captured."""
-    return subprocess.run([sys.executable, "-m", "orchestration", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestration", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )

@@ -26,19 +26,19 @@ _AT_EXIT = ("robocosim_ssp_",)
 
 
 def _left(*ignore: str) -> list[str]:
-    return sorted(p.name for p in _TMP.iterdir()
-                  if not p.name.startswith(("pytest-of-", *ignore)))
+    return sorted(p.name for p in _TMP.iterdir() if not p.name.startswith(("pytest-of-", *ignore)))
 
 
 def pytest_sessionfinish(session, exitstatus):
     left = _left(*_AT_EXIT)
     if left:
         session.config.get_terminal_writer().line(
-            f"left behind in the temporary folder {_TMP}: {', '.join(left)}", red=True)
+            f"left behind in the temporary folder {_TMP}: {', '.join(left)}", red=True
+        )
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
-@atexit.register   # registered first, so it runs after every exit handler of the code under test
+@atexit.register  # registered first, so it runs after every exit handler of the code under test
 def _check_at_exit() -> None:
     left = _left()
     shutil.rmtree(_TMP, ignore_errors=True)
@@ -50,6 +50,14 @@ def _check_at_exit() -> None:
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory):
-    from orchestration.fmu_build import build_fmus
+    from orchestration.paper.fmus import build_fmus
 
     return build_fmus(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def analytic_fmus(tmp_path_factory):
+    """The analytical test FMUs: an integrator (no feedthrough) and a gain."""
+    from script_fmus import build_test_fmus
+
+    return build_test_fmus(tmp_path_factory.mktemp("analytic_fmus"))

@@ -7,8 +7,13 @@ from fractions import Fraction
 
 import numpy as np
 from fmpy import calloc, extract, free, read_model_description
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 
 
 class Opened:
@@ -29,9 +34,12 @@ class Opened:
         # no fmpy.logging.addLoggerProxy: its proxy is process-global and delivers the messages of
         # every instance to the logger of the last one instantiated (measured here)
         self._cb = cb
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=instance_name)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
         self.fmu.instantiate(loggingOn=True, callbacks=cb)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
@@ -54,15 +62,16 @@ class Opened:
         self.fmu.setReal([self.vr[n] for n in names], list(values))
 
 
-def closed_loop(plant: Opened, controller: Opened, stop_time: float, step: Fraction,
-                parameters=None):
+def closed_loop(
+    plant: Opened, controller: Opened, stop_time: float, step: Fraction, parameters=None
+):
     """Gauss-Seidel loop through FMPy (plant first); rows (t, plant outputs, controller outputs)."""
     p, c = plant, controller
     for o in (p, c):
         o.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
         o.fmu.enterInitializationMode()
     meas = c.inputs
-    moments = [n for n in p.inputs if n in c.outputs]   # u1..u3 (not the rate ports)
+    moments = [n for n in p.inputs if n in c.outputs]  # u1..u3 (not the rate ports)
 
     def exchange():
         yp = p.get(p.outputs)

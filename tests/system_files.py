@@ -5,11 +5,18 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def loop_toml(path: Path, integ: str | Path, gain: str | Path, head: str = "stop_time = 1.0",
-              integ_parameters: str = "y0 = 1.0", gain_parameters: str = "k = -1.0") -> Path:
+def loop_toml(
+    path: Path,
+    integ: str | Path,
+    gain: str | Path,
+    head: str = "stop_time = 1.0",
+    integ_parameters: str = "y0 = 1.0",
+    gain_parameters: str = "k = -1.0",
+) -> Path:
     """Write ``path``: ``head`` (top-level keys), instance 'integ' of ``integ`` with
     ``integ_parameters``, instance 'gain' of ``gain`` with ``gain_parameters`` (TOML lines; empty:
     none), connected integ.y -> gain.u and gain.y -> integ.u. FMU paths are written as given."""
+
     def params(text: str) -> str:
         return f"[instances.parameters]\n{text}\n" if text else ""
 

@@ -5,60 +5,19 @@ error control that tightens with the tolerance, FMI capability checks, bad input
 from __future__ import annotations
 
 import shutil
-import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-import fmpy
-from orchestration.adaptive import cosimulate_adaptive
-from orchestration.master import CoSimError
-from orchestration.system import Connection, Instance, System, SystemError_
-
+from c_fmus import leaky_fmu
 from cli_helpers import robocosim
-from test_master import test_fmus  # noqa: F401  (module fixture: TestIntegrator, TestGain)
+
+from orchestration.cosim.adaptive import cosimulate_adaptive
+from orchestration.errors import CoSimError, InputError
+from orchestration.system.model import Connection, Instance, System
 
 HERE = Path(__file__).resolve().parent
-
-LEAKY_MD = """<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="Leaky" guid="{{5b1e8e59-0c55-4d0e-9d56-4c0ffee00001}}"
-    generationTool="robocosim tests" variableNamingConvention="flat" numberOfEventIndicators="0">
-  <CoSimulation modelIdentifier="Leaky" canHandleVariableCommunicationStepSize="true"
-      canGetAndSetFMUstate="{state}" canNotUseMemoryManagementFunctions="true"/>
-  <DefaultExperiment startTime="0" stopTime="1"/>
-  <ModelVariables>
-    <ScalarVariable name="y0" valueReference="0" causality="parameter" variability="fixed" initial="exact"><Real start="1"/></ScalarVariable>
-    <ScalarVariable name="h_discard" valueReference="1" causality="parameter" variability="fixed" initial="exact"><Real start="1"/></ScalarVariable>
-    <ScalarVariable name="u" valueReference="2" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="y" valueReference="3" causality="output" variability="continuous" initial="exact"><Real start="1"/></ScalarVariable>
-    <ScalarVariable name="t" valueReference="4" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="discards" valueReference="5" causality="output" variability="discrete" initial="exact"><Real start="0"/></ScalarVariable>
-  </ModelVariables>
-  <ModelStructure>
-    <Outputs>
-      <Unknown index="4" dependencies=""/>
-      <Unknown index="5" dependencies=""/>
-      <Unknown index="6" dependencies=""/>
-    </Outputs>
-  </ModelStructure>
-</fmiModelDescription>
-"""
-
-
-def _leaky_fmu(dest: Path, state: bool = True) -> Path:
-    lib = dest / "Leaky.so"
-    if not lib.exists():
-        include = Path(fmpy.__file__).parent / "c-code"
-        subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-I", str(include), "-o", str(lib),
-                        str(HERE / "c_fmu" / "Leaky.c")], check=True)
-    fmu = dest / f"Leaky{'' if state else '_nostate'}.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", LEAKY_MD.format(state="true" if state else "false"))
-        z.write(lib, "binaries/linux64/Leaky.so")
-    return fmu
 
 
 @pytest.fixture(scope="module")
@@ -66,14 +25,17 @@ def leaky(tmp_path_factory):
     if shutil.which("gcc") is None or not sys.platform.startswith("linux"):
         pytest.skip("needs gcc on Linux")
     d = tmp_path_factory.mktemp("leaky")
-    return {"state": _leaky_fmu(d), "nostate": _leaky_fmu(d, state=False)}
+    return {"state": leaky_fmu(d), "nostate": leaky_fmu(d, state=False)}
 
 
 def decay(integrator: Path, gain: Path, k: float = -1.0) -> System:
     """y' = u, u = k y: y(t) = exp(k t)."""
-    return System([Instance("int", integrator, {"y0": 1.0}), Instance("gain", gain, {"k": k})],
-                  [Connection("int.y", "gain.u"), Connection("gain.y", "int.u")], stop_time=2.0,
-                  error_signals=["int.y"])
+    return System(
+        [Instance("int", integrator, {"y0": 1.0}), Instance("gain", gain, {"k": k})],
+        [Connection("int.y", "gain.u"), Connection("gain.y", "int.u")],
+        stop_time=2.0,
+        error_signals=["int.y"],
+    )
 
 
 def _recurrence(times: np.ndarray, k: float) -> np.ndarray:
@@ -81,10 +43,11 @@ def _recurrence(times: np.ndarray, k: float) -> np.ndarray:
     return np.cumprod(np.concatenate([[1.0], 1.0 + k * np.diff(times)]))
 
 
-def test_rollback_restores_everything_and_the_grid_is_exact(test_fmus):
-    integ, gain = test_fmus["integrator"], test_fmus["gain"]
-    r = cosimulate_adaptive(decay(integ, gain), rtol=1e-4, atol=1e-6, min_step="1/1024",
-                            max_step="0.25")
+def test_rollback_restores_everything_and_the_grid_is_exact(analytic_fmus):
+    integ, gain = analytic_fmus["integrator"], analytic_fmus["gain"]
+    r = cosimulate_adaptive(
+        decay(integ, gain), rtol=1e-4, atol=1e-6, min_step="1/1024", max_step="0.25"
+    )
     s, a = r.signals, r.metadata["adaptive"]
     t = s["time"]
     assert t[0] == 0.0 and t[-1] == 2.0 and np.all(np.diff(t) > 0)
@@ -98,19 +61,21 @@ def test_rollback_restores_everything_and_the_grid_is_exact(test_fmus):
     assert np.allclose(h, np.round(h))
     assert a["accepted"] * 2 + 1 == len(t)
     assert a["rollbacks"] == a["trials"] + a["rejected"] - sum(
-        1 for e in a["log"] if not e["accepted"] and "discard" in e["reason"])
+        1 for e in a["log"] if not e["accepted"] and "discard" in e["reason"]
+    )
     # it grew the step: far fewer points than the minimum step would need
     assert len(t) < 2.0 * 1024 / 4
     calls = r.metadata["do_step_calls"]
     assert calls["int"] == calls["gain"] == 3 * a["trials"]
 
 
-def test_error_follows_the_tolerance(test_fmus):
-    integ, gain = test_fmus["integrator"], test_fmus["gain"]
+def test_error_follows_the_tolerance(analytic_fmus):
+    integ, gain = analytic_fmus["integrator"], analytic_fmus["gain"]
     out = []
     for tol in (1e-2, 1e-3, 1e-4):
-        r = cosimulate_adaptive(decay(integ, gain), rtol=tol, atol=tol, min_step="1/65536",
-                                max_step="0.5")
+        r = cosimulate_adaptive(
+            decay(integ, gain), rtol=tol, atol=tol, min_step="1/65536", max_step="0.5"
+        )
         t, y = r.signals["time"], r.signals["int.y"]
         out.append((float(np.max(np.abs(y - np.exp(-t)))), r.metadata["adaptive"]["accepted"]))
     errs, steps = zip(*out)
@@ -121,10 +86,16 @@ def test_error_follows_the_tolerance(test_fmus):
     assert errs[2] < 1e-2
 
 
-def test_jacobi_is_supported_and_lags_one_step(test_fmus):
-    integ, gain = test_fmus["integrator"], test_fmus["gain"]
-    r = cosimulate_adaptive(decay(integ, gain), scheme="jacobi", rtol=1e-3, atol=1e-5,
-                            min_step="1/1024", max_step="0.25")
+def test_jacobi_is_supported_and_lags_one_step(analytic_fmus):
+    integ, gain = analytic_fmus["integrator"], analytic_fmus["gain"]
+    r = cosimulate_adaptive(
+        decay(integ, gain),
+        scheme="jacobi",
+        rtol=1e-3,
+        atol=1e-5,
+        min_step="1/1024",
+        max_step="0.25",
+    )
     t, y = r.signals["time"], r.signals["int.y"]
     # Jacobi: the integrator's input over a step is the gain's output of the previous point,
     # -y_{n-1}; the first step sees the initialization value -y_0
@@ -136,12 +107,16 @@ def test_jacobi_is_supported_and_lags_one_step(test_fmus):
     np.testing.assert_allclose(y, ref, rtol=1e-12)
 
 
-def test_discard_is_answered_by_a_smaller_step(leaky, test_fmus):
-    gain = test_fmus["gain"]
-    system = System([Instance("leaky", leaky["state"], {"h_discard": 0.05}),
-                     Instance("gain", gain, {"k": -1.0})],
-                    [Connection("leaky.y", "gain.u"), Connection("gain.y", "leaky.u")],
-                    stop_time=1.0)
+def test_discard_is_answered_by_a_smaller_step(leaky, analytic_fmus):
+    gain = analytic_fmus["gain"]
+    system = System(
+        [
+            Instance("leaky", leaky["state"], {"h_discard": 0.05}),
+            Instance("gain", gain, {"k": -1.0}),
+        ],
+        [Connection("leaky.y", "gain.u"), Connection("gain.y", "leaky.u")],
+        stop_time=1.0,
+    )
     r = cosimulate_adaptive(system, rtol=1e-1, atol=1e-1, min_step="1/1024", max_step="0.5")
     a = r.metadata["adaptive"]
     discards = [e for e in a["log"] if "discard" in e["reason"]]
@@ -154,62 +129,85 @@ def test_discard_is_answered_by_a_smaller_step(leaky, test_fmus):
     assert r.signals["leaky.discards"][-1] == 0.0
 
 
-def test_discard_at_the_minimum_step_stops_with_the_rows_kept(leaky, test_fmus):
-    gain = test_fmus["gain"]
-    system = System([Instance("leaky", leaky["state"], {"h_discard": 1e-4}),
-                     Instance("gain", gain, {"k": -1.0})],
-                    [Connection("leaky.y", "gain.u"), Connection("gain.y", "leaky.u")],
-                    stop_time=1.0)
-    with pytest.raises(CoSimError, match=r"rejected at the minimum step 0.000976562 s "
-                                         r"\(instance 'leaky': discard\)") as info:
+def test_discard_at_the_minimum_step_stops_with_the_rows_kept(leaky, analytic_fmus):
+    gain = analytic_fmus["gain"]
+    system = System(
+        [
+            Instance("leaky", leaky["state"], {"h_discard": 1e-4}),
+            Instance("gain", gain, {"k": -1.0}),
+        ],
+        [Connection("leaky.y", "gain.u"), Connection("gain.y", "leaky.u")],
+        stop_time=1.0,
+    )
+    with pytest.raises(
+        CoSimError,
+        match=r"rejected at the minimum step 0.000976562 s "
+        r"\(instance 'leaky': discard\)",
+    ) as info:
         cosimulate_adaptive(system, min_step="1/1024", max_step="0.5")
-    assert len(info.value.result.signals) == 1   # the row at t0
+    assert len(info.value.result.signals) == 1  # the row at t0
 
 
-def test_a_terminated_discard_is_not_retried(tmp_path, test_fmus):
+def test_a_terminated_discard_is_not_retried(tmp_path, analytic_fmus):
     """A pythonfmu do_step returning False is fmi2Discard with fmi2Terminated: stop, with why."""
-    from orchestration.fmu_build import build_script_fmu
-    from test_master import declare_no_feedthrough
+    from script_fmus import declare_no_feedthrough
+
+    from orchestration.fmi.build import build_script_fmu
 
     script = tmp_path / "Quitter.py"
     script.write_text(
-        (HERE / "fmus_src" / "TestIntegrator.py").read_text()
+        (HERE / "fmus_src" / "TestIntegrator.py")
+        .read_text()
         .replace("class TestIntegrator", "class Quitter")
-        .replace("        h = step_size\n",
-                 "        h = step_size\n        if current_time + h > 0.3:\n"
-                 "            self.log('no further than 0.3 s')\n            return False\n"))
+        .replace(
+            "        h = step_size\n",
+            "        h = step_size\n        if current_time + h > 0.3:\n"
+            "            self.log('no further than 0.3 s')\n            return False\n",
+        )
+    )
     quitter = build_script_fmu(script, dest_dir=tmp_path)
     declare_no_feedthrough(quitter)
-    gain = test_fmus["gain"]
-    system = System([Instance("q", quitter, {"y0": 1.0}), Instance("gain", gain, {"k": -1.0})],
-                    [Connection("q.y", "gain.u"), Connection("gain.y", "q.u")], stop_time=1.0)
+    gain = analytic_fmus["gain"]
+    system = System(
+        [Instance("q", quitter, {"y0": 1.0}), Instance("gain", gain, {"k": -1.0})],
+        [Connection("q.y", "gain.u"), Connection("gain.y", "q.u")],
+        stop_time=1.0,
+    )
     with pytest.raises(CoSimError, match="reports itself terminated") as info:
         cosimulate_adaptive(system, min_step="1/1024", max_step="0.125")
     a = info.value.result.metadata["adaptive"]
     assert a["rejected"] == 0 and info.value.result.signals["time"][-1] <= 0.3
 
 
-def test_fmu_without_state_support_is_refused(leaky, test_fmus):
-    gain = test_fmus["gain"]
-    system = System([Instance("leaky", leaky["nostate"]), Instance("gain", gain)],
-                    [Connection("leaky.y", "gain.u"), Connection("gain.y", "leaky.u")],
-                    stop_time=1.0)
-    with pytest.raises(SystemError_, match=r"instance 'leaky' .* does not declare "
-                                           r"canGetAndSetFMUstate"):
+def test_fmu_without_state_support_is_refused(leaky, analytic_fmus):
+    gain = analytic_fmus["gain"]
+    system = System(
+        [Instance("leaky", leaky["nostate"]), Instance("gain", gain)],
+        [Connection("leaky.y", "gain.u"), Connection("gain.y", "leaky.u")],
+        stop_time=1.0,
+    )
+    with pytest.raises(
+        InputError,
+        match=r"instance 'leaky' .* does not declare "
+        r"canGetAndSetFMUstate",
+    ):
         cosimulate_adaptive(system)
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    ({"rtol": 0}, "rtol 0 must be finite and > 0"),
-    ({"atol": -1e-3}, "atol -0.001 must be finite and > 0"),
-    ({"rtol": float("nan")}, "rtol nan must be finite and > 0"),
-    ({"min_step": "0.1", "max_step": "0.01"}, "minimum step 0.1 s is larger than the maximum"),
-    ({"min_step": "5", "max_step": "10"}, "minimum step 5 s is longer than the run"),
-    ({"error_signals": ["int.nothing"]}, "error signal 'int.nothing' matches no output"),
-])
-def test_bad_adaptive_input(test_fmus, kwargs, needle):
-    integ, gain = test_fmus["integrator"], test_fmus["gain"]
-    with pytest.raises(SystemError_, match=needle.replace(".", r"\.").replace("(", r"\(")):
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"rtol": 0}, "rtol 0 must be finite and > 0"),
+        ({"atol": -1e-3}, "atol -0.001 must be finite and > 0"),
+        ({"rtol": float("nan")}, "rtol nan must be finite and > 0"),
+        ({"min_step": "0.1", "max_step": "0.01"}, "minimum step 0.1 s is larger than the maximum"),
+        ({"min_step": "5", "max_step": "10"}, "minimum step 5 s is longer than the run"),
+        ({"error_signals": ["int.nothing"]}, "error signal 'int.nothing' matches no output"),
+    ],
+)
+def test_bad_adaptive_input(analytic_fmus, kwargs, needle):
+    integ, gain = analytic_fmus["integrator"], analytic_fmus["gain"]
+    with pytest.raises(InputError, match=needle.replace(".", r"\.").replace("(", r"\(")):
         cosimulate_adaptive(decay(integ, gain), **kwargs)
 
 
@@ -218,9 +216,25 @@ def test_paper_system_adaptive_through_the_cli(built_fmus, tmp_path):
 
     fmu_dir = Path(built_fmus["RobotPlant"]).parent
     out = tmp_path / "out"
-    r = robocosim("run", "--adaptive", "--rtol", "1e-3", "--atol", "1e-3", "--min-step", "1e-5",
-                  "--max-step", "0.01", "--stop-time", "1", "--fmu-dir", str(fmu_dir),
-                  "--output", str(out), "--no-figures")
+    r = robocosim(
+        "run",
+        "--adaptive",
+        "--rtol",
+        "1e-3",
+        "--atol",
+        "1e-3",
+        "--min-step",
+        "1e-5",
+        "--max-step",
+        "0.01",
+        "--stop-time",
+        "1",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(out),
+        "--no-figures",
+    )
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "metadata.json").read_text())
     a = meta["adaptive"]
@@ -233,15 +247,30 @@ def test_paper_system_adaptive_through_the_cli(built_fmus, tmp_path):
     assert "accepted" in r.stdout and "rejected" in r.stdout
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--rtol", "0"], "rtol 0.0 must be finite and > 0"),
-    (["--min-step", "0.1", "--max-step", "0.01"], "minimum step 0.1 s is larger than the maximum"),
-    (["--extrapolation", "1"], "--adaptive holds inputs"),
-    (["--step", "0.001"], "--step applies to fixed steps"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--rtol", "0"], "rtol 0.0 must be finite and > 0"),
+        (
+            ["--min-step", "0.1", "--max-step", "0.01"],
+            "minimum step 0.1 s is larger than the maximum",
+        ),
+        (["--extrapolation", "1"], "--adaptive holds inputs"),
+        (["--step", "0.001"], "--step applies to fixed steps"),
+    ],
+)
 def test_bad_adaptive_cli_input_is_one_line(built_fmus, tmp_path, args, needle):
     fmu_dir = Path(built_fmus["RobotPlant"]).parent
-    r = robocosim("run", "--adaptive", *args, "--stop-time", "0.1", "--fmu-dir", str(fmu_dir),
-                  "--output", str(tmp_path / "o"))
+    r = robocosim(
+        "run",
+        "--adaptive",
+        *args,
+        "--stop-time",
+        "0.1",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(tmp_path / "o"),
+    )
     assert r.returncode == 2
     assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

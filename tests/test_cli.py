@@ -6,20 +6,36 @@ import json
 
 import numpy as np
 import pytest
-
 from cli_helpers import robocosim
 
 
 def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     out = tmp_path / "res"
-    r = robocosim("run", "--monolithic", "--stop-time", "3", "--output", str(out),
-                  "--set", "controller.w_delta=0", "--set", "plant.mu=0.2")
+    r = robocosim(
+        "run",
+        "--monolithic",
+        "--stop-time",
+        "3",
+        "--output",
+        str(out),
+        "--set",
+        "controller.w_delta=0",
+        "--set",
+        "plant.mu=0.2",
+    )
     assert r.returncode == 0, r.stderr
     data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
     names = data.dtype.names
     assert names[0] == "time"
-    for col in ("plant.x_D", "plant.y_D", "plant.z_D", "plant.F_n", "controller.F_d",
-                "controller.delta", "controller.u1"):
+    for col in (
+        "plant.x_D",
+        "plant.y_D",
+        "plant.z_D",
+        "plant.F_n",
+        "controller.F_d",
+        "controller.delta",
+        "controller.u1",
+    ):
         assert col in names
     assert len(data) == 301 and data["time"][-1] == 3.0
     assert abs(data["plant.F_n"][-1] - 10.0) < 0.5
@@ -30,16 +46,19 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     assert "outputs in " in r.stdout and "results.csv" in r.stdout
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--set", "plant.Ke=-1"], "'Ke' = -1.0"),
-    (["--set", "plant.m2=0"], "'m2' = 0.0"),
-    (["--set", "controller.K_Dn=nan"], "'K_Dn' = nan"),
-    (["--set", "controller.nope=1"], "unknown controller parameter 'nope'"),
-    (["--set", "w_delta=1"], "instance.variable"),
-    (["--set", "controller.path_cx=0.7"], "start pose out of reach"),
-    (["--preset", "fast"], "unknown preset 'fast'"),
-    (["--stop-time", "-1"], "stop time"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--set", "plant.Ke=-1"], "'Ke' = -1.0"),
+        (["--set", "plant.m2=0"], "'m2' = 0.0"),
+        (["--set", "controller.K_Dn=nan"], "'K_Dn' = nan"),
+        (["--set", "controller.nope=1"], "unknown controller parameter 'nope'"),
+        (["--set", "w_delta=1"], "instance.variable"),
+        (["--set", "controller.path_cx=0.7"], "start pose out of reach"),
+        (["--preset", "fast"], "unknown preset 'fast'"),
+        (["--stop-time", "-1"], "stop time"),
+    ],
+)
 def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
     r = robocosim("run", "--monolithic", "--output", str(tmp_path / "x"), *args)
     assert r.returncode == 2
@@ -52,8 +71,13 @@ def test_build_and_inspect(tmp_path):
     out = tmp_path / "fmus"
     r = robocosim("build", "--output-dir", str(out))
     assert r.returncode == 0, r.stderr
-    for f in ("RobotPlant.fmu", "CooperativeController.fmu", "README.md", "RobotPlant_input.csv",
-              "CooperativeController_input.csv"):
+    for f in (
+        "RobotPlant.fmu",
+        "CooperativeController.fmu",
+        "README.md",
+        "RobotPlant_input.csv",
+        "CooperativeController_input.csv",
+    ):
         assert (out / f).is_file(), f
     r = robocosim("inspect", str(out / "RobotPlant.fmu"), str(out / "CooperativeController.fmu"))
     assert r.returncode == 0, r.stderr
@@ -76,15 +100,24 @@ def test_inspect_missing_or_corrupt_fmu_is_one_line(tmp_path, content):
 
 
 def test_run_rebuilds_missing_or_stale_fmus(tmp_path):
-    from orchestration.fmu_build import build_fmus, stale_fmus
+    from orchestration.paper.fmus import build_fmus, stale_fmus
 
     d = tmp_path / "fmus"
     assert stale_fmus(d) == ["RobotPlant", "CooperativeController"]
     build_fmus(d, ["RobotPlant"])
     assert stale_fmus(d) == ["CooperativeController"]
     (d / "RobotPlant.fmu").write_bytes(b"corrupt")
-    r = robocosim("run", "--fmu-dir", str(d), "--stop-time", "0.01", "--record", "plant.F_n",
-                  "--output", str(tmp_path / "o"))
+    r = robocosim(
+        "run",
+        "--fmu-dir",
+        str(d),
+        "--stop-time",
+        "0.01",
+        "--record",
+        "plant.F_n",
+        "--output",
+        str(tmp_path / "o"),
+    )
     assert r.returncode == 0, r.stderr
     assert "building RobotPlant, CooperativeController" in r.stdout
     assert stale_fmus(d) == []
@@ -92,26 +125,45 @@ def test_run_rebuilds_missing_or_stale_fmus(tmp_path):
 
 _IMPORTS_AFTER_RUN = """
 import sys
-from orchestration.cli import main
+from orchestration.cli.main import main
 status = main(sys.argv[1:])
 print(status, ' '.join(m for m in ('scipy', 'matplotlib') if m in sys.modules))
 """
 
 
-@pytest.mark.parametrize("extra,imported", [
-    (["--no-figures"], ""),
-    (["--record", "plant.F_n"], ""),        # not the paper's columns: no figures to draw
-    ([], "matplotlib"),                     # the figures, and only they, need matplotlib
-])
-def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(tmp_path, built_fmus,
-                                                                          extra, imported):
+@pytest.mark.parametrize(
+    "extra,imported",
+    [
+        (["--no-figures"], ""),
+        (["--record", "plant.F_n"], ""),  # not the paper's columns: no figures to draw
+        ([], "matplotlib"),  # the figures, and only they, need matplotlib
+    ],
+)
+def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
+    tmp_path, built_fmus, extra, imported
+):
     import subprocess
     import sys
 
     fmu_dir = next(iter(built_fmus.values())).parent
-    r = subprocess.run([sys.executable, "-c", _IMPORTS_AFTER_RUN, "run", "--stop-time", "0.002",
-                        "--fmu-dir", str(fmu_dir), "--output", str(tmp_path / "res"), *extra],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            _IMPORTS_AFTER_RUN,
+            "run",
+            "--stop-time",
+            "0.002",
+            "--fmu-dir",
+            str(fmu_dir),
+            "--output",
+            str(tmp_path / "res"),
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     status, _, modules = r.stdout.strip().splitlines()[-1].partition(" ")
     assert status == "0" and modules == imported

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 import plant_src.model
-from controller_src import (ControllerParameters, CooperativeController, ReferenceGenerator, preset)
+from controller_src import (
+    ControllerParameters,
+    CooperativeController,
+    ReferenceGenerator,
+    preset,
+)
 from controller_src.rvfl import input_weights
 from controller_src.sampled import SampledController
 from plant_src import ParameterError, forward, jacobian
@@ -36,9 +41,9 @@ def test_reference_derivatives_are_consistent():
     ts = np.linspace(0.01, 79.99, 3000)
     r = np.array([REF(t) for t in ts])
     i = slice(1, -1)  # central differences only
-    np.testing.assert_allclose(np.gradient(r[:, 0], ts)[i], r[i, 2], atol=1e-5)   # x_d' = vx_d
-    np.testing.assert_allclose(np.gradient(r[:, 3], ts)[i], r[i, 5], atol=1e-4)   # vy_d' = ay_d
-    np.testing.assert_allclose(np.gradient(r[:, 6], ts)[i], r[i, 7], atol=5e-2)   # F_d' = dF_d
+    np.testing.assert_allclose(np.gradient(r[:, 0], ts)[i], r[i, 2], atol=1e-5)  # x_d' = vx_d
+    np.testing.assert_allclose(np.gradient(r[:, 3], ts)[i], r[i, 5], atol=1e-4)  # vy_d' = ay_d
+    np.testing.assert_allclose(np.gradient(r[:, 6], ts)[i], r[i, 7], atol=5e-2)  # F_d' = dF_d
     np.testing.assert_allclose(np.hypot(r[:, 0] - 0.35, r[:, 1]), 0.15, atol=1e-12)
     assert REF(0.0).F_d == 0.0 and REF(2.0).F_d == P.F_max and REF(40.0).F_d == P.F_max
 
@@ -68,15 +73,19 @@ def numpy_law(c: CooperativeController, t, w, m):
     ddelta = -vel[2] - r.dF_d / p.Ke_nom
     s_n = (r.dF_d - m[9]) - p.w_delta * ddelta + p.Lambda_n * ((r.F_d - m[8]) - p.w_delta * delta)
     hb = p.sigmoid_slope / 2
-    xin = [(pos[0] - p.path_cx) / p.path_radius, (pos[1] - p.path_cy) / p.path_radius,
-           r.vx_d / p.path_v_max, r.vy_d / p.path_v_max]
+    xin = [
+        (pos[0] - p.path_cx) / p.path_radius,
+        (pos[1] - p.path_cy) / p.path_radius,
+        r.vx_d / p.path_v_max,
+        r.vy_d / p.path_v_max,
+    ]
     x_t = np.r_[1, xin, r.vx_d / p.path_v_max, r.vy_d / p.path_v_max]
     x_n = np.r_[1, xin, m[8] / p.F_max, r.F_d / p.F_max]
-    phi_t = 2 / (1 + np.exp(-2 * hb * np.array(c.D_tau) @ x_t)) - 1   # bipolar sigmoid
+    phi_t = 2 / (1 + np.exp(-2 * hb * np.array(c.D_tau) @ x_t)) - 1  # bipolar sigmoid
     phi_n = 2 / (1 + np.exp(-2 * hb * np.array(c.D_n) @ x_n)) - 1
     n = c.n_hidden
-    Wt = np.column_stack([w[:n], w[n:2 * n]])
-    Wn = np.array(w[2 * n:])
+    Wt = np.column_stack([w[:n], w[n : 2 * n]])
+    Wn = np.array(w[2 * n :])
     f = np.r_[Wt.T @ phi_t, Wn @ phi_n]
     lam = np.array([m[6], m[7], -m[8]])
     r_t = -p.K_tau * s_t / (np.linalg.norm(s_t) + p.eps_robust_tau)
@@ -86,8 +95,9 @@ def numpy_law(c: CooperativeController, t, w, m):
     u = J.T @ np.array([U[0], U[1], -U[2]])
     G = [p.Gamma_tau1, p.Gamma_tau2]
     k = [p.k_tau1, p.k_tau2]
-    dWt = np.column_stack([G[j] * (phi_t * s_t[j] - k[j] * np.linalg.norm(s_t) * Wt[:, j])
-                           for j in range(2)])
+    dWt = np.column_stack(
+        [G[j] * (phi_t * s_t[j] - k[j] * np.linalg.norm(s_t) * Wt[:, j]) for j in range(2)]
+    )
     dWn = p.Gamma_n * (phi_n * s_n - p.k_n * abs(s_n) * Wn)
     return u, U, s, delta, np.r_[dWt[:, 0], dWt[:, 1], dWn]
 
@@ -145,8 +155,17 @@ def test_sampled_step_is_explicit_euler_with_outputs_at_new_weights():
 def test_controller_uses_no_robot_dynamics(monkeypatch):
     def forbidden(*a, **k):
         raise AssertionError("the controller called the robot's dynamic model")
-    for name in ("evaluate", "derivative", "mass_matrix", "coriolis_matrix", "gravity",
-                 "outputs", "contact_force", "surface_height"):
+
+    for name in (
+        "evaluate",
+        "derivative",
+        "mass_matrix",
+        "coriolis_matrix",
+        "gravity",
+        "outputs",
+        "contact_force",
+        "surface_height",
+    ):
         monkeypatch.setattr(plant_src.model.RobotPlant, name, forbidden)
     c = CooperativeController()
     out, dw = c.evaluate(3.0, c.initial_state(), meas())
@@ -156,13 +175,27 @@ def test_controller_uses_no_robot_dynamics(monkeypatch):
 def test_presets():
     assert preset("default") == ControllerParameters().as_dict()
     t1 = ControllerParameters(preset("paper-table1"))
-    assert (t1.K_Dtau1, t1.Gamma_tau1, t1.Gamma_n, t1.K_Dn, t1.w_delta) == (1.0, 5.0, 0.003, 0.002, 1e4)
+    assert (t1.K_Dtau1, t1.Gamma_tau1, t1.Gamma_n, t1.K_Dn, t1.w_delta) == (
+        1.0,
+        5.0,
+        0.003,
+        0.002,
+        1e4,
+    )
     with pytest.raises(ParameterError, match="unknown preset 'nope'"):
         preset("nope")
 
 
-@pytest.mark.parametrize("name,value", [("K_Dn", float("nan")), ("Gamma_tau1", -5.0),
-                                        ("n_hidden", 0), ("Ke_nom", 0.0), ("n_hidden", 2.5)])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("K_Dn", float("nan")),
+        ("Gamma_tau1", -5.0),
+        ("n_hidden", 0),
+        ("Ke_nom", 0.0),
+        ("n_hidden", 2.5),
+    ],
+)
 def test_invalid_controller_parameters(name, value):
     with pytest.raises(ParameterError) as exc:
         ControllerParameters({name: value})

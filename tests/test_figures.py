@@ -1,4 +1,4 @@
-"""Tests for orchestration.figures: files, content (labels, caption, panels, axis limits after
+"""Tests for orchestration.paper.figures: files, content (labels, caption, panels, axis limits after
 the start-up transient), the min/max envelope."""
 
 from __future__ import annotations
@@ -6,12 +6,29 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestration.figures import (INSET_LABEL, REQUIRED, TRANSIENT_S, build_figures,
-                                   caption_from_metadata, envelope, panels, thin_path,
-                                   write_figures)
+from orchestration.paper.figures import (
+    INSET_LABEL,
+    REQUIRED,
+    TRANSIENT_S,
+    build_figures,
+    caption_from_metadata,
+    envelope,
+    panels,
+    thin_path,
+    write_figures,
+)
 
-NAMES = ["path", "force", "surface", "normal_deviation", "control_components",
-         "task_space_control", "errors", "weights", "joint_moments"]
+NAMES = [
+    "path",
+    "force",
+    "surface",
+    "normal_deviation",
+    "control_components",
+    "task_space_control",
+    "errors",
+    "weights",
+    "joint_moments",
+]
 FILES = [f"{n}.png" for n in NAMES]
 
 
@@ -81,8 +98,10 @@ def _with_transient(n: int = 4000) -> np.ndarray:
     return sig
 
 
-CAPTION = ("system plant = RobotPlant.fmu, controller = CooperativeController.fmu; jacobi, "
-           "H = 1/500 s; rates controller = 2; non-default parameters: controller.w_delta = 0")
+CAPTION = (
+    "system plant = RobotPlant.fmu, controller = CooperativeController.fmu; jacobi, "
+    "H = 1/500 s; rates controller = 2; non-default parameters: controller.w_delta = 0"
+)
 
 
 @pytest.fixture(scope="module")
@@ -93,9 +112,17 @@ def figures():
 
 def test_figures_have_their_panels_labels_and_caption(figures):
     assert list(figures) == NAMES
-    counts = {"path": 2, "force": 2, "surface": 2, "normal_deviation": 1,
-              "control_components": 8, "task_space_control": 3, "errors": 1, "weights": 1,
-              "joint_moments": 1}
+    counts = {
+        "path": 2,
+        "force": 2,
+        "surface": 2,
+        "normal_deviation": 1,
+        "control_components": 8,
+        "task_space_control": 3,
+        "errors": 1,
+        "weights": 1,
+        "joint_moments": 1,
+    }
     for name, fig in figures.items():
         assert len(panels(fig)) == counts[name], name
         texts = [t.get_text() for t in fig.texts]
@@ -108,8 +135,9 @@ def test_figures_have_their_panels_labels_and_caption(figures):
     assert ylabels["task_space_control"] == ["U1 [N]", "U2 [N]", "U3 [N]"]
     assert ylabels["errors"] == ["tangential error [mm]"]
     # the force error is drawn once, in force, not again in errors
-    drawn = [line.get_label() for f in figures.values() for ax in panels(f)
-             for line in ax.get_lines()]
+    drawn = [
+        line.get_label() for f in figures.values() for ax in panels(f) for line in ax.get_lines()
+    ]
     assert drawn.count("e_F") == 1
 
 
@@ -120,24 +148,25 @@ def test_desired_curves_lie_above_the_realised_ones(figures):
             desired = [ln for ln in lines if ln.get_linestyle() == "--"]
             realised = [ln for ln in lines if ln.get_linestyle() == "-"]
             if desired and realised:
-                assert min(ln.get_zorder() for ln in desired) > \
-                    max(ln.get_zorder() for ln in realised), name
+                assert min(ln.get_zorder() for ln in desired) > max(
+                    ln.get_zorder() for ln in realised
+                ), name
 
 
 def test_in_path_panels_are_scaled_after_the_transient(figures):
-    ax, = panels(figures["errors"])
+    (ax,) = panels(figures["errors"])
     lo, hi = ax.get_ylim()
     # the path's errors span -0.2 .. 0.2 mm; the 4 mm of the transient do not set the range
     assert -0.3 < lo < -0.19 and 0.19 < hi < 0.65, (lo, hi)
-    inset, = ax.child_axes
+    (inset,) = ax.child_axes
     assert inset.get_label() == INSET_LABEL
     assert inset.get_xlim() == (0.0, TRANSIENT_S)
     ilo, ihi = inset.get_ylim()
-    assert ilo <= -4.0 and ihi >= 1.0          # the transient in full in the inset
+    assert ilo <= -4.0 and ihi >= 1.0  # the transient in full in the inset
     pd = panels(figures["control_components"])[0]
     assert pd.get_ylabel() == "PD [N]" and pd.get_ylim()[1] < 1.0 and pd.child_axes
     # a panel without a transient keeps matplotlib's own limits and no inset
-    weights, = panels(figures["weights"])
+    (weights,) = panels(figures["weights"])
     assert not weights.child_axes
 
 
@@ -145,7 +174,7 @@ def test_a_run_shorter_than_twice_the_transient_is_not_rescaled():
     sig = _with_transient()
     sig = sig[sig["time"] <= 1.9 * TRANSIENT_S]
     fig = build_figures(sig)["errors"]
-    ax, = panels(fig)
+    (ax,) = panels(fig)
     assert not ax.child_axes and ax.get_ylim()[0] < -4.0
 
 
@@ -154,8 +183,11 @@ def test_vector_formats(tmp_path, fmt, magic):
     paths = write_figures(_signals(), tmp_path, caption=CAPTION, fmt=fmt)
     assert [p.name for p in paths] == [f"{n}.{fmt}" for n in NAMES]
     assert all(p.read_bytes().startswith(magic) for p in paths)
-    assert b"non-default parameters" in (tmp_path / "errors.svg").read_bytes() \
-        if fmt == "svg" else True
+    assert (
+        b"non-default parameters" in (tmp_path / "errors.svg").read_bytes()
+        if fmt == "svg"
+        else True
+    )
 
 
 def test_unknown_figure_format_raises(tmp_path):
@@ -175,9 +207,9 @@ def test_envelope_keeps_every_peak_and_gap():
     rng = np.random.default_rng(3)
     t = np.linspace(0.0, 80.0, 80001)
     y = np.sin(t) + 0.01 * rng.standard_normal(t.size)
-    y[12345] = 7.0                                  # a one-sample spike
+    y[12345] = 7.0  # a one-sample spike
     y[50000] = -5.0
-    y[60000:60500] = np.nan                         # a gap of several columns
+    y[60000:60500] = np.nan  # a gap of several columns
     tt, yy = envelope(t, y, 1000)
     assert len(tt) == 2000 and np.all(np.diff(tt) >= 0)
     assert np.nanmax(yy) == 7.0 and np.nanmin(yy) == -5.0
@@ -194,25 +226,47 @@ def test_envelope_keeps_every_peak_and_gap():
 
 
 def test_caption_names_scheme_step_rates_and_parameters():
-    meta = {"system": {"instances": [
-        {"name": "plant", "fmu": "fmus/RobotPlant.fmu", "parameters": {}},
-        {"name": "controller", "fmu": "fmus/CooperativeController.fmu",
-         "parameters": {"w_delta": 0.0, "K_Dn": 12.5}}]},
-        "scheme": "jacobi", "step": "1/500", "rates": {"plant": 1, "controller": 2},
-        "extrapolation": {"plant.u1": 0}, "decimation": 1}
+    meta = {
+        "system": {
+            "instances": [
+                {"name": "plant", "fmu": "fmus/RobotPlant.fmu", "parameters": {}},
+                {
+                    "name": "controller",
+                    "fmu": "fmus/CooperativeController.fmu",
+                    "parameters": {"w_delta": 0.0, "K_Dn": 12.5},
+                },
+            ]
+        },
+        "scheme": "jacobi",
+        "step": "1/500",
+        "rates": {"plant": 1, "controller": 2},
+        "extrapolation": {"plant.u1": 0},
+        "decimation": 1,
+    }
     cap = caption_from_metadata(meta)
-    assert cap == ("system plant = RobotPlant.fmu, controller = CooperativeController.fmu; "
-                   "jacobi, H = 1/500 s; rates controller = 2; non-default parameters: "
-                   "controller.w_delta = 0, controller.K_Dn = 12.5")
-    mono = caption_from_metadata({"mode": "monolithic", "preset": "paper-table1",
-                                  "overrides": {"plant.mu": 0.2},
-                                  "solver": {"method": "LSODA", "rtol": 1e-8}})
+    assert cap == (
+        "system plant = RobotPlant.fmu, controller = CooperativeController.fmu; "
+        "jacobi, H = 1/500 s; rates controller = 2; non-default parameters: "
+        "controller.w_delta = 0, controller.K_Dn = 12.5"
+    )
+    mono = caption_from_metadata(
+        {
+            "mode": "monolithic",
+            "preset": "paper-table1",
+            "overrides": {"plant.mu": 0.2},
+            "solver": {"method": "LSODA", "rtol": 1e-8},
+        }
+    )
     assert "monolithic" in mono and "LSODA rtol 1e-08" in mono
     assert mono.endswith("non-default parameters: preset paper-table1, plant.mu = 0.2")
-    adaptive = caption_from_metadata({"system": {"instances": []}, "scheme": "gauss-seidel",
-                                      "step": "adaptive", "adaptive": {
-                                          "min_step": "1/100000", "max_step": "1/100",
-                                          "rtol": 1e-3, "atol": 1e-4}})
+    adaptive = caption_from_metadata(
+        {
+            "system": {"instances": []},
+            "scheme": "gauss-seidel",
+            "step": "adaptive",
+            "adaptive": {"min_step": "1/100000", "max_step": "1/100", "rtol": 1e-3, "atol": 1e-4},
+        }
+    )
     assert "gauss-seidel, adaptive H 1/100000 .. 1/100 s, rtol 0.001, atol 0.0001" in adaptive
 
 
@@ -229,13 +283,14 @@ def test_thin_path_stays_within_its_spacing_of_the_curve():
     ok = np.isfinite(x)
     kept = np.column_stack([tx, ty])[np.isfinite(tx)]
     pts = np.column_stack([x, y])[ok][::97]
-    dist = np.min(np.hypot(pts[:, None, 0] - kept[None, :, 0], pts[:, None, 1] - kept[None, :, 1]),
-                  axis=1)
+    dist = np.min(
+        np.hypot(pts[:, None, 0] - kept[None, :, 0], pts[:, None, 1] - kept[None, :, 1]), axis=1
+    )
     assert dist.max() <= length / 2000 * 1.01
 
 
 def test_a_failure_in_the_child_process_is_reported(tmp_path, monkeypatch):
-    import orchestration.figures as figures
+    import orchestration.paper.figures as figures
 
     def broken(fig, t, s):
         raise ValueError("cannot draw this")

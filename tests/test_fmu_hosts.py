@@ -16,22 +16,29 @@ import sys
 import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 from fmpy import read_model_description
-
 from fmpy_helpers import Opened
-from orchestration.fmu_build import compile_binary
+
+from orchestration.fmi.build import compile_binary
 
 HERE = Path(__file__).resolve().parent
-linux_gcc = pytest.mark.skipif(shutil.which("gcc") is None or not sys.platform.startswith("linux"),
-                               reason="needs gcc on Linux")
+linux_gcc = pytest.mark.skipif(
+    shutil.which("gcc") is None or not sys.platform.startswith("linux"), reason="needs gcc on Linux"
+)
 
 
-def _run(python: str | Path, code: str, *args, cwd: Path, env: dict | None = None,
-         timeout: float = 300) -> subprocess.CompletedProcess:
-    r = subprocess.run([str(python), "-c", code, *map(str, args)], capture_output=True, text=True,
-                       cwd=cwd, env=env, timeout=timeout)
+def _run(
+    python: str | Path, code: str, *args, cwd: Path, env: dict | None = None, timeout: float = 300
+) -> subprocess.CompletedProcess:
+    r = subprocess.run(
+        [str(python), "-c", code, *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=timeout,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return r
 
@@ -55,7 +62,7 @@ def _closure(*roots: str) -> list[md.Distribution]:
         try:
             dist = md.distribution(name)
         except md.PackageNotFoundError:
-            continue   # a requirement for another platform or Python
+            continue  # a requirement for another platform or Python
         key = dist.metadata["Name"].lower()
         if key not in seen:
             seen[key] = dist
@@ -77,8 +84,12 @@ def fmpy_only_python(tmp_path_factory) -> Path:
             if top != ".." and src.exists() and not (site / top).exists():
                 (site / top).symlink_to(src)
     python = root / "v" / "bin" / "python"
-    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
-                             capture_output=True, text=True, check=True).stdout.strip()
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     Path(purelib, "only_fmpy_and_pythonfmu.pth").write_text(f"{site}\n")
     return python
 
@@ -96,16 +107,20 @@ print(json.dumps(out))
 """
 
 
-def test_simulate_fmu_three_times_in_a_venv_with_only_fmpy_and_pythonfmu(built_fmus,
-                                                                         fmpy_only_python,
-                                                                         tmp_path):
+def test_simulate_fmu_three_times_in_a_venv_with_only_fmpy_and_pythonfmu(
+    built_fmus, fmpy_only_python, tmp_path
+):
     paths = [str(built_fmus["RobotPlant"]), str(built_fmus["CooperativeController"])]
-    out = json.loads(_run(fmpy_only_python, _SIMULATE_THREE_TIMES, *paths, *paths[::-1],
-                          cwd=tmp_path).stdout)
+    out = json.loads(
+        _run(fmpy_only_python, _SIMULATE_THREE_TIMES, *paths, *paths[::-1], cwd=tmp_path).stdout
+    )
     assert out.pop("importable") == []
-    for path in paths:   # each FMU three times, then each again after the other
-        assert out[path] == {"rows": [101, 101, 101], "last_time": pytest.approx(0.1),
-                             "identical": True}
+    for path in paths:  # each FMU three times, then each again after the other
+        assert out[path] == {
+            "rows": [101, 101, 101],
+            "last_time": pytest.approx(0.1),
+            "identical": True,
+        }
 
 
 # ------------------------------------------------------------------ host modules are never used
@@ -136,12 +151,14 @@ def test_host_modules_of_the_same_names_are_neither_used_nor_touched(built_fmus,
     out = json.loads(_run(sys.executable, _SHADOWED, *paths, cwd=tmp_path, env=env).stdout)
     from fmpy import simulate_fmu
 
-    for p in paths:   # the same values as in this process, where the checkout's packages are loaded
+    for p in paths:  # the same values as in this process, where the checkout's packages are loaded
         expected = simulate_fmu(p, stop_time=0.05)["F_n" if "Plant" in p else "u1"].tolist()
         assert out["rows"][p] == [expected, expected]
-    assert out["errors"] == {n: f"host copy of {n}" for n in
-                             ("plant_src", "controller_src", "orchestration", "pythonfmu")}
-    assert out["loaded"] == []   # the FMUs' modules live under private names only
+    assert out["errors"] == {
+        n: f"host copy of {n}"
+        for n in ("plant_src", "controller_src", "orchestration", "pythonfmu")
+    }
+    assert out["loaded"] == []  # the FMUs' modules live under private names only
 
 
 def _patched(src: Path, dest: Path, member: str, old: bytes, new: bytes) -> Path:
@@ -162,8 +179,13 @@ def test_each_fmu_runs_the_code_it_carries_side_by_side(built_fmus, tmp_path):
     import plant_src.model
 
     src = built_fmus["RobotPlant"]
-    changed = _patched(src, tmp_path / "RobotPlant.fmu", "resources/plant_src/model.py",
-                       b'_P("Ke", 1.0e4,', b'_P("Ke", 2.0e4,')
+    changed = _patched(
+        src,
+        tmp_path / "RobotPlant.fmu",
+        "resources/plant_src/model.py",
+        b'"Ke",\n        1.0e4,',
+        b'"Ke",\n        2.0e4,',
+    )
     a, b = Opened(src, "original"), Opened(changed, "changed")
     try:
         for o in (a, b):
@@ -171,14 +193,17 @@ def test_each_fmu_runs_the_code_it_carries_side_by_side(built_fmus, tmp_path):
             o.fmu.enterInitializationMode()
             o.fmu.exitInitializationMode()
         assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
-        for k in range(5):   # interleaved steps of both
+        for k in range(5):  # interleaved steps of both
             for o in (a, b):
                 o.fmu.doStep(k * 1e-3, 1e-3)
         assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
     finally:
         a.close()
         b.close()
-    assert "site-packages" not in plant_src.model.__file__ and "resources" not in plant_src.model.__file__
+    assert (
+        "site-packages" not in plant_src.model.__file__
+        and "resources" not in plant_src.model.__file__
+    )
 
 
 def test_nothing_is_read_from_the_unzip_folder_after_instantiation(built_fmus):
@@ -186,7 +211,7 @@ def test_nothing_is_read_from_the_unzip_folder_after_instantiation(built_fmus):
 
     expected = simulate_fmu(str(built_fmus["RobotPlant"]), stop_time=0.02)
     o = Opened(built_fmus["RobotPlant"], "plant")
-    shutil.rmtree(o.dir)   # a host may delete it
+    shutil.rmtree(o.dir)  # a host may delete it
     try:
         o.fmu.setupExperiment(startTime=0.0, stopTime=0.02)
         o.fmu.enterInitializationMode()
@@ -204,7 +229,7 @@ import json, sys
 from fmpy import simulate_fmu
 from fmpy.ssp.simulation import simulate_ssp
 from orchestration import cosimulate, paper_system
-from orchestration.ssp import export_ssp
+from orchestration.system.ssp import export_ssp
 
 fmus, ssp = sys.argv[1], sys.argv[2]
 system = paper_system(fmus)
@@ -221,8 +246,9 @@ print(json.dumps({"rows": [len(r) for r in co + sp + fm],
 
 def test_cosimulate_simulate_ssp_and_simulate_fmu_many_times_in_one_process(built_fmus, tmp_path):
     fmus = Path(built_fmus["RobotPlant"]).parent
-    out = json.loads(_run(sys.executable, _MANY_RUNS, fmus, tmp_path / "paper.ssp",
-                          cwd=tmp_path).stdout)
+    out = json.loads(
+        _run(sys.executable, _MANY_RUNS, fmus, tmp_path / "paper.ssp", cwd=tmp_path).stdout
+    )
     assert out["rows"] == [51] * 4 + [50] * 2 + [51] * 2
     assert all(out["same"]), out["same"]
 
@@ -240,25 +266,36 @@ def _c_host_args(exe: Path, fmus: dict, tmp_path: Path, n_steps: int) -> list[st
         outs[name] = [v.name for v in m.modelVariables if v.causality == "output"]
         ins[name] = [v.name for v in m.modelVariables if v.causality == "input"]
     pout, cin = outs["RobotPlant"], ins["CooperativeController"]
-    return [str(exe), dirs["RobotPlant"], guids["RobotPlant"], dirs["CooperativeController"],
-            guids["CooperativeController"], str(n_steps), "1000",
-            ",".join(str(vr["RobotPlant"][n]) for n in pout),
-            ",".join(str(pout.index(n)) for n in cin),
-            ",".join(str(vr["CooperativeController"][n]) for n in cin),
-            ",".join(str(vr["CooperativeController"][f"u{i}"]) for i in (1, 2, 3)),
-            ",".join(str(vr["RobotPlant"][f"u{i}"]) for i in (1, 2, 3))]
+    return [
+        str(exe),
+        dirs["RobotPlant"],
+        guids["RobotPlant"],
+        dirs["CooperativeController"],
+        guids["CooperativeController"],
+        str(n_steps),
+        "1000",
+        ",".join(str(vr["RobotPlant"][n]) for n in pout),
+        ",".join(str(pout.index(n)) for n in cin),
+        ",".join(str(vr["CooperativeController"][n]) for n in cin),
+        ",".join(str(vr["CooperativeController"][f"u{i}"]) for i in (1, 2, 3)),
+        ",".join(str(vr["RobotPlant"][f"u{i}"]) for i in (1, 2, 3)),
+    ]
 
 
 def _plain_environment() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items()
-            if not k.startswith("PYTHON") and k not in ("LD_PRELOAD", "LD_LIBRARY_PATH")}
+    return {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith("PYTHON") and k not in ("LD_PRELOAD", "LD_LIBRARY_PATH")
+    }
 
 
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory) -> Path:
     exe = tmp_path_factory.mktemp("host") / "host"
-    subprocess.run(["gcc", "-O1", "-o", str(exe), str(HERE / "c_host" / "host.c"), "-ldl"],
-                   check=True)
+    subprocess.run(
+        ["gcc", "-O1", "-o", str(exe), str(HERE / "c_host" / "host.c"), "-ldl"], check=True
+    )
     return exe
 
 
@@ -271,18 +308,24 @@ def test_c_host_has_no_python_until_the_fmu_loads_it(c_host):
 
 @linux_gcc
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
-def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(built_fmus, c_host,
-                                                                     tmp_path):
+def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(built_fmus, c_host, tmp_path):
     args = _c_host_args(c_host, built_fmus, tmp_path, n_steps=20)
     # PYTHONMALLOC=malloc: valgrind cannot follow CPython's own allocator
     env = {**_plain_environment(), "PYTHONMALLOC": "malloc"}
-    r = subprocess.run(["valgrind", "--error-exitcode=0", *args], capture_output=True, text=True,
-                       env=env, timeout=900, cwd=tmp_path)
+    r = subprocess.run(
+        ["valgrind", "--error-exitcode=0", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ERROR SUMMARY" in r.stderr and len(r.stdout.splitlines()) == 20
     blocks = re.split(r"==\d+== \n", r.stderr)
-    bad = [b for b in blocks if re.search(r"Invalid (read|write|free)", b)
-           and "binaries/linux64" in b]
+    bad = [
+        b for b in blocks if re.search(r"Invalid (read|write|free)", b) and "binaries/linux64" in b
+    ]
     assert bad == [], "\n".join(bad)[:3000]
 
 
@@ -293,21 +336,33 @@ def _rebinarized(src: Path, dest: Path, tmp_path: Path, **python) -> Path:
     lib = compile_binary(tmp_path / f"{ident}.so", m.guid, ident, python=python)
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
         for item in zin.infolist():
-            data = lib.read_bytes() if item.filename == f"binaries/linux64/{ident}.so" else \
-                zin.read(item.filename)
+            data = (
+                lib.read_bytes()
+                if item.filename == f"binaries/linux64/{ident}.so"
+                else zin.read(item.filename)
+            )
             zout.writestr(item, data)
     return dest
 
 
 @linux_gcc
 def test_c_host_without_the_python_library_gets_a_clear_message(built_fmus, c_host, tmp_path):
-    plant = _rebinarized(built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", tmp_path,
-                         libpython="/nonexistent/libpython3.11.so.1.0",
-                         soname="libpython3.11-missing.so.1.0")
+    plant = _rebinarized(
+        built_fmus["RobotPlant"],
+        tmp_path / "RobotPlant.fmu",
+        tmp_path,
+        libpython="/nonexistent/libpython3.11.so.1.0",
+        soname="libpython3.11-missing.so.1.0",
+    )
     fmus = {"RobotPlant": plant, "CooperativeController": built_fmus["CooperativeController"]}
-    r = subprocess.run(_c_host_args(c_host, fmus, tmp_path / "u", 5), capture_output=True,
-                       text=True, env=_plain_environment(), timeout=120)
-    assert r.returncode == 3   # the host's "fmi2Instantiate failed", not a crash
+    r = subprocess.run(
+        _c_host_args(c_host, fmus, tmp_path / "u", 5),
+        capture_output=True,
+        text=True,
+        env=_plain_environment(),
+        timeout=120,
+    )
+    assert r.returncode == 3  # the host's "fmi2Instantiate failed", not a crash
     assert "this FMU needs the shared library of Python 3.11 and found none" in r.stderr
     assert "/nonexistent/libpython3.11.so.1.0" in r.stderr and "libpython3.11-missing" in r.stderr
 
@@ -316,11 +371,21 @@ def test_fmu_for_another_python_is_refused_in_one_line(built_fmus, tmp_path):
     from cli_helpers import robocosim
 
     (tmp_path / "fmus").mkdir()
-    _rebinarized(built_fmus["RobotPlant"], tmp_path / "fmus" / "RobotPlant.fmu", tmp_path,
-                 version="3.10")
+    _rebinarized(
+        built_fmus["RobotPlant"], tmp_path / "fmus" / "RobotPlant.fmu", tmp_path, version="3.10"
+    )
     shutil.copy(built_fmus["CooperativeController"], tmp_path / "fmus")
-    r = robocosim("run", "--fmu-dir", str(tmp_path / "fmus"), "--stop-time", "0.01",
-                  "--no-figures", "--output", str(tmp_path / "out"), cwd=tmp_path)
+    r = robocosim(
+        "run",
+        "--fmu-dir",
+        str(tmp_path / "fmus"),
+        "--stop-time",
+        "0.01",
+        "--no-figures",
+        "--output",
+        str(tmp_path / "out"),
+        cwd=tmp_path,
+    )
     assert r.returncode == 2, r.stderr
     line = r.stderr.strip()
     assert "\n" not in line and "instance 'plant'" in line
@@ -344,9 +409,11 @@ def test_the_binary_exports_the_fmi2_functions_and_nothing_of_python(built_fmus,
     with zipfile.ZipFile(built_fmus[name]) as z:
         lib = tmp_path / f"{name}.so"
         lib.write_bytes(z.read(f"binaries/linux64/{name}.so"))
-    defined = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True,
-                             text=True, check=True).stdout.split()
+    defined = subprocess.run(
+        ["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True, check=True
+    ).stdout.split()
     assert sorted(n for n in defined if n.startswith("fmi2")) == sorted(FMI2_CS_FUNCTIONS)
-    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True,
-                               text=True, check=True).stdout
-    assert "Py" not in undefined    # Python is looked up at run time, not linked
+    undefined = subprocess.run(
+        ["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True, check=True
+    ).stdout
+    assert "Py" not in undefined  # Python is looked up at run time, not linked

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import shutil
-import sys
 from fractions import Fraction
 from pathlib import Path
 
@@ -13,17 +10,18 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
+from fmpy_helpers import Opened, closed_loop
 
 from controller_src import ControllerParameters
-from controller_src.law import INPUT_PORTS as C_IN, OUTPUT_PORTS as C_OUT
-from orchestration.fmu_build import build_fmus
-from orchestration.fmu_info import fmus_readme, write_examples
-from orchestration.inprocess import run_sampled
-from orchestration.scenario import Scenario
+from controller_src.law import INPUT_PORTS as C_IN
+from controller_src.law import OUTPUT_PORTS as C_OUT
+from orchestration.paper.fmu_docs import fmus_readme, write_examples
+from orchestration.paper.fmus import build_fmus
+from orchestration.paper.sampled import run_sampled
+from orchestration.paper.scenario import Scenario
 from plant_src import PlantParameters
-from plant_src.model import INPUT_PORTS as P_IN, OUTPUT_PORTS as P_OUT
-
-from fmpy_helpers import Opened, closed_loop
+from plant_src.model import INPUT_PORTS as P_IN
+from plant_src.model import OUTPUT_PORTS as P_OUT
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -47,30 +45,41 @@ def test_fmpy_validate_finds_no_problem(built_fmus, name):
     assert validate_fmu(str(built_fmus[name])) == []
 
 
-@pytest.mark.parametrize("name,params,inputs,outputs,feedthrough", [
-    ("RobotPlant", PlantParameters, P_IN, P_OUT, False),
-    ("CooperativeController", ControllerParameters, C_IN, C_OUT, True)])
-def test_model_description_declares_everything(built_fmus, name, params, inputs, outputs,
-                                               feedthrough):
+@pytest.mark.parametrize(
+    "name,params,inputs,outputs,feedthrough",
+    [
+        ("RobotPlant", PlantParameters, P_IN, P_OUT, False),
+        ("CooperativeController", ControllerParameters, C_IN, C_OUT, True),
+    ],
+)
+def test_model_description_declares_everything(
+    built_fmus, name, params, inputs, outputs, feedthrough
+):
     md = read_model_description(str(built_fmus[name]))
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
-    assert (md.defaultExperiment.startTime, md.defaultExperiment.stopTime,
-            md.defaultExperiment.stepSize) == ("0.0", "80.0", "0.001")
+    assert (
+        md.defaultExperiment.startTime,
+        md.defaultExperiment.stopTime,
+        md.defaultExperiment.stepSize,
+    ) == ("0.0", "80.0", "0.001")
     by = {v.name: v for v in md.modelVariables}
-    for spec in params.SPECS:   # every model parameter, with unit, description and start
+    for spec in params.SPECS:  # every model parameter, with unit, description and start
         v = by[spec.name]
         assert v.causality == "parameter" and v.variability == "fixed"
         assert float(v.start) == spec.default and v.description.startswith(spec.description)
         assert (v.unit or "1") == spec.unit
     assert [v.name for v in md.modelVariables if v.causality == "input"] == [p.name for p in inputs]
-    assert [v.name for v in md.modelVariables if v.causality == "output"] == [p.name for p in outputs]
+    assert [v.name for v in md.modelVariables if v.causality == "output"] == [
+        p.name for p in outputs
+    ]
     for p in inputs + outputs:
         assert (by[p.name].unit or "1") == p.unit
     ins = [by[p.name] for p in inputs]
     for o in md.outputs:
         assert o.dependencies == (ins if feedthrough else [])
-    assert {u.name for u in md.unitDefinitions} >= {"m", "N", "N.m"} - ({"N.m"} if feedthrough
-                                                                       else set())
+    assert {u.name for u in md.unitDefinitions} >= {"m", "N", "N.m"} - (
+        {"N.m"} if feedthrough else set()
+    )
 
 
 def test_build_is_reproducible(built_fmus, tmp_path):
@@ -83,8 +92,9 @@ def test_build_is_reproducible(built_fmus, tmp_path):
 
 def test_fmus_readme_is_generated_from_the_fmus(built_fmus):
     committed = (ROOT / "fmus" / "README.md").read_text()
-    assert committed == fmus_readme(Path(built_fmus["RobotPlant"]).parent), \
+    assert committed == fmus_readme(Path(built_fmus["RobotPlant"]).parent), (
         "fmus/README.md is stale: run 'robocosim build' and commit it"
+    )
     for p in P_IN + P_OUT + C_IN + C_OUT:
         assert f"| `{p.name}` |" in committed
 
@@ -93,14 +103,20 @@ def test_each_fmu_runs_alone_in_simulate_fmu(built_fmus, tmp_path):
     inputs = write_examples(tmp_path, stop_time=1.0)
     ref = run_sampled(Scenario.paper(), 1e-3, stop_time=1.0)
     u = np.genfromtxt(inputs[0], delimiter=",", names=True)
-    res = simulate_fmu(str(built_fmus["RobotPlant"]), input=u, stop_time=1.0, step_size=1e-3,
-                       output_interval=1e-3)
+    res = simulate_fmu(
+        str(built_fmus["RobotPlant"]), input=u, stop_time=1.0, step_size=1e-3, output_interval=1e-3
+    )
     # open loop under the recorded moments (FMPy interpolates them linearly): close to closed loop
     assert abs(res["F_n"][-1] - ref["plant.F_n"][-1]) < 0.5
     assert np.max(np.abs(res["x_D"] - ref["plant.x_D"])) < 1e-3
     m = np.genfromtxt(inputs[1], delimiter=",", names=True)
-    res = simulate_fmu(str(built_fmus["CooperativeController"]), input=m, stop_time=1.0,
-                       step_size=1e-3, output_interval=1e-3)
+    res = simulate_fmu(
+        str(built_fmus["CooperativeController"]),
+        input=m,
+        stop_time=1.0,
+        step_size=1e-3,
+        output_interval=1e-3,
+    )
     # simulate_fmu sets the inputs of time t before each step, so the controller sees the
     # measurements one sample later than in the Gauss-Seidel loop: compare after the first transient
     late = res["time"] >= 0.2
@@ -114,7 +130,7 @@ def test_closed_loop_through_fmpy_is_bit_identical_to_the_classes(plant, control
     expected = np.column_stack([ref[n] for n in ref.dtype.names])
     assert rows.shape == expected.shape
     assert np.array_equal(rows, expected)
-    assert np.ptp(rows[:, ref.dtype.names.index("plant.F_n")]) > 1.0   # something happened
+    assert np.ptp(rows[:, ref.dtype.names.index("plant.F_n")]) > 1.0  # something happened
 
 
 def _run_steps(o: Opened, t0: float, n: int, h: float = 1e-3):
@@ -130,13 +146,15 @@ def test_state_get_set_and_serialization_cover_all_state(built_fmus, which):
     name = "RobotPlant" if which == "plant" else "CooperativeController"
     a = Opened(built_fmus[name], "a")
     b = Opened(built_fmus[name], "b")
-    inputs = {"plant": [0.05, 4.8, 0.9], "controller": [0.06, 0.03, -0.8, 0.01, -0.02, 0.03,
-                                                          -0.3, 0.2, 9.0, 1.0]}[which]
+    inputs = {
+        "plant": [0.05, 4.8, 0.9],
+        "controller": [0.06, 0.03, -0.8, 0.01, -0.02, 0.03, -0.3, 0.2, 9.0, 1.0],
+    }[which]
     for o in (a, b):
         o.fmu.setupExperiment(startTime=0.0)
         o.fmu.enterInitializationMode()
         o.fmu.exitInitializationMode()
-    names = a.inputs[:len(inputs)]   # the plant's u1..u3, the controller's measurements
+    names = a.inputs[: len(inputs)]  # the plant's u1..u3, the controller's measurements
     a.set(names, inputs)
     _run_steps(a, 0.0, 30)
     state = a.fmu.getFMUstate()
@@ -159,11 +177,11 @@ def _step_refused(o: Opened, t: float, h: float, *needles: str):
     """doStep must give fmi2Discard, and the log must hold every needle."""
     with pytest.raises(FMICallException) as exc:
         o.fmu.doStep(t, h)
-    assert exc.value.status == 2   # fmi2Discard
+    assert exc.value.status == 2  # fmi2Discard
     text = o.log_text()
     for n in needles:
         assert n in text, (n, text)
-    assert any(status == 3 for status, _ in o.messages)   # logged with fmi2Error
+    assert any(status == 3 for status, _ in o.messages)  # logged with fmi2Error
 
 
 def _initialized(o: Opened, **params):
@@ -174,15 +192,20 @@ def _initialized(o: Opened, **params):
     o.fmu.exitInitializationMode()
 
 
-@pytest.mark.parametrize("name,value,needle", [
-    ("Ke", -1.0, "'Ke' = -1.0"), ("max_internal_step", 0.0, "'max_internal_step' = 0.0"),
-    ("m2", float("nan"), "'m2' = nan")])
+@pytest.mark.parametrize(
+    "name,value,needle",
+    [
+        ("Ke", -1.0, "'Ke' = -1.0"),
+        ("max_internal_step", 0.0, "'max_internal_step' = 0.0"),
+        ("m2", float("nan"), "'m2' = nan"),
+    ],
+)
 def test_invalid_plant_parameter_is_logged_and_stepping_refused(plant, name, value, needle):
     _initialized(plant, **{name: value})
-    assert needle in plant.log_text()                    # logged at fmi2SetReal
-    assert plant.get([name]) == [PlantParameters.spec(name).default]   # not taken
+    assert needle in plant.log_text()  # logged at fmi2SetReal
+    assert plant.get([name]) == [PlantParameters.spec(name).default]  # not taken
     _step_refused(plant, 0.0, 1e-3, "refusing to step at t = 0.0 s", needle)
-    _step_refused(plant, 0.0, 1e-3, needle)              # and it stays refused
+    _step_refused(plant, 0.0, 1e-3, needle)  # and it stays refused
 
 
 def test_invalid_controller_parameter_is_logged_and_stepping_refused(controller):
@@ -191,7 +214,7 @@ def test_invalid_controller_parameter_is_logged_and_stepping_refused(controller)
 
 
 def test_inconsistent_parameters_are_refused(plant):
-    _initialized(plant, lc2=0.3)     # valid alone, but longer than l2 = 0.221 m
+    _initialized(plant, lc2=0.3)  # valid alone, but longer than l2 = 0.221 m
     assert np.isnan(plant.get(["x_D"])[0])
     _step_refused(plant, 0.0, 1e-3, "'lc2' = 0.3 exceeds l2")
 
@@ -203,9 +226,14 @@ def test_parameter_after_initialization_is_refused(controller):
     _step_refused(controller, 0.0, 1e-3, "'w_delta' cannot be set to 0.0 after initialization")
 
 
-@pytest.mark.parametrize("step,needle", [(0.0, "communicationStepSize = 0.0"),
-                                         (-1e-3, "communicationStepSize = -0.001"),
-                                         (float("nan"), "communicationStepSize = nan")])
+@pytest.mark.parametrize(
+    "step,needle",
+    [
+        (0.0, "communicationStepSize = 0.0"),
+        (-1e-3, "communicationStepSize = -0.001"),
+        (float("nan"), "communicationStepSize = nan"),
+    ],
+)
 def test_bad_step_size_is_discard_with_message(plant, step, needle):
     _initialized(plant)
     _step_refused(plant, 0.0, step, needle, "currentCommunicationPoint = 0.0 s")
@@ -250,11 +278,13 @@ def test_readme_commands_run_each_fmu_in_its_own_process(built_fmus, tmp_path):
     fmpy_exe = Path(sys.executable).parent / "fmpy"
     for cmd in commands:
         args = cmd.split()
-        r = subprocess.run([str(fmpy_exe), *args[1:]], cwd=tmp_path, capture_output=True, text=True,
-                           timeout=300)
+        r = subprocess.run(
+            [str(fmpy_exe), *args[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=300
+        )
         assert r.returncode == 0, r.stderr[-1500:]
-        out = np.genfromtxt(tmp_path / args[args.index("--output-file") + 1], delimiter=",",
-                            names=True)
+        out = np.genfromtxt(
+            tmp_path / args[args.index("--output-file") + 1], delimiter=",", names=True
+        )
         assert out["time"][-1] == pytest.approx(2.0) and np.all(np.isfinite(out.view(float)))
 
 
@@ -274,6 +304,8 @@ def test_fast_and_generic_variable_access_agree(built_fmus, which):
         assert o.get(subset) == [every[o.outputs.index(n)] for n in subset]
     one_by_one = [o.get([n])[0] for n in o.outputs]
     assert one_by_one == every
-    params = [v.name for v in o.md.modelVariables if v.causality == "parameter" and v.type == "Real"]
-    assert o.get(params[:3] + o.outputs[:2]) == o.get(params[:3]) + every[:2]   # mixed: generic
+    params = [
+        v.name for v in o.md.modelVariables if v.causality == "parameter" and v.type == "Real"
+    ]
+    assert o.get(params[:3] + o.outputs[:2]) == o.get(params[:3]) + every[:2]  # mixed: generic
     o.close()

@@ -28,7 +28,7 @@ from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
 from orchestration import cosimulate, paper_system  # noqa: E402
 
-H_NS = 1_000_000           # 1 ms in libcosim's nanoseconds
+H_NS = 1_000_000  # 1 ms in libcosim's nanoseconds
 STOP_S = 10.0
 N_STEPS = 10_000
 SIGNALS = ["F_n", "x_D", "y_D", "z_D"]
@@ -40,11 +40,20 @@ def _real_samples(observer: CosimObserver, slave: int, vr: int, n: int):
     cosim_value_reference, cosim_step_number fromStep, size_t nSamples, double values[],
     cosim_step_number steps[], cosim_time_point times[]), libcosimc's cosim.h)."""
     get = wrap_function(
-        lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
-        argtypes=[ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64, ctypes.c_size_t,
-                  ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int64),
-                  ctypes.POINTER(ctypes.c_int64)],
-        restype=ctypes.c_int64)
+        lib=libcosimc(),
+        funcname="cosim_observer_slave_get_real_samples",
+        argtypes=[
+            ctypes.c_void_p,
+            ctypes.c_int,
+            ctypes.c_uint32,
+            ctypes.c_int64,
+            ctypes.c_size_t,
+            ctypes.POINTER(ctypes.c_double),
+            ctypes.POINTER(ctypes.c_int64),
+            ctypes.POINTER(ctypes.c_int64),
+        ],
+        restype=ctypes.c_int64,
+    )
     values, steps, times = (ctypes.c_double * n)(), (ctypes.c_int64 * n)(), (ctypes.c_int64 * n)()
     ptr = ctypes.cast(observer.ptr(), ctypes.c_void_p)
     read = get(ptr, slave, vr, 0, n, values, steps, times)
@@ -59,8 +68,9 @@ def _set_initial(execution: CosimExecution, slave: int, var, value) -> None:
     elif var.type in ("Integer", "Enumeration"):
         ok = execution.integer_initial_value(slave, var.value_reference, int(float(value)))
     elif var.type == "Boolean":
-        ok = execution.boolean_initial_value(slave, var.value_reference,
-                                             str(value).lower() in ("true", "1"))
+        ok = execution.boolean_initial_value(
+            slave, var.value_reference, str(value).lower() in ("true", "1")
+        )
     else:
         ok = execution.string_initial_value(slave, var.value_reference, str(value))
     assert ok, f"libcosim refused the initial value of {var.name}"
@@ -70,7 +80,7 @@ def run_libcosim(fmu_dir) -> dict[str, np.ndarray]:
     """The paper system (robocosim's ``paper_system``: its FMUs, parameters and connections) in
     libcosim, 10 s at 1 ms; the plant's F_n, x_D, y_D, z_D at every communication point."""
     resolved = paper_system(fmu_dir).resolve()
-    log_output_level(CosimLogLevel.WARNING)   # libcosim logs every FMU load at debug level
+    log_output_level(CosimLogLevel.WARNING)  # libcosim logs every FMU load at debug level
     execution = CosimExecution.from_step_size(H_NS)
     index = {}
     for name, info in resolved.infos.items():
@@ -82,21 +92,25 @@ def run_libcosim(fmu_dir) -> dict[str, np.ndarray]:
     for si, sv, ti, tv in resolved.connections:
         src, dst = resolved.infos[si].variables[sv], resolved.infos[ti].variables[tv]
         assert src.type == dst.type == "Real", (si, sv, ti, tv)
-        ok = execution.connect_real_variables(index[si], src.value_reference, index[ti],
-                                              dst.value_reference)
+        ok = execution.connect_real_variables(
+            index[si], src.value_reference, index[ti], dst.value_reference
+        )
         assert ok == 0, libcosimpy._internal.get_last_error_message()
     observer = CosimObserver.create_time_series(buffer_size=N_STEPS + 10)
     assert execution.add_observer(observer)
     plant = resolved.infos["plant"].variables
     for s in SIGNALS:
-        assert observer.start_time_series(index["plant"], plant[s].value_reference,
-                                          CosimVariableType.REAL)
-    assert execution.simulate_until(int(STOP_S * 1e9)), \
+        assert observer.start_time_series(
+            index["plant"], plant[s].value_reference, CosimVariableType.REAL
+        )
+    assert execution.simulate_until(int(STOP_S * 1e9)), (
         libcosimpy._internal.get_last_error_message()
+    )
     out = {}
     for s in SIGNALS:
-        times, steps, values = _real_samples(observer, index["plant"], plant[s].value_reference,
-                                             N_STEPS + 5)
+        times, steps, values = _real_samples(
+            observer, index["plant"], plant[s].value_reference, N_STEPS + 5
+        )
         out["time_ns"], out["step"], out[s] = times, steps, values
     return out
 
@@ -104,8 +118,13 @@ def run_libcosim(fmu_dir) -> dict[str, np.ndarray]:
 def test_libcosim_matches_jacobi(built_fmus):
     fmu_dir = next(iter(built_fmus.values())).parent
     theirs = run_libcosim(fmu_dir)
-    ours = cosimulate(paper_system(fmu_dir), step="1/1000", scheme="jacobi",
-                      stop_time=STOP_S, record=[f"plant.{s}" for s in SIGNALS]).signals
+    ours = cosimulate(
+        paper_system(fmu_dir),
+        step="1/1000",
+        scheme="jacobi",
+        stop_time=STOP_S,
+        record=[f"plant.{s}" for s in SIGNALS],
+    ).signals
     # the same grid: t = 0 (after initialization) and every step to 10 s
     assert len(ours) == N_STEPS + 1
     np.testing.assert_array_equal(theirs["step"], np.arange(N_STEPS + 1))

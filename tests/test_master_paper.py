@@ -7,14 +7,14 @@ import json
 
 import numpy as np
 import pytest
-
 from cli_helpers import robocosim
 
-from orchestration.master import Scheme, cosimulate
-from orchestration.metrics import scenario_metrics
-from orchestration.monolithic import run_monolithic
-from orchestration.scenario import Scenario
-from orchestration.system import paper_system
+from orchestration.cosim.master import cosimulate
+from orchestration.cosim.plan import Scheme
+from orchestration.paper.metrics import scenario_metrics
+from orchestration.paper.monolithic import run_monolithic
+from orchestration.paper.scenario import Scenario
+from orchestration.paper.wiring import paper_system
 
 
 @pytest.fixture(scope="module")
@@ -27,19 +27,24 @@ def test_converges_to_the_monolithic_reference_as_H_shrinks(fmu_dir):
     mono = run_monolithic(Scenario.paper(stop_time=T), output_interval=0.002).signals
     errs = []
     for H in ("0.002", "0.001", "0.0005"):
-        r = cosimulate(paper_system(fmu_dir), H, Scheme.GAUSS_SEIDEL, stop_time=T,
-                       record=["plant.F_n", "plant.x_D"])
+        r = cosimulate(
+            paper_system(fmu_dir),
+            H,
+            Scheme.GAUSS_SEIDEL,
+            stop_time=T,
+            record=["plant.F_n", "plant.x_D"],
+        )
         s = r.signals
-        k = int(round(0.002 / float(H)))   # rows at the monolithic's times
+        k = int(round(0.002 / float(H)))  # rows at the monolithic's times
         errs.append(np.max(np.abs(s["plant.F_n"][::k] - mono["plant.F_n"])))
     assert errs[0] > errs[1] > errs[2], errs
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all(orders > 0.7), (errs, orders)       # first order: a sampled controller
-    assert errs[2] < 0.1                              # N
+    assert np.all(orders > 0.7), (errs, orders)  # first order: a sampled controller
+    assert errs[2] < 0.1  # N
 
 
 def test_cooperative_behaviour_through_the_fmus(fmu_dir):
-    T = 46.0   # through the defect
+    T = 46.0  # through the defect
     r = cosimulate(paper_system(fmu_dir), "0.001", Scheme.GAUSS_SEIDEL, stop_time=T)
     m = scenario_metrics(r.signals)
     Ke, h, w = 1e4, 1e-3, 1e4
@@ -52,21 +57,39 @@ def test_cooperative_behaviour_through_the_fmus(fmu_dir):
 
 
 def test_jacobi_also_runs_the_paper_system_but_differs(fmu_dir):
-    gs = cosimulate(paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=0.5,
-                    record=["plant.F_n"]).signals
-    ja = cosimulate(paper_system(fmu_dir), "0.001", "jacobi", stop_time=0.5,
-                    record=["plant.F_n"]).signals
+    gs = cosimulate(
+        paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=0.5, record=["plant.F_n"]
+    ).signals
+    ja = cosimulate(
+        paper_system(fmu_dir), "0.001", "jacobi", stop_time=0.5, record=["plant.F_n"]
+    ).signals
     d = np.max(np.abs(gs["plant.F_n"] - ja["plant.F_n"]))
     assert 1e-4 < d < 1.0
 
 
 def test_cli_run_writes_csv_and_metadata(fmu_dir, tmp_path):
     out = tmp_path / "run"
-    r = robocosim("run", "--fmu-dir", str(fmu_dir), "--stop-time", "0.5", "--step", "1/400",
-                  "--scheme", "jacobi", "--record", "plant.*", "--record", "controller.u?",
-                  "--set", "controller.w_delta=0", "--output", str(out))
+    r = robocosim(
+        "run",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--stop-time",
+        "0.5",
+        "--step",
+        "1/400",
+        "--scheme",
+        "jacobi",
+        "--record",
+        "plant.*",
+        "--record",
+        "controller.u?",
+        "--set",
+        "controller.w_delta=0",
+        "--output",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
-    assert "warning" not in r.stderr, r.stderr   # e.g. a file left open inside an FMU
+    assert "warning" not in r.stderr, r.stderr  # e.g. a file left open inside an FMU
     data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
     assert data.dtype.names[0] == "time" and len(data) == 201
     assert "controller.u1" in data.dtype.names and "controller.F_d" not in data.dtype.names
@@ -78,18 +101,29 @@ def test_cli_run_writes_csv_and_metadata(fmu_dir, tmp_path):
     assert set(meta["guids"]) == {"plant", "controller"} and meta["versions"]["fmpy"]
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--step", "0"], "communication step '0' must be > 0"),
-    (["--step", "nan"], "not a number"),
-    (["--step", "0.0007"], "does not fit"),
-    (["--set", "controller.nope=1"], "unknown variable 'controller.nope'"),
-    (["--set", "plant.Ke=-5"], "'Ke' = -5.0"),
-    (["--rate", "plant=0"], "--rate 'plant=0'"),
-    (["--rate", "robot=2"], "unknown instance 'robot'"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--step", "0"], "communication step '0' must be > 0"),
+        (["--step", "nan"], "not a number"),
+        (["--step", "0.0007"], "does not fit"),
+        (["--set", "controller.nope=1"], "unknown variable 'controller.nope'"),
+        (["--set", "plant.Ke=-5"], "'Ke' = -5.0"),
+        (["--rate", "plant=0"], "--rate 'plant=0'"),
+        (["--rate", "robot=2"], "unknown instance 'robot'"),
+    ],
+)
 def test_cli_bad_input_is_one_line(fmu_dir, tmp_path, args, needle):
-    r = robocosim("run", "--fmu-dir", str(fmu_dir), "--stop-time", "0.1",
-                  "--output", str(tmp_path / "x"), *args)
+    r = robocosim(
+        "run",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--stop-time",
+        "0.1",
+        "--output",
+        str(tmp_path / "x"),
+        *args,
+    )
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -106,14 +140,24 @@ def test_cli_missing_corrupt_fmu_and_unconnected_input(fmu_dir, tmp_path):
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
     sysfile = tmp_path / "u.json"
-    sysfile.write_text(json.dumps({"instances": [
-        {"name": "plant", "fmu": str(fmu_dir / "RobotPlant.fmu")}]}))
+    sysfile.write_text(
+        json.dumps({"instances": [{"name": "plant", "fmu": str(fmu_dir / "RobotPlant.fmu")}]})
+    )
     # the plant alone: its unconnected inputs keep their start values, with a note naming them
-    r = robocosim("run", "--system", str(sysfile), "--stop-time", "0.01", "--no-figures",
-                  "--output", str(tmp_path / "z"))
+    r = robocosim(
+        "run",
+        "--system",
+        str(sysfile),
+        "--stop-time",
+        "0.01",
+        "--no-figures",
+        "--output",
+        str(tmp_path / "z"),
+    )
     assert r.returncode == 0, r.stderr
-    assert "note: unconnected inputs at their start values: plant.u1, plant.u2, plant.u3" \
-        in r.stdout
+    assert (
+        "note: unconnected inputs at their start values: plant.u1, plant.u2, plant.u3" in r.stdout
+    )
     meta = json.loads((tmp_path / "z" / "metadata.json").read_text())
     assert meta["inputs_at_start_value"] == ["plant.u1", "plant.u2", "plant.u3"]
     sysfile.write_text("{ not json")
@@ -123,11 +167,21 @@ def test_cli_missing_corrupt_fmu_and_unconnected_input(fmu_dir, tmp_path):
 
 def test_cli_system_file_runs_and_inspects(fmu_dir, tmp_path):
     sysfile = tmp_path / "paper.toml"
-    lines = ["stop_time = 0.2", "",
-             "[[instances]]", 'name = "plant"', f'fmu = "{fmu_dir / "RobotPlant.fmu"}"', "",
-             "[[instances]]", 'name = "controller"',
-             f'fmu = "{fmu_dir / "CooperativeController.fmu"}"', "rate = 2", ""]
+    lines = [
+        "stop_time = 0.2",
+        "",
+        "[[instances]]",
+        'name = "plant"',
+        f'fmu = "{fmu_dir / "RobotPlant.fmu"}"',
+        "",
+        "[[instances]]",
+        'name = "controller"',
+        f'fmu = "{fmu_dir / "CooperativeController.fmu"}"',
+        "rate = 2",
+        "",
+    ]
     from controller_src import INPUT_NAMES
+
     for n in INPUT_NAMES:
         lines += ["[[connections]]", f'from = "plant.{n}"', f'to = "controller.{n}"', ""]
     for i in (1, 2, 3):
@@ -145,7 +199,7 @@ def test_cli_system_file_runs_and_inspects(fmu_dir, tmp_path):
 
 
 def test_master_gauss_seidel_is_bit_identical_to_the_in_process_loop(fmu_dir):
-    from orchestration.inprocess import run_sampled
+    from orchestration.paper.sampled import run_sampled
 
     r = cosimulate(paper_system(fmu_dir), "0.001", "gauss-seidel", stop_time=0.5)
     ref = run_sampled(Scenario.paper(), 0.001, stop_time=0.5)
@@ -155,8 +209,19 @@ def test_master_gauss_seidel_is_bit_identical_to_the_in_process_loop(fmu_dir):
 
 
 def test_paper_system_with_linear_extrapolation_of_the_moments(fmu_dir, tmp_path):
-    r = robocosim("run", "--fmu-dir", str(fmu_dir), "--stop-time", "0.3", "--extrapolation", "1",
-                  "--record", "plant.F_n", "--output", str(tmp_path / "e"))
+    r = robocosim(
+        "run",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--stop-time",
+        "0.3",
+        "--extrapolation",
+        "1",
+        "--record",
+        "plant.F_n",
+        "--output",
+        str(tmp_path / "e"),
+    )
     assert r.returncode == 0, r.stderr
     assert "extrapolated (order 1) in a loop with direct feedthrough" in r.stderr
     meta = json.loads((tmp_path / "e" / "metadata.json").read_text())
@@ -164,4 +229,4 @@ def test_paper_system_with_linear_extrapolation_of_the_moments(fmu_dir, tmp_path
     hold = cosimulate(paper_system(fmu_dir), "0.001", stop_time=0.3, record=["plant.F_n"]).signals
     data = np.genfromtxt(tmp_path / "e" / "results.csv", delimiter=",", names=True, deletechars="")
     d = np.max(np.abs(data["plant.F_n"] - hold["plant.F_n"]))
-    assert 1e-6 < d < 0.5   # the moments now ramp inside each step
+    assert 1e-6 < d < 0.5  # the moments now ramp inside each step

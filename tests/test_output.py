@@ -10,15 +10,32 @@ import sys
 import numpy as np
 import pytest
 
-from orchestration.results import read_results, write_csv, write_table
+from orchestration.output.tables import read_results, write_csv, write_table
 
 
 def _hard_values() -> np.ndarray:
     rng = np.random.default_rng(7)
     bits = rng.integers(0, 2**64, 20000, dtype=np.uint64).view(np.float64)
-    special = [0.1, 1 / 3, -0.0, 0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
-               1e22, 1e16, 1e17, 9.999999999999999e16, 1e-7, 1e-4, 1e-5, 0.30000000000000004,
-               0.001, -99.5, 123456789012345678.0]
+    special = [
+        0.1,
+        1 / 3,
+        -0.0,
+        0.0,
+        5e-324,
+        2.2250738585072014e-308,
+        1.7976931348623157e308,
+        1e22,
+        1e16,
+        1e17,
+        9.999999999999999e16,
+        1e-7,
+        1e-4,
+        1e-5,
+        0.30000000000000004,
+        0.001,
+        -99.5,
+        123456789012345678.0,
+    ]
     scaled = rng.standard_normal(20000) * 10.0 ** rng.integers(-30, 30, 20000)
     x = np.concatenate([bits, special, scaled])
     return x[np.isfinite(x)]
@@ -39,7 +56,7 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
 @pytest.mark.parametrize("without_orjson", [False, True])
 def test_float_csv_reads_back_bit_for_bit(tmp_path, monkeypatch, without_orjson):
     if without_orjson:
-        monkeypatch.setitem(sys.modules, "orjson", None)      # import orjson raises ImportError
+        monkeypatch.setitem(sys.modules, "orjson", None)  # import orjson raises ImportError
     x = _hard_values()
     n = len(x) // 3 * 3
     sig = _table({"time": x[:n:3].copy(), "a.x": x[1:n:3].copy(), "a.y": x[2:n:3].copy()})
@@ -62,8 +79,10 @@ def test_non_finite_values_and_the_fallback_write_the_same_values(tmp_path, monk
     monkeypatch.setitem(sys.modules, "orjson", None)
     write_csv(sig, tmp_path / "slow.csv")
     fast, slow = (tmp_path / "fast.csv").read_text(), (tmp_path / "slow.csv").read_text()
-    a, b = ([float(v) for line in text.splitlines()[1:] for v in line.split(",")]
-            for text in (fast, slow))
+    a, b = (
+        [float(v) for line in text.splitlines()[1:] for v in line.split(",")]
+        for text in (fast, slow)
+    )
     assert np.array_equal(np.array(a), np.array(b), equal_nan=True)
     rows = fast.splitlines()
     assert rows[4] == "3.0,nan" and rows[19001] == "19000.0,-inf" and rows[19002] == "19001.0,inf"
@@ -71,12 +90,22 @@ def test_non_finite_values_and_the_fallback_write_the_same_values(tmp_path, monk
 
 
 def _typed() -> tuple[np.ndarray, dict]:
-    sig = _table({"time": np.array([0.0, 0.5, 1.0]), "c.count": np.array([1, -2, 3], "i4"),
-                  "c.on": np.array([True, False, True]),
-                  "c.text": np.array(["a", 'b, "q"', ""], "U6"),
-                  "c.x": np.array([0.1, np.nan, -5e-324])})
-    types = {"time": "Real", "c.count": "Integer", "c.on": "Boolean", "c.text": "String",
-             "c.x": "Real"}
+    sig = _table(
+        {
+            "time": np.array([0.0, 0.5, 1.0]),
+            "c.count": np.array([1, -2, 3], "i4"),
+            "c.on": np.array([True, False, True]),
+            "c.text": np.array(["a", 'b, "q"', ""], "U6"),
+            "c.x": np.array([0.1, np.nan, -5e-324]),
+        }
+    )
+    types = {
+        "time": "Real",
+        "c.count": "Integer",
+        "c.on": "Boolean",
+        "c.text": "String",
+        "c.x": "Real",
+    }
     return sig, types
 
 
@@ -103,19 +132,35 @@ def _run(*args, env_path=None):
     env = dict(os.environ)
     if env_path:
         env["PYTHONPATH"] = str(env_path) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "orchestration", *args], capture_output=True,
-                          text=True, timeout=300, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestration", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
 
 
 def test_run_writes_npz_and_prints_the_sizes(tmp_path, built_fmus):
     fmu_dir = next(iter(built_fmus.values())).parent
     out = tmp_path / "res"
-    r = _run("run", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir), "--output", str(out),
-             "--format", "npz", "--figure-format", "svg")
+    r = _run(
+        "run",
+        "--stop-time",
+        "0.05",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(out),
+        "--format",
+        "npz",
+        "--figure-format",
+        "svg",
+    )
     assert r.returncode == 0, r.stderr
     assert (out / "results.npz").is_file() and not (out / "results.csv").exists()
     size = (out / "results.npz").stat().st_size
-    line, = [ln for ln in r.stdout.splitlines() if ln.startswith("outputs in ")]
+    (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("outputs in ")]
     assert f"results.npz {size / 1000:.1f} kB" in line and "metadata.json" in line
     assert "9 figures (svg)" in line
     assert len(list((out / "figures").glob("*.svg"))) == 9
@@ -123,8 +168,16 @@ def test_run_writes_npz_and_prints_the_sizes(tmp_path, built_fmus):
     assert len(back) == 51 and back["time"][-1] == 0.05
     assert json.loads((out / "metadata.json").read_text())["results_file"] == "results.npz"
     # the same folder again as CSV: the npz of the run before goes
-    r = _run("run", "--stop-time", "0.02", "--fmu-dir", str(fmu_dir), "--output", str(out),
-             "--no-figures")
+    r = _run(
+        "run",
+        "--stop-time",
+        "0.02",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(out),
+        "--no-figures",
+    )
     assert r.returncode == 0, r.stderr
     assert not (out / "results.npz").exists() and len(read_results(out)) == 21
 
@@ -134,9 +187,19 @@ def test_parquet_without_pyarrow_is_one_line_naming_it(tmp_path, built_fmus):
     (fake / "pyarrow").mkdir(parents=True)
     (fake / "pyarrow" / "__init__.py").write_text("raise ImportError('no pyarrow here')\n")
     fmu_dir = next(iter(built_fmus.values())).parent
-    r = _run("run", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir), "--output",
-             str(tmp_path / "res"), "--format", "parquet", env_path=fake)
+    r = _run(
+        "run",
+        "--stop-time",
+        "0.05",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(tmp_path / "res"),
+        "--format",
+        "parquet",
+        env_path=fake,
+    )
     assert r.returncode == 2
     assert "pyarrow" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "res").exists()      # refused before the run
+    assert not (tmp_path / "res").exists()  # refused before the run

@@ -10,8 +10,18 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant_src import (ROS2, ROS34PW2, ParameterError, PlantParameters, ReachError, RobotPlant,
-                       RosenbrockIntegrator, forward, inverse, jacobian)
+from plant_src import (
+    ROS2,
+    ROS34PW2,
+    ParameterError,
+    PlantParameters,
+    ReachError,
+    RobotPlant,
+    RosenbrockIntegrator,
+    forward,
+    inverse,
+    jacobian,
+)
 from plant_src.kinematics import jacobian_dot_qdot
 
 RNG = np.random.default_rng(1)
@@ -21,8 +31,9 @@ GEOM = PLANT.geometry
 
 def workspace_samples(n=200):
     """Joint angles over the Scorbot's travel (shoulder -35..130 deg, elbow -130..130 deg)."""
-    return np.column_stack([RNG.uniform(-2.5, 2.5, n), RNG.uniform(-0.6, 2.2, n),
-                            RNG.uniform(-2.25, 2.25, n)])
+    return np.column_stack(
+        [RNG.uniform(-2.5, 2.5, n), RNG.uniform(-0.6, 2.2, n), RNG.uniform(-2.25, 2.25, n)]
+    )
 
 
 def test_documented_values_at_start_pose():
@@ -30,8 +41,11 @@ def test_documented_values_at_start_pose():
     # the lumped terms of docs/model.md 2.2 with the parameters of 2.3, derived independently
     q0 = inverse(GEOM, 0.5, 0.0, 0.10)
     np.testing.assert_allclose(q0, [0.0, 0.02472, -0.79350], atol=5e-6)
-    np.testing.assert_allclose(PLANT.mass_matrix(q0), [[0.19525, 0, 0], [0, 0.13974, 0.04416],
-                                                       [0, 0.04416, 0.02556]], atol=5e-6)
+    np.testing.assert_allclose(
+        PLANT.mass_matrix(q0),
+        [[0.19525, 0, 0], [0, 0.13974, 0.04416], [0, 0.04416, 0.02556]],
+        atol=5e-6,
+    )
     np.testing.assert_allclose(PLANT.gravity(q0), [0, 4.9749, 0.8461], atol=5e-5)
 
 
@@ -46,8 +60,12 @@ def test_Mdot_minus_2C_is_skew_symmetric():
     eps = 1e-6
     for q in workspace_samples(50):
         qd = RNG.normal(size=3)
-        Mdot = sum((np.array(PLANT.mass_matrix(q + eps * e)) - np.array(PLANT.mass_matrix(q - eps * e)))
-                   / (2 * eps) * qd[i] for i, e in enumerate(np.eye(3)))
+        Mdot = sum(
+            (np.array(PLANT.mass_matrix(q + eps * e)) - np.array(PLANT.mass_matrix(q - eps * e)))
+            / (2 * eps)
+            * qd[i]
+            for i, e in enumerate(np.eye(3))
+        )
         N = Mdot - 2 * np.array(PLANT.coriolis_matrix(q, qd))
         assert np.max(np.abs(N + N.T)) < 1e-8, q
         assert np.max(np.abs(N)) > 1e-4  # not trivially zero
@@ -57,9 +75,13 @@ def test_jacobian_matches_finite_differences():
     eps = 1e-7
     for q in workspace_samples(50):
         J = np.array(jacobian(GEOM, *q))
-        Jfd = np.column_stack([(np.array(forward(GEOM, *(q + eps * e)))
-                                - np.array(forward(GEOM, *(q - eps * e)))) / (2 * eps)
-                               for e in np.eye(3)])
+        Jfd = np.column_stack(
+            [
+                (np.array(forward(GEOM, *(q + eps * e))) - np.array(forward(GEOM, *(q - eps * e))))
+                / (2 * eps)
+                for e in np.eye(3)
+            ]
+        )
         np.testing.assert_allclose(J, Jfd, atol=1e-8)
 
 
@@ -67,8 +89,11 @@ def test_jacobian_dot_qdot_matches_finite_differences():
     eps = 1e-6
     for q in workspace_samples(20):
         qd = RNG.normal(size=3)
-        fd = (np.array(jacobian(GEOM, *(q + eps * qd))) - np.array(jacobian(GEOM, *(q - eps * qd)))) \
-            / (2 * eps) @ qd
+        fd = (
+            (np.array(jacobian(GEOM, *(q + eps * qd))) - np.array(jacobian(GEOM, *(q - eps * qd))))
+            / (2 * eps)
+            @ qd
+        )
         np.testing.assert_allclose(jacobian_dot_qdot(GEOM, q, qd), fd, atol=1e-7)
 
 
@@ -79,10 +104,13 @@ def test_inverse_kinematics_round_trip():
         assert q[2] < 0  # elbow up
         np.testing.assert_allclose(forward(GEOM, *q), p, atol=1e-12)
     # elbow-up poses with the tool in front of the column (r > 0)
-    for q in np.column_stack([RNG.uniform(-2.5, 2.5, 100), RNG.uniform(-0.5, 1.0, 100),
-                              RNG.uniform(-2.2, -0.1, 100)]):
-        if math.hypot(*forward(GEOM, *q)[:2]) < 0.02 or np.cos(q[1]) * GEOM.l2 + GEOM.l1 + (
-                GEOM.l3 + GEOM.d5) * np.cos(q[1] + q[2]) <= 0.02:
+    for q in np.column_stack(
+        [RNG.uniform(-2.5, 2.5, 100), RNG.uniform(-0.5, 1.0, 100), RNG.uniform(-2.2, -0.1, 100)]
+    ):
+        if (
+            math.hypot(*forward(GEOM, *q)[:2]) < 0.02
+            or np.cos(q[1]) * GEOM.l2 + GEOM.l1 + (GEOM.l3 + GEOM.d5) * np.cos(q[1] + q[2]) <= 0.02
+        ):
             continue  # tool on or behind the column axis: IK returns the mirrored pose
         np.testing.assert_allclose(inverse(GEOM, *forward(GEOM, *q)), q, atol=1e-9)
 
@@ -104,11 +132,18 @@ def test_derivative_equals_terms_of_equation_1():
         o = plant.outputs(t, x)
         lam = np.array([o.F_x, o.F_y, o.F_n])
         J = np.array(jacobian(plant.geometry, *q))
-        rhs = (u + J.T @ lam - np.array(plant.coriolis_matrix(q, qd)) @ qd
-               - np.array(plant.joint_friction(qd)) - np.array(plant.gravity(q))
-               - np.array(plant.disturbance(t)))
+        rhs = (
+            u
+            + J.T @ lam
+            - np.array(plant.coriolis_matrix(q, qd)) @ qd
+            - np.array(plant.joint_friction(qd))
+            - np.array(plant.gravity(q))
+            - np.array(plant.disturbance(t))
+        )
         qdd = np.linalg.solve(np.array(plant.mass_matrix(q)), rhs)
-        np.testing.assert_allclose(plant.derivative(t, x, u), np.r_[qd, qdd], rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(
+            plant.derivative(t, x, u), np.r_[qd, qdd], rtol=1e-10, atol=1e-10
+        )
 
 
 def state_at(x, y, depth):
@@ -123,7 +158,7 @@ def test_normal_force_is_stiffness_times_penetration():
         o = PLANT.outputs(0.0, state_at(0.45, 0.05, depth))
         assert o.F_n == pytest.approx(p.Ke * depth, rel=1e-9)
         assert o.penetration == pytest.approx(depth, rel=1e-9)
-    assert PLANT.outputs(0.0, state_at(0.45, 0.05, -1e-4)).F_n == 0.0   # no contact: no force
+    assert PLANT.outputs(0.0, state_at(0.45, 0.05, -1e-4)).F_n == 0.0  # no contact: no force
     # in the defect (x <= defect_x) the surface is defect_depth lower
     o = PLANT.outputs(0.0, state_at(0.21, 0.0, 1.5e-3))
     assert o.z_s == pytest.approx(p.z0 - p.defect_depth)
@@ -175,8 +210,14 @@ def test_energy_is_conserved_without_friction_and_contact(tol):
 
 
 def exact(plant, x, t0, t1, u):
-    sol = solve_ivp(lambda t, y: plant.derivative(t, y.tolist(), u), (t0, t1), x, method="Radau",
-                    rtol=1e-12, atol=1e-14)
+    sol = solve_ivp(
+        lambda t, y: plant.derivative(t, y.tolist(), u),
+        (t0, t1),
+        x,
+        method="Radau",
+        rtol=1e-12,
+        atol=1e-14,
+    )
     return sol.y[:, -1]
 
 
@@ -204,7 +245,7 @@ def test_integrator_lands_on_interval_end_and_counts_substeps():
     assert integ.steps_taken == 10
     integ.advance(x, 0.2, 0.2 + 3.5e-4, (0.0, 4.9, 0.85))
     assert integ.steps_taken == 14
-    integ.advance(x, 20.0, 20.001, (0.0, 4.9, 0.85))   # 20.001 - 20.0 > 1e-3 by rounding only
+    integ.advance(x, 20.0, 20.001, (0.0, 4.9, 0.85))  # 20.001 - 20.0 > 1e-3 by rounding only
     assert integ.steps_taken == 24
 
 
@@ -231,8 +272,14 @@ def test_input_polynomial_matches_exact_solution(quadratic):
     x = state_at(0.45, 0.05, 1e-3)
     u0, du = np.array([0.1, 4.0, 1.0]), np.array([2.0, -3.0, 1.5])
     ddu = np.array([-300.0, 200.0, 100.0]) if quadratic else np.zeros(3)
-    sol = solve_ivp(lambda t, y: plant.derivative(t, y.tolist(), tuple(u0 + du * t + ddu * t * t / 2)),
-                    (0, 0.01), x, method="Radau", rtol=1e-12, atol=1e-14)
+    sol = solve_ivp(
+        lambda t, y: plant.derivative(t, y.tolist(), tuple(u0 + du * t + ddu * t * t / 2)),
+        (0, 0.01),
+        x,
+        method="Radau",
+        rtol=1e-12,
+        atol=1e-14,
+    )
     integ = RosenbrockIntegrator(plant, 1e-3, tolerance=1e-10)
     y = integ.advance(x, 0.0, 0.01, tuple(u0), tuple(du), tuple(ddu))
     y_lower = integ.advance(x, 0.0, 0.01, tuple(u0), tuple(du) if quadratic else (0, 0, 0))
@@ -240,8 +287,10 @@ def test_input_polynomial_matches_exact_solution(quadratic):
     assert np.max(np.abs(np.array(y_lower) - sol.y[:, -1])) > 1e-7
 
 
-@pytest.mark.parametrize("name,value", [("Ke", -1.0), ("m2", 0.0), ("mu", float("nan")),
-                                        ("max_internal_step", 0.0), ("lc2", 0.5)])
+@pytest.mark.parametrize(
+    "name,value",
+    [("Ke", -1.0), ("m2", 0.0), ("mu", float("nan")), ("max_internal_step", 0.0), ("lc2", 0.5)],
+)
 def test_invalid_parameters_name_parameter_and_value(name, value):
     with pytest.raises(ParameterError) as exc:
         PlantParameters({name: value})
@@ -249,20 +298,24 @@ def test_invalid_parameters_name_parameter_and_value(name, value):
 
 
 def test_runtime_models_need_no_numpy():
-    code = ("import sys, plant_src, controller_src, controller_src.sampled\n"
-            "from plant_src import RobotPlant, RosenbrockIntegrator\n"
-            "p = RobotPlant(); x = RosenbrockIntegrator(p).advance(p.initial_state(), 0, 1e-3, (0, 5, 1))\n"
-            "c = controller_src.CooperativeController(); c.evaluate(0.5, c.initial_state(), "
-            "p.outputs(0, x)[10:16] + (0, 0, 1, 0))\n"
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('numpy', 'scipy')]\n"
-            "assert not bad, bad\n")
+    code = (
+        "import sys, plant_src, controller_src, controller_src.sampled\n"
+        "from plant_src import RobotPlant, RosenbrockIntegrator\n"
+        "p = RobotPlant(); x = RosenbrockIntegrator(p).advance(p.initial_state(), 0, 1e-3, (0, 5, 1))\n"
+        "c = controller_src.CooperativeController(); c.evaluate(0.5, c.initial_state(), "
+        "p.outputs(0, x)[10:16] + (0, 0, 1, 0))\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('numpy', 'scipy')]\n"
+        "assert not bad, bad\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_unrolled_four_stage_step_equals_the_generic_one():
     plant = RobotPlant(PlantParameters(disturbance_amplitude=0.05))
-    for x, du in ((state_at(0.45, 0.05, 1e-3), (0.0, 0.0, 0.0)),
-                  (state_at(0.21, -0.02, 1.2e-3), (1.0, -2.0, 0.5))):   # in the defect's edge too
+    for x, du in (
+        (state_at(0.45, 0.05, 1e-3), (0.0, 0.0, 0.0)),
+        (state_at(0.21, -0.02, 1.2e-3), (1.0, -2.0, 0.5)),
+    ):  # in the defect's edge too
         x[3:] = [0.03, -0.02, 0.04]
         for tol in (1e-7, 0.0):
             a = RosenbrockIntegrator(plant, 1e-3, ROS34PW2, tol)
@@ -271,5 +324,5 @@ def test_unrolled_four_stage_step_equals_the_generic_one():
             u = (0.1, 4.0, 1.0)
             ya = a.advance(x, 2.0, 2.01, u, du, (30.0, -20.0, 5.0))
             yb = b.advance(x, 2.0, 2.01, u, du, (30.0, -20.0, 5.0))
-            np.testing.assert_allclose(ya, yb, rtol=1e-10, atol=1e-12)   # sums associate differently
+            np.testing.assert_allclose(ya, yb, rtol=1e-10, atol=1e-12)  # sums associate differently
             assert a.steps_taken == b.steps_taken

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestration.metrics import scenario_metrics
-from orchestration.monolithic import run_monolithic
-from orchestration.scenario import Scenario
+from orchestration.paper.metrics import scenario_metrics
+from orchestration.paper.monolithic import run_monolithic
+from orchestration.paper.scenario import Scenario
 from plant_src import ParameterError, PlantParameters, forward
 
 STOP = 50.0  # s: past the defect (about 31.9-43.1 s) but shorter than the full 80 s
@@ -33,16 +33,16 @@ def runs():
 
 def test_force_follows_desired_force_off_the_defect(runs):
     m = runs[1.0e4][2]
-    assert m["max_abs_force_error_off_defect"] < 0.3   # N (measured about 0.10 N)
+    assert m["max_abs_force_error_off_defect"] < 0.3  # N (measured about 0.10 N)
     assert m["rms_force_error_off_defect"] < 0.15
 
 
 def test_defect_lowers_force_and_deviates_tool_by_predicted_amounts(runs):
     sc, res, m = runs[1.0e4]
     Ke, h, w = sc.plant.Ke, sc.plant.defect_depth, sc.controller.w_delta
-    assert m["defect_time_s"] > 8.0                       # the path really crosses the defect
-    assert m["force_drop_in_defect"] > 1.0               # nonzero drop ...
-    assert m["mean_delta_in_defect"] > 1e-4              # ... and nonzero deviation
+    assert m["defect_time_s"] > 8.0  # the path really crosses the defect
+    assert m["force_drop_in_defect"] > 1.0  # nonzero drop ...
+    assert m["mean_delta_in_defect"] > 1e-4  # ... and nonzero deviation
     assert m["mean_force_in_defect"] == pytest.approx(10.0 - Ke * h * w / (Ke + w), abs=0.25)
     assert m["mean_delta_in_defect"] == pytest.approx(Ke * h / (Ke + w), abs=3e-5)
 
@@ -62,15 +62,16 @@ def test_larger_cooperation_gain_smaller_deviation_larger_force_drop(runs):
     for w in ws:
         sc = runs[w][0]
         Ke, h = sc.plant.Ke, sc.plant.defect_depth
-        assert runs[w][2]["mean_force_in_defect"] == pytest.approx(10 - Ke * h * w / (Ke + w),
-                                                                   abs=0.25)
+        assert runs[w][2]["mean_force_in_defect"] == pytest.approx(
+            10 - Ke * h * w / (Ke + w), abs=0.25
+        )
 
 
 def test_weights_bounded_and_tangential_errors_small(runs):
     for w in W_DELTAS:
         m = runs[w][2]
         assert m["max_W_tau_norm"] < 30 and m["max_W_n_norm"] < 30
-        assert m["max_tangential_error"] < 1e-3   # m, after the first 3 s (measured 0.24 mm)
+        assert m["max_tangential_error"] < 1e-3  # m, after the first 3 s (measured 0.24 mm)
         assert np.all(np.isfinite(runs[w][1].states))
 
 
@@ -78,7 +79,8 @@ def test_initial_pose_is_on_the_path_start_on_the_surface(runs):
     sc, res, _ = runs[1.0e4]
     s0 = res.signals[0]
     assert (s0["plant.x_D"], s0["plant.y_D"]) == pytest.approx(
-        (s0["controller.x_d"], s0["controller.y_d"]), abs=1e-12)
+        (s0["controller.x_d"], s0["controller.y_d"]), abs=1e-12
+    )
     assert s0["plant.F_n"] == pytest.approx(0.0, abs=1e-9)
     default_pose = [sc.plant.q1_0, sc.plant.q2_0, sc.plant.q3_0]
     assert default_pose == [PlantParameters.spec(n).default for n in ("q1_0", "q2_0", "q3_0")]

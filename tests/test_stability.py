@@ -1,5 +1,5 @@
 """Stability limits (orchestration.study.stability) and the analytical oscillator
-(orchestration.study.oscillator): step grid, bisection, run verdict, theory, and the measured
+(orchestration.oscillator.system): step grid, bisection, run verdict, theory, and the measured
 limit through the MassBody and SpringDamper FMUs against docs/cosimulation.md 2.2."""
 
 from __future__ import annotations
@@ -13,18 +13,34 @@ import numpy as np
 import pytest
 
 from orchestration import CoSimError, cosimulate
-from orchestration.master import coupling_order, time_grid
-from orchestration.study.oscillator import (OSCILLATOR_SIGNALS, build_oscillator_fmus,
-                                            damping_ratio, limit_formula, one_step_matrix,
-                                            oscillator_recurrence, oscillator_system,
-                                            spectral_radius, theoretical_limit,
-                                            write_oscillator_system)
-from orchestration.study.stability import (StabilityLimit, assess_run, divergence_verdict,
-                                           fitting_steps, snap_step, stability_limit, step_counts)
-from orchestration.system import SystemError_, load_system
-
+from orchestration.cosim.grid import time_grid
+from orchestration.cosim.plan import coupling_order
+from orchestration.errors import InputError
+from orchestration.oscillator.system import (
+    OSCILLATOR_SIGNALS,
+    build_oscillator_fmus,
+    damping_ratio,
+    limit_formula,
+    one_step_matrix,
+    oscillator_recurrence,
+    oscillator_system,
+    spectral_radius,
+    theoretical_limit,
+    write_oscillator_system,
+)
+from orchestration.study.stability import (
+    StabilityLimit,
+    assess_run,
+    divergence_verdict,
+    fitting_steps,
+    snap_step,
+    stability_limit,
+    step_counts,
+)
+from orchestration.system.files import load_system
 
 # ------------------------------------------------------------------------------ step grid
+
 
 def test_fitting_steps_are_exact_and_largest_first():
     steps = fitting_steps(0.0, 1.0, "1/70", "1/50")
@@ -33,7 +49,7 @@ def test_fitting_steps_are_exact_and_largest_first():
         assert time_grid(0.0, 1.0, h, {}) == 1 / h
     # a start time that is not 0: the master's exact reading of the decimal times
     steps = fitting_steps(0.1, 0.7, 0.05, 0.1)
-    assert steps == [Fraction(3, 5) / n for n in range(6, 13)]   # 0.1 .. 0.05 s
+    assert steps == [Fraction(3, 5) / n for n in range(6, 13)]  # 0.1 .. 0.05 s
     assert all(isinstance(h, Fraction) for h in steps)
     for h in steps:
         n = time_grid(0.1, 0.7, h, {})
@@ -48,15 +64,15 @@ def test_fitting_steps_bounds_are_inclusive_and_rates_divide():
 
 
 def test_fitting_steps_bad_ranges_are_clear_errors():
-    with pytest.raises(SystemError_, match="empty step range"):
+    with pytest.raises(InputError, match="empty step range"):
         fitting_steps(0.0, 1.0, 0.5, 0.1)
-    with pytest.raises(SystemError_, match="no communication step in"):
+    with pytest.raises(InputError, match="no communication step in"):
         fitting_steps(0.0, 1.0, 0.6, 0.9)
-    with pytest.raises(SystemError_, match="must be > 0"):
+    with pytest.raises(InputError, match="must be > 0"):
         fitting_steps(0.0, 1.0, 0.0, 0.1)
-    with pytest.raises(SystemError_, match="after the start time"):
+    with pytest.raises(InputError, match="after the start time"):
         fitting_steps(1.0, 1.0, 0.01, 0.1)
-    with pytest.raises(SystemError_, match="more than the limit"):
+    with pytest.raises(InputError, match="more than the limit"):
         fitting_steps(0.0, 100.0, 1e-6, 1.0, limit=1000)
 
 
@@ -69,25 +85,34 @@ def test_snap_step_picks_the_nearest_fitting_step():
 
 # ------------------------------------------------------------------------------ bisection
 
+
 def threshold(limit, calls=None):
     def is_stable(h):
         if calls is not None:
             calls.append(h)
         return (h <= limit, f"synthetic threshold {limit}")
+
     return is_stable
 
 
 def test_bisection_brackets_a_known_threshold():
     calls = []
-    lim = stability_limit(threshold(Fraction(123, 10000), calls), 0.0, 20.0, 1e-3, 0.1,
-                          rel_tol=0.01, label="synthetic")
+    lim = stability_limit(
+        threshold(Fraction(123, 10000), calls),
+        0.0,
+        20.0,
+        1e-3,
+        0.1,
+        rel_tol=0.01,
+        label="synthetic",
+    )
     a, b = lim.largest_stable, lim.smallest_unstable
     assert a <= Fraction(123, 10000) < b
     assert lim.bracket_width <= 0.01 and lim.converged and lim.monotone
-    assert [h for h, _, _ in lim.evaluations] == calls          # each step judged once, in order
+    assert [h for h, _, _ in lim.evaluations] == calls  # each step judged once, in order
     assert len(calls) == len(set(calls)) <= 2 + math.ceil(math.log2(math.log(100) / 0.01))
     assert calls[0] == Fraction(1, 10) and calls[1] == Fraction(1, 1000)
-    for h in calls:                                           # every tried step fits the grid
+    for h in calls:  # every tried step fits the grid
         assert (20 / h).denominator == 1
     assert abs(lim.estimate - 0.0123) / 0.0123 < 0.01
     d = lim.as_dict()
@@ -111,13 +136,19 @@ def test_bisection_edge_cases():
 def test_bisection_reports_a_non_monotone_finding():
     lim = stability_limit(lambda h: (h > 0.05, "inverted"), 0.0, 10.0, 0.01, 0.1)
     assert not lim.monotone and "non-monotone" in lim.note
+
     # a band of instability below the limit, found by the verification steps below it
-    band = (lambda h: (h <= 0.05 and not 0.004 < h < 0.006, "band"))
-    assert stability_limit(band, 0.0, 10.0, 0.001, 0.1).monotone       # bisection cannot see it
+    def band(h):
+        return (h <= 0.05 and not 0.004 < h < 0.006, "band")
+
+    assert stability_limit(band, 0.0, 10.0, 0.001, 0.1).monotone  # bisection cannot see it
     lim = stability_limit(band, 0.0, 10.0, 0.001, 0.1, verify=4)
     assert not lim.monotone and "unstable below the stable 0.05 s" in lim.note
+
     # an island of stability above the limit, found by the verification steps above it
-    island = (lambda h: (h <= 0.01 or 0.05 < h < 0.07, "island"))
+    def island(h):
+        return (h <= 0.01 or 0.05 < h < 0.07, "island")
+
     lim = stability_limit(island, 0.0, 10.0, 0.001, 0.1, verify=3)
     assert not lim.monotone and "stable above the unstable" in lim.note
     lim = stability_limit(threshold(0.05), 0.0, 10.0, 0.001, 0.1, verify=4)
@@ -125,15 +156,16 @@ def test_bisection_reports_a_non_monotone_finding():
 
 
 def test_bisection_bad_input():
-    with pytest.raises(SystemError_, match="empty step range"):
+    with pytest.raises(InputError, match="empty step range"):
         stability_limit(threshold(0.1), 0.0, 1.0, 0.5, 0.1)
-    with pytest.raises(SystemError_, match="relative tolerance"):
+    with pytest.raises(InputError, match="relative tolerance"):
         stability_limit(threshold(0.1), 0.0, 1.0, 0.01, 0.1, rel_tol=0.0)
-    with pytest.raises(SystemError_, match="no communication step"):
+    with pytest.raises(InputError, match="no communication step"):
         stability_limit(threshold(0.1), 0.0, 1.0, 0.6, 0.9)
 
 
 # ------------------------------------------------------------------------------ verdict
+
 
 def record(t, **cols):
     dtype = [("time", "f8")] + [(k, "f8") for k in cols]
@@ -181,22 +213,30 @@ def test_verdict_non_finite_bounds_errors_and_early_stops():
     assert v.status == "diverged" and v.time == pytest.approx(12.0) and "not finite" in v.reason
     v = assess_run(record(T_, **{"a.x": 0.5 * T_}), ["a.x"], bound=4.0)
     assert v.status == "diverged" and v.time == pytest.approx(8.01) and "bound 4" in v.reason
-    v = assess_run(record(T_, **{"a.x": 0.5 * T_, "b.y": 0 * T_}), ["a.x", "b.y"],
-                   bound={"b.*": 1.0})
-    assert v.stable                               # a.x has no bound; drift alone is not growth
-    v = assess_run(None, ["a.x"], error="instance 'mass': non-finite output x, v after fmi2DoStep "
-                                        "to t = 3.25 s")
+    v = assess_run(
+        record(T_, **{"a.x": 0.5 * T_, "b.y": 0 * T_}), ["a.x", "b.y"], bound={"b.*": 1.0}
+    )
+    assert v.stable  # a.x has no bound; drift alone is not growth
+    v = assess_run(
+        None,
+        ["a.x"],
+        error="instance 'mass': non-finite output x, v after fmi2DoStep to t = 3.25 s",
+    )
     assert v.status == "diverged" and v.time == 3.25
-    v = assess_run(record(T_[:10], **{"a.x": y[:10]}), ["a.x"],
-                   error="instance 'mass': fmi2DoStep returned fmi2Discard at t = 0.05 s\nlog")
+    v = assess_run(
+        record(T_[:10], **{"a.x": y[:10]}),
+        ["a.x"],
+        error="instance 'mass': fmi2DoStep returned fmi2Discard at t = 0.05 s\nlog",
+    )
     assert v.status == "failed" and "\n" not in v.reason and v.time == 0.05
     v = assess_run(record(T_[:500], **{"a.x": y[:500]}), ["a.x"], stop_time=20.0)
     assert v.status == "failed" and "before the stop time" in v.reason
-    with pytest.raises(SystemError_, match="'b.z' to judge is not recorded"):
+    with pytest.raises(InputError, match="'b.z' to judge is not recorded"):
         assess_run(record(T_, **{"a.x": y}), ["b.z"])
 
 
 # ------------------------------------------------------------------------------ theory
+
 
 def test_theory_matches_the_notes():
     # Gauss-Seidel: det = 1 - 2 zeta mu + mu^2/2 < 1 <=> H < 2c/k, whatever m
@@ -206,23 +246,24 @@ def test_theory_matches_the_notes():
     h = 0.03
     A = one_step_matrix("gauss-seidel", h, 1.0, 100.0, 2.0)[:2, :2]
     zeta, mu = 0.1, 10.0 * h
-    assert np.linalg.det(A) == pytest.approx(1 - 2 * zeta * mu + mu ** 2 / 2, rel=1e-12)
+    assert np.linalg.det(A) == pytest.approx(1 - 2 * zeta * mu + mu**2 / 2, rel=1e-12)
     # Jacobi: mu*/zeta = 1.333 at zeta = 0.01, 1.32 at 0.1, 1.27 at 0.2 (docs/cosimulation.md 2.2)
     for zeta, ratio in ((0.01, 1.333), (0.1, 1.32), (0.2, 1.27)):
         c = 2 * zeta * math.sqrt(100.0)
         mu_star = 10.0 * theoretical_limit("jacobi", 1.0, 100.0, c)
         assert mu_star / zeta == pytest.approx(ratio, abs=0.006)
     assert theoretical_limit("jacobi") == pytest.approx(0.0131753, rel=1e-5)
-    assert theoretical_limit("gauss-seidel", 1.0, 100.0, 0.0) == 0.0   # undamped: never stable
+    assert theoretical_limit("gauss-seidel", 1.0, 100.0, 0.0) == 0.0  # undamped: never stable
     assert damping_ratio(1.0, 100.0, 2.0) == pytest.approx(0.1)
     assert spectral_radius("jacobi", 0.0125) < 1.0 < spectral_radius("jacobi", 0.0139)
-    with pytest.raises(SystemError_, match="unknown coupling scheme"):
+    with pytest.raises(InputError, match="unknown coupling scheme"):
         theoretical_limit("newton")
-    with pytest.raises(SystemError_, match="m = -1.0 must be finite and > 0"):
+    with pytest.raises(InputError, match="m = -1.0 must be finite and > 0"):
         oscillator_system("unused", m=-1.0, build=False)
 
 
 # ------------------------------------------------------------------------------ the FMUs
+
 
 @pytest.fixture(scope="module")
 def osc_dir(tmp_path_factory):
@@ -248,8 +289,13 @@ def test_fmus_declare_feedthrough_and_rate_ports_and_build_reproducibly(osc_dir,
 @pytest.mark.parametrize("order", [0, 1, 2])
 def test_cosimulation_is_the_analytical_recurrence(osc_dir, scheme, order):
     with pytest.warns(UserWarning) if order else contextlib.nullcontext():
-        r = cosimulate(oscillator_system(osc_dir, k=100.0, c=2.0, x0=0.1, v0=0.3), "1/100",
-                       scheme, stop_time=2.0, extrapolation=order)
+        r = cosimulate(
+            oscillator_system(osc_dir, k=100.0, c=2.0, x0=0.1, v0=0.3),
+            "1/100",
+            scheme,
+            stop_time=2.0,
+            extrapolation=order,
+        )
     ref = oscillator_recurrence(scheme, 0.01, 200, 1.0, 100.0, 2.0, 0.1, 0.3, order)
     np.testing.assert_allclose(r.signals["mass.x"], ref[:, 0], rtol=0, atol=1e-14)
     np.testing.assert_allclose(r.signals["mass.v"], ref[:, 1], rtol=0, atol=1e-13)
@@ -268,8 +314,8 @@ def test_system_file_runs(osc_dir, tmp_path):
     assert r.signals["time"][-1] == 1.0 and len(r.signals) == 101
 
 
-STOP = 20.0           # s: 32 periods of 0.628 s
-M, K, C = 1.0, 100.0, 2.0   # kg, N/m, N s/m: omega = 10 rad/s, zeta = 0.1
+STOP = 20.0  # s: 32 periods of 0.628 s
+M, K, C = 1.0, 100.0, 2.0  # kg, N/m, N s/m: omega = 10 rad/s, zeta = 0.1
 
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
@@ -284,9 +330,19 @@ def test_measured_stability_limit_agrees_with_theory(osc_dir, scheme):
         return divergence_verdict(r.signals, OSCILLATOR_SIGNALS, stop_time=STOP)
 
     exact = theoretical_limit(scheme, M, K, C)
-    formula = limit_formula(scheme, K, C)         # 2c/k = 0.04 s, (2/3) c/k = 0.01333 s
-    lim = stability_limit(is_stable, 0.0, STOP, 0.005, 0.08, rel_tol=0.01, label=scheme,
-                          scheme=scheme, extrapolation=0, theory=exact)
+    formula = limit_formula(scheme, K, C)  # 2c/k = 0.04 s, (2/3) c/k = 0.01333 s
+    lim = stability_limit(
+        is_stable,
+        0.0,
+        STOP,
+        0.005,
+        0.08,
+        rel_tol=0.01,
+        label=scheme,
+        scheme=scheme,
+        extrapolation=0,
+        theory=exact,
+    )
     assert isinstance(lim, StabilityLimit) and lim.converged and lim.monotone, lim.note
     assert abs(lim.relative_difference()) < 0.01, (lim.bracket, exact)
     assert abs(lim.relative_difference(formula)) < 0.05, (lim.bracket, formula)

@@ -17,23 +17,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_helpers import robocosim
+from script_fmus import build_test_fmus
 from system_files import loop_toml
-from orchestration.fmu_build import build_script_fmu
-from orchestration.master import cosimulate
+
+from orchestration.cosim.master import cosimulate
+from orchestration.fmi.build import build_script_fmu
 from orchestration.study import StudyConfig, load_config, prepare, run_study
 from orchestration.study.config import geometric_steps
-from orchestration.study.metrics import coupling_defects, bond_energy, received_values
+from orchestration.study.metrics import bond_energy, coupling_defects, received_values
 from orchestration.study.runner import Progress
-from orchestration.system import load_system
-from test_master import build_test_fmus
+from orchestration.system.files import load_system
 
 HERE = Path(__file__).resolve().parent
 
 # a test FMU that segfaults (a real SIGSEGV in the host process) when asked to step by more than
 # crash_above seconds; otherwise the integrator y' = u
-CRASHER = '''
+CRASHER = """
 import ctypes
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -55,7 +55,7 @@ class StudyCrasher(Fmi2Slave):
             ctypes.string_at(0)          # segmentation fault
         self.y += step_size * self.u
         return True
-'''
+"""
 
 # fields that legitimately differ between two executions of the same configuration
 TIMING = {"wall_time_s", "real_time_factor"}
@@ -71,14 +71,26 @@ def loop_files(tmp_path_factory):
     script.write_text(CRASHER)
     crasher = build_script_fmu(script, dest_dir=d)
     # FMU file names relative to the system file
-    return {"loop": loop_toml(d / "loop.toml", integ.name, gain.name),
-            "crash": loop_toml(d / "crash.toml", crasher.name, gain.name, integ_parameters="")}
+    return {
+        "loop": loop_toml(d / "loop.toml", integ.name, gain.name),
+        "crash": loop_toml(d / "crash.toml", crasher.name, gain.name, integ_parameters=""),
+    }
 
 
 def _cfg(system: Path, out: Path, **kw) -> StudyConfig:
     cfg = StudyConfig()
-    cfg.update(dict({"system": str(system), "output": str(out), "workers": 2,
-                     "schemes": "gauss-seidel", "extrapolation": "0"}, **kw))
+    cfg.update(
+        dict(
+            {
+                "system": str(system),
+                "output": str(out),
+                "workers": 2,
+                "schemes": "gauss-seidel",
+                "extrapolation": "0",
+            },
+            **kw,
+        )
+    )
     return prepare(cfg)
 
 
@@ -87,8 +99,9 @@ def _quiet() -> io.StringIO:
 
 
 def _by_key(rows):
-    return {(r["scheme"], r["extrapolation"], r["step_exact"], json.dumps(r["params"])): r
-            for r in rows}
+    return {
+        (r["scheme"], r["extrapolation"], r["step_exact"], json.dumps(r["params"])): r for r in rows
+    }
 
 
 def _same(a: dict, b: dict, skip=()) -> bool:
@@ -145,42 +158,69 @@ growth = ["integ.y"]
     assert cfg2.to_dict() == d
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--step-range", "1e-2:1e-3:4"], "inverted"),
-    (["--step-range", "1e-3:1e-2:0"], "empty"),
-    (["--step-range", "1e-3:1e-2"], "LO:HI:N"),
-    (["--steps", "0.3"], "does not fit"),
-    (["--steps", ""], "empty"),
-    (["--param", "gain.nope=1,2"], "unknown variable 'gain.nope'"),
-    (["--param", "gain.k=abc"], "not a number"),
-    (["--schemes", "jacobi,newton"], "unknown coupling scheme"),
-    (["--extrapolation", "3"], "0, 1 or 2"),
-    (["--reference", "monolithic"], "paper system"),
-    (["--stop-time", "-1"], "--stop-time"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--step-range", "1e-2:1e-3:4"], "inverted"),
+        (["--step-range", "1e-3:1e-2:0"], "empty"),
+        (["--step-range", "1e-3:1e-2"], "LO:HI:N"),
+        (["--steps", "0.3"], "does not fit"),
+        (["--steps", ""], "empty"),
+        (["--param", "gain.nope=1,2"], "unknown variable 'gain.nope'"),
+        (["--param", "gain.k=abc"], "not a number"),
+        (["--schemes", "jacobi,newton"], "unknown coupling scheme"),
+        (["--extrapolation", "3"], "0, 1 or 2"),
+        (["--reference", "monolithic"], "paper system"),
+        (["--stop-time", "-1"], "--stop-time"),
+    ],
+)
 def test_bad_input_is_one_line_with_status_2(loop_files, tmp_path, args, message):
-    r = robocosim("study", "--system", str(loop_files["loop"]), "--output", str(tmp_path / "o"),
-                  *args)
+    r = robocosim(
+        "study", "--system", str(loop_files["loop"]), "--output", str(tmp_path / "o"), *args
+    )
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("robocosim: error:"), r.stderr
     assert message in lines[0], lines[0]
-    assert not (tmp_path / "o" / "runs.csv").exists()      # nothing ran
+    assert not (tmp_path / "o" / "runs.csv").exists()  # nothing ran
 
 
 def test_unknown_paper_parameter_is_refused_before_running(built_fmus, tmp_path):
     fmu_dir = next(iter(built_fmus.values())).parent
-    r = robocosim("study", "--fmu-dir", str(fmu_dir), "--output", str(tmp_path / "o"),
-                  "--param", "controller.w_nope=0,1", "--stop-time", "0.2", "--steps", "0.01")
+    r = robocosim(
+        "study",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(tmp_path / "o"),
+        "--param",
+        "controller.w_nope=0,1",
+        "--stop-time",
+        "0.2",
+        "--steps",
+        "0.01",
+    )
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "w_nope" in r.stderr
 
 
 def test_a_reference_that_never_finishes_leaves_failed_rows(loop_files, tmp_path):
     # every step crashes: the finest, then the next one tried as the reference, is a failed row
-    r = robocosim("study", "--system", str(loop_files["crash"]), "--output", str(tmp_path / "o"),
-                  "--steps", "1/10,1/20", "--param", "integ.crash_above=0.01",
-                  "--schemes", "gauss-seidel", "--extrapolation", "0")
+    r = robocosim(
+        "study",
+        "--system",
+        str(loop_files["crash"]),
+        "--output",
+        str(tmp_path / "o"),
+        "--steps",
+        "1/10,1/20",
+        "--param",
+        "integ.crash_above=0.01",
+        "--schemes",
+        "gauss-seidel",
+        "--extrapolation",
+        "0",
+    )
     assert r.returncode == 0, (r.stdout, r.stderr)
     notes = [line for line in r.stderr.splitlines() if "reference run" in line]
     assert len(notes) == 2 and all("SIGSEGV" in line for line in notes), r.stderr
@@ -197,7 +237,7 @@ def test_progress_counts_and_eta_without_a_terminal():
     p = Progress(10, out, clock=lambda: now[0])
     assert not p.enabled and p.eta() is None
     p.update("stable", cached=True)
-    assert p.eta() is None                      # a cached run says nothing about the cost
+    assert p.eta() is None  # a cached run says nothing about the cost
     now[0] = 4.0
     p.update("stable")
     p.update("diverged")
@@ -205,7 +245,7 @@ def test_progress_counts_and_eta_without_a_terminal():
     assert p.eta() == pytest.approx(4.0 / 3 * 6)
     assert "4/10 runs, 1 failed, 1 diverged, 1 cached" in p.text(), p.text()
     assert "4s elapsed, 8s left" in p.text(), p.text()
-    assert out.getvalue() == ""                 # not a TTY: nothing drawn
+    assert out.getvalue() == ""  # not a TTY: nothing drawn
 
     class Terminal(io.StringIO):
         def isatty(self):
@@ -222,14 +262,14 @@ def test_progress_counts_and_eta_without_a_terminal():
 # ---------------------------------------------------------------------- metrics, exact
 def test_received_values_reproduce_polynomials_exactly():
     n = np.arange(12, dtype=float)
-    lin, quad = 3.0 - 0.5 * n, 1.0 + 0.25 * n - 0.125 * n ** 2
+    lin, quad = 3.0 - 0.5 * n, 1.0 + 0.25 * n - 0.125 * n**2
     u_end, u_mean = received_values(lin, 1, ahead=False)
-    np.testing.assert_allclose(u_end[1:], lin[2:], rtol=0, atol=1e-12)   # linear: exact
-    assert u_end[0] == lin[0]                                            # no history: hold
+    np.testing.assert_allclose(u_end[1:], lin[2:], rtol=0, atol=1e-12)  # linear: exact
+    assert u_end[0] == lin[0]  # no history: hold
     np.testing.assert_allclose(u_mean[1:], (lin[1:-1] + lin[2:]) / 2, atol=1e-12)
     u_end, _ = received_values(quad, 2, ahead=False)
-    np.testing.assert_allclose(u_end[2:], quad[3:], atol=1e-12)          # quadratic: exact
-    u_end, _ = received_values(lin, 0, ahead=True)                       # GS, source first
+    np.testing.assert_allclose(u_end[2:], quad[3:], atol=1e-12)  # quadratic: exact
+    u_end, _ = received_values(lin, 0, ahead=True)  # GS, source first
     np.testing.assert_array_equal(u_end, lin[1:])
 
 
@@ -240,12 +280,16 @@ def test_coupling_defect_and_energy_on_the_euler_loop(loop_files):
     r = cosimulate(resolved, "1/20", "gauss-seidel", 1.0)
     d = coupling_defects(r.signals, r.metadata, resolved.connections)
     g = r.signals["gain.y"]
-    assert d["integ.y -> gain.u"] == 0.0            # the gain got the integrator's new value
+    assert d["integ.y -> gain.u"] == 0.0  # the gain got the integrator's new value
     assert d["gain.y -> integ.u"] == pytest.approx(np.max(np.abs(np.diff(g))), rel=1e-15)
     # energy with effort integ.u (= gain.y held) over the displacement integ.y
     y = r.signals["integ.y"]
-    e_r, e_s = bond_energy(r.signals, r.metadata, resolved.connections,
-                           [{"effort": "integ.u", "flow": "gain.y", "displacement": "integ.y"}])
+    e_r, e_s = bond_energy(
+        r.signals,
+        r.metadata,
+        resolved.connections,
+        [{"effort": "integ.u", "flow": "gain.y", "displacement": "integ.y"}],
+    )
     assert e_r == pytest.approx(np.sum(g[:-1] * np.diff(y)), rel=1e-14)
     assert e_s == pytest.approx(np.sum((g[:-1] + g[1:]) / 2 * np.diff(y)), rel=1e-14)
     # a constant loop (k = 0): no defect at all
@@ -256,8 +300,9 @@ def test_coupling_defect_and_energy_on_the_euler_loop(loop_files):
 
 
 def test_observed_orders_and_defect_order_in_a_study(loop_files, tmp_path):
-    cfg = _cfg(loop_files["loop"], tmp_path / "s", steps="1/640,1/80,1/40,1/20",
-               extrapolation="0,1")
+    cfg = _cfg(
+        loop_files["loop"], tmp_path / "s", steps="1/640,1/80,1/40,1/20", extrapolation="0,1"
+    )
     res = run_study(cfg, stream=_quiet(), report=False)
     rows = {(r["extrapolation"], r["step_exact"]): r for r in res.rows}
     assert len(res.rows) == 8 and all(r["status"] == "stable" for r in res.rows)
@@ -273,14 +318,18 @@ def test_observed_orders_and_defect_order_in_a_study(loop_files, tmp_path):
         ratio = rows[(k, "1/20")]["coupling_defect_max"] / rows[(k, "1/40")]["coupling_defect_max"]
         assert abs(math.log2(ratio) - 1.0) < 0.15, (k, ratio)
     assert rows[(1, "1/20")]["coupling_defect_max"] <= rows[(0, "1/20")]["coupling_defect_max"]
-    assert all(math.isnan(r["max_force_error"]) for r in res.rows)   # not the paper system
+    assert all(math.isnan(r["max_force_error"]) for r in res.rows)  # not the paper system
     assert all(r["do_step_calls"] == 2 * Fraction(r["step_exact"]) ** -1 for r in res.rows)
 
 
 # ---------------------------------------------------------------------- execution
 def test_a_segfaulting_run_is_failed_and_the_others_finish(loop_files, tmp_path):
-    cfg = _cfg(loop_files["crash"], tmp_path / "s", steps="1/40,1/20,1/10,1/5",
-               params=["integ.crash_above=0.07"])
+    cfg = _cfg(
+        loop_files["crash"],
+        tmp_path / "s",
+        steps="1/40,1/20,1/10,1/5",
+        params=["integ.crash_above=0.07"],
+    )
     res = run_study(cfg, stream=_quiet(), report=False)
     by_step = {r["step_exact"]: r for r in res.rows}
     assert len(by_step) == 4
@@ -293,8 +342,9 @@ def test_a_segfaulting_run_is_failed_and_the_others_finish(loop_files, tmp_path)
     assert csv_text.count("SIGSEGV") == 2 and "param.integ.crash_above" in csv_text
     # the crashed workers' FMU unzip folders went with their temporary folders
     tmp = Path(tempfile.gettempdir())
-    assert not [p.name for p in tmp.iterdir() if p.name.startswith(("robocosim_fmu_",
-                                                                    "robocosim-worker-"))]
+    assert not [
+        p.name for p in tmp.iterdir() if p.name.startswith(("robocosim_fmu_", "robocosim-worker-"))
+    ]
     # the crash is a property of the configuration: cached, not run again
     again = run_study(cfg, stream=_quiet(), report=False)
     assert again.cached == 4
@@ -302,8 +352,7 @@ def test_a_segfaulting_run_is_failed_and_the_others_finish(loop_files, tmp_path)
 
 
 def test_cache_resume_and_identical_results(loop_files, tmp_path):
-    kw = dict(steps="1/80,1/40,1/20,1/10", schemes="jacobi,gauss-seidel",
-              params=["gain.k=-1,-3"])
+    kw = dict(steps="1/80,1/40,1/20,1/10", schemes="jacobi,gauss-seidel", params=["gain.k=-1,-3"])
     cfg = _cfg(loop_files["loop"], tmp_path / "a", **kw)
     # "interrupted": the references and 3 of the 12 other runs
     part = run_study(cfg, stream=_quiet(), report=False, limit=3)
@@ -312,12 +361,11 @@ def test_cache_resume_and_identical_results(loop_files, tmp_path):
     assert full.cached == len(part.rows) and len(full.rows) == 16
     cached = {r["run_id"]: r for r in part.rows}
     for r in full.rows:
-        if r["run_id"] in cached:      # exactly what was stored (the orders need all steps)
+        if r["run_id"] in cached:  # exactly what was stored (the orders need all steps)
             assert _same(r, cached[r["run_id"]], skip={"observed_order"}), r
             assert r["wall_time_s"] == cached[r["run_id"]]["wall_time_s"]
     # the same configuration from scratch in another folder: identical results
-    fresh = run_study(_cfg(loop_files["loop"], tmp_path / "b", **kw), stream=_quiet(),
-                      report=False)
+    fresh = run_study(_cfg(loop_files["loop"], tmp_path / "b", **kw), stream=_quiet(), report=False)
     assert fresh.cached == 0
     a, b = _by_key(full.rows), _by_key(fresh.rows)
     assert a.keys() == b.keys()
@@ -330,8 +378,14 @@ def test_cache_resume_and_identical_results(loop_files, tmp_path):
 
 def test_stability_limit_of_the_euler_loop(loop_files, tmp_path):
     # y_{n+1} = (1 - 50 H) y_n: stable (bounded, not growing) iff H <= 2/50 = 1/25 s
-    cfg = _cfg(loop_files["loop"], tmp_path / "s", steps="1/100,1/50", stability=True,
-               params=["gain.k=-50"], verdict={"growth": ["integ.y"]})
+    cfg = _cfg(
+        loop_files["loop"],
+        tmp_path / "s",
+        steps="1/100,1/50",
+        stability=True,
+        params=["gain.k=-50"],
+        verdict={"growth": ["integ.y"]},
+    )
     cfg.stability_lo, cfg.stability_hi = 0.005, 0.1
     res = run_study(cfg, stream=_quiet(), report=False)
     (limit,) = res.limits
@@ -344,15 +398,22 @@ def test_stability_limit_of_the_euler_loop(loop_files, tmp_path):
 def test_dask_cluster_on_loopback_gives_the_local_results(loop_files, tmp_path):
     distributed = pytest.importorskip("distributed")
     kw = dict(steps="1/40,1/20,1/10", schemes="jacobi,gauss-seidel")
-    local = run_study(_cfg(loop_files["loop"], tmp_path / "local", **kw), stream=_quiet(),
-                      report=False)
+    local = run_study(
+        _cfg(loop_files["loop"], tmp_path / "local", **kw), stream=_quiet(), report=False
+    )
     import dask
 
-    with dask.config.set({"temporary-directory": str(tmp_path / "dask")}), \
-            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                     host="127.0.0.1", dashboard_address=None) as cluster:
-        cfg = _cfg(loop_files["loop"], tmp_path / "dask", scheduler=cluster.scheduler_address,
-                   **kw)
+    with (
+        dask.config.set({"temporary-directory": str(tmp_path / "dask")}),
+        distributed.LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+    ):
+        cfg = _cfg(loop_files["loop"], tmp_path / "dask", scheduler=cluster.scheduler_address, **kw)
         remote = run_study(cfg, stream=_quiet(), report=False)
     a, b = _by_key(local.rows), _by_key(remote.rows)
     assert a.keys() == b.keys() and len(a) == 6
@@ -362,9 +423,25 @@ def test_dask_cluster_on_loopback_gives_the_local_results(loop_files, tmp_path):
 def test_cli_end_to_end_on_the_paper_system(built_fmus, tmp_path):
     fmu_dir = next(iter(built_fmus.values())).parent
     out = tmp_path / "study"
-    r = robocosim("study", "--fmu-dir", str(fmu_dir), "--output", str(out), "--stop-time", "0.2",
-                  "--steps", "1/1000,1/500", "--schemes", "gauss-seidel", "--extrapolation", "0",
-                  "--param", "controller.w_delta=0,20000", "--workers", "2")
+    r = robocosim(
+        "study",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--output",
+        str(out),
+        "--stop-time",
+        "0.2",
+        "--steps",
+        "1/1000,1/500",
+        "--schemes",
+        "gauss-seidel",
+        "--extrapolation",
+        "0",
+        "--param",
+        "controller.w_delta=0,20000",
+        "--workers",
+        "2",
+    )
     assert r.returncode == 0, r.stderr
     import csv
 
@@ -380,11 +457,12 @@ def test_cli_end_to_end_on_the_paper_system(built_fmus, tmp_path):
             assert 0.7 < float(row["observed_order"]) < 1.2, row
         assert 0 < float(row["ref_max_position_diff"]) < 1e-3
         assert float(row["coupling_defect_max"]) > 0 and math.isfinite(
-            float(row["coupling_energy"]))
+            float(row["coupling_energy"])
+        )
         assert int(row["do_step_calls"]) == 2 * round(0.2 / float(row["step"]))
     study = json.loads((out / "study.json").read_text())
     assert study["status_counts"] == {"stable": 4, "diverged": 0, "failed": 0}
-    assert len(study["references"]) == 2                    # one monolithic run per w_delta
+    assert len(study["references"]) == 2  # one monolithic run per w_delta
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["steps"] == ["1/1000", "1/500"] and cfg["reference"] == "monolithic"
     assert (out / "report.md").is_file()
@@ -409,21 +487,25 @@ def test_a_worker_never_runs_stale_fmu_code(loop_files, tmp_path):
     old_gain = next(line.split('"')[1] for line in text.splitlines() if "TestGain" in line)
     integ = next(line.split('"')[1] for line in text.splitlines() if "TestIntegrator" in line)
     sys2 = tmp_path / "loop2.toml"
-    sys2.write_text(text.replace(f'"{old_gain}"', f'"{gain2}"').replace(
-        f'"{integ}"', f'"{loop_files["loop"].parent / integ}"'))
+    sys2.write_text(
+        text.replace(f'"{old_gain}"', f'"{gain2}"').replace(
+            f'"{integ}"', f'"{loop_files["loop"].parent / integ}"'
+        )
+    )
     results = []
     worker = None
     for system in (loop_files["loop"], sys2, loop_files["loop"]):
         cfg = _cfg(system, tmp_path / "o", steps="1/10")
         spec, fmus, files = _system_spec(cfg)
-        task = _Study(cfg, spec, fmus, files).cosim_task({}, Fraction(1, 10), "gauss-seidel", 0,
-                                                        None)
+        task = _Study(cfg, spec, fmus, files).cosim_task(
+            {}, Fraction(1, 10), "gauss-seidel", 0, None
+        )
         before = worker
         result, worker = run_isolated(task, fmus, worker=worker)
         assert result["row"]["status"] == "stable", result["row"]["reason"]
         results.append((result, before is not None and worker is before))
     (r1, _), (r2, reused2), (r3, reused3) = results
-    assert not reused2 and not reused3            # each change of content: a fresh process
+    assert not reused2 and not reused3  # each change of content: a fresh process
     k = -1.0
     np.testing.assert_allclose(r1["plot"]["gain.y"], k * r1["plot"]["integ.y"])
     np.testing.assert_allclose(r2["plot"]["gain.y"], k * r2["plot"]["integ.y"] + 100.0)

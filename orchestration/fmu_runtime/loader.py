@@ -68,8 +68,9 @@ class _BundleImporter:
     def __init__(self, files, root):
         self.files, self.root = files, root
         self.top = {n.split("/")[0][:-3] for n in files if "/" not in n and n.endswith(".py")}
-        self.top |= {n.split("/")[0] for n in files if n.count("/") == 1
-                     and n.endswith("/__init__.py")}
+        self.top |= {
+            n.split("/")[0] for n in files if n.count("/") == 1 and n.endswith("/__init__.py")
+        }
 
     def _source_name(self, fullname):
         base = fullname.replace(".", "/")
@@ -84,13 +85,15 @@ class _BundleImporter:
             return None
         name, package = self._source_name(fullname)
         if name is None:
-            raise ModuleNotFoundError(f"No module named {fullname!r} in this FMU's resources",
-                                      name=fullname)
-        spec = importlib.machinery.ModuleSpec(fullname, self, is_package=package,
-                                              origin=os.path.join(self.root, name))
+            raise ModuleNotFoundError(
+                f"No module named {fullname!r} in this FMU's resources", name=fullname
+            )
+        spec = importlib.machinery.ModuleSpec(
+            fullname, self, is_package=package, origin=os.path.join(self.root, name)
+        )
         spec.has_location = True
         if package:
-            spec.submodule_search_locations = []   # submodules come from this finder only
+            spec.submodule_search_locations = []  # submodules come from this finder only
         return spec
 
     def create_module(self, spec):
@@ -101,12 +104,13 @@ class _BundleImporter:
         source = self.files[name]
         key = hashlib.sha256(source).digest()
         code = _CODE.get(key)
-        if code is None:   # named for tracebacks; their lines come from get_source
-            code = _CODE[key] = compile(source, f"<FMU resources>/{name}", "exec",
-                                        dont_inherit=True)
+        if code is None:  # named for tracebacks; their lines come from get_source
+            code = _CODE[key] = compile(
+                source, f"<FMU resources>/{name}", "exec", dont_inherit=True
+            )
         exec(code, module.__dict__)
 
-    def get_source(self, fullname):   # for tracebacks once the unzip folder is gone
+    def get_source(self, fullname):  # for tracebacks once the unzip folder is gone
         name, _ = self._source_name(fullname)
         return None if name is None else self.files[name].decode("utf-8")
 
@@ -122,6 +126,7 @@ def _import_private(files, root, script, key):
         return name.split(".")[0] in importer.top
 
     import _imp
+
     _imp.acquire_lock()
     try:
         saved = {n: sys.modules.pop(n) for n in list(sys.modules) if bundled(n)}
@@ -148,11 +153,16 @@ def _slave_class(module, model_identifier):
     cls = getattr(module, model_identifier, None)
     if isinstance(cls, type):
         return cls
-    found = [v for v in vars(module).values() if isinstance(v, type)
-             and v.__module__ == module.__name__ and hasattr(v, "do_step")]
+    found = [
+        v
+        for v in vars(module).values()
+        if isinstance(v, type) and v.__module__ == module.__name__ and hasattr(v, "do_step")
+    ]
     if len(found) != 1:
-        raise ImportError(f"the slave script defines no class {model_identifier!r} "
-                          f"(found {[c.__name__ for c in found] or 'none'})")
+        raise ImportError(
+            f"the slave script defines no class {model_identifier!r} "
+            f"(found {[c.__name__ for c in found] or 'none'})"
+        )
     return found[0]
 
 
@@ -165,12 +175,16 @@ def instantiate(resource_uri, instance_name, model_identifier, visible):
     script_file = files.get("slavemodule.txt", b"").decode().strip() or model_identifier
     key = _content_key(files)
     holder = sys.modules.get(_PREFIX + key)
-    module = holder.slave_module if holder is not None else \
-        _import_private(files, root, script_file, key)
+    module = (
+        holder.slave_module
+        if holder is not None
+        else _import_private(files, root, script_file, key)
+    )
     cls = _slave_class(module, model_identifier)
 
     def make():
         return cls(instance_name=instance_name, resources=root, visible=bool(visible))
+
     return make
 
 

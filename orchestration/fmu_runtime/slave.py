@@ -50,7 +50,7 @@ class ModelSlave(Fmi2Slave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self._rejected: list[str] = []   # logged refusals that block stepping
+        self._rejected: list[str] = []  # logged refusals that block stepping
         self._values = self.PARAMETERS().as_dict()
         self._inputs = [0.0] * len(self.INPUTS)
         self._initialized = False
@@ -60,25 +60,40 @@ class ModelSlave(Fmi2Slave):
         self._model_error: str | None = None
         for spec in self.PARAMETERS.SPECS:
             cls = Integer if spec.kind is int else Real
-            self.register_variable(cls(
-                spec.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=f"{spec.description} [{spec.unit}]",
-                getter=(lambda n=spec.name: self._values[n]),
-                setter=(lambda v, n=spec.name: self._set_parameter(n, v))))
-        self._in0 = len(self.vars)                    # value references: parameters, inputs,
-        self._out0 = self._in0 + len(self.INPUTS)     # outputs, each contiguous
+            self.register_variable(
+                cls(
+                    spec.name,
+                    causality=Fmi2Causality.parameter,
+                    variability=Fmi2Variability.fixed,
+                    description=f"{spec.description} [{spec.unit}]",
+                    getter=(lambda n=spec.name: self._values[n]),
+                    setter=(lambda v, n=spec.name: self._set_parameter(n, v)),
+                )
+            )
+        self._in0 = len(self.vars)  # value references: parameters, inputs,
+        self._out0 = self._in0 + len(self.INPUTS)  # outputs, each contiguous
         for i, port in enumerate(self.INPUTS):
-            self.register_variable(Real(
-                port.name, causality=Fmi2Causality.input, start=0.0,
-                description=f"{port.description} [{port.unit}]",
-                getter=(lambda i=i: self._inputs[i]), setter=(lambda v, i=i: self._set_input(i, v))))
+            self.register_variable(
+                Real(
+                    port.name,
+                    causality=Fmi2Causality.input,
+                    start=0.0,
+                    description=f"{port.description} [{port.unit}]",
+                    getter=(lambda i=i: self._inputs[i]),
+                    setter=(lambda v, i=i: self._set_input(i, v)),
+                )
+            )
         for i, port in enumerate(self.OUTPUTS):
-            self.register_variable(Real(
-                port.name, causality=Fmi2Causality.output,
-                description=f"{port.description} [{port.unit}]",
-                getter=(lambda i=i: self._output(i))))
+            self.register_variable(
+                Real(
+                    port.name,
+                    causality=Fmi2Causality.output,
+                    description=f"{port.description} [{port.unit}]",
+                    getter=(lambda i=i: self._output(i)),
+                )
+            )
         self._nan_outputs = (math.nan,) * len(self.OUTPUTS)
-        self._get_plan = self._set_plan = (None, None)   # (value references, plan), see _plan
+        self._get_plan = self._set_plan = (None, None)  # (value references, plan), see _plan
 
     # ------------------------------------------------------------------ checks and logging
     def _reject(self, message: str) -> None:
@@ -93,8 +108,10 @@ class ModelSlave(Fmi2Slave):
     # ------------------------------------------------------------------ variables
     def _set_parameter(self, name: str, value) -> None:
         if self._initialized:
-            return self._reject(f"parameter '{name}' cannot be set to {value!r} after "
-                                f"initialization (variability fixed)")
+            return self._reject(
+                f"parameter '{name}' cannot be set to {value!r} after "
+                f"initialization (variability fixed)"
+            )
         try:
             value = self.PARAMETERS.spec(name).validate(value, self.PARAMETERS.OWNER)
         except ParameterError as exc:
@@ -104,7 +121,7 @@ class ModelSlave(Fmi2Slave):
             self._params = None
 
     def _set_input(self, i: int, value: float) -> None:
-        self._inputs[i] = float(value)   # a NumPy scalar would slow every model operation down
+        self._inputs[i] = float(value)  # a NumPy scalar would slow every model operation down
         self._inputs_changed()
 
     def _inputs_changed(self) -> None:
@@ -161,7 +178,7 @@ class ModelSlave(Fmi2Slave):
             return super().get_real(vrs)
         values = self._all_outputs()
         if type(plan) is tuple:
-            return list(values[plan[0]:plan[1]])
+            return list(values[plan[0] : plan[1]])
         return [values[i] for i in plan]
 
     def set_real(self, vrs, values):
@@ -175,7 +192,7 @@ class ModelSlave(Fmi2Slave):
             if len(values) != plan[1] - plan[0]:
                 return super().set_real(vrs, values)
             # floats: a NumPy scalar would slow every model operation down
-            inputs[plan[0]:plan[1]] = map(float, values)
+            inputs[plan[0] : plan[1]] = map(float, values)
         else:
             for i, v in zip(plan, values):
                 inputs[i] = float(v)
@@ -187,30 +204,33 @@ class ModelSlave(Fmi2Slave):
         self._params = None  # (re)build the model at the start time
 
     def exit_initialization_mode(self) -> None:
-        self._ensure_model()   # logs inconsistent parameters; do_step then refuses
+        self._ensure_model()  # logs inconsistent parameters; do_step then refuses
         self._initialized = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._rejected:
-            return self._discard(f"refusing to step at t = {current_time!r} s: "
-                                 f"{self._rejected[0]}")
+            return self._discard(f"refusing to step at t = {current_time!r} s: {self._rejected[0]}")
         if not self._ensure_model():
-            return self._discard(f"refusing to step at t = {current_time!r} s: "
-                                 f"{self._model_error}")
+            return self._discard(f"refusing to step at t = {current_time!r} s: {self._model_error}")
         if not (math.isfinite(step_size) and step_size > 0.0):
-            return self._discard(f"communicationStepSize = {step_size!r} at "
-                                 f"currentCommunicationPoint = {current_time!r} s must be finite "
-                                 f"and > 0")
-        if not math.isfinite(sum(self._inputs)):   # one check; the loop only to name the input
+            return self._discard(
+                f"communicationStepSize = {step_size!r} at "
+                f"currentCommunicationPoint = {current_time!r} s must be finite "
+                f"and > 0"
+            )
+        if not math.isfinite(sum(self._inputs)):  # one check; the loop only to name the input
             for port, v in zip(self.INPUTS, self._inputs):
                 if not math.isfinite(v):
-                    return self._discard(f"input '{port.name}' = {v!r} at t = {current_time!r} s "
-                                         f"is not finite")
+                    return self._discard(
+                        f"input '{port.name}' = {v!r} at t = {current_time!r} s is not finite"
+                    )
         try:
             self._step(current_time, step_size)
         except Exception:  # noqa: BLE001 - every failure becomes a logged fmi2Discard
-            return self._discard(f"step from t = {current_time!r} s by {step_size!r} s failed:\n"
-                                 f"{traceback.format_exc()}")
+            return self._discard(
+                f"step from t = {current_time!r} s by {step_size!r} s failed:\n"
+                f"{traceback.format_exc()}"
+            )
         self._outputs_cache = None
         return True
 
@@ -218,18 +238,23 @@ class ModelSlave(Fmi2Slave):
     def _get_fmu_state(self) -> dict:
         if not self._ensure_model():
             return {"values": dict(self._values), "invalid": self._model_error}
-        return {"values": dict(self._values), "inputs": list(self._inputs),
-                "start_time": self._start_time,
-                "initialized": self._initialized, "model": self._model_state()}
+        return {
+            "values": dict(self._values),
+            "inputs": list(self._inputs),
+            "start_time": self._start_time,
+            "initialized": self._initialized,
+            "model": self._model_state(),
+        }
 
     def _set_fmu_state(self, state: dict) -> None:
         if "invalid" in state:
-            return self._reject(f"cannot restore a state saved with invalid parameters: "
-                                f"{state['invalid']}")
+            return self._reject(
+                f"cannot restore a state saved with invalid parameters: {state['invalid']}"
+            )
         self._values = dict(state["values"])
         self._start_time = float(state["start_time"])
         self._params = None
-        self._ensure_model()   # the saved parameters were consistent
+        self._ensure_model()  # the saved parameters were consistent
         self._inputs = [float(v) for v in state["inputs"]]
         self._initialized = bool(state["initialized"])
         self._restore_model_state(state["model"])

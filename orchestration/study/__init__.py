@@ -10,14 +10,19 @@ Entry points: :class:`StudyConfig` / :func:`load_config` (what to run), :func:`p
 validate), :func:`run_study` (run and write), and ``robocosim study`` on the command line.
 
 The names below are imported on first use (PEP 562), so that ``robocosim``, which registers the
-``study`` subcommand from :mod:`orchestration.study.cli` on every start, does not import the study
+``study`` subcommand from :mod:`orchestration.cli.study` on every start, does not import the study
 engine (configuration, runner, metrics) unless it runs a study.
 """
 
 from importlib import import_module
 
-_LAZY = {"StudyConfig": "config", "load_config": "config",
-         "StudyResult": "runner", "prepare": "runner", "run_study": "runner"}
+_LAZY = {
+    "StudyConfig": "config",
+    "load_config": "config",
+    "StudyResult": "runner",
+    "prepare": "runner",
+    "run_study": "runner",
+}
 
 __all__ = sorted(_LAZY)
 

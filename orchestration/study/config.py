@@ -55,14 +55,24 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..master import Extrapolation, Scheme, parse_step
-from ..system import SystemError_
+from orchestration.cosim.grid import parse_step
+from orchestration.cosim.plan import Extrapolation, Scheme
+from orchestration.errors import InputError
 
-__all__ = ["StudyConfig", "MetricSpec", "VerdictSpec", "load_config", "geometric_steps",
-           "parse_step_list", "parse_step_range", "parse_param", "PAPER_METRICS",
-           "DEFAULT_STEP_RANGE"]
+__all__ = [
+    "StudyConfig",
+    "MetricSpec",
+    "VerdictSpec",
+    "load_config",
+    "geometric_steps",
+    "parse_step_list",
+    "parse_step_range",
+    "parse_param",
+    "PAPER_METRICS",
+    "DEFAULT_STEP_RANGE",
+]
 
-DEFAULT_STEP_RANGE = (1e-4, 5e-2, 10)   # s, s, count: about a factor 2 between neighbours
+DEFAULT_STEP_RANGE = (1e-4, 5e-2, 10)  # s, s, count: about a factor 2 between neighbours
 
 #: the paper system's metric set: tracking signals, reference signals, power bonds (joint torque
 #: times joint rate: the controller's moments act on the plant's joints)
@@ -73,25 +83,64 @@ PAPER_METRICS = {
     "position": ["plant.x_D", "plant.y_D", "plant.z_D"],
     "compare": [],
     "order_metric": "ref_max_force_diff",
-    "power_bonds": [{"effort": f"plant.u{i}", "flow": f"plant.dq{i}",
-                     "displacement": f"plant.q{i}"} for i in (1, 2, 3)],
-    "plot_signals": ["plant.F_n", "controller.F_d", "controller.delta", "controller.e_x",
-                     "controller.e_y", "plant.x_D", "plant.y_D", "plant.z_D", "plant.z_s",
-                     "controller.W_tau_norm", "controller.W_n_norm", "controller.u1",
-                     "controller.u2", "controller.u3"],
+    "power_bonds": [
+        {"effort": f"plant.u{i}", "flow": f"plant.dq{i}", "displacement": f"plant.q{i}"}
+        for i in (1, 2, 3)
+    ],
+    "plot_signals": [
+        "plant.F_n",
+        "controller.F_d",
+        "controller.delta",
+        "controller.e_x",
+        "controller.e_y",
+        "plant.x_D",
+        "plant.y_D",
+        "plant.z_D",
+        "plant.z_s",
+        "controller.W_tau_norm",
+        "controller.W_n_norm",
+        "controller.u1",
+        "controller.u2",
+        "controller.u3",
+    ],
 }
 #: any other system: no tracking metrics; reference differences over the connection sources
-GENERIC_METRICS = {"kind": "generic", "settle_time": 0.0, "force": [], "position": [],
-                   "compare": None, "order_metric": "ref_max_output_diff", "power_bonds": [],
-                   "plot_signals": None}
+GENERIC_METRICS = {
+    "kind": "generic",
+    "settle_time": 0.0,
+    "force": [],
+    "position": [],
+    "compare": None,
+    "order_metric": "ref_max_output_diff",
+    "power_bonds": [],
+    "plot_signals": None,
+}
 
-_TOP_KEYS = {"steps", "step_range", "schemes", "extrapolation", "stop_time", "reference",
-             "workers", "scheduler", "output", "stability", "system", "fmu_dir", "preset",
-             "timeout", "params", "metrics", "verdict", "reference_interval", "reference_rtol"}
+_TOP_KEYS = {
+    "steps",
+    "step_range",
+    "schemes",
+    "extrapolation",
+    "stop_time",
+    "reference",
+    "workers",
+    "scheduler",
+    "output",
+    "stability",
+    "system",
+    "fmu_dir",
+    "preset",
+    "timeout",
+    "params",
+    "metrics",
+    "verdict",
+    "reference_interval",
+    "reference_rtol",
+}
 
 
 def _usage(message: str) -> Exception:
-    from ..cli import UsageError
+    from orchestration.errors import UsageError
 
     return UsageError(message)
 
@@ -105,7 +154,7 @@ class MetricSpec:
     kind : "paper" or "generic"
         "paper" adds the robot's tracking metrics (force error F_d - F_n, tangential path error,
         normal deviation delta, weight norms, the defect's force drop), computed by
-        :func:`orchestration.metrics.scenario_metrics`; "generic" has only FMI-generic metrics.
+        :func:`orchestration.paper.metrics.scenario_metrics`; "generic" has only FMI-generic metrics.
     settle_time : float
         Start of the tracking metrics' window, s (default 3 s for the paper system).
     force, position : list of str
@@ -149,10 +198,14 @@ class MetricSpec:
         except (TypeError, ValueError):
             raise _usage(f"metrics.settle_time {d['settle_time']!r} is not a number") from None
         for bond in d["power_bonds"]:
-            if not isinstance(bond, Mapping) or not {"effort", "flow"} <= set(bond) \
-                    or set(bond) - {"effort", "flow", "displacement"}:
-                raise _usage(f"power bond {bond!r} needs 'effort' and 'flow' (and optionally "
-                             f"'displacement')")
+            if (
+                not isinstance(bond, Mapping)
+                or not {"effort", "flow"} <= set(bond)
+                or set(bond) - {"effort", "flow", "displacement"}
+            ):
+                raise _usage(
+                    f"power bond {bond!r} needs 'effort' and 'flow' (and optionally 'displacement')"
+                )
         return cls(**d)
 
 
@@ -183,25 +236,30 @@ class VerdictSpec:
             elif k in ("growth_window", "growth_tol"):
                 setattr(out, k, float(v))
             else:
-                raise _usage(f"unknown key 'verdict.{k}' (known: bounds, growth, growth_tol, "
-                             f"growth_window, max_abs)")
+                raise _usage(
+                    f"unknown key 'verdict.{k}' (known: bounds, growth, growth_tol, "
+                    f"growth_window, max_abs)"
+                )
         if not 0 < out.growth_window <= 0.5 or not out.growth_tol >= 0:
-            raise _usage(f"verdict.growth_window {out.growth_window!r} must be in (0, 0.5] and "
-                         f"growth_tol {out.growth_tol!r} >= 0")
+            raise _usage(
+                f"verdict.growth_window {out.growth_window!r} must be in (0, 0.5] and "
+                f"growth_tol {out.growth_tol!r} >= 0"
+            )
         return out
 
 
 def parse_step_list(text: "str | list") -> list[Fraction]:
     """``"0.001,1/500"`` or a list -> exact steps (s)."""
-    items = [s for s in (text.split(",") if isinstance(text, str) else list(text))
-             if str(s).strip()]
+    items = [
+        s for s in (text.split(",") if isinstance(text, str) else list(text)) if str(s).strip()
+    ]
     if not items:
         raise _usage("--steps is empty: give at least one step, e.g. --steps 0.001,0.002")
     out = []
     for s in items:
         try:
             out.append(parse_step(s.strip() if isinstance(s, str) else s))
-        except SystemError_ as exc:
+        except InputError as exc:
             raise _usage(f"--steps: {exc}") from None
     return out
 
@@ -216,8 +274,9 @@ def parse_step_range(text: "str | list") -> tuple[float, float, int]:
         lo, hi = float(parts[0]), float(parts[1])
         n = int(str(parts[2]).strip())
     except ValueError:
-        raise _usage(f"--step-range '{text}' must be LO:HI:N with numbers LO, HI and an integer "
-                     f"N") from None
+        raise _usage(
+            f"--step-range '{text}' must be LO:HI:N with numbers LO, HI and an integer N"
+        ) from None
     if not (math.isfinite(lo) and math.isfinite(hi) and lo > 0):
         raise _usage(f"--step-range '{text}': LO and HI must be finite and > 0")
     if hi < lo:
@@ -229,8 +288,18 @@ def parse_step_range(text: "str | list") -> tuple[float, float, int]:
 
 #: preferred step mantissas (a geometric series of ratio about 1.26 with exact decimals; its
 #: doublings 1, 2, 4, 8 and 1.25, 2.5, 5 stay in it)
-PREFERRED = (Fraction(1), Fraction(5, 4), Fraction(8, 5), Fraction(2), Fraction(5, 2),
-             Fraction(16, 5), Fraction(4), Fraction(5), Fraction(32, 5), Fraction(8))
+PREFERRED = (
+    Fraction(1),
+    Fraction(5, 4),
+    Fraction(8, 5),
+    Fraction(2),
+    Fraction(5, 2),
+    Fraction(16, 5),
+    Fraction(4),
+    Fraction(5),
+    Fraction(32, 5),
+    Fraction(8),
+)
 
 
 def _fits(span: Fraction, h: Fraction) -> bool:
@@ -254,8 +323,13 @@ def geometric_steps(start: float, stop: float, lo: float, hi: float, n: int) -> 
         target = lo if n == 1 else lo * (hi / lo) ** (i / (n - 1))
         e = math.floor(math.log10(target))
         nice = [m * Fraction(10) ** k for k in (e - 1, e, e + 1) for m in PREFERRED]
-        nice = [h for h in nice if lo_f <= float(h) <= hi_f and _fits(span, h)
-                and abs(math.log(float(h) / target)) < math.log(1.12)]
+        nice = [
+            h
+            for h in nice
+            if lo_f <= float(h) <= hi_f
+            and _fits(span, h)
+            and abs(math.log(float(h) / target)) < math.log(1.12)
+        ]
         if nice:
             out.add(min(nice, key=lambda h: abs(math.log(float(h) / target))))
             continue
@@ -264,8 +338,10 @@ def geometric_steps(start: float, stop: float, lo: float, hi: float, n: int) -> 
         if cands:
             out.add(min(cands, key=lambda h: abs(math.log(float(h) / target))))
     if not out:
-        raise _usage(f"no communication step between {lo:g} s and {hi:g} s fits the interval "
-                     f"{start!r} .. {stop!r} s")
+        raise _usage(
+            f"no communication step between {lo:g} s and {hi:g} s fits the interval "
+            f"{start!r} .. {stop!r} s"
+        )
     return sorted(out)
 
 
@@ -373,21 +449,25 @@ class StudyConfig:
 
     # ------------------------------------------------------------------ sources
     @classmethod
-    def from_dict(cls, data: Mapping, base: Path | None = None,
-                  origin: str = "study") -> "StudyConfig":
+    def from_dict(
+        cls, data: Mapping, base: Path | None = None, origin: str = "study"
+    ) -> "StudyConfig":
         """A configuration from a file's mapping; paths are relative to ``base``."""
         if not isinstance(data, Mapping):
             raise _usage(f"{origin}: the top level must be a table/object")
         unknown = set(data) - _TOP_KEYS
         if unknown:
-            raise _usage(f"{origin}: unknown key '{sorted(unknown)[0]}' (known: "
-                         f"{', '.join(sorted(_TOP_KEYS))})")
+            raise _usage(
+                f"{origin}: unknown key '{sorted(unknown)[0]}' (known: "
+                f"{', '.join(sorted(_TOP_KEYS))})"
+            )
         cfg = cls()
         cfg.update(data, base)
         return cfg
 
     def update(self, data: Mapping, base: Path | None = None) -> None:
         """Apply the keys of ``data`` (file keys or flag values; None values are ignored)."""
+
         def path(p):
             p = Path(p)
             return p if p.is_absolute() or base is None else base / p
@@ -404,16 +484,20 @@ class StudyConfig:
                 items = value.split(",") if isinstance(value, str) else list(value)
                 try:
                     self.schemes = [Scheme.parse(s.strip()).value for s in items if s.strip()]
-                except SystemError_ as exc:
+                except InputError as exc:
                     raise _usage(f"--schemes: {exc}") from None
                 if not self.schemes:
                     raise _usage("--schemes is empty")
             elif key == "extrapolation":
-                items = value.split(",") if isinstance(value, str) else (
-                    list(value) if isinstance(value, (list, tuple)) else [value])
+                items = (
+                    value.split(",")
+                    if isinstance(value, str)
+                    else (list(value) if isinstance(value, (list, tuple)) else [value])
+                )
                 try:
-                    self.extrapolations = [int(Extrapolation(int(str(k).strip())))
-                                           for k in items if str(k).strip()]
+                    self.extrapolations = [
+                        int(Extrapolation(int(str(k).strip()))) for k in items if str(k).strip()
+                    ]
                 except ValueError:
                     raise _usage(f"--extrapolation {value!r}: orders must be 0, 1 or 2") from None
                 if not self.extrapolations:
@@ -426,8 +510,9 @@ class StudyConfig:
                 for k, vals in items:
                     vals = list(vals) if isinstance(vals, (list, tuple)) else [vals]
                     if "." not in str(k) or not vals:
-                        raise _usage(f"parameter '{k}' must be instance.variable with at least "
-                                     f"one value")
+                        raise _usage(
+                            f"parameter '{k}' must be instance.variable with at least one value"
+                        )
                     self.params[str(k)] = vals
             elif key == "stop_time":
                 self.stop_time = float(value)
@@ -443,8 +528,7 @@ class StudyConfig:
                 self.workers = int(value)
             elif key == "scheduler":
                 if not str(value).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
-                    raise _usage(f"--scheduler '{value}' must be an address like "
-                                 f"tcp://host:port")
+                    raise _usage(f"--scheduler '{value}' must be an address like tcp://host:port")
                 self.scheduler = str(value)
             elif key == "output":
                 self.output = path(value)
@@ -452,8 +536,9 @@ class StudyConfig:
                 if isinstance(value, Mapping):
                     for k, v in value.items():
                         if k not in ("lo", "hi", "rel_tol", "enabled"):
-                            raise _usage(f"unknown key 'stability.{k}' (known: enabled, hi, lo, "
-                                         f"rel_tol)")
+                            raise _usage(
+                                f"unknown key 'stability.{k}' (known: enabled, hi, lo, rel_tol)"
+                            )
                     self.stability = bool(value.get("enabled", True))
                     self.stability_lo = value.get("lo", self.stability_lo)
                     self.stability_hi = value.get("hi", self.stability_hi)
@@ -490,13 +575,14 @@ class StudyConfig:
         return self.system is None
 
     def build_system(self, params: Mapping[str, Any], fmu_dir: Path | None = None):
-        """The :class:`orchestration.system.System` of one parameter combination."""
-        from ..system import load_system, paper_system
+        """The :class:`orchestration.system.model.System` of one parameter combination."""
+        from orchestration.paper.wiring import paper_system
+        from orchestration.system.files import load_system
 
         if self.paper:
             return paper_system(fmu_dir or self.fmu_dir, self.preset, dict(params))
         if Path(self.system).suffix.lower() == ".ssp":
-            from ..ssp import load_ssp
+            from orchestration.system.ssp import load_ssp
 
             system = load_ssp(self.system)
         else:
@@ -516,23 +602,25 @@ class StudyConfig:
         if self.reference is None:
             self.reference = "monolithic" if self.paper else "finest"
         if self.reference == "monolithic" and not self.paper:
-            raise _usage("--reference monolithic needs the paper system (a monolithic model of "
-                         "another system is unknown): use --reference finest")
+            raise _usage(
+                "--reference monolithic needs the paper system (a monolithic model of "
+                "another system is unknown): use --reference finest"
+            )
         if self.system is not None and not Path(self.system).is_file():
             raise _usage(f"system file '{self.system}' does not exist")
         systems = [self.build_system(p) for p in self.param_sets()]
-        resolved = [s.resolve() for s in systems]      # names, types and values of parameters
+        resolved = [s.resolve() for s in systems]  # names, types and values of parameters
         r0 = resolved[0]
         if self.stop_time is None:
             self.stop_time = r0.stop_time()
         if self.steps is not None:
             steps = sorted(set(self.steps))
-            from ..master import time_grid
+            from orchestration.cosim.grid import time_grid
 
             for h in steps:
                 try:
                     time_grid(self.start_time, self.stop_time, h, {})
-                except SystemError_ as exc:
+                except InputError as exc:
                     raise _usage(f"--steps: {exc}") from None
         else:
             lo, hi, n = self.step_range
@@ -545,20 +633,28 @@ class StudyConfig:
         inputs = {f"{n}.{v}" for n, i in r0.infos.items() for v in i.inputs()}
         targets = {f"{ti}.{tv}" for _, _, ti, tv in r0.connections}
         m = self.metrics
-        for name in (m.force + m.position + list(m.compare or []) + list(m.plot_signals or [])
-                     + self.verdict.growth):
+        for name in (
+            m.force
+            + m.position
+            + list(m.compare or [])
+            + list(m.plot_signals or [])
+            + self.verdict.growth
+        ):
             if name not in outputs:
                 raise _usage(f"metric signal '{name}' is not an output of the system")
         for name in m.force + m.position + list(m.compare or []) + self.verdict.growth:
             inst, var = name.split(".", 1)
             typ = r0.infos[inst].variables[var].type
             if typ != "Real":
-                raise _usage(f"metric signal '{name}' is {typ}: metrics are computed on Real "
-                             f"signals only")
+                raise _usage(
+                    f"metric signal '{name}' is {typ}: metrics are computed on Real signals only"
+                )
         for bond in m.power_bonds:
             if bond["effort"] not in targets:
-                raise _usage(f"power bond effort '{bond['effort']}' is not a connected input"
-                             + ("" if bond["effort"] in inputs else " (no such input)"))
+                raise _usage(
+                    f"power bond effort '{bond['effort']}' is not a connected input"
+                    + ("" if bond["effort"] in inputs else " (no such input)")
+                )
             for k in ("flow", "displacement"):
                 if k in bond and bond[k] not in outputs:
                     raise _usage(f"power bond {k} '{bond[k]}' is not an output of the system")
@@ -583,8 +679,12 @@ class StudyConfig:
             "workers": self.workers,
             "scheduler": self.scheduler,
             "output": str(self.output),
-            "stability": {"enabled": self.stability, "lo": self.stability_lo,
-                          "hi": self.stability_hi, "rel_tol": self.stability_rel_tol},
+            "stability": {
+                "enabled": self.stability,
+                "lo": self.stability_lo,
+                "hi": self.stability_hi,
+                "rel_tol": self.stability_rel_tol,
+            },
             "system": None if self.system is None else str(Path(self.system).resolve()),
             "fmu_dir": str(Path(self.fmu_dir).resolve()),
             "preset": self.preset,
@@ -601,7 +701,7 @@ class StudyConfig:
 
 def load_config(path: str | Path) -> StudyConfig:
     """Read a study from a TOML (``.toml``) or JSON (``.json``) file."""
-    from ..system import read_toml_or_json
+    from orchestration.system.files import read_toml_or_json
 
     p = Path(path)
     data = read_toml_or_json(p, "study file", _usage)

@@ -54,20 +54,44 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["execute_task", "fmu_sha256", "WorkerProcess", "WorkerDied", "run_isolated",
-           "worker_main", "ROW_KEYS"]
+from orchestration.errors import EnvironmentFailure, StaleFmu, WorkerDied
 
 NAN = float("nan")
 
+
 #: the fixed keys of every study row, in CSV order
-ROW_KEYS = ("run_id", "scheme", "step", "step_exact", "extrapolation", "params", "status", "reason",
-            "fail_time", "max_force_error", "rms_force_error", "max_path_error", "max_delta",
-            "ref_max_force_diff", "ref_rms_force_diff", "ref_max_position_diff",
-            "ref_rms_position_diff", "final_W_tau_norm", "final_W_n_norm", "observed_order",
-            "coupling_defect_max", "coupling_energy", "do_step_calls", "wall_time_s",
-            "real_time_factor")
+ROW_KEYS = (
+    "run_id",
+    "scheme",
+    "step",
+    "step_exact",
+    "extrapolation",
+    "params",
+    "status",
+    "reason",
+    "fail_time",
+    "max_force_error",
+    "rms_force_error",
+    "max_path_error",
+    "max_delta",
+    "ref_max_force_diff",
+    "ref_rms_force_diff",
+    "ref_max_position_diff",
+    "ref_rms_position_diff",
+    "final_W_tau_norm",
+    "final_W_n_norm",
+    "observed_order",
+    "coupling_defect_max",
+    "coupling_energy",
+    "do_step_calls",
+    "wall_time_s",
+    "real_time_factor",
+)
+
 
 _HEADER = struct.Struct("<Q")
+
+
 _WORKER_CODE = "from orchestration.study.execute import worker_main; worker_main({parent})"
 
 
@@ -83,15 +107,16 @@ def _model_identifier(path: Path) -> str:
     return m.group(1) if m else path.stem
 
 
-_ROOT: list[Path] = []              # this process's private folder of FMU copies
-_PATHS: dict[str, Path] = {}        # sha -> materialized file, this process
-_BYTES: dict[str, bytes] = {}       # sha -> the FMU bytes received, to rewrite a damaged copy
-_LOADED: dict[str, str] = {}        # model identifier -> sha, this process
+_ROOT: list[Path] = []  # this process's private folder of FMU copies
 
 
-class EnvironmentFailure(RuntimeError):
-    """Something outside the run's configuration went wrong (e.g. a damaged FMU copy): the task's
-    result is not cached."""
+_PATHS: dict[str, Path] = {}  # sha -> materialized file, this process
+
+
+_BYTES: dict[str, bytes] = {}  # sha -> the FMU bytes received, to rewrite a damaged copy
+
+
+_LOADED: dict[str, str] = {}  # model identifier -> sha, this process
 
 
 def _private_root() -> Path:
@@ -112,8 +137,9 @@ def _file_sha256(path: Path) -> str | None:
         return None
 
 
-def _materialize(fmus: dict[str, tuple[str, bytes]] | None,
-                 needed: dict[str, str]) -> dict[str, Path]:
+def _materialize(
+    fmus: dict[str, tuple[str, bytes]] | None, needed: dict[str, str]
+) -> dict[str, Path]:
     """Write the FMUs a task needs (sha -> file name) into this process's private folder, or
     reuse a copy written before once its SHA-256 is checked again (a copy that no longer matches
     is written anew from the bytes received)."""
@@ -122,31 +148,31 @@ def _materialize(fmus: dict[str, tuple[str, bytes]] | None,
         if fmus and sha in fmus and sha not in _BYTES:
             data = fmus[sha][1]
             if fmu_sha256(data) != sha:
-                raise EnvironmentFailure(f"FMU {name}: received bytes do not match sha256 "
-                                         f"{sha[:12]}")
+                raise EnvironmentFailure(
+                    f"FMU {name}: received bytes do not match sha256 {sha[:12]}"
+                )
             _BYTES[sha] = data
         path = _PATHS.get(sha)
         if path is not None and _file_sha256(path) == sha:
             out[sha] = path
             continue
         if sha not in _BYTES:
-            raise EnvironmentFailure(f"FMU {name} (sha256 {sha[:12]}) was not sent to this worker"
-                                     + (" and its copy here is damaged" if path else ""))
+            raise EnvironmentFailure(
+                f"FMU {name} (sha256 {sha[:12]}) was not sent to this worker"
+                + (" and its copy here is damaged" if path else "")
+            )
         path = _private_root() / sha[:32] / name
         path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_bytes(_BYTES[sha])
         os.replace(tmp, path)
         if _file_sha256(path) != sha:
-            raise EnvironmentFailure(f"FMU {name}: the copy written in {path.parent} does not "
-                                     f"match sha256 {sha[:12]}")
+            raise EnvironmentFailure(
+                f"FMU {name}: the copy written in {path.parent} does not match sha256 {sha[:12]}"
+            )
         _PATHS[sha] = path
         out[sha] = path
     return out
-
-
-class StaleFmu(Exception):
-    """This process already loaded another content under the same FMU model identifier."""
 
 
 def _check_fresh(paths: dict[str, Path]) -> None:
@@ -154,8 +180,10 @@ def _check_fresh(paths: dict[str, Path]) -> None:
         ident = _model_identifier(path)
         other = _LOADED.get(ident)
         if other is not None and other != sha:
-            raise StaleFmu(f"FMU model '{ident}' was loaded in this process with other content "
-                           f"(sha256 {other[:12]}, now {sha[:12]})")
+            raise StaleFmu(
+                f"FMU model '{ident}' was loaded in this process with other content "
+                f"(sha256 {other[:12]}, now {sha[:12]})"
+            )
 
 
 def _mark_loaded(paths: dict[str, Path]) -> None:
@@ -170,22 +198,37 @@ def _decimate(signals: np.ndarray, names: list[str] | None, rows: int) -> dict[s
     idx = np.arange(0, len(signals), stride)
     if idx[-1] != len(signals) - 1:
         idx = np.append(idx, len(signals) - 1)
-    cols = ["time"] + [n for n in (names if names is not None else signals.dtype.names[1:])
-                       if n in signals.dtype.names]
+    cols = ["time"] + [
+        n
+        for n in (names if names is not None else signals.dtype.names[1:])
+        if n in signals.dtype.names
+    ]
     return {c: np.ascontiguousarray(signals[c][idx]) for c in cols}
 
 
 def _base_row(task: dict) -> dict:
-    from .metrics import NAN_TRACKING
+    from orchestration.study.metrics import NAN_TRACKING
 
     row = {k: NAN for k in ROW_KEYS}
     row.update(NAN_TRACKING)
-    row.update({"run_id": task["run_id"], "scheme": task["scheme"], "step": float(
-        _fraction(task["step"])), "step_exact": task["step"],
-        "extrapolation": int(task["extrapolation"]), "params": dict(task["params"]),
-        "status": "failed", "reason": "", "fail_time": None, "do_step_calls": 0,
-        "coupling_defects": {}, "coupling_energy_residual": NAN, "ref_max_output_diff": NAN,
-        "ref_max_diff": {}})
+    row.update(
+        {
+            "run_id": task["run_id"],
+            "scheme": task["scheme"],
+            "step": float(_fraction(task["step"])),
+            "step_exact": task["step"],
+            "extrapolation": int(task["extrapolation"]),
+            "params": dict(task["params"]),
+            "status": "failed",
+            "reason": "",
+            "fail_time": None,
+            "do_step_calls": 0,
+            "coupling_defects": {},
+            "coupling_energy_residual": NAN,
+            "ref_max_output_diff": NAN,
+            "ref_max_diff": {},
+        }
+    )
     return row
 
 
@@ -196,11 +239,11 @@ def _fraction(text: str):
 
 
 def _build_system(task: dict, paths: dict[str, Path]):
-    from ..system import system_from_dict
+    from orchestration.system.files import system_from_dict
 
     spec = task["system"]
     if spec["paper"]:
-        from ..system import paper_system
+        from orchestration.paper.wiring import paper_system
 
         system = paper_system(Path("."), spec["preset"], task["params"])
         for inst in system.instances:
@@ -236,11 +279,16 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
     """
     if task["kind"] == "monolithic":
         return _execute_monolithic(task)
-    from ..master import CoSimError, cosimulate
-    from ..system import SystemError_
-    from .config import MetricSpec, VerdictSpec
-    from .metrics import (bond_energy, coupling_defects, reference_diffs, tracking_metrics,
-                          verdict)
+    from orchestration.cosim.master import cosimulate
+    from orchestration.errors import CoSimError, InputError
+    from orchestration.study.config import MetricSpec, VerdictSpec
+    from orchestration.study.metrics import (
+        bond_energy,
+        coupling_defects,
+        reference_diffs,
+        tracking_metrics,
+        verdict,
+    )
 
     row = _base_row(task)
     spec = MetricSpec(**task["metrics"])
@@ -254,23 +302,33 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                result = cosimulate(resolved, task["step"], task["scheme"], task["stop_time"],
-                                    start_time=task.get("start_time", 0.0),
-                                    extrapolation=task["extrapolation"])
+                result = cosimulate(
+                    resolved,
+                    task["step"],
+                    task["scheme"],
+                    task["stop_time"],
+                    start_time=task.get("start_time", 0.0),
+                    extrapolation=task["extrapolation"],
+                )
                 error = None
             except CoSimError as exc:
                 result, error = exc.result, str(exc)
-    except (SystemError_, ValueError) as exc:
+    except (InputError, ValueError) as exc:
         row["reason"] = f"could not start: {exc}"
         return {"row": row, "plot": {}, "compare": None}
     signals, meta = result.signals, result.metadata
     status, reason, fail_time = verdict(signals, vspec, error)
-    row.update(status=status, reason=reason, fail_time=fail_time,
-               do_step_calls=int(sum(meta["do_step_calls"].values())),
-               wall_time_s=float(meta["wall_time_s"]))
+    row.update(
+        status=status,
+        reason=reason,
+        fail_time=fail_time,
+        do_step_calls=int(sum(meta["do_step_calls"].values())),
+        wall_time_s=float(meta["wall_time_s"]),
+    )
     span = float(task["stop_time"]) - float(task.get("start_time", 0.0))
-    row["real_time_factor"] = span / row["wall_time_s"] if status == "stable" and \
-        row["wall_time_s"] > 0 else NAN
+    row["real_time_factor"] = (
+        span / row["wall_time_s"] if status == "stable" and row["wall_time_s"] > 0 else NAN
+    )
     row.update(tracking_metrics(signals, spec) if status == "stable" else {})
     defects = coupling_defects(signals, meta, resolved.connections)
     row["coupling_defects"] = defects
@@ -281,46 +339,58 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
     compare = {c: np.ascontiguousarray(signals[c]) for c in ["time"] + compare_names}
     if status == "stable":
         row.update(reference_diffs(compare, task.get("reference"), spec))
-    return {"row": row, "plot": _decimate(signals, spec.plot_signals, task["plot_rows"]),
-            "compare": compare if task.get("want_compare") and status == "stable" else None}
+    return {
+        "row": row,
+        "plot": _decimate(signals, spec.plot_signals, task["plot_rows"]),
+        "compare": compare if task.get("want_compare") and status == "stable" else None,
+    }
 
 
 def _compare_names(spec, resolved) -> list[str]:
     names = list(dict.fromkeys(spec.force + spec.position + list(spec.compare or [])))
     if spec.compare is None:
-        names += [f"{si}.{sv}" for si, sv, _, _ in resolved.connections
-                  if f"{si}.{sv}" not in names]
+        names += [
+            f"{si}.{sv}" for si, sv, _, _ in resolved.connections if f"{si}.{sv}" not in names
+        ]
     return names
 
 
 def _execute_monolithic(task: dict) -> dict:
     """The paper system's monolithic reference (solve_ivp) of one parameter set."""
     from controller_src.parameters import ControllerParameters
+    from orchestration.paper.monolithic import run_monolithic
+    from orchestration.paper.scenario import Scenario
+    from orchestration.study.config import MetricSpec
     from plant_src import PlantParameters
-
-    from ..monolithic import run_monolithic
-    from ..scenario import Scenario
-    from .config import MetricSpec
 
     spec = MetricSpec(**task["metrics"])
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
-    model = {k: v for k, v in task["params"].items()
-             if k.partition(".")[2] in known.get(k.partition(".")[0], {})}
+    model = {
+        k: v
+        for k, v in task["params"].items()
+        if k.partition(".")[2] in known.get(k.partition(".")[0], {})
+    }
     wall = time.perf_counter()
     try:
-        res = run_monolithic(Scenario.paper(task["system"]["preset"], model, task["stop_time"]),
-                             output_interval=task["reference_interval"],
-                             rtol=task["reference_rtol"])
+        res = run_monolithic(
+            Scenario.paper(task["system"]["preset"], model, task["stop_time"]),
+            output_interval=task["reference_interval"],
+            rtol=task["reference_rtol"],
+        )
     except (MemoryError, OSError):
-        raise                  # the environment's failure: reported by the worker, not cached
-    except Exception as exc:   # a failing reference is reported by the caller as one line
+        raise  # the environment's failure: reported by the worker, not cached
+    except Exception as exc:  # a failing reference is reported by the caller as one line
         return {"row": None, "error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
     wall = time.perf_counter() - wall
     sig = res.signals
     names = list(dict.fromkeys(spec.force + spec.position + list(spec.compare or [])))
-    return {"row": None, "error": None, "info": dict(res.info, wall_time_s=wall),
-            "compare": {c: np.ascontiguousarray(sig[c]) for c in ["time"] + names},
-            "plot": _decimate(sig, spec.plot_signals, task["plot_rows"])}
+    return {
+        "row": None,
+        "error": None,
+        "info": dict(res.info, wall_time_s=wall),
+        "compare": {c: np.ascontiguousarray(sig[c]) for c in ["time"] + names},
+        "plot": _decimate(sig, spec.plot_signals, task["plot_rows"]),
+    }
 
 
 # ---------------------------------------------------------------------- worker processes
@@ -364,8 +434,8 @@ def _die_with_parent(parent: int | None) -> None:
             if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
                 raise OSError(ctypes.get_errno(), "prctl")
         except (OSError, AttributeError):
-            pass                       # the watchdog below still runs
-    if os.getppid() != parent:         # the parent ended before prctl took effect
+            pass  # the watchdog below still runs
+    if os.getppid() != parent:  # the parent ended before prctl took effect
         end()
 
     def watch() -> None:
@@ -390,16 +460,16 @@ def worker_main(parent: int | None = None) -> None:
     _die_with_parent(parent)
     try:
         _worker_loop()
-    finally:   # the temporary folder its owner made for it (the owner removes it after a kill)
+    finally:  # the temporary folder its owner made for it (the owner removes it after a kill)
         _remove_own_tmp()
 
 
 def _worker_loop() -> None:
     out = os.fdopen(os.dup(1), "wb")
-    os.dup2(2, 1)                      # stray prints (also from C) go to stderr
+    os.dup2(2, 1)  # stray prints (also from C) go to stderr
     sys.stdout = sys.stderr
     inp = os.fdopen(os.dup(0), "rb")
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the owner decides about interrupts
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the owner decides about interrupts
     while True:
         try:
             msg = _recv(inp)
@@ -414,12 +484,8 @@ def _worker_loop() -> None:
         except StaleFmu as exc:
             _send(out, ("stale", str(exc)))
             return
-        except BaseException as exc:   # not a run result (MemoryError, a damaged copy, a bug)
+        except BaseException as exc:  # not a run result (MemoryError, a damaged copy, a bug)
             _send(out, ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-
-
-class WorkerDied(RuntimeError):
-    """The worker process ended during a task (crash, kill, timeout)."""
 
 
 def _signal_name(code: int) -> str:
@@ -447,10 +513,14 @@ class WorkerProcess:
         self.tmp = tempfile.mkdtemp(prefix="robocosim-worker-")
         env["TMPDIR"] = self.tmp
         self.started = time.perf_counter()
-        self.proc = subprocess.Popen([python, "-c", _WORKER_CODE.format(parent=os.getpid())],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
-                                     start_new_session=True)
-        self.known: set[str] = set()     # FMU shas already sent
+        self.proc = subprocess.Popen(
+            [python, "-c", _WORKER_CODE.format(parent=os.getpid())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+            start_new_session=True,
+        )
+        self.known: set[str] = set()  # FMU shas already sent
         self.task: dict | None = None
         self.task_started = 0.0
 
@@ -465,7 +535,7 @@ class WorkerProcess:
         try:
             _send(self.proc.stdin, (task, extra))
         except (BrokenPipeError, OSError):
-            pass                      # it died; receive() reports how
+            pass  # it died; receive() reports how
         self.known |= set(extra)
 
     def receive(self) -> tuple[str, Any]:
@@ -514,8 +584,12 @@ class WorkerProcess:
         self._remove_tmp()
 
 
-def run_isolated(task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None,
-                 worker: WorkerProcess | None = None) -> tuple[dict, WorkerProcess | None]:
+def run_isolated(
+    task: dict,
+    fmus: dict[str, tuple[str, bytes]],
+    timeout: float | None = None,
+    worker: WorkerProcess | None = None,
+) -> tuple[dict, WorkerProcess | None]:
     """Run ``task`` in a worker process (``worker`` or a new one) and return (result, the worker
     to reuse or None if it ended). A crash, a timeout or a stale FMU never raises: a crash or a
     timeout gives a failed row, a stale worker is replaced and the task run again."""
@@ -535,7 +609,7 @@ def run_isolated(task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float 
             return payload, worker
         if kind == "error":
             return failed_result(task, payload.splitlines()[0], transient=True), worker
-        worker = None               # stale: a fresh process
+        worker = None  # stale: a fresh process
     return failed_result(task, "stale FMU content could not be avoided"), None
 
 
@@ -568,13 +642,15 @@ def died_result(task: dict, exc: "WorkerDied") -> dict:
 _DASK_LOCAL = threading.local()
 
 
-def run_on_dask_worker(task: dict, fmus: dict[str, tuple[str, bytes]],
-                       timeout: float | None = None) -> dict:
+def run_on_dask_worker(
+    task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
+) -> dict:
     """The function a Dask worker runs: the task goes to a worker process of its own (one per
     Dask worker thread), kept for the next task, so a crash or stale FMU code never touches the
     Dask worker itself."""
-    result, _DASK_LOCAL.worker = run_isolated(task, fmus, timeout,
-                                              getattr(_DASK_LOCAL, "worker", None))
+    result, _DASK_LOCAL.worker = run_isolated(
+        task, fmus, timeout, getattr(_DASK_LOCAL, "worker", None)
+    )
     return result
 
 

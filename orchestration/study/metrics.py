@@ -7,7 +7,7 @@ Three groups, so that the FMI-generic part knows nothing about robots:
   power bonds (:func:`bond_energy`), the distance from a reference run (:func:`reference_diffs`)
   and the observed order between neighbouring steps (:func:`observed_orders`);
 * the paper system's tracking metrics (:func:`tracking_metrics`, through
-  :func:`orchestration.metrics.scenario_metrics`), NaN for any other system.
+  :func:`orchestration.paper.metrics.scenario_metrics`), NaN for any other system.
 
 Every metric is computed on Real signals (float fields); signals of the other FMI types (Integer,
 Boolean, String, Enumeration) are carried in the results but enter no metric and no verdict.
@@ -30,14 +30,29 @@ import math
 
 import numpy as np
 
-__all__ = ["verdict", "tracking_metrics", "reference_diffs", "coupling_defects", "bond_energy",
-           "received_values", "observed_orders", "NAN_TRACKING"]
+__all__ = [
+    "verdict",
+    "tracking_metrics",
+    "reference_diffs",
+    "coupling_defects",
+    "bond_energy",
+    "received_values",
+    "observed_orders",
+    "NAN_TRACKING",
+]
 
 NAN = float("nan")
-NAN_TRACKING = {"max_force_error": NAN, "rms_force_error": NAN, "max_path_error": NAN,
-                "max_delta": NAN, "final_W_tau_norm": NAN, "final_W_n_norm": NAN,
-                "mean_force_in_defect": NAN, "force_drop_in_defect": NAN,
-                "mean_delta_in_defect": NAN}
+NAN_TRACKING = {
+    "max_force_error": NAN,
+    "rms_force_error": NAN,
+    "max_path_error": NAN,
+    "max_delta": NAN,
+    "final_W_tau_norm": NAN,
+    "final_W_n_norm": NAN,
+    "mean_force_in_defect": NAN,
+    "force_drop_in_defect": NAN,
+    "mean_delta_in_defect": NAN,
+}
 
 
 def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, float | None]:
@@ -66,8 +81,11 @@ def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, flo
         bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=np.inf)) > limit)
         if bad.any():
             i = int(np.argmax(bad))
-            what = (f"{n} = {x[i]:.6g} exceeds the bound {limit:g}" if np.isfinite(x[i])
-                    else f"{n} became non-finite")
+            what = (
+                f"{n} = {x[i]:.6g} exceeds the bound {limit:g}"
+                if np.isfinite(x[i])
+                else f"{n} became non-finite"
+            )
             if first is None or t[i] < first[0]:
                 first = (float(t[i]), what)
     if first is not None:
@@ -83,9 +101,12 @@ def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, flo
             a = float(np.max(np.abs(signals[n][:w])))
             b = float(np.max(np.abs(signals[n][-w:])))
             if b > (1 + spec.growth_tol) * a:
-                return ("diverged", f"{n} grew: max |value| {a:.6g} in the first "
-                        f"{spec.growth_window:g} of the run, {b:.6g} in the last",
-                        float(t[-w]))
+                return (
+                    "diverged",
+                    f"{n} grew: max |value| {a:.6g} in the first "
+                    f"{spec.growth_window:g} of the run, {b:.6g} in the last",
+                    float(t[-w]),
+                )
     return "stable", "finished within bounds", None
 
 
@@ -106,19 +127,21 @@ def tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:
     """
     if spec.kind != "paper" or len(signals) < 2:
         return dict(NAN_TRACKING)
-    from ..metrics import scenario_metrics
+    from orchestration.paper.metrics import scenario_metrics
 
     with np.errstate(all="ignore"):
         m = scenario_metrics(signals, settle_time=spec.settle_time)
-    return {"max_force_error": m["max_abs_force_error_off_defect"],
-            "rms_force_error": m["rms_force_error_off_defect"],
-            "max_path_error": m["max_tangential_error"],
-            "max_delta": m["max_abs_delta_off_defect"],
-            "final_W_tau_norm": float(signals["controller.W_tau_norm"][-1]),
-            "final_W_n_norm": float(signals["controller.W_n_norm"][-1]),
-            "mean_force_in_defect": m["mean_force_in_defect"],
-            "force_drop_in_defect": m["force_drop_in_defect"],
-            "mean_delta_in_defect": m["mean_delta_in_defect"]}
+    return {
+        "max_force_error": m["max_abs_force_error_off_defect"],
+        "rms_force_error": m["rms_force_error_off_defect"],
+        "max_path_error": m["max_tangential_error"],
+        "max_delta": m["max_abs_delta_off_defect"],
+        "final_W_tau_norm": float(signals["controller.W_tau_norm"][-1]),
+        "final_W_n_norm": float(signals["controller.W_n_norm"][-1]),
+        "mean_force_in_defect": m["mean_force_in_defect"],
+        "force_drop_in_defect": m["force_drop_in_defect"],
+        "mean_delta_in_defect": m["mean_delta_in_defect"],
+    }
 
 
 def _on_common_grid(t_a, a, t_b, b):
@@ -139,8 +162,7 @@ def _on_common_grid(t_a, a, t_b, b):
     return (vb, va) if swap else (va, vb)
 
 
-def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | None,
-                    spec) -> dict:
+def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | None, spec) -> dict:
     """Distance of a run from the reference, on the points of the coarser of the two (the finer
     interpolated linearly), over the whole run.
 
@@ -157,8 +179,14 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
         ``spec.position``), ``ref_max_output_diff`` (the largest over the compared signals) and
         ``ref_max_diff`` (dict: signal -> max |difference|).
     """
-    out = {"ref_max_force_diff": NAN, "ref_rms_force_diff": NAN, "ref_max_position_diff": NAN,
-           "ref_rms_position_diff": NAN, "ref_max_output_diff": NAN, "ref_max_diff": {}}
+    out = {
+        "ref_max_force_diff": NAN,
+        "ref_rms_force_diff": NAN,
+        "ref_max_position_diff": NAN,
+        "ref_rms_position_diff": NAN,
+        "ref_max_output_diff": NAN,
+        "ref_max_diff": {},
+    }
     if ref is None or len(run["time"]) < 2:
         return out
     t, tr = run["time"], ref["time"]
@@ -172,18 +200,23 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
         out["ref_max_output_diff"] = max(per.values())
     forces = [s for s in spec.force if s in compared]
     if forces:
-        a, b = _on_common_grid(t, np.column_stack([run[s] for s in forces]), tr,
-                               np.column_stack([ref[s] for s in forces]))
+        a, b = _on_common_grid(
+            t,
+            np.column_stack([run[s] for s in forces]),
+            tr,
+            np.column_stack([ref[s] for s in forces]),
+        )
         d = np.abs(a - b)
         out["ref_max_force_diff"] = float(np.max(d))
-        out["ref_rms_force_diff"] = float(np.max(np.sqrt(np.mean(d ** 2, axis=0))))
+        out["ref_rms_force_diff"] = float(np.max(np.sqrt(np.mean(d**2, axis=0))))
     pos = [s for s in spec.position if s in compared]
     if pos:
-        a, b = _on_common_grid(t, np.column_stack([run[s] for s in pos]), tr,
-                               np.column_stack([ref[s] for s in pos]))
+        a, b = _on_common_grid(
+            t, np.column_stack([run[s] for s in pos]), tr, np.column_stack([ref[s] for s in pos])
+        )
         d = np.sqrt(np.sum((a - b) ** 2, axis=1))
         out["ref_max_position_diff"] = float(np.max(d))
-        out["ref_rms_position_diff"] = float(np.sqrt(np.mean(d ** 2)))
+        out["ref_rms_position_diff"] = float(np.sqrt(np.mean(d**2)))
     return out
 
 
@@ -207,7 +240,7 @@ def received_values(y: np.ndarray, order: int, ahead: bool) -> tuple[np.ndarray,
     n = np.arange(N)
     m = n + 1 if ahead else n
     y0 = y[m]
-    k = np.minimum(order, n)          # transfers so far: n + 1
+    k = np.minimum(order, n)  # transfers so far: n + 1
     y1 = y[np.maximum(m - 1, 0)]
     y2 = y[np.maximum(m - 2, 0)]
     u_end = np.where(k == 0, y0, np.where(k == 1, 2 * y0 - y1, 3 * y0 - 3 * y1 + y2))
@@ -228,8 +261,9 @@ def _single_rate(meta: dict) -> bool:
     return all(k == 1 for k in meta["rates"].values()) and meta["decimation"] == 1
 
 
-def coupling_defects(signals: np.ndarray, meta: dict,
-                     connections: list[tuple[str, str, str, str]]) -> dict[str, float]:
+def coupling_defects(
+    signals: np.ndarray, meta: dict, connections: list[tuple[str, str, str, str]]
+) -> dict[str, float]:
     """Per connection ``"src -> dst"``: max over the steps of |u_end(n) - y(t_{n+1})|, the jump
     between the (held or extrapolated) input the receiver had at the end of a step and the
     source's actual value there (rollback-free connection defect, docs/cosimulation.md 3.1).
@@ -240,7 +274,7 @@ def coupling_defects(signals: np.ndarray, meta: dict,
     for si, sv, ti, tv in connections:
         y = signals[f"{si}.{sv}"]
         if y.dtype.kind != "f":
-            continue   # not a Real connection
+            continue  # not a Real connection
         k = int(meta["extrapolation"].get(f"{ti}.{tv}", 0))
         u_end, _ = received_values(y, k, _ahead(meta, si, ti))
         with np.errstate(invalid="ignore"):
@@ -249,8 +283,9 @@ def coupling_defects(signals: np.ndarray, meta: dict,
     return out
 
 
-def bond_energy(signals: np.ndarray, meta: dict, connections: list[tuple[str, str, str, str]],
-                bonds: list[dict]) -> tuple[float, float]:
+def bond_energy(
+    signals: np.ndarray, meta: dict, connections: list[tuple[str, str, str, str]], bonds: list[dict]
+) -> tuple[float, float]:
     """Energy through the power bonds, J, seen from the receiver and from the source.
 
     For a bond (effort input e of the receiver, fed by source output y; the receiver's flow f,
@@ -304,7 +339,14 @@ def observed_orders(rows: list[dict], metric: str) -> None:
                 continue
             fine = group[i - 1]
             e, ef = r.get(metric, NAN), fine.get(metric, NAN)
-            if (r["status"] == fine["status"] == "stable" and e is not None and ef is not None
-                    and math.isfinite(e) and math.isfinite(ef) and e > 0 and ef > 0
-                    and r["step"] > fine["step"]):
+            if (
+                r["status"] == fine["status"] == "stable"
+                and e is not None
+                and ef is not None
+                and math.isfinite(e)
+                and math.isfinite(ef)
+                and e > 0
+                and ef > 0
+                and r["step"] > fine["step"]
+            ):
                 r["observed_order"] = math.log(e / ef) / math.log(r["step"] / fine["step"])

@@ -8,7 +8,7 @@ Flow of :func:`run_study`:
    finest step of each scheme, extrapolation order and parameter set that finished stable: a finest
    run that fails, diverges or times out is a row of its own, noted in one line, and the next step
    becomes the reference;
-2. every configuration of the sweep, each an independent :func:`orchestration.master.cosimulate`
+2. every configuration of the sweep, each an independent :func:`orchestration.cosim.master.cosimulate`
    in a worker process (:mod:`.execute`), compared with its reference there;
 3. optionally the largest stable step per scheme, order and parameter set, by bisection
    (:func:`orchestration.study.stability.stability_limit`), each evaluation a run of its own;
@@ -48,18 +48,34 @@ from typing import Callable, TextIO
 
 import numpy as np
 
-from .config import StudyConfig
-from .execute import (ROW_KEYS, WorkerDied, WorkerProcess, died_result, failed_result, fmu_sha256,
-                      timeout_reason)
-from .metrics import observed_orders
+from orchestration.errors import WorkerDied
+from orchestration.study.config import StudyConfig
+from orchestration.study.execute import (
+    ROW_KEYS,
+    WorkerProcess,
+    died_result,
+    failed_result,
+    fmu_sha256,
+    timeout_reason,
+)
+from orchestration.study.metrics import observed_orders
 
-__all__ = ["run_study", "prepare", "StudyResult", "Progress", "LocalExecutor", "DaskExecutor",
-           "Cache", "AutoTimeout", "ENGINE_VERSION"]
+__all__ = [
+    "run_study",
+    "prepare",
+    "StudyResult",
+    "Progress",
+    "LocalExecutor",
+    "DaskExecutor",
+    "Cache",
+    "AutoTimeout",
+    "ENGINE_VERSION",
+]
 
 #: part of every run id: bump when the meaning of a row changes
 ENGINE_VERSION = 1
 NAN = float("nan")
-PLOT_ROWS = 2000   # rows of each run's signals kept for the report's overlays
+PLOT_ROWS = 2000  # rows of each run's signals kept for the report's overlays
 
 
 # ---------------------------------------------------------------------- progress
@@ -76,8 +92,12 @@ class Progress:
         Time source, s (tests pass a fake one).
     """
 
-    def __init__(self, total: int, stream: TextIO | None = None,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(
+        self,
+        total: int,
+        stream: TextIO | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.total, self.done, self.cached = total, 0, 0
         self.failed = self.diverged = 0
         self.stream = sys.stderr if stream is None else stream
@@ -115,16 +135,21 @@ class Progress:
         eta = self.eta()
         bar = "#" * int(24 * frac)
         left = "?" if eta is None else _duration(eta)
-        return (f"[{bar:24s}] {self.done}/{self.total} runs, {self.failed} failed, "
-                f"{self.diverged} diverged, "
-                f"{self.cached} cached, {_duration(self.clock() - self.start)} elapsed, "
-                f"{left} left")
+        return (
+            f"[{bar:24s}] {self.done}/{self.total} runs, {self.failed} failed, "
+            f"{self.diverged} diverged, "
+            f"{self.cached} cached, {_duration(self.clock() - self.start)} elapsed, "
+            f"{left} left"
+        )
 
 
 def _duration(s: float) -> str:
     s = int(round(s))
-    return f"{s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else (
-        f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
+    return (
+        f"{s // 3600}h{s // 60 % 60:02d}m"
+        if s >= 3600
+        else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
+    )
 
 
 # ---------------------------------------------------------------------- timeouts
@@ -166,8 +191,7 @@ class AutoTimeout:
         if wall is None or not (isinstance(wall, (int, float)) and math.isfinite(wall)):
             return
         with self._lock:
-            self._seen.setdefault(task.get("kind", "cosim"), []).append((_steps(task),
-                                                                          float(wall)))
+            self._seen.setdefault(task.get("kind", "cosim"), []).append((_steps(task), float(wall)))
 
     def limit(self, task: dict) -> float:
         if self.fixed is not None:
@@ -191,8 +215,9 @@ class LocalExecutor:
     (never an exception).
     """
 
-    def __init__(self, workers: int, fmus: dict[str, tuple[str, bytes]],
-                 timeout: float | None = None) -> None:
+    def __init__(
+        self, workers: int, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
+    ) -> None:
         self.n, self.fmus, self.timeout = workers, fmus, timeout
         self.limits = AutoTimeout(timeout)
         self._inbox: queue.Queue = queue.Queue()
@@ -208,7 +233,7 @@ class LocalExecutor:
 
     def _loop(self) -> None:
         pending: deque = deque()
-        idle: list[WorkerProcess] = [self._new() for _ in range(self.n)]   # start-up in parallel
+        idle: list[WorkerProcess] = [self._new() for _ in range(self.n)]  # start-up in parallel
         busy: dict[WorkerProcess, tuple[dict, cf.Future]] = {}
         while True:
             try:
@@ -244,7 +269,7 @@ class LocalExecutor:
                     fut.set_result(payload)
                     idle.append(w)
                 elif kind == "stale":
-                    pending.appendleft((task, fut))     # again, in a fresh process
+                    pending.appendleft((task, fut))  # again, in a fresh process
                 else:
                     fut.set_result(failed_result(task, payload.splitlines()[0], transient=True))
                     idle.append(w)
@@ -277,15 +302,17 @@ class DaskExecutor:
     worker once and each task runs in a worker process of that Dask worker
     (:func:`orchestration.study.execute.run_on_dask_worker`)."""
 
-    def __init__(self, scheduler: str, fmus: dict[str, tuple[str, bytes]],
-                 timeout: float | None = None) -> None:
+    def __init__(
+        self, scheduler: str, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
+    ) -> None:
         try:
             from distributed import Client
         except ImportError:
-            from ..cli import UsageError
+            from orchestration.errors import UsageError
 
-            raise UsageError("--scheduler needs the optional Dask extra: pip install "
-                             "'robocosim[dask]'") from None
+            raise UsageError(
+                "--scheduler needs the optional Dask extra: pip install 'robocosim[dask]'"
+            ) from None
         try:
             self.client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
@@ -296,11 +323,12 @@ class DaskExecutor:
         self._keep: list = []
 
     def submit(self, task: dict) -> cf.Future:
-        from .execute import run_on_dask_worker
+        from orchestration.study.execute import run_on_dask_worker
 
         out: cf.Future = cf.Future()
-        dfut = self.client.submit(run_on_dask_worker, task, self._fmus, self.limits.limit(task),
-                                  pure=False)
+        dfut = self.client.submit(
+            run_on_dask_worker, task, self._fmus, self.limits.limit(task), pure=False
+        )
         self._keep.append(dfut)
 
         def done(f) -> None:
@@ -308,9 +336,12 @@ class DaskExecutor:
                 result = f.result()
                 self.limits.record(task, result)
                 out.set_result(result)
-            except Exception as exc:     # KilledWorker, cancelled, lost connection
-                out.set_result(failed_result(task, f"dask: {type(exc).__name__}: {exc}"
-                                             .splitlines()[0], transient=True))
+            except Exception as exc:  # KilledWorker, cancelled, lost connection
+                out.set_result(
+                    failed_result(
+                        task, f"dask: {type(exc).__name__}: {exc}".splitlines()[0], transient=True
+                    )
+                )
 
         dfut.add_done_callback(done)
         return out
@@ -365,16 +396,20 @@ class Cache:
         try:
             data = json.loads(j.read_text())
             result = data["result"]
-            if not isinstance(result, dict) or not isinstance(result.get("row", {}), (dict, type(None))):
+            if not isinstance(result, dict) or not isinstance(
+                result.get("row", {}), (dict, type(None))
+            ):
                 raise ValueError("no result object")
             arrays = {}
-            if data.get("npz", z.exists()):    # entries written before "npz": the file if any
+            if data.get("npz", z.exists()):  # entries written before "npz": the file if any
                 with np.load(z, allow_pickle=False) as f:
                     arrays = {k: f[k] for k in f.files}
         except Exception as exc:  # noqa: BLE001 - truncated zip, bad JSON, missing keys, ...
             what = str(exc).strip().splitlines()
-            self.note(f"robocosim: note: cache entry {self.folder / run_id}.* is damaged "
-                      f"({type(exc).__name__}{': ' + what[0] if what else ''}): running it again")
+            self.note(
+                f"robocosim: note: cache entry {self.folder / run_id}.* is damaged "
+                f"({type(exc).__name__}{': ' + what[0] if what else ''}): running it again"
+            )
             for f in (j, z):
                 try:
                     f.unlink()
@@ -389,7 +424,7 @@ class Cache:
 
     def put(self, run_id: str, result: dict, description: dict) -> None:
         if result.get("transient"):
-            return      # the environment's failure, not a property of the configuration
+            return  # the environment's failure, not a property of the configuration
         keep = {k: v for k, v in result.items() if k not in ("plot", "compare")}
         arrays = {f"plot:{k}": v for k, v in (result.get("plot") or {}).items()}
         arrays.update({f"compare:{k}": v for k, v in (result.get("compare") or {}).items()})
@@ -398,8 +433,12 @@ class Cache:
             with open(tmp, "wb") as f:
                 np.savez(f, **arrays)
             os.replace(tmp, self.folder / f"{run_id}.npz")
-        tmp.write_text(json.dumps({"result": _jsonable(keep), "task": _jsonable(description),
-                                   "npz": bool(arrays)}, indent=1))
+        tmp.write_text(
+            json.dumps(
+                {"result": _jsonable(keep), "task": _jsonable(description), "npz": bool(arrays)},
+                indent=1,
+            )
+        )
         os.replace(tmp, self.folder / f"{run_id}.json")
 
 
@@ -414,43 +453,68 @@ class _Study:
     cfg: StudyConfig
     system_spec: dict
     fmus: dict[str, tuple[str, bytes]]
-    fmu_files: dict[str, str]          # file -> sha256
+    fmu_files: dict[str, str]  # file -> sha256
 
-    def cosim_task(self, params: dict, step: Fraction, scheme: str, extrapolation: int,
-                   reference_id: str | None) -> dict:
+    def cosim_task(
+        self,
+        params: dict,
+        step: Fraction,
+        scheme: str,
+        extrapolation: int,
+        reference_id: str | None,
+    ) -> dict:
         cfg = self.cfg
         step_s = f"{step.numerator}/{step.denominator}" if step.denominator != 1 else str(step)
-        desc = {"kind": "cosim", "system": self.system_spec, "params": params, "step": step_s,
-                "scheme": scheme, "extrapolation": extrapolation, "stop_time": cfg.stop_time,
-                "start_time": cfg.start_time, "metrics": vars(cfg.metrics),
-                "verdict": vars(cfg.verdict), "reference_id": reference_id,
-                "plot_rows": PLOT_ROWS}
+        desc = {
+            "kind": "cosim",
+            "system": self.system_spec,
+            "params": params,
+            "step": step_s,
+            "scheme": scheme,
+            "extrapolation": extrapolation,
+            "stop_time": cfg.stop_time,
+            "start_time": cfg.start_time,
+            "metrics": vars(cfg.metrics),
+            "verdict": vars(cfg.verdict),
+            "reference_id": reference_id,
+            "plot_rows": PLOT_ROWS,
+        }
         return dict(desc, run_id=_run_id(desc), reference=None, want_compare=False)
 
     def monolithic_task(self, params: dict) -> dict:
-        from ..fmu_build import package_fingerprint
-
         import controller_src
         import plant_src
+        from orchestration.fmi.build import package_fingerprint
 
         cfg = self.cfg
-        desc = {"kind": "monolithic", "system": {"paper": True, "preset": cfg.preset},
-                "params": params, "stop_time": cfg.stop_time,
-                "reference_interval": cfg.reference_interval,
-                "reference_rtol": cfg.reference_rtol, "metrics": vars(cfg.metrics),
-                "plot_rows": PLOT_ROWS,
-                "sources": {m.__name__: package_fingerprint(Path(m.__file__).parent)
-                            for m in (plant_src, controller_src)}}
+        desc = {
+            "kind": "monolithic",
+            "system": {"paper": True, "preset": cfg.preset},
+            "params": params,
+            "stop_time": cfg.stop_time,
+            "reference_interval": cfg.reference_interval,
+            "reference_rtol": cfg.reference_rtol,
+            "metrics": vars(cfg.metrics),
+            "plot_rows": PLOT_ROWS,
+            "sources": {
+                m.__name__: package_fingerprint(Path(m.__file__).parent)
+                for m in (plant_src, controller_src)
+            },
+        }
         return dict(desc, run_id=_run_id(desc))
 
 
 def _ensure_paper_fmus(fmu_dir: Path) -> None:
-    from ..fmu_build import build_fmus, stale_fmus
+    from orchestration.paper.fmus import build_fmus, stale_fmus
 
     stale = stale_fmus(fmu_dir)
     if stale:
-        print(f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
-              f"sources) ...", file=sys.stderr, flush=True)
+        print(
+            f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
+            f"sources) ...",
+            file=sys.stderr,
+            flush=True,
+        )
         build_fmus(fmu_dir, stale)
 
 
@@ -479,8 +543,9 @@ def _system_spec(cfg: StudyConfig) -> tuple[dict, dict, dict]:
         d = system.to_dict()
         for i in d["instances"]:
             i["fmu"] = by_instance[i["name"]]
-            i["parameters"] = {k: v for k, v in i["parameters"].items() if f"{i['name']}.{k}"
-                               not in cfg.params}
+            i["parameters"] = {
+                k: v for k, v in i["parameters"].items() if f"{i['name']}.{k}" not in cfg.params
+            }
         d.pop("stop_time", None)
         spec = {"paper": False, "dict": d, "fmus": by_instance, "names": names}
     return spec, fmus, files
@@ -501,7 +566,7 @@ class StudyResult:
 
 def _signals_array(d: dict[str, np.ndarray]) -> np.ndarray:
     names = list(d)
-    arr = np.empty(len(d["time"]), dtype=[(n, d[n].dtype) for n in names])   # each its type
+    arr = np.empty(len(d["time"]), dtype=[(n, d[n].dtype) for n in names])  # each its type
     for n in names:
         arr[n] = d[n]
     return arr
@@ -511,8 +576,9 @@ def _params_label(params: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in params.items())
 
 
-def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None = None,
-              report: bool = True) -> StudyResult:
+def run_study(
+    cfg: StudyConfig, stream: TextIO | None = None, limit: int | None = None, report: bool = True
+) -> StudyResult:
     """Run a validated study (see :func:`prepare`) and write its folder.
 
     Parameters
@@ -540,13 +606,15 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
     (out / "config.json").write_text(json.dumps(_jsonable(cfg.to_dict()), indent=2) + "\n")
     spec, fmus, files = _system_spec(cfg)
     study = _Study(cfg, spec, fmus, files)
-    executor = DaskExecutor(cfg.scheduler, fmus, cfg.timeout) if cfg.scheduler else \
-        LocalExecutor(max(1, cfg.workers), fmus, cfg.timeout)
+    executor = (
+        DaskExecutor(cfg.scheduler, fmus, cfg.timeout)
+        if cfg.scheduler
+        else LocalExecutor(max(1, cfg.workers), fmus, cfg.timeout)
+    )
     param_sets = cfg.param_sets()
     groups = [(p, s, k) for p in param_sets for s in cfg.schemes for k in cfg.extrapolations]
     n_sweep = len(groups) * len(cfg.resolved_steps)
-    progress = Progress(n_sweep + (len(param_sets) if cfg.reference == "monolithic" else 0),
-                        stream)
+    progress = Progress(n_sweep + (len(param_sets) if cfg.reference == "monolithic" else 0), stream)
     results: dict[str, dict] = {}
     cached = 0
 
@@ -584,8 +652,9 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
             for p, t, r in zip(param_sets, tasks, run(tasks, need_compare=True)):
                 if r.get("error") or not r.get("compare"):
                     what = _params_label(p) or "no parameter changed"
-                    raise RuntimeError(f"the monolithic reference run ({what}) failed: "
-                                       f"{r.get('error')}")
+                    raise RuntimeError(
+                        f"the monolithic reference run ({what}) failed: {r.get('error')}"
+                    )
                 key = json.dumps(p, sort_keys=True)
                 references[key], ref_ids[key] = r, t["run_id"]
                 ref_info[t["run_id"]] = {"params": p, **_jsonable(r.get("info") or {})}
@@ -606,30 +675,43 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
                     row, key = r["row"], (json.dumps(p, sort_keys=True), s, k)
                     if row["status"] == "stable" and r.get("compare"):
                         references[key], ref_ids[key], ref_step[key] = r, t["run_id"], h
-                        ref_info[t["run_id"]] = {"params": p, "scheme": s, "extrapolation": k,
-                                                 "step": t["step"],
-                                                 "finer_steps_not_finished": failed.get(key, [])}
+                        ref_info[t["run_id"]] = {
+                            "params": p,
+                            "scheme": s,
+                            "extrapolation": k,
+                            "step": t["step"],
+                            "finer_steps_not_finished": failed.get(key, []),
+                        }
                         continue
-                    failed.setdefault(key, []).append({"step": t["step"],
-                                                       "status": row["status"],
-                                                       "reason": row["reason"]})
-                    nxt = (f"the reference is the next step, "
-                           f"{_fraction_label(cfg.resolved_steps[i + 1])} s"
-                           if i + 1 < len(cfg.resolved_steps) else
-                           "no step finished: these runs have no reference")
-                    print(f"robocosim: note: the reference run (step {t['step']} s, {s}, "
-                          f"extrapolation {k}{', ' + _params_label(p) if p else ''}) is "
-                          f"{row['status']}: {row['reason']}; {nxt}", file=stream, flush=True)
+                    failed.setdefault(key, []).append(
+                        {"step": t["step"], "status": row["status"], "reason": row["reason"]}
+                    )
+                    nxt = (
+                        f"the reference is the next step, "
+                        f"{_fraction_label(cfg.resolved_steps[i + 1])} s"
+                        if i + 1 < len(cfg.resolved_steps)
+                        else "no step finished: these runs have no reference"
+                    )
+                    print(
+                        f"robocosim: note: the reference run (step {t['step']} s, {s}, "
+                        f"extrapolation {k}{', ' + _params_label(p) if p else ''}) is "
+                        f"{row['status']}: {row['reason']}; {nxt}",
+                        file=stream,
+                        flush=True,
+                    )
                     left.append((p, s, k))
                 todo, i = left, i + 1
 
         # 2. the sweep
         tasks = []
         for p, s, k in groups:
-            key = json.dumps(p, sort_keys=True) if cfg.reference == "monolithic" else \
-                (json.dumps(p, sort_keys=True), s, k)
+            key = (
+                json.dumps(p, sort_keys=True)
+                if cfg.reference == "monolithic"
+                else (json.dumps(p, sort_keys=True), s, k)
+            )
             if key not in references:
-                continue              # finest reference: every step already ran, none finished
+                continue  # finest reference: every step already ran, none finished
             for h in cfg.resolved_steps:
                 if cfg.reference == "finest" and h <= ref_step[key]:
                     continue
@@ -656,8 +738,9 @@ def run_study(cfg: StudyConfig, stream: TextIO | None = None, limit: int | None 
             executor.shutdown()
     rows = list(_rows(results))
     signals = _selected_signals(cfg, results, references)
-    files_written = _write_outputs(cfg, study, out, rows, limits, ref_info, wall, cached,
-                                   report=report, signals=signals)
+    files_written = _write_outputs(
+        cfg, study, out, rows, limits, ref_info, wall, cached, report=report, signals=signals
+    )
     return StudyResult(rows, limits, files_written, ref_info, time.perf_counter() - wall, cached)
 
 
@@ -686,7 +769,7 @@ def _rows(results: dict[str, dict]):
 
 
 def _stability(cfg, study: _Study, groups, run, progress) -> list:
-    from .stability import stability_limit
+    from orchestration.study.stability import stability_limit
 
     def bisect(group):
         p, s, k = group
@@ -698,9 +781,17 @@ def _stability(cfg, study: _Study, groups, run, progress) -> list:
             return row["status"] == "stable", f"{row['status']}: {row['reason']}"
 
         label = f"{s}, extrapolation {k}" + (f", {_params_label(p)}" if p else "")
-        return stability_limit(is_stable, cfg.start_time, cfg.stop_time, cfg.stability_lo,
-                               cfg.stability_hi, cfg.stability_rel_tol, label, scheme=s,
-                               extrapolation=k)
+        return stability_limit(
+            is_stable,
+            cfg.start_time,
+            cfg.stop_time,
+            cfg.stability_lo,
+            cfg.stability_hi,
+            cfg.stability_rel_tol,
+            label,
+            scheme=s,
+            extrapolation=k,
+        )
 
     with cf.ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
         return list(pool.map(bisect, groups))
@@ -718,10 +809,19 @@ def _selected_signals(cfg, results, references) -> dict[str, np.ndarray]:
             out["monolithic reference"] = _signals_array(ref["plot"])
     k0 = min(cfg.extrapolations)
     for s in cfg.schemes:
-        stable = sorted((r for r in results.values() if r.get("row") and r["row"]["scheme"] == s
-                         and r["row"]["extrapolation"] == k0 and r["row"]["params"] == p0
-                         and r["row"]["status"] == "stable" and r.get("plot")),
-                        key=lambda r: r["row"]["step"])
+        stable = sorted(
+            (
+                r
+                for r in results.values()
+                if r.get("row")
+                and r["row"]["scheme"] == s
+                and r["row"]["extrapolation"] == k0
+                and r["row"]["params"] == p0
+                and r["row"]["status"] == "stable"
+                and r.get("plot")
+            ),
+            key=lambda r: r["row"]["step"],
+        )
         if not stable:
             continue
         for i in sorted({0, len(stable) // 2, len(stable) - 1}):
@@ -736,10 +836,15 @@ def _versions() -> dict:
     import fmpy
     import pythonfmu
 
-    from .. import __version__
+    from orchestration import __version__
 
-    v = {"robocosim": __version__, "fmpy": fmpy.__version__, "pythonfmu": pythonfmu.__version__,
-         "numpy": np.__version__, "python": platform.python_version()}
+    v = {
+        "robocosim": __version__,
+        "fmpy": fmpy.__version__,
+        "pythonfmu": pythonfmu.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
     try:
         import dask
         import distributed
@@ -757,8 +862,13 @@ def _flat_columns(rows: list[dict]) -> list[str]:
             cols += sorted({f"param.{p}" for r in rows for p in r["params"]})
         else:
             cols.append(k)
-    cols += ["coupling_energy_residual", "ref_max_output_diff", "mean_force_in_defect",
-             "force_drop_in_defect", "mean_delta_in_defect"]
+    cols += [
+        "coupling_energy_residual",
+        "ref_max_output_diff",
+        "mean_force_in_defect",
+        "force_drop_in_defect",
+        "mean_delta_in_defect",
+    ]
     cols += sorted({f"defect.{c}" for r in rows for c in r.get("coupling_defects", {})})
     cols += sorted({f"ref_max_diff.{c}" for r in rows for c in r.get("ref_max_diff", {})})
     return cols
@@ -780,11 +890,26 @@ def _cell(v) -> str:
     return str(v)
 
 
-def _write_outputs(cfg, study: _Study, out: Path, rows: list[dict], limits: list, ref_info: dict,
-                   wall: float, cached: int, report: bool = True,
-                   signals: dict | None = None) -> list[Path]:
-    rows.sort(key=lambda r: (json.dumps(r["params"], sort_keys=True), r["scheme"],
-                             r["extrapolation"], r["step"]))
+def _write_outputs(
+    cfg,
+    study: _Study,
+    out: Path,
+    rows: list[dict],
+    limits: list,
+    ref_info: dict,
+    wall: float,
+    cached: int,
+    report: bool = True,
+    signals: dict | None = None,
+) -> list[Path]:
+    rows.sort(
+        key=lambda r: (
+            json.dumps(r["params"], sort_keys=True),
+            r["scheme"],
+            r["extrapolation"],
+            r["step"],
+        )
+    )
     observed_orders(rows, cfg.metrics.order_metric)
     cols = _flat_columns(rows)
     csv_path = out / "runs.csv"
@@ -800,22 +925,42 @@ def _write_outputs(cfg, study: _Study, out: Path, rows: list[dict], limits: list
     cfg_path = out / "config.json"
     cfg_path.write_text(json.dumps(_jsonable(config), indent=2) + "\n")
     counts = {s: sum(r["status"] == s for r in rows) for s in ("stable", "diverged", "failed")}
-    limit_summary = [{"label": L.label,
-                      "largest_stable": None if L.largest_stable is None else str(L.largest_stable),
-                      "smallest_unstable": None if L.smallest_unstable is None
-                      else str(L.smallest_unstable),
-                      "evaluations": [[str(h), bool(ok), why] for h, ok, why in L.evaluations]}
-                     for L in limits]
+    limit_summary = [
+        {
+            "label": L.label,
+            "largest_stable": None if L.largest_stable is None else str(L.largest_stable),
+            "smallest_unstable": None if L.smallest_unstable is None else str(L.smallest_unstable),
+            "evaluations": [[str(h), bool(ok), why] for h, ok, why in L.evaluations],
+        }
+        for L in limits
+    ]
     study_path = out / "study.json"
     wall_s = time.perf_counter() - wall
-    study_path.write_text(json.dumps(_no_nan(_jsonable({
-        "config": config, "versions": _versions(), "fmus": study.fmu_files,
-        "runs": len(rows), "status_counts": counts, "cached_runs": cached,
-        "wall_time_s": wall_s, "references": ref_info, "stability_limits": limit_summary,
-        "engine_version": ENGINE_VERSION})), indent=2) + "\n")
+    study_path.write_text(
+        json.dumps(
+            _no_nan(
+                _jsonable(
+                    {
+                        "config": config,
+                        "versions": _versions(),
+                        "fmus": study.fmu_files,
+                        "runs": len(rows),
+                        "status_counts": counts,
+                        "cached_runs": cached,
+                        "wall_time_s": wall_s,
+                        "references": ref_info,
+                        "stability_limits": limit_summary,
+                        "engine_version": ENGINE_VERSION,
+                    }
+                )
+            ),
+            indent=2,
+        )
+        + "\n"
+    )
     written = [csv_path, json_path, study_path, cfg_path]
     if report:
-        from .report import write_report
+        from orchestration.study.report import write_report
 
         written += list(write_report(out, rows, limits, config, signals or None))
     return written

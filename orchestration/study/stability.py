@@ -32,22 +32,31 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..master import parse_step
-from ..system import SystemError_
+from orchestration.cosim.grid import parse_step
+from orchestration.errors import InputError
 
-__all__ = ["fitting_steps", "step_counts", "snap_step", "StabilityLimit", "stability_limit",
-           "Verdict", "assess_run", "divergence_verdict"]
+__all__ = [
+    "fitting_steps",
+    "step_counts",
+    "snap_step",
+    "StabilityLimit",
+    "stability_limit",
+    "Verdict",
+    "assess_run",
+    "divergence_verdict",
+]
 
 
 # ------------------------------------------------------------------------------ step grid
 
+
 def _interval(start: float, stop: float) -> tuple[Fraction, Fraction]:
     """(t0, T - t0) exactly, with the master's conventions (time_grid)."""
     if not (math.isfinite(start) and math.isfinite(stop)):
-        raise SystemError_(f"start time {start!r} s and stop time {stop!r} s must be finite")
+        raise InputError(f"start time {start!r} s and stop time {stop!r} s must be finite")
     t0, T = Fraction(repr(float(start))), Fraction(repr(float(stop)))
     if T <= t0:
-        raise SystemError_(f"stop time {stop!r} s must be after the start time {start!r} s")
+        raise InputError(f"stop time {stop!r} s must be after the start time {start!r} s")
     return t0, T - t0
 
 
@@ -55,13 +64,14 @@ def _lcm(rates: Mapping[str, int] | None) -> int:
     out = 1
     for name, k in (rates or {}).items():
         if not isinstance(k, int) or k < 1:
-            raise SystemError_(f"rate factor {k!r} of instance '{name}' must be an integer >= 1")
+            raise InputError(f"rate factor {k!r} of instance '{name}' must be an integer >= 1")
         out = math.lcm(out, k)
     return out
 
 
-def step_counts(start: float, stop: float, lo, hi,
-                rates: Mapping[str, int] | None = None) -> tuple[int, int, int]:
+def step_counts(
+    start: float, stop: float, lo, hi, rates: Mapping[str, int] | None = None
+) -> tuple[int, int, int]:
     """(n_min, n_max, multiple): the steps H = (stop - start)/N with lo <= H <= hi are those with
     n_min <= N <= n_max and N a multiple of ``multiple`` (the lcm of the rate factors).
 
@@ -76,28 +86,38 @@ def step_counts(start: float, stop: float, lo, hi,
 
     Raises
     ------
-    SystemError_
+    InputError
         lo > hi, a non-positive bound, or no fitting step in [lo, hi].
     """
     _, span = _interval(start, stop)
     a, b = parse_step(lo), parse_step(hi)
     if a > b:
-        raise SystemError_(f"empty step range: the smallest step {lo} s is larger than the "
-                           f"largest {hi} s")
+        raise InputError(
+            f"empty step range: the smallest step {lo} s is larger than the largest {hi} s"
+        )
     mult = _lcm(rates)
     n_min = math.ceil(span / b)
     n_max = math.floor(span / a)
     n_min = -(-n_min // mult) * mult
     n_max = n_max // mult * mult
     if n_min > n_max or n_max < 1:
-        raise SystemError_(f"no communication step in [{lo}, {hi}] s fits the interval {start!r} .. "
-                           f"{stop!r} s (steps that fit are {float(span)!r} s / N"
-                           + (f" with N a multiple of {mult}" if mult > 1 else "") + ")")
+        raise InputError(
+            f"no communication step in [{lo}, {hi}] s fits the interval {start!r} .. "
+            f"{stop!r} s (steps that fit are {float(span)!r} s / N"
+            + (f" with N a multiple of {mult}" if mult > 1 else "")
+            + ")"
+        )
     return max(n_min, mult), n_max, mult
 
 
-def fitting_steps(start: float, stop: float, lo, hi, rates: Mapping[str, int] | None = None,
-                  limit: int = 1_000_000) -> list[Fraction]:
+def fitting_steps(
+    start: float,
+    stop: float,
+    lo,
+    hi,
+    rates: Mapping[str, int] | None = None,
+    limit: int = 1_000_000,
+) -> list[Fraction]:
     """All communication steps H = (stop - start)/N with lo <= H <= hi, largest first (exact).
 
     Parameters
@@ -114,18 +134,18 @@ def fitting_steps(start: float, stop: float, lo, hi, rates: Mapping[str, int] | 
     Returns
     -------
     list of Fraction
-        Each passes :func:`orchestration.master.time_grid` for the same start and stop.
+        Each passes :func:`orchestration.cosim.grid.time_grid` for the same start and stop.
 
     Raises
     ------
-    SystemError_
+    InputError
         lo > hi, no fitting step, or more than ``limit`` steps.
     """
     t0, span = _interval(start, stop)
     n_min, n_max, mult = step_counts(start, stop, lo, hi, rates)
     count = (n_max - n_min) // mult + 1
     if count > limit:
-        raise SystemError_(f"{count} steps fit in [{lo}, {hi}] s: more than the limit of {limit}")
+        raise InputError(f"{count} steps fit in [{lo}, {hi}] s: more than the limit of {limit}")
     return [span / n for n in range(n_min, n_max + 1, mult)]
 
 
@@ -149,6 +169,7 @@ def snap_step(start: float, stop: float, step, rates: Mapping[str, int] | None =
 
 
 # ------------------------------------------------------------------------------ bisection
+
 
 @dataclass
 class StabilityLimit:
@@ -193,7 +214,10 @@ class StabilityLimit:
     @property
     def bracket(self) -> tuple[float | None, float | None]:
         """(largest stable, smallest unstable), s, as floats."""
-        f = (lambda v: None if v is None else float(v))
+
+        def f(v):
+            return None if v is None else float(v)
+
         return f(self.largest_stable), f(self.smallest_unstable)
 
     @property
@@ -228,25 +252,53 @@ class StabilityLimit:
 
     def as_dict(self) -> dict:
         """JSON-ready: exact steps as strings "p/q", floats in seconds."""
-        s = (lambda v: None if v is None else str(v))
+
+        def s(v):
+            return None if v is None else str(v)
+
         a, b = self.bracket
-        return {"label": self.label, "scheme": self.scheme, "extrapolation": self.extrapolation,
-                "params": dict(self.params),
-                "largest_stable": s(self.largest_stable), "largest_stable_s": a,
-                "smallest_unstable": s(self.smallest_unstable), "smallest_unstable_s": b,
-                "bracket_width": self.bracket_width, "estimate_s": self.estimate,
-                "theory_s": self.theory, "relative_difference": self.relative_difference(),
-                "lo": s(self.lo), "hi": s(self.hi), "rel_tol": self.rel_tol,
-                "converged": self.converged, "monotone": self.monotone, "note": self.note,
-                "evaluations": [{"step": str(h), "step_s": float(h), "stable": ok, "reason": r}
-                                for h, ok, r in self.evaluations]}
+        return {
+            "label": self.label,
+            "scheme": self.scheme,
+            "extrapolation": self.extrapolation,
+            "params": dict(self.params),
+            "largest_stable": s(self.largest_stable),
+            "largest_stable_s": a,
+            "smallest_unstable": s(self.smallest_unstable),
+            "smallest_unstable_s": b,
+            "bracket_width": self.bracket_width,
+            "estimate_s": self.estimate,
+            "theory_s": self.theory,
+            "relative_difference": self.relative_difference(),
+            "lo": s(self.lo),
+            "hi": s(self.hi),
+            "rel_tol": self.rel_tol,
+            "converged": self.converged,
+            "monotone": self.monotone,
+            "note": self.note,
+            "evaluations": [
+                {"step": str(h), "step_s": float(h), "stable": ok, "reason": r}
+                for h, ok, r in self.evaluations
+            ],
+        }
 
 
-def stability_limit(is_stable: Callable[[Fraction], tuple[bool, str]], start: float, stop: float,
-                    lo, hi, rel_tol: float = 0.01, label: str = "", *,
-                    scheme: str | None = None, extrapolation: int | None = None,
-                    params: Mapping | None = None, theory: float | None = None, verify: int = 0,
-                    rates: Mapping[str, int] | None = None) -> StabilityLimit:
+def stability_limit(
+    is_stable: Callable[[Fraction], tuple[bool, str]],
+    start: float,
+    stop: float,
+    lo,
+    hi,
+    rel_tol: float = 0.01,
+    label: str = "",
+    *,
+    scheme: str | None = None,
+    extrapolation: int | None = None,
+    params: Mapping | None = None,
+    theory: float | None = None,
+    verify: int = 0,
+    rates: Mapping[str, int] | None = None,
+) -> StabilityLimit:
     """Find the largest stable communication step in [lo, hi] by bisection over N.
 
     The steps tried are H = (stop - start)/N (exact fractions that fit the time grid). First the
@@ -288,20 +340,29 @@ def stability_limit(is_stable: Callable[[Fraction], tuple[bool, str]], start: fl
 
     Raises
     ------
-    SystemError_
+    InputError
         Bad rel_tol, lo > hi, no step in [lo, hi] fits the interval.
     """
     if not (isinstance(rel_tol, (int, float)) and math.isfinite(rel_tol) and rel_tol > 0):
-        raise SystemError_(f"relative tolerance {rel_tol!r} of the stability limit must be > 0")
+        raise InputError(f"relative tolerance {rel_tol!r} of the stability limit must be > 0")
     if not isinstance(verify, int) or verify < 0:
-        raise SystemError_(f"verify = {verify!r} must be an integer >= 0")
+        raise InputError(f"verify = {verify!r} must be an integer >= 0")
     _, span = _interval(start, stop)
     n_min, n_max, mult = step_counts(start, stop, lo, hi, rates)
     scheme = getattr(scheme, "value", scheme)
-    result = StabilityLimit(label, None, None, [], scheme,
-                            None if extrapolation is None else int(extrapolation),
-                            dict(params or {}), theory, parse_step(lo), parse_step(hi),
-                            float(rel_tol))
+    result = StabilityLimit(
+        label,
+        None,
+        None,
+        [],
+        scheme,
+        None if extrapolation is None else int(extrapolation),
+        dict(params or {}),
+        theory,
+        parse_step(lo),
+        parse_step(hi),
+        float(rel_tol),
+    )
     verdicts: dict[int, bool] = {}
 
     def judge(n: int) -> bool:
@@ -315,22 +376,28 @@ def stability_limit(is_stable: Callable[[Fraction], tuple[bool, str]], start: fl
     notes = []
     if judge(n_min):
         result.largest_stable = span / n_min
-        notes.append(f"stable up to the largest step of the range ({float(span / n_min):.6g} s): "
-                     f"the limit is above it")
+        notes.append(
+            f"stable up to the largest step of the range ({float(span / n_min):.6g} s): "
+            f"the limit is above it"
+        )
         if n_max != n_min and not judge(n_max):
             result.smallest_unstable = span / n_max
             result.monotone = False
-            notes.append(f"non-monotone: the smallest step {float(span / n_max):.6g} s is unstable "
-                         f"while the largest is stable")
+            notes.append(
+                f"non-monotone: the smallest step {float(span / n_max):.6g} s is unstable "
+                f"while the largest is stable"
+            )
         result.note = "; ".join(notes)
         return result
     result.smallest_unstable = span / n_min
     if n_max == n_min or not judge(n_max):
         result.smallest_unstable = span / n_max
-        result.note = (f"unstable down to the smallest step of the range "
-                       f"({float(span / n_max):.6g} s): the limit is below it")
+        result.note = (
+            f"unstable down to the smallest step of the range "
+            f"({float(span / n_max):.6g} s): the limit is below it"
+        )
         return result
-    n_s, n_u = n_max, n_min          # stable at many steps (small H), unstable at few
+    n_s, n_u = n_max, n_min  # stable at many steps (small H), unstable at few
     while n_s - n_u > mult and (Fraction(n_s, n_u) - 1) > rel_tol:
         mid = math.isqrt(n_s * n_u) // mult * mult
         if mid <= n_u:
@@ -343,28 +410,36 @@ def stability_limit(is_stable: Callable[[Fraction], tuple[bool, str]], start: fl
             n_u = mid
     result.largest_stable, result.smallest_unstable = span / n_s, span / n_u
     if n_s - n_u == mult and Fraction(n_s, n_u) - 1 > rel_tol:
-        notes.append(f"bracket limited by the time grid: neighbouring steps {float(span / n_s):.6g} "
-                     f"and {float(span / n_u):.6g} s (a longer stop time refines it)")
+        notes.append(
+            f"bracket limited by the time grid: neighbouring steps {float(span / n_s):.6g} "
+            f"and {float(span / n_u):.6g} s (a longer stop time refines it)"
+        )
     if verify:
+
         def inside(a: int, b: int) -> list[int]:
             ns = np.round(np.geomspace(a, b, verify + 2)[1:-1]).astype(int) // mult * mult
             return sorted({int(n) for n in ns if min(a, b) < n < max(a, b)})
 
-        for n in inside(n_s, n_max):       # below the limit: all should be stable
+        for n in inside(n_s, n_max):  # below the limit: all should be stable
             if not judge(n):
                 result.monotone = False
-                notes.append(f"non-monotone: {float(span / n):.6g} s is unstable below the stable "
-                             f"{float(span / n_s):.6g} s")
-        for n in inside(n_u, n_min):       # above it: all should be unstable
+                notes.append(
+                    f"non-monotone: {float(span / n):.6g} s is unstable below the stable "
+                    f"{float(span / n_s):.6g} s"
+                )
+        for n in inside(n_u, n_min):  # above it: all should be unstable
             if judge(n):
                 result.monotone = False
-                notes.append(f"non-monotone: {float(span / n):.6g} s is stable above the unstable "
-                             f"{float(span / n_u):.6g} s")
+                notes.append(
+                    f"non-monotone: {float(span / n):.6g} s is stable above the unstable "
+                    f"{float(span / n_u):.6g} s"
+                )
     result.note = "; ".join(notes)
     return result
 
 
 # ------------------------------------------------------------------------------ verdict
+
 
 @dataclass(frozen=True)
 class Verdict:
@@ -402,8 +477,10 @@ def _select(signals: np.ndarray, names: Sequence[str]) -> list[str]:
     for pat in names:
         hits = [f for f in fields if fnmatch.fnmatchcase(f, pat)]
         if not hits:
-            raise SystemError_(f"signal '{pat}' to judge is not recorded (recorded: "
-                               f"{', '.join(fields[:12])}{', ...' if len(fields) > 12 else ''})")
+            raise InputError(
+                f"signal '{pat}' to judge is not recorded (recorded: "
+                f"{', '.join(fields[:12])}{', ...' if len(fields) > 12 else ''})"
+            )
         out.extend(h for h in hits if h not in out)
     return out
 
@@ -419,9 +496,16 @@ def _bound_of(bound, name: str) -> float | None:
     return float(bound)
 
 
-def assess_run(signals: np.ndarray | None, names: Sequence[str], bound=None,
-               stop_time: float | None = None, error: str | None = None, window: float = 0.25,
-               growth_tol: float = 0.02, floor: float = 1e-9) -> Verdict:
+def assess_run(
+    signals: np.ndarray | None,
+    names: Sequence[str],
+    bound=None,
+    stop_time: float | None = None,
+    error: str | None = None,
+    window: float = 0.25,
+    growth_tol: float = 0.02,
+    floor: float = 1e-9,
+) -> Verdict:
     """Judge whether one run's response is bounded (see the module docstring).
 
     Parameters
@@ -452,14 +536,17 @@ def assess_run(signals: np.ndarray | None, names: Sequence[str], bound=None,
     Verdict
     """
     if not (0 < window <= 0.5):
-        raise SystemError_(f"window {window!r} must be in (0, 0.5]")
+        raise InputError(f"window {window!r} must be in (0, 0.5]")
     if not (growth_tol >= 0 and math.isfinite(growth_tol)):
-        raise SystemError_(f"growth tolerance {growth_tol!r} must be finite and >= 0")
+        raise InputError(f"growth tolerance {growth_tol!r} must be finite and >= 0")
     if error:
         first = str(error).strip().splitlines()[0] if str(error).strip() else "error"
         m = _TIME_IN_ERROR.search(first)
-        t_err = float(m.group(1)) if m else (float(signals["time"][-1]) if signals is not None
-                                             and len(signals) else None)
+        t_err = (
+            float(m.group(1))
+            if m
+            else (float(signals["time"][-1]) if signals is not None and len(signals) else None)
+        )
         if "non-finite" in first:
             return Verdict("diverged", first, t_err)
         return Verdict("failed", first, t_err)
@@ -481,19 +568,28 @@ def assess_run(signals: np.ndarray | None, names: Sequence[str], bound=None,
             over = np.abs(np.where(bad, 0.0, y)) > b
             if over.any():
                 k = int(np.argmax(over))
-                cand = (float(t[k]), f"|{name}| = {abs(y[k]):.4g} exceeds the bound {b:.4g} at "
-                                     f"t = {t[k]:.6g} s")
+                cand = (
+                    float(t[k]),
+                    f"|{name}| = {abs(y[k]):.4g} exceeds the bound {b:.4g} at t = {t[k]:.6g} s",
+                )
                 worst = cand if worst is None or cand[0] < worst[0] else worst
     if worst is not None:
         return Verdict("diverged", worst[1], worst[0])
     if stop_time is not None:
         T = float(stop_time)
         if t[-1] < T - 1e-12 * max(1.0, abs(T)):
-            return Verdict("failed", f"stopped at t = {t[-1]:.6g} s before the stop time {T:.6g} s",
-                           float(t[-1]))
+            return Verdict(
+                "failed",
+                f"stopped at t = {t[-1]:.6g} s before the stop time {T:.6g} s",
+                float(t[-1]),
+            )
     if len(t) < 4:
-        return Verdict("stable", f"bounded: finished at t = {t[-1]:.6g} s with {len(t)} rows "
-                                 f"(too few to judge growth)", None, None)
+        return Verdict(
+            "stable",
+            f"bounded: finished at t = {t[-1]:.6g} s with {len(t)} rows (too few to judge growth)",
+            None,
+            None,
+        )
     t0, t1 = t[0], t[-1]
     first = t <= t0 + window * (t1 - t0)
     last = t >= t1 - window * (t1 - t0)
@@ -506,13 +602,13 @@ def assess_run(signals: np.ndarray | None, names: Sequence[str], bound=None,
     growth_max, culprit = 0.0, None
     for name in cols:
         y = np.asarray(signals[name], dtype=float)
-        scale = float(np.max(np.abs(y[first])))       # the signal's size at the start
+        scale = float(np.max(np.abs(y[first])))  # the signal's size at the start
         a1 = 0.5 * float(y[first].max() - y[first].min())
         a2 = 0.5 * float(y[last].max() - y[last].min())
         if a2 == 0.0 or (scale > 0.0 and a2 <= floor * scale):
-            ratio = 0.0                                 # settled (to round-off)
+            ratio = 0.0  # settled (to round-off)
         elif a1 == 0.0 or a1 <= floor * scale:
-            ratio = math.inf                            # grows from rest
+            ratio = math.inf  # grows from rest
         else:
             ratio = a2 / a1
         if culprit is None or ratio > growth_max:
@@ -531,18 +627,26 @@ def assess_run(signals: np.ndarray | None, names: Sequence[str], bound=None,
         a0 = max(0.5 * float(y[ref].max() - y[ref].min()), floor * float(np.max(np.abs(y[ref]))))
         out = (np.abs(y - centre) > (1.0 + growth_tol) * a0) & ~ref
         t_div = float(t[int(np.argmax(out))]) if out.any() else float(t[last][0])
-        return Verdict("diverged",
-                       f"amplitude of {name} grows: {a2:.4g} in the last {pct} against {a1:.4g} "
-                       f"in the first (ratio {ratio:.4g} > {1 + growth_tol:.4g}); it leaves the "
-                       f"range of its first {100 * 0.2 * window:.0f}% at t = {t_div:.6g} s",
-                       t_div, ratio)
-    return Verdict("stable",
-                   f"bounded: finished at t = {t1:.6g} s, finite; largest amplitude ratio last/first "
-                   f"{pct} {ratio:.4g} ({name}: {a2:.4g} against {a1:.4g})", None, growth_max)
+        return Verdict(
+            "diverged",
+            f"amplitude of {name} grows: {a2:.4g} in the last {pct} against {a1:.4g} "
+            f"in the first (ratio {ratio:.4g} > {1 + growth_tol:.4g}); it leaves the "
+            f"range of its first {100 * 0.2 * window:.0f}% at t = {t_div:.6g} s",
+            t_div,
+            ratio,
+        )
+    return Verdict(
+        "stable",
+        f"bounded: finished at t = {t1:.6g} s, finite; largest amplitude ratio last/first "
+        f"{pct} {ratio:.4g} ({name}: {a2:.4g} against {a1:.4g})",
+        None,
+        growth_max,
+    )
 
 
-def divergence_verdict(signals: np.ndarray | None, names: Sequence[str], bound=None,
-                       **kwargs) -> tuple[bool, str]:
+def divergence_verdict(
+    signals: np.ndarray | None, names: Sequence[str], bound=None, **kwargs
+) -> tuple[bool, str]:
     """``(stable, reason)`` of :func:`assess_run` (same parameters); the reason gives the numbers
     and, for a divergence, its time."""
     v = assess_run(signals, names, bound, **kwargs)

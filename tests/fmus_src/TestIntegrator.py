@@ -5,6 +5,7 @@ are input-rate ports (the test declares them as derivatives in the model descrip
 Outputs also report its own time (t0 plus the sum of nothing: the last t + h) and its step count, so
 tests can check the master's grid.
 """
+
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 
@@ -19,8 +20,14 @@ class TestIntegrator(Fmi2Slave):
         self.t = 0.0
         self.steps = 0.0
         self.last_h = 0.0
-        self.register_variable(Real("y0", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.fixed, setter=self._set_y0))
+        self.register_variable(
+            Real(
+                "y0",
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                setter=self._set_y0,
+            )
+        )
         for name in ("u", "du", "ddu"):
             self.register_variable(Real(name, causality=Fmi2Causality.input))
         for name in ("y", "t", "steps", "last_h"):

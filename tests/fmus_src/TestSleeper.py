@@ -1,5 +1,6 @@
 """Test FMU: the integrator y' = u whose do_step hangs (sleeps sleep_s seconds) when the step is
 above hang_above or below hang_below, as an FMU that never returns."""
+
 import time
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -14,8 +15,9 @@ class TestSleeper(Fmi2Slave):
         self.u = 0.0
         self.y = 1.0
         for name in ("hang_above", "hang_below", "sleep_s"):
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.fixed))
+            self.register_variable(
+                Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
+            )
         self.register_variable(Real("u", causality=Fmi2Causality.input))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
 

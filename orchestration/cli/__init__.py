@@ -1,0 +1,1 @@
+"""The ``robocosim`` command line: one module per subcommand."""

@@ -1,0 +1,183 @@
+"""The recording of a run: one row per communication point in a structured array, in memory or,
+for large runs, streamed to an unnamed temporary file; checked against the available memory and
+disk before the run starts."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+import numpy as np
+
+from orchestration.errors import InputError
+from orchestration.system.model import ResolvedSystem
+
+#: the result field's dtype of each FMI 2.0 type (a String field's width is set at the end)
+FIELD_DTYPES = {"Real": "f8", "Integer": "i4", "Enumeration": "i4", "Boolean": "?", "String": "U"}
+
+
+def _types(resolved: ResolvedSystem, read_names: dict, columns: list[str]):
+    """(all_real, real positions per instance (None: all Real), FMI type per column)."""
+    infos = resolved.infos
+    real_pos = {}
+    for n in infos:
+        types = [infos[n].variables[v].type for v in read_names[n]]
+        real_pos[n] = (
+            None
+            if all(t == "Real" for t in types)
+            else [j for j, t in enumerate(types) if t == "Real"]
+        )
+    col_types = ["Real"] + [
+        infos[c.split(".", 1)[0]].variables[c.split(".", 1)[1]].type for c in columns[1:]
+    ]
+    return all(p is None for p in real_pos.values()), real_pos, col_types
+
+
+def _structured(rows, columns: list[str], col_types: list[str]) -> np.ndarray:
+    """A structured array with a field of each column's type from ``rows`` (an object array or a
+    list of rows of Python values); a String field is as wide as its longest value."""
+    data = np.array(rows, dtype=object).reshape(len(rows), len(columns))
+    fields = []
+    for j, (c, t) in enumerate(zip(columns, col_types)):
+        dt = FIELD_DTYPES[t]
+        if dt == "U":
+            dt = f"U{max([1] + [len(x) for x in data[:, j]])}"
+        fields.append((c, dt))
+    out = np.empty(len(rows), dtype=np.dtype(fields))
+    for j, c in enumerate(columns):
+        out[c] = data[:, j].tolist()
+    return out
+
+
+#: a recording larger than this is streamed to a temporary file in chunks of _CHUNK_ROWS rows;
+#: its result is a read-only memory map of that file (memory stays bounded)
+STREAM_BYTES = 512 * 1024**2
+
+
+_CHUNK_ROWS = 16384
+
+
+class _Recording:
+    """The recorded rows: one preallocated array, or, for a large all-Real recording, a buffer of
+    ``_CHUNK_ROWS`` rows written to an unnamed temporary file whenever it is full."""
+
+    def __init__(
+        self, n_rows: int, columns: list[str], col_types: list[str], all_real: bool
+    ) -> None:
+        self.columns, self.col_types, self.all_real = columns, col_types, all_real
+        width = len(columns)
+        self.stream = all_real and n_rows * width * 8 > STREAM_BYTES
+        check_recording_fits(n_rows, width, all_real, on_disk=self.stream)
+        self.cap = _CHUNK_ROWS if self.stream else n_rows + 1  # + 1: never full in memory
+        rows = _CHUNK_ROWS if self.stream else n_rows
+        self.data = (
+            np.full((rows, width), np.nan) if all_real else np.empty((rows, width), dtype=object)
+        )
+        self.file = tempfile.TemporaryFile(prefix="robocosim_rec_") if self.stream else None
+        self.off = 0  # rows already in the file
+
+    def put(self, r: int, vals: list) -> None:
+        """Row ``r`` (counted from the start of the run)."""
+        self.data[r - self.off] = vals
+        if r + 1 - self.off == self.cap:
+            self.flush(r + 1)
+
+    def flush(self, rows: int) -> int:
+        """Write the buffer's first ``rows - off`` rows to the file; return the new offset."""
+        n = rows - self.off
+        self.file.write(memoryview(self.data[:n]).cast("B"))
+        self.file.flush()  # on disk before the offset moves: partial() reads the file directly
+        self.data[:n] = np.nan
+        self.off = rows
+        return rows
+
+    def _dtype(self) -> np.dtype:
+        return np.dtype([(c, "f8") for c in self.columns])
+
+    def signals(self, rows: int) -> np.ndarray:
+        if not self.stream:
+            if self.all_real:
+                return np.ascontiguousarray(self.data[:rows]).view(self._dtype()).reshape(-1)
+            return _structured(self.data[:rows], self.columns, self.col_types)
+        if rows > self.off:
+            self.flush(rows)
+        self.file.flush()
+        if rows == 0:
+            return np.empty(0, dtype=self._dtype())
+        return np.memmap(self.file, dtype=self._dtype(), mode="r", shape=(rows,))
+
+    def partial(self) -> np.ndarray:
+        """The rows recorded so far (those with a time), while the run may still be going on."""
+        times = self.data[:, 0]
+        done = (
+            ~np.isnan(times.astype(float))
+            if self.all_real
+            else np.array([v is not None for v in times], dtype=bool)
+        )
+        in_buffer = int(np.argmin(done)) if not done.all() else len(done)
+        if not self.stream:
+            return self.signals(in_buffer)
+        head = np.fromfile(
+            self.file.name
+            if isinstance(self.file.name, str)
+            else f"/proc/self/fd/{self.file.fileno()}",
+            dtype=self._dtype(),
+            count=self.off,
+        )
+        tail = np.ascontiguousarray(self.data[:in_buffer]).view(self._dtype()).reshape(-1)
+        return np.concatenate([head, tail])
+
+
+#: the share of the available memory a recording may take
+MEMORY_SHARE = 0.8
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_recording_fits(
+    rows: int, columns: int, all_real: bool = True, on_disk: bool = False
+) -> None:
+    """Refuse, before anything runs, a recording larger than :data:`MEMORY_SHARE` of the available
+    memory (or, ``on_disk``, of the free space of the temporary folder), with one line naming its
+    size and the way out."""
+    per_value = 8 if all_real else 16  # a float, or a reference and a small object
+    need = rows * columns * per_value
+    if on_disk:
+        try:
+            have, where = (
+                shutil.disk_usage(tempfile.gettempdir()).free,
+                f"free space in {tempfile.gettempdir()}",
+            )
+        except OSError:
+            return
+    else:
+        have, where = available_memory(), "memory available"
+    if have is not None and need > MEMORY_SHARE * have:
+        raise InputError(
+            f"the recording needs {_bytes(need)} ({rows} rows x {columns} columns), "
+            f"more than {MEMORY_SHARE:.0%} of the {_bytes(have)} of {where}; "
+            f"record less: --decimation K keeps every K-th row, "
+            f"--record 'instance.variable' patterns keep fewer columns"
+        )
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} PB"

@@ -1,0 +1,2 @@
+"""FMUs: build (``build``), read their model descriptions (``inspect``) and instantiate them
+(``instance``)."""

@@ -1,0 +1,235 @@
+"""Read an FMU: its model description, whether its archive is usable on this machine, and its
+variables as a table (``robocosim inspect``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from orchestration.errors import FmuFileError
+
+if TYPE_CHECKING:
+    from orchestration.system.model import Instance
+
+
+def _build_hint(p: Path) -> str:
+    """For a missing paper FMU: how to build it (relative paths count from the current folder)."""
+    if p.name not in ("RobotPlant.fmu", "CooperativeController.fmu"):
+        return ""
+    d = str(p.parent)
+    return (
+        f" (seen from {Path.cwd()}): build the paper FMUs with paper_system({d!r}, "
+        f"build=True) or `robocosim build --output-dir {d}`"
+    )
+
+
+def _model_description(path: str | Path):
+    from fmpy import read_model_description
+
+    p = Path(path)
+    if not p.is_file():
+        raise FmuFileError(f"FMU file '{p}' does not exist{_build_hint(p)}")
+    try:
+        return read_model_description(str(p))
+    except Exception as exc:  # noqa: BLE001 - FMPy raises many kinds for a corrupt archive
+        # one line: FMPy's validation lists one problem per line
+        lines = [x.strip(" -") for x in str(exc).splitlines() if x.strip(" -")] or [repr(exc)]
+        text = " ".join(lines[:1] + ["; ".join(lines[1:])] if len(lines) > 1 else lines)
+        raise FmuFileError(f"'{p}' is not a readable FMU: {text}") from None
+
+
+_ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686": 3, "i386": 3}
+
+
+_CHECKED: dict[tuple, None] = {}
+
+
+def _unsafe_entry(name: str) -> bool:
+    """An archive entry that would be written outside the folder it is extracted into."""
+    import re
+    from pathlib import PurePosixPath
+
+    n = name.replace("\\", "/")
+    return n.startswith("/") or bool(re.match(r"^[A-Za-z]:", n)) or ".." in PurePosixPath(n).parts
+
+
+def _elf_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a loadable ELF shared library for this machine (None if it looks
+    whole): its header, word size, machine, and program and section tables within the file."""
+    import platform
+    import struct
+
+    if len(data) < 64 or data[:4] != b"\x7fELF":
+        return "not an ELF shared library"
+    if data[4] != 2 or data[5] != 1:
+        return "not a 64-bit little-endian ELF library"
+    machine = struct.unpack_from("<H", data, 18)[0]
+    want = _ELF_MACHINES.get(platform.machine().lower())
+    if want is not None and machine != want:
+        return f"built for another processor (ELF machine {machine})"
+    phoff, shoff = struct.unpack_from("<QQ", data, 0x20)
+    phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 0x36)
+    if phoff + phnum * phentsize > len(data) or shoff + shnum * shentsize > len(data):
+        return "truncated (its headers point past the end of the file)"
+    for k in range(phnum):
+        base = phoff + k * phentsize
+        off, filesz = (
+            struct.unpack_from("<Q", data, base + 8)[0],
+            struct.unpack_from("<Q", data, base + 32)[0],
+        )
+        if off + filesz > len(data):
+            return "truncated (a segment extends past the end of the file)"
+    return None
+
+
+def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None = None) -> None:
+    """Check what FMPy would trip over only when the FMU is opened, with a one-line
+    :class:`FmuFileError` naming ``label`` (default: the path): an archive entry with an absolute
+    path or ``..`` (it would be written outside the extraction folder), no co-simulation binary for
+    this platform, or a binary that is damaged (on Linux: not a whole ELF library for this
+    processor)."""
+    import sys
+    import zipfile
+
+    from fmpy import platform as fmi_platform
+    from fmpy import sharedLibraryExtension
+
+    p = Path(path)
+    name = label or str(p)
+    try:
+        st = p.stat()
+        key = (str(p.resolve()), st.st_mtime_ns, st.st_size, model_identifier)
+    except OSError:
+        raise FmuFileError(f"FMU file '{name}' does not exist{_build_hint(p)}") from None
+    if key in _CHECKED:
+        return
+    try:
+        with zipfile.ZipFile(p) as z:
+            names = z.namelist()
+            bad = [n for n in names if _unsafe_entry(n)]
+            if bad:
+                raise FmuFileError(
+                    f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
+                    f"outside the FMU (an absolute path or '..')"
+                )
+            binary = f"binaries/{fmi_platform}/{model_identifier}{sharedLibraryExtension}"
+            if binary not in names:
+                have = sorted(
+                    {
+                        n.split("/")[1]
+                        for n in names
+                        if n.startswith("binaries/") and n.count("/") >= 2
+                    }
+                )
+                raise FmuFileError(
+                    f"'{name}' has no binary for this platform: '{binary}' is "
+                    f"missing (binaries for: {', '.join(have) or 'none'})"
+                )
+            if sys.platform.startswith("linux"):
+                why = _elf_problem(z.read(binary))
+                if why:
+                    raise FmuFileError(f"'{name}': its binary '{binary}' is damaged: {why}")
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise FmuFileError(f"'{name}' is not a readable FMU: {exc}") from None
+    _CHECKED[key] = None
+
+
+def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
+    """(name, causality, unit, start, description) of every variable, in model-description order."""
+    md = _model_description(path)
+    return [
+        (
+            v.name,
+            v.causality or "local",
+            v.unit or "1",
+            "" if v.start is None else str(v.start),
+            (v.description or "").rsplit(" [", 1)[0],
+        )
+        for v in md.modelVariables
+    ]
+
+
+def format_variables(path: str | Path) -> str:
+    """Plain-text table for ``robocosim inspect``."""
+    md = _model_description(path)
+    types = [
+        v.type + (f" {v.declaredType.name}" if v.type == "Enumeration" and v.declaredType else "")
+        for v in md.modelVariables
+    ]
+    rows = [r[:3] + (t,) + r[3:] for r, t in zip(variable_rows(path), types)]
+    head = (
+        f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid}, "
+        f"{len(rows)} variables; {_default_experiment(md.defaultExperiment)})"
+    )
+    cols = ("name", "causality", "unit", "type", "start")
+    widths = [max(len(r[i]) for r in rows + [cols]) for i in range(len(cols))]
+    lines = [head, "  ".join(h.ljust(w) for h, w in zip(cols, widths)) + "  description"]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r[:5], widths)) + "  " + r[5] for r in rows]
+    return "\n".join(lines)
+
+
+def _default_experiment(de) -> str:
+    """ "default experiment 0 .. 10 s, step 0.1 s", leaving out what the FMU does not declare."""
+    if de is None or (de.startTime, de.stopTime, de.stepSize) == (None, None, None):
+        return "no default experiment"
+    text = (
+        f"default experiment {de.startTime or 0} .. {de.stopTime} s"
+        if de.stopTime is not None
+        else f"default experiment from {de.startTime or 0} s (no stop time)"
+    )
+    return text + (f", step {de.stepSize} s" if de.stepSize is not None else ", no step size")
+
+
+@dataclass
+class VariableInfo:
+    name: str
+    value_reference: int
+    type: str
+    causality: str
+    variability: str
+    start: Any
+    derivative_of: str | None = None  # an input-rate port: the input it is the derivative of
+    declared_type: str | None = None  # an Enumeration's type name
+    items: dict[int, str] | None = None  # an Enumeration's items: value -> name
+
+
+@dataclass
+class InstanceInfo:
+    instance: Instance
+    model_name: str
+    guid: str
+    variables: dict[str, VariableInfo]
+    feedthrough: bool  # some output depends directly on some input
+    default_stop_time: float | None
+    can_get_set_state: bool
+    can_variable_step: bool
+    #: output -> the inputs it depends on directly (None: every input, as an FMU that declares
+    #: no dependencies)
+    dependencies: dict[str, list[str] | None] = field(default_factory=dict)
+    model_identifier: str | None = None  # the co-simulation binary's name (None: read it again)
+
+    def outputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "output"]
+
+    def inputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "input"]
+
+
+def _variable_info(v) -> VariableInfo:
+    """One of FMPy's model variables as a VariableInfo."""
+    declared, items = None, None
+    if v.type == "Enumeration" and v.declaredType is not None:
+        declared = v.declaredType.name
+        items = {int(i.value): i.name for i in v.declaredType.items}
+    return VariableInfo(
+        v.name,
+        v.valueReference,
+        v.type,
+        v.causality,
+        v.variability,
+        v.start,
+        v.derivative.name if v.derivative is not None else None,
+        declared,
+        items,
+    )

@@ -1,0 +1,1 @@
+"""What a run writes: its folder (``folder``) and its result tables (``tables``)."""

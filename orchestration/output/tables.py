@@ -1,0 +1,186 @@
+"""Result files: ``results.csv`` (the default), ``results.npz`` (NumPy, always available) or
+``results.parquet`` (needs pyarrow), and reading any of them back as the structured array they
+were written from, bit for bit.
+
+All-float CSVs (the common case) are written through orjson, which prints every double in the
+shortest text that reads back as the same double; measured on the default 80 s run (80 001 rows x
+52 columns) it takes a fifth of the time of ``np.savetxt(fmt="%.17g")`` and of a vectorised NumPy
+formatter. Without orjson the same values go through Python's ``repr`` (exact too, slower).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from orchestration.errors import FormatUnavailable
+
+FORMATS = ("csv", "npz", "parquet")
+
+
+_CHUNK = 8192  # rows per orjson call
+
+
+def _write_float_rows(f, data: np.ndarray) -> None:
+    """A 2-D float64 array as CSV lines into the binary file ``f``, each value in its shortest
+    round-trip text, block by block (no second copy of the whole text)."""
+    try:
+        import orjson
+    except ImportError:
+        orjson = None
+    for i in range(0, len(data), _CHUNK):
+        block = np.ascontiguousarray(data[i : i + _CHUNK])
+        if orjson is None or not np.isfinite(block).all():
+            # JSON has no nan/inf (orjson writes null): such blocks go through repr
+            f.write("".join([",".join(map(repr, row)) + "\n" for row in block.tolist()]).encode())
+            continue
+        text = orjson.dumps(block, option=orjson.OPT_SERIALIZE_NUMPY)
+        f.write(text[2:-2].replace(b"],[", b"\n"))
+        f.write(b"\n")
+
+
+def write_csv(signals: np.ndarray, path: Path) -> Path:
+    """``signals`` as CSV, each column in its field's type: floats in their shortest round-trip
+    digits (``repr``'s), integers as integers, booleans as 0/1, strings quoted (the csv module's
+    quoting, so commas and quotes inside survive); a header line of the field names."""
+    import csv
+
+    names = signals.dtype.names
+    if all(signals.dtype[n].kind == "f" for n in names):
+        data = (
+            np.column_stack([signals[n].astype(np.float64) for n in names])
+            if len(signals)
+            else np.empty((0, len(names)))
+        )
+        with open(path, "wb") as f:
+            f.write((",".join(names) + "\n").encode())
+            _write_float_rows(f, data)
+        return path
+    columns = [
+        signals[n].astype(np.uint8) if signals.dtype[n].kind == "b" else signals[n] for n in names
+    ]
+    with open(path, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerow(names)
+        # QUOTE_NONNUMERIC quotes exactly the str values; tolist() gives Python float/int/str
+        csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n").writerows(
+            zip(*[c.tolist() for c in columns])
+        )
+    return path
+
+
+def _require_pyarrow():
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        raise FormatUnavailable(
+            "--format parquet needs the package 'pyarrow' (pip install "
+            "pyarrow), or use --format npz"
+        ) from None
+    return pyarrow
+
+
+def check_format(fmt: str) -> None:
+    """Raise :class:`FormatUnavailable` now (before a run) if ``fmt`` cannot be written."""
+    if fmt not in FORMATS:
+        raise FormatUnavailable(f"unknown output format {fmt!r} (csv, npz or parquet)")
+    if fmt == "parquet":
+        _require_pyarrow()
+
+
+def write_table(signals: np.ndarray, out_dir: Path, fmt: str = "csv") -> Path:
+    """``signals`` into ``out_dir`` as ``results.<fmt>``: ``csv``, ``npz`` (one array per
+    column, named as the column; strings as NumPy unicode) or ``parquet`` (one column each)."""
+    check_format(fmt)
+    path = out_dir / f"results.{fmt}"
+    for other in FORMATS:  # a previous run's results in another format would be read instead
+        if other != fmt:
+            (out_dir / f"results.{other}").unlink(missing_ok=True)
+    if fmt == "csv":
+        return write_csv(signals, path)
+    if fmt == "npz":
+        with open(path, "wb") as f:  # np.savez would append .npz to a str name
+            np.savez(f, **{n: signals[n] for n in signals.dtype.names})
+        return path
+    pa = _require_pyarrow()
+    table = pa.table(
+        {
+            n: signals[n] if signals.dtype[n].kind != "O" else signals[n].tolist()
+            for n in signals.dtype.names
+        }
+    )
+    import pyarrow.parquet as pq
+
+    pq.write_table(table, path)
+    return path
+
+
+def results_file(out_dir: Path) -> Path:
+    """The results file of ``out_dir``: ``results.csv``, ``.npz`` or ``.parquet``."""
+    for fmt in FORMATS:
+        path = Path(out_dir) / f"results.{fmt}"
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f"no results.csv, results.npz or results.parquet in {out_dir}")
+
+
+def read_results(out_dir: Path) -> np.ndarray:
+    """The results of ``out_dir`` (whichever of ``results.csv``, ``.npz``, ``.parquet`` is there)
+    back as the structured array they were written from, each field of the type
+    ``metadata.json`` records for its column (all float64 without that record)."""
+    from orchestration.cosim.recorder import FIELD_DTYPES
+
+    out_dir = Path(out_dir)
+    meta_path = out_dir / "metadata.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    path = out_dir / meta["results_file"] if "results_file" in meta else results_file(out_dir)
+    kinds = meta.get("column_types") or {}
+    if path.suffix == ".npz":
+        with np.load(path) as z:
+            columns = {n: z[n] for n in z.files}
+        names = list(columns)
+    elif path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path)
+        names = table.column_names
+        columns = {n: table.column(n).to_numpy(zero_copy_only=False) for n in names}
+    else:
+        return _read_csv(path, kinds)
+    types = [kinds.get(n, "Real") for n in names]
+    assert set(types) <= set(FIELD_DTYPES)
+    arrays = [
+        np.asarray(columns[n]).astype(str)
+        if t == "String"
+        else np.asarray(columns[n]).astype(FIELD_DTYPES[t])
+        for n, t in zip(names, types)
+    ]
+    out = np.empty(
+        len(arrays[0]) if arrays else 0,
+        dtype=np.dtype([(n, a.dtype) for n, a in zip(names, arrays)]),
+    )
+    for n, a in zip(names, arrays):
+        out[n] = a
+    return out
+
+
+def _read_csv(path: Path, kinds: dict) -> np.ndarray:
+    import csv
+
+    from orchestration.cosim.recorder import FIELD_DTYPES, _structured
+
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    names, rows = rows[0], rows[1:]
+    types = [kinds.get(n, "Real") for n in names]
+    parse = {
+        "Real": float,
+        "Integer": int,
+        "Enumeration": int,
+        "Boolean": lambda x: int(x) != 0,
+        "String": str,
+    }
+    assert set(types) <= set(FIELD_DTYPES)
+    return _structured([[parse[t](x) for t, x in zip(types, r)] for r in rows], names, types)

@@ -1,0 +1,532 @@
+"""Result figures, counterparts of the paper's Section 6 (Figs. 7-12), as PNG, PDF or SVG.
+
+* ``path``: desired and realised path, in the plane and over time;
+* ``force``: desired and measured normal force, and the force error;
+* ``surface``: surface and tool height, surface deformation;
+* ``normal_deviation``: the tool's deviation from the normal, delta;
+* ``control_components``: the task-space control's components (PD, compensation,
+  interaction-force compensation, robust term), tangential and normal;
+* ``task_space_control``: the task-space control U1-U3 (the paper's Fig. 9);
+* ``errors``: the tangential tracking errors e_x, e_y (the force error is in ``force``);
+* ``weights``: the neural networks' weight norms ||W_tau||, ||W_n||. The paper's Fig. 12 shows the
+  individual weights; the controller FMU outputs only the two norms, so this figure shows those;
+* ``joint_moments``: the joint moments u1-u3.
+
+Every line is drawn as its min/max envelope per pixel column (every peak stays, 2 points a column
+instead of one per recorded row); the path in the plane keeps a point per 1/8000 of its length.
+In a run of at least twice :data:`TRANSIENT_S`, a panel whose start-up transient
+(t < :data:`TRANSIENT_S`) would set its y-range is scaled to the path after it, and the transient
+is drawn in an inset (axes label ``"transient"``). Desired curves are dashed and drawn above the
+realised ones. A caption line names the system, scheme, step, rates and every non-default
+parameter.
+
+Matplotlib is imported when figures are drawn, not with this module: ``robocosim run`` looks up
+:data:`REQUIRED` here to decide whether the columns allow figures at all.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Callable
+
+import numpy as np
+
+from orchestration.paper.metrics import (
+    SETTLE_TIME_S as TRANSIENT_S,  # the start-up transient, s
+)
+
+__all__ = [
+    "REQUIRED",
+    "FORMATS",
+    "TRANSIENT_S",
+    "build_figure",
+    "build_figures",
+    "write_figures",
+    "caption_from_metadata",
+    "envelope",
+    "thin_path",
+    "panels",
+]
+
+DPI = 120
+MM = 1e3  # m -> mm
+FORMATS = ("png", "pdf", "svg")
+COLUMNS = 2000  # envelope columns per line (more than any axes is wide in pixels)
+INSET_LABEL = "transient"
+_DESIRED_Z, _REALISED_Z = 3, 2
+
+# Fields each figure needs (the time axis is checked for every figure).
+REQUIRED: dict[str, tuple[str, ...]] = {
+    "path": ("controller.x_d", "controller.y_d", "plant.x_D", "plant.y_D"),
+    "force": ("plant.F_n", "controller.F_d", "controller.e_F"),
+    "surface": ("plant.z_s", "plant.z_D", "plant.penetration"),
+    "normal_deviation": ("controller.delta",),
+    "control_components": tuple(
+        f"controller.U_{k}{i}" for k in ("PD", "comp", "lambda", "robust") for i in (1, 2, 3)
+    ),
+    "task_space_control": ("controller.U1", "controller.U2", "controller.U3"),
+    "errors": ("controller.e_x", "controller.e_y"),
+    "weights": ("controller.W_tau_norm", "controller.W_n_norm"),
+    "joint_moments": ("controller.u1", "controller.u2", "controller.u3"),
+}
+
+
+def envelope(t: np.ndarray, y: np.ndarray, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` reduced to its minimum and maximum in each of ``columns`` equal time columns
+    (NaN left out; a column of NaN only stays NaN, a gap). The points of a column are in the
+    order the signal passes them (falling: maximum first), so a line through them covers what a
+    line through every point covers in that column. Short signals come back unchanged."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(t) <= 2 * columns or not (np.isfinite(t[0]) and np.isfinite(t[-1])) or t[-1] <= t[0]:
+        return t, y
+    edges = np.linspace(t[0], t[-1], columns + 1)[:-1]
+    starts = np.unique(np.searchsorted(t, edges, side="left"))
+    ends = np.r_[starts[1:], len(t)] - 1
+    with np.errstate(invalid="ignore"):
+        lo = np.fmin.reduceat(y, starts)
+        hi = np.fmax.reduceat(y, starts)
+    falling = y[starts] > y[ends]
+    first = np.where(falling, hi, lo)
+    second = np.where(falling, lo, hi)
+    tt = np.empty(2 * len(starts))
+    yy = np.empty(2 * len(starts))
+    tt[0::2], tt[1::2] = t[starts], t[ends]
+    yy[0::2], yy[1::2] = first, second
+    return tt, yy
+
+
+def thin_path(
+    x: np.ndarray, y: np.ndarray, points: int = 4 * COLUMNS
+) -> tuple[np.ndarray, np.ndarray]:
+    """A plane curve reduced to a point every ``L / points`` of its arc length ``L`` (each left-out
+    point lies within that distance of a kept one), its ends and its gaps (non-finite points and
+    their neighbours) kept."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(x) <= points:
+        return x, y
+    seg = np.hypot(np.diff(x), np.diff(y))
+    bad = ~np.isfinite(seg)
+    seg[bad] = 0.0
+    arc = np.r_[0.0, np.cumsum(seg)]
+    step = arc[-1] / points
+    keep = np.zeros(len(x), bool)
+    if step > 0:
+        keep[1:] = np.diff(np.floor(arc / step)) != 0
+    keep[[0, -1]] = True
+    keep[:-1] |= bad
+    keep[1:] |= bad
+    return x[keep], y[keep]
+
+
+class _Signals:
+    """Field access returning float arrays with non-finite values replaced by NaN (plot gaps)."""
+
+    def __init__(self, signals: np.ndarray) -> None:
+        self._s = signals
+
+    def __call__(self, name: str, scale: float = 1.0) -> np.ndarray:
+        y = np.asarray(self._s[name], dtype=float) * scale
+        return np.where(np.isfinite(y), y, np.nan)
+
+
+def _line(ax, t: np.ndarray, y: np.ndarray, label: str, desired: bool = False) -> None:
+    """A time series (its envelope); the full series is kept on the axes for the inset."""
+    tt, yy = envelope(t, y)
+    ax.plot(
+        tt,
+        yy,
+        "--" if desired else "-",
+        label=label,
+        lw=1.2,
+        zorder=_DESIRED_Z if desired else _REALISED_Z,
+    )
+    if not hasattr(ax, "_series"):
+        ax._series = []
+    ax._series.append((t, y, label, desired, ax.get_lines()[-1].get_color()))
+
+
+def _range(ys: list[np.ndarray]) -> tuple[float, float] | None:
+    finite = [y[np.isfinite(y)] for y in ys]
+    finite = [y for y in finite if y.size]
+    if not finite:
+        return None
+    return min(float(y.min()) for y in finite), max(float(y.max()) for y in finite)
+
+
+def _scale_after_transient(ax) -> None:
+    """Scale a time panel to t >= TRANSIENT_S when the transient would set its range (more than
+    1.5 times the later span) and the run lasts at least twice the transient, and draw
+    t < TRANSIENT_S in an inset in the upper right."""
+    series = getattr(ax, "_series", [])
+    if not series:
+        return
+    t = series[0][0]
+    after = t >= TRANSIENT_S
+    if not after.any() or after.all() or t[-1] < 2 * TRANSIENT_S:
+        return  # no transient, or a run too short to have a path after it
+    whole = _range([s[1] for s in series])
+    late = _range([s[1][after] for s in series])
+    if whole is None or late is None:
+        return
+    span = late[1] - late[0]
+    if not (whole[1] - whole[0] > 1.5 * span):
+        return
+    span = span if span > 0 else max(abs(late[0]), 1e-12)
+    # the data fill the lower half: the legend (upper left) and the inset (upper right) above
+    ax.set_ylim(late[0] - 0.05 * span, late[1] + 1.0 * span)
+    ax.set_xlim(t[0], t[-1])
+    inset = ax.inset_axes([0.62, 0.6, 0.36, 0.36])
+    inset.set_label(INSET_LABEL)
+    before = t <= TRANSIENT_S
+    for tt, y, label, desired, color in series:
+        inset.plot(
+            *envelope(tt[before], y[before], 400),
+            "--" if desired else "-",
+            lw=0.9,
+            color=color,
+            zorder=_DESIRED_Z if desired else _REALISED_Z,
+        )
+    inset.set_xlim(t[0], TRANSIENT_S)
+    inset.set_title(f"start-up, t < {TRANSIENT_S:g} s", fontsize="x-small", pad=2)
+    inset.tick_params(labelsize="x-small")
+    inset.grid(True, alpha=0.3)
+
+
+def _finish(ax, ylabel: str, xlabel: str = "time [s]") -> None:
+    if xlabel.startswith("time"):
+        _scale_after_transient(ax)
+    if ax.get_shared_x_axes().get_siblings(ax) != [ax] and not ax.get_subplotspec().is_last_row():
+        xlabel = ""  # shared time axis: label only the bottom row
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.locator_params(nbins=6)  # fewer tick objects: they are most of the drawing time
+    if len(ax.get_lines()) > 1:
+        ax.legend(loc="upper left" if ax.child_axes else "best", fontsize="small")
+
+
+def _path(fig, t, s) -> None:
+    ax1, ax2 = fig.subplots(1, 2)
+    ax1.plot(*thin_path(s("plant.x_D"), s("plant.y_D")), "-", label="realised", zorder=_REALISED_Z)
+    ax1.plot(
+        *thin_path(s("controller.x_d"), s("controller.y_d")),
+        "--",
+        label="desired",
+        zorder=_DESIRED_Z,
+    )
+    ax1.set_aspect("equal", adjustable="datalim")
+    _finish(ax1, "y [m]", "x [m]")
+    _line(ax2, t, s("plant.x_D"), "x_D")
+    _line(ax2, t, s("controller.x_d"), "x_d", True)
+    _line(ax2, t, s("plant.y_D"), "y_D")
+    _line(ax2, t, s("controller.y_d"), "y_d", True)
+    _finish(ax2, "position [m]")
+
+
+def _force(fig, t, s) -> None:
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    _line(ax1, t, s("plant.F_n"), "F_n (measured)")
+    _line(ax1, t, s("controller.F_d"), "F_d (desired)", True)
+    _finish(ax1, "normal force [N]")
+    _line(ax2, t, s("controller.e_F"), "e_F")
+    _finish(ax2, "force error e_F [N]")
+
+
+def _surface(fig, t, s) -> None:
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    z_s = s("plant.z_s")
+    finite = z_s[np.isfinite(z_s)]
+    z0 = finite[0] if finite.size else 0.0
+    _line(ax1, t, (s("plant.z_D") - z0) * MM, "z_D (tool)")
+    _line(ax1, t, (z_s - z0) * MM, "z_s (surface)", True)
+    _finish(ax1, "height rel. to initial z_s [mm]")
+    _line(ax2, t, s("plant.penetration", MM), "penetration")
+    _finish(ax2, "deformation [mm]")
+
+
+def _normal_deviation(fig, t, s) -> None:
+    ax = fig.subplots()
+    _line(ax, t, s("controller.delta", MM), "delta")
+    _finish(ax, "normal deviation delta [mm]")
+
+
+def _control_components(fig, t, s) -> None:
+    axes = fig.subplots(4, 2, sharex=True)
+    rows = (
+        ("PD", "PD"),
+        ("comp", "compensation"),
+        ("lambda", "interaction-force comp."),
+        ("robust", "robust"),
+    )
+    for (key, name), (ax_t, ax_n) in zip(rows, axes):
+        _line(ax_t, t, s(f"controller.U_{key}1"), f"U_{key}1")
+        _line(ax_t, t, s(f"controller.U_{key}2"), f"U_{key}2")
+        _finish(ax_t, f"{name} [N]")
+        _line(ax_n, t, s(f"controller.U_{key}3"), f"U_{key}3")
+        _finish(ax_n, f"{name} [N]")
+    axes[0, 0].set_title("tangential")
+    axes[0, 1].set_title("normal")
+
+
+def _task_space_control(fig, t, s) -> None:
+    axes = fig.subplots(3, 1, sharex=True)
+    for i, ax in enumerate(axes, start=1):
+        _line(ax, t, s(f"controller.U{i}"), f"U{i}")
+        _finish(ax, f"U{i} [N]")
+    axes[0].set_title("task-space control (tangential U1, U2; normal U3)")
+
+
+def _errors(fig, t, s) -> None:
+    ax = fig.subplots()
+    _line(ax, t, s("controller.e_x", MM), "e_x")
+    _line(ax, t, s("controller.e_y", MM), "e_y")
+    _finish(ax, "tangential error [mm]")
+
+
+def _weights(fig, t, s) -> None:
+    ax = fig.subplots()
+    _line(ax, t, s("controller.W_tau_norm"), "||W_tau||")
+    _line(ax, t, s("controller.W_n_norm"), "||W_n||")
+    _finish(ax, "weight norm [-]")
+
+
+def _joint_moments(fig, t, s) -> None:
+    ax = fig.subplots()
+    for i in (1, 2, 3):
+        _line(ax, t, s(f"controller.u{i}"), f"u{i}")
+    _finish(ax, "joint moment [N m]")
+
+
+_FIGURES: dict[str, tuple[Callable, tuple[float, float]]] = {
+    "path": (_path, (11, 5)),
+    "force": (_force, (8, 6)),
+    "surface": (_surface, (8, 6)),
+    "normal_deviation": (_normal_deviation, (8, 4)),
+    "control_components": (_control_components, (11, 10)),
+    "task_space_control": (_task_space_control, (8, 7)),
+    "errors": (_errors, (8, 4)),
+    "weights": (_weights, (8, 4)),
+    "joint_moments": (_joint_moments, (8, 4)),
+}
+
+
+def _format_value(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def caption_from_metadata(meta: dict) -> str:
+    """One line: the system, the scheme and step (or the solver), the rates that are not 1 and
+    every non-default parameter, from a run's ``metadata.json`` content."""
+    parts = []
+    if meta.get("mode") == "monolithic":
+        solver = meta.get("solver") or {}
+        parts.append(
+            "monolithic reference (plant and controller as one ODE), solve_ivp "
+            f"{solver.get('method', '?')} rtol {_format_value(solver.get('rtol', '?'))}"
+        )
+        params = [f"{k} = {_format_value(v)}" for k, v in (meta.get("overrides") or {}).items()]
+        if meta.get("preset", "default") != "default":
+            params.insert(0, f"preset {meta['preset']}")
+    else:
+        instances = (meta.get("system") or {}).get("instances", [])
+        parts.append(
+            "system "
+            + ", ".join(f"{i['name']} = {pathlib.Path(str(i['fmu'])).name}" for i in instances)
+        )
+        if "adaptive" in meta:
+            a = meta["adaptive"]
+            step = (
+                f"adaptive H {a.get('min_step', '?')} .. {a.get('max_step', '?')} s, "
+                f"rtol {_format_value(a.get('rtol', '?'))}, "
+                f"atol {_format_value(a.get('atol', '?'))}"
+            )
+        else:
+            step = f"H = {meta.get('step', '?')} s"
+        parts.append(f"{meta.get('scheme', '?')}, {step}")
+        rates = {k: v for k, v in (meta.get("rates") or {}).items() if v != 1}
+        if rates:
+            parts.append("rates " + ", ".join(f"{k} = {v}" for k, v in rates.items()))
+        extrap = {k: v for k, v in (meta.get("extrapolation") or {}).items() if v}
+        if extrap:
+            orders = sorted(set(extrap.values()))
+            parts.append("input extrapolation order " + "/".join(map(str, orders)))
+        if meta.get("decimation", 1) != 1:
+            parts.append(f"every {meta['decimation']}th point recorded")
+        params = [
+            f"{i['name']}.{k} = {_format_value(v)}"
+            for i in instances
+            for k, v in (i.get("parameters") or {}).items()
+        ]
+    parts.append("non-default parameters: " + (", ".join(params) if params else "none"))
+    return "; ".join(parts)
+
+
+def panels(fig) -> list:
+    """The figure's panels: its axes without the transient insets."""
+    return [ax for ax in fig.axes if ax.get_label() != INSET_LABEL]
+
+
+def _check(signals: np.ndarray, names) -> None:
+    have = set(signals.dtype.names or ())
+    for name in names:
+        for field in ("time",) + REQUIRED[name]:
+            if field not in have:
+                raise KeyError(
+                    f"field {field!r} needed for figure {name!r} is missing from the signals"
+                )
+
+
+def _layout(fig, title: bool, caption: bool) -> None:
+    """Fixed margins in inches (a third of the time of matplotlib's layout engines, which
+    measure every text first)."""
+    w, h = fig.get_size_inches()
+    top = 0.6 if title else 0.3
+    if any(ax.get_title() for ax in panels(fig)):
+        top += 0.2
+    bottom = 0.55 + (0.25 if caption else 0.0)
+    fig.subplots_adjust(
+        left=1.15 / w,
+        right=1 - 0.25 / w,
+        bottom=bottom / h,
+        top=1 - top / h,
+        wspace=1.3 / w * 4,
+        hspace=0.45 / h * 4,
+    )
+
+
+def build_figure(name: str, signals: np.ndarray, title: str = "", caption: str = ""):
+    """The figure ``name`` (a key of :data:`REQUIRED`) as a matplotlib Figure (no pyplot: the
+    caller owns it; nothing global is kept)."""
+    _check(signals, [name])
+    from matplotlib.figure import Figure
+
+    draw, size = _FIGURES[name]
+    fig = Figure(figsize=size, dpi=DPI)
+    s = _Signals(signals)
+    draw(fig, s("time"), s)
+    if title:
+        fig.suptitle(title, y=1 - 0.12 / size[1], va="top")
+    if caption:
+        fig.supxlabel(caption, y=0.06 / size[1], va="bottom", fontsize="x-small")
+    _layout(fig, bool(title), bool(caption))
+    return fig
+
+
+def build_figures(signals: np.ndarray, title: str = "", caption: str = "") -> dict:
+    """Every figure, name -> matplotlib Figure, in the order of :data:`REQUIRED`."""
+    _check(signals, REQUIRED)
+    return {name: build_figure(name, signals, title, caption) for name in _FIGURES}
+
+
+def _save(names, signals, out: pathlib.Path, title: str, caption: str, fmt: str) -> None:
+    # zlib level 1: a third of the default level's time, files about 10 % larger
+    extra = {"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}
+    for name in names:
+        build_figure(name, signals, title, caption).savefig(out / f"{name}.{fmt}", dpi=DPI, **extra)
+
+
+def _share(names: list[str], head_start: int) -> tuple[list[str], list[str]]:
+    """Split the figures by their panel counts into (child's, parent's), the parent starting
+    ``head_start`` panels behind (it has other work)."""
+    weight = {"path": 2, "force": 2, "surface": 2, "control_components": 8, "task_space_control": 3}
+    child, parent = [], []
+    load = [0, head_start]
+    for name in sorted(names, key=lambda n: -weight.get(n, 1)):
+        k = 0 if load[0] <= load[1] else 1
+        (child, parent)[k].append(name)
+        load[k] += weight.get(name, 1)
+    return child, parent
+
+
+def write_figures(
+    signals: np.ndarray,
+    out_dir: str | pathlib.Path,
+    title: str = "",
+    caption: str = "",
+    fmt: str = "png",
+    processes: int = 1,
+    meanwhile: Callable[[], object] | None = None,
+) -> list[pathlib.Path]:
+    """Write the result figures.
+
+    Parameters
+    ----------
+    signals : numpy.ndarray
+        Structured array of results: field ``time`` (s) and fields
+        ``plant.<name>`` / ``controller.<name>`` in SI units.
+    out_dir : str or pathlib.Path
+        Output directory; created if missing.
+    title : str, optional
+        Suptitle of every figure (none if empty).
+    caption : str, optional
+        Caption line under every figure (none if empty), e.g. from
+        :func:`caption_from_metadata`.
+    fmt : str, optional
+        ``png`` (default), ``pdf`` or ``svg``.
+    processes : int, optional
+        2: draw a share of the figures in a forked child process (on Linux), the rest here.
+        1 (default): all here.
+    meanwhile : callable, optional
+        Called here before this process draws its share (while the child draws), e.g. to write
+        the results file.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The written files, ``<name>.<fmt>`` in the order of :data:`REQUIRED`.
+
+    Raises
+    ------
+    KeyError
+        If a field a figure needs is missing (checked before anything is written).
+    ValueError
+        If ``fmt`` is not one of :data:`FORMATS`.
+    RuntimeError
+        If the child process failed to draw its figures.
+
+    Notes
+    -----
+    Non-finite values (e.g. a diverged run) are left out of the plots.
+    """
+    import os
+    import sys
+
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format {fmt!r} is not one of {', '.join(FORMATS)}")
+    _check(signals, REQUIRED)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(_FIGURES)
+    import matplotlib.figure  # noqa: F401  (imported once, before the fork: the child has it)
+
+    pid = None
+    if processes > 1 and sys.platform.startswith("linux"):  # fork is safe with Agg there
+        child, mine = _share(names, head_start=3 if meanwhile else 0)
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: draw, report, leave without clean-up
+            os.close(read_end)
+            status = 0
+            try:
+                _save(child, signals, out, title, caption, fmt)
+            except BaseException as exc:  # noqa: BLE001 - reported to the parent
+                os.write(write_end, f"{type(exc).__name__}: {exc}".encode()[:4000])
+                status = 1
+            os._exit(status)
+        os.close(write_end)
+    else:
+        mine = names
+    try:
+        if meanwhile is not None:
+            meanwhile()
+        _save(mine, signals, out, title, caption, fmt)
+    finally:
+        if pid is not None:
+            with os.fdopen(read_end, "rb") as f:
+                message = f.read().decode(errors="replace")
+            _, status = os.waitpid(pid, 0)
+    if pid is not None and (status != 0 or message):
+        raise RuntimeError(f"drawing figures failed: {message or f'status {status}'}")
+    return [out / f"{name}.{fmt}" for name in names]

@@ -1,0 +1,145 @@
+"""``fmus/README.md`` and the example input files, written from the built paper FMUs by ``robocosim build``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from orchestration.fmi.inspect import _model_description, variable_rows
+
+
+def _markdown(path: Path) -> str:
+    md = _model_description(path)
+    out = [f"## {md.modelName}", "", md.description or "", ""]
+    flags = md.coSimulation
+    out += [
+        "Capabilities: "
+        f"canHandleVariableCommunicationStepSize={flags.canHandleVariableCommunicationStepSize}, "
+        f"canGetAndSetFMUstate={flags.canGetAndSetFMUstate}, "
+        f"canSerializeFMUstate={flags.canSerializeFMUstate}. Default experiment: 0 .. "
+        f"{md.defaultExperiment.stopTime} s, step {md.defaultExperiment.stepSize} s.",
+        "",
+    ]
+    deps = {o.variable.name: o.dependencies for o in md.outputs}
+    any_dep = any(deps.values())
+    out.append(
+        "Outputs "
+        + (
+            "depend directly on every input (direct feedthrough)."
+            if any_dep
+            else "depend on no input (no direct feedthrough)."
+        )
+    )
+    out += ["", "| name | causality | unit | start | description |", "|---|---|---|---|---|"]
+    out += [f"| `{r[0]}` | {r[1]} | {r[2]} | {r[3]} | {r[4]} |" for r in variable_rows(path)]
+    return "\n".join(out) + "\n"
+
+
+STANDALONE = """## Running each FMU on its own
+
+`robocosim build` also writes two input files recorded from a 2 s closed-loop run (the sampled loop
+at 1 ms): `RobotPlant_input.csv` (the joint moments `u1..u3`) and `CooperativeController_input.csv`
+(the measurements `q1 .. dF_n`). FMPy drives each FMU with them:
+
+    fmpy simulate fmus/RobotPlant.fmu --input-file fmus/RobotPlant_input.csv \\
+        --stop-time 2 --step-size 0.001 --output-file plant_out.csv
+    fmpy simulate fmus/CooperativeController.fmu --input-file fmus/CooperativeController_input.csv \\
+        --stop-time 2 --step-size 0.001 --output-file controller_out.csv
+
+(or `fmpy.simulate_fmu(..., input=numpy.genfromtxt(file, delimiter=",", names=True))` from Python).
+FMPy interpolates inputs linearly between the recorded points, so the plant driven open loop only
+approximates the closed-loop trajectory.
+
+## What a host needs
+
+Any FMI 2.0 co-simulation host on Linux x86-64 (FMPy, libcosim, a C/C++ importer, an out-of-process
+FMU proxy), and on the machine an installation of the Python version that built the FMUs (3.11
+or newer, recorded in the FMU's `resources/robocosim_build.json`) with its shared library (`libpython3.X.so.1.0`). Nothing else: no Python packages, no `LD_PRELOAD`, no
+`PYTHONPATH`, no call of any function of this project.
+
+* The FMU's binary is robocosim's own (`orchestration/fmu_runtime/fmi2.c`, compiled by
+  `robocosim build`); the model description comes from pythonfmu 0.7.0. The binary links no
+  Python: in a Python host it uses the host's interpreter, otherwise it loads the libpython whose
+  path was recorded at build time, else the one its soname finds, and starts an interpreter with
+  the building Python's prefix as home (else the first folder above libpython that holds the
+  standard library, or `PYTHONHOME` if set). It installs no signal handlers and never finalizes
+  that interpreter; nothing of it runs at exit.
+* The model code runs from the FMU's own `resources/` (`plant_src/`, `controller_src/`,
+  pythonfmu's Python package and the slave base), read into memory at `fmi2Instantiate` and
+  imported under module names private to the FMU's content. Modules of the same names in the host
+  (a checkout, another build of the FMU) are neither used nor touched; two different builds run side
+  by side in one process; the unzip folder may be deleted after instantiation. Plain Python only
+  (no NumPy/SciPy at run time).
+* Instantiate, run and free any number of times in one process.
+* Refused at `fmi2Instantiate` with one logged message that names what is missing: no libpython of
+  the build's Python version, a host process running another Python version, a GUID of another
+  build, model exchange.
+
+Tests that prove it (`tests/test_fmu_hosts.py`, `tests/test_fmu_c_host.py`): `fmpy.simulate_fmu`
+three times in a venv with only fmpy and pythonfmu; host packages of the same names that fail on
+import; `tests/c_host/host.c`, a plain C program that loads both FMUs with `dlopen`, runs the
+closed loop bit for bit equal to the Python run and exits 0, also under valgrind without an invalid
+access in the FMUs' libraries.
+
+## Status of refused input
+
+The binary turns an exception in a callback into fmi2Error with the traceback logged, but these
+adapters never raise: every refusal
+is logged at once through the FMI logger with status fmi2Error, naming the variable and the value,
+and `fmi2DoStep`, the one call that can return a non-OK status without an exception, returns
+fmi2Discard (with fmi2Terminated) for as long as the cause stands:
+
+| case | logged at | status |
+|---|---|---|
+| invalid parameter value (negative stiffness, NaN gain, non-positive internal step, ...); the value is not taken | `fmi2SetReal` / `fmi2SetInteger` | every `fmi2DoStep`: fmi2Discard |
+| a parameter set after initialization | `fmi2SetReal` / `fmi2SetInteger` | every `fmi2DoStep`: fmi2Discard |
+| inconsistent parameters (e.g. `lc2 > l2`); outputs read NaN | `fmi2ExitInitializationMode` | every `fmi2DoStep`: fmi2Discard |
+| a non-finite input | `fmi2DoStep` | fmi2Discard (stepping resumes once the input is finite) |
+| a non-positive or non-finite communication step | `fmi2DoStep` | fmi2Discard |
+| a failure inside the model (traceback logged) | `fmi2DoStep` | fmi2Discard |
+
+Note for FMPy users with several FMUs in one process: `fmpy.logging.addLoggerProxy` (used by
+`simulate_fmu`) is process-global and delivers every instance's messages to the logger of the last
+one instantiated; pass plain `fmi2CallbackFunctions` to keep messages apart.
+"""
+
+
+def fmus_readme(fmu_dir: str | Path) -> str:
+    d = Path(fmu_dir)
+    parts = [
+        "# FMUs",
+        "",
+        "Build output of `robocosim build` (or `make fmus`): `RobotPlant.fmu` and "
+        "`CooperativeController.fmu`, FMI 2.0 co-simulation, from `plant_src/` and "
+        "`controller_src/`. This file is generated from their model descriptions by the "
+        "same command; do not edit it.",
+        "",
+        "Connect plant outputs to the controller's inputs of the same names (`q1 .. dq3`, "
+        "`F_x`, `F_y`, `F_n`, `dF_n`) and the controller's `u1..u3` to the plant's inputs.",
+        "",
+        STANDALONE,
+    ]
+    for name in ("RobotPlant", "CooperativeController"):
+        parts.append(_markdown(d / f"{name}.fmu"))
+    return "\n".join(parts)
+
+
+def write_examples(fmu_dir: str | Path, stop_time: float = 2.0) -> list[Path]:
+    """Input CSVs for the standalone runs, recorded from the in-process sampled loop."""
+    from controller_src import INPUT_NAMES
+    from orchestration.paper.sampled import run_sampled
+    from orchestration.paper.scenario import Scenario
+
+    r = run_sampled(Scenario.paper(), 1e-3, stop_time=stop_time)
+    d = Path(fmu_dir)
+    written = []
+    for fname, cols in (
+        ("RobotPlant_input.csv", [f"controller.u{i}" for i in (1, 2, 3)]),
+        ("CooperativeController_input.csv", [f"plant.{n}" for n in INPUT_NAMES]),
+    ):
+        data = np.column_stack([r["time"]] + [r[c] for c in cols])
+        header = ",".join(["time"] + [c.split(".", 1)[1] for c in cols])
+        np.savetxt(d / fname, data, delimiter=",", header=header, comments="", fmt="%.17g")
+        written.append(d / fname)
+    return written

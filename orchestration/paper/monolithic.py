@@ -1,0 +1,142 @@
+"""Monolithic reference: plant and controller integrated together as one ODE (ground truth).
+
+The controller is continuous (no sampling); the coupled state (q, q', W) is integrated by
+``scipy.integrate.solve_ivp`` with a stiff method at tight tolerances. Co-simulations converge to this
+solution as the communication step shrinks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from controller_src import OUTPUT_NAMES as CONTROLLER_OUTPUTS
+from controller_src import CooperativeController
+from orchestration.paper.scenario import Scenario
+from plant_src import OUTPUT_NAMES as PLANT_OUTPUTS
+from plant_src import RobotPlant
+
+__all__ = [
+    "MonolithicResult",
+    "run_monolithic",
+    "closed_loop_rhs",
+    "result_dtype",
+    "measurements",
+    "signals_from_rows",
+]
+
+
+def result_dtype() -> np.dtype:
+    names = (
+        ["time"]
+        + [f"plant.{n}" for n in PLANT_OUTPUTS]
+        + [f"controller.{n}" for n in CONTROLLER_OUTPUTS]
+    )
+    return np.dtype([(n, "f8") for n in names])
+
+
+@dataclass
+class MonolithicResult:
+    """Recorded signals (structured array, ``time`` first) and run information."""
+
+    signals: np.ndarray
+    states: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def measurements(po) -> tuple[float, ...]:
+    """Controller inputs (``controller_src.INPUT_NAMES``) from plant outputs."""
+    return (po.q1, po.q2, po.q3, po.dq1, po.dq2, po.dq3, po.F_x, po.F_y, po.F_n, po.dF_n)
+
+
+def signals_from_rows(rows: list[tuple[float, ...]]) -> np.ndarray:
+    """Structured result array from rows (time, plant outputs..., controller outputs...)."""
+    return (
+        np.array(rows, dtype=float)
+        .reshape(-1, len(result_dtype()))
+        .view(result_dtype())
+        .reshape(-1)
+    )
+
+
+def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
+    """f(t, y) of the coupled ODE, y = (q, q', W); plain-float models behind a NumPy interface."""
+    outputs, derivative, evaluate = plant.outputs, plant.derivative, controller.evaluate
+
+    def rhs(t, y):
+        yl = y.tolist()
+        xp = yl[:6]
+        co, dw = evaluate(t, yl[6:], measurements(outputs(t, xp)))
+        return np.array(list(derivative(t, xp, (co.u1, co.u2, co.u3))) + dw)
+
+    return rhs
+
+
+def run_monolithic(
+    scenario: Scenario,
+    output_interval: float = 0.01,
+    rtol: float = 1e-8,
+    atol: float | None = None,
+    method: str = "LSODA",
+) -> MonolithicResult:
+    """Integrate the closed loop of ``scenario`` from 0 to its stop time.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    output_interval : float
+        Spacing of the recorded rows, s; rows are at k * output_interval (k integer) and at the stop
+        time.
+    rtol, atol : float
+        Tolerances of ``solve_ivp`` (default atol: 1e-10 rad, 1e-8 rad/s, 1e-8 for the weights).
+    method : str
+        A stiff ``solve_ivp`` method ("LSODA", "Radau" or "BDF").
+    """
+    plant = RobotPlant(scenario.plant)
+    controller = CooperativeController(scenario.controller)
+    T = scenario.stop_time
+    n_rows = int(math.floor(T / output_interval * (1 + 1e-12))) + 1
+    t_eval = np.arange(n_rows) * output_interval
+    if t_eval[-1] < T:
+        t_eval = np.append(t_eval, T)
+    t_eval[-1] = min(t_eval[-1], T)
+    y0 = np.array(list(plant.initial_state()) + list(controller.initial_state()))
+    if atol is None:
+        atol_v = np.full(y0.size, 1e-8)
+        atol_v[:3] = 1e-10
+    else:
+        atol_v = atol
+    rhs = closed_loop_rhs(plant, controller)
+    wall = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, T), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol_v)
+    wall = time.perf_counter() - wall
+    if sol.status != 0:
+        raise RuntimeError(
+            f"monolithic integration failed at t = {sol.t[-1] if sol.t.size else 0.0} s:"
+            f" {sol.message}"
+        )
+    states = sol.y.T
+    signals = record(plant, controller, sol.t, states)
+    info = {
+        "method": method,
+        "rtol": rtol,
+        "nfev": int(sol.nfev),
+        "njev": int(sol.njev),
+        "wall_time_s": wall,
+        "stop_time_s": T,
+        "output_interval_s": output_interval,
+    }
+    return MonolithicResult(signals, states, info)
+
+
+def record(plant: RobotPlant, controller: CooperativeController, times, states) -> np.ndarray:
+    """Evaluate all outputs of both models along a state trajectory."""
+    rows = []
+    for t, y in zip(np.asarray(times).tolist(), np.asarray(states).tolist()):
+        po = plant.outputs(t, y[:6])
+        rows.append((t, *po, *controller.outputs(t, y[6:], measurements(po))))
+    return signals_from_rows(rows)

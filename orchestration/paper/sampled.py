@@ -1,0 +1,51 @@
+"""The sampled closed loop run in-process on the model classes (no FMI), Gauss-Seidel order.
+
+This is the computation the FMU adapters (issue 3) are to reproduce bit for bit, without the FMI
+layer: the plant integrates over each communication step [t_n, t_n+1] under the held moments u_n;
+the controller then samples the plant's outputs at t_n+1 and steps (``controller_src.sampled``). It serves as the reference for bit-identity
+tests of the FMUs and as the "no FMI" side of the overhead benchmarks.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from controller_src import CooperativeController
+from controller_src.sampled import SampledController
+from orchestration.paper.monolithic import measurements, signals_from_rows
+from orchestration.paper.scenario import Scenario
+from plant_src import RobotPlant, RosenbrockIntegrator
+
+__all__ = ["run_sampled"]
+
+
+def run_sampled(
+    scenario: Scenario, step: float | Fraction, stop_time: float | None = None, advance=None
+) -> np.ndarray:
+    """Gauss-Seidel sampled loop with communication step ``step``; one row per communication point.
+
+    ``advance(x, t0, t1, u)`` replaces the plant's integrator (for accuracy studies).
+    """
+    T = scenario.stop_time if stop_time is None else stop_time
+    H = Fraction(step).limit_denominator(10**12) if not isinstance(step, Fraction) else step
+    n_steps = round(Fraction(T).limit_denominator(10**12) / H)
+    plant = RobotPlant(scenario.plant)
+    if advance is None:
+        advance = RosenbrockIntegrator(plant).advance
+    controller = CooperativeController(scenario.controller)
+    x = plant.initial_state()
+    po = plant.outputs(0.0, x)
+    sc = SampledController(controller, measurements(po))
+    rows = [(0.0, *po, *sc.outputs())]
+    for n in range(n_steps):
+        t = float(n * H)
+        h = float((n + 1) * H) - t  # what a master passes as communicationStepSize
+        out = sc.outputs()
+        x = advance(x, t, t + h, (out.u1, out.u2, out.u3))  # the FMU integrates to t + h
+        po = plant.outputs(t + h, x)
+        sc.set_measurements(measurements(po))
+        sc.step(t, h)
+        rows.append((float((n + 1) * H), *po, *sc.outputs()))
+    return signals_from_rows(rows)

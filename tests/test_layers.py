@@ -1,0 +1,61 @@
+"""The shape of the code: layers import only downwards (import-linter, contracts in
+pyproject.toml), and no function in ``orchestration`` is longer than 60 lines or more complex
+than 15 (radon's cyclomatic complexity)."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from radon.complexity import cc_visit
+
+ROOT = Path(__file__).resolve().parents[1]
+MAX_LINES = 60
+MAX_COMPLEXITY = 15
+PACKAGES = sorted(
+    p.name
+    for p in (ROOT / "orchestration").iterdir()
+    if p.is_dir() and (p / "__init__.py").exists()
+)
+
+
+def test_layers_import_only_downwards():
+    lint = Path(sys.executable).with_name("lint-imports")
+    r = subprocess.run(
+        [str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+
+
+def _functions(path: Path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield node
+
+
+def _offenders(files: list[Path]) -> list[str]:
+    out = []
+    for f in files:
+        rel = f.relative_to(ROOT)
+        for fn in _functions(f):
+            lines = fn.end_lineno - fn.lineno + 1
+            if lines > MAX_LINES:
+                out.append(f"{rel}:{fn.lineno} {fn.name}: {lines} lines")
+        for block in cc_visit(f.read_text()):
+            items = [block] + list(getattr(block, "methods", []))
+            for b in items:
+                if b.complexity > MAX_COMPLEXITY and getattr(b, "letter", "F") in ("F", "M"):
+                    out.append(f"{rel}:{b.lineno} {b.name}: complexity {b.complexity}")
+    return sorted(set(out))
+
+
+@pytest.mark.parametrize("package", ["."] + PACKAGES)
+def test_functions_are_short_and_simple(package):
+    base = ROOT / "orchestration"
+    files = sorted(base.glob("*.py")) if package == "." else sorted((base / package).rglob("*.py"))
+    offenders = _offenders([f for f in files if "__pycache__" not in f.parts])
+    assert not offenders, "\n".join(offenders)
