@@ -23,8 +23,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from orchestration.paper.study import KIND  # noqa: E402
 from orchestration.study import StudyConfig, prepare, run_study  # noqa: E402
-from orchestration.study.execute import WorkerProcess  # noqa: E402
+from orchestration.study.execute import Task, WorkerProcess  # noqa: E402
 
 
 def worker_startup(n: int = 3) -> float:
@@ -34,16 +35,17 @@ def worker_startup(n: int = 3) -> float:
         t = time.perf_counter()
         w = WorkerProcess()
         w.send(
-            {
-                "kind": "monolithic",
-                "system": {"preset": "no-such-preset"},
-                "params": {},
-                "stop_time": 1.0,
-                "reference_interval": 0.1,
-                "reference_rtol": 1e-6,
-                "metrics": {},
-                "plot_rows": 10,
-            },
+            Task(
+                kind="monolithic",
+                system={"preset": "no-such-preset"},
+                params={},
+                stop_time=1.0,
+                reference_interval=0.1,
+                reference_rtol=1e-6,
+                metrics={},
+                plot_rows=10,
+                study_kind=KIND.ref,
+            ),
             {},
         )
         w.receive()
@@ -63,6 +65,7 @@ def study(workers: int, stop_time: float, fmu_dir: Path, out: Path) -> tuple[flo
             "schemes": "jacobi,gauss-seidel",
             "extrapolation": "0,1",
             "workers": workers,
+            "kind": KIND,
         }
     )
     prepare(cfg)

@@ -102,16 +102,9 @@ def _size(n: int) -> str:
 
 def _ensure_fmus(fmu_dir: Path) -> None:
     """Build the paper's FMUs into ``fmu_dir`` if they are missing or older than the sources."""
-    from orchestration.paper.fmus import build_fmus, stale_fmus
+    from orchestration.paper.fmus import ensure_fmus
 
-    stale = stale_fmus(fmu_dir)
-    if stale:
-        print(
-            f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
-            f"sources) ...",
-            flush=True,
-        )
-        build_fmus(fmu_dir, stale)
+    ensure_fmus(fmu_dir, lambda text: print(text, flush=True))
 
 
 def _parse_rates(items: list[str]) -> dict[str, int]:
@@ -146,13 +139,9 @@ class _Progress:
 
 
 def _load_any_system(path: str):
-    from orchestration.system.files import load_system
+    from orchestration.system.files import load_system_file
 
-    if Path(path).suffix.lower() == ".ssp":
-        from orchestration.system.ssp import load_ssp
-
-        return load_ssp(path)
-    return load_system(path)
+    return load_system_file(path)
 
 
 def _cmd_export_ssp(args: argparse.Namespace) -> int:

@@ -142,6 +142,10 @@ def config_from_args(args: argparse.Namespace):
             "timeout": args.timeout,
         }
     )
+    if cfg.system is None and cfg.kind is None:  # no system file: the paper's system
+        from orchestration.paper.study import KIND
+
+        cfg.kind = KIND
     return cfg
 
 

@@ -103,6 +103,20 @@ def stale_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> list[str
     return stale
 
 
+def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None) -> list[str]:
+    """Build the FMUs in ``out_dir`` that are missing or stale (:func:`stale_fmus`); ``note``
+    (optional) receives one line before anything is built. Returns the names built."""
+    stale = stale_fmus(out_dir)
+    if stale:
+        if note is not None:
+            note(
+                f"building {', '.join(stale)} into {out_dir}/ (missing or built from other "
+                f"sources) ..."
+            )
+        build_fmus(out_dir, stale)
+    return stale
+
+
 def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str, Path]:
     """Build the FMUs ``names`` into ``out_dir``; return {name: path}."""
     out = Path(out_dir)

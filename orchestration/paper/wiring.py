@@ -35,11 +35,9 @@ def paper_system(
 
     d = Path(fmu_dir)
     if build:
-        from orchestration.paper.fmus import build_fmus, stale_fmus
+        from orchestration.paper.fmus import ensure_fmus
 
-        stale = stale_fmus(d)
-        if stale:
-            build_fmus(d, stale)
+        ensure_fmus(d)
     overrides = dict(overrides or {})
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
     model_sets = {

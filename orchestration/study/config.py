@@ -21,8 +21,10 @@ File format (TOML; JSON is the same structure; every key optional)::
     output = "study"
     stability = true                   # bisection for the largest stable step
     system = "my_system.toml"          # another system (.toml, .json, .ssp; relative to this file)
-    fmu_dir = "fmus"                   # the paper FMUs (built if missing or stale)
-    preset = "default"
+    kind = "orchestration.paper.study:KIND"  # a system with code of its own (the command line's
+                                       # default without a system file: the paper's)
+    fmu_dir = "fmus"                   # the kind's FMUs (built if missing or stale)
+    preset = "default"                 # the kind's parameter preset
     timeout = 3600                     # s per run (default: derived, see runner.AutoTimeout)
     [params]
     "controller.w_delta" = [0, 5000, 10000, 20000]
@@ -50,14 +52,15 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from orchestration.cosim.grid import parse_step
 from orchestration.cosim.plan import Extrapolation, Scheme
-from orchestration.errors import InputError
+from orchestration.errors import InputError, UsageError
+from orchestration.study.kinds import StudyKind, kind_ref, load_kind
 
 __all__ = [
     "StudyConfig",
@@ -68,43 +71,14 @@ __all__ = [
     "parse_step_list",
     "parse_step_range",
     "parse_param",
-    "PAPER_METRICS",
+    "GENERIC_METRICS",
     "DEFAULT_STEP_RANGE",
 ]
 
 DEFAULT_STEP_RANGE = (1e-4, 5e-2, 10)  # s, s, count: about a factor 2 between neighbours
 
-#: the paper system's metric set: tracking signals, reference signals, power bonds (joint torque
-#: times joint rate: the controller's moments act on the plant's joints)
-PAPER_METRICS = {
-    "kind": "paper",
-    "settle_time": 3.0,
-    "force": ["plant.F_n"],
-    "position": ["plant.x_D", "plant.y_D", "plant.z_D"],
-    "compare": [],
-    "order_metric": "ref_max_force_diff",
-    "power_bonds": [
-        {"effort": f"plant.u{i}", "flow": f"plant.dq{i}", "displacement": f"plant.q{i}"}
-        for i in (1, 2, 3)
-    ],
-    "plot_signals": [
-        "plant.F_n",
-        "controller.F_d",
-        "controller.delta",
-        "controller.e_x",
-        "controller.e_y",
-        "plant.x_D",
-        "plant.y_D",
-        "plant.z_D",
-        "plant.z_s",
-        "controller.W_tau_norm",
-        "controller.W_n_norm",
-        "controller.u1",
-        "controller.u2",
-        "controller.u3",
-    ],
-}
-#: any other system: no tracking metrics; reference differences over the connection sources
+#: a system without a kind: no tracking metrics; reference differences over the connection
+#: sources
 GENERIC_METRICS = {
     "kind": "generic",
     "settle_time": 0.0,
@@ -116,32 +90,8 @@ GENERIC_METRICS = {
     "plot_signals": None,
 }
 
-_TOP_KEYS = {
-    "steps",
-    "step_range",
-    "schemes",
-    "extrapolation",
-    "stop_time",
-    "reference",
-    "workers",
-    "scheduler",
-    "output",
-    "stability",
-    "system",
-    "fmu_dir",
-    "preset",
-    "timeout",
-    "params",
-    "metrics",
-    "verdict",
-    "reference_interval",
-    "reference_rtol",
-}
-
 
 def _usage(message: str) -> Exception:
-    from orchestration.errors import UsageError
-
     return UsageError(message)
 
 
@@ -151,10 +101,10 @@ class MetricSpec:
 
     Attributes
     ----------
-    kind : "paper" or "generic"
-        "paper" adds the robot's tracking metrics (force error F_d - F_n, tangential path error,
-        normal deviation delta, weight norms, the defect's force drop), computed by
-        :func:`orchestration.paper.metrics.scenario_metrics`; "generic" has only FMI-generic metrics.
+    kind : str
+        "generic": only FMI-generic metrics; the name of a study kind
+        (:class:`orchestration.study.kinds.StudyKind`, e.g. "paper"): also that kind's own
+        metrics (for the paper: the robot's tracking metrics).
     settle_time : float
         Start of the tracking metrics' window, s (default 3 s for the paper system).
     force, position : list of str
@@ -185,14 +135,18 @@ class MetricSpec:
     plot_signals: list[str] | None = None
 
     @classmethod
-    def from_dict(cls, base: Mapping, overrides: Mapping | None) -> "MetricSpec":
+    def from_dict(
+        cls, base: Mapping, overrides: Mapping | None, kinds: tuple[str, ...] = ("generic",)
+    ) -> "MetricSpec":
+        """``base`` with ``overrides`` (``metrics.*`` keys); ``kinds``: the allowed ``kind``."""
         d = dict(base)
         for k, v in (overrides or {}).items():
             if k not in d:
                 raise _usage(f"unknown key 'metrics.{k}' (known: {', '.join(sorted(d))})")
             d[k] = v
-        if d["kind"] not in ("paper", "generic"):
-            raise _usage(f"metrics.kind '{d['kind']}' must be 'paper' or 'generic'")
+        if d["kind"] not in kinds:
+            allowed = " or ".join(f"'{k}'" for k in kinds)
+            raise _usage(f"metrics.kind '{d['kind']}' must be {allowed}")
         try:
             d["settle_time"] = float(d["settle_time"])
         except (TypeError, ValueError):
@@ -209,43 +163,198 @@ class MetricSpec:
         return cls(**d)
 
 
+def _bounds(v) -> dict[str, float]:
+    return {str(p): float(b) for p, b in dict(v).items()}
+
+
+def _names(v) -> list[str]:
+    return [str(s) for s in v]
+
+
 @dataclass
 class VerdictSpec:
     """When a run counts as stable: it finished, every output stayed finite, below ``max_abs``
     and below its ``bounds`` (fnmatch pattern -> largest |value|), and the outputs in ``growth``
     did not grow: the largest |value| in the last ``growth_window`` of the run (fraction, default
     0.25) is at most (1 + ``growth_tol``) (default 0.02) times that in the first one, as an
-    oscillation that decays."""
+    oscillation that decays. Each field's ``convert`` (metadata) reads a ``verdict.*`` key."""
 
-    max_abs: float = 1e6
-    bounds: dict[str, float] = field(default_factory=dict)
-    growth: list[str] = field(default_factory=list)
-    growth_window: float = 0.25
-    growth_tol: float = 0.02
+    max_abs: float = field(default=1e6, metadata={"convert": float})
+    bounds: dict[str, float] = field(default_factory=dict, metadata={"convert": _bounds})
+    growth: list[str] = field(default_factory=list, metadata={"convert": _names})
+    growth_window: float = field(default=0.25, metadata={"convert": float})
+    growth_tol: float = field(default=0.02, metadata={"convert": float})
 
     @classmethod
-    def from_dict(cls, d: Mapping | None, paper: bool) -> "VerdictSpec":
-        out = cls(bounds={"plant.F_n": 1000.0} if paper else {})
-        for k, v in (d or {}).items():
-            if k == "max_abs":
-                out.max_abs = float(v)
-            elif k == "bounds":
-                out.bounds = {str(p): float(b) for p, b in dict(v).items()}
-            elif k == "growth":
-                out.growth = [str(s) for s in v]
-            elif k in ("growth_window", "growth_tol"):
-                setattr(out, k, float(v))
-            else:
-                raise _usage(
-                    f"unknown key 'verdict.{k}' (known: bounds, growth, growth_tol, "
-                    f"growth_window, max_abs)"
-                )
+    def from_dict(cls, d: Mapping | None, defaults: Mapping | None = None) -> "VerdictSpec":
+        """The defaults (a kind's ``verdict_defaults``) with the ``verdict.*`` keys of ``d``."""
+        known = {f.name: f.metadata["convert"] for f in fields(cls)}
+        out = cls()
+        for k, v in list((defaults or {}).items()) + list((d or {}).items()):
+            if k not in known:
+                raise _usage(f"unknown key 'verdict.{k}' (known: {', '.join(sorted(known))})")
+            try:
+                setattr(out, k, known[k](v))
+            except (TypeError, ValueError):
+                raise _usage(f"verdict.{k} {v!r} is not of the right type") from None
         if not 0 < out.growth_window <= 0.5 or not out.growth_tol >= 0:
             raise _usage(
                 f"verdict.growth_window {out.growth_window!r} must be in (0, 0.5] and "
                 f"growth_tol {out.growth_tol!r} >= 0"
             )
         return out
+
+
+# ---------------------------------------------------------------------- the schema's keys
+# Each key of a study file (and each command-line flag, by the same name) is read by one parser
+# ``(value, config, base folder) -> {field: value}``, attached to its field of StudyConfig as
+# metadata; StudyConfig.update is the one validator that applies them.
+Parser = Callable[[Any, "StudyConfig", "Path | None"], dict]
+
+
+def _key(name: str, parse: Parser) -> dict:
+    return {"key": name, "parse": parse}
+
+
+def _comma_list(value) -> list:
+    if isinstance(value, str):
+        return value.split(",")
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+def _parse_steps(value, cfg, base) -> dict:
+    return {"steps": parse_step_list(value)}
+
+
+def _parse_step_range(value, cfg, base) -> dict:
+    return {"step_range": parse_step_range(value), "steps": None}
+
+
+def _parse_schemes(value, cfg, base) -> dict:
+    try:
+        schemes = [Scheme.parse(s.strip()).value for s in _comma_list(value) if s.strip()]
+    except InputError as exc:
+        raise _usage(f"--schemes: {exc}") from None
+    if not schemes:
+        raise _usage("--schemes is empty")
+    return {"schemes": schemes}
+
+
+def _parse_extrapolation(value, cfg, base) -> dict:
+    items = [str(k).strip() for k in _comma_list(value) if str(k).strip()]
+    try:
+        orders = [int(Extrapolation(int(k))) for k in items]
+    except ValueError:
+        raise _usage(f"--extrapolation {value!r}: orders must be 0, 1 or 2") from None
+    if not orders:
+        raise _usage("--extrapolation is empty")
+    return {"extrapolations": orders}
+
+
+def _parse_params(value, cfg, base) -> dict:
+    items = value.items() if isinstance(value, Mapping) else [parse_param(v) for v in value]
+    params = dict(cfg.params)
+    for k, vals in items:
+        vals = list(vals) if isinstance(vals, (list, tuple)) else [vals]
+        if "." not in str(k) or not vals:
+            raise _usage(f"parameter '{k}' must be instance.variable with at least one value")
+        params[str(k)] = vals
+    return {"params": params}
+
+
+def _positive(name: str, label: str, finite: bool = True) -> Parser:
+    """A parser of a number > 0 (and finite if ``finite``), s."""
+
+    def parse(value, cfg, base) -> dict:
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            x = math.nan
+        if not (x > 0 and (math.isfinite(x) or not finite)):
+            raise _usage(f"{label} {value!r} must be {'finite and ' if finite else ''}> 0 s")
+        return {name: x}
+
+    return parse
+
+
+def _number(name: str) -> Parser:
+    def parse(value, cfg, base) -> dict:
+        try:
+            return {name: float(value)}
+        except (TypeError, ValueError):
+            raise _usage(f"{name} {value!r} is not a number") from None
+
+    return parse
+
+
+def _choice(name: str, label: str, choices: tuple[str, ...]) -> Parser:
+    def parse(value, cfg, base) -> dict:
+        if value not in choices:
+            raise _usage(f"{label} '{value}' must be {' or '.join(repr(c) for c in choices)}")
+        return {name: value}
+
+    return parse
+
+
+def _parse_workers(value, cfg, base) -> dict:
+    try:
+        n = int(value)
+    except (TypeError, ValueError):
+        n = 0
+    if n < 1:
+        raise _usage(f"--workers {value!r} must be >= 1")
+    return {"workers": n}
+
+
+def _parse_scheduler(value, cfg, base) -> dict:
+    if not str(value).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        raise _usage(f"--scheduler '{value}' must be an address like tcp://host:port")
+    return {"scheduler": str(value)}
+
+
+def _path(name: str) -> Parser:
+    """A path, relative to the study file's folder (``base``) unless absolute."""
+
+    def parse(value, cfg, base) -> dict:
+        p = Path(value)
+        return {name: p if p.is_absolute() or base is None else base / p}
+
+    return parse
+
+
+def _parse_stability(value, cfg, base) -> dict:
+    if not isinstance(value, Mapping):
+        return {"stability": bool(value)}
+    unknown = sorted(set(value) - {"lo", "hi", "rel_tol", "enabled"})
+    if unknown:
+        raise _usage(f"unknown key 'stability.{unknown[0]}' (known: enabled, hi, lo, rel_tol)")
+    return {
+        "stability": bool(value.get("enabled", True)),
+        "stability_lo": value.get("lo", cfg.stability_lo),
+        "stability_hi": value.get("hi", cfg.stability_hi),
+        "stability_rel_tol": float(value.get("rel_tol", cfg.stability_rel_tol)),
+    }
+
+
+def _overrides(name: str) -> Parser:
+    """A table merged into the overrides ``name`` (checked by validate against its spec)."""
+
+    def parse(value, cfg, base) -> dict:
+        if not isinstance(value, Mapping):
+            raise _usage(f"'{name.partition('_')[0]}' must be a table/object")
+        return {name: {**getattr(cfg, name), **value}}
+
+    return parse
+
+
+def _parse_kind(value, cfg, base) -> dict:
+    if not isinstance(value, (str, StudyKind)):
+        raise _usage(f"kind {value!r} must be a dotted path module:ATTRIBUTE")
+    return {"kind": value}
+
+
+def _parse_str(name: str) -> Parser:
+    return lambda value, cfg, base: {name: str(value)}
 
 
 def parse_step_list(text: "str | list") -> list[Fraction]:
@@ -306,6 +415,26 @@ def _fits(span: Fraction, h: Fraction) -> bool:
     return (span / h).denominator == 1
 
 
+def _snap(target: float, span: Fraction, lo_f: float, hi_f: float) -> Fraction | None:
+    """The fitting step in [lo_f, hi_f] nearest ``target`` (see :func:`geometric_steps`)."""
+
+    def distance(h: Fraction) -> float:
+        return abs(math.log(float(h) / target))
+
+    e = math.floor(math.log10(target))
+    nice = [m * Fraction(10) ** k for k in (e - 1, e, e + 1) for m in PREFERRED]
+    nice = [
+        h
+        for h in nice
+        if lo_f <= float(h) <= hi_f and _fits(span, h) and distance(h) < math.log(1.12)
+    ]
+    if nice:
+        return min(nice, key=distance)
+    N = max(1, round(float(span) / target))
+    cands = [span / m for m in (N - 1, N, N + 1) if m >= 1 and lo_f <= float(span / m) <= hi_f]
+    return min(cands, key=distance) if cands else None
+
+
 def geometric_steps(start: float, stop: float, lo: float, hi: float, n: int) -> list[Fraction]:
     """``n`` steps spaced geometrically from ``lo`` to ``hi`` (s), each snapped to a step that fits
     the interval exactly: the nearest preferred number (mantissa in :data:`PREFERRED` times a
@@ -318,25 +447,8 @@ def geometric_steps(start: float, stop: float, lo: float, hi: float, n: int) -> 
     if span <= 0:
         raise _usage(f"stop time {stop!r} s must be after the start time {start!r} s")
     lo_f, hi_f = lo * (1 - 1e-12), hi * (1 + 1e-12)
-    out: set[Fraction] = set()
-    for i in range(n):
-        target = lo if n == 1 else lo * (hi / lo) ** (i / (n - 1))
-        e = math.floor(math.log10(target))
-        nice = [m * Fraction(10) ** k for k in (e - 1, e, e + 1) for m in PREFERRED]
-        nice = [
-            h
-            for h in nice
-            if lo_f <= float(h) <= hi_f
-            and _fits(span, h)
-            and abs(math.log(float(h) / target)) < math.log(1.12)
-        ]
-        if nice:
-            out.add(min(nice, key=lambda h: abs(math.log(float(h) / target))))
-            continue
-        N = max(1, round(float(span) / target))
-        cands = [span / m for m in (N - 1, N, N + 1) if m >= 1 and lo_f <= float(span / m) <= hi_f]
-        if cands:
-            out.add(min(cands, key=lambda h: abs(math.log(float(h) / target))))
+    targets = [lo if n == 1 else lo * (hi / lo) ** (i / (n - 1)) for i in range(n)]
+    out = {h for h in (_snap(t, span, lo_f, hi_f) for t in targets) if h is not None}
     if not out:
         raise _usage(
             f"no communication step between {lo:g} s and {hi:g} s fits the interval "
@@ -388,7 +500,7 @@ class StudyConfig:
     stop_time : float or None
         End time, s (default: the system's, else the FMUs' default experiment).
     reference : "monolithic" or "finest"
-        What the runs are compared with (default monolithic for the paper system, else finest).
+        What the runs are compared with (default: the kind's, else finest).
     workers : int
         Local worker processes (default: ``os.cpu_count()``).
     scheduler : str or None
@@ -402,11 +514,14 @@ class StudyConfig:
     stability_rel_tol : float
         Relative width of the final bracket (default 0.01).
     system : Path or None
-        A system file (TOML, JSON or SSP) instead of the paper system.
+        A system file (TOML, JSON or SSP); it wins over ``kind``.
+    kind : StudyKind, str or None
+        A system with code of its own (:mod:`orchestration.study.kinds`), or its dotted path
+        ``"module:ATTRIBUTE"``; studied when no ``system`` file is given.
     fmu_dir : Path
-        Folder of the paper FMUs (default ``fmus``).
+        Folder of the kind's FMUs (default ``fmus``).
     preset : str
-        Controller gain preset of the paper system (default "default").
+        Parameter preset of the kind (default "default").
     timeout : float or None
         Wall-time limit per run, s (None: derived from the runs finished so far, see
         :class:`orchestration.study.runner.AutoTimeout`); a run that exceeds it is failed with
@@ -419,28 +534,54 @@ class StudyConfig:
     verdict : VerdictSpec
     """
 
-    steps: list[Fraction] | None = None
-    step_range: tuple[float, float, int] = DEFAULT_STEP_RANGE
-    schemes: list[str] = field(default_factory=lambda: ["jacobi", "gauss-seidel"])
-    extrapolations: list[int] = field(default_factory=lambda: [0, 1])
-    params: dict[str, list] = field(default_factory=dict)
-    stop_time: float | None = None
-    reference: str | None = None
-    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
-    scheduler: str | None = None
-    output: Path = Path("study")
-    stability: bool = False
+    steps: list[Fraction] | None = field(default=None, metadata=_key("steps", _parse_steps))
+    step_range: tuple[float, float, int] = field(
+        default=DEFAULT_STEP_RANGE, metadata=_key("step_range", _parse_step_range)
+    )
+    schemes: list[str] = field(
+        default_factory=lambda: ["jacobi", "gauss-seidel"],
+        metadata=_key("schemes", _parse_schemes),
+    )
+    extrapolations: list[int] = field(
+        default_factory=lambda: [0, 1], metadata=_key("extrapolation", _parse_extrapolation)
+    )
+    params: dict[str, list] = field(default_factory=dict, metadata=_key("params", _parse_params))
+    stop_time: float | None = field(
+        default=None, metadata=_key("stop_time", _positive("stop_time", "--stop-time"))
+    )
+    reference: str | None = field(
+        default=None,
+        metadata=_key("reference", _choice("reference", "--reference", ("monolithic", "finest"))),
+    )
+    workers: int = field(
+        default_factory=lambda: os.cpu_count() or 1, metadata=_key("workers", _parse_workers)
+    )
+    scheduler: str | None = field(default=None, metadata=_key("scheduler", _parse_scheduler))
+    output: Path = field(default=Path("study"), metadata=_key("output", _path("output")))
+    stability: bool = field(default=False, metadata=_key("stability", _parse_stability))
     stability_lo: float | None = None
     stability_hi: float | None = None
     stability_rel_tol: float = 0.01
-    system: Path | None = None
-    fmu_dir: Path = Path("fmus")
-    preset: str = "default"
-    timeout: float | None = None
-    reference_interval: float = 1e-3
-    reference_rtol: float = 1e-8
-    metric_overrides: dict = field(default_factory=dict)
-    verdict_overrides: dict = field(default_factory=dict)
+    system: Path | None = field(default=None, metadata=_key("system", _path("system")))
+    kind: StudyKind | str | None = field(default=None, metadata=_key("kind", _parse_kind))
+    fmu_dir: Path = field(default=Path("fmus"), metadata=_key("fmu_dir", _path("fmu_dir")))
+    preset: str = field(default="default", metadata=_key("preset", _parse_str("preset")))
+    timeout: float | None = field(
+        default=None, metadata=_key("timeout", _positive("timeout", "--timeout", finite=False))
+    )
+    reference_interval: float = field(
+        default=1e-3,
+        metadata=_key("reference_interval", _positive("reference_interval", "reference_interval")),
+    )
+    reference_rtol: float = field(
+        default=1e-8, metadata=_key("reference_rtol", _number("reference_rtol"))
+    )
+    metric_overrides: dict = field(
+        default_factory=dict, metadata=_key("metrics", _overrides("metric_overrides"))
+    )
+    verdict_overrides: dict = field(
+        default_factory=dict, metadata=_key("verdict", _overrides("verdict_overrides"))
+    )
     # filled by validate()
     resolved_steps: list[Fraction] = field(default_factory=list)
     metrics: MetricSpec | None = None
@@ -455,138 +596,45 @@ class StudyConfig:
         """A configuration from a file's mapping; paths are relative to ``base``."""
         if not isinstance(data, Mapping):
             raise _usage(f"{origin}: the top level must be a table/object")
-        unknown = set(data) - _TOP_KEYS
+        unknown = sorted(set(data) - set(SCHEMA))
         if unknown:
             raise _usage(
-                f"{origin}: unknown key '{sorted(unknown)[0]}' (known: "
-                f"{', '.join(sorted(_TOP_KEYS))})"
+                f"{origin}: unknown key '{unknown[0]}' (known: {', '.join(sorted(SCHEMA))})"
             )
         cfg = cls()
         cfg.update(data, base)
         return cfg
 
     def update(self, data: Mapping, base: Path | None = None) -> None:
-        """Apply the keys of ``data`` (file keys or flag values; None values are ignored)."""
-
-        def path(p):
-            p = Path(p)
-            return p if p.is_absolute() or base is None else base / p
-
+        """Apply the keys of ``data`` (file keys or flag values, see :data:`SCHEMA`; None values
+        are ignored), each checked by its parser."""
         for key, value in data.items():
             if value is None:
                 continue
-            if key == "steps":
-                self.steps = parse_step_list(value)
-            elif key == "step_range":
-                self.step_range = parse_step_range(value)
-                self.steps = None
-            elif key == "schemes":
-                items = value.split(",") if isinstance(value, str) else list(value)
-                try:
-                    self.schemes = [Scheme.parse(s.strip()).value for s in items if s.strip()]
-                except InputError as exc:
-                    raise _usage(f"--schemes: {exc}") from None
-                if not self.schemes:
-                    raise _usage("--schemes is empty")
-            elif key == "extrapolation":
-                items = (
-                    value.split(",")
-                    if isinstance(value, str)
-                    else (list(value) if isinstance(value, (list, tuple)) else [value])
-                )
-                try:
-                    self.extrapolations = [
-                        int(Extrapolation(int(str(k).strip()))) for k in items if str(k).strip()
-                    ]
-                except ValueError:
-                    raise _usage(f"--extrapolation {value!r}: orders must be 0, 1 or 2") from None
-                if not self.extrapolations:
-                    raise _usage("--extrapolation is empty")
-            elif key == "params":
-                if isinstance(value, Mapping):
-                    items = value.items()
-                else:
-                    items = [parse_param(v) for v in value]
-                for k, vals in items:
-                    vals = list(vals) if isinstance(vals, (list, tuple)) else [vals]
-                    if "." not in str(k) or not vals:
-                        raise _usage(
-                            f"parameter '{k}' must be instance.variable with at least one value"
-                        )
-                    self.params[str(k)] = vals
-            elif key == "stop_time":
-                self.stop_time = float(value)
-                if not (math.isfinite(self.stop_time) and self.stop_time > 0):
-                    raise _usage(f"--stop-time {value!r} must be finite and > 0 s")
-            elif key == "reference":
-                if value not in ("monolithic", "finest"):
-                    raise _usage(f"--reference '{value}' must be 'monolithic' or 'finest'")
-                self.reference = value
-            elif key == "workers":
-                if int(value) < 1:
-                    raise _usage(f"--workers {value!r} must be >= 1")
-                self.workers = int(value)
-            elif key == "scheduler":
-                if not str(value).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
-                    raise _usage(f"--scheduler '{value}' must be an address like tcp://host:port")
-                self.scheduler = str(value)
-            elif key == "output":
-                self.output = path(value)
-            elif key == "stability":
-                if isinstance(value, Mapping):
-                    for k, v in value.items():
-                        if k not in ("lo", "hi", "rel_tol", "enabled"):
-                            raise _usage(
-                                f"unknown key 'stability.{k}' (known: enabled, hi, lo, rel_tol)"
-                            )
-                    self.stability = bool(value.get("enabled", True))
-                    self.stability_lo = value.get("lo", self.stability_lo)
-                    self.stability_hi = value.get("hi", self.stability_hi)
-                    self.stability_rel_tol = float(value.get("rel_tol", self.stability_rel_tol))
-                else:
-                    self.stability = bool(value)
-            elif key == "system":
-                self.system = path(value)
-            elif key == "fmu_dir":
-                self.fmu_dir = path(value)
-            elif key == "preset":
-                self.preset = str(value)
-            elif key == "timeout":
-                self.timeout = float(value)
-                if not self.timeout > 0:
-                    raise _usage(f"--timeout {value!r} must be > 0 s")
-            elif key == "reference_interval":
-                self.reference_interval = float(value)
-                if not (math.isfinite(self.reference_interval) and self.reference_interval > 0):
-                    raise _usage(f"reference_interval {value!r} must be finite and > 0 s")
-            elif key == "reference_rtol":
-                self.reference_rtol = float(value)
-            elif key == "metrics":
-                self.metric_overrides.update(dict(value))
-            elif key == "verdict":
-                self.verdict_overrides.update(dict(value))
-            else:
+            parse = SCHEMA.get(key)
+            if parse is None:
                 raise _usage(f"unknown study key '{key}'")
+            for name, v in parse(value, self, base).items():
+                setattr(self, name, v)
 
     # ------------------------------------------------------------------ checks
-    @property
-    def paper(self) -> bool:
-        """True for the paper's system (no ``system`` file)."""
-        return self.system is None
+    def study_kind(self) -> StudyKind | None:
+        """The kind that builds the system (None for a ``system`` file)."""
+        if self.system is not None:
+            return None
+        kind = load_kind(self.kind)
+        if kind is None:
+            raise _usage("no system to study: give a system file (--system FILE) or a study kind")
+        return kind
 
     def build_system(self, params: Mapping[str, Any], fmu_dir: Path | None = None):
         """The :class:`orchestration.system.model.System` of one parameter combination."""
-        from orchestration.paper.wiring import paper_system
-        from orchestration.system.files import load_system
+        kind = self.study_kind()
+        if kind is not None:
+            return kind.build_system(params, Path(fmu_dir or self.fmu_dir), self.preset)
+        from orchestration.system.files import load_system_file
 
-        if self.paper:
-            return paper_system(fmu_dir or self.fmu_dir, self.preset, dict(params))
-        if Path(self.system).suffix.lower() == ".ssp":
-            from orchestration.system.ssp import load_ssp
-
-            system = load_ssp(self.system)
-        else:
-            system = load_system(self.system)
+        system = load_system_file(self.system)
         for k, v in params.items():
             system.set(k, v)
         return system
@@ -599,72 +647,58 @@ class StudyConfig:
     def validate(self) -> "StudyConfig":
         """Resolve steps, stop time, metrics and verdict, and check every parameter set against
         the FMUs' model descriptions (nothing runs). Returns self."""
-        if self.reference is None:
-            self.reference = "monolithic" if self.paper else "finest"
-        if self.reference == "monolithic" and not self.paper:
-            raise _usage(
-                "--reference monolithic needs the paper system (a monolithic model of "
-                "another system is unknown): use --reference finest"
-            )
+        kind = self.study_kind()
+        self._resolve_reference(kind)
         if self.system is not None and not Path(self.system).is_file():
             raise _usage(f"system file '{self.system}' does not exist")
-        systems = [self.build_system(p) for p in self.param_sets()]
-        resolved = [s.resolve() for s in systems]  # names, types and values of parameters
-        r0 = resolved[0]
+        resolved = [self.build_system(p).resolve() for p in self.param_sets()]
+        r0 = resolved[0]  # names, types and values of parameters checked for every set
         if self.stop_time is None:
             self.stop_time = r0.stop_time()
-        if self.steps is not None:
-            steps = sorted(set(self.steps))
-            from orchestration.cosim.grid import time_grid
-
-            for h in steps:
-                try:
-                    time_grid(self.start_time, self.stop_time, h, {})
-                except InputError as exc:
-                    raise _usage(f"--steps: {exc}") from None
-        else:
-            lo, hi, n = self.step_range
-            steps = geometric_steps(self.start_time, self.stop_time, lo, hi, n)
-        self.resolved_steps = steps
-        base = PAPER_METRICS if self.paper else GENERIC_METRICS
-        self.metrics = MetricSpec.from_dict(base, self.metric_overrides)
-        self.verdict = VerdictSpec.from_dict(self.verdict_overrides, self.paper)
-        outputs = {f"{n}.{o}" for n, i in r0.infos.items() for o in i.outputs()}
-        inputs = {f"{n}.{v}" for n, i in r0.infos.items() for v in i.inputs()}
-        targets = {f"{ti}.{tv}" for _, _, ti, tv in r0.connections}
-        m = self.metrics
-        for name in (
-            m.force
-            + m.position
-            + list(m.compare or [])
-            + list(m.plot_signals or [])
-            + self.verdict.growth
-        ):
-            if name not in outputs:
-                raise _usage(f"metric signal '{name}' is not an output of the system")
-        for name in m.force + m.position + list(m.compare or []) + self.verdict.growth:
-            inst, var = name.split(".", 1)
-            typ = r0.infos[inst].variables[var].type
-            if typ != "Real":
-                raise _usage(
-                    f"metric signal '{name}' is {typ}: metrics are computed on Real signals only"
-                )
-        for bond in m.power_bonds:
-            if bond["effort"] not in targets:
-                raise _usage(
-                    f"power bond effort '{bond['effort']}' is not a connected input"
-                    + ("" if bond["effort"] in inputs else " (no such input)")
-                )
-            for k in ("flow", "displacement"):
-                if k in bond and bond[k] not in outputs:
-                    raise _usage(f"power bond {k} '{bond[k]}' is not an output of the system")
+        self.resolved_steps = self._resolve_steps()
+        base = kind.metric_defaults if kind else GENERIC_METRICS
+        names = ("generic", kind.name) if kind else ("generic",)
+        self.metrics = MetricSpec.from_dict(base, self.metric_overrides, names)
+        self.verdict = VerdictSpec.from_dict(
+            self.verdict_overrides, kind.verdict_defaults if kind else None
+        )
+        _check_signals(r0, self.metrics, self.verdict)
         if self.stability:
-            lo = float(self.stability_lo) if self.stability_lo is not None else float(steps[0])
-            hi = float(self.stability_hi) if self.stability_hi is not None else float(steps[-1])
-            if not (0 < lo < hi):
-                raise _usage(f"stability bracket {lo:g} .. {hi:g} s is empty or inverted")
-            self.stability_lo, self.stability_hi = lo, hi
+            self._resolve_stability()
         return self
+
+    def _resolve_reference(self, kind: StudyKind | None) -> None:
+        if self.reference is None:
+            self.reference = kind.default_reference if kind else "finest"
+        if self.reference == "monolithic" and (
+            kind is None or kind.default_reference != "monolithic"
+        ):
+            raise _usage(
+                "--reference monolithic needs a system with a monolithic model of its own (a study "
+                "kind such as the paper system): use --reference finest"
+            )
+
+    def _resolve_steps(self) -> list[Fraction]:
+        if self.steps is None:
+            lo, hi, n = self.step_range
+            return geometric_steps(self.start_time, self.stop_time, lo, hi, n)
+        from orchestration.cosim.grid import time_grid
+
+        steps = sorted(set(self.steps))
+        for h in steps:
+            try:
+                time_grid(self.start_time, self.stop_time, h, {})
+            except InputError as exc:
+                raise _usage(f"--steps: {exc}") from None
+        return steps
+
+    def _resolve_stability(self) -> None:
+        steps = self.resolved_steps
+        lo = float(self.stability_lo) if self.stability_lo is not None else float(steps[0])
+        hi = float(self.stability_hi) if self.stability_hi is not None else float(steps[-1])
+        if not (0 < lo < hi):
+            raise _usage(f"stability bracket {lo:g} .. {hi:g} s is empty or inverted")
+        self.stability_lo, self.stability_hi = lo, hi
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict:
@@ -692,11 +726,50 @@ class StudyConfig:
             "reference_interval": self.reference_interval,
             "reference_rtol": self.reference_rtol,
         }
+        if self.system is None and self.kind is not None:
+            d["kind"] = kind_ref(self.kind)
         if self.metrics is not None:
             d["metrics"] = dict(vars(self.metrics))
         if self.verdict is not None:
             d["verdict"] = dict(vars(self.verdict))
         return d
+
+
+#: key of a study file (or flag) -> its parser: the schema, from StudyConfig's field metadata
+SCHEMA: dict[str, Parser] = {
+    f.metadata["key"]: f.metadata["parse"] for f in fields(StudyConfig) if "key" in f.metadata
+}
+
+
+def _check_signals(r0, m: MetricSpec, verdict: VerdictSpec) -> None:
+    """Every metric signal is a Real output, every power bond's effort a connected input."""
+    outputs = {f"{n}.{o}" for n, i in r0.infos.items() for o in i.outputs()}
+    real = m.force + m.position + list(m.compare or []) + verdict.growth
+    for name in real + list(m.plot_signals or []):
+        if name not in outputs:
+            raise _usage(f"metric signal '{name}' is not an output of the system")
+    for name in real:
+        inst, var = name.split(".", 1)
+        typ = r0.infos[inst].variables[var].type
+        if typ != "Real":
+            raise _usage(
+                f"metric signal '{name}' is {typ}: metrics are computed on Real signals only"
+            )
+    _check_bonds(r0, m.power_bonds, outputs)
+
+
+def _check_bonds(r0, bonds: list[dict], outputs: set[str]) -> None:
+    inputs = {f"{n}.{v}" for n, i in r0.infos.items() for v in i.inputs()}
+    targets = {f"{ti}.{tv}" for _, _, ti, tv in r0.connections}
+    for bond in bonds:
+        if bond["effort"] not in targets:
+            raise _usage(
+                f"power bond effort '{bond['effort']}' is not a connected input"
+                + ("" if bond["effort"] in inputs else " (no such input)")
+            )
+        for k in ("flow", "displacement"):
+            if k in bond and bond[k] not in outputs:
+                raise _usage(f"power bond {k} '{bond[k]}' is not an output of the system")
 
 
 def load_config(path: str | Path) -> StudyConfig:

@@ -49,44 +49,177 @@ import time
 import traceback
 import warnings
 import zipfile
+from dataclasses import dataclass, field, fields
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from orchestration.errors import EnvironmentFailure, StaleFmu, WorkerDied
+from orchestration.study.kinds import load_kind
 
 NAN = float("nan")
 
 
+#: metadata of the Row fields that follow the fixed columns: their place among the CSV's columns
+#: after the fixed ones, or the prefix of their flattened entries (a dict field)
+_TAIL, _PREFIX = "csv_tail", "csv_prefix"
+
+
+@dataclass
+class Row:
+    """One row of a study (``runs.csv``, ``runs.json``): the fields without metadata are the
+    fixed columns, in CSV order (:data:`ROW_KEYS`); a row travels and is stored as the dict
+    :meth:`as_dict` (this field order). Times in s, forces in N, lengths in m; NaN where a value
+    does not apply (the tracking columns: for a kind with tracking metrics, the paper's)."""
+
+    run_id: str
+    scheme: str
+    step: float
+    step_exact: str
+    extrapolation: int
+    params: dict
+    status: str = "failed"
+    reason: str = ""
+    fail_time: float | None = None
+    max_force_error: float = NAN
+    rms_force_error: float = NAN
+    max_path_error: float = NAN
+    max_delta: float = NAN
+    ref_max_force_diff: float = NAN
+    ref_rms_force_diff: float = NAN
+    ref_max_position_diff: float = NAN
+    ref_rms_position_diff: float = NAN
+    final_W_tau_norm: float = NAN
+    final_W_n_norm: float = NAN
+    observed_order: float = NAN
+    coupling_defect_max: float = NAN
+    coupling_energy: float = NAN
+    do_step_calls: int = 0
+    wall_time_s: float = NAN
+    real_time_factor: float = NAN
+    mean_force_in_defect: float = field(default=NAN, metadata={_TAIL: 2})
+    force_drop_in_defect: float = field(default=NAN, metadata={_TAIL: 3})
+    mean_delta_in_defect: float = field(default=NAN, metadata={_TAIL: 4})
+    coupling_defects: dict = field(default_factory=dict, metadata={_PREFIX: "defect."})
+    coupling_energy_residual: float = field(default=NAN, metadata={_TAIL: 0})
+    ref_max_output_diff: float = field(default=NAN, metadata={_TAIL: 1})
+    ref_max_diff: dict = field(default_factory=dict, metadata={_PREFIX: "ref_max_diff."})
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
 #: the fixed keys of every study row, in CSV order
-ROW_KEYS = (
-    "run_id",
-    "scheme",
-    "step",
-    "step_exact",
-    "extrapolation",
-    "params",
-    "status",
-    "reason",
-    "fail_time",
-    "max_force_error",
-    "rms_force_error",
-    "max_path_error",
-    "max_delta",
-    "ref_max_force_diff",
-    "ref_rms_force_diff",
-    "ref_max_position_diff",
-    "ref_rms_position_diff",
-    "final_W_tau_norm",
-    "final_W_n_norm",
-    "observed_order",
-    "coupling_defect_max",
-    "coupling_energy",
-    "do_step_calls",
-    "wall_time_s",
-    "real_time_factor",
+ROW_KEYS = tuple(f.name for f in fields(Row) if not f.metadata)
+#: the columns after the fixed ones, and the dict fields flattened into prefixed columns
+_CSV_TAIL = tuple(
+    f.name
+    for f in sorted(
+        (f for f in fields(Row) if _TAIL in f.metadata), key=lambda f: f.metadata[_TAIL]
+    )
 )
+_CSV_PREFIXED = {f.name: f.metadata[_PREFIX] for f in fields(Row) if _PREFIX in f.metadata}
+
+
+def csv_columns(rows: list[dict]) -> list[str]:
+    """The columns of ``runs.csv``: the fixed ones (``params`` expanded into ``param.<name>``),
+    the tail, then ``defect.<connection>`` and ``ref_max_diff.<signal>`` of every row."""
+    cols = []
+    for k in ROW_KEYS:
+        if k == "params":
+            cols += sorted({f"param.{p}" for r in rows for p in r["params"]})
+        else:
+            cols.append(k)
+    cols += _CSV_TAIL
+    for name, prefix in _CSV_PREFIXED.items():
+        cols += sorted({f"{prefix}{c}" for r in rows for c in r.get(name, {})})
+    return cols
+
+
+def flat_row(row: dict) -> dict:
+    """``row`` with its dict fields flattened into the prefixed columns of :func:`csv_columns`."""
+    nested = {"params": "param.", **_CSV_PREFIXED}
+    d = {k: v for k, v in row.items() if k not in nested}
+    for name, prefix in nested.items():
+        d.update({f"{prefix}{k}": v for k, v in row.get(name, {}).items()})
+    return d
+
+
+#: the fields of a task that make its run id (with the engine version), by task kind
+_DESCRIPTION = {
+    "cosim": (
+        "kind",
+        "system",
+        "params",
+        "step",
+        "scheme",
+        "extrapolation",
+        "stop_time",
+        "start_time",
+        "metrics",
+        "verdict",
+        "reference_id",
+        "plot_rows",
+    ),
+    "monolithic": (
+        "kind",
+        "system",
+        "params",
+        "stop_time",
+        "reference_interval",
+        "reference_rtol",
+        "metrics",
+        "plot_rows",
+        "sources",
+    ),
+}
+
+
+@dataclass
+class Task:
+    """One run of a study, sent to a worker process (pickled).
+
+    ``kind`` is "cosim" (one co-simulation) or "monolithic" (the study kind's reference
+    solution). ``system``: {"paper": built by the study kind (the key keeps the run ids of
+    existing caches), "preset", "fmus": instance -> sha256, "names": sha256 -> file name} or
+    {"paper": False, "dict": the system file's content, ...}. ``study_kind``: the dotted path of
+    the kind (:mod:`orchestration.study.kinds`). ``metrics``, ``verdict``: the fields of
+    MetricSpec and VerdictSpec. ``reference``: the compared signals of the reference run;
+    ``want_compare``: return this run's compared signals. Only the fields of
+    :meth:`description` make the run id.
+    """
+
+    kind: str
+    system: dict
+    params: dict
+    stop_time: float
+    metrics: dict
+    plot_rows: int
+    run_id: str = ""
+    study_kind: str | None = None
+    step: str = ""
+    scheme: str = ""
+    extrapolation: int = 0
+    start_time: float = 0.0
+    verdict: dict = field(default_factory=dict)
+    reference_id: str | None = None
+    reference: dict | None = None
+    want_compare: bool = False
+    reference_interval: float = 0.0
+    reference_rtol: float = 0.0
+    sources: dict = field(default_factory=dict)
+
+    def description(self) -> dict:
+        """What makes the run id (and is stored with a cached result)."""
+        return {k: getattr(self, k) for k in _DESCRIPTION[self.kind]}
+
+    def steps(self) -> float:
+        """Its communication steps (1 for a reference run)."""
+        if self.kind != "cosim":
+            return 1.0
+        return (self.stop_time - self.start_time) / float(Fraction(self.step))
 
 
 _HEADER = struct.Struct("<Q")
@@ -206,68 +339,74 @@ def _decimate(signals: np.ndarray, names: list[str] | None, rows: int) -> dict[s
     return {c: np.ascontiguousarray(signals[c][idx]) for c in cols}
 
 
-def _base_row(task: dict) -> dict:
-    from orchestration.study.metrics import NAN_TRACKING
-
-    row = {k: NAN for k in ROW_KEYS}
-    row.update(NAN_TRACKING)
-    row.update(
-        {
-            "run_id": task["run_id"],
-            "scheme": task["scheme"],
-            "step": float(_fraction(task["step"])),
-            "step_exact": task["step"],
-            "extrapolation": int(task["extrapolation"]),
-            "params": dict(task["params"]),
-            "status": "failed",
-            "reason": "",
-            "fail_time": None,
-            "do_step_calls": 0,
-            "coupling_defects": {},
-            "coupling_energy_residual": NAN,
-            "ref_max_output_diff": NAN,
-            "ref_max_diff": {},
-        }
-    )
-    return row
+def _base_row(task: Task) -> dict:
+    step = Fraction(task.step)
+    return Row(
+        run_id=task.run_id,
+        scheme=task.scheme,
+        step=float(step),
+        step_exact=task.step,
+        extrapolation=int(task.extrapolation),
+        params=dict(task.params),
+    ).as_dict()
 
 
-def _fraction(text: str):
-    from fractions import Fraction
-
-    return Fraction(text)
-
-
-def _build_system(task: dict, paths: dict[str, Path]):
+def _build_system(task: Task, paths: dict[str, Path]):
     from orchestration.system.files import system_from_dict
 
-    spec = task["system"]
-    if spec["paper"]:
-        from orchestration.paper.wiring import paper_system
-
-        system = paper_system(Path("."), spec["preset"], task["params"])
+    spec = task.system
+    if spec["paper"]:  # built by the study kind, its FMUs replaced by this worker's copies
+        system = load_kind(task.study_kind).build_system(task.params, Path("."), spec["preset"])
         for inst in system.instances:
             inst.fmu = paths[spec["fmus"][inst.name]]
         return system
     d = dict(spec["dict"])
     d["instances"] = [dict(i, fmu=str(paths[spec["fmus"][i["name"]]])) for i in d["instances"]]
     system = system_from_dict(d, Path("."), "study system")
-    for k, v in task["params"].items():
+    for k, v in task.params.items():
         system.set(k, v)
     return system
 
 
-def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -> dict:
+def _cosimulate(task: Task, paths: dict[str, Path]):
+    """(resolved system, result, error message or None) of the task's co-simulation."""
+    from orchestration.cosim.master import cosimulate
+    from orchestration.errors import CoSimError
+
+    resolved = _build_system(task, paths).resolve()
+    _mark_loaded(paths)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            result = cosimulate(
+                resolved,
+                task.step,
+                task.scheme,
+                task.stop_time,
+                start_time=task.start_time,
+                extrapolation=task.extrapolation,
+            )
+            return resolved, result, None
+        except CoSimError as exc:
+            return resolved, exc.result, str(exc)
+
+
+def _kind_metrics(task: Task, signals: np.ndarray, spec) -> dict:
+    """The study kind's own metrics of a stable run (none while the metric spec is generic)."""
+    kind = load_kind(task.study_kind)
+    if kind is None or spec.kind != kind.name:
+        return {}
+    return kind.metrics(signals, spec)
+
+
+def execute_task(task: Task, fmus: dict[str, tuple[str, bytes]] | None = None) -> dict:
     """Run one task of a study in this process and return its result (never raises for a run
     that fails: the row says why).
 
     Parameters
     ----------
-    task : dict
-        Built by :mod:`orchestration.study.runner`: ``kind`` ("cosim" or "monolithic"),
-        ``run_id``, ``system``, ``params``, ``step``, ``scheme``, ``extrapolation``,
-        ``stop_time`` (s), ``metrics``, ``verdict``, ``reference`` (compared signals or None),
-        ``want_compare``, ``plot_rows``.
+    task : Task
+        Built by :mod:`orchestration.study.runner`.
     fmus : dict, optional
         sha256 -> (file name, bytes) of FMUs not yet written on this machine.
 
@@ -277,47 +416,23 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
         ``row`` (the study row without ``observed_order``), ``plot`` (decimated signals for the
         report), ``compare`` (the compared signals, if ``want_compare``).
     """
-    if task["kind"] == "monolithic":
+    if task.kind == "monolithic":
         return _execute_monolithic(task)
-    from orchestration.cosim.master import cosimulate
-    from orchestration.errors import CoSimError, InputError
+    from orchestration.errors import InputError
     from orchestration.study.config import MetricSpec, VerdictSpec
-    from orchestration.study.metrics import (
-        bond_energy,
-        coupling_defects,
-        reference_diffs,
-        tracking_metrics,
-        verdict,
-    )
+    from orchestration.study.metrics import verdict
 
     row = _base_row(task)
-    spec = MetricSpec(**task["metrics"])
-    vspec = VerdictSpec(**task["verdict"])
-    paths = _materialize(fmus, {sha: name for sha, name in task["system"]["names"].items()})
+    spec = MetricSpec(**task.metrics)
+    paths = _materialize(fmus, dict(task.system["names"]))
     _check_fresh(paths)
-    signals = None
     try:
-        resolved = _build_system(task, paths).resolve()
-        _mark_loaded(paths)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                result = cosimulate(
-                    resolved,
-                    task["step"],
-                    task["scheme"],
-                    task["stop_time"],
-                    start_time=task.get("start_time", 0.0),
-                    extrapolation=task["extrapolation"],
-                )
-                error = None
-            except CoSimError as exc:
-                result, error = exc.result, str(exc)
+        resolved, result, error = _cosimulate(task, paths)
     except (InputError, ValueError) as exc:
         row["reason"] = f"could not start: {exc}"
         return {"row": row, "plot": {}, "compare": None}
     signals, meta = result.signals, result.metadata
-    status, reason, fail_time = verdict(signals, vspec, error)
+    status, reason, fail_time = verdict(signals, VerdictSpec(**task.verdict), error)
     row.update(
         status=status,
         reason=reason,
@@ -325,11 +440,24 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
         do_step_calls=int(sum(meta["do_step_calls"].values())),
         wall_time_s=float(meta["wall_time_s"]),
     )
-    span = float(task["stop_time"]) - float(task.get("start_time", 0.0))
+    span = float(task.stop_time) - float(task.start_time)
     row["real_time_factor"] = (
         span / row["wall_time_s"] if status == "stable" and row["wall_time_s"] > 0 else NAN
     )
-    row.update(tracking_metrics(signals, spec) if status == "stable" else {})
+    row.update(_kind_metrics(task, signals, spec) if status == "stable" else {})
+    compare = _measure(row, signals, meta, resolved, spec, task.reference)
+    return {
+        "row": row,
+        "plot": _decimate(signals, spec.plot_signals, task.plot_rows),
+        "compare": compare if task.want_compare and status == "stable" else None,
+    }
+
+
+def _measure(row: dict, signals, meta, resolved, spec, reference) -> dict[str, np.ndarray]:
+    """The generic metrics of a run into ``row`` (coupling defect and energy; the distance from
+    ``reference`` if stable); returns the compared signals."""
+    from orchestration.study.metrics import bond_energy, coupling_defects, reference_diffs
+
     defects = coupling_defects(signals, meta, resolved.connections)
     row["coupling_defects"] = defects
     row["coupling_defect_max"] = max(defects.values()) if defects else NAN
@@ -337,13 +465,9 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
     row["coupling_energy"], row["coupling_energy_residual"] = e_r, e_r - e_s
     compare_names = _compare_names(spec, resolved)
     compare = {c: np.ascontiguousarray(signals[c]) for c in ["time"] + compare_names}
-    if status == "stable":
-        row.update(reference_diffs(compare, task.get("reference"), spec))
-    return {
-        "row": row,
-        "plot": _decimate(signals, spec.plot_signals, task["plot_rows"]),
-        "compare": compare if task.get("want_compare") and status == "stable" else None,
-    }
+    if row["status"] == "stable":
+        row.update(reference_diffs(compare, reference, spec))
+    return compare
 
 
 def _compare_names(spec, resolved) -> list[str]:
@@ -355,27 +479,21 @@ def _compare_names(spec, resolved) -> list[str]:
     return names
 
 
-def _execute_monolithic(task: dict) -> dict:
-    """The paper system's monolithic reference (solve_ivp) of one parameter set."""
-    from controller_src.parameters import ControllerParameters
-    from orchestration.paper.monolithic import run_monolithic
-    from orchestration.paper.scenario import Scenario
+def _execute_monolithic(task: Task) -> dict:
+    """The study kind's reference solution (e.g. the paper's monolithic model, solve_ivp) of one
+    parameter set."""
     from orchestration.study.config import MetricSpec
-    from plant_src import PlantParameters
 
-    spec = MetricSpec(**task["metrics"])
-    known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
-    model = {
-        k: v
-        for k, v in task["params"].items()
-        if k.partition(".")[2] in known.get(k.partition(".")[0], {})
-    }
+    spec = MetricSpec(**task.metrics)
+    kind = load_kind(task.study_kind)
     wall = time.perf_counter()
     try:
-        res = run_monolithic(
-            Scenario.paper(task["system"]["preset"], model, task["stop_time"]),
-            output_interval=task["reference_interval"],
-            rtol=task["reference_rtol"],
+        res = kind.reference(
+            task.params,
+            task.system["preset"],
+            task.stop_time,
+            task.reference_interval,
+            task.reference_rtol,
         )
     except (MemoryError, OSError):
         raise  # the environment's failure: reported by the worker, not cached
@@ -389,7 +507,7 @@ def _execute_monolithic(task: dict) -> dict:
         "error": None,
         "info": dict(res.info, wall_time_s=wall),
         "compare": {c: np.ascontiguousarray(sig[c]) for c in ["time"] + names},
-        "plot": _decimate(sig, spec.plot_signals, task["plot_rows"]),
+        "plot": _decimate(sig, spec.plot_signals, task.plot_rows),
     }
 
 
@@ -521,15 +639,15 @@ class WorkerProcess:
             start_new_session=True,
         )
         self.known: set[str] = set()  # FMU shas already sent
-        self.task: dict | None = None
+        self.task: Task | None = None
         self.task_started = 0.0
 
     def fileno(self) -> int:
         return self.proc.stdout.fileno()
 
-    def send(self, task: dict, fmus: dict[str, tuple[str, bytes]]) -> None:
+    def send(self, task: Task, fmus: dict[str, tuple[str, bytes]]) -> None:
         """Start ``task`` (FMU bytes are sent only the first time this worker needs them)."""
-        needed = task.get("system", {}).get("names", {})
+        needed = task.system.get("names", {})
         extra = {sha: fmus[sha] for sha in needed if sha not in self.known and sha in fmus}
         self.task, self.task_started = task, time.perf_counter()
         try:
@@ -585,7 +703,7 @@ class WorkerProcess:
 
 
 def run_isolated(
-    task: dict,
+    task: Task,
     fmus: dict[str, tuple[str, bytes]],
     timeout: float | None = None,
     worker: WorkerProcess | None = None,
@@ -613,10 +731,10 @@ def run_isolated(
     return failed_result(task, "stale FMU content could not be avoided"), None
 
 
-def failed_result(task: dict, reason: str, transient: bool = False) -> dict:
+def failed_result(task: Task, reason: str, transient: bool = False) -> dict:
     """The result of a task whose process failed (no signals); ``transient``: caused by the
     environment, not by the configuration (never cached)."""
-    if task["kind"] == "monolithic":
+    if task.kind == "monolithic":
         return {"row": None, "error": reason, "transient": transient}
     row = _base_row(task)
     row.update(status="failed", reason=reason)
@@ -632,7 +750,7 @@ def timeout_reason(seconds: float) -> str:
 _CRASH_SIGNALS = {"SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGABRT", "SIGSYS", "SIGTRAP"}
 
 
-def died_result(task: dict, exc: "WorkerDied") -> dict:
+def died_result(task: Task, exc: "WorkerDied") -> dict:
     """The failed result of a task whose worker died; transient unless it crashed."""
     text = str(exc)
     crashed = any(text.endswith(f": {s}") for s in _CRASH_SIGNALS)
@@ -643,7 +761,7 @@ _DASK_LOCAL = threading.local()
 
 
 def run_on_dask_worker(
-    task: dict, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
+    task: Task, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
 ) -> dict:
     """The function a Dask worker runs: the task goes to a worker process of its own (one per
     Dask worker thread), kept for the next task, so a crash or stale FMU code never touches the

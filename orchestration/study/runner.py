@@ -51,13 +51,16 @@ import numpy as np
 from orchestration.errors import WorkerDied
 from orchestration.study.config import StudyConfig
 from orchestration.study.execute import (
-    ROW_KEYS,
+    Task,
     WorkerProcess,
+    csv_columns,
     died_result,
     failed_result,
+    flat_row,
     fmu_sha256,
     timeout_reason,
 )
+from orchestration.study.kinds import kind_ref
 from orchestration.study.metrics import observed_orders
 
 __all__ = [
@@ -160,12 +163,6 @@ AUTO_TIMEOUT_FACTOR = 10.0
 AUTO_TIMEOUT_MIN = 60.0
 
 
-def _steps(task: dict) -> float:
-    if task.get("kind") != "cosim":
-        return 1.0
-    return (task["stop_time"] - task.get("start_time", 0.0)) / float(Fraction(task["step"]))
-
-
 class AutoTimeout:
     """The per-run wall-time limit of a study without ``timeout``: AUTO_TIMEOUT_FACTOR (10) times
     the projected wall time of the run, at least AUTO_TIMEOUT_MIN (60 s); before any run of the
@@ -182,7 +179,7 @@ class AutoTimeout:
         self._seen: dict[str, list[tuple[float, float]]] = {}
         self._lock = threading.Lock()
 
-    def record(self, task: dict, result: dict) -> None:
+    def record(self, task: Task, result: dict) -> None:
         """Learn from a finished (not failed by its process) run's own wall time."""
         if result.get("transient"):
             return
@@ -191,16 +188,16 @@ class AutoTimeout:
         if wall is None or not (isinstance(wall, (int, float)) and math.isfinite(wall)):
             return
         with self._lock:
-            self._seen.setdefault(task.get("kind", "cosim"), []).append((_steps(task), float(wall)))
+            self._seen.setdefault(task.kind, []).append((task.steps(), float(wall)))
 
-    def limit(self, task: dict) -> float:
+    def limit(self, task: Task) -> float:
         if self.fixed is not None:
             return self.fixed
         with self._lock:
-            seen = list(self._seen.get(task.get("kind", "cosim"), ()))
+            seen = list(self._seen.get(task.kind, ()))
         if not seen:
             return AUTO_TIMEOUT_FIRST
-        n = _steps(task)
+        n = task.steps()
         projected = max(wall * max(1.0, n / m) for m, wall in seen)
         return max(AUTO_TIMEOUT_MIN, AUTO_TIMEOUT_FACTOR * projected)
 
@@ -226,7 +223,7 @@ class LocalExecutor:
         self._thread = threading.Thread(target=self._loop, daemon=True, name="study-executor")
         self._thread.start()
 
-    def submit(self, task: dict) -> cf.Future:
+    def submit(self, task: Task) -> cf.Future:
         fut: cf.Future = cf.Future()
         self._inbox.put((task, fut))
         return fut
@@ -234,19 +231,9 @@ class LocalExecutor:
     def _loop(self) -> None:
         pending: deque = deque()
         idle: list[WorkerProcess] = [self._new() for _ in range(self.n)]  # start-up in parallel
-        busy: dict[WorkerProcess, tuple[dict, cf.Future]] = {}
+        busy: dict[WorkerProcess, tuple[Task, cf.Future]] = {}
         while True:
-            try:
-                while True:
-                    item = self._inbox.get(block=not (pending or busy), timeout=None)
-                    if item is None:
-                        self._closed = True
-                    else:
-                        pending.append(item)
-                    if self._inbox.empty():
-                        break
-            except queue.Empty:
-                pass
+            self._take(pending, busy)
             if self._closed and not pending and not busy:
                 break
             while pending and len(busy) < self.n:
@@ -254,34 +241,54 @@ class LocalExecutor:
                 w = idle.pop() if idle else self._new()
                 w.send(task, self.fmus)
                 busy[w] = (task, fut)
-            if not busy:
-                continue
-            ready = select.select(list(busy), [], [], 0.2)[0]
-            for w in ready:
-                task, fut = busy.pop(w)
-                try:
-                    kind, payload = w.receive()
-                except WorkerDied as exc:
-                    fut.set_result(died_result(task, exc))
-                    continue
-                if kind == "done":
-                    self.limits.record(task, payload)
-                    fut.set_result(payload)
-                    idle.append(w)
-                elif kind == "stale":
-                    pending.appendleft((task, fut))  # again, in a fresh process
-                else:
-                    fut.set_result(failed_result(task, payload.splitlines()[0], transient=True))
-                    idle.append(w)
-            now = time.perf_counter()
-            for w in list(busy):
-                limit = self.limits.limit(busy[w][0])
-                if now - w.task_started > limit:
-                    task, fut = busy.pop(w)
-                    w.kill()
-                    fut.set_result(failed_result(task, timeout_reason(limit), transient=True))
+            if busy:
+                self._collect(pending, idle, busy)
+                self._end_overdue(busy)
         for w in idle:
             w.close()
+
+    def _take(self, pending: deque, busy: dict) -> None:
+        """Move what was submitted into ``pending`` (waiting for it while nothing runs)."""
+        try:
+            while True:
+                item = self._inbox.get(block=not (pending or busy), timeout=None)
+                if item is None:
+                    self._closed = True
+                else:
+                    pending.append(item)
+                if self._inbox.empty():
+                    break
+        except queue.Empty:
+            pass
+
+    def _collect(self, pending: deque, idle: list, busy: dict) -> None:
+        """Answers of the busy workers ready within 0.2 s."""
+        for w in select.select(list(busy), [], [], 0.2)[0]:
+            task, fut = busy.pop(w)
+            try:
+                kind, payload = w.receive()
+            except WorkerDied as exc:
+                fut.set_result(died_result(task, exc))
+                continue
+            if kind == "done":
+                self.limits.record(task, payload)
+                fut.set_result(payload)
+                idle.append(w)
+            elif kind == "stale":
+                pending.appendleft((task, fut))  # again, in a fresh process
+            else:
+                fut.set_result(failed_result(task, payload.splitlines()[0], transient=True))
+                idle.append(w)
+
+    def _end_overdue(self, busy: dict) -> None:
+        """Kill the workers whose run exceeds its limit; their tasks fail with "timeout"."""
+        now = time.perf_counter()
+        for w in list(busy):
+            limit = self.limits.limit(busy[w][0])
+            if now - w.task_started > limit:
+                task, fut = busy.pop(w)
+                w.kill()
+                fut.set_result(failed_result(task, timeout_reason(limit), transient=True))
 
     def _new(self) -> WorkerProcess:
         w = WorkerProcess()
@@ -322,7 +329,7 @@ class DaskExecutor:
         self._fmus = self.client.scatter([fmus], broadcast=True)[0]
         self._keep: list = []
 
-    def submit(self, task: dict) -> cf.Future:
+    def submit(self, task: Task) -> cf.Future:
         from orchestration.study.execute import run_on_dask_worker
 
         out: cf.Future = cf.Future()
@@ -378,6 +385,19 @@ def _no_nan(x):
     return x
 
 
+def _read_entry(j: Path, z: Path) -> tuple[dict, dict]:
+    """(result, arrays) of a cache entry; raises if it is damaged."""
+    data = json.loads(j.read_text())
+    result = data["result"]
+    if not isinstance(result, dict) or not isinstance(result.get("row", {}), (dict, type(None))):
+        raise ValueError("no result object")
+    arrays = {}
+    if data.get("npz", z.exists()):  # entries written before "npz": the file if any
+        with np.load(z, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    return result, arrays
+
+
 class Cache:
     """Finished runs in ``folder``: ``<run_id>.json`` (row) and ``<run_id>.npz`` (signals).
 
@@ -390,20 +410,13 @@ class Cache:
         self.note = note or (lambda text: print(text, file=sys.stderr, flush=True))
 
     def get(self, run_id: str, need_compare: bool = False) -> dict | None:
+        """The cached result of ``run_id`` with its ``plot`` and ``compare`` signals, or None
+        (not cached, damaged, or without the compared signals ``need_compare`` asks for)."""
         j, z = self.folder / f"{run_id}.json", self.folder / f"{run_id}.npz"
         if not j.exists():
             return None
         try:
-            data = json.loads(j.read_text())
-            result = data["result"]
-            if not isinstance(result, dict) or not isinstance(
-                result.get("row", {}), (dict, type(None))
-            ):
-                raise ValueError("no result object")
-            arrays = {}
-            if data.get("npz", z.exists()):  # entries written before "npz": the file if any
-                with np.load(z, allow_pickle=False) as f:
-                    arrays = {k: f[k] for k in f.files}
+            result, arrays = _read_entry(j, z)
         except Exception as exc:  # noqa: BLE001 - truncated zip, bad JSON, missing keys, ...
             what = str(exc).strip().splitlines()
             self.note(
@@ -411,10 +424,7 @@ class Cache:
                 f"({type(exc).__name__}{': ' + what[0] if what else ''}): running it again"
             )
             for f in (j, z):
-                try:
-                    f.unlink()
-                except OSError:
-                    pass
+                f.unlink(missing_ok=True)
             return None
         plot = {k[5:]: v for k, v in arrays.items() if k.startswith("plot:")}
         compare = {k[8:]: v for k, v in arrays.items() if k.startswith("compare:")} or None
@@ -448,6 +458,11 @@ def _run_id(description: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _with_id(task: Task) -> Task:
+    task.run_id = _run_id(task.description())
+    return task
+
+
 @dataclass
 class _Study:
     cfg: StudyConfig
@@ -462,66 +477,52 @@ class _Study:
         scheme: str,
         extrapolation: int,
         reference_id: str | None,
-    ) -> dict:
+    ) -> Task:
         cfg = self.cfg
         step_s = f"{step.numerator}/{step.denominator}" if step.denominator != 1 else str(step)
-        desc = {
-            "kind": "cosim",
-            "system": self.system_spec,
-            "params": params,
-            "step": step_s,
-            "scheme": scheme,
-            "extrapolation": extrapolation,
-            "stop_time": cfg.stop_time,
-            "start_time": cfg.start_time,
-            "metrics": vars(cfg.metrics),
-            "verdict": vars(cfg.verdict),
-            "reference_id": reference_id,
-            "plot_rows": PLOT_ROWS,
-        }
-        return dict(desc, run_id=_run_id(desc), reference=None, want_compare=False)
-
-    def monolithic_task(self, params: dict) -> dict:
-        import controller_src
-        import plant_src
-        from orchestration.fmi.build import package_fingerprint
-
-        cfg = self.cfg
-        desc = {
-            "kind": "monolithic",
-            "system": {"paper": True, "preset": cfg.preset},
-            "params": params,
-            "stop_time": cfg.stop_time,
-            "reference_interval": cfg.reference_interval,
-            "reference_rtol": cfg.reference_rtol,
-            "metrics": vars(cfg.metrics),
-            "plot_rows": PLOT_ROWS,
-            "sources": {
-                m.__name__: package_fingerprint(Path(m.__file__).parent)
-                for m in (plant_src, controller_src)
-            },
-        }
-        return dict(desc, run_id=_run_id(desc))
-
-
-def _ensure_paper_fmus(fmu_dir: Path) -> None:
-    from orchestration.paper.fmus import build_fmus, stale_fmus
-
-    stale = stale_fmus(fmu_dir)
-    if stale:
-        print(
-            f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
-            f"sources) ...",
-            file=sys.stderr,
-            flush=True,
+        return _with_id(
+            Task(
+                kind="cosim",
+                system=self.system_spec,
+                params=params,
+                step=step_s,
+                scheme=scheme,
+                extrapolation=extrapolation,
+                stop_time=cfg.stop_time,
+                start_time=cfg.start_time,
+                metrics=vars(cfg.metrics),
+                verdict=vars(cfg.verdict),
+                reference_id=reference_id,
+                plot_rows=PLOT_ROWS,
+                study_kind=kind_ref(cfg.study_kind()),
+            )
         )
-        build_fmus(fmu_dir, stale)
+
+    def monolithic_task(self, params: dict) -> Task:
+        """The study kind's reference run of ``params``."""
+        cfg = self.cfg
+        kind = cfg.study_kind()
+        return _with_id(
+            Task(
+                kind="monolithic",
+                system={"paper": True, "preset": cfg.preset},
+                params=params,
+                stop_time=cfg.stop_time,
+                reference_interval=cfg.reference_interval,
+                reference_rtol=cfg.reference_rtol,
+                metrics=vars(cfg.metrics),
+                plot_rows=PLOT_ROWS,
+                sources=kind.reference_fingerprint(),
+                study_kind=kind.ref,
+            )
+        )
 
 
 def prepare(cfg: StudyConfig) -> StudyConfig:
-    """Build the paper FMUs if missing or stale, then validate the configuration."""
-    if cfg.paper:
-        _ensure_paper_fmus(Path(cfg.fmu_dir))
+    """Build the study kind's FMUs if missing or stale, then validate the configuration."""
+    kind = cfg.study_kind()
+    if kind is not None:
+        kind.ensure_fmus(Path(cfg.fmu_dir), lambda text: print(text, file=sys.stderr, flush=True))
     return cfg.validate()
 
 
@@ -537,7 +538,7 @@ def _system_spec(cfg: StudyConfig) -> tuple[dict, dict, dict]:
         by_instance[inst.name] = sha
         files[str(path.resolve())] = sha
     names = {sha: name for sha, (name, _) in fmus.items()}
-    if cfg.paper:
+    if cfg.study_kind() is not None:
         spec = {"paper": True, "preset": cfg.preset, "fmus": by_instance, "names": names}
     else:
         d = system.to_dict()
@@ -576,6 +577,136 @@ def _params_label(params: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in params.items())
 
 
+class _Runs:
+    """Results of tasks, in order: from the cache or executed (and then cached), counted on the
+    progress bar; ``cached`` counts the cached ones that are rows of the study."""
+
+    def __init__(self, cache: Cache, executor, progress: Progress) -> None:
+        self.cache, self.executor, self.progress = cache, executor, progress
+        self.cached = 0
+
+    def __call__(self, tasks: list[Task], need_compare: bool = False, rows: bool = True):
+        outs: dict[int, dict] = {}
+        running: dict[cf.Future, Task] = {}
+        # the most expensive first (most steps), so that the last runs are short ones
+        for t in sorted(tasks, key=lambda t: -_cost(t)):
+            hit = self.cache.get(t.run_id, need_compare)
+            if hit is not None:
+                self.cached += rows and t.kind == "cosim"
+                self.progress.update(_status(hit), cached=True)
+                outs[id(t)] = hit
+            else:
+                running[self.executor.submit(t)] = t
+        for f in cf.as_completed(running):
+            t, r = running[f], f.result()
+            self.cache.put(t.run_id, r, dict(t.description(), run_id=t.run_id))
+            self.progress.update(_status(r))
+            outs[id(t)] = r
+        return [outs[id(t)] for t in tasks]
+
+
+@dataclass
+class _References:
+    """The reference of each group (by :func:`_ref_key`): its result, run id and (finest) step;
+    ``info``: run id -> what study.json says about it."""
+
+    results: dict = field(default_factory=dict)
+    ids: dict = field(default_factory=dict)
+    steps: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+
+def _ref_key(reference: str, params: dict, scheme: str, extrapolation: int):
+    """A monolithic reference is one per parameter set, a finest one per group."""
+    p = json.dumps(params, sort_keys=True)
+    return p if reference == "monolithic" else (p, scheme, extrapolation)
+
+
+def _monolithic_references(study: _Study, param_sets: list[dict], run: _Runs) -> _References:
+    """The kind's reference run of each parameter set; one that fails stops the study."""
+    refs = _References()
+    tasks = [study.monolithic_task(p) for p in param_sets]
+    for p, t, r in zip(param_sets, tasks, run(tasks, need_compare=True)):
+        if r.get("error") or not r.get("compare"):
+            what = _params_label(p) or "no parameter changed"
+            raise RuntimeError(f"the monolithic reference run ({what}) failed: {r.get('error')}")
+        key = _ref_key("monolithic", p, "", 0)
+        refs.results[key], refs.ids[key] = r, t.run_id
+        refs.info[t.run_id] = {"params": p, **_jsonable(r.get("info") or {})}
+    return refs
+
+
+def _finest_references(cfg, study: _Study, groups, run: _Runs, results: dict, stream):
+    """The finest step that finishes stable is the reference of its group; the steps tried
+    before it are rows of their own (into ``results``), each noted in one line."""
+    refs, failed = _References(), {}
+    steps = cfg.resolved_steps
+    todo, i = list(groups), 0
+    while todo and i < len(steps):
+        tasks = [study.cosim_task(p, steps[i], s, k, None) for p, s, k in todo]
+        for t in tasks:
+            t.want_compare = True
+        left = []
+        for (p, s, k), t, r in zip(todo, tasks, run(tasks, need_compare=True)):
+            results[t.run_id] = r
+            row, key = r["row"], _ref_key("finest", p, s, k)
+            if row["status"] == "stable" and r.get("compare"):
+                refs.results[key], refs.ids[key], refs.steps[key] = r, t.run_id, steps[i]
+                refs.info[t.run_id] = {
+                    "params": p,
+                    "scheme": s,
+                    "extrapolation": k,
+                    "step": t.step,
+                    "finer_steps_not_finished": failed.get(key, []),
+                }
+                continue
+            failed.setdefault(key, []).append(
+                {"step": t.step, "status": row["status"], "reason": row["reason"]}
+            )
+            _note_failed_reference(t, row, steps[i + 1] if i + 1 < len(steps) else None, stream)
+            left.append((p, s, k))
+        todo, i = left, i + 1
+    return refs
+
+
+def _note_failed_reference(t: Task, row: dict, next_step: Fraction | None, stream) -> None:
+    nxt = (
+        f"the reference is the next step, {_fraction_label(next_step)} s"
+        if next_step is not None
+        else "no step finished: these runs have no reference"
+    )
+    print(
+        f"robocosim: note: the reference run (step {t.step} s, {t.scheme}, "
+        f"extrapolation {t.extrapolation}{', ' + _params_label(t.params) if t.params else ''}) "
+        f"is {row['status']}: {row['reason']}; {nxt}",
+        file=stream,
+        flush=True,
+    )
+
+
+def _sweep_tasks(cfg, study: _Study, groups, refs: _References) -> list[Task]:
+    """Every configuration of the sweep with a reference (finest: the steps above it)."""
+    tasks = []
+    for p, s, k in groups:
+        key = _ref_key(cfg.reference, p, s, k)
+        if key not in refs.results:
+            continue  # finest reference: every step already ran, none finished
+        for h in cfg.resolved_steps:
+            if cfg.reference == "finest" and h <= refs.steps[key]:
+                continue
+            t = study.cosim_task(p, h, s, k, refs.ids[key])
+            t.reference = refs.results[key]["compare"]
+            tasks.append(t)
+    return tasks
+
+
+def _limited(tasks: list[Task], cache: Cache, limit: int) -> list[Task]:
+    """The cached tasks and at most ``limit`` of the others."""
+    todo = [t for t in tasks if cache.get(t.run_id) is None][:limit]
+    keep = {t.run_id for t in todo}
+    return [t for t in tasks if t.run_id in keep or cache.get(t.run_id) is not None]
+
+
 def run_study(
     cfg: StudyConfig, stream: TextIO | None = None, limit: int | None = None, report: bool = True
 ) -> StudyResult:
@@ -604,155 +735,62 @@ def run_study(
     cache = Cache(out / "cache", lambda text: print(text, file=stream, flush=True))
     # the resolved configuration first: an interrupted study can be continued from it
     (out / "config.json").write_text(json.dumps(_jsonable(cfg.to_dict()), indent=2) + "\n")
-    spec, fmus, files = _system_spec(cfg)
-    study = _Study(cfg, spec, fmus, files)
+    study = _Study(cfg, *_system_spec(cfg))
     executor = (
-        DaskExecutor(cfg.scheduler, fmus, cfg.timeout)
+        DaskExecutor(cfg.scheduler, study.fmus, cfg.timeout)
         if cfg.scheduler
-        else LocalExecutor(max(1, cfg.workers), fmus, cfg.timeout)
+        else LocalExecutor(max(1, cfg.workers), study.fmus, cfg.timeout)
     )
+    try:
+        run, refs, results, limits = _run_all(cfg, study, cache, executor, stream, limit)
+    except KeyboardInterrupt:
+        executor.shutdown(kill=True)
+        raise
+    except BaseException:
+        executor.shutdown()
+        raise
+    executor.shutdown()
+    rows = list(_rows(results))
+    signals = _selected_signals(cfg, results, refs.results)
+    files_written = _write_outputs(
+        cfg, study, out, rows, limits, refs.info, wall, run.cached, report=report, signals=signals
+    )
+    return StudyResult(
+        rows, limits, files_written, refs.info, time.perf_counter() - wall, run.cached
+    )
+
+
+def _run_all(cfg, study: _Study, cache: Cache, executor, stream, limit: int | None):
+    """References, sweep and stability limits: (the runs, the references, run id -> result,
+    the stability limits)."""
     param_sets = cfg.param_sets()
     groups = [(p, s, k) for p in param_sets for s in cfg.schemes for k in cfg.extrapolations]
     n_sweep = len(groups) * len(cfg.resolved_steps)
     progress = Progress(n_sweep + (len(param_sets) if cfg.reference == "monolithic" else 0), stream)
+    run = _Runs(cache, executor, progress)
     results: dict[str, dict] = {}
-    cached = 0
-
-    def run(tasks: list[dict], need_compare: bool = False, rows: bool = True) -> list[dict]:
-        """Results of ``tasks`` in order: from the cache or executed (and then cached); ``rows``:
-        they become rows of the study (counted in ``cached``)."""
-        nonlocal cached
-        outs: dict[int, dict] = {}
-        running: dict[cf.Future, dict] = {}
-        # the most expensive first (most steps), so that the last runs are short ones
-        for t in sorted(tasks, key=lambda t: -_cost(t)):
-            hit = cache.get(t["run_id"], need_compare)
-            if hit is not None:
-                cached += rows and t["kind"] == "cosim"
-                progress.update(_status(hit), cached=True)
-                outs[id(t)] = hit
-            else:
-                running[executor.submit(t)] = t
-        for f in cf.as_completed(running):
-            t, r = running[f], f.result()
-            desc = {k: v for k, v in t.items() if k not in ("reference",)}
-            cache.put(t["run_id"], r, desc)
-            progress.update(_status(r))
-            outs[id(t)] = r
-        return [outs[id(t)] for t in tasks]
-
-    killed = False
-    try:
-        # 1. references
-        references: dict = {}
-        ref_info: dict = {}
-        ref_ids: dict = {}
-        if cfg.reference == "monolithic":
-            tasks = [study.monolithic_task(p) for p in param_sets]
-            for p, t, r in zip(param_sets, tasks, run(tasks, need_compare=True)):
-                if r.get("error") or not r.get("compare"):
-                    what = _params_label(p) or "no parameter changed"
-                    raise RuntimeError(
-                        f"the monolithic reference run ({what}) failed: {r.get('error')}"
-                    )
-                key = json.dumps(p, sort_keys=True)
-                references[key], ref_ids[key] = r, t["run_id"]
-                ref_info[t["run_id"]] = {"params": p, **_jsonable(r.get("info") or {})}
-        else:
-            # the finest step that finishes stable is the reference of its group; the steps
-            # tried before it are rows of their own
-            ref_step: dict = {}
-            failed: dict = {}
-            todo, i = list(groups), 0
-            while todo and i < len(cfg.resolved_steps):
-                h = cfg.resolved_steps[i]
-                tasks = [study.cosim_task(p, h, s, k, None) for p, s, k in todo]
-                for t in tasks:
-                    t["want_compare"] = True
-                left = []
-                for (p, s, k), t, r in zip(todo, tasks, run(tasks, need_compare=True)):
-                    results[t["run_id"]] = r
-                    row, key = r["row"], (json.dumps(p, sort_keys=True), s, k)
-                    if row["status"] == "stable" and r.get("compare"):
-                        references[key], ref_ids[key], ref_step[key] = r, t["run_id"], h
-                        ref_info[t["run_id"]] = {
-                            "params": p,
-                            "scheme": s,
-                            "extrapolation": k,
-                            "step": t["step"],
-                            "finer_steps_not_finished": failed.get(key, []),
-                        }
-                        continue
-                    failed.setdefault(key, []).append(
-                        {"step": t["step"], "status": row["status"], "reason": row["reason"]}
-                    )
-                    nxt = (
-                        f"the reference is the next step, "
-                        f"{_fraction_label(cfg.resolved_steps[i + 1])} s"
-                        if i + 1 < len(cfg.resolved_steps)
-                        else "no step finished: these runs have no reference"
-                    )
-                    print(
-                        f"robocosim: note: the reference run (step {t['step']} s, {s}, "
-                        f"extrapolation {k}{', ' + _params_label(p) if p else ''}) is "
-                        f"{row['status']}: {row['reason']}; {nxt}",
-                        file=stream,
-                        flush=True,
-                    )
-                    left.append((p, s, k))
-                todo, i = left, i + 1
-
-        # 2. the sweep
-        tasks = []
-        for p, s, k in groups:
-            key = (
-                json.dumps(p, sort_keys=True)
-                if cfg.reference == "monolithic"
-                else (json.dumps(p, sort_keys=True), s, k)
-            )
-            if key not in references:
-                continue  # finest reference: every step already ran, none finished
-            for h in cfg.resolved_steps:
-                if cfg.reference == "finest" and h <= ref_step[key]:
-                    continue
-                t = study.cosim_task(p, h, s, k, ref_ids[key])
-                t["reference"] = references[key]["compare"]
-                tasks.append(t)
-        if limit is not None:
-            todo = [t for t in tasks if cache.get(t["run_id"]) is None][:limit]
-            keep = {t["run_id"] for t in todo}
-            tasks = [t for t in tasks if t["run_id"] in keep or cache.get(t["run_id"]) is not None]
-        for t, r in zip(tasks, run(tasks)):
-            results[t["run_id"]] = r
-
-        # 3. stability limits
-        limits = []
-        if cfg.stability and limit is None:
-            limits = _stability(cfg, study, groups, run, progress)
-    except KeyboardInterrupt:
-        killed = True
-        executor.shutdown(kill=True)
-        raise
-    finally:
-        if not killed:
-            executor.shutdown()
-    rows = list(_rows(results))
-    signals = _selected_signals(cfg, results, references)
-    files_written = _write_outputs(
-        cfg, study, out, rows, limits, ref_info, wall, cached, report=report, signals=signals
-    )
-    return StudyResult(rows, limits, files_written, ref_info, time.perf_counter() - wall, cached)
+    if cfg.reference == "monolithic":
+        refs = _monolithic_references(study, param_sets, run)
+    else:
+        refs = _finest_references(cfg, study, groups, run, results, stream)
+    tasks = _sweep_tasks(cfg, study, groups, refs)
+    if limit is not None:
+        tasks = _limited(tasks, cache, limit)
+    for t, r in zip(tasks, run(tasks)):
+        results[t.run_id] = r
+    limits = []
+    if cfg.stability and limit is None:
+        limits = _stability(cfg, study, groups, run, progress)
+    return run, refs, results, limits
 
 
 def _fraction_label(h: Fraction) -> str:
     return f"{h.numerator}/{h.denominator}" if h.denominator != 1 else str(h.numerator)
 
 
-def _cost(task: dict) -> float:
+def _cost(task: Task) -> float:
     """Relative cost of a task: its number of communication steps (a monolithic run first)."""
-    if task["kind"] != "cosim":
-        return math.inf
-    return (task["stop_time"] - task.get("start_time", 0.0)) / float(Fraction(task["step"]))
+    return math.inf if task.kind != "cosim" else task.steps()
 
 
 def _status(result: dict) -> str:
@@ -855,39 +893,38 @@ def _versions() -> dict:
     return v
 
 
-def _flat_columns(rows: list[dict]) -> list[str]:
-    cols = []
-    for k in ROW_KEYS:
-        if k == "params":
-            cols += sorted({f"param.{p}" for r in rows for p in r["params"]})
-        else:
-            cols.append(k)
-    cols += [
-        "coupling_energy_residual",
-        "ref_max_output_diff",
-        "mean_force_in_defect",
-        "force_drop_in_defect",
-        "mean_delta_in_defect",
-    ]
-    cols += sorted({f"defect.{c}" for r in rows for c in r.get("coupling_defects", {})})
-    cols += sorted({f"ref_max_diff.{c}" for r in rows for c in r.get("ref_max_diff", {})})
-    return cols
-
-
-def _flat(row: dict) -> dict:
-    d = {k: v for k, v in row.items() if k not in ("params", "coupling_defects", "ref_max_diff")}
-    d.update({f"param.{k}": v for k, v in row["params"].items()})
-    d.update({f"defect.{k}": v for k, v in row.get("coupling_defects", {}).items()})
-    d.update({f"ref_max_diff.{k}": v for k, v in row.get("ref_max_diff", {}).items()})
-    return d
-
-
 def _cell(v) -> str:
     if v is None:
         return ""
     if isinstance(v, float):
         return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else repr(v))
     return str(v)
+
+
+def _write_rows(out: Path, rows: list[dict]) -> tuple[Path, Path]:
+    """``runs.csv`` (flat columns, :func:`~orchestration.study.execute.csv_columns`) and
+    ``runs.json`` (the rows, NaN as null)."""
+    cols = csv_columns(rows)
+    csv_path = out / "runs.csv"
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for r in rows:
+            fr = flat_row(r)
+            w.writerow([_cell(fr.get(c)) for c in cols])
+    json_path = out / "runs.json"
+    json_path.write_text(json.dumps(_no_nan(_jsonable(rows)), indent=1) + "\n")
+    return csv_path, json_path
+
+
+def _limit_summary(L) -> dict:
+    """A stability limit as study.json lists it."""
+    return {
+        "label": L.label,
+        "largest_stable": None if L.largest_stable is None else str(L.largest_stable),
+        "smallest_unstable": None if L.smallest_unstable is None else str(L.smallest_unstable),
+        "evaluations": [[str(h), bool(ok), why] for h, ok, why in L.evaluations],
+    }
 
 
 def _write_outputs(
@@ -911,29 +948,12 @@ def _write_outputs(
         )
     )
     observed_orders(rows, cfg.metrics.order_metric)
-    cols = _flat_columns(rows)
-    csv_path = out / "runs.csv"
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(cols)
-        for r in rows:
-            fr = _flat(r)
-            w.writerow([_cell(fr.get(c)) for c in cols])
-    json_path = out / "runs.json"
-    json_path.write_text(json.dumps(_no_nan(_jsonable(rows)), indent=1) + "\n")
+    csv_path, json_path = _write_rows(out, rows)
     config = cfg.to_dict()
     cfg_path = out / "config.json"
     cfg_path.write_text(json.dumps(_jsonable(config), indent=2) + "\n")
     counts = {s: sum(r["status"] == s for r in rows) for s in ("stable", "diverged", "failed")}
-    limit_summary = [
-        {
-            "label": L.label,
-            "largest_stable": None if L.largest_stable is None else str(L.largest_stable),
-            "smallest_unstable": None if L.smallest_unstable is None else str(L.smallest_unstable),
-            "evaluations": [[str(h), bool(ok), why] for h, ok, why in L.evaluations],
-        }
-        for L in limits
-    ]
+    limit_summary = [_limit_summary(L) for L in limits]
     study_path = out / "study.json"
     wall_s = time.perf_counter() - wall
     study_path.write_text(

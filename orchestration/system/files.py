@@ -40,6 +40,15 @@ def load_system(path: str | Path) -> System:
     return system_from_dict(read_toml_or_json(p), p.parent, str(p))
 
 
+def load_system_file(path: str | Path) -> System:
+    """Read a system from any system file: SSP (``.ssp``), else TOML or JSON (:func:`load_system`)."""
+    if Path(path).suffix.lower() == ".ssp":
+        from orchestration.system.ssp import load_ssp
+
+        return load_ssp(path)
+    return load_system(path)
+
+
 def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> System:
     if not isinstance(data, Mapping):
         raise InputError(f"{origin}: the top level must be a table/object")
