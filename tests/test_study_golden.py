@@ -1,0 +1,50 @@
+"""A small study's rows are those of the engine before its restructuring (kinds, schema, task and
+row dataclasses): ``golden/study_loop_runs.csv`` was written by that engine (commit 2594640) for
+the same study, and every cell but the run ids and timings must match, as text (floats as repr)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+from script_fmus import build_test_fmus
+from system_files import loop_toml
+
+from orchestration.study import StudyConfig, prepare, run_study
+
+GOLDEN = Path(__file__).resolve().parent / "golden" / "study_loop_runs.csv"
+#: columns that differ between executions: run ids hash the FMU files' bytes
+VARIABLE = {"run_id", "wall_time_s", "real_time_factor"}
+
+
+def _stable_columns(path: Path) -> list[list[str]]:
+    rows = list(csv.reader(path.open()))
+    keep = [i for i, c in enumerate(rows[0]) if c not in VARIABLE]
+    return [[r[i] for i in keep] for r in rows]
+
+
+def test_a_small_study_gives_the_rows_of_the_engine_before(tmp_path):
+    fmus = build_test_fmus(tmp_path)
+    system = loop_toml(tmp_path / "loop.toml", fmus["integrator"].name, fmus["gain"].name)
+    cfg = StudyConfig()
+    cfg.update(
+        {
+            "system": str(system),
+            "output": str(tmp_path / "out"),
+            "workers": 2,
+            "steps": "1/10,1/20,1/40",
+            "schemes": "jacobi,gauss-seidel",
+            "extrapolation": "0,1",
+            "params": ["gain.k=-1,-3"],
+            "verdict": {"growth": ["integ.y"]},
+        }
+    )
+    result = run_study(prepare(cfg), stream=io.StringIO(), report=False)
+    assert len(result.rows) == 24
+    got = _stable_columns(tmp_path / "out" / "runs.csv")
+    want = list(csv.reader(GOLDEN.open()))
+    assert got[0] == want[0]  # the same columns, in the same order
+    assert len(got) == len(want)
+    for g, w in zip(got[1:], want[1:]):
+        assert g == w, [(c, a, b) for c, a, b in zip(want[0], g, w) if a != b]
