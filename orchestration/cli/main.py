@@ -20,6 +20,7 @@ import numpy as np
 from orchestration.cosim.control import RunControl
 from orchestration.errors import FmuFileError, FormatUnavailable, InputError, UsageError
 from orchestration.output.folder import RunFolder
+from orchestration.system.files import load_system_file
 from plant_src.parameters import ParameterError
 
 
@@ -138,18 +139,12 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _load_any_system(path: str):
-    from orchestration.system.files import load_system_file
-
-    return load_system_file(path)
-
-
 def _cmd_export_ssp(args: argparse.Namespace) -> int:
     from orchestration.paper.wiring import paper_system
     from orchestration.system.ssp import export_ssp
 
     if args.system:
-        system = _load_any_system(args.system)
+        system = load_system_file(args.system)
         for k, v in _parse_sets(args.set).items():
             system.set(k, v)
     else:
@@ -172,7 +167,7 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
 
     sets = _parse_sets(args.set)
     if args.system:
-        system = _load_any_system(args.system)
+        system = load_system_file(args.system)
         for k, v in sets.items():
             system.set(k, v)
         title = f"co-simulation of {args.system}"
@@ -479,7 +474,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         if i:
             print()
         if Path(path).suffix.lower() in (".toml", ".json", ".ssp"):
-            resolved = _load_any_system(path).resolve()
+            resolved = load_system_file(path).resolve()
             print(
                 f"system {path}: {len(resolved.infos)} instances, "
                 f"{len(resolved.connections)} connections"
