@@ -8,9 +8,11 @@ import csv
 import io
 from pathlib import Path
 
+import pytest
 from script_fmus import build_test_fmus
 from system_files import loop_toml
 
+from orchestration.errors import UsageError
 from orchestration.study import StudyConfig, prepare, run_study
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "study_loop_runs.csv"
@@ -48,3 +50,48 @@ def test_a_small_study_gives_the_rows_of_the_engine_before(tmp_path):
     assert len(got) == len(want)
     for g, w in zip(got[1:], want[1:]):
         assert g == w, [(c, a, b) for c, a, b in zip(want[0], g, w) if a != b]
+
+
+# ---------------------------------------------------------------------- schema and kinds
+def test_a_study_needs_a_system_file_or_a_kind(tmp_path):
+
+    cfg = StudyConfig()
+    cfg.update({"output": str(tmp_path / "o")})
+    with pytest.raises(UsageError, match="no system to study"):
+        prepare(cfg)
+
+
+def test_kinds_are_found_by_their_dotted_path():
+    from orchestration.paper.study import KIND
+    from orchestration.study.kinds import StudyKind, load_kind
+
+    assert load_kind(KIND.ref) is KIND and isinstance(KIND, StudyKind)
+    for bad in ("orchestration.paper.study", "orchestration.paper.study:NOPE", "no_such_mod:K"):
+        with pytest.raises(UsageError, match=bad.split(":")[0]):
+            load_kind(bad)
+
+
+def test_file_keys_and_flags_share_one_schema(tmp_path):
+    from orchestration.study.config import SCHEMA, load_config
+
+    # every file key is a flag key of update(), and each bad value is one usage error
+    bad = {
+        "workers": "x",
+        "stop_time": "inf",
+        "timeout": 0,
+        "reference": "best",
+        "scheduler": "host:1",
+        "reference_rtol": "tight",
+        "metrics": 3,
+        "stability": {"nope": 1},
+    }
+    for key, value in bad.items():
+        assert key in SCHEMA
+        cfg = StudyConfig()
+        with pytest.raises(UsageError) as exc:
+            cfg.update({key: value})
+        assert len(str(exc.value).splitlines()) == 1
+    f = tmp_path / "s.toml"
+    f.write_text('stepz = ["1/10"]\n')
+    with pytest.raises(UsageError, match="unknown key 'stepz'"):
+        load_config(f)

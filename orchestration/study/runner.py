@@ -847,25 +847,20 @@ def _selected_signals(cfg, results, references) -> dict[str, np.ndarray]:
             out["monolithic reference"] = _signals_array(ref["plot"])
     k0 = min(cfg.extrapolations)
     for s in cfg.schemes:
+        wanted = {"scheme": s, "extrapolation": k0, "params": p0, "status": "stable"}
         stable = sorted(
-            (
-                r
-                for r in results.values()
-                if r.get("row")
-                and r["row"]["scheme"] == s
-                and r["row"]["extrapolation"] == k0
-                and r["row"]["params"] == p0
-                and r["row"]["status"] == "stable"
-                and r.get("plot")
-            ),
-            key=lambda r: r["row"]["step"],
+            (r for r in results.values() if _shows(r, wanted)), key=lambda r: r["row"]["step"]
         )
-        if not stable:
-            continue
-        for i in sorted({0, len(stable) // 2, len(stable) - 1}):
+        for i in sorted({0, len(stable) // 2, len(stable) - 1} if stable else ()):
             r = stable[i]
             out[r["row"]["run_id"]] = _signals_array(r["plot"])
     return out
+
+
+def _shows(result: dict, wanted: dict) -> bool:
+    """The result has signals and a row with the ``wanted`` values."""
+    row = result.get("row")
+    return bool(row and result.get("plot")) and all(row[k] == v for k, v in wanted.items())
 
 
 def _versions() -> dict:
