@@ -95,3 +95,12 @@ def test_file_keys_and_flags_share_one_schema(tmp_path):
     f.write_text('stepz = ["1/10"]\n')
     with pytest.raises(UsageError, match="unknown key 'stepz'"):
         load_config(f)
+
+
+def test_rows_have_one_list_of_fixed_columns():
+    from orchestration.paper.study import TRACKING_KEYS
+    from orchestration.study.execute import ROW_KEYS, Row
+    from orchestration.study.report import REQUIRED_KEYS
+
+    assert tuple(REQUIRED_KEYS) == ROW_KEYS
+    assert set(TRACKING_KEYS) <= set(Row.__dataclass_fields__)  # the paper's metrics have columns
