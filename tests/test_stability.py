@@ -36,6 +36,7 @@ from orchestration.study.stability import (
     snap_step,
     stability_limit,
     step_counts,
+    study_verdict,
 )
 from orchestration.system.files import load_system
 
@@ -233,6 +234,37 @@ def test_verdict_non_finite_bounds_errors_and_early_stops():
     assert v.status == "failed" and "before the stop time" in v.reason
     with pytest.raises(InputError, match="'b.z' to judge is not recorded"):
         assess_run(record(T_, **{"a.x": y}), ["b.z"])
+
+
+def test_a_study_run_gets_the_documented_verdict():
+    """The study's verdict is assess_run's (amplitude over a fraction of the run's time). The
+    former study rule, max |value| over a fraction of the rows, called a settling step response
+    diverged and an oscillation growing about an offset stable."""
+    from orchestration.study.config import VerdictSpec
+
+    spec = VerdictSpec(growth=["a.x"])
+    settling = record(T_, **{"a.x": 10.0 * (1.0 - np.exp(-T_ / 5.0))})  # time constant 5 s
+    v = study_verdict(settling, spec, None, stop_time=20.0)
+    assert v.status == "stable" and v.growth < 0.1, v
+    growing = record(T_, **{"a.x": 100.0 + np.exp(0.05 * T_) * np.cos(10 * T_)})
+    v = study_verdict(growing, spec, None, stop_time=20.0)
+    assert v.status == "diverged" and "amplitude of a.x grows" in v.reason, v
+    assert v.growth == pytest.approx(math.exp(0.05 * 15.0), rel=0.02)
+    # every Real output is bounded by max_abs and its bounds (the smallest that matches)
+    spec = VerdictSpec(max_abs=50.0, bounds={"a.*": 120.0, "b.*": 5.0})
+    v = study_verdict(record(T_, **{"a.x": 0.0 * T_, "b.y": 0.5 * T_}), spec, None, 20.0)
+    assert (
+        v.status == "diverged" and "|b.y| = 5.005 exceeds the bound 5 at t = 10.01 s" in v.reason
+    ), v
+    v = study_verdict(record(T_, **{"a.x": 3.0 * T_}), spec, None, 20.0)
+    assert v.status == "diverged" and "exceeds the bound 50" in v.reason, v
+    # a bound left before the master's error: diverged there, not failed
+    v = study_verdict(
+        record(T_[:1000], **{"a.x": 6.0 * T_[:1000]}), spec, "fmi2DoStep returned fmi2Error"
+    )
+    assert v.status == "diverged" and v.time == pytest.approx(8.34), v
+    v = study_verdict(record(T_[:1000], **{"a.x": 0 * T_[:1000]}), spec, "FMU error at t = 9.99 s")
+    assert v.status == "failed" and v.time == 9.99, v
 
 
 # ------------------------------------------------------------------------------ theory

@@ -36,8 +36,8 @@ File format (TOML; JSON is the same structure; every key optional)::
     [verdict]                          # a run is stable if it finished within these bounds
     max_abs = 1e6                      # every output
     bounds = {"plant.F_n" = 1000.0}    # fnmatch pattern -> largest allowed |value|
-    growth = []                        # outputs whose envelope must not grow (last vs first window)
-    growth_window = 0.25               # fraction of the run in each window
+    growth = []                        # outputs whose amplitude must not grow (last vs first window)
+    growth_window = 0.25               # fraction of the run's time in each window
     growth_tol = 0.02                  # relative growth tolerated
     [stability]
     lo = 1e-4                          # s (default: the smallest step of the grid)
@@ -211,11 +211,11 @@ class MetricSpec:
 
 @dataclass
 class VerdictSpec:
-    """When a run counts as stable: it finished, every output stayed finite, below ``max_abs``
-    and below its ``bounds`` (fnmatch pattern -> largest |value|), and the outputs in ``growth``
-    did not grow: the largest |value| in the last ``growth_window`` of the run (fraction, default
-    0.25) is at most (1 + ``growth_tol``) (default 0.02) times that in the first one, as an
-    oscillation that decays."""
+    """When a run counts as stable (:func:`orchestration.study.stability.study_verdict`): it
+    finished, every Real output stayed finite, below ``max_abs`` and below its ``bounds`` (fnmatch
+    pattern -> largest |value|), and the outputs in ``growth`` did not grow: the amplitude
+    (max - min)/2 in the last ``growth_window`` of the run's time (fraction, default 0.25) is at
+    most (1 + ``growth_tol``) (default 0.02) times that in the first one."""
 
     max_abs: float = 1e6
     bounds: dict[str, float] = field(default_factory=dict)

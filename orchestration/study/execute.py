@@ -287,8 +287,8 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
         coupling_defects,
         reference_diffs,
         tracking_metrics,
-        verdict,
     )
+    from orchestration.study.stability import study_verdict
 
     row = _base_row(task)
     spec = MetricSpec(**task["metrics"])
@@ -317,7 +317,8 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
         row["reason"] = f"could not start: {exc}"
         return {"row": row, "plot": {}, "compare": None}
     signals, meta = result.signals, result.metadata
-    status, reason, fail_time = verdict(signals, vspec, error)
+    v = study_verdict(signals, vspec, error, task["stop_time"])
+    status, reason, fail_time = v.status, v.reason, v.time
     row.update(
         status=status,
         reason=reason,

@@ -1,8 +1,8 @@
 """Metrics of one study run, from the signals the master recorded (every output, every point).
 
-Three groups, so that the FMI-generic part knows nothing about robots:
+The verdict on a run (stable, diverged or failed) is not here: it is
+:func:`orchestration.study.stability.study_verdict`, the one rule of the project. Two groups, so that the FMI-generic part knows nothing about robots:
 
-* verdict (:func:`verdict`): stable, diverged or failed, with the reason and the time;
 * generic coupling indicators: the coupling defect (:func:`coupling_defects`), the energy through
   power bonds (:func:`bond_energy`), the distance from a reference run (:func:`reference_diffs`)
   and the observed order between neighbouring steps (:func:`observed_orders`);
@@ -25,13 +25,11 @@ y_{m-2})/4 + (y_m - 2 y_{m-1} + y_{m-2})/6.
 
 from __future__ import annotations
 
-import fnmatch
 import math
 
 import numpy as np
 
 __all__ = [
-    "verdict",
     "tracking_metrics",
     "reference_diffs",
     "coupling_defects",
@@ -53,61 +51,6 @@ NAN_TRACKING = {
     "force_drop_in_defect": NAN,
     "mean_delta_in_defect": NAN,
 }
-
-
-def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, float | None]:
-    """Classify a run as ``stable``, ``diverged`` or ``failed``.
-
-    Diverged: an output became non-finite, exceeded ``spec.max_abs`` or its bound in
-    ``spec.bounds``, or an output in ``spec.growth`` grew (its largest |value| in the last tenth
-    of the rows exceeds that in the first tenth); the time is the first row where it happened.
-    Failed: the run stopped early for another reason (an FMU error status, a crash, a timeout):
-    ``error`` is that reason. Stable: it finished and none of the above happened.
-
-    Returns
-    -------
-    (status, reason, fail_time)
-        fail_time (s) is None for a stable run.
-    """
-    names = [n for n in signals.dtype.names if n != "time" and signals.dtype[n].kind == "f"]
-    t = signals["time"]
-    first: tuple[float, str] | None = None
-    for n in names:
-        x = signals[n]
-        limit = spec.max_abs
-        for pattern, b in spec.bounds.items():
-            if fnmatch.fnmatchcase(n, pattern):
-                limit = min(limit, b)
-        bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=np.inf)) > limit)
-        if bad.any():
-            i = int(np.argmax(bad))
-            what = (
-                f"{n} = {x[i]:.6g} exceeds the bound {limit:g}"
-                if np.isfinite(x[i])
-                else f"{n} became non-finite"
-            )
-            if first is None or t[i] < first[0]:
-                first = (float(t[i]), what)
-    if first is not None:
-        return "diverged", f"{first[1]} at t = {first[0]:.6g} s", first[0]
-    if error is not None:
-        lowered = error.lower()
-        if "non-finite output" in lowered:
-            return "diverged", error.splitlines()[0], float(t[-1]) if len(t) else None
-        return "failed", error.splitlines()[0], float(t[-1]) if len(t) else None
-    if len(t) >= 8 and spec.growth:
-        w = max(2, int(round(spec.growth_window * len(t))))
-        for n in spec.growth:
-            a = float(np.max(np.abs(signals[n][:w])))
-            b = float(np.max(np.abs(signals[n][-w:])))
-            if b > (1 + spec.growth_tol) * a:
-                return (
-                    "diverged",
-                    f"{n} grew: max |value| {a:.6g} in the first "
-                    f"{spec.growth_window:g} of the run, {b:.6g} in the last",
-                    float(t[-w]),
-                )
-    return "stable", "finished within bounds", None
 
 
 def tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:

@@ -24,6 +24,7 @@ reported in ``StabilityLimit.monotone`` and ``note``.
 from __future__ import annotations
 
 import fnmatch
+import glob
 import math
 import re
 from dataclasses import dataclass, field
@@ -44,6 +45,7 @@ __all__ = [
     "Verdict",
     "assess_run",
     "divergence_verdict",
+    "study_verdict",
 ]
 
 
@@ -472,10 +474,14 @@ _TIME_IN_ERROR = re.compile(r"t = ([-+0-9.eE]+) s")
 
 
 def _select(signals: np.ndarray, names: Sequence[str]) -> list[str]:
+    """The Real fields matching the patterns ``names``, in order, each once."""
     fields = [f for f in (signals.dtype.names or ()) if f != "time"]
+    real = [f for f in fields if signals.dtype[f].kind == "f"]
     out: list[str] = []
     for pat in names:
-        hits = [f for f in fields if fnmatch.fnmatchcase(f, pat)]
+        hits = [f for f in real if fnmatch.fnmatchcase(f, pat)]
+        if not hits and any(fnmatch.fnmatchcase(f, pat) for f in fields):
+            raise InputError(f"signal '{pat}' to judge is not Real: only Real signals are judged")
         if not hits:
             raise InputError(
                 f"signal '{pat}' to judge is not recorded (recorded: "
@@ -486,14 +492,153 @@ def _select(signals: np.ndarray, names: Sequence[str]) -> list[str]:
 
 
 def _bound_of(bound, name: str) -> float | None:
+    """The bound on |name|: ``bound`` itself, or the smallest value of the patterns it matches."""
     if bound is None:
         return None
     if isinstance(bound, Mapping):
-        for pat, value in bound.items():
-            if fnmatch.fnmatchcase(name, pat):
-                return float(value)
-        return None
+        hits = [float(v) for pat, v in bound.items() if fnmatch.fnmatchcase(name, pat)]
+        return min(hits) if hits else None
     return float(bound)
+
+
+def _error_verdict(signals: np.ndarray | None, error: str) -> Verdict:
+    """A run the master stopped: "non-finite" is a divergence, anything else a failure, at the
+    time the message names (else the last recorded row)."""
+    first = str(error).strip().splitlines()[0] if str(error).strip() else "error"
+    m = _TIME_IN_ERROR.search(first)
+    if m:
+        t_err = float(m.group(1))
+    else:
+        t_err = float(signals["time"][-1]) if signals is not None and len(signals) else None
+    return Verdict("diverged" if "non-finite" in first else "failed", first, t_err)
+
+
+def _first_offence(t: np.ndarray, y: np.ndarray, name: str, b: float | None):
+    """(time, reason) of the first non-finite or out-of-bounds value of one signal, or None."""
+    bad = ~np.isfinite(y)
+    found = []
+    if bad.any():
+        k = int(np.argmax(bad))
+        found.append((float(t[k]), f"{name} is not finite ({y[k]!r}) at t = {t[k]:.6g} s"))
+    if b is not None:
+        over = np.abs(np.where(bad, 0.0, y)) > b
+        if over.any():
+            k = int(np.argmax(over))
+            found.append(
+                (
+                    float(t[k]),
+                    f"|{name}| = {abs(y[k]):.4g} exceeds the bound {b:.4g} at t = {t[k]:.6g} s",
+                )
+            )
+    return min(found, key=lambda c: c[0]) if found else None
+
+
+def _bounds_verdict(signals: np.ndarray, cols: list[str], bound) -> Verdict | None:
+    """Diverged at the earliest non-finite or out-of-bounds value of the judged signals."""
+    t = np.asarray(signals["time"], dtype=float)
+    worst = None
+    for name in cols:
+        cand = _first_offence(
+            t, np.asarray(signals[name], dtype=float), name, _bound_of(bound, name)
+        )
+        if cand is not None and (worst is None or cand[0] < worst[0]):
+            worst = cand
+    return None if worst is None else Verdict("diverged", worst[1], worst[0])
+
+
+def _windows(t: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the first and the last ``window`` fraction of the run's time (of its rows if a
+    time window holds fewer than two)."""
+    t0, t1 = t[0], t[-1]
+    first = t <= t0 + window * (t1 - t0)
+    last = t >= t1 - window * (t1 - t0)
+    if first.sum() < 2 or last.sum() < 2:
+        first = np.zeros(len(t), bool)
+        last = np.zeros(len(t), bool)
+        n = max(2, int(round(window * len(t))))
+        first[:n] = True
+        last[-n:] = True
+    return first, last
+
+
+def _amplitude_ratio(y: np.ndarray, first, last, floor: float) -> tuple[float, float, float]:
+    """(a2 / a1, a1, a2): the amplitudes (max - min)/2 in the first and last window; 0 if the
+    signal settled (to round-off), inf if it grows from rest."""
+    scale = float(np.max(np.abs(y[first])))  # the signal's size at the start
+    a1 = 0.5 * float(y[first].max() - y[first].min())
+    a2 = 0.5 * float(y[last].max() - y[last].min())
+    if a2 == 0.0 or (scale > 0.0 and a2 <= floor * scale):
+        return 0.0, a1, a2
+    if a1 == 0.0 or a1 <= floor * scale:
+        return math.inf, a1, a2
+    return a2 / a1, a1, a2
+
+
+def _divergence_time(t, y, last, window: float, growth_tol: float, floor: float) -> float:
+    """The first time the signal leaves the range of the run's first window/5, widened by the
+    tolerance, for good growth (an oscillation from rest may leave it earlier)."""
+    t0, t1 = t[0], t[-1]
+    ref = t <= t0 + 0.2 * window * (t1 - t0)
+    if ref.sum() < 2:
+        ref = np.zeros(len(t), bool)
+        ref[:2] = True
+    centre = 0.5 * float(y[ref].max() + y[ref].min())
+    a0 = max(0.5 * float(y[ref].max() - y[ref].min()), floor * float(np.max(np.abs(y[ref]))))
+    out = (np.abs(y - centre) > (1.0 + growth_tol) * a0) & ~ref
+    return float(t[int(np.argmax(out))]) if out.any() else float(t[last][0])
+
+
+def _growth_verdict(
+    signals: np.ndarray, cols: list[str], window: float, growth_tol: float, floor: float
+) -> Verdict:
+    """Diverged if the amplitude of a judged signal grows from the first to the last window."""
+    t = np.asarray(signals["time"], dtype=float)
+    if len(t) < 4:
+        return Verdict(
+            "stable",
+            f"bounded: finished at t = {t[-1]:.6g} s with {len(t)} rows (too few to judge growth)",
+        )
+    if not cols:
+        return Verdict(
+            "stable", f"bounded: finished at t = {t[-1]:.6g} s, finite (no growth judged)"
+        )
+    first, last = _windows(t, window)
+    growth_max, culprit = 0.0, None
+    for name in cols:
+        ratio, a1, a2 = _amplitude_ratio(np.asarray(signals[name], dtype=float), first, last, floor)
+        if culprit is None or ratio > growth_max:
+            growth_max, culprit = ratio, (name, a1, a2)
+    name, a1, a2 = culprit
+    pct = f"{100 * window:.0f}%"
+    if growth_max <= 1.0 + growth_tol:
+        return Verdict(
+            "stable",
+            f"bounded: finished at t = {t[-1]:.6g} s, finite; largest amplitude ratio last/first "
+            f"{pct} {growth_max:.4g} ({name}: {a2:.4g} against {a1:.4g})",
+            None,
+            growth_max,
+        )
+    y = np.asarray(signals[name], dtype=float)
+    t_div = _divergence_time(t, y, last, window, growth_tol, floor)
+    return Verdict(
+        "diverged",
+        f"amplitude of {name} grows: {a2:.4g} in the last {pct} against {a1:.4g} "
+        f"in the first (ratio {growth_max:.4g} > {1 + growth_tol:.4g}); it leaves the "
+        f"range of its first {100 * 0.2 * window:.0f}% at t = {t_div:.6g} s",
+        t_div,
+        growth_max,
+    )
+
+
+def _stopped_early(signals: np.ndarray, stop_time: float | None) -> Verdict | None:
+    if stop_time is None:
+        return None
+    T, t_end = float(stop_time), float(signals["time"][-1])
+    if t_end < T - 1e-12 * max(1.0, abs(T)):
+        return Verdict(
+            "failed", f"stopped at t = {t_end:.6g} s before the stop time {T:.6g} s", t_end
+        )
+    return None
 
 
 def assess_run(
@@ -505,31 +650,39 @@ def assess_run(
     window: float = 0.25,
     growth_tol: float = 0.02,
     floor: float = 1e-9,
+    *,
+    growth: Sequence[str] | None = None,
 ) -> Verdict:
-    """Judge whether one run's response is bounded (see the module docstring).
+    """Judge whether one run's response is bounded (see the module docstring): the one verdict
+    of this project, for a single run, a study's runs and the stability-limit search.
 
     Parameters
     ----------
     signals : structured ndarray or None
         The recorded result (``time`` first, ``instance.variable`` fields), possibly partial.
     names : sequence of str
-        Signals to judge (``fnmatch`` patterns, e.g. ``"mass.*"``).
+        Signals judged for finiteness and bounds (``fnmatch`` patterns, e.g. ``"mass.*"``; only
+        Real signals are judged).
     bound : float or mapping, optional
-        Absolute bound on |signal| (one value, or pattern -> value in the signal's unit); None: no
-        bound (default).
+        Absolute bound on |signal| (one value, or pattern -> value in the signal's unit; a signal
+        matching several patterns has the smallest); None: no bound (default).
     stop_time : float, optional
         T, s: a run whose last row is before T did not finish.
     error : str, optional
-        The master's error message (``CoSimError``), if the run stopped: "non-finite output" is a
-        divergence, anything else a failure.
+        The master's error message (``CoSimError``), if the run stopped: "non-finite" is a
+        divergence, anything else a failure, unless the record shows a non-finite or
+        out-of-bounds value before it (then the run diverged there).
     window : float
-        Fraction of the run in the first and in the last window (default 0.25), in (0, 0.5].
+        Fraction of the run's time in the first and in the last window (default 0.25), in
+        (0, 0.5].
     growth_tol : float
         Relative amplitude growth tolerated between the windows (default 0.02).
     floor : float
         Amplitudes below ``floor`` times the signal's largest magnitude in the first window count
         as settled (default 1e-9), so a response decayed to round-off is not judged by its noise;
         a signal at rest in the first window that moves later is growing (ratio inf).
+    growth : sequence of str, optional
+        Signals judged for amplitude growth (patterns; default: ``names``; empty: none).
 
     Returns
     -------
@@ -539,109 +692,17 @@ def assess_run(
         raise InputError(f"window {window!r} must be in (0, 0.5]")
     if not (growth_tol >= 0 and math.isfinite(growth_tol)):
         raise InputError(f"growth tolerance {growth_tol!r} must be finite and >= 0")
-    if error:
-        first = str(error).strip().splitlines()[0] if str(error).strip() else "error"
-        m = _TIME_IN_ERROR.search(first)
-        t_err = (
-            float(m.group(1))
-            if m
-            else (float(signals["time"][-1]) if signals is not None and len(signals) else None)
-        )
-        if "non-finite" in first:
-            return Verdict("diverged", first, t_err)
-        return Verdict("failed", first, t_err)
     if signals is None or len(signals) == 0:
-        return Verdict("failed", "no rows recorded", None)
+        return _error_verdict(signals, error) if error else Verdict("failed", "no rows recorded")
     cols = _select(signals, names)
-    t = np.asarray(signals["time"], dtype=float)
-    # non-finite and out of bounds: the earliest offender
-    worst: tuple[float, str] | None = None
-    for name in cols:
-        y = np.asarray(signals[name], dtype=float)
-        bad = ~np.isfinite(y)
-        if bad.any():
-            k = int(np.argmax(bad))
-            cand = (float(t[k]), f"{name} is not finite ({y[k]!r}) at t = {t[k]:.6g} s")
-            worst = cand if worst is None or cand[0] < worst[0] else worst
-        b = _bound_of(bound, name)
-        if b is not None:
-            over = np.abs(np.where(bad, 0.0, y)) > b
-            if over.any():
-                k = int(np.argmax(over))
-                cand = (
-                    float(t[k]),
-                    f"|{name}| = {abs(y[k]):.4g} exceeds the bound {b:.4g} at t = {t[k]:.6g} s",
-                )
-                worst = cand if worst is None or cand[0] < worst[0] else worst
-    if worst is not None:
-        return Verdict("diverged", worst[1], worst[0])
-    if stop_time is not None:
-        T = float(stop_time)
-        if t[-1] < T - 1e-12 * max(1.0, abs(T)):
-            return Verdict(
-                "failed",
-                f"stopped at t = {t[-1]:.6g} s before the stop time {T:.6g} s",
-                float(t[-1]),
-            )
-    if len(t) < 4:
-        return Verdict(
-            "stable",
-            f"bounded: finished at t = {t[-1]:.6g} s with {len(t)} rows (too few to judge growth)",
-            None,
-            None,
-        )
-    t0, t1 = t[0], t[-1]
-    first = t <= t0 + window * (t1 - t0)
-    last = t >= t1 - window * (t1 - t0)
-    if first.sum() < 2 or last.sum() < 2:
-        first = np.zeros(len(t), bool)
-        last = np.zeros(len(t), bool)
-        n = max(2, int(round(window * len(t))))
-        first[:n] = True
-        last[-n:] = True
-    growth_max, culprit = 0.0, None
-    for name in cols:
-        y = np.asarray(signals[name], dtype=float)
-        scale = float(np.max(np.abs(y[first])))  # the signal's size at the start
-        a1 = 0.5 * float(y[first].max() - y[first].min())
-        a2 = 0.5 * float(y[last].max() - y[last].min())
-        if a2 == 0.0 or (scale > 0.0 and a2 <= floor * scale):
-            ratio = 0.0  # settled (to round-off)
-        elif a1 == 0.0 or a1 <= floor * scale:
-            ratio = math.inf  # grows from rest
-        else:
-            ratio = a2 / a1
-        if culprit is None or ratio > growth_max:
-            growth_max, culprit = ratio, (name, a1, a2, ratio)
-    name, a1, a2, ratio = culprit
-    pct = f"{100 * window:.0f}%"
-    if growth_max > 1.0 + growth_tol:
-        # time of divergence: the signal leaves the range of the run's first window/5, widened by
-        # the tolerance, for good growth (an oscillation from rest may leave it earlier)
-        y = np.asarray(signals[name], dtype=float)
-        ref = t <= t0 + 0.2 * window * (t1 - t0)
-        if ref.sum() < 2:
-            ref = np.zeros(len(t), bool)
-            ref[:2] = True
-        centre = 0.5 * float(y[ref].max() + y[ref].min())
-        a0 = max(0.5 * float(y[ref].max() - y[ref].min()), floor * float(np.max(np.abs(y[ref]))))
-        out = (np.abs(y - centre) > (1.0 + growth_tol) * a0) & ~ref
-        t_div = float(t[int(np.argmax(out))]) if out.any() else float(t[last][0])
-        return Verdict(
-            "diverged",
-            f"amplitude of {name} grows: {a2:.4g} in the last {pct} against {a1:.4g} "
-            f"in the first (ratio {ratio:.4g} > {1 + growth_tol:.4g}); it leaves the "
-            f"range of its first {100 * 0.2 * window:.0f}% at t = {t_div:.6g} s",
-            t_div,
-            ratio,
-        )
-    return Verdict(
-        "stable",
-        f"bounded: finished at t = {t1:.6g} s, finite; largest amplitude ratio last/first "
-        f"{pct} {ratio:.4g} ({name}: {a2:.4g} against {a1:.4g})",
-        None,
-        growth_max,
-    )
+    out = _bounds_verdict(signals, cols, bound)
+    if out is None and error:
+        out = _error_verdict(signals, error)
+    out = out or _stopped_early(signals, stop_time)
+    if out is not None:
+        return out
+    judged = cols if growth is None else _select(signals, growth)
+    return _growth_verdict(signals, judged, window, growth_tol, floor)
 
 
 def divergence_verdict(
@@ -651,3 +712,23 @@ def divergence_verdict(
     and, for a divergence, its time."""
     v = assess_run(signals, names, bound, **kwargs)
     return v.stable, v.reason
+
+
+def study_verdict(
+    signals: np.ndarray | None, spec, error: str | None, stop_time: float | None = None
+) -> Verdict:
+    """:func:`assess_run` with a study's ``[verdict]`` (``VerdictSpec``): every Real output is
+    judged for finiteness and for ``max_abs`` and its ``bounds``, the outputs in ``growth`` for
+    amplitude growth over ``growth_window`` of the run's time with ``growth_tol``."""
+    names = signals.dtype.names if signals is not None else ()
+    real = [n for n in names if n != "time" and signals.dtype[n].kind == "f"]
+    return assess_run(
+        signals,
+        [glob.escape(n) for n in real],
+        {"*": spec.max_abs, **spec.bounds},
+        stop_time,
+        error,
+        spec.growth_window,
+        spec.growth_tol,
+        growth=[glob.escape(n) for n in spec.growth],
+    )
