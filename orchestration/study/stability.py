@@ -1,16 +1,20 @@
 """Stability of co-simulation runs: the verdict on one run and the largest stable step.
 
-Verdict (:func:`assess_run`, :func:`divergence_verdict`). A run is *stable* when its response is
-bounded: it finished (reached the stop time without an error), every judged signal is finite,
-stays within an optional absolute bound, and its amplitude does not grow. The amplitude of a signal
-in a window is half its peak-to-peak range, (max - min)/2, which ignores a constant offset (a
-force settling at 10 N is not "growing"); the run is growing when the amplitude in the last
+Verdict (:func:`assess_run`, :func:`divergence_verdict`; :func:`study_verdict` for a study's runs,
+so the per-run verdict of a study and its stability-limit search use this one rule). A run is
+*stable* when its response is bounded: it finished (reached the stop time without an error), every
+judged signal is finite, stays within an optional absolute bound, and its amplitude does not grow.
+The amplitude of a signal in a window is half its peak-to-peak range, (max - min)/2, which ignores
+a constant offset (a force settling at 10 N is not "growing"); the run is growing when the
+amplitude in the last
 ``window`` fraction of the run exceeds the amplitude in the first fraction by more than
 ``growth_tol``. For an oscillatory instability, whose envelope grows geometrically, this ratio
 is exp(sigma (1 - window) T) and separates growth from decay sharply as soon as the run holds a
 few periods; a slow monotone drift without oscillation is caught only by the bound. The time of
 divergence is the first time the signal leaves the range of the run's first window/5 (5 % of
-the run by default) widened by the tolerance, or exceeds the bound, or turns non-finite.
+the run by default) widened by the tolerance, or exceeds the bound, or turns non-finite. A run the
+master stopped with an error is diverged if the error is a non-finite output or the record left
+its bounds before it, else failed.
 
 Limit (:func:`stability_limit`). Bisection over the integer number of steps N (H = (T - t0)/N,
 so every tried step fits the stop time exactly), between the largest and the smallest step in
@@ -351,13 +355,12 @@ def stability_limit(
         raise InputError(f"verify = {verify!r} must be an integer >= 0")
     _, span = _interval(start, stop)
     n_min, n_max, mult = step_counts(start, stop, lo, hi, rates)
-    scheme = getattr(scheme, "value", scheme)
     result = StabilityLimit(
         label,
         None,
         None,
         [],
-        scheme,
+        getattr(scheme, "value", scheme),
         None if extrapolation is None else int(extrapolation),
         dict(params or {}),
         theory,
@@ -365,79 +368,102 @@ def stability_limit(
         parse_step(hi),
         float(rel_tol),
     )
-    verdicts: dict[int, bool] = {}
-
-    def judge(n: int) -> bool:
-        if n not in verdicts:
-            h = span / n
-            ok, reason = is_stable(h)
-            verdicts[n] = bool(ok)
-            result.evaluations.append((h, bool(ok), str(reason)))
-        return verdicts[n]
-
-    notes = []
-    if judge(n_min):
-        result.largest_stable = span / n_min
-        notes.append(
-            f"stable up to the largest step of the range ({float(span / n_min):.6g} s): "
-            f"the limit is above it"
-        )
-        if n_max != n_min and not judge(n_max):
-            result.smallest_unstable = span / n_max
-            result.monotone = False
-            notes.append(
-                f"non-monotone: the smallest step {float(span / n_max):.6g} s is unstable "
-                f"while the largest is stable"
-            )
-        result.note = "; ".join(notes)
+    search = _Bisection(is_stable, span, mult, result)
+    if search.at_an_end(n_min, n_max):
         return result
-    result.smallest_unstable = span / n_min
-    if n_max == n_min or not judge(n_max):
-        result.smallest_unstable = span / n_max
-        result.note = (
-            f"unstable down to the smallest step of the range "
-            f"({float(span / n_max):.6g} s): the limit is below it"
-        )
-        return result
-    n_s, n_u = n_max, n_min  # stable at many steps (small H), unstable at few
-    while n_s - n_u > mult and (Fraction(n_s, n_u) - 1) > rel_tol:
-        mid = math.isqrt(n_s * n_u) // mult * mult
-        if mid <= n_u:
-            mid = n_u + mult
-        if mid >= n_s:
-            mid = n_s - mult
-        if judge(mid):
-            n_s = mid
-        else:
-            n_u = mid
-    result.largest_stable, result.smallest_unstable = span / n_s, span / n_u
-    if n_s - n_u == mult and Fraction(n_s, n_u) - 1 > rel_tol:
-        notes.append(
-            f"bracket limited by the time grid: neighbouring steps {float(span / n_s):.6g} "
-            f"and {float(span / n_u):.6g} s (a longer stop time refines it)"
-        )
+    n_s, n_u = search.bisect(n_max, n_min)
     if verify:
-
-        def inside(a: int, b: int) -> list[int]:
-            ns = np.round(np.geomspace(a, b, verify + 2)[1:-1]).astype(int) // mult * mult
-            return sorted({int(n) for n in ns if min(a, b) < n < max(a, b)})
-
-        for n in inside(n_s, n_max):  # below the limit: all should be stable
-            if not judge(n):
-                result.monotone = False
-                notes.append(
-                    f"non-monotone: {float(span / n):.6g} s is unstable below the stable "
-                    f"{float(span / n_s):.6g} s"
-                )
-        for n in inside(n_u, n_min):  # above it: all should be unstable
-            if judge(n):
-                result.monotone = False
-                notes.append(
-                    f"non-monotone: {float(span / n):.6g} s is stable above the unstable "
-                    f"{float(span / n_u):.6g} s"
-                )
-    result.note = "; ".join(notes)
+        search.verify(n_s, n_u, n_min, n_max, verify)
+    result.note = "; ".join(search.notes)
     return result
+
+
+class _Bisection:
+    """The state of one search of :func:`stability_limit`: the verdict per step count N (each
+    run once), the result being filled in and its notes."""
+
+    def __init__(self, is_stable, span: Fraction, mult: int, result: StabilityLimit):
+        self.is_stable, self.span, self.mult, self.result = is_stable, span, mult, result
+        self.verdicts: dict[int, bool] = {}
+        self.notes: list[str] = []
+
+    def judge(self, n: int) -> bool:
+        if n not in self.verdicts:
+            h = self.span / n
+            ok, reason = self.is_stable(h)
+            self.verdicts[n] = bool(ok)
+            self.result.evaluations.append((h, bool(ok), str(reason)))
+        return self.verdicts[n]
+
+    def _s(self, n: int) -> str:
+        return f"{float(self.span / n):.6g}"
+
+    def at_an_end(self, n_min: int, n_max: int) -> bool:
+        """Judge the largest and the smallest step; True (the result complete) if the largest is
+        stable or the smallest unstable."""
+        result, span = self.result, self.span
+        if self.judge(n_min):
+            result.largest_stable = span / n_min
+            self.notes.append(
+                f"stable up to the largest step of the range ({self._s(n_min)} s): "
+                f"the limit is above it"
+            )
+            if n_max != n_min and not self.judge(n_max):
+                result.smallest_unstable = span / n_max
+                result.monotone = False
+                self.notes.append(
+                    f"non-monotone: the smallest step {self._s(n_max)} s is unstable "
+                    f"while the largest is stable"
+                )
+            result.note = "; ".join(self.notes)
+            return True
+        result.smallest_unstable = span / n_min
+        if n_max == n_min or not self.judge(n_max):
+            result.smallest_unstable = span / n_max
+            result.note = (
+                f"unstable down to the smallest step of the range "
+                f"({self._s(n_max)} s): the limit is below it"
+            )
+            return True
+        return False
+
+    def bisect(self, n_s: int, n_u: int) -> tuple[int, int]:
+        """Halve [n_u, n_s] (unstable at few steps, stable at many) in log H; the final bracket."""
+        mult, rel_tol = self.mult, self.result.rel_tol
+        while n_s - n_u > mult and (Fraction(n_s, n_u) - 1) > rel_tol:
+            mid = math.isqrt(n_s * n_u) // mult * mult
+            mid = min(max(mid, n_u + mult), n_s - mult)
+            if self.judge(mid):
+                n_s = mid
+            else:
+                n_u = mid
+        self.result.largest_stable = self.span / n_s
+        self.result.smallest_unstable = self.span / n_u
+        if n_s - n_u == mult and Fraction(n_s, n_u) - 1 > rel_tol:
+            self.notes.append(
+                f"bracket limited by the time grid: neighbouring steps {self._s(n_s)} "
+                f"and {self._s(n_u)} s (a longer stop time refines it)"
+            )
+        return n_s, n_u
+
+    def _inside(self, a: int, b: int, count: int) -> list[int]:
+        ns = np.round(np.geomspace(a, b, count + 2)[1:-1]).astype(int) // self.mult * self.mult
+        return sorted({int(n) for n in ns if min(a, b) < n < max(a, b)})
+
+    def verify(self, n_s: int, n_u: int, n_min: int, n_max: int, count: int) -> None:
+        """``count`` more steps on each side of the bracket; a contradiction clears monotone."""
+        for n in self._inside(n_s, n_max, count):  # below the limit: all should be stable
+            if not self.judge(n):
+                self.result.monotone = False
+                self.notes.append(
+                    f"non-monotone: {self._s(n)} s is unstable below the stable {self._s(n_s)} s"
+                )
+        for n in self._inside(n_u, n_min, count):  # above it: all should be unstable
+            if self.judge(n):
+                self.result.monotone = False
+                self.notes.append(
+                    f"non-monotone: {self._s(n)} s is stable above the unstable {self._s(n_u)} s"
+                )
 
 
 # ------------------------------------------------------------------------------ verdict
@@ -473,22 +499,25 @@ class Verdict:
 _TIME_IN_ERROR = re.compile(r"t = ([-+0-9.eE]+) s")
 
 
+def _not_judged(signals: np.ndarray, pattern: str) -> InputError:
+    fields = [f for f in (signals.dtype.names or ()) if f != "time"]
+    if any(fnmatch.fnmatchcase(f, pattern) for f in fields):
+        return InputError(f"signal '{pattern}' to judge is not Real: only Real signals are judged")
+    shown = ", ".join(fields[:12]) + (", ..." if len(fields) > 12 else "")
+    return InputError(f"signal '{pattern}' to judge is not recorded (recorded: {shown})")
+
+
 def _select(signals: np.ndarray, names: Sequence[str]) -> list[str]:
     """The Real fields matching the patterns ``names``, in order, each once."""
-    fields = [f for f in (signals.dtype.names or ()) if f != "time"]
-    real = [f for f in fields if signals.dtype[f].kind == "f"]
-    out: list[str] = []
+    dtype = signals.dtype
+    real = [f for f in (dtype.names or ()) if f != "time" and dtype[f].kind == "f"]
+    out: dict[str, None] = {}
     for pat in names:
         hits = [f for f in real if fnmatch.fnmatchcase(f, pat)]
-        if not hits and any(fnmatch.fnmatchcase(f, pat) for f in fields):
-            raise InputError(f"signal '{pat}' to judge is not Real: only Real signals are judged")
         if not hits:
-            raise InputError(
-                f"signal '{pat}' to judge is not recorded (recorded: "
-                f"{', '.join(fields[:12])}{', ...' if len(fields) > 12 else ''})"
-            )
-        out.extend(h for h in hits if h not in out)
-    return out
+            raise _not_judged(signals, pat)
+        out.update(dict.fromkeys(hits))
+    return list(out)
 
 
 def _bound_of(bound, name: str) -> float | None:
