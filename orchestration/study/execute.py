@@ -206,11 +206,58 @@ def _decimate(signals: np.ndarray, names: list[str] | None, rows: int) -> dict[s
     return {c: np.ascontiguousarray(signals[c][idx]) for c in cols}
 
 
-def _base_row(task: dict) -> dict:
-    from orchestration.study.metrics import NAN_TRACKING
+# The paper's tracking columns, until the study kinds (study-engine branch) compute them: moved
+# here from study/metrics.py, which keeps only FMI-generic metrics.
+_NAN_TRACKING = {
+    "max_force_error": NAN,
+    "rms_force_error": NAN,
+    "max_path_error": NAN,
+    "max_delta": NAN,
+    "final_W_tau_norm": NAN,
+    "final_W_n_norm": NAN,
+    "mean_force_in_defect": NAN,
+    "force_drop_in_defect": NAN,
+    "mean_delta_in_defect": NAN,
+}
 
+
+def _tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:
+    """The paper system's tracking quality (NaN for other systems or too short runs).
+
+    Windows: t >= ``spec.settle_time`` and off the surface defect (where the cooperation law
+    lowers the force on purpose; the defect has its own numbers ``force_drop_in_defect`` (N, mean
+    F_d - F_n there) and ``mean_delta_in_defect`` (m)).
+
+    Returns
+    -------
+    dict
+        ``max_force_error``, ``rms_force_error`` (N, F_d - F_n), ``max_path_error`` (m,
+        tangential), ``max_delta`` (m, normal deviation), ``final_W_tau_norm``,
+        ``final_W_n_norm`` (-), ``mean_force_in_defect`` (N), ``force_drop_in_defect`` (N),
+        ``mean_delta_in_defect`` (m).
+    """
+    if spec.kind != "paper" or len(signals) < 2:
+        return dict(_NAN_TRACKING)
+    from orchestration.paper.metrics import scenario_metrics
+
+    with np.errstate(all="ignore"):
+        m = scenario_metrics(signals, settle_time=spec.settle_time)
+    return {
+        "max_force_error": m["max_abs_force_error_off_defect"],
+        "rms_force_error": m["rms_force_error_off_defect"],
+        "max_path_error": m["max_tangential_error"],
+        "max_delta": m["max_abs_delta_off_defect"],
+        "final_W_tau_norm": float(signals["controller.W_tau_norm"][-1]),
+        "final_W_n_norm": float(signals["controller.W_n_norm"][-1]),
+        "mean_force_in_defect": m["mean_force_in_defect"],
+        "force_drop_in_defect": m["force_drop_in_defect"],
+        "mean_delta_in_defect": m["mean_delta_in_defect"],
+    }
+
+
+def _base_row(task: dict) -> dict:
     row = {k: NAN for k in ROW_KEYS}
-    row.update(NAN_TRACKING)
+    row.update(_NAN_TRACKING)
     row.update(
         {
             "run_id": task["run_id"],
@@ -286,7 +333,6 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
         bond_energy,
         coupling_defects,
         reference_diffs,
-        tracking_metrics,
     )
     from orchestration.study.stability import study_verdict
 
@@ -330,7 +376,7 @@ def execute_task(task: dict, fmus: dict[str, tuple[str, bytes]] | None = None) -
     row["real_time_factor"] = (
         span / row["wall_time_s"] if status == "stable" and row["wall_time_s"] > 0 else NAN
     )
-    row.update(tracking_metrics(signals, spec) if status == "stable" else {})
+    row.update(_tracking_metrics(signals, spec) if status == "stable" else {})
     defects = coupling_defects(signals, meta, resolved.connections)
     row["coupling_defects"] = defects
     row["coupling_defect_max"] = max(defects.values()) if defects else NAN

@@ -1,13 +1,11 @@
 """Metrics of one study run, from the signals the master recorded (every output, every point).
 
-The verdict on a run (stable, diverged or failed) is not here: it is
-:func:`orchestration.study.stability.study_verdict`, the one rule of the project. Two groups, so that the FMI-generic part knows nothing about robots:
-
-* generic coupling indicators: the coupling defect (:func:`coupling_defects`), the energy through
-  power bonds (:func:`bond_energy`), the distance from a reference run (:func:`reference_diffs`)
-  and the observed order between neighbouring steps (:func:`observed_orders`);
-* the paper system's tracking metrics (:func:`tracking_metrics`, through
-  :func:`orchestration.paper.metrics.scenario_metrics`), NaN for any other system.
+Only FMI-generic metrics, which know nothing about robots: the coupling defect
+(:func:`coupling_defects`), the energy through power bonds (:func:`bond_energy`), the distance
+from a reference run (:func:`reference_diffs`) and the observed order between neighbouring steps
+(:func:`observed_orders`). A study kind's own metrics (the paper's tracking quality) are the
+kind's (``StudyKind.metrics(signals, spec) -> dict``); the verdict on a run is
+:func:`orchestration.study.stability.study_verdict`.
 
 Every metric is computed on Real signals (float fields); signals of the other FMI types (Integer,
 Boolean, String, Enumeration) are carried in the results but enter no metric and no verdict.
@@ -30,61 +28,14 @@ import math
 import numpy as np
 
 __all__ = [
-    "tracking_metrics",
     "reference_diffs",
     "coupling_defects",
     "bond_energy",
     "received_values",
     "observed_orders",
-    "NAN_TRACKING",
 ]
 
 NAN = float("nan")
-NAN_TRACKING = {
-    "max_force_error": NAN,
-    "rms_force_error": NAN,
-    "max_path_error": NAN,
-    "max_delta": NAN,
-    "final_W_tau_norm": NAN,
-    "final_W_n_norm": NAN,
-    "mean_force_in_defect": NAN,
-    "force_drop_in_defect": NAN,
-    "mean_delta_in_defect": NAN,
-}
-
-
-def tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:
-    """The paper system's tracking quality (NaN for other systems or too short runs).
-
-    Windows: t >= ``spec.settle_time`` and off the surface defect (where the cooperation law
-    lowers the force on purpose; the defect has its own numbers ``force_drop_in_defect`` (N, mean
-    F_d - F_n there) and ``mean_delta_in_defect`` (m)).
-
-    Returns
-    -------
-    dict
-        ``max_force_error``, ``rms_force_error`` (N, F_d - F_n), ``max_path_error`` (m,
-        tangential), ``max_delta`` (m, normal deviation), ``final_W_tau_norm``,
-        ``final_W_n_norm`` (-), ``mean_force_in_defect`` (N), ``force_drop_in_defect`` (N),
-        ``mean_delta_in_defect`` (m).
-    """
-    if spec.kind != "paper" or len(signals) < 2:
-        return dict(NAN_TRACKING)
-    from orchestration.paper.metrics import scenario_metrics
-
-    with np.errstate(all="ignore"):
-        m = scenario_metrics(signals, settle_time=spec.settle_time)
-    return {
-        "max_force_error": m["max_abs_force_error_off_defect"],
-        "rms_force_error": m["rms_force_error_off_defect"],
-        "max_path_error": m["max_tangential_error"],
-        "max_delta": m["max_abs_delta_off_defect"],
-        "final_W_tau_norm": float(signals["controller.W_tau_norm"][-1]),
-        "final_W_n_norm": float(signals["controller.W_n_norm"][-1]),
-        "mean_force_in_defect": m["mean_force_in_defect"],
-        "force_drop_in_defect": m["force_drop_in_defect"],
-        "mean_delta_in_defect": m["mean_delta_in_defect"],
-    }
 
 
 def _on_common_grid(t_a, a, t_b, b):
@@ -132,35 +83,44 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
     }
     if ref is None or len(run["time"]) < 2:
         return out
-    t, tr = run["time"], ref["time"]
-    compared = [s for s in run if s != "time" and s in ref and run[s].dtype.kind == "f"]
-    per = {}
-    for s in compared:
-        a, b = _on_common_grid(t, run[s], tr, ref[s])
-        per[s] = float(np.max(np.abs(a - b))) if len(a) else NAN
+    compared = _compared(run, ref)
+    per = {s: _max_difference(run, ref, s) for s in compared}
     out["ref_max_diff"] = per
     if per:
         out["ref_max_output_diff"] = max(per.values())
     forces = [s for s in spec.force if s in compared]
     if forces:
-        a, b = _on_common_grid(
-            t,
-            np.column_stack([run[s] for s in forces]),
-            tr,
-            np.column_stack([ref[s] for s in forces]),
-        )
-        d = np.abs(a - b)
+        d = np.abs(_difference(run, ref, forces))
         out["ref_max_force_diff"] = float(np.max(d))
         out["ref_rms_force_diff"] = float(np.max(np.sqrt(np.mean(d**2, axis=0))))
     pos = [s for s in spec.position if s in compared]
     if pos:
-        a, b = _on_common_grid(
-            t, np.column_stack([run[s] for s in pos]), tr, np.column_stack([ref[s] for s in pos])
-        )
-        d = np.sqrt(np.sum((a - b) ** 2, axis=1))
+        d = np.sqrt(np.sum(_difference(run, ref, pos) ** 2, axis=1))
         out["ref_max_position_diff"] = float(np.max(d))
         out["ref_rms_position_diff"] = float(np.sqrt(np.mean(d**2)))
     return out
+
+
+def _compared(run: dict, ref: dict) -> list[str]:
+    """The Real signals of the run that the reference has too."""
+    return [s for s in run if s != "time" and s in ref and run[s].dtype.kind == "f"]
+
+
+def _max_difference(run: dict, ref: dict, name: str) -> float:
+    """max |run - ref| of one signal on the coarser grid (NaN if the runs do not overlap)."""
+    a, b = _on_common_grid(run["time"], run[name], ref["time"], ref[name])
+    return float(np.max(np.abs(a - b))) if len(a) else NAN
+
+
+def _difference(run: dict, ref: dict, names: list[str]) -> np.ndarray:
+    """run - ref of the signals ``names`` on the coarser grid, one column each."""
+    a, b = _on_common_grid(
+        run["time"],
+        np.column_stack([run[s] for s in names]),
+        ref["time"],
+        np.column_stack([ref[s] for s in names]),
+    )
+    return a - b
 
 
 def received_values(y: np.ndarray, order: int, ahead: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -264,6 +224,18 @@ def bond_energy(
     return e_r, e_s
 
 
+def _order_between(r: dict, fine: dict, metric: str) -> float:
+    """log(e/e_fine)/log(H/H_fine), NaN unless both are stable with finite positive errors."""
+    e, ef = r.get(metric, NAN), fine.get(metric, NAN)
+    if not (r["status"] == fine["status"] == "stable" and r["step"] > fine["step"]):
+        return NAN
+    if e is None or ef is None or not (math.isfinite(e) and math.isfinite(ef)):
+        return NAN
+    if not (e > 0 and ef > 0):
+        return NAN
+    return math.log(e / ef) / math.log(r["step"] / fine["step"])
+
+
 def observed_orders(rows: list[dict], metric: str) -> None:
     """Set ``observed_order`` of each row: p = log(e(H)/e(H'))/log(H/H') with H' the next finer
     step of the same scheme, extrapolation and parameters and e the row field ``metric``; NaN for
@@ -276,20 +248,6 @@ def observed_orders(rows: list[dict], metric: str) -> None:
         groups.setdefault(key, []).append(r)
     for group in groups.values():
         group.sort(key=lambda r: r["step"])
-        for i, r in enumerate(group):
-            r["observed_order"] = NAN
-            if i == 0:
-                continue
-            fine = group[i - 1]
-            e, ef = r.get(metric, NAN), fine.get(metric, NAN)
-            if (
-                r["status"] == fine["status"] == "stable"
-                and e is not None
-                and ef is not None
-                and math.isfinite(e)
-                and math.isfinite(ef)
-                and e > 0
-                and ef > 0
-                and r["step"] > fine["step"]
-            ):
-                r["observed_order"] = math.log(e / ef) / math.log(r["step"] / fine["step"])
+        group[0]["observed_order"] = NAN
+        for fine, r in zip(group, group[1:]):
+            r["observed_order"] = _order_between(r, fine, metric)
