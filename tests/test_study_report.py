@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from orchestration.paper.study_report import REPORT_EXTRAS
 from orchestration.study.report import (
     REQUIRED_KEYS,
     error_metrics,
@@ -265,7 +266,13 @@ def test_w_delta_sweep_gives_the_tradeoff_curve(tmp_path):
         extrapolation=0,
         params={"controller.w_delta": 5000.0},
     )
-    paths = write_report(tmp_path, rows, [lim], config)
+    # the trade-off is the paper kind's part of the report: without it, no trace of w_delta
+    write_report(tmp_path / "generic", rows, [lim], config)
+    generic = (tmp_path / "generic" / "report.md").read_text()
+    assert (
+        "Cooperation gain" not in generic and not (tmp_path / "generic" / "tradeoff.png").exists()
+    )
+    paths = write_report(tmp_path, rows, [lim], config, extras=REPORT_EXTRAS)
     assert (tmp_path / "tradeoff.png") in paths
     md = (tmp_path / "report.md").read_text()
     assert "## Cooperation gain (w_delta) in the defect" in md
@@ -286,7 +293,7 @@ def test_w_delta_sweep_gives_the_tradeoff_curve(tmp_path):
     # without the defect keys the report says why there is no curve
     for r in rows:
         del r["force_drop_in_defect"]
-    write_report(tmp_path / "no_defect", rows, [], config)
+    write_report(tmp_path / "no_defect", rows, [], config, extras=REPORT_EXTRAS)
     assert "no trade-off curve" in (tmp_path / "no_defect" / "report.md").read_text()
 
 

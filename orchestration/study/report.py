@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 from collections import OrderedDict
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -119,7 +120,6 @@ _STATUS_STYLE = {
     "diverged": ("x", "tab:red"),
     "failed": ("s", "black"),
 }
-_W_DELTA = "controller.w_delta"
 
 
 # ------------------------------------------------------------------------------ numbers
@@ -257,11 +257,12 @@ def fit_order(steps: Sequence[float], errors: Sequence[float]) -> tuple[float, f
     return float(p), float(math.exp(c)), len(pts)
 
 
-def error_metrics(rows: list[dict], config: dict | None = None) -> list[str]:
-    """The error metrics to plot, best first: the configured ``metrics.order_metric`` (or
-    ``report.error_metric``), then the reference differences (``ref_*`` keys) that have a finite,
-    positive value in some stable run."""
-    config = config or {}
+def _positive(row: dict, key: str) -> bool:
+    """The row has a finite, positive ``key``."""
+    return _finite(row.get(key)) and _num(row.get(key)) > 0
+
+
+def _candidate_errors(rows: list[dict], config: dict) -> list[str]:
     wanted = [
         (config.get("report") or {}).get("error_metric"),
         (config.get("metrics") or {}).get("order_metric"),
@@ -270,11 +271,20 @@ def error_metrics(rows: list[dict], config: dict | None = None) -> list[str]:
     keys += [k for k in _PREFERRED_ERRORS if k not in keys]
     for r in rows:
         keys += [k for k in r if k.startswith("ref_") and k not in keys]
-    ok = []
-    for k in keys:
-        if any(_stable(r) and _finite(r.get(k)) and _num(r.get(k)) > 0 for r in rows):
-            ok.append(k)
-    return ok
+    return keys
+
+
+def error_metrics(rows: list[dict], config: dict | None = None) -> list[str]:
+    """The error metrics to plot, best first: the configured ``metrics.order_metric`` (or
+    ``report.error_metric``), then the reference differences (``ref_*`` keys) that have a finite,
+    positive value in some stable run."""
+    keys = _candidate_errors(rows, config or {})
+    return [k for k in keys if any(_stable(r) and _positive(r, k) for r in rows)]
+
+
+def _fitted(rows: list[dict], metric: str) -> list[dict]:
+    """The stable rows with a finite step and a finite, positive ``metric``."""
+    return [r for r in rows if _stable(r) and _positive(r, metric) and _finite(r.get("step"))]
 
 
 def fitted_orders(rows: list[dict], metric: str, config: dict | None = None) -> list[dict]:
@@ -289,14 +299,7 @@ def fitted_orders(rows: list[dict], metric: str, config: dict | None = None) -> 
     varying = _varying_params(rows, config or {})
     out = []
     for key, rs in _groups(rows, varying).items():
-        good = [
-            r
-            for r in rs
-            if _stable(r)
-            and _finite(r.get(metric))
-            and _num(r.get(metric)) > 0
-            and _finite(r.get("step"))
-        ]
+        good = _fitted(rs, metric)
         if not good:
             continue
         p, c, n = fit_order([_num(r["step"]) for r in good], [_num(r[metric]) for r in good])
@@ -332,6 +335,42 @@ def _no_data(ax, text: str) -> None:
     ax.set_yticks([])
 
 
+def _fit_label(f: dict) -> str:
+    label = (
+        f"{f['label']}: p = {f['order']:.2f}"
+        if math.isfinite(f["order"])
+        else f"{f['label']}: one step"
+    )
+    return label + (" (2 points, no fit)" if f["points"] == 2 else "")
+
+
+def _error_panel(ax, rows: list[dict], metric: str, config: dict) -> None:
+    fits = {f["key"]: f for f in fitted_orders(rows, metric, config)}
+    varying = _varying_params(rows, config)
+    for i, (key, rs) in enumerate(_groups(rows, varying).items()):
+        if key not in fits:
+            continue
+        good = [r for r in rs if _stable(r) and _positive(r, metric)]
+        h = np.array([_num(r["step"]) for r in good])
+        e = np.array([_shown(metric, r[metric]) for r in good])
+        f = fits[key]
+        color = f"C{i % 10}"
+        ax.loglog(h, e, "o-", color=color, label=_fit_label(f))
+        if math.isfinite(f["order"]):
+            hh = np.geomspace(h.min(), h.max(), 20)
+            ax.loglog(
+                hh, _shown(metric, f["constant"]) * hh ** f["order"], "--", color=color, lw=0.8
+            )
+    ax.set_xlabel("communication step H [s]")
+    ax.set_ylabel(_label_of(metric))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title(
+        f"{METRIC_LABELS.get(metric, (metric, ''))[0]} against H (dashed: fit)",
+        fontsize="medium",
+    )
+
+
 def _plot_errors(path: Path, rows: list[dict], metrics: list[str], config: dict) -> Path:
     panels = metrics[:2] or [None]
     fig = Figure(figsize=(6.4 * len(panels), 4.8), layout="constrained")
@@ -339,39 +378,28 @@ def _plot_errors(path: Path, rows: list[dict], metrics: list[str], config: dict)
         ax = fig.add_subplot(1, len(panels), j + 1)
         if metric is None:
             _no_data(ax, "no stable run with a finite error against the reference")
-            continue
-        fits = {f["key"]: f for f in fitted_orders(rows, metric, config)}
-        varying = _varying_params(rows, config)
-        for i, (key, rs) in enumerate(_groups(rows, varying).items()):
-            if key not in fits:
-                continue
-            good = [r for r in rs if _stable(r) and _finite(r.get(metric)) and _num(r[metric]) > 0]
-            h = np.array([_num(r["step"]) for r in good])
-            e = np.array([_shown(metric, r[metric]) for r in good])
-            f = fits[key]
-            color = f"C{i % 10}"
-            label = (
-                f"{f['label']}: p = {f['order']:.2f}"
-                if math.isfinite(f["order"])
-                else f"{f['label']}: one step"
-            )
-            if f["points"] == 2:
-                label += " (2 points, no fit)"
-            ax.loglog(h, e, "o-", color=color, label=label)
-            if math.isfinite(f["order"]):
-                hh = np.geomspace(h.min(), h.max(), 20)
-                ax.loglog(
-                    hh, _shown(metric, f["constant"]) * hh ** f["order"], "--", color=color, lw=0.8
-                )
-        ax.set_xlabel("communication step H [s]")
-        ax.set_ylabel(_label_of(metric))
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="small")
-        ax.set_title(
-            f"{METRIC_LABELS.get(metric, (metric, ''))[0]} against H (dashed: fit)",
-            fontsize="medium",
-        )
+        else:
+            _error_panel(ax, rows, metric, config)
     return _save(fig, path)
+
+
+def _work_panel(ax, rows: list[dict], metric: str, cost: str, varying: list[str]) -> bool:
+    """Error against ``cost`` per configuration; False if no run has both."""
+    drawn = False
+    for i, (key, rs) in enumerate(_groups(rows, varying).items()):
+        good = [r for r in rs if _stable(r) and _positive(r, metric) and _positive(r, cost)]
+        if not good:
+            continue
+        good.sort(key=lambda r: _num(r[cost]))
+        ax.loglog(
+            [_num(r[cost]) for r in good],
+            [_shown(metric, r[metric]) for r in good],
+            "o-",
+            color=f"C{i % 10}",
+            label=_key_label(key),
+        )
+        drawn = True
+    return drawn
 
 
 def _plot_work_precision(path: Path, rows: list[dict], metric: str | None, config: dict) -> Path:
@@ -383,29 +411,7 @@ def _plot_work_precision(path: Path, rows: list[dict], metric: str | None, confi
         if metric is None:
             _no_data(ax, "no stable run with a finite error against the reference")
             continue
-        drawn = False
-        for i, (key, rs) in enumerate(_groups(rows, varying).items()):
-            good = [
-                r
-                for r in rs
-                if _stable(r)
-                and _finite(r.get(metric))
-                and _num(r[metric]) > 0
-                and _finite(r.get(cost))
-                and _num(r[cost]) > 0
-            ]
-            if not good:
-                continue
-            good.sort(key=lambda r: _num(r[cost]))
-            ax.loglog(
-                [_num(r[cost]) for r in good],
-                [_shown(metric, r[metric]) for r in good],
-                "o-",
-                color=f"C{i % 10}",
-                label=_key_label(key),
-            )
-            drawn = True
-        if not drawn:
+        if not _work_panel(ax, rows, metric, cost, varying):
             _no_data(ax, f"no run with both an error and {cost}")
             continue
         ax.set_xlabel(xlabel)
@@ -422,95 +428,88 @@ def _limit_key(lim: StabilityLimit) -> tuple | None:
     return (str(lim.scheme), int(lim.extrapolation) if lim.extrapolation is not None else -1)
 
 
-def _plot_stability_map(
-    path: Path, rows: list[dict], limits: list[StabilityLimit], config: dict
-) -> Path:
-    varying = _varying_params(rows, config)
-    groups = _groups(rows, varying)
+def _limit_fits(lim: StabilityLimit, key: tuple) -> bool:
+    """The limit belongs to the column ``key``: same scheme and order, and its own parameters
+    agree with the column's swept ones."""
+    cells = dict(key[2])
+    return _limit_key(lim) == key[:2] and all(
+        cells.get(n, _hashable(v)) == _hashable(v) for n, v in (lim.params or {}).items()
+    )
+
+
+def _map_columns(rows: list[dict], limits: list[StabilityLimit], config: dict) -> list[tuple]:
+    """(label, runs, limits) per column of the stability map: a limit goes to the first column
+    of its scheme and order whose swept parameters agree with the limit's own (a limit without
+    parameters: the first column of its kind), else to a column of its own."""
     columns: list[tuple[str, list[dict], list[StabilityLimit]]] = []
     used: set[int] = set()
-    for key, rs in groups.items():
-        # a limit goes to the first column of its scheme and order whose swept parameters agree
-        # with the limit's own (a limit without parameters: the first column of its kind)
-        cells = dict(key[2])
-        mine = [
-            lim
-            for lim in limits
-            if id(lim) not in used
-            and _limit_key(lim) == key[:2]
-            and all(
-                cells.get(n, _hashable(v)) == _hashable(v) for n, v in (lim.params or {}).items()
-            )
-        ]
+    for key, rs in _groups(rows, _varying_params(rows, config)).items():
+        mine = [lim for lim in limits if id(lim) not in used and _limit_fits(lim, key)]
         used.update(id(lim) for lim in mine)
         columns.append((_key_label(key), rs, mine))
-    for lim in limits:
-        if id(lim) not in used:
-            columns.append((lim.label or "limit", [], [lim]))
-    fig = Figure(figsize=(max(6.4, 1.6 * len(columns) + 4.0), 5.2), layout="constrained")
-    ax = fig.add_subplot(1, 1, 1)
-    if not columns:
-        _no_data(ax, "no runs")
-        return _save(fig, path)
-    for x, (_, rs, lims) in enumerate(columns):
-        for status, (marker, color) in _STATUS_STYLE.items():
-            hs = [
-                _num(r["step"]) for r in rs if r.get("status") == status and _finite(r.get("step"))
-            ]
-            if hs:
-                ax.scatter([x] * len(hs), hs, marker=marker, color=color, s=40, zorder=3)
-        for lim in lims:
-            ev_s = [float(h) for h, ok, _ in lim.evaluations if ok]
-            ev_u = [float(h) for h, ok, _ in lim.evaluations if not ok]
-            ax.scatter(
-                [x + 0.22] * len(ev_s),
-                ev_s,
-                marker="o",
-                facecolors="none",
-                edgecolors="tab:green",
-                s=18,
-                zorder=3,
-            )
-            ax.scatter([x + 0.22] * len(ev_u), ev_u, marker="x", color="tab:red", s=18, zorder=3)
-            a, b = lim.bracket
-            if a is not None and b is not None:
-                est = lim.estimate
-                ax.errorbar(
-                    [x + 0.22],
-                    [est],
-                    yerr=[[est - a], [b - est]],
-                    fmt="D",
-                    color="tab:orange",
-                    ms=8,
-                    capsize=8,
-                    capthick=2,
-                    lw=2,
-                    zorder=4,
-                )
-                ax.annotate(
-                    f"{format_value(a, 4)} .. {format_value(b, 4)} s",
-                    (x + 0.3, est),
-                    textcoords="offset points",
-                    xytext=(4, -3),
-                    fontsize="x-small",
-                )
-            elif a is not None or b is not None:
-                ax.plot(
-                    [x + 0.22],
-                    [a if a is not None else b],
-                    marker="^" if a else "v",
-                    color="tab:orange",
-                    ms=9,
-                )
-            if lim.theory is not None and math.isfinite(lim.theory) and lim.theory > 0:
-                ax.plot([x - 0.4, x + 0.26], [lim.theory] * 2, "--", color="tab:blue", lw=1.2)
-    ax.set_yscale("log")
-    ax.set_xticks(
-        range(len(columns)), [c[0] for c in columns], rotation=20, ha="right", fontsize="small"
+    columns += [(lim.label or "limit", [], [lim]) for lim in limits if id(lim) not in used]
+    return columns
+
+
+def _draw_runs(ax, x: int, rs: list[dict]) -> None:
+    for status, (marker, color) in _STATUS_STYLE.items():
+        hs = [_num(r["step"]) for r in rs if r.get("status") == status and _finite(r.get("step"))]
+        if hs:
+            ax.scatter([x] * len(hs), hs, marker=marker, color=color, s=40, zorder=3)
+
+
+def _draw_bracket(ax, x: int, lim: StabilityLimit) -> None:
+    a, b = lim.bracket
+    if a is not None and b is not None:
+        est = lim.estimate
+        ax.errorbar(
+            [x + 0.22],
+            [est],
+            yerr=[[est - a], [b - est]],
+            fmt="D",
+            color="tab:orange",
+            ms=8,
+            capsize=8,
+            capthick=2,
+            lw=2,
+            zorder=4,
+        )
+        ax.annotate(
+            f"{format_value(a, 4)} .. {format_value(b, 4)} s",
+            (x + 0.3, est),
+            textcoords="offset points",
+            xytext=(4, -3),
+            fontsize="x-small",
+        )
+    elif a is not None or b is not None:
+        ax.plot(
+            [x + 0.22],
+            [a if a is not None else b],
+            marker="^" if a else "v",
+            color="tab:orange",
+            ms=9,
+        )
+
+
+def _draw_limit(ax, x: int, lim: StabilityLimit) -> None:
+    ev_s = [float(h) for h, ok, _ in lim.evaluations if ok]
+    ev_u = [float(h) for h, ok, _ in lim.evaluations if not ok]
+    ax.scatter(
+        [x + 0.22] * len(ev_s),
+        ev_s,
+        marker="o",
+        facecolors="none",
+        edgecolors="tab:green",
+        s=18,
+        zorder=3,
     )
-    ax.set_xlim(-0.6, len(columns) - 0.4)
-    ax.set_ylabel("communication step H [s]")
-    ax.grid(True, axis="y", which="both", alpha=0.3)
+    ax.scatter([x + 0.22] * len(ev_u), ev_u, marker="x", color="tab:red", s=18, zorder=3)
+    _draw_bracket(ax, x, lim)
+    if lim.theory is not None and math.isfinite(lim.theory) and lim.theory > 0:
+        ax.plot([x - 0.4, x + 0.26], [lim.theory] * 2, "--", color="tab:blue", lw=1.2)
+
+
+def _map_legend(ax, limits: list[StabilityLimit]) -> None:
     handles = [
         Line2D([], [], ls="", marker=m, color=c, label=s) for s, (m, c) in _STATUS_STYLE.items()
     ]
@@ -527,8 +526,41 @@ def _plot_stability_map(
             Line2D([], [], color="tab:blue", ls="--", label="theory"),
         ]
     ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+
+
+def _plot_stability_map(
+    path: Path, rows: list[dict], limits: list[StabilityLimit], config: dict
+) -> Path:
+    columns = _map_columns(rows, limits, config)
+    fig = Figure(figsize=(max(6.4, 1.6 * len(columns) + 4.0), 5.2), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    if not columns:
+        _no_data(ax, "no runs")
+        return _save(fig, path)
+    for x, (_, rs, lims) in enumerate(columns):
+        _draw_runs(ax, x, rs)
+        for lim in lims:
+            _draw_limit(ax, x, lim)
+    ax.set_yscale("log")
+    ax.set_xticks(
+        range(len(columns)), [c[0] for c in columns], rotation=20, ha="right", fontsize="small"
+    )
+    ax.set_xlim(-0.6, len(columns) - 0.4)
+    ax.set_ylabel("communication step H [s]")
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    _map_legend(ax, limits)
     ax.set_title("stability map: runs by step and configuration", fontsize="medium")
     return _save(fig, path)
+
+
+def _common_columns(arrays: list) -> list[str]:
+    """The numeric columns every array has (strings are not plotted)."""
+    first = arrays[0].dtype
+    return [
+        n
+        for n in first.names
+        if n != "time" and first[n].kind in "fiub" and all(n in a.dtype.names for a in arrays)
+    ]
 
 
 def _signal_columns(signals: dict, config: dict) -> list[str]:
@@ -536,13 +568,7 @@ def _signal_columns(signals: dict, config: dict) -> list[str]:
     arrays = [a for a in signals.values() if a is not None and getattr(a.dtype, "names", None)]
     if not arrays:
         return []
-    common = [
-        n
-        for n in arrays[0].dtype.names
-        if n != "time"
-        and all(n in a.dtype.names for a in arrays)
-        and arrays[0].dtype[n].kind in "fiub"
-    ]  # strings are not plotted
+    common = _common_columns(arrays)
     if wanted:
         return [n for n in wanted if n in common][:3]
     for preferred in (["plant.F_n", "controller.delta"], ["mass.x", "mass.v"]):
@@ -598,6 +624,28 @@ def _reference_of(signals: dict, rows: list[dict]):
     return key, signals[key]
 
 
+def _on_reference(sig, ref, column: str, scale: float = 1.0) -> np.ndarray:
+    """The reference's ``column`` interpolated onto the times of ``sig``, times ``scale``."""
+    t = np.asarray(sig["time"], dtype=float)
+    return np.interp(t, np.asarray(ref["time"], float), np.asarray(ref[column], float) * scale)
+
+
+def _largest_of_runs(signals: dict, ref_id, ref, c: str) -> dict | None:
+    """The run, time and value (SI) of the largest |y - y_ref| of column ``c``."""
+    best = None
+    for run_id, sig in signals.items():
+        if run_id == ref_id or sig is None or len(sig) < 2:
+            continue
+        d = np.abs(np.asarray(sig[c], dtype=float) - _on_reference(sig, ref, c))
+        if not np.isfinite(d).any():
+            continue
+        i = int(np.nanargmax(d))
+        if best is None or d[i] > best["value"]:
+            t = float(sig["time"][i])
+            best = {"column": c, "run_id": run_id, "time": t, "value": float(d[i])}
+    return best
+
+
 def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | None:
     """Where the runs differ most from the reference, per plotted signal: for the first signal
     column, the run, the time and the value (in the shown unit) of the largest |y - y_ref|
@@ -607,24 +655,10 @@ def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | 
     ref_id, ref = _reference_of(signals, rows)
     if not cols or ref is None:
         return None
-    c = cols[0]
-    unit, scale = _unit(c)
-    best = None
-    for run_id, sig in signals.items():
-        if run_id == ref_id or sig is None or len(sig) < 2:
-            continue
-        t = np.asarray(sig["time"], dtype=float)
-        d = np.abs(
-            np.asarray(sig[c], dtype=float)
-            - np.interp(t, np.asarray(ref["time"], float), np.asarray(ref[c], float))
-        )
-        if not np.isfinite(d).any():
-            continue
-        i = int(np.nanargmax(d))
-        if best is None or d[i] > best["value"]:
-            best = {"column": c, "run_id": run_id, "time": float(t[i]), "value": float(d[i])}
+    best = _largest_of_runs(signals, ref_id, ref, cols[0])
     if best is None or not best["value"] > 0:
         return None  # no run differs from the reference anywhere
+    unit, scale = _unit(cols[0])
     t_ref = np.asarray(ref["time"], dtype=float)
     duration = float(t_ref[-1] - t_ref[0]) if len(t_ref) > 1 else 0.0
     half = max(0.02 * duration, 0.05)
@@ -649,6 +683,81 @@ def _run_label(run_id: str, r: dict) -> str:
     return label
 
 
+def _stable_ranges(signals: dict, by_id: dict, ref_id, cols: list[str]) -> dict:
+    """Per column, [min, max] (shown unit) over the reference and the stable runs."""
+    out = {c: [math.inf, -math.inf] for c in cols}
+    for run_id, sig in signals.items():
+        if sig is None or not len(sig):
+            continue
+        if run_id != ref_id and by_id.get(run_id, {}).get("status") != "stable":
+            continue
+        for c in cols:
+            y = np.asarray(sig[c], dtype=float) * _unit(c)[1]
+            y = y[np.isfinite(y)]
+            if len(y):
+                out[c] = [min(out[c][0], y.min()), max(out[c][1], y.max())]
+    return out
+
+
+def _draw_signal(grid, cols, i: int, run_id: str, sig, by_id: dict, ref_id, ref, where) -> None:
+    """One run in every row of the grid: the signal, and its difference to the reference."""
+    is_ref = run_id == ref_id
+    style = (
+        dict(lw=1.2, ls="--", color="black", zorder=3)
+        if is_ref
+        else dict(lw=0.9, color=f"C{i % 10}", zorder=2)
+    )
+    label = _run_label(run_id, by_id.get(run_id, {})) + (
+        " = reference" if is_ref and run_id != REFERENCE_KEY else ""
+    )
+    t = np.asarray(sig["time"], dtype=float)
+    for row_axes, c in zip(grid, cols):
+        scale = _unit(c)[1]
+        y = np.asarray(sig[c], dtype=float) * scale
+        row_axes[0].plot(t, y, label=label, **style)
+        if where and not is_ref:
+            d = np.abs(y - _on_reference(sig, ref, c, scale))
+            d = np.where(d > 0, d, np.nan)  # exact agreement has no logarithm
+            for ax in row_axes[1:]:
+                ax.plot(t, d, lw=0.9, color=style["color"], label=label)
+
+
+def _format_signal_row(row_axes, c: str, stable_range, where) -> None:
+    ax = row_axes[0]
+    ax.set_ylabel(_axis_label(c))
+    ax.grid(True, alpha=0.3)
+    lo, hi = stable_range
+    y0, y1 = ax.get_ylim()
+    if math.isfinite(lo) and hi > lo and (y1 - y0) > 3 * (hi - lo):
+        pad = 0.15 * (hi - lo)
+        ax.set_ylim(lo - pad, hi + pad)  # a diverged run would hide the stable ones
+        ax.set_title("y range of the stable runs (diverged runs clipped)", fontsize="small")
+    if not where:
+        return
+    unit = _unit(c)[0]
+    for ax in row_axes[1:]:
+        ax.set_yscale("log")
+        ax.set_ylabel(f"|{c} - reference|" + (f" [{unit}]" if unit else ""))
+        ax.grid(True, which="both", alpha=0.3)
+    row_axes[2].set_xlim(*where["window"])
+    _autoscale_visible_log(row_axes[2])
+
+
+def _signal_titles(fig, grid, where) -> None:
+    if where:
+        grid[0][1].set_title("difference to the reference, whole run", fontsize="small")
+        grid[0][2].set_title(
+            f"zoom: {where['window'][0]:.3g} .. {where['window'][1]:.3g} s (largest difference)",
+            fontsize="small",
+        )
+    grid[0][0].legend(fontsize="small", loc="best")
+    for ax in grid[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(
+        "signals of selected runs" + (" and their difference to the reference" if where else "")
+    )
+
+
 def signals_figure(signals: dict, rows: list[dict], config: dict) -> Figure | None:
     """Per signal column: the runs and the reference (dashed, on top); with a reference, also
     |y - y_ref| on a log scale over the whole run and zoomed into the window of the largest
@@ -662,78 +771,13 @@ def signals_figure(signals: dict, rows: list[dict], config: dict) -> Figure | No
     ncol = 3 if where else 1
     fig = Figure(figsize=(5 * ncol if where else 10, 2.8 * len(cols) + 0.8), layout="constrained")
     grid = fig.subplots(len(cols), ncol, squeeze=False)
-    stable_range = {c: [math.inf, -math.inf] for c in cols}
-    for run_id, sig in signals.items():
-        if (
-            sig is not None
-            and len(sig)
-            and (run_id == ref_id or by_id.get(run_id, {}).get("status") == "stable")
-        ):
-            for c in cols:
-                y = np.asarray(sig[c], dtype=float) * _unit(c)[1]
-                y = y[np.isfinite(y)]
-                if len(y):
-                    stable_range[c] = [
-                        min(stable_range[c][0], y.min()),
-                        max(stable_range[c][1], y.max()),
-                    ]
+    ranges = _stable_ranges(signals, by_id, ref_id, cols)
     for i, (run_id, sig) in enumerate(signals.items()):
-        if sig is None or not len(sig):
-            continue
-        is_ref = run_id == ref_id
-        style = (
-            dict(lw=1.2, ls="--", color="black", zorder=3)
-            if is_ref
-            else dict(lw=0.9, color=f"C{i % 10}", zorder=2)
-        )
-        label = _run_label(run_id, by_id.get(run_id, {})) + (
-            " = reference" if is_ref and run_id != REFERENCE_KEY else ""
-        )
-        t = np.asarray(sig["time"], dtype=float)
-        for row_axes, c in zip(grid, cols):
-            scale = _unit(c)[1]
-            y = np.asarray(sig[c], dtype=float) * scale
-            row_axes[0].plot(t, y, label=label, **style)
-            if where and not is_ref:
-                d = np.abs(
-                    y
-                    - np.interp(
-                        t, np.asarray(ref["time"], float), np.asarray(ref[c], float) * scale
-                    )
-                )
-                d = np.where(d > 0, d, np.nan)  # exact agreement has no logarithm
-                for ax in row_axes[1:]:
-                    ax.plot(t, d, lw=0.9, color=style["color"], label=label)
+        if sig is not None and len(sig):
+            _draw_signal(grid, cols, i, run_id, sig, by_id, ref_id, ref, where)
     for row_axes, c in zip(grid, cols):
-        ax = row_axes[0]
-        ax.set_ylabel(_axis_label(c))
-        ax.grid(True, alpha=0.3)
-        lo, hi = stable_range[c]
-        y0, y1 = ax.get_ylim()
-        if math.isfinite(lo) and hi > lo and (y1 - y0) > 3 * (hi - lo):
-            pad = 0.15 * (hi - lo)
-            ax.set_ylim(lo - pad, hi + pad)  # a diverged run would hide the stable ones
-            ax.set_title("y range of the stable runs (diverged runs clipped)", fontsize="small")
-        if where:
-            unit = _unit(c)[0]
-            for ax in row_axes[1:]:
-                ax.set_yscale("log")
-                ax.set_ylabel(f"|{c} - reference|" + (f" [{unit}]" if unit else ""))
-                ax.grid(True, which="both", alpha=0.3)
-            row_axes[2].set_xlim(*where["window"])
-            _autoscale_visible_log(row_axes[2])
-    if where:
-        grid[0][1].set_title("difference to the reference, whole run", fontsize="small")
-        grid[0][2].set_title(
-            f"zoom: {where['window'][0]:.3g} .. {where['window'][1]:.3g} s (largest difference)",
-            fontsize="small",
-        )
-    grid[0][0].legend(fontsize="small", loc="best")
-    for ax in grid[-1]:
-        ax.set_xlabel("time [s]")
-    fig.suptitle(
-        "signals of selected runs" + (" and their difference to the reference" if where else "")
-    )
+        _format_signal_row(row_axes, c, ranges[c], where)
+    _signal_titles(fig, grid, where)
     return fig
 
 
@@ -755,30 +799,133 @@ def _plot_signals(path: Path, signals: dict, rows: list[dict], config: dict) -> 
     return None if fig is None else _save(fig, path)
 
 
-def _tradeoff_rows(rows: list[dict]) -> list[dict]:
-    return [
-        r
-        for r in rows
-        if _stable(r)
-        and _W_DELTA in (r.get("params") or {})
-        and _finite(r.get("force_drop_in_defect"))
-        and _finite(r.get("mean_delta_in_defect"))
-    ]
+# ------------------------------------------------------------------------------ trade-offs
 
 
-def _plot_tradeoff(path: Path, rows: list[dict]) -> Path:
+@dataclass(frozen=True)
+class TradeoffAxis:
+    """One metric of a :class:`Tradeoff`: the row key and how the report names it.
+
+    Attributes
+    ----------
+    metric : str
+        Row key (SI; shown times :data:`METRIC_SCALE`, in the unit of :data:`METRIC_LABELS`).
+    short : str
+        Name in the table header ("force drop").
+    text : str
+        Name in the findings ("force drop in the defect").
+    axis : str
+        Axis label without the unit.
+    """
+
+    metric: str
+    short: str
+    text: str
+    axis: str
+
+    @property
+    def unit(self) -> str:
+        return METRIC_LABELS.get(self.metric, (self.metric, ""))[1]
+
+    def shown(self, row: dict) -> float:
+        return _shown(self.metric, row[self.metric])
+
+
+@dataclass(frozen=True)
+class Tradeoff:
+    """Two metrics of the stable runs of a sweep of one parameter against each other, one curve
+    per step (and scheme and order): a figure, a table, and findings (the range over the swept
+    values and how much a step changes it). A study kind contributes its trade-offs to
+    :func:`write_report` (``extras``); the report has none of its own.
+
+    Attributes
+    ----------
+    parameter : str
+        The swept parameter ("instance.variable").
+    unit : str
+        Its unit, for the texts.
+    title : str
+        Name of the trade-off ("Cooperation gain"); the section is "title (variable)" + ``where``.
+    x, y : TradeoffAxis
+        The metrics on the x and y axis.
+    where : str
+        Appended to the section heading (" in the defect").
+    plot_title : str
+        Title of the figure.
+    figure : str
+        File name of the figure.
+    """
+
+    parameter: str
+    unit: str
+    title: str
+    x: TradeoffAxis
+    y: TradeoffAxis
+    where: str = ""
+    plot_title: str = ""
+    figure: str = "tradeoff.png"
+
+    @property
+    def short(self) -> str:
+        return self.parameter.split(".")[-1]
+
+    def value(self, row: dict) -> float:
+        return _num(row["params"][self.parameter])
+
+    def swept(self, rows: list[dict]) -> bool:
+        return any(self.parameter in (r.get("params") or {}) for r in rows)
+
+    def rows(self, rows: list[dict]) -> list[dict]:
+        """The stable runs of the sweep with both metrics."""
+        return [
+            r
+            for r in rows
+            if _stable(r)
+            and self.parameter in (r.get("params") or {})
+            and _finite(r.get(self.x.metric))
+            and _finite(r.get(self.y.metric))
+        ]
+
+    def figures(self, out_dir: Path, rows: list[dict]) -> list[Path]:
+        good = self.rows(rows)
+        return [_plot_tradeoff(out_dir / self.figure, good, self)] if good else []
+
+    def findings(self, rows: list[dict]) -> list[str]:
+        good = self.rows(rows)
+        return _tradeoff_findings(good, self) if good else []
+
+    def sections(self, rows: list[dict]) -> list[str]:
+        good = self.rows(rows)
+        if good:
+            return _tradeoff_table(good, self)
+        if self.swept(rows):
+            return [
+                f"## {self.title} ({self.short})",
+                "",
+                f"No stable run of the {self.short} sweep has {self.y.metric} and "
+                f"{self.x.metric}: no trade-off curve.",
+                "",
+            ]
+        return []
+
+
+def _curves(rows: list[dict]) -> dict[tuple, list[dict]]:
+    """The rows by (step, scheme, extrapolation order)."""
+    curves: dict[tuple, list[dict]] = {}
+    for r in rows:
+        k = r.get("extrapolation")
+        key = (_num(r["step"]), str(r.get("scheme")), int(_num(k)) if _finite(k) else -1)
+        curves.setdefault(key, []).append(r)
+    return curves
+
+
+def _plot_tradeoff(path: Path, rows: list[dict], spec: Tradeoff) -> Path:
     fig = Figure(figsize=(7.5, 5.2), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
-    curves: dict[tuple, list[dict]] = {}
-    for r in _tradeoff_rows(rows):
-        k = r.get("extrapolation")
-        curves.setdefault(
-            (_num(r["step"]), str(r.get("scheme")), int(_num(k)) if _finite(k) else -1), []
-        ).append(r)
-    for i, (key, rs) in enumerate(sorted(curves.items())):
-        rs.sort(key=lambda r: _num(r["params"][_W_DELTA]))
-        x = [1e3 * _num(r["mean_delta_in_defect"]) for r in rs]
-        y = [_num(r["force_drop_in_defect"]) for r in rs]
+    for i, (key, rs) in enumerate(sorted(_curves(rows).items())):
+        rs.sort(key=spec.value)
+        x = [spec.x.shown(r) for r in rs]
+        y = [spec.y.shown(r) for r in rs]
         h, scheme, k = key
         ax.plot(
             x,
@@ -790,18 +937,80 @@ def _plot_tradeoff(path: Path, rows: list[dict]) -> Path:
         if i == 0:
             for r, xi, yi in zip(rs, x, y):
                 ax.annotate(
-                    f"w_delta={format_value(r['params'][_W_DELTA], 4)}",
+                    f"{spec.short}={format_value(spec.value(r), 4)}",
                     (xi, yi),
                     textcoords="offset points",
                     xytext=(5, 5),
                     fontsize="x-small",
                 )
-    ax.set_xlabel("mean path deviation delta in the defect [mm]")
-    ax.set_ylabel("force drop F_d - F_n in the defect [N]")
+    ax.set_xlabel(f"{spec.x.axis} [{spec.x.unit}]")
+    ax.set_ylabel(f"{spec.y.axis} [{spec.y.unit}]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
-    ax.set_title("cooperation gain: force against path in the defect", fontsize="medium")
+    ax.set_title(spec.plot_title, fontsize="medium")
     return _save(fig, path)
+
+
+def _spread(rows: list[dict], axis: TradeoffAxis) -> float:
+    """max - min of the metric over ``rows``, in the shown unit."""
+    values = [_num(r[axis.metric]) for r in rows]
+    return METRIC_SCALE.get(axis.metric, 1.0) * (max(values) - min(values))
+
+
+def _tradeoff_findings(rows: list[dict], spec: Tradeoff) -> list[str]:
+    lo, hi = min(rows, key=spec.value), max(rows, key=spec.value)
+    x, y = spec.x, spec.y
+    out = [
+        f"- {spec.title}: from {spec.short} = {format_value(spec.value(lo), 4)} "
+        f"to {format_value(spec.value(hi), 4)} {spec.unit} the {y.text} "
+        f"goes from {format_value(y.shown(lo))} to "
+        f"{format_value(y.shown(hi))} {y.unit} and the {x.text} from "
+        f"{format_value(x.shown(lo))} to "
+        f"{format_value(x.shown(hi))} {x.unit} "
+        f"(H = {format_value(lo['step'], 4)} s, {lo.get('scheme')})."
+    ]
+    by_value: dict[float, list[dict]] = {}
+    for r in rows:
+        by_value.setdefault(spec.value(r), []).append(r)
+    spread = [
+        (_spread(rs, y), _spread(rs, x))
+        for rs in by_value.values()
+        if len({_num(r["step"]) for r in rs}) > 1
+    ]
+    if spread:
+        steps = sorted({_num(r["step"]) for r in rows})
+        out.append(
+            f"- Step-size dependence of the trade-off: over H = "
+            f"{format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s the {y.short} "
+            f"at one {spec.short} varies by at most "
+            f"{format_value(max(a for a, _ in spread))} {y.unit} and the {x.text} by at "
+            f"most {format_value(max(b for _, b in spread))} {x.unit}."
+        )
+    return out
+
+
+def _tradeoff_table(rows: list[dict], spec: Tradeoff) -> list[str]:
+    ordered = sorted(rows, key=lambda r: (_num(r["step"]), spec.value(r)))
+    body = [
+        [
+            format_value(spec.value(r), 5),
+            format_value(r["step"], 4),
+            r.get("scheme"),
+            format_value(r.get("extrapolation")),
+            format_value(spec.y.shown(r), 4),
+            format_value(spec.x.shown(r), 4),
+        ]
+        for r in ordered
+    ]
+    header = [
+        f"{spec.short} [{spec.unit}]",
+        "step [s]",
+        "scheme",
+        "k",
+        f"{spec.y.short} [{spec.y.unit}]",
+        f"{spec.x.short} [{spec.x.unit}]",
+    ]
+    return [f"## {spec.title} ({spec.short}){spec.where}", ""] + _table(header, body) + [""]
 
 
 # ------------------------------------------------------------------------------ Markdown
@@ -812,53 +1021,68 @@ def _params_text(row: dict, varying: list[str]) -> str:
     return ", ".join(f"{n}={_param_text(p.get(n))}" for n in varying if n in p) or "-"
 
 
-def _summary(rows: list[dict], config: dict, varying: list[str]) -> list[str]:
-    n = len(rows)
+def _counts_line(rows: list[dict]) -> str:
     counts = {
         s: sum(1 for r in rows if r.get("status") == s) for s in ("stable", "diverged", "failed")
     }
+    return (
+        f"{len(rows)} runs: {counts['stable']} stable, {counts['diverged']} diverged, "
+        f"{counts['failed']} failed."
+    )
+
+
+def _grid_line(rows: list[dict]) -> list[str]:
     steps = sorted({_num(r.get("step")) for r in rows if _finite(r.get("step"))})
+    if not steps:
+        return []
     schemes = list(OrderedDict.fromkeys(str(r.get("scheme")) for r in rows))
     ks = sorted({int(_num(r["extrapolation"])) for r in rows if _finite(r.get("extrapolation"))})
-    lines = [
-        f"{n} runs: {counts['stable']} stable, {counts['diverged']} diverged, "
-        f"{counts['failed']} failed."
+    return [
+        f"Steps: {format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s "
+        f"({len(steps)} values); schemes: {', '.join(schemes)}; extrapolation "
+        f"orders: {', '.join(map(str, ks)) or 'n/a'}."
     ]
-    if steps:
-        lines.append(
-            f"Steps: {format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s "
-            f"({len(steps)} values); schemes: {', '.join(schemes)}; extrapolation "
-            f"orders: {', '.join(map(str, ks)) or 'n/a'}."
-        )
-    if varying:
 
-        def order(text: str):  # numbers by value (0, 5000, 10000), anything else after them
-            x = _num(json.loads(text)) if text not in ("null", "") else math.nan
-            return (0, x, text) if math.isfinite(x) else (1, 0.0, text)
 
-        vals = {
-            v: sorted(
-                {json.dumps((r.get("params") or {}).get(v), default=str) for r in rows}, key=order
-            )
-            for v in varying
-        }
-        lines.append(
-            "Swept parameters: "
-            + "; ".join(f"{v} = {', '.join(vs)}" for v, vs in vals.items())
-            + "."
+def _by_value(text: str):
+    """Sort key of a JSON value: numbers by value (0, 5000, 10000), anything else after them."""
+    x = _num(json.loads(text)) if text not in ("null", "") else math.nan
+    return (0, x, text) if math.isfinite(x) else (1, 0.0, text)
+
+
+def _params_line(rows: list[dict], varying: list[str]) -> list[str]:
+    if not varying:
+        return []
+    vals = {
+        v: sorted(
+            {json.dumps((r.get("params") or {}).get(v), default=str) for r in rows}, key=_by_value
         )
-    extra = []
-    for key, what in (
-        ("stop_time", "stop time {} s"),
-        ("reference", "reference: {}"),
-        ("system", "system: {}"),
-    ):
-        if config.get(key) not in (None, ""):
-            extra.append(what.format(config[key]))
-    if extra:
-        text = "; ".join(extra)
-        lines.append(text[0].upper() + text[1:] + ".")
-    return [" ".join(lines)]
+        for v in varying
+    }
+    return [
+        "Swept parameters: " + "; ".join(f"{v} = {', '.join(vs)}" for v, vs in vals.items()) + "."
+    ]
+
+
+def _config_line(config: dict) -> list[str]:
+    extra = [
+        what.format(config[key])
+        for key, what in (
+            ("stop_time", "stop time {} s"),
+            ("reference", "reference: {}"),
+            ("system", "system: {}"),
+        )
+        if config.get(key) not in (None, "")
+    ]
+    if not extra:
+        return []
+    text = "; ".join(extra)
+    return [text[0].upper() + text[1:] + "."]
+
+
+def _summary(rows: list[dict], config: dict, varying: list[str]) -> list[str]:
+    lines = [_counts_line(rows)] + _grid_line(rows) + _params_line(rows, varying)
+    return [" ".join(lines + _config_line(config))]
 
 
 def _limits_section(limits: list[StabilityLimit]) -> list[str]:
@@ -894,297 +1118,297 @@ def _limits_section(limits: list[StabilityLimit]) -> list[str]:
     return _table(head, body)
 
 
-def _findings(rows, limits, orders, metric, varying, tradeoff) -> list[str]:
-    out = []
-    for f in orders:
-        unit = METRIC_LABELS.get(metric, (metric, ""))[1]
-        unit = f" {unit}" if unit else ""
-        if math.isfinite(f["order"]):
-            text = (
-                f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
-                f"order p = {f['order']:.2f} ({f['points']} steps, "
-                f"{format_value(_shown(metric, f['error_at_max']))}{unit} at H = "
-                f"{format_value(f['step_max'], 4)} s to "
-                f"{format_value(_shown(metric, f['error_at_min']))}{unit} at H = "
-                f"{format_value(f['step_min'], 4)} s)"
-            )
-            if f["points"] == 2:
-                text += (
-                    "; through 2 points only, the slope of a line, not a fit: a third step "
-                    "would check it"
-                )
-            out.append(text + ".")
-        else:
-            out.append(
-                f"- {f['label']}: one stable step only (H = {format_value(f['step_min'], 4)}"
-                f" s, {format_value(_shown(metric, f['error_at_min']))}{unit}); no order "
-                f"can be fitted."
-            )
-    for lim in limits:
-        a, b = lim.bracket
-        if a is not None and b is not None:
-            text = (
-                f"- Largest stable step, {lim.label}: {format_value(a, 5)} s (unstable at "
-                f"{format_value(b, 5)} s)"
-            )
-            d = lim.relative_difference()
-            if d is not None:
-                text += f"; theory {format_value(lim.theory, 5)} s, estimate {100 * d:+.2f} %"
-            out.append(text + ".")
-        elif a is not None:
-            out.append(
-                f"- {lim.label}: stable up to the largest step tried, {format_value(a, 5)} s."
-            )
-        elif b is not None:
-            out.append(
-                f"- {lim.label}: unstable down to the smallest step tried, {format_value(b, 5)} s."
-            )
-        if not lim.monotone:
-            out.append(f"  - non-monotone: {lim.note}")
-    bad = [r for r in rows if r.get("status") in ("diverged", "failed")]
-    if bad:
-        by = OrderedDict()
-        for r in bad:
-            by.setdefault(r.get("status"), []).append(r)
-        for status, rs in by.items():
-            smallest = min(
-                (_num(r.get("step")) for r in rs if _finite(r.get("step"))), default=math.nan
-            )
-            out.append(
-                f"- {len(rs)} run(s) {status}; the smallest such step is "
-                f"{format_value(smallest, 4)} s (see the table below)."
-            )
-    if tradeoff:
-        lo = min(tradeoff, key=lambda r: _num(r["params"][_W_DELTA]))
-        hi = max(tradeoff, key=lambda r: _num(r["params"][_W_DELTA]))
-        out.append(
-            f"- Cooperation gain: from w_delta = {format_value(lo['params'][_W_DELTA], 4)} "
-            f"to {format_value(hi['params'][_W_DELTA], 4)} N/m the force drop in the defect "
-            f"goes from {format_value(lo['force_drop_in_defect'])} to "
-            f"{format_value(hi['force_drop_in_defect'])} N and the mean deviation from "
-            f"{format_value(1e3 * _num(lo['mean_delta_in_defect']))} to "
-            f"{format_value(1e3 * _num(hi['mean_delta_in_defect']))} mm "
-            f"(H = {format_value(lo['step'], 4)} s, {lo.get('scheme')})."
+@dataclass
+class _Report:
+    """What the Markdown sections are built from."""
+
+    out_dir: Path
+    rows: list[dict]
+    limits: list[StabilityLimit]
+    config: dict
+    metrics: list[str]
+    figures: list[Path]
+    extras: Sequence = ()
+    varying: list[str] = field(init=False)
+    metric: str | None = field(init=False)
+    orders: list[dict] = field(init=False)
+
+    def __post_init__(self):
+        self.varying = _varying_params(self.rows, self.config)
+        self.metric = self.metrics[0] if self.metrics else None
+        self.orders = fitted_orders(self.rows, self.metric, self.config) if self.metric else []
+
+    @property
+    def bad(self) -> list[dict]:
+        return [r for r in self.rows if r.get("status") in ("diverged", "failed")]
+
+
+def _order_finding(f: dict, metric: str) -> str:
+    unit = METRIC_LABELS.get(metric, (metric, ""))[1]
+    unit = f" {unit}" if unit else ""
+    if not math.isfinite(f["order"]):
+        return (
+            f"- {f['label']}: one stable step only (H = {format_value(f['step_min'], 4)}"
+            f" s, {format_value(_shown(metric, f['error_at_min']))}{unit}); no order "
+            f"can be fitted."
         )
-        by_w: dict[float, list[dict]] = {}
-        for r in tradeoff:
-            by_w.setdefault(_num(r["params"][_W_DELTA]), []).append(r)
-        spread = [
-            (
-                max(_num(r["force_drop_in_defect"]) for r in rs)
-                - min(_num(r["force_drop_in_defect"]) for r in rs),
-                1e3
-                * (
-                    max(_num(r["mean_delta_in_defect"]) for r in rs)
-                    - min(_num(r["mean_delta_in_defect"]) for r in rs)
-                ),
-            )
-            for rs in by_w.values()
-            if len({_num(r["step"]) for r in rs}) > 1
-        ]
-        if spread:
-            steps_ = sorted({_num(r["step"]) for r in tradeoff})
-            out.append(
-                f"- Step-size dependence of the trade-off: over H = "
-                f"{format_value(steps_[0], 4)} .. {format_value(steps_[-1], 4)} s the force "
-                f"drop at one w_delta varies by at most "
-                f"{format_value(max(f for f, _ in spread))} N and the mean deviation by at "
-                f"most {format_value(max(d for _, d in spread))} mm."
-            )
+    text = (
+        f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
+        f"order p = {f['order']:.2f} ({f['points']} steps, "
+        f"{format_value(_shown(metric, f['error_at_max']))}{unit} at H = "
+        f"{format_value(f['step_max'], 4)} s to "
+        f"{format_value(_shown(metric, f['error_at_min']))}{unit} at H = "
+        f"{format_value(f['step_min'], 4)} s)"
+    )
+    if f["points"] == 2:
+        text += (
+            "; through 2 points only, the slope of a line, not a fit: a third step would check it"
+        )
+    return text + "."
+
+
+def _limit_findings(lim: StabilityLimit) -> list[str]:
+    a, b = lim.bracket
+    out = []
+    if a is not None and b is not None:
+        text = (
+            f"- Largest stable step, {lim.label}: {format_value(a, 5)} s (unstable at "
+            f"{format_value(b, 5)} s)"
+        )
+        d = lim.relative_difference()
+        if d is not None:
+            text += f"; theory {format_value(lim.theory, 5)} s, estimate {100 * d:+.2f} %"
+        out.append(text + ".")
+    elif a is not None:
+        out.append(f"- {lim.label}: stable up to the largest step tried, {format_value(a, 5)} s.")
+    elif b is not None:
+        out.append(
+            f"- {lim.label}: unstable down to the smallest step tried, {format_value(b, 5)} s."
+        )
+    if not lim.monotone:
+        out.append(f"  - non-monotone: {lim.note}")
+    return out
+
+
+def _failure_findings(bad: list[dict]) -> list[str]:
+    by: dict[str, list[dict]] = OrderedDict()
+    for r in bad:
+        by.setdefault(r.get("status"), []).append(r)
+    out = []
+    for status, rs in by.items():
+        smallest = min(
+            (_num(r.get("step")) for r in rs if _finite(r.get("step"))), default=math.nan
+        )
+        out.append(
+            f"- {len(rs)} run(s) {status}; the smallest such step is "
+            f"{format_value(smallest, 4)} s (see the table below)."
+        )
+    return out
+
+
+def _findings(rep: _Report) -> list[str]:
+    out = [_order_finding(f, rep.metric) for f in rep.orders]
+    for lim in rep.limits:
+        out += _limit_findings(lim)
+    out += _failure_findings(rep.bad)
+    for extra in rep.extras:
+        out += extra.findings(rep.rows)
     return out or ["- No stable run and no stability limit: nothing to state."]
 
 
-def _markdown(
-    out_dir: Path,
-    rows: list[dict],
-    limits: list[StabilityLimit],
-    config: dict,
-    metrics: list[str],
-    figures: list[Path],
-) -> str:
-    varying = _varying_params(rows, config)
-    metric = metrics[0] if metrics else None
-    orders = fitted_orders(rows, metric, config) if metric else []
-    tradeoff = _tradeoff_rows(rows)
-    title = config.get("name") or config.get("system") or out_dir.name
-    md = [f"# Step-size study: {title}", ""]
-    md += _summary(rows, config, varying) + [""]
-    md += ["## Findings", ""]
-    md += _findings(rows, limits, orders, metric, varying, tradeoff) + [""]
+def _title_section(rep: _Report) -> list[str]:
+    title = rep.config.get("name") or rep.config.get("system") or rep.out_dir.name
+    return [f"# Step-size study: {title}", ""] + _summary(rep.rows, rep.config, rep.varying) + [""]
 
-    md += ["## Convergence", ""]
-    if metric is None:
-        md += ["No stable run has a finite error against the reference, so no order is fitted.", ""]
-    else:
-        md += [
-            f"Error measure: {_label_of(metric)} (least-squares fit of log e = log C + p log H "
-            f"over the stable runs).",
-            "",
-        ]
-        for m in metrics[1:3]:
-            md += [f"Also plotted: {_label_of(m)}."]
-        md += [""]
-        body = []
-        for m in metrics[:3]:
-            for f in fitted_orders(rows, m, config):
-                body.append(
-                    [
-                        f["label"],
-                        m,
-                        f"{format_value(f['step_min'], 4)} .. {format_value(f['step_max'], 4)}",
-                        f["points"],
-                        "n/a"
-                        if not math.isfinite(f["order"])
-                        else f"{f['order']:.2f}"
-                        + (" (2 points, no fit)" if f["points"] == 2 else ""),
-                        format_value(_shown(m, f["error_at_min"])),
-                        format_value(_shown(m, f["error_at_max"])),
-                    ]
-                )
-        md += _table(
-            [
-                "configuration",
-                "metric",
-                "steps [s]",
-                "points",
-                "order p",
-                "error at smallest step",
-                "error at largest step",
-            ],
-            body,
-        ) + [""]
-        # observed orders between neighbouring steps, as the rows give them
-        obs = [r for r in rows if _stable(r) and _finite(r.get("observed_order"))]
-        if obs:
-            md += ["Observed order between neighbouring steps (per run, from the rows):", ""]
-            md += _table(
-                ["configuration", "step [s]", "observed order"],
-                [
-                    [
-                        _key_label(_key(r, varying)),
-                        format_value(r["step"], 4),
-                        f"{_num(r['observed_order']):.2f}",
-                    ]
-                    for r in obs
-                ],
-            ) + [""]
 
-        md += [f"## Best and worst runs (by {_label_of(metric)})", ""]
-        ranked = sorted(
-            (r for r in rows if _stable(r) and _finite(r.get(metric))),
-            key=lambda r: _num(r[metric]),
-        )
-        picks = [("best", r) for r in ranked[:3]]
-        picks += [("worst", r) for r in ranked[::-1][:3] if r not in ranked[:3]]
-        cols = [
-            c
-            for c in ("ref_max_force_diff", "ref_max_position_diff", "max_force_error", "max_delta")
-            if c != metric and any(_finite(r.get(c)) for _, r in picks)
-        ]
-        # a column with one value in every stable run says nothing about the step: a note
-        stable_rows = [r for r in rows if _stable(r)]
-        constant = [
-            c
-            for c in cols
-            if len(stable_rows) > 1
-            and len({_num(r.get(c)) for r in stable_rows}) == 1
-            and _finite(stable_rows[0].get(c))
-        ]
-        cols = [c for c in cols if c not in constant]
-        md += _table(
-            ["rank", "run", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
-            + [_label_of(c) for c in cols]
-            + ["doStep calls", "wall time [s]"],
-            [
-                [
-                    w,
-                    r.get("run_id"),
-                    r.get("scheme"),
-                    format_value(r.get("extrapolation")),
-                    r.get("step_exact") or format_value(r.get("step"), 4),
-                    _params_text(r, varying),
-                    format_value(_shown(metric, r[metric])),
-                ]
-                + [format_value(_shown(c, r.get(c))) for c in cols]
-                + [format_value(r.get("do_step_calls"), 9), format_value(r.get("wall_time_s"))]
-                for w, r in picks
-            ],
-        ) + [""]
-        for c in constant:
-            md += [
-                f"{_label_of(c)} is {format_value(_shown(c, stable_rows[0][c]))} in every "
-                f"stable run, so the table leaves it out: it does not change with the step "
-                f"(for the paper system it is set by the start-up transient).",
-                "",
-            ]
+def _findings_section(rep: _Report) -> list[str]:
+    return ["## Findings", ""] + _findings(rep) + [""]
 
-    md += ["## Stability limits", ""]
-    if limits:
-        md += [
-            "Bisection over the step counts N = (T - t0)/H (every tried step fits the stop "
-            "time); estimate = midpoint of the bracket.",
-            "",
-        ]
-        md += _limits_section(limits) + [""]
-    else:
-        md += ["No bisection was run.", ""]
 
-    bad = [r for r in rows if r.get("status") in ("diverged", "failed")]
-    md += ["## Diverged and failed runs", ""]
-    if bad:
-        md += _table(
-            ["run", "scheme", "k", "step [s]", "parameters", "status", "time [s]", "reason"],
-            [
-                [
-                    r.get("run_id"),
-                    r.get("scheme"),
-                    format_value(r.get("extrapolation")),
-                    r.get("step_exact") or format_value(r.get("step"), 4),
-                    _params_text(r, varying),
-                    r.get("status"),
-                    format_value(r.get("fail_time"), 5),
-                    r.get("reason") or "",
-                ]
-                for r in bad
-            ],
-        ) + [""]
-    else:
-        md += ["None: every run finished within its bounds.", ""]
-
-    if tradeoff:
-        md += ["## Cooperation gain (w_delta) in the defect", ""]
-        md += _table(
-            ["w_delta [N/m]", "step [s]", "scheme", "k", "force drop [N]", "mean delta [mm]"],
-            [
-                [
-                    format_value(r["params"][_W_DELTA], 5),
-                    format_value(r["step"], 4),
-                    r.get("scheme"),
-                    format_value(r.get("extrapolation")),
-                    format_value(r["force_drop_in_defect"], 4),
-                    format_value(1e3 * _num(r["mean_delta_in_defect"]), 4),
-                ]
-                for r in sorted(
-                    tradeoff, key=lambda r: (_num(r["step"]), _num(r["params"][_W_DELTA]))
-                )
-            ],
-        )
-        md += [""]
-    elif any(_W_DELTA in (r.get("params") or {}) for r in rows):
-        md += [
-            "## Cooperation gain (w_delta)",
-            "",
-            "No stable run of the w_delta sweep has force_drop_in_defect and "
-            "mean_delta_in_defect: no trade-off curve.",
-            "",
-        ]
-
-    md += ["## Cost", ""]
+def _fit_rows(rep: _Report) -> list[list]:
     body = []
-    for key, rs in _groups(rows, varying).items():
-        calls = [_num(r.get("do_step_calls")) for r in rs if _finite(r.get("do_step_calls"))]
-        wall = [_num(r.get("wall_time_s")) for r in rs if _finite(r.get("wall_time_s"))]
-        rtf = [_num(r.get("real_time_factor")) for r in rs if _finite(r.get("real_time_factor"))]
+    for m in rep.metrics[:3]:
+        for f in fitted_orders(rep.rows, m, rep.config):
+            order = (
+                "n/a"
+                if not math.isfinite(f["order"])
+                else f"{f['order']:.2f}" + (" (2 points, no fit)" if f["points"] == 2 else "")
+            )
+            body.append(
+                [
+                    f["label"],
+                    m,
+                    f"{format_value(f['step_min'], 4)} .. {format_value(f['step_max'], 4)}",
+                    f["points"],
+                    order,
+                    format_value(_shown(m, f["error_at_min"])),
+                    format_value(_shown(m, f["error_at_max"])),
+                ]
+            )
+    return body
+
+
+def _observed_orders_table(rep: _Report) -> list[str]:
+    """Observed orders between neighbouring steps, as the rows give them."""
+    obs = [r for r in rep.rows if _stable(r) and _finite(r.get("observed_order"))]
+    if not obs:
+        return []
+    body = [
+        [
+            _key_label(_key(r, rep.varying)),
+            format_value(r["step"], 4),
+            f"{_num(r['observed_order']):.2f}",
+        ]
+        for r in obs
+    ]
+    return (
+        ["Observed order between neighbouring steps (per run, from the rows):", ""]
+        + _table(["configuration", "step [s]", "observed order"], body)
+        + [""]
+    )
+
+
+def _convergence_section(rep: _Report) -> list[str]:
+    md = ["## Convergence", ""]
+    if rep.metric is None:
+        return md + [
+            "No stable run has a finite error against the reference, so no order is fitted.",
+            "",
+        ]
+    md += [
+        f"Error measure: {_label_of(rep.metric)} (least-squares fit of log e = log C + p log H "
+        f"over the stable runs).",
+        "",
+    ]
+    md += [f"Also plotted: {_label_of(m)}." for m in rep.metrics[1:3]] + [""]
+    header = [
+        "configuration",
+        "metric",
+        "steps [s]",
+        "points",
+        "order p",
+        "error at smallest step",
+        "error at largest step",
+    ]
+    return md + _table(header, _fit_rows(rep)) + [""] + _observed_orders_table(rep)
+
+
+def _picks(rep: _Report) -> list[tuple[str, dict]]:
+    """The three best and three worst stable runs by the error measure."""
+    ranked = sorted(
+        (r for r in rep.rows if _stable(r) and _finite(r.get(rep.metric))),
+        key=lambda r: _num(r[rep.metric]),
+    )
+    picks = [("best", r) for r in ranked[:3]]
+    return picks + [("worst", r) for r in ranked[::-1][:3] if r not in ranked[:3]]
+
+
+def _ranking_columns(rep: _Report, picks) -> tuple[list[str], list[str]]:
+    """(shown, constant): the extra columns of the ranking, and those with one value in every
+    stable run (they say nothing about the step: a note instead)."""
+    cols = [
+        c
+        for c in ("ref_max_force_diff", "ref_max_position_diff", "max_force_error", "max_delta")
+        if c != rep.metric and any(_finite(r.get(c)) for _, r in picks)
+    ]
+    stable_rows = [r for r in rep.rows if _stable(r)]
+    constant = [
+        c
+        for c in cols
+        if len(stable_rows) > 1
+        and len({_num(r.get(c)) for r in stable_rows}) == 1
+        and _finite(stable_rows[0].get(c))
+    ]
+    return [c for c in cols if c not in constant], constant
+
+
+def _ranking_section(rep: _Report) -> list[str]:
+    metric = rep.metric
+    if metric is None:
+        return []
+    picks = _picks(rep)
+    cols, constant = _ranking_columns(rep, picks)
+    header = (
+        ["rank", "run", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
+        + [_label_of(c) for c in cols]
+        + ["doStep calls", "wall time [s]"]
+    )
+    body = [
+        [
+            w,
+            r.get("run_id"),
+            r.get("scheme"),
+            format_value(r.get("extrapolation")),
+            r.get("step_exact") or format_value(r.get("step"), 4),
+            _params_text(r, rep.varying),
+            format_value(_shown(metric, r[metric])),
+        ]
+        + [format_value(_shown(c, r.get(c))) for c in cols]
+        + [format_value(r.get("do_step_calls"), 9), format_value(r.get("wall_time_s"))]
+        for w, r in picks
+    ]
+    md = [f"## Best and worst runs (by {_label_of(metric)})", ""] + _table(header, body) + [""]
+    stable_rows = [r for r in rep.rows if _stable(r)]
+    for c in constant:
+        md += [
+            f"{_label_of(c)} is {format_value(_shown(c, stable_rows[0][c]))} in every "
+            f"stable run, so the table leaves it out: it does not change with the step "
+            f"(for the paper system it is set by the start-up transient).",
+            "",
+        ]
+    return md
+
+
+def _stability_section(rep: _Report) -> list[str]:
+    md = ["## Stability limits", ""]
+    if not rep.limits:
+        return md + ["No bisection was run.", ""]
+    md += [
+        "Bisection over the step counts N = (T - t0)/H (every tried step fits the stop "
+        "time); estimate = midpoint of the bracket.",
+        "",
+    ]
+    return md + _limits_section(rep.limits) + [""]
+
+
+def _failures_section(rep: _Report) -> list[str]:
+    md = ["## Diverged and failed runs", ""]
+    if not rep.bad:
+        return md + ["None: every run finished within its bounds.", ""]
+    body = [
+        [
+            r.get("run_id"),
+            r.get("scheme"),
+            format_value(r.get("extrapolation")),
+            r.get("step_exact") or format_value(r.get("step"), 4),
+            _params_text(r, rep.varying),
+            r.get("status"),
+            format_value(r.get("fail_time"), 5),
+            r.get("reason") or "",
+        ]
+        for r in rep.bad
+    ]
+    header = ["run", "scheme", "k", "step [s]", "parameters", "status", "time [s]", "reason"]
+    return md + _table(header, body) + [""]
+
+
+def _extra_sections(rep: _Report) -> list[str]:
+    out: list[str] = []
+    for extra in rep.extras:
+        out += extra.sections(rep.rows)
+    return out
+
+
+def _finite_values(rs: list[dict], key: str) -> list[float]:
+    return [_num(r.get(key)) for r in rs if _finite(r.get(key))]
+
+
+def _cost_section(rep: _Report) -> list[str]:
+    body = []
+    for key, rs in _groups(rep.rows, rep.varying).items():
+        calls = _finite_values(rs, "do_step_calls")
+        wall = _finite_values(rs, "wall_time_s")
+        rtf = _finite_values(rs, "real_time_factor")
         body.append(
             [
                 _key_label(key),
@@ -1196,20 +1420,36 @@ def _markdown(
                 format_value(float(np.median(rtf))) if rtf else "n/a",
             ]
         )
-    md += _table(
-        [
-            "configuration",
-            "runs",
-            "doStep calls",
-            "wall time, total [s]",
-            "real-time factor, median",
-        ],
-        body,
-    ) + [""]
+    header = [
+        "configuration",
+        "runs",
+        "doStep calls",
+        "wall time, total [s]",
+        "real-time factor, median",
+    ]
+    return ["## Cost", ""] + _table(header, body) + [""]
 
-    md += ["## Figures", ""]
-    md += [f"![{p.stem}]({p.name})" for p in figures] + [""]
-    return "\n".join(md)
+
+def _figures_section(rep: _Report) -> list[str]:
+    return ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in rep.figures] + [""]
+
+
+#: the sections of ``report.md``, in order; each takes the :class:`_Report` and gives its lines
+SECTIONS = (
+    _title_section,
+    _findings_section,
+    _convergence_section,
+    _ranking_section,
+    _stability_section,
+    _failures_section,
+    _extra_sections,
+    _cost_section,
+    _figures_section,
+)
+
+
+def _markdown(rep: _Report) -> str:
+    return "\n".join(line for section in SECTIONS for line in section(rep))
 
 
 def _difference_section(where: dict) -> list[str]:
@@ -1230,45 +1470,7 @@ def _difference_section(where: dict) -> list[str]:
     ]
 
 
-def write_report(
-    out_dir: Path,
-    rows: list[dict],
-    limits: list[StabilityLimit],
-    config: dict,
-    signals: dict[str, np.ndarray] | None = None,
-) -> list[Path]:
-    """Write the plots and ``report.md`` of a study into ``out_dir``.
-
-    Parameters
-    ----------
-    out_dir : Path
-        Study folder (created).
-    rows : list of dict
-        One per run, with at least :data:`REQUIRED_KEYS` (NaN/None where not applicable);
-        optional ``force_drop_in_defect`` (N) and ``mean_delta_in_defect`` (m) for the w_delta
-        trade-off.
-    limits : list of StabilityLimit
-        Bisection results (``scheme`` and ``extrapolation`` set to place them on the map;
-        ``theory`` to compare with).
-    config : dict
-        The resolved study configuration (``steps``, ``schemes``, ``extrapolation``, ``params``,
-        ``stop_time``, ``reference``; optionally ``metrics.order_metric``, ``report.signals``,
-        ``report.error_metric``, ``name``, ``system``).
-    signals : dict, optional
-        run_id -> recorded structured array (``time`` and ``instance.variable`` fields) of runs
-        to overlay.
-
-    Returns
-    -------
-    list of Path
-        The written files, ``report.md`` last.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = list(rows or [])
-    limits = list(limits or [])
-    config = dict(config or {})
-    metrics = error_metrics(rows, config)
+def _write_figures(out: Path, rows, limits, config, metrics, signals, extras) -> list[Path]:
     figures = [
         _plot_errors(out / "error_vs_step.png", rows, metrics, config),
         _plot_work_precision(
@@ -1280,15 +1482,59 @@ def write_report(
         p = _plot_signals(out / "signals.png", signals, rows, config)
         if p is not None:
             figures.append(p)
-    if _tradeoff_rows(rows):
-        figures.append(_plot_tradeoff(out / "tradeoff.png", rows))
+    for extra in extras:
+        figures += extra.figures(out, rows)
+    return figures
+
+
+def write_report(
+    out_dir: Path,
+    rows: list[dict],
+    limits: list[StabilityLimit],
+    config: dict,
+    signals: dict[str, np.ndarray] | None = None,
+    extras: Sequence[Tradeoff] = (),
+) -> list[Path]:
+    """Write the plots and ``report.md`` of a study into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Study folder (created).
+    rows : list of dict
+        One per run, with at least :data:`REQUIRED_KEYS` (NaN/None where not applicable).
+    limits : list of StabilityLimit
+        Bisection results (``scheme`` and ``extrapolation`` set to place them on the map;
+        ``theory`` to compare with).
+    config : dict
+        The resolved study configuration (``steps``, ``schemes``, ``extrapolation``, ``params``,
+        ``stop_time``, ``reference``; optionally ``metrics.order_metric``, ``report.signals``,
+        ``report.error_metric``, ``name``, ``system``).
+    signals : dict, optional
+        run_id -> recorded structured array (``time`` and ``instance.variable`` fields) of runs
+        to overlay.
+    extras : sequence, optional
+        A study kind's own parts of the report (e.g. :class:`Tradeoff`): each has
+        ``figures(out_dir, rows) -> list[Path]``, ``findings(rows)`` and ``sections(rows)``
+        (Markdown lines), placed after the generic ones.
+
+    Returns
+    -------
+    list of Path
+        The written files, ``report.md`` last.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, limits, config = list(rows or []), list(limits or []), dict(config or {})
+    metrics = error_metrics(rows, config)
+    figures = _write_figures(out, rows, limits, config, metrics, signals, extras)
     written = list(figures)
     if limits:
         path = out / "stability_limits.json"
         path.write_text(json.dumps([lim.as_dict() for lim in limits], indent=2) + "\n")
         written.append(path)
     path = out / "report.md"
-    text = _markdown(out, rows, limits, config, metrics, figures)
+    text = _markdown(_Report(out, rows, limits, config, metrics, figures, tuple(extras)))
     where = largest_difference(signals, rows, config) if signals else None
     if where:
         text = text.rstrip("\n") + "\n\n" + "\n".join(_difference_section(where)) + "\n"
