@@ -14,9 +14,9 @@ configuration into, in the study folder,
   units (positions and deviations in mm); with a reference among them, the difference to it on a
   log scale, whole run and zoomed into the window of the largest difference, which ``report.md``
   states with its time;
-* ``tradeoff.png``: for a sweep of ``controller.w_delta``, the force drop in the defect against
-  the path deviation there, one curve per step size (if the rows carry
-  ``force_drop_in_defect`` and ``mean_delta_in_defect``);
+* the figures of a study kind's extras (``extras``, e.g. a :class:`Tradeoff`: two metrics of a
+  parameter sweep against each other, one curve per step, as the paper's ``tradeoff.png`` of
+  the cooperation gain ``controller.w_delta``);
 * ``stability_limits.json`` (if there are limits) and ``report.md``.
 
 Rows may hold NaN or None for metrics that do not apply; failed and diverged runs are left out of
@@ -24,7 +24,9 @@ fits and error plots and listed with their reasons; one step, one scheme or no s
 still give a report. The fitted order is the least-squares slope of log e against log H over the
 stable runs of a configuration with a finite, positive error; one through 2 points only is the
 slope of a line and says so. Positions and deviations are shown in mm (the rows hold m). A column
-of the best/worst table with one value in every stable run is left out with a note.
+of the best/worst table with one value in every stable run is left out with a note. The
+Markdown is a sequence of sections (:data:`SECTIONS`), each a function of one :class:`_Report`;
+a kind's extras add findings and sections after the generic ones.
 """
 
 from __future__ import annotations
@@ -50,6 +52,9 @@ __all__ = [
     "format_value",
     "largest_difference",
     "signals_figure",
+    "Tradeoff",
+    "TradeoffAxis",
+    "SECTIONS",
     "REQUIRED_KEYS",
     "METRIC_LABELS",
     "METRIC_SCALE",
@@ -1352,8 +1357,7 @@ def _ranking_section(rep: _Report) -> list[str]:
     for c in constant:
         md += [
             f"{_label_of(c)} is {format_value(_shown(c, stable_rows[0][c]))} in every "
-            f"stable run, so the table leaves it out: it does not change with the step "
-            f"(for the paper system it is set by the start-up transient).",
+            f"stable run, so the table leaves it out: it does not change with the step.",
             "",
         ]
     return md

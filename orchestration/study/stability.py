@@ -6,23 +6,27 @@ so the per-run verdict of a study and its stability-limit search use this one ru
 judged signal is finite, stays within an optional absolute bound, and its amplitude does not grow.
 The amplitude of a signal in a window is half its peak-to-peak range, (max - min)/2, which ignores
 a constant offset (a force settling at 10 N is not "growing"); the run is growing when the
-amplitude in the last
-``window`` fraction of the run exceeds the amplitude in the first fraction by more than
-``growth_tol``. For an oscillatory instability, whose envelope grows geometrically, this ratio
-is exp(sigma (1 - window) T) and separates growth from decay sharply as soon as the run holds a
-few periods; a slow monotone drift without oscillation is caught only by the bound. The time of
+amplitude in the last ``window`` fraction of the run's time exceeds the amplitude in the first
+fraction by more than ``growth_tol``. For an oscillatory instability, whose envelope grows
+geometrically, this ratio is exp(sigma (1 - window) T) and separates growth from decay sharply as
+soon as the run holds a few periods; a slow monotone drift without oscillation is caught only by the bound. The time of
 divergence is the first time the signal leaves the range of the run's first window/5 (5 % of
 the run by default) widened by the tolerance, or exceeds the bound, or turns non-finite. A run the
 master stopped with an error is diverged if the error is a non-finite output or the record left
 its bounds before it, else failed.
 
 Limit (:func:`stability_limit`). Bisection over the integer number of steps N (H = (T - t0)/N,
-so every tried step fits the stop time exactly), between the largest and the smallest step in
-[lo, hi] that fit, until the bracket [largest stable, smallest unstable] is narrower than
-``rel_tol`` (or the two are neighbouring steps of the grid). It assumes one transition: stable
-for every step below the limit, unstable above. A finding that contradicts it (the largest step
-stable but the smallest unstable, or, with ``verify``, an unstable step below a stable one) is
-reported in ``StabilityLimit.monotone`` and ``note``.
+so every tried step fits the stop time exactly). First the largest fitting step in [lo, hi] is
+tried (stable: the whole range is stable, done), then the smallest (unstable: nothing in the
+range is stable, done); then the bracket is halved in log H (N_mid = sqrt(N_stable N_unstable))
+until (H_unstable - H_stable)/H_stable <= ``rel_tol`` or the two are neighbouring steps of the
+grid. It assumes one transition: stable for every step below the limit, unstable above. With
+``verify`` = n, n more steps below the largest stable one (geometric, down to lo) and n above the
+smallest unstable one (up to hi) are tried after the bisection. A finding that contradicts the
+assumption (an unstable step below a stable one, a stable one above an unstable one, or a
+stable largest step with an unstable smallest step) sets ``StabilityLimit.monotone = False`` and
+says so in ``note``; the largest stable step found is then the edge of *a* stable region, not
+necessarily of the one at small steps.
 """
 
 from __future__ import annotations
@@ -305,36 +309,22 @@ def stability_limit(
     verify: int = 0,
     rates: Mapping[str, int] | None = None,
 ) -> StabilityLimit:
-    """Find the largest stable communication step in [lo, hi] by bisection over N.
-
-    The steps tried are H = (stop - start)/N (exact fractions that fit the time grid). First the
-    largest fitting step is tried (stable: the whole range is stable, done), then the smallest
-    (unstable: nothing in the range is stable, done); then the bracket is halved in log H
-    (N_mid = sqrt(N_stable N_unstable)) until (H_unstable - H_stable)/H_stable <= rel_tol or the
-    two are neighbouring steps of the grid. About log2(log(hi/lo)/rel_tol) + 2 runs.
-
-    Assumption: a single transition (stable below the limit, unstable above). With ``verify`` = n,
-    n more steps below the largest stable one (geometric, down to lo) and n above the smallest
-    unstable one (up to hi) are tried after the bisection; an unstable step below or a stable
-    one above (or a stable largest step with an unstable smallest step) sets ``monotone = False``
-    and says so in ``note``. The largest stable step found is then the edge of *a* stable
-    region, not necessarily of the one at small steps.
+    """Find the largest stable communication step in [lo, hi] by bisection over N (the module
+    docstring describes the search, its assumption and ``verify``): about
+    log2(log(hi/lo)/rel_tol) + 2 runs.
 
     Parameters
     ----------
     is_stable : callable
         ``is_stable(H) -> (stable, reason)`` for one run with step H (Fraction, s). Whether a
         failed run counts as unstable is the caller's choice.
-    start, stop : float
-        t0 and T, s.
-    lo, hi : float, str or Fraction
-        Range of steps, s.
+    start, stop, lo, hi : float (lo, hi also str or Fraction)
+        t0 and T, s; the range of steps, s.
     rel_tol : float
         Relative bracket width at which to stop (default 0.01), > 0.
-    label : str
-        Name of the configuration, for reports.
-    scheme, extrapolation, params, theory : optional
-        Copied into the result (theory: a theoretical limit, s, to compare with).
+    label, scheme, extrapolation, params, theory : optional
+        Copied into the result (label: the configuration's name, for reports; theory: a
+        theoretical limit, s, to compare with).
     verify : int
         Extra checks on each side of the found bracket (default 0; each costs a run).
     rates : mapping, optional
@@ -349,33 +339,27 @@ def stability_limit(
     InputError
         Bad rel_tol, lo > hi, no step in [lo, hi] fits the interval.
     """
-    if not (isinstance(rel_tol, (int, float)) and math.isfinite(rel_tol) and rel_tol > 0):
-        raise InputError(f"relative tolerance {rel_tol!r} of the stability limit must be > 0")
-    if not isinstance(verify, int) or verify < 0:
-        raise InputError(f"verify = {verify!r} must be an integer >= 0")
+    _check_search(rel_tol, verify)
     _, span = _interval(start, stop)
     n_min, n_max, mult = step_counts(start, stop, lo, hi, rates)
-    result = StabilityLimit(
-        label,
-        None,
-        None,
-        [],
-        getattr(scheme, "value", scheme),
-        None if extrapolation is None else int(extrapolation),
-        dict(params or {}),
-        theory,
-        parse_step(lo),
-        parse_step(hi),
-        float(rel_tol),
-    )
+    scheme = getattr(scheme, "value", scheme)
+    k = None if extrapolation is None else int(extrapolation)
+    result = StabilityLimit(label, None, None, [], scheme, k, dict(params or {}), theory)
+    result.lo, result.hi, result.rel_tol = parse_step(lo), parse_step(hi), float(rel_tol)
     search = _Bisection(is_stable, span, mult, result)
     if search.at_an_end(n_min, n_max):
         return result
     n_s, n_u = search.bisect(n_max, n_min)
-    if verify:
-        search.verify(n_s, n_u, n_min, n_max, verify)
+    search.verify(n_s, n_u, n_min, n_max, verify)  # nothing to do for verify = 0
     result.note = "; ".join(search.notes)
     return result
+
+
+def _check_search(rel_tol, verify) -> None:
+    if not (isinstance(rel_tol, (int, float)) and math.isfinite(rel_tol) and rel_tol > 0):
+        raise InputError(f"relative tolerance {rel_tol!r} of the stability limit must be > 0")
+    if not isinstance(verify, int) or verify < 0:
+        raise InputError(f"verify = {verify!r} must be an integer >= 0")
 
 
 class _Bisection:
@@ -670,6 +654,13 @@ def _stopped_early(signals: np.ndarray, stop_time: float | None) -> Verdict | No
     return None
 
 
+def _check_growth(window: float, growth_tol: float) -> None:
+    if not (0 < window <= 0.5):
+        raise InputError(f"window {window!r} must be in (0, 0.5]")
+    if not (growth_tol >= 0 and math.isfinite(growth_tol)):
+        raise InputError(f"growth tolerance {growth_tol!r} must be finite and >= 0")
+
+
 def assess_run(
     signals: np.ndarray | None,
     names: Sequence[str],
@@ -717,10 +708,7 @@ def assess_run(
     -------
     Verdict
     """
-    if not (0 < window <= 0.5):
-        raise InputError(f"window {window!r} must be in (0, 0.5]")
-    if not (growth_tol >= 0 and math.isfinite(growth_tol)):
-        raise InputError(f"growth tolerance {growth_tol!r} must be finite and >= 0")
+    _check_growth(window, growth_tol)
     if signals is None or len(signals) == 0:
         return _error_verdict(signals, error) if error else Verdict("failed", "no rows recorded")
     cols = _select(signals, names)
