@@ -114,6 +114,13 @@ class PaperKind:
     )
     default_reference: str = "monolithic"
 
+    @property
+    def report_extras(self) -> tuple:
+        """The paper's sections of a study report (the cooperation-gain trade-off)."""
+        from orchestration.paper.study_report import REPORT_EXTRAS
+
+        return REPORT_EXTRAS
+
     def ensure_fmus(self, fmu_dir: Path, note: Callable[[str], None]) -> None:
         from orchestration.paper.fmus import ensure_fmus
 

@@ -420,7 +420,7 @@ def execute_task(task: Task, fmus: dict[str, tuple[str, bytes]] | None = None) -
         return _execute_monolithic(task)
     from orchestration.errors import InputError
     from orchestration.study.config import MetricSpec, VerdictSpec
-    from orchestration.study.metrics import verdict
+    from orchestration.study.stability import study_verdict
 
     row = _base_row(task)
     spec = MetricSpec(**task.metrics)
@@ -432,7 +432,8 @@ def execute_task(task: Task, fmus: dict[str, tuple[str, bytes]] | None = None) -
         row["reason"] = f"could not start: {exc}"
         return {"row": row, "plot": {}, "compare": None}
     signals, meta = result.signals, result.metadata
-    status, reason, fail_time = verdict(signals, VerdictSpec(**task.verdict), error)
+    v = study_verdict(signals, VerdictSpec(**task.verdict), error, task.stop_time)
+    status, reason, fail_time = v.status, v.reason, v.time
     row.update(
         status=status,
         reason=reason,

@@ -977,5 +977,7 @@ def _write_outputs(
     if report:
         from orchestration.study.report import write_report
 
-        written += list(write_report(out, rows, limits, config, signals or None))
+        kind = config.study_kind()
+        extras = getattr(kind, "report_extras", ())
+        written += list(write_report(out, rows, limits, config, signals or None, extras=extras))
     return written
