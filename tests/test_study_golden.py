@@ -1,6 +1,9 @@
 """A small study's rows are those of the engine before its restructuring (kinds, schema, task and
 row dataclasses): ``golden/study_loop_runs.csv`` was written by that engine (commit 2594640) for
-the same study, and every cell but the run ids and timings must match, as text (floats as repr)."""
+the same study, and every cell but the run ids, timings and the verdict's wording must match, as
+text (floats as repr). The verdict's reason is worded by the one stability rule
+(:func:`orchestration.study.stability.study_verdict`), which replaced the engine's own; the status
+it gives must still match."""
 
 from __future__ import annotations
 
@@ -18,6 +21,8 @@ from orchestration.study import StudyConfig, prepare, run_study
 GOLDEN = Path(__file__).resolve().parent / "golden" / "study_loop_runs.csv"
 #: columns that differ between executions: run ids hash the FMU files' bytes
 VARIABLE = {"run_id", "wall_time_s", "real_time_factor"}
+#: worded by the verdict (the status column is compared)
+VARIABLE |= {"reason"}
 
 
 def _stable_columns(path: Path) -> list[list[str]]:

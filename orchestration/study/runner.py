@@ -977,7 +977,6 @@ def _write_outputs(
     if report:
         from orchestration.study.report import write_report
 
-        kind = config.study_kind()
-        extras = getattr(kind, "report_extras", ())
+        extras = getattr(cfg.study_kind(), "report_extras", ())
         written += list(write_report(out, rows, limits, config, signals or None, extras=extras))
     return written
