@@ -50,7 +50,7 @@ def test_a_small_study_gives_the_rows_of_the_engine_before(tmp_path):
     result = run_study(prepare(cfg), stream=io.StringIO(), report=False)
     assert len(result.rows) == 24
     got = _stable_columns(tmp_path / "out" / "runs.csv")
-    want = list(csv.reader(GOLDEN.open()))
+    want = _stable_columns(GOLDEN)
     assert got[0] == want[0]  # the same columns, in the same order
     assert len(got) == len(want)
     for g, w in zip(got[1:], want[1:]):
