@@ -63,16 +63,11 @@ def _real_samples(observer: CosimObserver, slave: int, vr: int, n: int):
 
 def _set_initial(execution: CosimExecution, slave: int, var, value) -> None:
     """Give a variable the start value robocosim's master gives it (parameters or inputs)."""
-    if var.type == "Real":
-        ok = execution.real_initial_value(slave, var.value_reference, float(value))
-    elif var.type in ("Integer", "Enumeration"):
-        ok = execution.integer_initial_value(slave, var.value_reference, int(float(value)))
-    elif var.type == "Boolean":
-        ok = execution.boolean_initial_value(
-            slave, var.value_reference, str(value).lower() in ("true", "1")
-        )
-    else:
-        ok = execution.string_initial_value(slave, var.value_reference, str(value))
+    from orchestration.fmi.types import CALL, python_value
+
+    call = CALL.get(var.type, "String").lower()
+    set_initial = getattr(execution, f"{call}_initial_value")
+    ok = set_initial(slave, var.value_reference, python_value(var.type, value))
     assert ok, f"libcosim refused the initial value of {var.name}"
 
 

@@ -32,43 +32,10 @@ from fmpy.fmi2 import (
 
 from orchestration.errors import STATUS_NAMES, FmuCallError, FmuFileError
 from orchestration.fmi.inspect import InstanceInfo
+from orchestration.fmi.types import CALL, CALLS, CTYPE, FROM_C, TO_C, python_value
 
-# the FMI 2.0 call family of each variable type (an Enumeration is read and set as an Integer),
-# its C type, and the conversions between C values and Python values
-_CALL = {
-    "Real": "Real",
-    "Integer": "Integer",
-    "Enumeration": "Integer",
-    "Boolean": "Boolean",
-    "String": "String",
-}
-
-
-_CALLS = ("Real", "Integer", "Boolean", "String")
-
-
-_CTYPE = {
-    "Real": ctypes.c_double,
-    "Integer": ctypes.c_int,
-    "Boolean": ctypes.c_int,
-    "String": ctypes.c_char_p,
-}
-
-
-_FROM_C = {
-    "Real": lambda a: a[:],
-    "Integer": lambda a: a[:],
-    "Boolean": lambda a: [v != 0 for v in a],
-    "String": lambda a: ["" if v is None else v.decode("utf-8", "replace") for v in a],
-}
-
-
-_TO_C = {
-    "Real": float,
-    "Integer": int,
-    "Boolean": lambda v: fmi2True if v else fmi2False,
-    "String": lambda v: str(v).encode("utf-8"),
-}
+# the call families, C types and conversions by variable type (one place for every layer)
+_CALL, _CALLS, _CTYPE, _FROM_C, _TO_C = CALL, CALLS, CTYPE, FROM_C, TO_C
 
 
 class FmuInstance:
@@ -217,22 +184,17 @@ class FmuInstance:
         return self.info.variables[name].value_reference
 
     def _set_start_values(self) -> None:
+        """Set the instance's parameters and start values: one fmi2Set<Type> call per type."""
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in self.info.instance.parameters.items():
             v = self.info.variables[name]
             vrs, vals = by_type.setdefault(v.type, ([], []))
             vrs.append(v.value_reference)
-            vals.append(value)
+            vals.append(python_value(v.type, value))
         for typ, (vrs, vals) in by_type.items():
+            call = CALL.get(typ, "String")
             try:
-                if typ == "Real":
-                    self.fmu.setReal(vrs, [float(x) for x in vals])
-                elif typ in ("Integer", "Enumeration"):
-                    self.fmu.setInteger(vrs, [int(float(x)) for x in vals])
-                elif typ == "Boolean":
-                    self.fmu.setBoolean(vrs, [str(x).lower() in ("true", "1") for x in vals])
-                else:
-                    self.fmu.setString(vrs, [str(x) for x in vals])
+                getattr(self.fmu, f"set{call}")(vrs, vals)
             except FMICallException as exc:
                 self._check(exc.status, f"fmi2Set{typ} (start values)", self.start_time)
 

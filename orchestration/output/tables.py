@@ -170,17 +170,11 @@ def _read_csv(path: Path, kinds: dict) -> np.ndarray:
     import csv
 
     from orchestration.cosim.recorder import FIELD_DTYPES, _structured
+    from orchestration.fmi.types import PYTHON as parse
 
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     names, rows = rows[0], rows[1:]
     types = [kinds.get(n, "Real") for n in names]
-    parse = {
-        "Real": float,
-        "Integer": int,
-        "Enumeration": int,
-        "Boolean": lambda x: int(x) != 0,
-        "String": str,
-    }
     assert set(types) <= set(FIELD_DTYPES)
     return _structured([[parse[t](x) for t, x in zip(types, r)] for r in rows], names, types)
