@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import json
 import tomllib
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 from orchestration.system.model import (
     Connection,
@@ -40,50 +41,139 @@ def load_system(path: str | Path) -> System:
     return system_from_dict(read_toml_or_json(p), p.parent, str(p))
 
 
-def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> System:
-    if not isinstance(data, Mapping):
-        raise InputError(f"{origin}: the top level must be a table/object")
-    unknown = set(data) - {"instances", "connections", "stop_time", "error_signals"}
-    if unknown:
-        raise InputError(f"{origin}: unknown key '{sorted(unknown)[0]}'")
-    if not isinstance(data.get("instances", []), list) or not isinstance(
-        data.get("connections", []), list
-    ):
-        raise InputError(f"{origin}: 'instances' and 'connections' must be arrays of tables")
-    instances = []
-    for k, d in enumerate(data.get("instances", [])):
-        if not isinstance(d, Mapping) or "name" not in d or "fmu" not in d:
-            raise InputError(f"{origin}: instance #{k + 1} needs 'name' and 'fmu'")
-        bad = set(d) - {"name", "fmu", "rate", "parameters"}
-        if bad:
-            raise InputError(f"{origin}: instance '{d['name']}': unknown key '{sorted(bad)[0]}'")
-        if not isinstance(d["fmu"], str) or not d["fmu"].strip():
-            raise InputError(
-                f"{origin}: instance '{d['name']}': fmu = {d['fmu']!r} must be the "
-                f"path of an FMU file (a string)"
+# ------------------------------------------------------------------ the schema
+# Each entry of a system file is a dataclass: its fields are the keys (``key`` in a field's
+# metadata when the key is no Python name), fields without a default are required, and a field's
+# ``check(value, prefix)`` returns the value or raises the one-line error. :func:`_entry` is the one
+# validator of all of them.
+
+
+def _check(test: Callable[[Any], Any], message: str) -> Callable[[Any, str], Any]:
+    """A field check: ``value`` if ``test(value)``, else an InputError ``prefix + message``."""
+
+    def check(value: Any, prefix: str) -> Any:
+        if not test(value):
+            raise InputError(prefix + message.format(value=value))
+        return value
+
+    return check
+
+
+def _rule(check: Callable[[Any, str], Any], key: str | None = None) -> dict:
+    return {"check": check, "key": key}
+
+
+_ARRAY = _check(
+    lambda v: isinstance(v, list), "'instances' and 'connections' must be arrays of tables"
+)
+
+
+@dataclass(frozen=True)
+class _InstanceEntry:
+    """``[[instances]]``: an FMU instance."""
+
+    SHAPE: ClassVar[str] = "instance #{k} needs 'name' and 'fmu'"
+
+    name: Any
+    fmu: str = field(
+        metadata=_rule(
+            _check(
+                lambda v: isinstance(v, str) and bool(v.strip()),
+                "fmu = {value!r} must be the path of an FMU file (a string)",
             )
-        if not isinstance(d.get("parameters", {}), Mapping):
-            raise InputError(f"{origin}: instance '{d['name']}': 'parameters' must be a table")
-        fmu = Path(d["fmu"])
-        if not fmu.is_absolute():
-            fmu = base / fmu
+        )
+    )
+    rate: Any = 1
+    parameters: Mapping = field(
+        default_factory=dict,
+        metadata=_rule(_check(lambda v: isinstance(v, Mapping), "'parameters' must be a table")),
+    )
+
+    @staticmethod
+    def label(data: Mapping, k: int) -> str:
+        return f"instance '{data['name']}': "
+
+
+@dataclass(frozen=True)
+class _ConnectionEntry:
+    """``[[connections]]``: an output feeding an input."""
+
+    SHAPE: ClassVar[str] = "connection #{k} needs 'from' and 'to'"
+
+    source: Any = field(metadata=_rule(None, "from"))
+    target: Any = field(metadata=_rule(None, "to"))
+    extrapolation: Any = None
+
+    @staticmethod
+    def label(data: Mapping, k: int) -> str:
+        return f"connection #{k}: "
+
+
+@dataclass(frozen=True)
+class _SystemEntry:
+    """The top level of a system file."""
+
+    SHAPE: ClassVar[str] = "the top level must be a table/object"
+
+    instances: list = field(default_factory=list, metadata=_rule(_ARRAY))
+    connections: list = field(default_factory=list, metadata=_rule(_ARRAY))
+    stop_time: Any = field(
+        default=None,
+        metadata=_rule(
+            lambda v, prefix: None if v is None else _check_stop_time(v, prefix + "stop_time")
+        ),
+    )
+    error_signals: list = field(
+        default_factory=list,
+        metadata=_rule(
+            _check(
+                lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
+                "'error_signals' must be a list of 'instance.variable' patterns",
+            )
+        ),
+    )
+
+    @staticmethod
+    def label(data: Mapping, k: int) -> str:
+        return ""
+
+
+def _entry(schema: type, data: Any, origin: str, k: int = 0):
+    """``data`` checked against ``schema`` (a dataclass above) and made one of it: a table with
+    every required key, no unknown one, and every value passing its field's check."""
+    keys = {(f.metadata.get("key") or f.name): f for f in fields(schema)}
+    required = [
+        key for key, f in keys.items() if f.default is MISSING and f.default_factory is MISSING
+    ]
+    if not isinstance(data, Mapping) or any(key not in data for key in required):
+        raise InputError(f"{origin}: {schema.SHAPE.format(k=k)}")
+    prefix = f"{origin}: {schema.label(data, k)}"
+    unknown = set(data) - set(keys)
+    if unknown:
+        raise InputError(f"{prefix}unknown key '{sorted(unknown)[0]}'")
+    values = {}
+    for key, f in keys.items():
+        if key in data:
+            check = f.metadata.get("check")
+            values[f.name] = data[key] if check is None else check(data[key], prefix)
+    return schema(**values)
+
+
+def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> System:
+    """A system from the content of a system file (paths relative to ``base``); errors are one
+    line naming ``origin`` and the offending entry."""
+    top = _entry(_SystemEntry, data, origin)
+    instances = []
+    for k, d in enumerate(top.instances, start=1):
+        e = _entry(_InstanceEntry, d, origin, k)
+        fmu = Path(e.fmu)
         instances.append(
-            Instance(str(d["name"]), fmu, dict(d.get("parameters", {})), d.get("rate", 1))
+            Instance(
+                str(e.name), fmu if fmu.is_absolute() else base / fmu, dict(e.parameters), e.rate
+            )
         )
     conns = []
-    for k, c in enumerate(data.get("connections", [])):
-        if not isinstance(c, Mapping) or "from" not in c or "to" not in c:
-            raise InputError(f"{origin}: connection #{k + 1} needs 'from' and 'to'")
-        bad = set(c) - {"from", "to", "extrapolation"}
-        if bad:
-            raise InputError(f"{origin}: connection #{k + 1}: unknown key '{sorted(bad)[0]}'")
-        conns.append(Connection(str(c["from"]), str(c["to"]), c.get("extrapolation")))
-    stop = data.get("stop_time")
-    signals = data.get("error_signals", [])
-    if not isinstance(signals, list) or not all(isinstance(x, str) for x in signals):
-        raise InputError(
-            f"{origin}: 'error_signals' must be a list of 'instance.variable' patterns"
-        )
-    if stop is not None:
-        stop = _check_stop_time(stop, f"{origin}: stop_time")
-    return System(instances, conns, stop, list(signals))
+    for k, c in enumerate(top.connections, start=1):
+        e = _entry(_ConnectionEntry, c, origin, k)
+        conns.append(Connection(str(e.source), str(e.target), e.extrapolation))
+    return System(instances, conns, top.stop_time, list(top.error_signals))

@@ -35,7 +35,8 @@ from pathlib import Path
 from typing import Any
 
 from orchestration.errors import InputError
-from orchestration.fmi.inspect import InstanceInfo, VariableInfo, _variable_info
+from orchestration.fmi.inspect import InstanceInfo
+from orchestration.fmi.types import check_value
 
 
 @dataclass
@@ -129,12 +130,9 @@ class System:
 
     def resolve(self) -> ResolvedSystem:
         """Read every FMU's model description and check the whole description."""
-        from orchestration.errors import FmuFileError
-        from orchestration.fmi.inspect import _model_description, check_fmu_archive
-
-        names = [i.name for i in self.instances]
         if self.stop_time is not None:
             _check_stop_time(self.stop_time, "the system's stop time")
+        names = [i.name for i in self.instances]
         if not names:
             raise InputError("the system has no instances")
         dup = {n for n in names if names.count(n) > 1}
@@ -142,93 +140,13 @@ class System:
             raise InputError(f"duplicate instance name '{sorted(dup)[0]}'")
         infos: dict[str, InstanceInfo] = {}
         for inst in self.instances:
-            if not isinstance(inst.rate, int) or isinstance(inst.rate, bool) or inst.rate < 1:
-                raise InputError(
-                    f"rate factor of instance '{inst.name}' = {inst.rate!r} must be an integer >= 1"
-                )
-            try:
-                md = _model_description(inst.fmu)
-            except FmuFileError as exc:
-                raise InputError(f"instance '{inst.name}': {exc}") from None
-            if md.coSimulation is None:
-                raise InputError(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
-            try:
-                check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier)
-            except FmuFileError as exc:
-                raise InputError(f"instance '{inst.name}': {exc}") from None
-            variables = {v.name: _variable_info(v) for v in md.modelVariables}
-            feed = (
-                any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs)
-                if md.outputs
-                else False
-            )
-            deps = {
-                o.variable.name: None
-                if o.dependencies is None
-                else [d.name for d in o.dependencies if d.causality == "input"]
-                for o in md.outputs
-            }
-            de = md.defaultExperiment
-            stop = float(de.stopTime) if de is not None and de.stopTime is not None else None
-            infos[inst.name] = InstanceInfo(
-                inst,
-                md.modelName,
-                md.guid,
-                variables,
-                feed,
-                stop,
-                bool(md.coSimulation.canGetAndSetFMUstate),
-                bool(md.coSimulation.canHandleVariableCommunicationStepSize),
-                deps,
-                md.coSimulation.modelIdentifier,
-            )
-            for pname, value in inst.parameters.items():
-                v = variables.get(pname)
-                if v is None:
-                    raise InputError(
-                        f"unknown variable '{inst.name}.{pname}' in the parameters "
-                        f"of instance '{inst.name}'"
-                    )
-                if v.causality not in ("parameter", "input"):
-                    raise InputError(
-                        f"'{inst.name}.{pname}' is {_a(v.causality)}, not a parameter "
-                        f"or input: its value cannot be set"
-                    )
-                _check_value(f"{inst.name}.{pname}", v, value)
+            infos[inst.name] = _read_instance(inst)
+            _check_parameters(infos[inst.name])
         conns = []
         orders: dict[tuple[str, str], int | None] = {}
         targets: dict[str, str] = {}
         for c in self.connections:
-            if c.extrapolation is not None and c.extrapolation not in (0, 1, 2):
-                raise InputError(
-                    f"connection {c.source} -> {c.target}: extrapolation order "
-                    f"{c.extrapolation!r} must be 0, 1 or 2"
-                )
-            si, sv = _split(c.source, "connection source")
-            ti, tv = _split(c.target, "connection target")
-            for i_, v_, role, causality in (
-                (si, sv, "source", "output"),
-                (ti, tv, "target", "input"),
-            ):
-                if i_ not in infos:
-                    raise InputError(
-                        f"connection {c.source} -> {c.target}: unknown instance '{i_}'"
-                    )
-                var = infos[i_].variables.get(v_)
-                if var is None:
-                    raise InputError(
-                        f"connection {c.source} -> {c.target}: unknown variable '{i_}.{v_}'"
-                    )
-                if var.causality != causality:
-                    raise InputError(
-                        f"connection {c.source} -> {c.target}: {role} '{i_}.{v_}' "
-                        f"is {_a(var.causality)}, not {_a(causality)}"
-                    )
-            st, tt = infos[si].variables[sv].type, infos[ti].variables[tv].type
-            if st != tt:
-                raise InputError(
-                    f"connection {c.source} -> {c.target}: types differ ({st} -> {tt})"
-                )
+            si, sv, ti, tv = _check_connection(c, infos)
             if c.target in targets:
                 raise InputError(
                     f"input '{c.target}' is connected twice (from {targets[c.target]} "
@@ -237,21 +155,7 @@ class System:
             targets[c.target] = c.source
             conns.append((si, sv, ti, tv))
             orders[(ti, tv)] = c.extrapolation
-        at_start = []
-        for name, info in infos.items():
-            for inp in info.inputs():
-                ref = f"{name}.{inp}"
-                if info.variables[inp].derivative_of is not None and ref not in targets:
-                    continue  # an input-rate port: set by extrapolation, else its start value
-                if ref not in targets and inp not in info.instance.parameters:
-                    if info.variables[inp].start is None:
-                        raise InputError(
-                            f"input '{ref}' is neither connected nor given a "
-                            f"value, and has no start value"
-                        )
-                    at_start.append(ref)  # the FMU holds its start value (FMI 2.0 3.2.2)
-                if ref in targets and inp in info.instance.parameters:
-                    raise InputError(f"input '{ref}' is connected and also given a value")
+        at_start = [ref for info in infos.values() for ref in _start_inputs(info, targets)]
         return ResolvedSystem(self, infos, conns, orders, at_start)
 
     # ------------------------------------------------------------------ files
@@ -290,6 +194,90 @@ def _a(word: str | None) -> str:
     return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
 
 
+def _read_instance(inst: Instance) -> InstanceInfo:
+    """``inst``'s rate factor checked and its FMU read; errors name the instance."""
+    from orchestration.errors import FmuFileError
+    from orchestration.fmi.inspect import _model_description, check_fmu_archive, instance_info
+
+    if not isinstance(inst.rate, int) or isinstance(inst.rate, bool) or inst.rate < 1:
+        raise InputError(
+            f"rate factor of instance '{inst.name}' = {inst.rate!r} must be an integer >= 1"
+        )
+    try:
+        md = _model_description(inst.fmu)
+        if md.coSimulation is None:
+            raise InputError(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
+        check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier)
+    except FmuFileError as exc:
+        raise InputError(f"instance '{inst.name}': {exc}") from None
+    return instance_info(inst, md)
+
+
+def _check_parameters(info: InstanceInfo) -> None:
+    """Every start value of an instance names a parameter or input and fits its type."""
+    inst = info.instance
+    for pname, value in inst.parameters.items():
+        v = info.variables.get(pname)
+        if v is None:
+            raise InputError(
+                f"unknown variable '{inst.name}.{pname}' in the parameters of instance '{inst.name}'"
+            )
+        if v.causality not in ("parameter", "input"):
+            raise InputError(
+                f"'{inst.name}.{pname}' is {_a(v.causality)}, not a parameter "
+                f"or input: its value cannot be set"
+            )
+        check_value(f"{inst.name}.{pname}", v, value)
+
+
+def _check_connection(c: Connection, infos: dict[str, InstanceInfo]) -> tuple[str, str, str, str]:
+    """``c`` as (source instance, variable, target instance, variable): from an output to an input
+    of the same type, with a known extrapolation order."""
+    if c.extrapolation is not None and c.extrapolation not in (0, 1, 2):
+        raise InputError(
+            f"connection {c.source} -> {c.target}: extrapolation order "
+            f"{c.extrapolation!r} must be 0, 1 or 2"
+        )
+    si, sv = _split(c.source, "connection source")
+    ti, tv = _split(c.target, "connection target")
+    for i_, v_, role, causality in ((si, sv, "source", "output"), (ti, tv, "target", "input")):
+        if i_ not in infos:
+            raise InputError(f"connection {c.source} -> {c.target}: unknown instance '{i_}'")
+        var = infos[i_].variables.get(v_)
+        if var is None:
+            raise InputError(f"connection {c.source} -> {c.target}: unknown variable '{i_}.{v_}'")
+        if var.causality != causality:
+            raise InputError(
+                f"connection {c.source} -> {c.target}: {role} '{i_}.{v_}' "
+                f"is {_a(var.causality)}, not {_a(causality)}"
+            )
+    st, tt = infos[si].variables[sv].type, infos[ti].variables[tv].type
+    if st != tt:
+        raise InputError(f"connection {c.source} -> {c.target}: types differ ({st} -> {tt})")
+    return si, sv, ti, tv
+
+
+def _start_inputs(info: InstanceInfo, targets: dict[str, str]) -> list[str]:
+    """The inputs of an instance left at their start values (FMI 2.0 3.2.2); an input neither
+    connected nor given a value nor with a start value, or both connected and given one, is an
+    error. Input-rate ports are set by extrapolation or keep their start value."""
+    name, given = info.instance.name, info.instance.parameters
+    at_start = []
+    for inp in info.inputs():
+        ref = f"{name}.{inp}"
+        if info.variables[inp].derivative_of is not None and ref not in targets:
+            continue
+        if ref not in targets and inp not in given:
+            if info.variables[inp].start is None:
+                raise InputError(
+                    f"input '{ref}' is neither connected nor given a value, and has no start value"
+                )
+            at_start.append(ref)
+        if ref in targets and inp in given:
+            raise InputError(f"input '{ref}' is connected and also given a value")
+    return at_start
+
+
 def _check_stop_time(value: Any, what: str) -> float:
     """``value`` as a finite number of seconds, else a one-line error naming ``what``."""
     if isinstance(value, bool):
@@ -307,93 +295,63 @@ def algebraic_loops(resolved: "ResolvedSystem") -> list[dict]:
     """The algebraic loops of a system: cycles of connections whose every receiver passes the
     value straight on to an output (direct feedthrough, from the declared output dependencies).
 
-    Returns one dict per loop (a strongly connected set of variables): ``instances`` (sorted),
-    ``connections`` (``(source, target)`` as "instance.variable", in system order) and
-    ``variables`` (every input and output in the loop, sorted).
+    Returns one dict per loop (a strongly connected set of variables, ordered by its first
+    variable): ``instances`` (sorted), ``connections`` (``(source, target)`` as
+    "instance.variable", in system order) and ``variables`` (every input and output in the loop,
+    sorted).
     """
-    edges: dict[str, set[str]] = {}
     conns = [(f"{si}.{sv}", f"{ti}.{tv}") for si, sv, ti, tv in resolved.connections]
-    for a, b in conns:
-        edges.setdefault(a, set()).add(b)
-    for name, info in resolved.infos.items():
-        for out in info.outputs():
-            deps = info.dependencies.get(out, None if info.feedthrough else [])
-            for inp in info.inputs() if deps is None else deps:
-                edges.setdefault(f"{name}.{inp}", set()).add(f"{name}.{out}")
-    # Tarjan's strongly connected components, iteratively
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on: set[str] = set()
-    sccs: list[set[str]] = []
-    for root in sorted(edges):
-        if root in index:
-            continue
-        work = [(root, iter(sorted(edges.get(root, ()))))]
-        index[root] = low[root] = len(index)
-        stack.append(root)
-        on.add(root)
-        while work:
-            v, it = work[-1]
-            nxt = next(it, None)
-            if nxt is not None:
-                if nxt not in index:
-                    index[nxt] = low[nxt] = len(index)
-                    stack.append(nxt)
-                    on.add(nxt)
-                    work.append((nxt, iter(sorted(edges.get(nxt, ())))))
-                elif nxt in on:
-                    low[v] = min(low[v], index[nxt])
-                continue
-            work.pop()
-            if work:
-                low[work[-1][0]] = min(low[work[-1][0]], low[v])
-            if low[v] == index[v]:
-                comp = set()
-                while True:
-                    w = stack.pop()
-                    on.discard(w)
-                    comp.add(w)
-                    if w == v:
-                        break
-                if len(comp) > 1:
-                    sccs.append(comp)
+    edges = conns + _feedthrough_edges(resolved)
     loops = []
-    for comp in sccs:
-        inside = [(a, b) for a, b in conns if a in comp and b in comp]
+    for comp in sorted(_cycles(edges), key=min):
         loops.append(
             {
                 "instances": sorted({v.split(".", 1)[0] for v in comp}),
-                "connections": inside,
+                "connections": [(a, b) for a, b in conns if a in comp and b in comp],
                 "variables": sorted(comp),
             }
         )
     return loops
 
 
-def _check_value(ref: str, var: VariableInfo, value: Any) -> None:
-    if var.type == "Real":
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise InputError(f"value {value!r} of '{ref}' is not a number") from None
-        if not math.isfinite(v):
-            raise InputError(f"value {value!r} of '{ref}' is not finite")
-    elif var.type in ("Integer", "Enumeration"):
-        try:
-            f = float(value)
-        except (TypeError, ValueError):
-            raise InputError(f"value {value!r} of '{ref}' is not an integer") from None
-        if isinstance(value, bool) or not math.isfinite(f) or f != int(f):
-            raise InputError(f"value {value!r} of '{ref}' is not an integer")
-        if not -(2**31) <= f < 2**31:
-            raise InputError(f"value {value!r} of '{ref}' does not fit a 32-bit fmi2Integer")
-        if var.type == "Enumeration" and var.items and int(f) not in var.items:
-            known = ", ".join(f"{k} {n}" for k, n in sorted(var.items.items()))
-            raise InputError(
-                f"value {value!r} of '{ref}' is not an item of the enumeration "
-                f"{var.declared_type} ({known})"
-            )
-    elif var.type == "Boolean":
-        if str(value).lower() not in ("true", "false", "1", "0"):
-            raise InputError(f"value {value!r} of '{ref}' is not a Boolean")
+def _feedthrough_edges(resolved: "ResolvedSystem") -> list[tuple[str, str]]:
+    """(input, output) of every instance's direct dependencies, as "instance.variable"."""
+    edges = []
+    for name, info in resolved.infos.items():
+        for out in info.outputs():
+            deps = info.dependencies.get(out, None if info.feedthrough else [])
+            edges += [
+                (f"{name}.{i}", f"{name}.{out}") for i in (info.inputs() if deps is None else deps)
+            ]
+    return edges
+
+
+def _cycles(edges: list[tuple[str, str]]) -> list[set[str]]:
+    """The strongly connected sets of more than one node of the directed graph ``edges``.
+
+    A graph without cycles (the usual system) is told by graphlib; only one with a cycle loads
+    SciPy's graph algorithms, so a run of such a system does not pay for importing SciPy.
+    """
+    from graphlib import CycleError, TopologicalSorter
+
+    graph: dict[str, set[str]] = {}
+    for a, b in edges:
+        graph.setdefault(b, set()).add(a)
+    try:
+        TopologicalSorter(graph).prepare()
+        return []
+    except CycleError:
+        pass
+    import numpy as np
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
+    nodes = sorted({v for e in edges for v in e})
+    index = {v: k for k, v in enumerate(nodes)}
+    rows, cols = zip(*((index[a], index[b]) for a, b in edges))
+    matrix = coo_array((np.ones(len(edges)), (rows, cols)), shape=(len(nodes),) * 2)
+    _, labels = connected_components(matrix, directed=True, connection="strong")
+    groups: dict[int, set[str]] = {}
+    for node, label in zip(nodes, labels.tolist()):
+        groups.setdefault(label, set()).add(node)
+    return [g for g in groups.values() if len(g) > 1]

@@ -24,6 +24,7 @@ import zipfile
 from pathlib import Path, PurePosixPath
 
 from orchestration.errors import InputError
+from orchestration.fmi.types import python_value, ssp_text
 from orchestration.system.model import Connection, Instance, System
 
 __all__ = ["export_ssp", "load_ssp"]
@@ -56,59 +57,9 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
     sources = {}
     enums: dict[str, dict[int, str]] = {}  # enumeration type -> items, for ssd:Enumerations
     for inst in system.instances:
-        info = resolved.infos[inst.name]
         src = f"resources/{inst.name}_{Path(inst.fmu).name}"
         sources[src] = Path(inst.fmu)
-        comp = ET.SubElement(
-            elements,
-            _q("ssd", "Component"),
-            {"name": inst.name, "source": src, "type": "application/x-fmu-sharedlibrary"},
-        )
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        connected = {tv for _, _, ti, tv in resolved.connections if ti == inst.name}
-        for vname, v in info.variables.items():
-            if v.causality not in ("input", "output"):
-                continue
-            if v.causality == "input" and vname not in connected and vname not in inst.parameters:
-                continue  # e.g. input-rate ports left at their start values (FMPy's SSP
-                # simulator wires unconnected input connectors to the last connection it read)
-            c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname, "kind": v.causality})
-            if v.type == "Enumeration":
-                ET.SubElement(c, _q("ssc", "Enumeration"), {"name": _enum_name(v, enums)})
-            else:
-                ET.SubElement(c, _q("ssc", v.type))
-        if inst.parameters:
-            pb = ET.SubElement(
-                ET.SubElement(comp, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding")
-            )
-            ps = ET.SubElement(
-                ET.SubElement(pb, _q("ssd", "ParameterValues")),
-                _q("ssv", "ParameterSet"),
-                {"version": "1.0", "name": inst.name},
-            )
-            params = ET.SubElement(ps, _q("ssv", "Parameters"))
-            for pname, value in inst.parameters.items():
-                var = info.variables[pname]
-                typ = var.type
-                p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": pname})
-                if typ == "Real":
-                    ET.SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
-                elif typ == "Enumeration" and var.items:
-                    ET.SubElement(
-                        p,
-                        _q("ssv", "Enumeration"),
-                        {"value": var.items[int(float(value))], "name": _enum_name(var, enums)},
-                    )
-                elif typ in ("Integer", "Enumeration"):
-                    ET.SubElement(p, _q("ssv", "Integer"), {"value": str(int(float(value)))})
-                elif typ == "Boolean":
-                    ET.SubElement(
-                        p,
-                        _q("ssv", "Boolean"),
-                        {"value": "true" if str(value).lower() in ("true", "1") else "false"},
-                    )
-                else:
-                    ET.SubElement(p, _q("ssv", "String"), {"value": str(value)})
+        _component(elements, src, resolved, inst, enums)
     connections = ET.SubElement(sysel, _q("ssd", "Connections"))
     for si, sv, ti, tv in resolved.connections:
         ET.SubElement(
@@ -116,22 +67,8 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
             _q("ssd", "Connection"),
             {"startElement": si, "startConnector": sv, "endElement": ti, "endConnector": tv},
         )
-    stop = system.stop_time
-    if stop is None:
-        try:
-            stop = resolved.stop_time()
-        except InputError:
-            stop = None
-    if enums:
-        defs = ET.SubElement(root, _q("ssd", "Enumerations"))
-        for ename, items in enums.items():
-            e = ET.SubElement(defs, _q("ssc", "Enumeration"), {"name": ename})
-            for value, iname in sorted(items.items()):
-                ET.SubElement(e, _q("ssc", "Item"), {"name": iname, "value": str(value)})
-    exp = {"startTime": "0.0"}
-    if stop is not None:
-        exp["stopTime"] = repr(float(stop))
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
+    _enumerations(root, enums)
+    _default_experiment(root, system, resolved)
     ET.indent(root)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -140,6 +77,79 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
         for arc, src in sorted(sources.items()):
             z.write(src, arcname=arc)
     return out
+
+
+def _component(elements, src: str, resolved, inst: Instance, enums) -> None:
+    """``inst`` as an ``ssd:Component``: its connectors and its parameter values."""
+    info = resolved.infos[inst.name]
+    comp = ET.SubElement(
+        elements,
+        _q("ssd", "Component"),
+        {"name": inst.name, "source": src, "type": "application/x-fmu-sharedlibrary"},
+    )
+    conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+    connected = {tv for _, _, ti, tv in resolved.connections if ti == inst.name}
+    for vname, v in info.variables.items():
+        if v.causality not in ("input", "output"):
+            continue
+        if v.causality == "input" and vname not in connected and vname not in inst.parameters:
+            continue  # e.g. input-rate ports left at their start values (FMPy's SSP
+            # simulator wires unconnected input connectors to the last connection it read)
+        c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname, "kind": v.causality})
+        if v.type == "Enumeration":
+            ET.SubElement(c, _q("ssc", "Enumeration"), {"name": _enum_name(v, enums)})
+        else:
+            ET.SubElement(c, _q("ssc", v.type))
+    if inst.parameters:
+        _parameter_set(comp, inst, info, enums)
+
+
+def _parameter_set(comp, inst: Instance, info, enums) -> None:
+    """The parameter values of ``inst``, inline as an ``ssv:ParameterSet`` binding."""
+    pb = ET.SubElement(
+        ET.SubElement(comp, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding")
+    )
+    ps = ET.SubElement(
+        ET.SubElement(pb, _q("ssd", "ParameterValues")),
+        _q("ssv", "ParameterSet"),
+        {"version": "1.0", "name": inst.name},
+    )
+    params = ET.SubElement(ps, _q("ssv", "Parameters"))
+    for pname, value in inst.parameters.items():
+        var = info.variables[pname]
+        p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": pname})
+        if var.type == "Enumeration" and var.items:
+            item = var.items[python_value(var.type, value)]
+            attrs = {"value": item, "name": _enum_name(var, enums)}
+            ET.SubElement(p, _q("ssv", "Enumeration"), attrs)
+        else:
+            typ = "Integer" if var.type == "Enumeration" else var.type
+            ET.SubElement(p, _q("ssv", typ), {"value": ssp_text(typ, value)})
+
+
+def _enumerations(root, enums: dict[str, dict[int, str]]) -> None:
+    """``ssd:Enumerations``: the items of every enumeration type a connector or value uses."""
+    if not enums:
+        return
+    defs = ET.SubElement(root, _q("ssd", "Enumerations"))
+    for ename, items in enums.items():
+        e = ET.SubElement(defs, _q("ssc", "Enumeration"), {"name": ename})
+        for value, iname in sorted(items.items()):
+            ET.SubElement(e, _q("ssc", "Item"), {"name": iname, "value": str(value)})
+
+
+def _default_experiment(root, system: System, resolved) -> None:
+    """``ssd:DefaultExperiment``: from 0 to the system's stop time (or the FMUs' common one)."""
+    stop = system.stop_time
+    if stop is None:
+        try:
+            stop = resolved.stop_time()
+        except InputError:
+            stop = None
+    exp = {"startTime": "0.0"}
+    if stop is not None:
+        exp["stopTime"] = repr(float(stop))
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
 
 
 def _enum_name(var, enums: dict[str, dict[int, str]]) -> str:
@@ -175,14 +185,11 @@ def _enum_value(fmu: Path, component: str, pname: str, item: str) -> int:
     )
 
 
-def _typed(typ: str | None, value):
-    if typ == "Real":
-        return float(value)
-    if typ in ("Integer", "Enumeration"):
-        return int(value)
-    if typ == "Boolean":
-        return str(value).lower() in ("true", "1")
-    return value
+def _outside_archive(src: str, parts: tuple[str, ...]) -> bool:
+    """A component source that is no relative path inside the archive: empty, a URI, absolute
+    (POSIX, Windows or ``file:``) or climbing out with ``..``."""
+    absolute = src.startswith(("/", "\\", "file:")) or re.match(r"^[A-Za-z]:", src)
+    return not src or "://" in src or bool(absolute) or ".." in parts
 
 
 def _check_source(ssp: Path, el, names: set[str], tmp: Path) -> None:
@@ -194,13 +201,7 @@ def _check_source(ssp: Path, el, names: set[str], tmp: Path) -> None:
     src = str(el.source or "")
     where = f"SSP file '{ssp}': component '{el.name}'"
     parts = PurePosixPath(src.replace("\\", "/")).parts
-    if (
-        not src
-        or "://" in src
-        or src.startswith(("/", "\\", "file:"))
-        or re.match(r"^[A-Za-z]:", src)
-        or ".." in parts
-    ):
+    if _outside_archive(src, parts):
         raise InputError(
             f"{where}: source '{src}' lies outside the archive (it must be a "
             f"relative path to a file inside it, e.g. resources/x.fmu)"
@@ -220,18 +221,10 @@ def _check_source(ssp: Path, el, names: set[str], tmp: Path) -> None:
 def load_ssp(path: str | Path) -> System:
     """Read an SSP archive into a :class:`System` (its FMUs unpacked to a temporary folder that is
     removed at exit)."""
-    from fmpy.ssp.ssd import Component, read_ssd
+    from fmpy.ssp.ssd import Component
 
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"SSP file '{p}' does not exist")
-    try:
-        ssd = read_ssd(str(p), validate=True)
-    except Exception as exc:  # noqa: BLE001 - FMPy raises several kinds for a malformed archive
-        text = str(exc).strip().splitlines()
-        raise InputError(
-            f"SSP file '{p}' is malformed: {text[0] if text else type(exc).__name__}"
-        ) from None
+    ssd = _read_ssd(p)
     tmp = Path(tempfile.mkdtemp(prefix="robocosim_ssp_"))
     atexit.register(shutil.rmtree, tmp, True)
     with zipfile.ZipFile(p) as z:
@@ -248,16 +241,7 @@ def load_ssp(path: str | Path) -> System:
                 f"systems are not supported)"
             )
         _check_source(p, el, names, tmp)
-        params = {}
-        for binding in el.parameterBindings:
-            for pset in binding.parameterValues:
-                for par in pset.parameters:
-                    params[par.name] = (
-                        _enum_value(tmp / el.source, el.name, par.name, par.value)
-                        if par.type == "Enumeration"
-                        else _typed(par.type, par.value)
-                    )
-        instances.append(Instance(el.name, tmp / el.source, params))
+        instances.append(Instance(el.name, tmp / el.source, _parameters(el, tmp / el.source)))
     conns = [
         Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}")
         for c in ssd.system.connections
@@ -267,3 +251,33 @@ def load_ssp(path: str | Path) -> System:
     except ValueError:
         raise InputError(f"SSP file '{p}': stopTime {stop!r} is not a number") from None
     return System(instances, conns, stop_time)
+
+
+def _read_ssd(p: Path):
+    """FMPy's reading of the archive's SSD, validated against the SSP schema."""
+    from fmpy.ssp.ssd import read_ssd
+
+    if not p.is_file():
+        raise InputError(f"SSP file '{p}' does not exist")
+    try:
+        return read_ssd(str(p), validate=True)
+    except Exception as exc:  # noqa: BLE001 - FMPy raises several kinds for a malformed archive
+        text = str(exc).strip().splitlines()
+        raise InputError(
+            f"SSP file '{p}' is malformed: {text[0] if text else type(exc).__name__}"
+        ) from None
+
+
+def _parameters(el, fmu: Path) -> dict:
+    """The start values of component ``el`` from its parameter bindings (an Enumeration's item
+    name as the FMU's number)."""
+    params = {}
+    for binding in el.parameterBindings:
+        for pset in binding.parameterValues:
+            for par in pset.parameters:
+                params[par.name] = (
+                    _enum_value(fmu, el.name, par.name, par.value)
+                    if par.type == "Enumeration"
+                    else python_value(par.type, par.value)
+                )
+    return params
