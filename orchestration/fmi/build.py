@@ -206,43 +206,31 @@ def complete_description(
     ``defaults`` parameters to their start values, ``derivatives`` a rate port to the input it is
     the derivative of; ``unit_base`` gives each unit's SI base exponents.
     """
-    defaults, derivatives = defaults or {}, derivatives or {}
     root = ET.fromstring(xml)
     root.attrib.pop("generationDateAndTime", None)
-    variables = root.find("ModelVariables")
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    index_of = {sv.get("name"): k for k, sv in enumerate(svs, start=1)}
     used = set()
-    inputs, outputs = [], []
-    index_of = {
-        sv.get("name"): k for k, sv in enumerate(variables.findall("ScalarVariable"), start=1)
-    }
-    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
-        vname = sv.get("name")
-        unit = units.get(vname)
-        if unit is None:
-            raise BuildError(f"{name}: variable '{vname}' has no declared unit")
-        real = sv.find("Real")
-        if real is not None and vname in defaults:
-            # pythonfmu writes %.16g, which does not round-trip every double: write repr()
-            real.set("start", repr(float(defaults[vname])))
-        if real is not None and unit != "1":
-            if unit not in unit_base:
-                raise BuildError(f"{name}: unit '{unit}' of '{vname}' has no SI definition")
-            real.set("unit", unit)
-            used.add(unit)
-        if real is not None and vname in derivatives:
-            real.set("derivative", str(index_of[derivatives[vname]]))
-        if sv.get("causality") == "input":
-            inputs.append(index)
-        elif sv.get("causality") == "output":
-            outputs.append(index)
+    for sv in svs:
+        used |= _complete_variable(
+            sv, name, units, defaults or {}, derivatives or {}, index_of, unit_base
+        )
     # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order)
     defs = ET.Element("UnitDefinitions")
     for unit in sorted(used):
         u = ET.SubElement(defs, "Unit", name=unit)
         ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in unit_base[unit].items()})
-    children = list(root)
-    pos = children.index(root.find("CoSimulation")) + 1
-    root.insert(pos, defs)
+    root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
+    _model_structure(root, svs, feedthrough)
+    return root
+
+
+def _model_structure(root: ET.Element, svs: list[ET.Element], feedthrough: bool) -> None:
+    """ModelStructure anew: every output depends on every input (``feedthrough``) or on none, and
+    is an initial unknown."""
+    causality = [sv.get("causality") for sv in svs]
+    inputs = [k for k, c in enumerate(causality, start=1) if c == "input"]
+    outputs = [k for k, c in enumerate(causality, start=1) if c == "output"]
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)
@@ -252,7 +240,38 @@ def complete_description(
     for index in outputs:
         ET.SubElement(out_node, "Unknown", index=str(index), dependencies=deps)
         ET.SubElement(init_node, "Unknown", index=str(index))
-    return root
+
+
+def _complete_variable(
+    sv: ET.Element,
+    name: str,
+    units: dict[str, str],
+    defaults: dict[str, float],
+    derivatives: dict[str, str],
+    index_of: dict[str, int],
+    unit_base: dict[str, dict[str, int]],
+) -> set[str]:
+    """One ScalarVariable of FMU ``name`` given its unit, full-precision start and ``derivative``
+    (see :func:`complete_description`); returns the units it uses (none or one)."""
+    vname = sv.get("name")
+    unit = units.get(vname)
+    if unit is None:
+        raise BuildError(f"{name}: variable '{vname}' has no declared unit")
+    real = sv.find("Real")
+    if real is None:
+        return set()
+    if vname in defaults:
+        # pythonfmu writes %.16g, which does not round-trip every double: write repr()
+        real.set("start", repr(float(defaults[vname])))
+    used = set()
+    if unit != "1":
+        if unit not in unit_base:
+            raise BuildError(f"{name}: unit '{unit}' of '{vname}' has no SI definition")
+        real.set("unit", unit)
+        used.add(unit)
+    if vname in derivatives:
+        real.set("derivative", str(index_of[derivatives[vname]]))
+    return used
 
 
 #: the part of pythonfmu's package that the FMUs carry: what a slave class needs at run time (its

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 from orchestration.errors import FmuFileError
 
@@ -13,15 +13,20 @@ if TYPE_CHECKING:
     from orchestration.system.model import Instance
 
 
+#: FMU file name -> how to build a missing one (a function of its path): registered by the layers
+#: that build FMUs (the paper's: :mod:`orchestration.paper.fmus`)
+_BUILD_HINTS: dict[str, Callable[[Path], str]] = {}
+
+
+def register_build_hint(file_name: str, hint: Callable[[Path], str]) -> None:
+    """Have a missing FMU file of name ``file_name`` say how to build it: ``hint(path)`` is added
+    to the one-line error."""
+    _BUILD_HINTS[file_name] = hint
+
+
 def _build_hint(p: Path) -> str:
-    """For a missing paper FMU: how to build it (relative paths count from the current folder)."""
-    if p.name not in ("RobotPlant.fmu", "CooperativeController.fmu"):
-        return ""
-    d = str(p.parent)
-    return (
-        f" (seen from {Path.cwd()}): build the paper FMUs with paper_system({d!r}, "
-        f"build=True) or `robocosim build --output-dir {d}`"
-    )
+    hint = _BUILD_HINTS.get(p.name)
+    return "" if hint is None else hint(p)
 
 
 def _model_description(path: str | Path):
@@ -68,16 +73,22 @@ def _elf_problem(data: bytes) -> str | None:
     want = _ELF_MACHINES.get(platform.machine().lower())
     if want is not None and machine != want:
         return f"built for another processor (ELF machine {machine})"
+    return _elf_tables_problem(data)
+
+
+def _elf_tables_problem(data: bytes) -> str | None:
+    """Why the program and section tables of the 64-bit ELF ``data``, and the segments they
+    describe, do not lie within the file (None if they do)."""
+    import struct
+
     phoff, shoff = struct.unpack_from("<QQ", data, 0x20)
     phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 0x36)
     if phoff + phnum * phentsize > len(data) or shoff + shnum * shentsize > len(data):
         return "truncated (its headers point past the end of the file)"
     for k in range(phnum):
         base = phoff + k * phentsize
-        off, filesz = (
-            struct.unpack_from("<Q", data, base + 8)[0],
-            struct.unpack_from("<Q", data, base + 32)[0],
-        )
+        off = struct.unpack_from("<Q", data, base + 8)[0]
+        filesz = struct.unpack_from("<Q", data, base + 32)[0]
         if off + filesz > len(data):
             return "truncated (a segment extends past the end of the file)"
     return None
@@ -89,11 +100,7 @@ def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None
     path or ``..`` (it would be written outside the extraction folder), no co-simulation binary for
     this platform, or a binary that is damaged (on Linux: not a whole ELF library for this
     processor)."""
-    import sys
     import zipfile
-
-    from fmpy import platform as fmi_platform
-    from fmpy import sharedLibraryExtension
 
     p = Path(path)
     name = label or str(p)
@@ -106,33 +113,39 @@ def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None
         return
     try:
         with zipfile.ZipFile(p) as z:
-            names = z.namelist()
-            bad = [n for n in names if _unsafe_entry(n)]
-            if bad:
-                raise FmuFileError(
-                    f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
-                    f"outside the FMU (an absolute path or '..')"
-                )
-            binary = f"binaries/{fmi_platform}/{model_identifier}{sharedLibraryExtension}"
-            if binary not in names:
-                have = sorted(
-                    {
-                        n.split("/")[1]
-                        for n in names
-                        if n.startswith("binaries/") and n.count("/") >= 2
-                    }
-                )
-                raise FmuFileError(
-                    f"'{name}' has no binary for this platform: '{binary}' is "
-                    f"missing (binaries for: {', '.join(have) or 'none'})"
-                )
-            if sys.platform.startswith("linux"):
-                why = _elf_problem(z.read(binary))
-                if why:
-                    raise FmuFileError(f"'{name}': its binary '{binary}' is damaged: {why}")
+            _check_archive(z, name, model_identifier)
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise FmuFileError(f"'{name}' is not a readable FMU: {exc}") from None
     _CHECKED[key] = None
+
+
+def _check_archive(z, name: str, model_identifier: str) -> None:
+    """The checks of :func:`check_fmu_archive` on the open archive ``z`` of FMU ``name``."""
+    import sys
+
+    from fmpy import platform as fmi_platform
+    from fmpy import sharedLibraryExtension
+
+    names = z.namelist()
+    bad = [n for n in names if _unsafe_entry(n)]
+    if bad:
+        raise FmuFileError(
+            f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
+            f"outside the FMU (an absolute path or '..')"
+        )
+    binary = f"binaries/{fmi_platform}/{model_identifier}{sharedLibraryExtension}"
+    if binary not in names:
+        have = sorted(
+            {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
+        )
+        raise FmuFileError(
+            f"'{name}' has no binary for this platform: '{binary}' is "
+            f"missing (binaries for: {', '.join(have) or 'none'})"
+        )
+    if sys.platform.startswith("linux"):
+        why = _elf_problem(z.read(binary))
+        if why:
+            raise FmuFileError(f"'{name}': its binary '{binary}' is damaged: {why}")
 
 
 def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
@@ -232,4 +245,30 @@ def _variable_info(v) -> VariableInfo:
         v.derivative.name if v.derivative is not None else None,
         declared,
         items,
+    )
+
+
+def instance_info(instance: Instance, md) -> InstanceInfo:
+    """What the master needs of ``instance``, from its FMU's model description ``md`` (FMPy's)."""
+    deps = {
+        o.variable.name: None
+        if o.dependencies is None
+        else [d.name for d in o.dependencies if d.causality == "input"]
+        for o in md.outputs
+    }
+    feed = any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs)
+    de = md.defaultExperiment
+    stop = float(de.stopTime) if de is not None and de.stopTime is not None else None
+    cs = md.coSimulation
+    return InstanceInfo(
+        instance,
+        md.modelName,
+        md.guid,
+        {v.name: _variable_info(v) for v in md.modelVariables},
+        feed,
+        stop,
+        bool(cs.canGetAndSetFMUstate),
+        bool(cs.canHandleVariableCommunicationStepSize),
+        deps,
+        cs.modelIdentifier,
     )
