@@ -214,6 +214,7 @@ INPUT_PORTS = (
     )
 )
 
+#: the plant's outputs, declared once: PlantOutputs and OUTPUT_NAMES follow from them
 OUTPUT_PORTS = (
     Port("x_D", "m", "x of the tool tip D, base frame"),
     Port("y_D", "m", "y of the tool tip D, base frame"),
@@ -237,49 +238,11 @@ OUTPUT_PORTS = (
 
 _new_outputs = tuple.__new__  # builds a PlantOutputs from a tuple without argument parsing
 
-OUTPUT_NAMES = (
-    "x_D",
-    "y_D",
-    "z_D",
-    "vx_D",
-    "vy_D",
-    "vz_D",
-    "F_x",
-    "F_y",
-    "F_n",
-    "dF_n",
-    "q1",
-    "q2",
-    "q3",
-    "dq1",
-    "dq2",
-    "dq3",
-    "z_s",
-    "penetration",
-)
+#: Plant outputs (what sensors measure), SI units: one field per port of OUTPUT_PORTS, in order
+PlantOutputs = NamedTuple("PlantOutputs", [(p.name, float) for p in OUTPUT_PORTS])
+PlantOutputs.__doc__ = "Plant outputs (what sensors measure), SI units: the fields of OUTPUT_PORTS."
 
-
-class PlantOutputs(NamedTuple):
-    """Plant outputs (what sensors measure), SI units."""
-
-    x_D: float
-    y_D: float
-    z_D: float
-    vx_D: float
-    vy_D: float
-    vz_D: float
-    F_x: float  # force of the surface on D (force sensor), base frame, N
-    F_y: float
-    F_n: float  # normal contact force (along +z0), N
-    dF_n: float  # its rate, N/s
-    q1: float
-    q2: float
-    q3: float
-    dq1: float
-    dq2: float
-    dq3: float
-    z_s: float  # true surface height under D, m
-    penetration: float  # z_s - z_D (surface deformation while in contact), m
+OUTPUT_NAMES = PlantOutputs._fields
 
 
 class RobotPlant:
