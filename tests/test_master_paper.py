@@ -180,12 +180,10 @@ def test_cli_system_file_runs_and_inspects(fmu_dir, tmp_path):
         "rate = 2",
         "",
     ]
-    from controller_src import INPUT_NAMES
+    from orchestration.paper.connections import CONNECTIONS
 
-    for n in INPUT_NAMES:
-        lines += ["[[connections]]", f'from = "plant.{n}"', f'to = "controller.{n}"', ""]
-    for i in (1, 2, 3):
-        lines += ["[[connections]]", f'from = "controller.u{i}"', f'to = "plant.u{i}"', ""]
+    for source, target in CONNECTIONS:
+        lines += ["[[connections]]", f'from = "{source}"', f'to = "{target}"', ""]
     sysfile.write_text("\n".join(lines))
     r = robocosim("run", "--system", str(sysfile), "--output", str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr

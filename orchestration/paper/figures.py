@@ -26,7 +26,9 @@ Matplotlib is imported when figures are drawn, not with this module: ``robocosim
 
 from __future__ import annotations
 
+import os
 import pathlib
+import sys
 from typing import Callable
 
 import numpy as np
@@ -166,17 +168,31 @@ def _scale_after_transient(ax) -> None:
     after = t >= TRANSIENT_S
     if not after.any() or after.all() or t[-1] < 2 * TRANSIENT_S:
         return  # no transient, or a run too short to have a path after it
-    whole = _range([s[1] for s in series])
-    late = _range([s[1][after] for s in series])
-    if whole is None or late is None:
+    late = _late_range(series, after)
+    if late is None:
         return
     span = late[1] - late[0]
-    if not (whole[1] - whole[0] > 1.5 * span):
-        return
     span = span if span > 0 else max(abs(late[0]), 1e-12)
     # the data fill the lower half: the legend (upper left) and the inset (upper right) above
     ax.set_ylim(late[0] - 0.05 * span, late[1] + 1.0 * span)
     ax.set_xlim(t[0], t[-1])
+    _transient_inset(ax, series, t)
+
+
+def _late_range(series, after: np.ndarray) -> tuple[float, float] | None:
+    """The range of the series after the transient, if the transient would set the panel's range
+    (more than 1.5 times the later span); else None."""
+    whole = _range([s[1] for s in series])
+    late = _range([s[1][after] for s in series])
+    if whole is None or late is None:
+        return None
+    if not (whole[1] - whole[0] > 1.5 * (late[1] - late[0])):
+        return None
+    return late
+
+
+def _transient_inset(ax, series, t: np.ndarray) -> None:
+    """t < TRANSIENT_S of every series in an inset in the upper right of ``ax``."""
     inset = ax.inset_axes([0.62, 0.6, 0.36, 0.36])
     inset.set_label(INSET_LABEL)
     before = t <= TRANSIENT_S
@@ -319,48 +335,70 @@ def _format_value(v) -> str:
 def caption_from_metadata(meta: dict) -> str:
     """One line: the system, the scheme and step (or the solver), the rates that are not 1 and
     every non-default parameter, from a run's ``metadata.json`` content."""
-    parts = []
     if meta.get("mode") == "monolithic":
-        solver = meta.get("solver") or {}
-        parts.append(
-            "monolithic reference (plant and controller as one ODE), solve_ivp "
-            f"{solver.get('method', '?')} rtol {_format_value(solver.get('rtol', '?'))}"
-        )
-        params = [f"{k} = {_format_value(v)}" for k, v in (meta.get("overrides") or {}).items()]
-        if meta.get("preset", "default") != "default":
-            params.insert(0, f"preset {meta['preset']}")
+        parts, params = _monolithic_caption(meta)
     else:
-        instances = (meta.get("system") or {}).get("instances", [])
-        parts.append(
-            "system "
-            + ", ".join(f"{i['name']} = {pathlib.Path(str(i['fmu'])).name}" for i in instances)
-        )
-        if "adaptive" in meta:
-            a = meta["adaptive"]
-            step = (
-                f"adaptive H {a.get('min_step', '?')} .. {a.get('max_step', '?')} s, "
-                f"rtol {_format_value(a.get('rtol', '?'))}, "
-                f"atol {_format_value(a.get('atol', '?'))}"
-            )
-        else:
-            step = f"H = {meta.get('step', '?')} s"
-        parts.append(f"{meta.get('scheme', '?')}, {step}")
-        rates = {k: v for k, v in (meta.get("rates") or {}).items() if v != 1}
-        if rates:
-            parts.append("rates " + ", ".join(f"{k} = {v}" for k, v in rates.items()))
-        extrap = {k: v for k, v in (meta.get("extrapolation") or {}).items() if v}
-        if extrap:
-            orders = sorted(set(extrap.values()))
-            parts.append("input extrapolation order " + "/".join(map(str, orders)))
-        if meta.get("decimation", 1) != 1:
-            parts.append(f"every {meta['decimation']}th point recorded")
-        params = [
-            f"{i['name']}.{k} = {_format_value(v)}"
-            for i in instances
-            for k, v in (i.get("parameters") or {}).items()
-        ]
+        parts, params = _cosim_caption(meta)
     parts.append("non-default parameters: " + (", ".join(params) if params else "none"))
     return "; ".join(parts)
+
+
+def _monolithic_caption(meta: dict) -> tuple[list[str], list[str]]:
+    """(caption parts, non-default parameters) of a monolithic run."""
+    solver = meta.get("solver") or {}
+    parts = [
+        "monolithic reference (plant and controller as one ODE), solve_ivp "
+        f"{solver.get('method', '?')} rtol {_format_value(solver.get('rtol', '?'))}"
+    ]
+    params = [f"{k} = {_format_value(v)}" for k, v in (meta.get("overrides") or {}).items()]
+    if meta.get("preset", "default") != "default":
+        params.insert(0, f"preset {meta['preset']}")
+    return parts, params
+
+
+def _cosim_caption(meta: dict) -> tuple[list[str], list[str]]:
+    """(caption parts, non-default parameters) of a co-simulation."""
+    instances = (meta.get("system") or {}).get("instances", [])
+    parts = [
+        "system "
+        + ", ".join(f"{i['name']} = {pathlib.Path(str(i['fmu'])).name}" for i in instances),
+        f"{meta.get('scheme', '?')}, {_step_text(meta)}",
+    ]
+    parts += _options_text(meta)
+    params = [
+        f"{i['name']}.{k} = {_format_value(v)}"
+        for i in instances
+        for k, v in (i.get("parameters") or {}).items()
+    ]
+    return parts, params
+
+
+def _options_text(meta: dict) -> list[str]:
+    """The caption parts of a co-simulation's rates, input extrapolation and decimation, where
+    they are not the defaults."""
+    parts = []
+    rates = {k: v for k, v in (meta.get("rates") or {}).items() if v != 1}
+    if rates:
+        parts.append("rates " + ", ".join(f"{k} = {v}" for k, v in rates.items()))
+    extrap = {k: v for k, v in (meta.get("extrapolation") or {}).items() if v}
+    if extrap:
+        orders = sorted(set(extrap.values()))
+        parts.append("input extrapolation order " + "/".join(map(str, orders)))
+    if meta.get("decimation", 1) != 1:
+        parts.append(f"every {meta['decimation']}th point recorded")
+    return parts
+
+
+def _step_text(meta: dict) -> str:
+    """The communication step of a co-simulation: fixed, or the adaptive range and tolerances."""
+    if "adaptive" not in meta:
+        return f"H = {meta.get('step', '?')} s"
+    a = meta["adaptive"]
+    return (
+        f"adaptive H {a.get('min_step', '?')} .. {a.get('max_step', '?')} s, "
+        f"rtol {_format_value(a.get('rtol', '?'))}, "
+        f"atol {_format_value(a.get('atol', '?'))}"
+    )
 
 
 def panels(fig) -> list:
@@ -449,50 +487,21 @@ def write_figures(
     processes: int = 1,
     meanwhile: Callable[[], object] | None = None,
 ) -> list[pathlib.Path]:
-    """Write the result figures.
+    """Write the result figures, ``<name>.<fmt>`` in the order of :data:`REQUIRED`; return their
+    paths.
 
-    Parameters
-    ----------
-    signals : numpy.ndarray
-        Structured array of results: field ``time`` (s) and fields
-        ``plant.<name>`` / ``controller.<name>`` in SI units.
-    out_dir : str or pathlib.Path
-        Output directory; created if missing.
-    title : str, optional
-        Suptitle of every figure (none if empty).
-    caption : str, optional
-        Caption line under every figure (none if empty), e.g. from
-        :func:`caption_from_metadata`.
-    fmt : str, optional
-        ``png`` (default), ``pdf`` or ``svg``.
-    processes : int, optional
-        2: draw a share of the figures in a forked child process (on Linux), the rest here.
-        1 (default): all here.
-    meanwhile : callable, optional
-        Called here before this process draws its share (while the child draws), e.g. to write
-        the results file.
-
-    Returns
-    -------
-    list of pathlib.Path
-        The written files, ``<name>.<fmt>`` in the order of :data:`REQUIRED`.
-
-    Raises
-    ------
-    KeyError
-        If a field a figure needs is missing (checked before anything is written).
-    ValueError
-        If ``fmt`` is not one of :data:`FORMATS`.
-    RuntimeError
-        If the child process failed to draw its figures.
-
-    Notes
-    -----
+    ``signals`` is a structured array of results: field ``time`` (s) and fields
+    ``plant.<name>`` / ``controller.<name>`` in SI units; ``out_dir`` is created if missing.
+    ``title`` is every figure's suptitle, ``caption`` a line under it (e.g. from
+    :func:`caption_from_metadata`; none if empty), ``fmt`` one of :data:`FORMATS`. With
+    ``processes=2`` a share of the figures is drawn in a forked child process (on Linux), the rest
+    here, after ``meanwhile()`` (e.g. writing the results file while the child draws).
     Non-finite values (e.g. a diverged run) are left out of the plots.
-    """
-    import os
-    import sys
 
+    Raises KeyError if a field a figure needs is missing (checked before anything is written),
+    ValueError for an unknown ``fmt``, RuntimeError if the child process failed to draw its
+    figures.
+    """
     if fmt not in FORMATS:
         raise ValueError(f"figure format {fmt!r} is not one of {', '.join(FORMATS)}")
     _check(signals, REQUIRED)
@@ -501,32 +510,43 @@ def write_figures(
     names = list(_FIGURES)
     import matplotlib.figure  # noqa: F401  (imported once, before the fork: the child has it)
 
-    pid = None
+    child = None
+    mine = names
     if processes > 1 and sys.platform.startswith("linux"):  # fork is safe with Agg there
-        child, mine = _share(names, head_start=3 if meanwhile else 0)
-        read_end, write_end = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # the child: draw, report, leave without clean-up
-            os.close(read_end)
-            status = 0
-            try:
-                _save(child, signals, out, title, caption, fmt)
-            except BaseException as exc:  # noqa: BLE001 - reported to the parent
-                os.write(write_end, f"{type(exc).__name__}: {exc}".encode()[:4000])
-                status = 1
-            os._exit(status)
-        os.close(write_end)
-    else:
-        mine = names
+        shared, mine = _share(names, head_start=3 if meanwhile else 0)
+        child = _fork(lambda: _save(shared, signals, out, title, caption, fmt))
     try:
         if meanwhile is not None:
             meanwhile()
         _save(mine, signals, out, title, caption, fmt)
     finally:
-        if pid is not None:
-            with os.fdopen(read_end, "rb") as f:
-                message = f.read().decode(errors="replace")
-            _, status = os.waitpid(pid, 0)
-    if pid is not None and (status != 0 or message):
-        raise RuntimeError(f"drawing figures failed: {message or f'status {status}'}")
+        failure = None if child is None else _join(*child)
+    if failure:
+        raise RuntimeError(f"drawing figures failed: {failure}")
     return [out / f"{name}.{fmt}" for name in names]
+
+
+def _fork(work: Callable[[], object]) -> tuple[int, int]:
+    """Run ``work`` in a forked child process; return (its pid, the pipe it reports a failure
+    through). The child leaves without clean-up."""
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: draw, report, leave without clean-up
+        os.close(read_end)
+        status = 0
+        try:
+            work()
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent
+            os.write(write_end, f"{type(exc).__name__}: {exc}".encode()[:4000])
+            status = 1
+        os._exit(status)
+    os.close(write_end)
+    return pid, read_end
+
+
+def _join(pid: int, read_end: int) -> str:
+    """Wait for the child of :func:`_fork`: its failure message ("" when it succeeded)."""
+    with os.fdopen(read_end, "rb") as f:
+        message = f.read().decode(errors="replace")
+    _, status = os.waitpid(pid, 0)
+    return message or (f"status {status}" if status != 0 else "")

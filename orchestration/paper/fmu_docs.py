@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from orchestration.fmi.inspect import _model_description, variable_rows
+from orchestration.paper.connections import sources_of
+from orchestration.paper.fmus import PAPER_FMUS
 
 
 def _markdown(path: Path) -> str:
@@ -120,24 +122,21 @@ def fmus_readme(fmu_dir: str | Path) -> str:
         "",
         STANDALONE,
     ]
-    for name in ("RobotPlant", "CooperativeController"):
-        parts.append(_markdown(d / f"{name}.fmu"))
+    for fmu in PAPER_FMUS.values():
+        parts.append(_markdown(d / fmu.file_name))
     return "\n".join(parts)
 
 
 def write_examples(fmu_dir: str | Path, stop_time: float = 2.0) -> list[Path]:
     """Input CSVs for the standalone runs, recorded from the in-process sampled loop."""
-    from controller_src import INPUT_NAMES
     from orchestration.paper.sampled import run_sampled
     from orchestration.paper.scenario import Scenario
 
     r = run_sampled(Scenario.paper(), 1e-3, stop_time=stop_time)
     d = Path(fmu_dir)
     written = []
-    for fname, cols in (
-        ("RobotPlant_input.csv", [f"controller.u{i}" for i in (1, 2, 3)]),
-        ("CooperativeController_input.csv", [f"plant.{n}" for n in INPUT_NAMES]),
-    ):
+    for fmu in PAPER_FMUS.values():
+        fname, cols = f"{fmu.name}_input.csv", sources_of(fmu.instance)
         data = np.column_stack([r["time"]] + [r[c] for c in cols])
         header = ",".join(["time"] + [c.split(".", 1)[1] for c in cols])
         np.savetxt(d / fname, data, delimiter=",", header=header, comments="", fmt="%.17g")

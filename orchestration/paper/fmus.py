@@ -4,6 +4,7 @@ building them (``robocosim build``) when missing or stale."""
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import tempfile
 import xml.etree.ElementTree as ET
@@ -23,10 +24,66 @@ from orchestration.fmi.build import (
     runtime_fingerprint,
     write_fmu,
 )
+from orchestration.fmi.inspect import register_build_hint
 
-FMU_NAMES = ("RobotPlant", "CooperativeController")
 #: the FMUs' slave scripts: FMI adapters of the models, no physics
 ADAPTERS = Path(__file__).resolve().parent / "adapters"
+
+
+@dataclass(frozen=True)
+class PaperFmu:
+    """One of the paper's FMUs: its model name (also its adapter's and its file's), its instance in
+    the paper's system, the packages it carries, whether its outputs depend directly on its
+    inputs, and the modules that declare its ports and its parameters."""
+
+    name: str
+    instance: str
+    packages: tuple[str, ...]
+    feedthrough: bool
+    ports: str  # module with INPUT_PORTS and OUTPUT_PORTS
+    parameters: tuple[str, str]  # (module, ParameterSet class)
+
+    @property
+    def file_name(self) -> str:
+        return f"{self.name}.fmu"
+
+    @property
+    def script(self) -> Path:
+        return ADAPTERS / f"{self.name}.py"
+
+    @property
+    def package_dirs(self) -> tuple[Path, ...]:
+        return tuple(ROOT / p for p in self.packages)
+
+    def parameter_set(self):
+        """The model's ParameterSet class."""
+        module, cls = self.parameters
+        return getattr(importlib.import_module(module), cls)
+
+
+#: the registry of the paper's FMUs, in build order (the one place that lists them)
+PAPER_FMUS: dict[str, PaperFmu] = {
+    f.name: f
+    for f in (
+        PaperFmu(
+            "RobotPlant",
+            "plant",
+            ("plant_src",),
+            False,
+            "plant_src.model",
+            ("plant_src.model", "PlantParameters"),
+        ),
+        PaperFmu(
+            "CooperativeController",
+            "controller",
+            ("controller_src", "plant_src"),
+            True,
+            "controller_src.law",
+            ("controller_src.parameters", "ControllerParameters"),
+        ),
+    )
+}
+FMU_NAMES = tuple(PAPER_FMUS)
 
 
 @dataclass(frozen=True)
@@ -37,29 +94,32 @@ class _FmuSource:
 
 
 def _sources() -> dict[str, _FmuSource]:
-    return {
-        "RobotPlant": _FmuSource(ADAPTERS / "RobotPlant.py", (ROOT / "plant_src",), False),
-        "CooperativeController": _FmuSource(
-            ADAPTERS / "CooperativeController.py",
-            (ROOT / "controller_src", ROOT / "plant_src"),
-            True,
-        ),
-    }
+    return {n: _FmuSource(f.script, f.package_dirs, f.feedthrough) for n, f in PAPER_FMUS.items()}
 
 
 def _units(name: str) -> tuple[dict[str, str], dict[str, float], dict[str, str]]:
     """(variable -> unit, parameter -> default, rate port -> the input it is the derivative of)
     of the model behind FMU ``name``."""
-    if name == "RobotPlant":
-        from plant_src.model import INPUT_PORTS, OUTPUT_PORTS
-        from plant_src.model import PlantParameters as P
-    else:
-        from controller_src.law import INPUT_PORTS, OUTPUT_PORTS
-        from controller_src.parameters import ControllerParameters as P
-    units = {s.name: s.unit for s in P.SPECS}
-    units.update({p.name: p.unit for p in INPUT_PORTS + OUTPUT_PORTS})
-    derivatives = {p.name: p.derivative_of for p in INPUT_PORTS if p.derivative_of}
-    return units, {s.name: s.default for s in P.SPECS}, derivatives
+    fmu = PAPER_FMUS[name]
+    ports = importlib.import_module(fmu.ports)
+    specs = fmu.parameter_set().SPECS
+    units = {s.name: s.unit for s in specs}
+    units.update({p.name: p.unit for p in ports.INPUT_PORTS + ports.OUTPUT_PORTS})
+    derivatives = {p.name: p.derivative_of for p in ports.INPUT_PORTS if p.derivative_of}
+    return units, {s.name: s.default for s in specs}, derivatives
+
+
+def _build_hint(p: Path) -> str:
+    """For a missing paper FMU: how to build it (relative paths count from the current folder)."""
+    d = str(p.parent)
+    return (
+        f" (seen from {Path.cwd()}): build the paper FMUs with paper_system({d!r}, "
+        f"build=True) or `robocosim build --output-dir {d}`"
+    )
+
+
+for _fmu in PAPER_FMUS.values():
+    register_build_hint(_fmu.file_name, _build_hint)
 
 
 def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Element:

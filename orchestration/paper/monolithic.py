@@ -16,6 +16,7 @@ from scipy.integrate import solve_ivp
 
 from controller_src import OUTPUT_NAMES as CONTROLLER_OUTPUTS
 from controller_src import CooperativeController
+from orchestration.paper.connections import measurements, moments
 from orchestration.paper.scenario import Scenario
 from plant_src import OUTPUT_NAMES as PLANT_OUTPUTS
 from plant_src import RobotPlant
@@ -48,11 +49,6 @@ class MonolithicResult:
     info: dict = field(default_factory=dict)
 
 
-def measurements(po) -> tuple[float, ...]:
-    """Controller inputs (``controller_src.INPUT_NAMES``) from plant outputs."""
-    return (po.q1, po.q2, po.q3, po.dq1, po.dq2, po.dq3, po.F_x, po.F_y, po.F_n, po.dF_n)
-
-
 def signals_from_rows(rows: list[tuple[float, ...]]) -> np.ndarray:
     """Structured result array from rows (time, plant outputs..., controller outputs...)."""
     return (
@@ -71,7 +67,7 @@ def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
         yl = y.tolist()
         xp = yl[:6]
         co, dw = evaluate(t, yl[6:], measurements(outputs(t, xp)))
-        return np.array(list(derivative(t, xp, (co.u1, co.u2, co.u3))) + dw)
+        return np.array(list(derivative(t, xp, moments(co))) + dw)
 
     return rhs
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from controller_src import CooperativeController
 from controller_src.sampled import SampledController
-from orchestration.paper.monolithic import measurements, signals_from_rows
+from orchestration.paper.connections import measurements, moments
+from orchestration.paper.monolithic import signals_from_rows
 from orchestration.paper.scenario import Scenario
 from plant_src import RobotPlant, RosenbrockIntegrator
 
@@ -43,7 +44,7 @@ def run_sampled(
         t = float(n * H)
         h = float((n + 1) * H) - t  # what a master passes as communicationStepSize
         out = sc.outputs()
-        x = advance(x, t, t + h, (out.u1, out.u2, out.u3))  # the FMU integrates to t + h
+        x = advance(x, t, t + h, moments(out))  # the FMU integrates to t + h
         po = plant.outputs(t + h, x)
         sc.set_measurements(measurements(po))
         sc.step(t, h)

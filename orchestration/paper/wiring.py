@@ -6,7 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
+from orchestration.paper.connections import CONNECTIONS
+from orchestration.paper.fmus import PAPER_FMUS
 from orchestration.system.model import Connection, Instance, System
+
+#: the adaptive step's default error control: the contact force and the tool position
+ERROR_SIGNALS = ("plant.F_n", "plant.x_D", "plant.y_D", "plant.z_D")
 
 
 def paper_system(
@@ -28,10 +33,7 @@ def paper_system(
     Overrides of variables that are not model parameters (e.g. ``plant.max_internal_step`` is one,
     an unconnected input is not) are passed to the FMUs as they are.
     """
-    from controller_src import INPUT_NAMES
-    from controller_src.parameters import ControllerParameters
     from orchestration.paper.scenario import Scenario
-    from plant_src import PlantParameters
 
     d = Path(fmu_dir)
     if build:
@@ -41,30 +43,22 @@ def paper_system(
         if stale:
             build_fmus(d, stale)
     overrides = dict(overrides or {})
-    known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
+    fmus = {f.instance: f for f in PAPER_FMUS.values()}
+    known = {name: f.parameter_set().names() for name, f in fmus.items()}
     model_sets = {
         k: v
         for k, v in overrides.items()
         if k.partition(".")[2] in known.get(k.partition(".")[0], {})
     }
     sc = Scenario.paper(preset, model_sets)
-    plant_defaults = PlantParameters().as_dict()
-    ctrl_defaults = ControllerParameters().as_dict()
-    plant = Instance(
-        "plant",
-        d / "RobotPlant.fmu",
-        {k: v for k, v in sc.plant.as_dict().items() if v != plant_defaults[k]},
-    )
-    ctrl = Instance(
-        "controller",
-        d / "CooperativeController.fmu",
-        {k: v for k, v in sc.controller.as_dict().items() if v != ctrl_defaults[k]},
-    )
-    conns = [Connection(f"plant.{n}", f"controller.{n}") for n in INPUT_NAMES]
-    conns += [Connection(f"controller.u{i}", f"plant.u{i}") for i in (1, 2, 3)]
-    # the adaptive step's default error control: the contact force and the tool position
+    values = {"plant": sc.plant, "controller": sc.controller}
+    instances = []
+    for name, fmu in fmus.items():
+        defaults = fmu.parameter_set()().as_dict()
+        changed = {k: v for k, v in values[name].as_dict().items() if v != defaults[k]}
+        instances.append(Instance(name, d / fmu.file_name, changed))
     system = System(
-        [plant, ctrl], conns, error_signals=["plant.F_n", "plant.x_D", "plant.y_D", "plant.z_D"]
+        instances, [Connection(s, t) for s, t in CONNECTIONS], error_signals=list(ERROR_SIGNALS)
     )
     for k, v in overrides.items():
         if k not in model_sets:
