@@ -14,12 +14,11 @@ Layers, each importing only those below it (checked by ``tests/test_layers.py``)
 * ``errors``: every exception, in one hierarchy
 
 The public names below are imported on first use (PEP 562), so that a co-simulation does not pay
-for importing SciPy (about 0.4 s), which only the monolithic reference needs.
+for importing SciPy (about 0.4 s), which only the monolithic reference needs; ``__version__`` is
+read from the package metadata on first use.
 """
 
 from importlib import import_module
-
-__version__ = "0.1.0"
 
 _LAZY = {
     "CoSimError": "errors",
@@ -42,7 +41,25 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml is the one place it is written);
+    from the source tree's pyproject.toml when the package is not installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("robocosim")
+    except PackageNotFoundError:
+        import tomllib
+        from pathlib import Path
+
+        pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+        return tomllib.loads(pyproject.read_text())["project"]["version"]
+
+
 def __getattr__(name: str):
+    if name == "__version__":
+        globals()[name] = value = _version()
+        return value
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'orchestration' has no attribute '{name}'")
