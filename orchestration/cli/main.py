@@ -670,11 +670,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop a co-simulation after this wall-clock time and keep its rows (exit status 1)",
     )
     run.set_defaults(func=_cmd_run)
-    from orchestration.paper.fmus import PAPER_FMUS
-
-    build = sub.add_parser(
-        "build", help="build " + " and ".join(f.file_name for f in PAPER_FMUS.values())
-    )
+    # the FMUs' names are in their registry (orchestration.paper.fmus), not imported for --help
+    build = sub.add_parser("build", help="build the paper's FMUs (robot plant and controller)")
     build.add_argument(
         "--output-dir", default="fmus", help="where to write the FMUs (default fmus/)"
     )
