@@ -44,12 +44,7 @@ def paper_system(
             build_fmus(d, stale)
     overrides = dict(overrides or {})
     fmus = {f.instance: f for f in PAPER_FMUS.values()}
-    known = {name: f.parameter_set().names() for name, f in fmus.items()}
-    model_sets = {
-        k: v
-        for k, v in overrides.items()
-        if k.partition(".")[2] in known.get(k.partition(".")[0], {})
-    }
+    model_sets = _model_parameters(overrides, fmus)
     sc = Scenario.paper(preset, model_sets)
     values = {"plant": sc.plant, "controller": sc.controller}
     instances = []
@@ -64,3 +59,13 @@ def paper_system(
         if k not in model_sets:
             system.set(k, v)
     return system
+
+
+def _model_parameters(overrides: dict[str, Any], fmus: dict) -> dict[str, Any]:
+    """The overrides ("instance.name") of the models' parameters (the scenario's to set)."""
+    known = {name: f.parameter_set().names() for name, f in fmus.items()}
+    return {
+        k: v
+        for k, v in overrides.items()
+        if k.partition(".")[2] in known.get(k.partition(".")[0], {})
+    }
