@@ -182,3 +182,24 @@ def test_adapters_declare_ports_and_call_the_model_without_physics(adapter):
         if isinstance(node, ast.BinOp):  # the end of the step, t + h, is the only arithmetic
             assert isinstance(node.op, ast.Add) and ast.unparse(node) == "t + h", ast.unparse(node)
         assert not isinstance(node, (ast.For, ast.While)), "no loops: the model integrates"
+
+
+def test_the_strongly_connected_sets_of_a_graph():
+    from orchestration.system.model import _cycles
+
+    two_loops_and_a_tail = [
+        ("a.u", "a.y"),
+        ("a.y", "b.u"),
+        ("b.u", "b.y"),
+        ("b.y", "a.u"),
+        ("c.y", "a.u"),  # into the first loop, not in it
+        ("b.y", "d.u"),  # from the first loop into the second
+        ("d.u", "d.y"),
+        ("d.y", "e.u"),
+        ("e.u", "e.y"),
+        ("e.y", "d.u"),
+        ("e.y", "f.u"),  # out of the second
+    ]
+    got = sorted(sorted(s) for s in _cycles(two_loops_and_a_tail))
+    assert got == [["a.u", "a.y", "b.u", "b.y"], ["d.u", "d.y", "e.u", "e.y"]]
+    assert _cycles([("a.y", "b.u"), ("b.u", "b.y"), ("b.y", "c.u")]) == []

@@ -329,29 +329,33 @@ def _feedthrough_edges(resolved: "ResolvedSystem") -> list[tuple[str, str]]:
 def _cycles(edges: list[tuple[str, str]]) -> list[set[str]]:
     """The strongly connected sets of more than one node of the directed graph ``edges``.
 
-    A graph without cycles (the usual system) is told by graphlib; only one with a cycle loads
-    SciPy's graph algorithms, so a run of such a system does not pay for importing SciPy.
+    A graph without cycles (the usual system) is told by graphlib at once. In one with a cycle, two
+    nodes belong to one set when each reaches the other (breadth-first searches: a system's
+    variables number tens to hundreds; SciPy's strong components would cost its import, 0.3 s and
+    more, in every worker that runs such a system).
     """
     from graphlib import CycleError, TopologicalSorter
 
-    graph: dict[str, set[str]] = {}
+    successors: dict[str, set[str]] = {}
     for a, b in edges:
-        graph.setdefault(b, set()).add(a)
+        successors.setdefault(a, set()).add(b)
     try:
-        TopologicalSorter(graph).prepare()
+        TopologicalSorter(successors).prepare()
         return []
     except CycleError:
         pass
-    import numpy as np
-    from scipy.sparse import coo_array
-    from scipy.sparse.csgraph import connected_components
+    reach = {v: _reachable(successors, v) for v in successors}
+    sets = {frozenset(u for u in reach[v] if v in reach.get(u, ())) for v in reach if v in reach[v]}
+    return [set(s) for s in sets if len(s) > 1]
 
-    nodes = sorted({v for e in edges for v in e})
-    index = {v: k for k, v in enumerate(nodes)}
-    rows, cols = zip(*((index[a], index[b]) for a, b in edges))
-    matrix = coo_array((np.ones(len(edges)), (rows, cols)), shape=(len(nodes),) * 2)
-    _, labels = connected_components(matrix, directed=True, connection="strong")
-    groups: dict[int, set[str]] = {}
-    for node, label in zip(nodes, labels.tolist()):
-        groups.setdefault(label, set()).add(node)
-    return [g for g in groups.values() if len(g) > 1]
+
+def _reachable(successors: dict[str, set[str]], start: str) -> set[str]:
+    """The nodes reachable from ``start`` over one edge or more."""
+    seen: set[str] = set()
+    todo = list(successors.get(start, ()))
+    while todo:
+        v = todo.pop()
+        if v not in seen:
+            seen.add(v)
+            todo.extend(successors.get(v, ()))
+    return seen
