@@ -654,7 +654,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop a co-simulation after this wall-clock time and keep its rows (exit status 1)",
     )
     run.set_defaults(func=_cmd_run)
-    build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
+    # the FMUs' names are in their registry (orchestration.paper.fmus), not imported for --help
+    build = sub.add_parser("build", help="build the paper's FMUs (robot plant and controller)")
     build.add_argument(
         "--output-dir", default="fmus", help="where to write the FMUs (default fmus/)"
     )
