@@ -454,12 +454,13 @@ def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path
 
 def _cmd_build(args: argparse.Namespace) -> int:
     from orchestration.paper.fmu_docs import fmus_readme, write_examples
-    from orchestration.paper.fmus import build_fmus
+    from orchestration.paper.fmus import build_fmus, fmu_folder
 
     out = Path(args.output_dir)
-    built = build_fmus(out)
-    for name, path in built.items():
-        print(f"built {path} ({path.stat().st_size // 1024} KiB)")
+    versions = (2, 3) if args.fmi_version == "all" else (int(args.fmi_version),)
+    for version in versions:  # FMI 3.0 FMUs beside the FMI 2.0 ones, in <dir>/fmi3/
+        for name, path in build_fmus(fmu_folder(out, version), fmi_version=version).items():
+            print(f"built {path} ({path.stat().st_size // 1024} KiB)")
     (out / "README.md").write_text(fmus_readme(out))
     for path in write_examples(out):
         print(f"wrote {path}")
@@ -657,6 +658,12 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build RobotPlant.fmu and CooperativeController.fmu")
     build.add_argument(
         "--output-dir", default="fmus", help="where to write the FMUs (default fmus/)"
+    )
+    build.add_argument(
+        "--fmi-version",
+        choices=("2", "3", "all"),
+        default="all",
+        help="FMI 2.0 FMUs in the output folder, FMI 3.0 ones in its fmi3/ (default all)",
     )
     build.set_defaults(func=_cmd_build)
     exp = sub.add_parser(

@@ -114,10 +114,15 @@ def _c_string(text: str | bytes) -> str:
 
 
 def compile_binary(
-    dest: Path, guid: str, model_identifier: str, python: dict[str, str] | None = None
+    dest: Path,
+    guid: str,
+    model_identifier: str,
+    python: dict[str, str] | None = None,
+    source: str = "fmi2.c",
 ) -> Path:
-    """Compile ``fmu_runtime/fmi2.c`` for one FMU into ``dest`` (a shared library); ``python``
-    overrides entries of :func:`python_config` (the Python the binary looks for)."""
+    """Compile ``fmu_runtime/<source>`` (``fmi2.c``, or ``fmi3.c`` for FMI 3.0 with ``guid`` the
+    instantiation token) for one FMU into ``dest`` (a shared library); ``python`` overrides entries
+    of :func:`python_config` (the Python the binary looks for)."""
     cc = os.environ.get("CC") or "gcc"
     if shutil.which(cc) is None:
         raise BuildError(
@@ -158,7 +163,7 @@ def compile_binary(
             f'-DROBOCOSIM_CONFIG="{config}"',
             "-o",
             str(dest),
-            str(RUNTIME / "fmi2.c"),
+            str(RUNTIME / source),
             "-ldl",
             "-lpthread",
         ]
@@ -180,10 +185,11 @@ def package_fingerprint(package_dir: str | Path) -> str:
     return h.hexdigest()
 
 
-def runtime_fingerprint() -> str:
-    """SHA-256 of what the binary is made of: its source, the loader and the recorded Python."""
+def runtime_fingerprint(source: str = "fmi2.c") -> str:
+    """SHA-256 of what the binary is made of: its source (``fmi2.c`` or ``fmi3.c``) with the
+    Python embedding it includes, the loader and the recorded Python."""
     h = hashlib.sha256()
-    for f in ("fmi2.c", "loader.py"):
+    for f in (source, "python_embed.h", "loader.py"):
         h.update((RUNTIME / f).read_bytes())
     h.update(json.dumps(python_config(), sort_keys=True).encode())
     return h.hexdigest()

@@ -67,28 +67,43 @@ def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Elemen
     return complete_description(xml, name, units, feedthrough, defaults, derivatives)
 
 
-def _source_fingerprint(src: _FmuSource) -> str:
-    h = hashlib.sha256(runtime_fingerprint().encode())
+def _source_fingerprint(src: _FmuSource, fmi_version: int = 2) -> str:
+    h = hashlib.sha256(runtime_fingerprint(f"fmi{fmi_version}.c").encode())
     for arcname, data in sorted(_bundle(src.packages).items()):
         h.update(arcname.encode() + b"\0" + data)
     h.update(src.script.read_bytes())
     return h.hexdigest()
 
 
-def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource) -> Path:
+def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource, fmi_version: int = 2) -> Path:
     entries = read_raw_fmu(raw_fmu)
     entries.update(_bundle(src.packages))
-    info = {"sources": _source_fingerprint(src), "python": python_config()}
+    info = {"sources": _source_fingerprint(src, fmi_version), "python": python_config()}
     entries[f"resources/{BUILD_INFO_FILE}"] = (
         json.dumps(info, indent=1, sort_keys=True) + "\n"
     ).encode()
     md = _complete_description(entries.pop("modelDescription.xml"), name, src.feedthrough)
+    if fmi_version == 3:
+        from orchestration.fmi.build3 import fmi3_description, write_fmu3
+
+        return write_fmu3(dest, entries, fmi3_description(md))
     return write_fmu(dest, entries, md)
 
 
-def stale_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> list[str]:
-    """Names of the FMUs in ``out_dir`` that are missing or were built from other sources (or for
-    another Python)."""
+#: FMI versions the paper FMUs are built for; the FMI 3.0 ones go to ``<dir>/fmi3/``
+FMI_VERSIONS = (2, 3)
+
+
+def fmu_folder(out_dir: str | Path, fmi_version: int) -> Path:
+    """Where the FMUs of ``fmi_version`` are when ``out_dir`` holds the FMI 2.0 ones."""
+    return Path(out_dir) / "fmi3" if fmi_version == 3 else Path(out_dir)
+
+
+def stale_fmus(
+    out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES, fmi_version: int = 2
+) -> list[str]:
+    """Names of the FMUs (of ``fmi_version``) in ``out_dir`` that are missing or were built from
+    other sources (or for another Python)."""
     stale = []
     for name in names:
         path = Path(out_dir) / f"{name}.fmu"
@@ -98,7 +113,7 @@ def stale_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> list[str
         except (OSError, KeyError, ValueError, zipfile.BadZipFile):
             stale.append(name)
             continue
-        if info != _source_fingerprint(_sources()[name]):
+        if info != _source_fingerprint(_sources()[name], fmi_version):
             stale.append(name)
     return stale
 
@@ -117,8 +132,13 @@ def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None) -> list[str]:
     return stale
 
 
-def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str, Path]:
-    """Build the FMUs ``names`` into ``out_dir``; return {name: path}."""
+def build_fmus(
+    out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES, fmi_version: int = 2
+) -> dict[str, Path]:
+    """Build the FMUs ``names`` for FMI ``fmi_version`` (2 or 3) into ``out_dir``; return
+    {name: path}."""
+    if fmi_version not in FMI_VERSIONS:
+        raise BuildError(f"FMI version {fmi_version!r} is not one of 2, 3")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sources = _sources()
@@ -129,5 +149,5 @@ def build_fmus(out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES) -> dict[str
         src = sources[name]
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
             raw = pythonfmu_build(src.script, src.packages, Path(tmp))
-            built[name] = _finish(raw, out / f"{name}.fmu", name, src)
+            built[name] = _finish(raw, out / f"{name}.fmu", name, src, fmi_version)
     return built
