@@ -83,7 +83,9 @@ def _elf_problem(data: bytes) -> str | None:
     return None
 
 
-def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None = None) -> None:
+def check_fmu_archive(
+    path: str | Path, model_identifier: str, label: str | None = None, fmi_version: str = "2.0"
+) -> None:
     """Check what FMPy would trip over only when the FMU is opened, with a one-line
     :class:`FmuFileError` naming ``label`` (default: the path): an archive entry with an absolute
     path or ``..`` (it would be written outside the extraction folder), no co-simulation binary for
@@ -93,7 +95,7 @@ def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None
     import zipfile
 
     from fmpy import platform as fmi_platform
-    from fmpy import sharedLibraryExtension
+    from fmpy import platform_tuple, sharedLibraryExtension
 
     p = Path(path)
     name = label or str(p)
@@ -113,7 +115,8 @@ def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None
                     f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
                     f"outside the FMU (an absolute path or '..')"
                 )
-            binary = f"binaries/{fmi_platform}/{model_identifier}{sharedLibraryExtension}"
+            folder = platform_tuple if fmi_version.startswith("3") else fmi_platform
+            binary = f"binaries/{folder}/{model_identifier}{sharedLibraryExtension}"
             if binary not in names:
                 have = sorted(
                     {
@@ -192,6 +195,7 @@ class VariableInfo:
     derivative_of: str | None = None  # an input-rate port: the input it is the derivative of
     declared_type: str | None = None  # an Enumeration's type name
     items: dict[int, str] | None = None  # an Enumeration's items: value -> name
+    fmi_type: str | None = None  # the FMI 3.0 type (Float64, Int32, ...); None in FMI 2.0
 
 
 @dataclass
@@ -208,6 +212,7 @@ class InstanceInfo:
     #: no dependencies)
     dependencies: dict[str, list[str] | None] = field(default_factory=dict)
     model_identifier: str | None = None  # the co-simulation binary's name (None: read it again)
+    fmi_version: str = "2.0"
 
     def outputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "output"]
@@ -216,20 +221,38 @@ class InstanceInfo:
         return [n for n, v in self.variables.items() if v.causality == "input"]
 
 
-def _variable_info(v) -> VariableInfo:
-    """One of FMPy's model variables as a VariableInfo."""
+#: the FMI 2.0 type family of each FMI 3.0 type: the master, recorder and system files work with
+#: these (the FMI 3.0 instance calls by ``fmi_type``)
+TYPE_FAMILY = {
+    "Float64": "Real",
+    "Float32": "Real",
+    **{t: "Integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64")},
+    "UInt64": "Integer",
+    "Boolean": "Boolean",
+    "String": "String",
+    "Enumeration": "Enumeration",
+}
+
+
+def _variable_info(v, fmi3: bool = False) -> VariableInfo:
+    """One of FMPy's model variables as a VariableInfo (``fmi3``: of an FMI 3.0 FMU, whose
+    ``type`` is the FMI 2.0 family of its type and ``fmi_type`` the type itself)."""
     declared, items = None, None
     if v.type == "Enumeration" and v.declaredType is not None:
         declared = v.declaredType.name
         items = {int(i.value): i.name for i in v.declaredType.items}
+    family = TYPE_FAMILY.get(v.type) if fmi3 else v.type
+    if family is None:
+        raise FmuFileError(f"variable '{v.name}' has the FMI 3.0 type {v.type}, not supported")
     return VariableInfo(
         v.name,
         v.valueReference,
-        v.type,
+        family,
         v.causality,
         v.variability,
         v.start,
         v.derivative.name if v.derivative is not None else None,
         declared,
         items,
+        v.type if fmi3 else None,
     )

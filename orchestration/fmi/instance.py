@@ -72,7 +72,15 @@ _TO_C = {
 
 
 class FmuInstance:
-    """Lifecycle of one FMU instance (use ``with``)."""
+    """Lifecycle of one FMU instance (use ``with``); an FMI 3.0 FMU gets an
+    :class:`~orchestration.fmi.instance3.FmuInstance3`, which has the same methods."""
+
+    def __new__(cls, info: InstanceInfo, *args, **kwargs):
+        if cls is FmuInstance and info.fmi_version.startswith("3"):
+            from orchestration.fmi.instance3 import FmuInstance3
+
+            return super().__new__(FmuInstance3)
+        return super().__new__(cls)
 
     def __init__(
         self,

@@ -118,17 +118,20 @@ def stale_fmus(
     return stale
 
 
-def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None) -> list[str]:
-    """Build the FMUs in ``out_dir`` that are missing or stale (:func:`stale_fmus`); ``note``
-    (optional) receives one line before anything is built. Returns the names built."""
-    stale = stale_fmus(out_dir)
+def ensure_fmus(
+    out_dir: str | Path = ROOT / "fmus", note=None, fmi_version: int = 2
+) -> list[str]:
+    """Build the FMUs (of ``fmi_version``) in ``out_dir`` that are missing or stale
+    (:func:`stale_fmus`); ``note`` (optional) receives one line before anything is built. Returns
+    the names built."""
+    stale = stale_fmus(out_dir, fmi_version=fmi_version)
     if stale:
         if note is not None:
             note(
                 f"building {', '.join(stale)} into {out_dir}/ (missing or built from other "
                 f"sources) ..."
             )
-        build_fmus(out_dir, stale)
+        build_fmus(out_dir, stale, fmi_version)
     return stale
 
 

@@ -14,6 +14,7 @@ def paper_system(
     preset: str = "default",
     overrides: Mapping[str, Any] | None = None,
     build: bool = False,
+    fmi_version: int = 2,
 ) -> System:
     """The paper's system: instances ``plant`` and ``controller`` of the two FMUs, connected by name.
 
@@ -23,6 +24,9 @@ def paper_system(
     copies), and a missing FMU raises :class:`FmuFileError`, naming both ways to build it, where
     it is first read (``resolve()``, ``cosimulate``).
 
+    ``fmi_version`` 3: the FMI 3.0 variants of the FMUs, in ``fmu_dir/fmi3/`` (``robocosim build``
+    writes them there); the results are the same bit for bit.
+
     Parameters come from :class:`orchestration.paper.scenario.Scenario` (preset, overrides, and the plant's
     initial pose derived from the path start), so the names and values match the monolithic run.
     Overrides of variables that are not model parameters (e.g. ``plant.max_internal_step`` is one,
@@ -30,14 +34,15 @@ def paper_system(
     """
     from controller_src import INPUT_NAMES
     from controller_src.parameters import ControllerParameters
+    from orchestration.paper.fmus import fmu_folder
     from orchestration.paper.scenario import Scenario
     from plant_src import PlantParameters
 
-    d = Path(fmu_dir)
+    d = fmu_folder(fmu_dir, fmi_version)
     if build:
         from orchestration.paper.fmus import ensure_fmus
 
-        ensure_fmus(d)
+        ensure_fmus(d, fmi_version=fmi_version)
     overrides = dict(overrides or {})
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
     model_sets = {

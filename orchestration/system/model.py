@@ -151,12 +151,17 @@ class System:
             except FmuFileError as exc:
                 raise InputError(f"instance '{inst.name}': {exc}") from None
             if md.coSimulation is None:
-                raise InputError(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
+                kind = " (model exchange only)" if md.modelExchange is not None else ""
+                raise InputError(
+                    f"instance '{inst.name}': '{inst.fmu}' (FMI {md.fmiVersion}) is not a "
+                    f"co-simulation FMU{kind}"
+                )
+            fmi3 = md.fmiVersion.startswith("3")
             try:
-                check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier)
+                check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier, None, md.fmiVersion)
+                variables = {v.name: _variable_info(v, fmi3) for v in md.modelVariables}
             except FmuFileError as exc:
                 raise InputError(f"instance '{inst.name}': {exc}") from None
-            variables = {v.name: _variable_info(v) for v in md.modelVariables}
             feed = (
                 any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs)
                 if md.outputs
@@ -181,6 +186,7 @@ class System:
                 bool(md.coSimulation.canHandleVariableCommunicationStepSize),
                 deps,
                 md.coSimulation.modelIdentifier,
+                md.fmiVersion,
             )
             for pname, value in inst.parameters.items():
                 v = variables.get(pname)
