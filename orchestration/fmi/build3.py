@@ -66,29 +66,32 @@ def _cosimulation(cs2: ET.Element) -> ET.Element:
     return ET.Element("CoSimulation", attrs)
 
 
-def _variable(sv: ET.Element, vr_of_index: dict[int, str]) -> ET.Element:
-    """One FMI 2.0 ScalarVariable as an FMI 3.0 variable element."""
+def _type_element(sv: ET.Element) -> ET.Element:
     kinds = [c for c in sv if c.tag in TYPE3 or c.tag == "Enumeration"]
     if len(kinds) != 1 or kinds[0].tag not in TYPE3:
-        raise BuildError(
-            f"variable '{sv.get('name')}': type "
-            f"{kinds[0].tag if kinds else '(none)'} has no FMI 3.0 translation here"
-        )
-    t2 = kinds[0]
+        tag = kinds[0].tag if kinds else "(none)"
+        raise BuildError(f"variable '{sv.get('name')}': type {tag} has no FMI 3.0 translation here")
+    return kinds[0]
+
+
+def _present(el: ET.Element, keys) -> dict[str, str]:
+    return {k: el.get(k) for k in keys if el.get(k) is not None}
+
+
+def _variable(sv: ET.Element, vr_of_index: dict[int, str]) -> ET.Element:
+    """One FMI 2.0 ScalarVariable as an FMI 3.0 variable element."""
+    t2 = _type_element(sv)
     attrs = {"name": sv.get("name"), "valueReference": sv.get("valueReference")}
-    for key in ("description", "causality", "variability", "initial"):
-        if sv.get(key) is not None:
-            attrs[key] = sv.get(key)
-    for key in ("unit", "displayUnit", "min", "max", "nominal"):
-        if t2.get(key) is not None:
-            attrs[key] = t2.get(key)
+    attrs.update(_present(sv, ("description", "causality", "variability", "initial")))
+    attrs.update(_present(t2, ("unit", "displayUnit", "min", "max", "nominal")))
     if t2.get("derivative") is not None:
         attrs["derivative"] = vr_of_index[int(t2.get("derivative"))]
     start = t2.get("start")
-    if start is not None and t2.tag != "String":
+    string = t2.tag == "String"
+    if start is not None and not string:
         attrs["start"] = start
     var = ET.Element(TYPE3[t2.tag], attrs)
-    if start is not None and t2.tag == "String":
+    if start is not None and string:
         ET.SubElement(var, "Start", value=start)
     return var
 
@@ -98,30 +101,21 @@ def _has_unit(root: ET.Element, unit: str) -> bool:
     return defs is not None and any(u.get("name") == unit for u in defs.findall("Unit"))
 
 
-def fmi3_description(md2: ET.Element) -> ET.Element:
-    """The FMI 3.0 model description of the FMI 2.0 description ``md2`` (see the module's text);
-    its instantiationToken is left empty for :func:`write_fmu3`."""
-    attrs = {
-        k: v
-        for k, v in md2.attrib.items()
-        if k not in ("fmiVersion", "guid", "generationDateAndTime", "numberOfEventIndicators")
-    }
-    root = ET.Element("fmiModelDescription", {"fmiVersion": "3.0", **attrs})
-    root.set("instantiationToken", "")
-    root.append(_cosimulation(md2.find("CoSimulation")))
+def _copy_sections(md2: ET.Element, root: ET.Element) -> None:
+    """UnitDefinitions, LogCategories and DefaultExperiment: the same schema in FMI 3.0."""
     for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
         el = md2.find(tag)
         if el is not None and (tag == "DefaultExperiment" or len(el)):
             root.append(el)
-    if md2.find("TypeDefinitions") is not None and len(md2.find("TypeDefinitions")):
+    types = md2.find("TypeDefinitions")
+    if types is not None and len(types):
         raise BuildError("type definitions have no FMI 3.0 translation here")
-    svs = md2.find("ModelVariables").findall("ScalarVariable")
-    vr_of_index = {k: sv.get("valueReference") for k, sv in enumerate(svs, start=1)}
-    variables = ET.SubElement(root, "ModelVariables")
-    # FMI 3.0 requires the independent variable; its value reference follows the slave's own
+
+
+def _time_variable(root: ET.Element, svs) -> ET.Element:
+    """FMI 3.0 requires the independent variable; its value reference follows the slave's own."""
     time_vr = str(1 + max((int(sv.get("valueReference")) for sv in svs), default=-1))
-    ET.SubElement(
-        variables,
+    return ET.Element(
         "Float64",
         name="time",
         valueReference=time_vr,
@@ -130,18 +124,40 @@ def fmi3_description(md2: ET.Element) -> ET.Element:
         description="simulation time",
         **({"unit": "s"} if _has_unit(root, "s") else {}),
     )
-    for sv in svs:
-        variables.append(_variable(sv, vr_of_index))
-    structure = ET.SubElement(root, "ModelStructure")
+
+
+def _structure(md2: ET.Element, vr_of_index: dict[int, str]) -> ET.Element:
+    """ModelStructure: Output with dependencies as value references, InitialUnknown per output."""
+    structure = ET.Element("ModelStructure")
     outputs = md2.find("ModelStructure/Outputs")
-    for u in [] if outputs is None else outputs.findall("Unknown"):
+    unknowns = [] if outputs is None else outputs.findall("Unknown")
+    for u in unknowns:
         a = {"valueReference": vr_of_index[int(u.get("index"))]}
         deps = u.get("dependencies")
         if deps is not None:
             a["dependencies"] = " ".join(vr_of_index[int(i)] for i in deps.split())
         ET.SubElement(structure, "Output", a)
-    for u in [] if outputs is None else outputs.findall("Unknown"):
+    for u in unknowns:
         ET.SubElement(structure, "InitialUnknown", valueReference=vr_of_index[int(u.get("index"))])
+    return structure
+
+
+def fmi3_description(md2: ET.Element) -> ET.Element:
+    """The FMI 3.0 model description of the FMI 2.0 description ``md2`` (see the module's text);
+    its instantiationToken is left empty for :func:`write_fmu3`."""
+    dropped = ("fmiVersion", "guid", "generationDateAndTime", "numberOfEventIndicators")
+    attrs = {k: v for k, v in md2.attrib.items() if k not in dropped}
+    root = ET.Element("fmiModelDescription", {"fmiVersion": "3.0", **attrs})
+    root.set("instantiationToken", "")
+    root.append(_cosimulation(md2.find("CoSimulation")))
+    _copy_sections(md2, root)
+    svs = md2.find("ModelVariables").findall("ScalarVariable")
+    vr_of_index = {k: sv.get("valueReference") for k, sv in enumerate(svs, start=1)}
+    variables = ET.SubElement(root, "ModelVariables")
+    variables.append(_time_variable(root, svs))
+    for sv in svs:
+        variables.append(_variable(sv, vr_of_index))
+    root.append(_structure(md2, vr_of_index))
     return root
 
 

@@ -83,6 +83,13 @@ def _elf_problem(data: bytes) -> str | None:
     return None
 
 
+def _platform_folder(fmi_version: str) -> str:
+    """The folder under binaries/ of this platform's binary: FMI 3.0 names it otherwise."""
+    from fmpy import platform, platform_tuple
+
+    return platform_tuple if fmi_version.startswith("3") else platform
+
+
 def check_fmu_archive(
     path: str | Path, model_identifier: str, label: str | None = None, fmi_version: str = "2.0"
 ) -> None:
@@ -94,8 +101,7 @@ def check_fmu_archive(
     import sys
     import zipfile
 
-    from fmpy import platform as fmi_platform
-    from fmpy import platform_tuple, sharedLibraryExtension
+    from fmpy import sharedLibraryExtension
 
     p = Path(path)
     name = label or str(p)
@@ -115,8 +121,8 @@ def check_fmu_archive(
                     f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
                     f"outside the FMU (an absolute path or '..')"
                 )
-            folder = platform_tuple if fmi_version.startswith("3") else fmi_platform
-            binary = f"binaries/{folder}/{model_identifier}{sharedLibraryExtension}"
+            binary = f"binaries/{_platform_folder(fmi_version)}/{model_identifier}"
+            binary += sharedLibraryExtension
             if binary not in names:
                 have = sorted(
                     {

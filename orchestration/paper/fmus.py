@@ -118,9 +118,7 @@ def stale_fmus(
     return stale
 
 
-def ensure_fmus(
-    out_dir: str | Path = ROOT / "fmus", note=None, fmi_version: int = 2
-) -> list[str]:
+def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None, fmi_version: int = 2) -> list[str]:
     """Build the FMUs (of ``fmi_version``) in ``out_dir`` that are missing or stale
     (:func:`stale_fmus`); ``note`` (optional) receives one line before anything is built. Returns
     the names built."""

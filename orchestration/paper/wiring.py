@@ -34,14 +34,12 @@ def paper_system(
     """
     from controller_src import INPUT_NAMES
     from controller_src.parameters import ControllerParameters
-    from orchestration.paper.fmus import fmu_folder
+    from orchestration.paper.fmus import ensure_fmus, fmu_folder
     from orchestration.paper.scenario import Scenario
     from plant_src import PlantParameters
 
     d = fmu_folder(fmu_dir, fmi_version)
     if build:
-        from orchestration.paper.fmus import ensure_fmus
-
         ensure_fmus(d, fmi_version=fmi_version)
     overrides = dict(overrides or {})
     known = {"plant": PlantParameters.names(), "controller": ControllerParameters.names()}
