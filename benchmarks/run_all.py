@@ -8,6 +8,7 @@ HERE = Path(__file__).resolve().parent
 for name in (
     "model_cost.py",
     "fmu_overhead.py",
+    "fmi3_cost.py",
     "master_overhead.py",
     "ssp_vs_fmpy.py",
     "integrator_accuracy.py",
