@@ -334,3 +334,36 @@ def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_d
     assert np.array_equal(rows, expected)
     r = subprocess.run(args("{not-this-build}", 0), **run)
     assert r.returncode == 5 and "instantiationToken {not-this-build} does not match" in r.stderr
+
+
+# ------------------------------------------------------------------ SSP, inspect, build options
+def test_ssp_round_trip_of_an_fmi3_system_runs_bit_for_bit(fmu_dir, tmp_path):
+    """FMPy's SSP reader takes FMI 3.0 components; robocosim exports, loads and runs them (FMPy's
+    own simulate_ssp would instantiate them as FMI 2.0)."""
+    from orchestration import export_ssp, load_ssp
+
+    path = export_ssp(paper_system(fmu_dir, fmi_version=3), tmp_path / "p3.ssp")
+    loaded = load_ssp(path)
+    assert loaded.resolve().infos["plant"].fmi_version == "3.0"
+    ref = cosimulate(paper_system(fmu_dir), "0.001", stop_time=0.1)
+    assert _same(ref, cosimulate(loaded, "0.001", stop_time=0.1))
+
+
+def test_inspect_names_the_fmi_version(fmu_dir):
+    from orchestration.fmi.inspect import format_variables
+
+    text3 = format_variables(fmu_dir / "fmi3" / "RobotPlant.fmu")
+    assert text3.startswith("RobotPlant  (FMI 3.0 co-simulation")
+    assert "\ntime " in text3 and " Float64 " in text3
+    assert format_variables(fmu_dir / "RobotPlant.fmu").startswith("RobotPlant  (FMI 2.0")
+
+
+def test_build_refuses_an_unknown_fmi_version(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "orchestration", "build", "--fmi-version", "4"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2 and "--fmi-version" in r.stderr
+    assert not any(tmp_path.iterdir())

@@ -105,6 +105,37 @@ one instantiated; pass plain `fmi2CallbackFunctions` to keep messages apart.
 """
 
 
+FMI3 = """## FMI 3.0 variants (`fmi3/`)
+
+`robocosim build` (`--fmi-version all`, the default) also writes `fmi3/RobotPlant.fmu` and
+`fmi3/CooperativeController.fmu`: FMI 3.0 co-simulation FMUs of the same slave classes, with the
+same parameters, units (`UnitDefinitions`), ports, default experiment, output dependencies and
+`canGetAndSetFMUState` / `canSerializeFMUState` (the complete state). Their model description is
+the FMI 2.0 one translated (`orchestration/fmi/build3.py`: Real -> Float64, Integer -> Int32, the
+independent variable `time` added, dependencies by value reference), their binary is
+`orchestration/fmu_runtime/fmi3.c` on the same Python embedding and loader as the FMI 2.0 one, and
+their `instantiationToken` is derived from the content; the binary refuses any other token, model
+exchange and scheduled execution with one logged message. Ports are scalars (no FMI 3.0 arrays).
+Everything said above of the FMI 2.0 FMUs holds for them (own code, any number of runs in one
+process, refusals logged with fmi3Error and `fmi3DoStep` returning fmi3Discard with
+`terminateSimulation`), and their numbers are the same bit for bit: the closed loop through them,
+or through one of each version, equals the FMI 2.0 run (`tests/test_fmi3.py`, 10 s at 1 ms).
+Hosts tried: FMPy (`simulate_fmu` twice in one process, the robocosim master) and a plain C program
+against the standard's headers (`tests/c_host/host3.c`).
+
+Which to pick: the FMI 2.0 FMUs for hosts that only import FMI 2.0 (libcosim, which this project
+tests, and older tools) and SSP 1.0 files; the FMI 3.0 ones for hosts that expect FMI 3.0. The
+robocosim master runs either, or both mixed in one system, at the same cost.
+
+pythonfmu3 0.3.4, the FMI 3.0 sibling of pythonfmu, is not used, and its native binary shares two
+of pythonfmu 0.7's three native defects (read in its C++ source): every Python exception in a
+callback becomes fmi3Fatal (`handle_py_exception` throws a FatalError), and its library finalizes
+Python from an ELF destructor (`finalizePythonInterpreter`) at process exit; the dropped module
+reference is not in its constructor (the imported module's reference is released once). It also puts the FMU's resources on the host's `sys.path`.
+This project's binary has none of these.
+"""
+
+
 def fmus_readme(fmu_dir: str | Path) -> str:
     d = Path(fmu_dir)
     parts = [
@@ -119,6 +150,7 @@ def fmus_readme(fmu_dir: str | Path) -> str:
         "`F_x`, `F_y`, `F_n`, `dF_n`) and the controller's `u1..u3` to the plant's inputs.",
         "",
         STANDALONE,
+        FMI3,
     ]
     for name in ("RobotPlant", "CooperativeController"):
         parts.append(_markdown(d / f"{name}.fmu"))

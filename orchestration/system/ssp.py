@@ -212,7 +212,7 @@ def _check_source(ssp: Path, el, names: set[str], tmp: Path) -> None:
     try:
         md = _model_description(tmp / entry)
         if md.coSimulation is not None:
-            check_fmu_archive(tmp / entry, md.coSimulation.modelIdentifier, label)
+            check_fmu_archive(tmp / entry, md.coSimulation.modelIdentifier, label, md.fmiVersion)
     except FmuFileError as exc:
         raise InputError(f"{where}: {str(exc).replace(str(tmp / entry), label)}") from None
 
