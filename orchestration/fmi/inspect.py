@@ -94,7 +94,16 @@ def _elf_tables_problem(data: bytes) -> str | None:
     return None
 
 
-def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None = None) -> None:
+def _platform_folder(fmi_version: str) -> str:
+    """The folder under binaries/ of this platform's binary: FMI 3.0 names it otherwise."""
+    from fmpy import platform, platform_tuple
+
+    return platform_tuple if fmi_version.startswith("3") else platform
+
+
+def check_fmu_archive(
+    path: str | Path, model_identifier: str, label: str | None = None, fmi_version: str = "2.0"
+) -> None:
     """Check what FMPy would trip over only when the FMU is opened, with a one-line
     :class:`FmuFileError` naming ``label`` (default: the path): an archive entry with an absolute
     path or ``..`` (it would be written outside the extraction folder), no co-simulation binary for
@@ -113,17 +122,16 @@ def check_fmu_archive(path: str | Path, model_identifier: str, label: str | None
         return
     try:
         with zipfile.ZipFile(p) as z:
-            _check_archive(z, name, model_identifier)
+            _check_archive(z, name, model_identifier, fmi_version)
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise FmuFileError(f"'{name}' is not a readable FMU: {exc}") from None
     _CHECKED[key] = None
 
 
-def _check_archive(z, name: str, model_identifier: str) -> None:
+def _check_archive(z, name: str, model_identifier: str, fmi_version: str = "2.0") -> None:
     """The checks of :func:`check_fmu_archive` on the open archive ``z`` of FMU ``name``."""
     import sys
 
-    from fmpy import platform as fmi_platform
     from fmpy import sharedLibraryExtension
 
     names = z.namelist()
@@ -133,7 +141,7 @@ def _check_archive(z, name: str, model_identifier: str) -> None:
             f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
             f"outside the FMU (an absolute path or '..')"
         )
-    binary = f"binaries/{fmi_platform}/{model_identifier}{sharedLibraryExtension}"
+    binary = f"binaries/{_platform_folder(fmi_version)}/{model_identifier}{sharedLibraryExtension}"
     if binary not in names:
         have = sorted(
             {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
@@ -205,6 +213,7 @@ class VariableInfo:
     derivative_of: str | None = None  # an input-rate port: the input it is the derivative of
     declared_type: str | None = None  # an Enumeration's type name
     items: dict[int, str] | None = None  # an Enumeration's items: value -> name
+    fmi_type: str | None = None  # the FMI 3.0 type (Float64, Int32, ...); None in FMI 2.0
 
 
 @dataclass
@@ -221,6 +230,7 @@ class InstanceInfo:
     #: no dependencies)
     dependencies: dict[str, list[str] | None] = field(default_factory=dict)
     model_identifier: str | None = None  # the co-simulation binary's name (None: read it again)
+    fmi_version: str = "2.0"
 
     def outputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "output"]
@@ -229,22 +239,40 @@ class InstanceInfo:
         return [n for n, v in self.variables.items() if v.causality == "input"]
 
 
-def _variable_info(v) -> VariableInfo:
-    """One of FMPy's model variables as a VariableInfo."""
+#: the FMI 2.0 type family of each FMI 3.0 type: the master, recorder and system files work with
+#: these (the FMI 3.0 instance calls by ``fmi_type``)
+TYPE_FAMILY = {
+    "Float64": "Real",
+    "Float32": "Real",
+    **{t: "Integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64")},
+    "UInt64": "Integer",
+    "Boolean": "Boolean",
+    "String": "String",
+    "Enumeration": "Enumeration",
+}
+
+
+def _variable_info(v, fmi3: bool = False) -> VariableInfo:
+    """One of FMPy's model variables as a VariableInfo (``fmi3``: of an FMI 3.0 FMU, whose
+    ``type`` is the FMI 2.0 family of its type and ``fmi_type`` the type itself)."""
     declared, items = None, None
     if v.type == "Enumeration" and v.declaredType is not None:
         declared = v.declaredType.name
         items = {int(i.value): i.name for i in v.declaredType.items}
+    family = TYPE_FAMILY.get(v.type) if fmi3 else v.type
+    if family is None:
+        raise FmuFileError(f"variable '{v.name}' has the FMI 3.0 type {v.type}, not supported")
     return VariableInfo(
         v.name,
         v.valueReference,
-        v.type,
+        family,
         v.causality,
         v.variability,
         v.start,
         v.derivative.name if v.derivative is not None else None,
         declared,
         items,
+        v.type if fmi3 else None,
     )
 
 
@@ -257,6 +285,7 @@ def instance_info(instance: Instance, md) -> InstanceInfo:
         for o in md.outputs
     }
     feed = any(o.dependencies is None or len(o.dependencies) > 0 for o in md.outputs)
+    fmi3 = md.fmiVersion.startswith("3")
     de = md.defaultExperiment
     stop = float(de.stopTime) if de is not None and de.stopTime is not None else None
     cs = md.coSimulation
@@ -264,11 +293,12 @@ def instance_info(instance: Instance, md) -> InstanceInfo:
         instance,
         md.modelName,
         md.guid,
-        {v.name: _variable_info(v) for v in md.modelVariables},
+        {v.name: _variable_info(v, fmi3) for v in md.modelVariables},
         feed,
         stop,
         bool(cs.canGetAndSetFMUstate),
         bool(cs.canHandleVariableCommunicationStepSize),
         deps,
         cs.modelIdentifier,
+        md.fmiVersion,
     )

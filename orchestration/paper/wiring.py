@@ -19,6 +19,7 @@ def paper_system(
     preset: str = "default",
     overrides: Mapping[str, Any] | None = None,
     build: bool = False,
+    fmi_version: int = 2,
 ) -> System:
     """The paper's system: instances ``plant`` and ``controller`` of the two FMUs, connected by name.
 
@@ -28,18 +29,20 @@ def paper_system(
     copies), and a missing FMU raises :class:`FmuFileError`, naming both ways to build it, where
     it is first read (``resolve()``, ``cosimulate``).
 
+    ``fmi_version`` 3: the FMI 3.0 variants of the FMUs, in ``fmu_dir/fmi3/`` (``robocosim build``
+    writes them there); the results are the same bit for bit.
+
     Parameters come from :class:`orchestration.paper.scenario.Scenario` (preset, overrides, and the plant's
     initial pose derived from the path start), so the names and values match the monolithic run.
     Overrides of variables that are not model parameters (e.g. ``plant.max_internal_step`` is one,
     an unconnected input is not) are passed to the FMUs as they are.
     """
+    from orchestration.paper.fmus import ensure_fmus, fmu_folder
     from orchestration.paper.scenario import Scenario
 
-    d = Path(fmu_dir)
+    d = fmu_folder(fmu_dir, fmi_version)
     if build:
-        from orchestration.paper.fmus import ensure_fmus
-
-        ensure_fmus(d)
+        ensure_fmus(d, fmi_version=fmi_version)
     overrides = dict(overrides or {})
     fmus = {f.instance: f for f in PAPER_FMUS.values()}
     model_sets = _model_parameters(overrides, fmus)

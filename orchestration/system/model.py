@@ -206,8 +206,12 @@ def _read_instance(inst: Instance) -> InstanceInfo:
     try:
         md = _model_description(inst.fmu)
         if md.coSimulation is None:
-            raise InputError(f"instance '{inst.name}': '{inst.fmu}' is not a co-simulation FMU")
-        check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier)
+            kind = " (model exchange only)" if md.modelExchange is not None else ""
+            raise InputError(
+                f"instance '{inst.name}': '{inst.fmu}' (FMI {md.fmiVersion}) is not a "
+                f"co-simulation FMU{kind}"
+            )
+        check_fmu_archive(inst.fmu, md.coSimulation.modelIdentifier, None, md.fmiVersion)
     except FmuFileError as exc:
         raise InputError(f"instance '{inst.name}': {exc}") from None
     return instance_info(inst, md)
