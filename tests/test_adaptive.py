@@ -217,8 +217,7 @@ def test_paper_system_adaptive_through_the_cli(built_fmus, tmp_path):
     fmu_dir = Path(built_fmus["RobotPlant"]).parent
     out = tmp_path / "out"
     r = robocosim(
-        "run",
-        "--adaptive",
+        "adaptive",
         "--rtol",
         "1e-3",
         "--atol",
@@ -255,15 +254,14 @@ def test_paper_system_adaptive_through_the_cli(built_fmus, tmp_path):
             ["--min-step", "0.1", "--max-step", "0.01"],
             "minimum step 0.1 s is larger than the maximum",
         ),
-        (["--extrapolation", "1"], "--adaptive holds inputs"),
-        (["--step", "0.001"], "--step applies to fixed steps"),
+        (["--extrapolation", "1"], "'robocosim adaptive' takes no --extrapolation (flags of: run"),
+        (["--step", "0.001"], "'robocosim adaptive' takes no --step (flags of: run)"),
     ],
 )
 def test_bad_adaptive_cli_input_is_one_line(built_fmus, tmp_path, args, needle):
     fmu_dir = Path(built_fmus["RobotPlant"]).parent
     r = robocosim(
-        "run",
-        "--adaptive",
+        "adaptive",
         *args,
         "--stop-time",
         "0.1",

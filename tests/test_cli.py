@@ -12,8 +12,7 @@ from cli_helpers import robocosim
 def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     out = tmp_path / "res"
     r = robocosim(
-        "run",
-        "--monolithic",
+        "reference",
         "--stop-time",
         "3",
         "--output",
@@ -60,7 +59,7 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     ],
 )
 def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
-    r = robocosim("run", "--monolithic", "--output", str(tmp_path / "x"), *args)
+    r = robocosim("reference", "--output", str(tmp_path / "x"), *args)
     assert r.returncode == 2
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1

@@ -110,10 +110,9 @@ def test_a_second_run_into_a_folder_being_written_is_refused(built_fmus, tmp_pat
 def test_an_earlier_runs_files_do_not_survive_a_new_run(fmus, tmp_path):
     system = loop_toml(tmp_path / "loop.toml", fmus["integrator"], fmus["gain"])
     r = robocosim(
-        "run",
+        "adaptive",
         "--system",
         str(system),
-        "--adaptive",
         "--min-step",
         "1/1000",
         "--max-step",

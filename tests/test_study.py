@@ -252,11 +252,21 @@ def test_progress_counts_and_eta_without_a_terminal():
             return True
 
     tty = Terminal()
-    p = Progress(2, tty)
+    p = Progress(2, tty, clock=lambda: 0.0)
     p.update("stable")
     p.update("failed")
     drawn = tty.getvalue()
-    assert drawn.count("\r") == 2 and drawn.endswith("\n") and "2/2 runs, 1 failed" in drawn
+    assert drawn.startswith("\r") and drawn.endswith(
+        "2/2 runs, 1 failed, 0 diverged, 0 cached, 0s elapsed, 0s left"
+    ), drawn
+    p.close()
+    assert tty.getvalue().endswith("\n")  # the line ends with the study
+    asked = io.StringIO()  # not a terminal, but asked for
+    p = Progress(1, asked, show=True)
+    p.update("diverged")
+    p.close()
+    assert "1/1 runs, 0 failed, 1 diverged" in asked.getvalue()
+    assert Progress(1, Terminal(), show=False).enabled is False
 
 
 # ---------------------------------------------------------------------- metrics, exact

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from orchestration.cli.common import flags
+
 __all__ = ["add_study_parser", "run_study", "config_from_args"]
 
 
@@ -17,6 +19,9 @@ def add_study_parser(subparsers) -> None:
     """Register the ``study`` subcommand on ``subparsers`` (argparse sub-parsers action)."""
     p = subparsers.add_parser(
         "study",
+        parents=[
+            flags("--system", "--fmu-dir", "--preset", "--stop-time", "--progress", configured=True)
+        ],
         help="step-size sensitivity study: sweep steps x schemes x extrapolation x "
         "parameters, in parallel, with metrics, stability limits and a report",
     )
@@ -26,6 +31,13 @@ def add_study_parser(subparsers) -> None:
         metavar="FILE",
         help="study description (.toml or .json); flags override its keys",
     )
+    _sweep_flags(p)
+    _engine_flags(p)
+    p.set_defaults(func=run_study)
+
+
+def _sweep_flags(p) -> None:
+    """What the study sweeps."""
     g = p.add_mutually_exclusive_group()
     g.add_argument(
         "--steps",
@@ -61,12 +73,10 @@ def add_study_parser(subparsers) -> None:
         help="sweep a parameter, e.g. controller.w_delta=0,5000,10000,20000 "
         "(repeatable; the study crosses all)",
     )
-    p.add_argument(
-        "--stop-time",
-        type=float,
-        default=None,
-        help="end time, s (default: the FMUs' default experiment, 80 s)",
-    )
+
+
+def _engine_flags(p) -> None:
+    """Where and how the study runs, and what it writes."""
     p.add_argument(
         "--workers",
         type=int,
@@ -94,18 +104,6 @@ def add_study_parser(subparsers) -> None:
         help="also find the largest stable step per scheme and order by bisection",
     )
     p.add_argument(
-        "--system",
-        default=None,
-        metavar="FILE",
-        help="a system file (.toml, .json or .ssp) instead of the paper system",
-    )
-    p.add_argument(
-        "--fmu-dir",
-        default=None,
-        help="folder of the paper FMUs, built if missing or stale (default fmus/)",
-    )
-    p.add_argument("--preset", default=None, help="controller gains: default | paper-table1")
-    p.add_argument(
         "--timeout",
         type=float,
         default=None,
@@ -115,7 +113,6 @@ def add_study_parser(subparsers) -> None:
     p.add_argument(
         "--no-report", action="store_true", help="write runs.csv, runs.json and study.json only"
     )
-    p.set_defaults(func=run_study)
 
 
 def config_from_args(args: argparse.Namespace):
@@ -160,7 +157,7 @@ def run_study(args: argparse.Namespace) -> int:
         f"sets), 0 .. {cfg.stop_time:g} s, reference {cfg.reference}, on {where}",
         flush=True,
     )
-    result = runner.run_study(cfg, report=not args.no_report)
+    result = runner.run_study(cfg, report=not args.no_report, show_progress=args.progress)
     counts = {
         s: sum(r["status"] == s for r in result.rows) for s in ("stable", "diverged", "failed")
     }

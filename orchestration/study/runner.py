@@ -49,6 +49,7 @@ from typing import Callable, TextIO
 import numpy as np
 
 from orchestration.errors import WorkerDied
+from orchestration.output.progress import Progress as BarProgress
 from orchestration.study.config import StudyConfig
 from orchestration.study.execute import (
     ROW_KEYS,
@@ -80,16 +81,19 @@ PLOT_ROWS = 2000  # rows of each run's signals kept for the report's overlays
 
 # ---------------------------------------------------------------------- progress
 class Progress:
-    """Counts of a study's runs and a one-line bar on ``stream`` (only if it is a terminal).
+    """Counts of a study's runs, drawn as the project's progress bar
+    (:class:`orchestration.output.progress.Progress`) on ``stream``.
 
     Parameters
     ----------
     total : int
         Runs expected (more can be added with :meth:`add`, e.g. bisection evaluations).
     stream : file, optional
-        Where to draw (default sys.stderr); nothing is drawn unless ``stream.isatty()``.
+        Where to draw (default sys.stderr).
     clock : callable
         Time source, s (tests pass a fake one).
+    show : bool, optional
+        Draw (True), do not (False), or only if ``stream`` is a terminal (None, the default).
     """
 
     def __init__(
@@ -97,18 +101,23 @@ class Progress:
         total: int,
         stream: TextIO | None = None,
         clock: Callable[[], float] = time.perf_counter,
+        show: bool | None = None,
     ) -> None:
         self.total, self.done, self.cached = total, 0, 0
         self.failed = self.diverged = 0
-        self.stream = sys.stderr if stream is None else stream
         self.clock = clock
         self.start = clock()
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        # the bar shows the counts and this ETA (from executed runs only: a cached run is free)
+        self.bar = BarProgress(
+            total, "runs", stream, show, "{l_bar}{bar}| {n_fmt}/{total_fmt} runs{postfix}"
+        )
+        self.stream, self.enabled = self.bar.stream, self.bar.enabled
         self._lock = threading.Lock()
 
     def add(self, n: int) -> None:
         with self._lock:
             self.total += n
+            self.bar.add(n)
 
     def update(self, status: str, cached: bool = False) -> None:
         """One run finished with ``status`` (from the cache if ``cached``)."""
@@ -118,10 +127,12 @@ class Progress:
             self.diverged += status == "diverged"
             self.cached += cached
             if self.enabled:
-                self.stream.write("\r" + self.text())
-                if self.done >= self.total:
-                    self.stream.write("\n")
-                self.stream.flush()
+                self.bar.advance(1, self.counts())
+
+    def close(self) -> None:
+        """End the bar's line."""
+        with self._lock:
+            self.bar.close()
 
     def eta(self) -> float | None:
         """Seconds left, from the mean wall time of the runs executed so far (not cached)."""
@@ -130,17 +141,17 @@ class Progress:
             return None
         return (self.clock() - self.start) / ran * max(0, self.total - self.done)
 
-    def text(self) -> str:
-        frac = self.done / self.total if self.total else 1.0
+    def counts(self) -> str:
+        """Failed, diverged and cached runs, time elapsed and left."""
         eta = self.eta()
-        bar = "#" * int(24 * frac)
         left = "?" if eta is None else _duration(eta)
         return (
-            f"[{bar:24s}] {self.done}/{self.total} runs, {self.failed} failed, "
-            f"{self.diverged} diverged, "
-            f"{self.cached} cached, {_duration(self.clock() - self.start)} elapsed, "
-            f"{left} left"
+            f"{self.failed} failed, {self.diverged} diverged, {self.cached} cached, "
+            f"{_duration(self.clock() - self.start)} elapsed, {left} left"
         )
+
+    def text(self) -> str:
+        return f"{self.done}/{self.total} runs, {self.counts()}"
 
 
 def _duration(s: float) -> str:
@@ -577,7 +588,11 @@ def _params_label(params: dict) -> str:
 
 
 def run_study(
-    cfg: StudyConfig, stream: TextIO | None = None, limit: int | None = None, report: bool = True
+    cfg: StudyConfig,
+    stream: TextIO | None = None,
+    limit: int | None = None,
+    report: bool = True,
+    show_progress: bool | None = None,
 ) -> StudyResult:
     """Run a validated study (see :func:`prepare`) and write its folder.
 
@@ -592,6 +607,9 @@ def run_study(
         interruption, as a test of resuming does); the files are written for what is done.
     report : bool
         Call the report writer (:func:`orchestration.study.report.write_report`).
+    show_progress : bool, optional
+        Draw the progress bar on ``stream`` (True), do not (False), or only if it is a terminal
+        (None, the default).
 
     Returns
     -------
@@ -614,7 +632,8 @@ def run_study(
     param_sets = cfg.param_sets()
     groups = [(p, s, k) for p in param_sets for s in cfg.schemes for k in cfg.extrapolations]
     n_sweep = len(groups) * len(cfg.resolved_steps)
-    progress = Progress(n_sweep + (len(param_sets) if cfg.reference == "monolithic" else 0), stream)
+    n_refs = len(param_sets) if cfg.reference == "monolithic" else 0
+    progress = Progress(n_sweep + n_refs, stream, show=show_progress)
     results: dict[str, dict] = {}
     cached = 0
 
@@ -734,6 +753,7 @@ def run_study(
         executor.shutdown(kill=True)
         raise
     finally:
+        progress.close()
         if not killed:
             executor.shutdown()
     rows = list(_rows(results))

@@ -1,0 +1,205 @@
+"""What the subcommands share: the parser class, the flags (each declared once, here, and given
+to the subcommands as parent parsers), and the parsing of the paper system or a system file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from orchestration.errors import UsageError
+
+__all__ = [
+    "Parser",
+    "flags",
+    "OUTPUT",
+    "COSIM",
+    "parse_sets",
+    "parse_rates",
+    "load_any_system",
+    "ensure_fmus",
+    "check_positive",
+    "system_of",
+]
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``robocosim run: error: ...``), status 2."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+_FLAGS: dict[str, dict] = {
+    # the run folder and its files
+    "--output": dict(default="results", help="output folder (default results/)"),
+    "--format": dict(
+        default="csv",
+        choices=["csv", "npz", "parquet"],
+        help="results file: csv (default), npz (NumPy, compact and fast) or parquet "
+        "(needs pyarrow)",
+    ),
+    "--figure-format": dict(
+        default="png",
+        choices=["png", "pdf", "svg"],
+        help="figure files (default png; pdf and svg are vector graphics)",
+    ),
+    "--no-figures": dict(action="store_true", help="write results and JSON only"),
+    # the system
+    "--system": dict(
+        default=None,
+        metavar="FILE",
+        help="a system description (.toml, .json or .ssp) instead of the paper system",
+    ),
+    "--fmu-dir": dict(
+        default="fmus",
+        help="where the paper FMUs are, built if missing or stale (default fmus/)",
+    ),
+    "--preset": dict(default="default", help="controller gains: default | paper-table1"),
+    "--set": dict(
+        action="append",
+        default=[],
+        metavar="MODEL.NAME=VALUE",
+        help="change a parameter, e.g. --set controller.w_delta=0 (repeatable)",
+    ),
+    # the run
+    "--stop-time": dict(
+        type=float,
+        default=None,
+        help="end time, s (default: the FMUs' default experiment, 80 s)",
+    ),
+    "--timeout": dict(
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop the run after this wall-clock time and keep its rows (exit status 1)",
+    ),
+    "--progress": dict(
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="draw a progress bar on stderr (default: only when it is a terminal)",
+    ),
+    # the coupling
+    "--scheme": dict(
+        default="gauss-seidel",
+        choices=["jacobi", "gauss-seidel"],
+        help="coupling scheme (default gauss-seidel)",
+    ),
+    "--order": dict(
+        default=None,
+        metavar="A,B,...",
+        help="explicit Gauss-Seidel order of instances (default: from the connections "
+        "and the declared feedthrough)",
+    ),
+    "--record": dict(
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="record outputs matching instance.variable patterns, e.g. 'plant.*' "
+        "(repeatable; default all)",
+    ),
+}
+
+#: the run folder's flags: every subcommand that writes results
+OUTPUT = ("--output", "--format", "--figure-format", "--no-figures")
+#: the flags of both co-simulations (fixed and adaptive steps)
+COSIM = (
+    "--system",
+    "--fmu-dir",
+    "--preset",
+    "--set",
+    "--stop-time",
+    "--timeout",
+    "--progress",
+    "--scheme",
+    "--order",
+    "--record",
+)
+
+
+def flags(*names: str, configured: bool = False) -> Parser:
+    """A parent parser with the flags ``names`` (keys of the table above). ``configured``: every
+    default is None, for a subcommand whose defaults come from a configuration file."""
+    parent = Parser(add_help=False)
+    for name in names:
+        spec = dict(_FLAGS[name])
+        if configured and spec.get("action") != "append":
+            spec["default"] = None
+        parent.add_argument(name, **spec)
+    return parent
+
+
+def parse_sets(items: list[str]) -> dict[str, str]:
+    """``--set`` items as {"model.name": "value"}."""
+    from orchestration.paper.scenario import parse_assignment
+
+    out = {}
+    for item in items:
+        model, name, value = parse_assignment(item)
+        out[f"{model}.{name}"] = value
+    return out
+
+
+def parse_rates(items: list[str]) -> dict[str, int]:
+    """``--rate`` items as {"instance": k}."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            k = int(value)
+        except ValueError:
+            k = 0
+        if not sep or k < 1:
+            raise UsageError(f"--rate '{item}' must be instance=k with an integer k >= 1")
+        out[name.strip()] = k
+    return out
+
+
+def check_positive(flag: str, value: float | None) -> None:
+    """A given ``flag`` value must be finite and > 0 (None: not given)."""
+    if value is not None and not (np.isfinite(value) and value > 0):
+        raise UsageError(f"{flag} {value!r} must be finite and > 0 s")
+
+
+def load_any_system(path: str):
+    """The system of a .toml, .json or .ssp file."""
+    from orchestration.system.files import load_system
+
+    if Path(path).suffix.lower() == ".ssp":
+        from orchestration.system.ssp import load_ssp
+
+        return load_ssp(path)
+    return load_system(path)
+
+
+def ensure_fmus(fmu_dir: Path) -> None:
+    """Build the paper's FMUs into ``fmu_dir`` if they are missing or older than the sources."""
+    from orchestration.paper.fmus import build_fmus, stale_fmus
+
+    stale = stale_fmus(fmu_dir)
+    if stale:
+        print(
+            f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
+            f"sources) ...",
+            flush=True,
+        )
+        build_fmus(fmu_dir, stale)
+
+
+def system_of(args: argparse.Namespace):
+    """The system of ``--system FILE`` or the paper system (``--fmu-dir``, ``--preset``), with
+    the ``--set`` changes."""
+    from orchestration.paper.wiring import paper_system
+
+    sets = parse_sets(args.set)
+    if args.system:
+        system = load_any_system(args.system)
+        for k, v in sets.items():
+            system.set(k, v)
+        return system
+    fmu_dir = Path(args.fmu_dir)
+    ensure_fmus(fmu_dir)
+    return paper_system(fmu_dir, args.preset, sets)

@@ -1,0 +1,181 @@
+"""What ``run`` and ``adaptive`` share: the system, the announcement, and the run itself in a
+locked run folder under signals and a timeout (:class:`orchestration.cosim.control.RunControl`),
+with the results written whatever the end (finished, failed, interrupted, hung)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+import sys
+import warnings
+from pathlib import Path
+from typing import Callable
+
+from orchestration.cli.common import check_positive, system_of
+from orchestration.cli.results import write_results
+from orchestration.cosim.control import RunControl
+from orchestration.output.folder import RunFolder
+from orchestration.output.progress import Progress
+
+__all__ = ["prepare", "announce", "CosimRun", "report"]
+
+
+def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
+    """Check the run's flags, build the system (``rates``: instance steps) and print what runs.
+
+    Returns ``(resolved, scheme, order, title)``; bad input raises before anything is written.
+    """
+    from orchestration.cosim.plan import Scheme, algebraic_loop_warnings
+
+    check_positive("--stop-time", args.stop_time)
+    check_positive("--timeout", args.timeout)
+    system = system_of(args)
+    for name, k in (rates or {}).items():
+        system.instance(name).rate = k
+    resolved = system.resolve()
+    scheme = Scheme.parse(args.scheme)
+    order = [s.strip() for s in args.order.split(",")] if args.order else None
+    for w in algebraic_loop_warnings(resolved, scheme, order):
+        print(f"robocosim: warning: {w}", file=sys.stderr)
+    title = (
+        f"co-simulation of {args.system}" if args.system else f"co-simulation, preset {args.preset}"
+    )
+    return resolved, scheme, order, title
+
+
+def announce(resolved, what: str) -> None:
+    """The first lines of a run: instances, ``what`` (step and scheme), unconnected inputs."""
+    print(f"co-simulation: {len(resolved.infos)} instances, {what}", flush=True)
+    if resolved.start_inputs:
+        print(
+            f"note: unconnected inputs at their start values: {', '.join(resolved.start_inputs)}",
+            flush=True,
+        )
+
+
+#: ``simulate(control, progress)``: the run, returning its CoSimResult
+Simulate = Callable[[RunControl, Callable[[int, int], None] | None], object]
+
+
+class CosimRun:
+    """One co-simulation from the command line, into the folder ``args.output``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The subcommand's flags (output, format, figures, timeout, progress).
+    title : str
+        The metadata's title.
+    split : callable, optional
+        ``split(metadata) -> [write(folder) -> Path, ...]``: takes parts out of the metadata
+        (changing it) that go into files of their own (the adaptive run's trials).
+    """
+
+    def __init__(self, args: argparse.Namespace, title: str, split=None) -> None:
+        self.args, self.title, self.split = args, title, split
+        self.out = Path(args.output)
+        self.folder: RunFolder | None = None
+
+    def run(self, simulate: Simulate, progress_format: str | None = None):
+        """Run ``simulate`` and write its results.
+
+        Returns ``(result, written, failed, control, writing)``: the CoSimResult (maybe
+        partial), the files written, the CoSimError if the run failed, and the RunControls of
+        the run and of the writing (for :func:`report`).
+        """
+        from orchestration.errors import CoSimError
+
+        with RunFolder(self.out) as folder:  # checked and locked before the first step
+            self.folder = folder
+            control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
+            try:
+                with warnings.catch_warnings(record=True) as caught, control:
+                    warnings.simplefilter("always")
+                    with Progress(show=self.args.progress, bar_format=progress_format) as bar:
+                        result = simulate(control, bar.callback)
+                for w in caught:
+                    print(f"robocosim: warning: {w.message}", file=sys.stderr)
+                failed = None
+            except CoSimError as exc:
+                result, failed = exc.result, exc
+            # a signal while the results are written is answered once they are complete
+            with RunControl(grace=math.inf, on_hang=self._abandon) as writing:
+                written = self.finish(result, figures=True)
+        return result, written, failed, control, writing
+
+    def finish(self, result, figures: bool) -> list[Path]:
+        """Write ``result`` into the new folder and make it the output folder; the files as
+        they are named there."""
+        args, folder = self.args, self.folder
+        meta = dict(result.metadata, title=self.title)
+        extra = self.split(meta) if self.split is not None else []
+        written = write_results(
+            result.signals,
+            folder.path,
+            meta,
+            figures=figures and not args.no_figures,
+            fmt=args.format,
+            figure_format=args.figure_format,
+            shown_as=self.out,
+        )
+        written += [write(folder.path) for write in extra]
+        new = folder.path
+        folder.commit()
+        return [self.out / p.relative_to(new) for p in written]
+
+    def _on_hang(self, ctl: RunControl) -> None:  # the watchdog's thread: an FMU call hangs
+        partial = ctl.partial() if ctl.partial is not None else None
+        if partial is not None:
+            t = partial.signals["time"][-1] if len(partial.signals) else None
+            partial.metadata["interrupted"] = {
+                "reason": ctl.reason,
+                "time_s": t,
+                "signal": ctl.signum,
+                "hung": True,
+            }
+            partial.metadata["error"] = f"{ctl.reason}; an FMU call did not return"
+            self.finish(partial, figures=False)  # no plotting outside the main thread
+        for d in ctl.unzip_dirs():
+            shutil.rmtree(d, ignore_errors=True)
+        self.folder.release()
+        print(
+            f"robocosim: {ctl.reason}, but an FMU call did not return within "
+            f"{ctl.grace:g} s: ended; kept {len(partial.signals) if partial else 0} rows "
+            f"in {self.out}/",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def _abandon(self, ctl: RunControl) -> None:  # a second signal while the results are written
+        self.folder.release()
+
+
+def report(out: Path, result, failed, control: RunControl, writing: RunControl) -> int | None:
+    """The lines on stderr of a run that was stopped or failed, and its exit status; None for a
+    run that finished."""
+    if control.reason is not None or writing.reason is not None:
+        stop = control if control.reason is not None else writing
+        rows = len(result.signals)
+        when = (
+            f" at t = {result.signals['time'][-1]:g} s"
+            if rows and stop is control
+            else " while the results were written (they are complete)"
+        )
+        print(f"robocosim: {stop.reason}{when}; kept {rows} rows in {out}/", file=sys.stderr)
+        return stop.exit_status
+    if failed is None:
+        return None
+    print(f"robocosim: run failed: {failed}", file=sys.stderr)
+    if len(result.signals):
+        print(
+            f"kept {len(result.signals)} rows up to t = {result.signals['time'][-1]:g} s in {out}/",
+            file=sys.stderr,
+        )
+    else:
+        print(
+            f"no rows were kept (the run failed before its first recorded point); "
+            f"metadata in {out}/",
+            file=sys.stderr,
+        )
+    return 1

@@ -1,0 +1,99 @@
+"""``robocosim reference``: the paper system as one ODE (plant and controller together, SciPy's
+solve_ivp), the reference solution of the co-simulations. SciPy is imported only when it runs:
+a co-simulation never needs it."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from orchestration.cli.common import OUTPUT, flags, parse_sets
+from orchestration.cli.results import write_results
+from orchestration.errors import UsageError
+from orchestration.output.folder import RunFolder
+
+__all__ = ["add_parser", "cmd_reference"]
+
+
+def add_parser(subparsers) -> None:
+    """Register ``reference`` on ``subparsers`` (an argparse sub-parsers action)."""
+    p = subparsers.add_parser(
+        "reference",
+        parents=[flags("--preset", "--set", "--stop-time"), flags(*OUTPUT)],
+        help="the monolithic reference: plant and controller as one ODE (solve_ivp)",
+    )
+    p.add_argument(
+        "--output-interval",
+        type=float,
+        default=0.01,
+        help="spacing of recorded rows, s (default 0.01)",
+    )
+    p.add_argument(
+        "--rtol", type=float, default=1e-8, help="relative tolerance of solve_ivp (default 1e-8)"
+    )
+    p.add_argument(
+        "--method",
+        default="LSODA",
+        choices=["LSODA", "Radau", "BDF"],
+        help="solve_ivp's method (default LSODA)",
+    )
+    p.set_defaults(func=cmd_reference)
+
+
+def cmd_reference(args: argparse.Namespace) -> int:
+    """Run the monolithic reference of ``args``; the exit status."""
+    from orchestration.paper.scenario import Scenario
+
+    if args.output_interval <= 0 or not np.isfinite(args.output_interval):
+        raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
+    scenario = Scenario.paper(args.preset, parse_sets(args.set), args.stop_time)
+    out = Path(args.output)
+    with RunFolder(out) as folder:  # checked and locked before the run
+        return _monolithic(args, scenario, folder, out)
+
+
+def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path) -> int:
+    from orchestration.paper.metrics import format_metrics, scenario_metrics
+    from orchestration.paper.monolithic import run_monolithic
+
+    print(
+        f"monolithic run: preset '{scenario.preset}', 0 .. {scenario.stop_time:g} s, "
+        f"solve_ivp {args.method} rtol {args.rtol:g}",
+        flush=True,
+    )
+    wall = time.perf_counter()
+    result = run_monolithic(
+        scenario, output_interval=args.output_interval, rtol=args.rtol, method=args.method
+    )
+    wall = time.perf_counter() - wall
+    metrics = scenario_metrics(result.signals)
+    metadata = {
+        "title": f"monolithic, preset {scenario.preset}",
+        "mode": "monolithic",
+        "preset": scenario.preset,
+        "overrides": dict(scenario.overrides),
+        "stop_time_s": scenario.stop_time,
+        "solver": result.info,
+        "wall_time_s": wall,
+        "parameters": scenario.parameters(),
+        "metrics": metrics,
+    }
+    written = write_results(
+        result.signals,
+        folder.path,
+        metadata,
+        figures=not args.no_figures,
+        fmt=args.format,
+        figure_format=args.figure_format,
+        shown_as=out,
+    )
+    folder.commit()
+    print(
+        f"done in {wall:.1f} s ({result.info['nfev']} evaluations); wrote {len(written)} files "
+        f"to {out}/"
+    )
+    print(format_metrics(metrics))
+    return 0

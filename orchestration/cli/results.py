@@ -1,0 +1,91 @@
+"""The files of a run: the results table, ``metadata.json``, the figures, the adaptive steps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_results", "write_trials"]
+
+
+def write_results(
+    signals: np.ndarray,
+    out_dir: Path,
+    metadata: dict,
+    figures: bool = True,
+    fmt: str = "csv",
+    figure_format: str = "png",
+    shown_as: Path | None = None,
+) -> list[Path]:
+    """Write ``results.<fmt>`` (csv, npz or parquet), ``metadata.json`` and (optionally) the
+    figures (``figure_format``: png, pdf or svg) into ``out_dir``; print their sizes, naming the
+    folder ``shown_as`` (default ``out_dir``: a run writes into a new folder that then replaces
+    the output folder)."""
+    from orchestration.output.tables import write_table
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    names = signals.dtype.names
+    meta = out_dir / "metadata.json"
+    metadata = dict(metadata, results_file=f"results.{fmt}")
+    meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
+    tables: list[Path] = []
+
+    def table() -> None:
+        tables.append(write_table(signals, out_dir, fmt))
+
+    figs: list[Path] = []
+    if figures and len(signals) > 1:
+        from orchestration.paper.figures import (
+            REQUIRED,
+            caption_from_metadata,
+            write_figures,
+        )
+
+        if {f for fields in REQUIRED.values() for f in fields} <= set(names):
+            # a child process draws a share of the figures while this one writes the table
+            figs = write_figures(
+                signals,
+                out_dir / "figures",
+                title=metadata.get("title", ""),
+                caption=caption_from_metadata(metadata),
+                fmt=figure_format,
+                processes=2,
+                meanwhile=table,
+            )
+    if not tables:
+        table()
+    written = [tables[0], meta]
+    sizes = [f"{p.name} {_size(p.stat().st_size)}" for p in written]
+    if figs:
+        sizes.append(
+            f"{len(figs)} figures ({figure_format}) {_size(sum(p.stat().st_size for p in figs))}"
+        )
+    print(f"outputs in {shown_as or out_dir}/: {', '.join(sizes)}", flush=True)
+    return written + figs
+
+
+def _size(n: int) -> str:
+    """Bytes in B, kB, MB or GB (powers of 1000)."""
+    if n < 1000:
+        return f"{n} B"
+    for unit in ("kB", "MB", "GB"):
+        n /= 1000
+        if n < 1000 or unit == "GB":
+            return f"{n:.1f} {unit}"
+    raise AssertionError
+
+
+def write_trials(path: Path, trials: list[dict]) -> Path:
+    """The adaptive run's trials: start time, step, error estimate, accepted, reason."""
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "H", "error", "accepted", "reason"])
+        for e in trials:
+            w.writerow(
+                [repr(e["t"]), repr(e["H"]), repr(e["error"]), int(e["accepted"]), e["reason"]]
+            )
+    return path

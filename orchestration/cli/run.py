@@ -1,0 +1,83 @@
+"""``robocosim run``: co-simulation with a fixed communication step."""
+
+from __future__ import annotations
+
+import argparse
+
+from orchestration.cli.common import COSIM, OUTPUT, flags, parse_rates
+from orchestration.cli.cosim import CosimRun, announce, prepare, report
+
+__all__ = ["add_parser", "cmd_run"]
+
+
+def add_parser(subparsers) -> None:
+    """Register ``run`` on ``subparsers`` (an argparse sub-parsers action)."""
+    p = subparsers.add_parser(
+        "run",
+        parents=[flags(*COSIM), flags(*OUTPUT)],
+        help="co-simulate the paper system (or --system FILE) through its FMUs with a fixed "
+        "communication step",
+    )
+    p.add_argument(
+        "--step",
+        default="0.001",
+        help="communication step H, s; exact decimals or fractions like 1/60 (default 0.001)",
+    )
+    p.add_argument(
+        "--extrapolation",
+        type=int,
+        default=0,
+        choices=[0, 1, 2],
+        help="default input extrapolation order over a step: 0 hold, 1 linear, "
+        "2 quadratic (needs input-rate ports; default 0)",
+    )
+    p.add_argument(
+        "--rate",
+        action="append",
+        default=[],
+        metavar="INSTANCE=K",
+        help="instance steps K base steps at a time (repeatable)",
+    )
+    p.add_argument(
+        "--decimation",
+        type=int,
+        default=1,
+        help="record every K-th communication point (default 1)",
+    )
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run the co-simulation of ``args``; the exit status."""
+    from orchestration.cosim.grid import parse_step
+    from orchestration.cosim.master import cosimulate
+
+    parse_step(args.step)  # a bad step is one line before anything is printed
+    resolved, scheme, order, title = prepare(args, parse_rates(args.rate))
+    announce(resolved, f"step {args.step} s, {scheme.value}")
+
+    def simulate(control, progress):
+        return cosimulate(
+            resolved,
+            args.step,
+            scheme,
+            args.stop_time,
+            record=args.record or None,
+            decimation=args.decimation,
+            order=order,
+            progress=progress,
+            extrapolation=args.extrapolation,
+            control=control,
+        )
+
+    run = CosimRun(args, f"{title}, H = {args.step} s, {scheme.value}")
+    result, written, *ends = run.run(simulate)
+    status = report(run.out, result, *ends)
+    if status is not None:
+        return status
+    m = result.metadata
+    print(
+        f"done: {m['base_steps']} steps in {m['wall_time_s']:.1f} s (real-time factor "
+        f"{m['real_time_factor']:.1f}); wrote {len(written)} files to {run.out}/"
+    )
+    return 0
