@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from contextlib import nullcontext
 
 import numpy as np
 import pytest
@@ -167,3 +168,99 @@ def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
     status, _, modules = r.stdout.strip().splitlines()[-1].partition(" ")
     assert status == "0" and modules == imported
     assert (tmp_path / "res" / "figures").is_dir() == bool(imported)
+
+
+# ---------------------------------------------------------------------- one subcommand per mode
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        # the flags of another mode used to be ignored: exit 0 with a monolithic run
+        (
+            ["reference", "--decimation", "5", "--min-step", "1", "--method", "Radau"],
+            "'robocosim reference' takes no --decimation, --min-step (flags of: run, adaptive)",
+        ),
+        (["reference", "--timeout", "5"], "takes no --timeout (flags of: run, adaptive, study)"),
+        (["reference", "--fmu-dir", "f"], "takes no --fmu-dir (flags of: run, adaptive, "),
+        (["run", "--rtol", "1e-3"], "'robocosim run' takes no --rtol (flags of: adaptive, ref"),
+        (["run", "--output-interval=0.1"], "takes no --output-interval (flags of: reference)"),
+        (["adaptive", "--decimation", "2"], "takes no --decimation (flags of: run)"),
+        (["adaptive", "--rate", "plant=2"], "takes no --rate (flags of: run)"),
+        (["study", "--record", "plant.*"], "takes no --record (flags of: run, adaptive)"),
+        (["inspect", "x.fmu", "--nope"], "'robocosim inspect' takes no --nope"),
+        (["run", "stray"], "'robocosim run' takes no arguments stray"),
+        (["run", "--scheme", "euler"], "robocosim run: error: argument --scheme: invalid choice"),
+        (["adaptive", "--rtol", "x"], "argument --rtol: invalid float value: 'x'"),
+        # the old spellings: the new command line, to copy
+        (
+            ["run", "--monolithic", "--decimation", "5", "--min-step", "1", "--method", "Radau"],
+            "'run --monolithic' is now 'robocosim reference': robocosim reference --decimation 5 "
+            "--min-step 1 --method Radau",
+        ),
+        (
+            ["run", "--rtol", "1e-5", "--adaptive", "--output", "my dir"],
+            "'run --adaptive' is now 'robocosim adaptive': robocosim adaptive --rtol 1e-5 "
+            "--output 'my dir'",
+        ),
+        (["run", "--mono"], "'run --mono' is now 'robocosim reference': robocosim reference"),
+        (["run", "--adaptive", "--monolithic"], "'robocosim adaptive' and 'robocosim reference'"),
+    ],
+)
+def test_a_flag_of_another_subcommand_is_refused_in_one_line(tmp_path, capsys, argv, needle):
+    from orchestration.cli.main import main
+
+    with pytest.raises(SystemExit) if "invalid" in needle else nullcontext() as ended:
+        status = main([*argv, "--output", str(tmp_path / "o")] if argv[0] != "inspect" else argv)
+    if ended is not None:
+        status = ended.value.code
+    err = capsys.readouterr().err
+    assert status == 2
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_old_spellings_are_refused_before_anything_runs(tmp_path):
+    for old, new in (("--monolithic", "reference"), ("--adaptive", "adaptive")):
+        r = robocosim("run", old, "--stop-time", "0.1", "--output", str(tmp_path / "o"))
+        assert r.returncode == 2 and r.stdout == ""
+        assert r.stderr.strip() == (
+            f"robocosim: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
+            f"--stop-time 0.1 --output {tmp_path / 'o'}"
+        )
+        assert not (tmp_path / "o").exists()
+
+
+def test_every_subcommand_has_its_help():
+    from orchestration.cli.main import build_parser
+
+    parser = build_parser()
+    assert sorted(parser.subcommands) == sorted(
+        ["run", "adaptive", "reference", "build", "inspect", "export-ssp", "study"]
+    )
+    for name, sub in parser.subcommands.items():
+        text = sub.format_help()
+        assert text.startswith(f"usage: robocosim {name}"), name
+
+
+@pytest.mark.parametrize("mode", ["run", "adaptive"])
+@pytest.mark.parametrize("progress", [None, "--progress", "--no-progress"])
+def test_progress_bar_on_stderr_only_on_a_terminal_or_when_asked(
+    built_fmus, tmp_path, mode, progress
+):
+    fmu_dir = next(iter(built_fmus.values())).parent
+    extra = [progress] if progress else []
+    r = robocosim(
+        mode,
+        "--stop-time",
+        "0.05",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--record",
+        "plant.F_n",
+        "--output",
+        str(tmp_path / "o"),
+        *extra,
+    )
+    assert r.returncode == 0, r.stderr
+    drawn = "100%|" in r.stderr
+    assert drawn == (progress == "--progress"), r.stderr  # not a terminal: only when asked
+    assert "100%" not in r.stdout and (tmp_path / "o" / "results.csv").is_file()
