@@ -127,7 +127,7 @@ _IMPORTS_AFTER_RUN = """
 import sys
 from orchestration.cli.main import main
 status = main(sys.argv[1:])
-print(status, ' '.join(m for m in ('scipy', 'matplotlib') if m in sys.modules))
+print(status, ' '.join(m for m in ('scipy', 'matplotlib', 'tqdm') if m in sys.modules))
 """
 
 
@@ -184,6 +184,7 @@ def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
         (["run", "--rtol", "1e-3"], "'robocosim run' takes no --rtol (flags of: adaptive, ref"),
         (["run", "--output-interval=0.1"], "takes no --output-interval (flags of: reference)"),
         (["adaptive", "--decimation", "2"], "takes no --decimation (flags of: run)"),
+        (["adaptive", "--step", "-1"], "'robocosim adaptive' takes no --step (flags of: run)"),
         (["adaptive", "--rate", "plant=2"], "takes no --rate (flags of: run)"),
         (["study", "--record", "plant.*"], "takes no --record (flags of: run, adaptive)"),
         (["inspect", "x.fmu", "--nope"], "'robocosim inspect' takes no --nope"),

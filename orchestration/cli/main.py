@@ -63,7 +63,8 @@ def _old_spelling(argv: list[str]) -> None:
 def _refuse_unknown(parser: Parser, command: str, unknown: list[str]) -> None:
     """Arguments the subcommand ``command`` does not take: a usage error naming them and the
     subcommands whose flags they are."""
-    options = [a.partition("=")[0] for a in unknown if a.startswith("-")]
+    # flags, not values such as -1 or -.5
+    options = [a.partition("=")[0] for a in unknown if a[:1] == "-" and a[1:2] not in "0123456789."]
     if not options:
         raise UsageError(f"'robocosim {command}' takes no arguments {shlex.join(unknown)}")
     owners = [name for name, p in parser.subcommands.items() if any(_takes(p, o) for o in options)]

@@ -2,23 +2,29 @@
 
 It draws on ``stream`` (default sys.stderr), and only when that is a terminal unless asked
 (``show=True``; the command line's ``--progress``); ``show=False`` never draws. A bar that does not
-draw costs nothing: :attr:`Progress.callback` is then None, so that the master skips its calls.
+draw costs nothing: tqdm is not even imported, and :attr:`Progress.callback` is None, so that the
+master skips its calls.
 """
 
 from __future__ import annotations
 
 import sys
+from functools import cache
 from typing import Callable, TextIO
-
-from tqdm import tqdm
 
 __all__ = ["Progress", "draws"]
 
 
-class _Bar(tqdm):
-    # no monitor thread: the runs are watched by RunControl's watchdog and forked into workers;
-    # the bar is refreshed by its own updates (at most every ``mininterval`` seconds)
-    monitor_interval = 0
+@cache
+def _bar_class():
+    from tqdm import tqdm
+
+    class Bar(tqdm):
+        # no monitor thread: runs are watched by RunControl's watchdog and forked into workers;
+        # the bar is refreshed by its own updates (at most every ``mininterval`` seconds)
+        monitor_interval = 0
+
+    return Bar
 
 
 def draws(stream: TextIO | None = None, show: bool | None = None) -> bool:
@@ -59,16 +65,17 @@ class Progress:
     ) -> None:
         self.stream = sys.stderr if stream is None else stream
         self.enabled = draws(self.stream, show)
-        self.bar = _Bar(
-            total=total,
-            unit=f" {unit}",
-            file=self.stream,
-            disable=not self.enabled,
-            bar_format=bar_format,
-            dynamic_ncols=True,
-            mininterval=0.1,
-            leave=True,
-        )
+        self.bar = None
+        if self.enabled:
+            self.bar = _bar_class()(
+                total=total,
+                unit=f" {unit}",
+                file=self.stream,
+                bar_format=bar_format,
+                dynamic_ncols=True,
+                mininterval=0.1,
+                leave=True,
+            )
 
     @property
     def callback(self) -> Callable[[int, int], None] | None:
@@ -78,7 +85,7 @@ class Progress:
 
     def __call__(self, done: int, total: int) -> None:
         """``done`` of ``total`` units are done (the master's progress callback)."""
-        if not self.enabled:
+        if self.bar is None:
             return
         if self.bar.total != total:
             self.bar.total = total
@@ -86,13 +93,13 @@ class Progress:
 
     def add(self, n: int) -> None:
         """``n`` more units are expected."""
-        if self.enabled:
+        if self.bar is not None:
             self.bar.total += n
             self.bar.refresh()
 
     def advance(self, n: int = 1, postfix: str | None = None) -> None:
         """``n`` units are done; ``postfix`` replaces the text after the bar."""
-        if not self.enabled:
+        if self.bar is None:
             return
         if postfix is not None:
             self.bar.set_postfix_str(postfix, refresh=False)
@@ -102,7 +109,8 @@ class Progress:
 
     def close(self) -> None:
         """Draw the last state and end the line (once)."""
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
     def __enter__(self) -> "Progress":
         return self
