@@ -166,27 +166,16 @@ def check_positive(flag: str, value: float | None) -> None:
 
 def load_any_system(path: str):
     """The system of a .toml, .json or .ssp file."""
-    from orchestration.system.files import load_system
+    from orchestration.system.files import load_system_file
 
-    if Path(path).suffix.lower() == ".ssp":
-        from orchestration.system.ssp import load_ssp
-
-        return load_ssp(path)
-    return load_system(path)
+    return load_system_file(path)
 
 
 def ensure_fmus(fmu_dir: Path) -> None:
     """Build the paper's FMUs into ``fmu_dir`` if they are missing or older than the sources."""
-    from orchestration.paper.fmus import build_fmus, stale_fmus
+    from orchestration.paper.fmus import ensure_fmus
 
-    stale = stale_fmus(fmu_dir)
-    if stale:
-        print(
-            f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
-            f"sources) ...",
-            flush=True,
-        )
-        build_fmus(fmu_dir, stale)
+    ensure_fmus(fmu_dir, lambda text: print(text, flush=True))
 
 
 def system_of(args: argparse.Namespace):

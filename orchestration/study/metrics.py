@@ -1,13 +1,11 @@
 """Metrics of one study run, from the signals the master recorded (every output, every point).
 
-Three groups, so that the FMI-generic part knows nothing about robots:
-
-* verdict (:func:`verdict`): stable, diverged or failed, with the reason and the time;
-* generic coupling indicators: the coupling defect (:func:`coupling_defects`), the energy through
-  power bonds (:func:`bond_energy`), the distance from a reference run (:func:`reference_diffs`)
-  and the observed order between neighbouring steps (:func:`observed_orders`);
-* the paper system's tracking metrics (:func:`tracking_metrics`, through
-  :func:`orchestration.paper.metrics.scenario_metrics`), NaN for any other system.
+Only FMI-generic metrics, which know nothing about robots: the coupling defect
+(:func:`coupling_defects`), the energy through power bonds (:func:`bond_energy`), the distance
+from a reference run (:func:`reference_diffs`) and the observed order between neighbouring steps
+(:func:`observed_orders`). A study kind's own metrics (the paper's tracking quality) are the
+kind's (``StudyKind.metrics(signals, spec) -> dict``); the verdict on a run is
+:func:`orchestration.study.stability.study_verdict`.
 
 Every metric is computed on Real signals (float fields); signals of the other FMI types (Integer,
 Boolean, String, Enumeration) are carried in the results but enter no metric and no verdict.
@@ -25,123 +23,19 @@ y_{m-2})/4 + (y_m - 2 y_{m-1} + y_{m-2})/6.
 
 from __future__ import annotations
 
-import fnmatch
 import math
 
 import numpy as np
 
 __all__ = [
-    "verdict",
-    "tracking_metrics",
     "reference_diffs",
     "coupling_defects",
     "bond_energy",
     "received_values",
     "observed_orders",
-    "NAN_TRACKING",
 ]
 
 NAN = float("nan")
-NAN_TRACKING = {
-    "max_force_error": NAN,
-    "rms_force_error": NAN,
-    "max_path_error": NAN,
-    "max_delta": NAN,
-    "final_W_tau_norm": NAN,
-    "final_W_n_norm": NAN,
-    "mean_force_in_defect": NAN,
-    "force_drop_in_defect": NAN,
-    "mean_delta_in_defect": NAN,
-}
-
-
-def verdict(signals: np.ndarray, spec, error: str | None) -> tuple[str, str, float | None]:
-    """Classify a run as ``stable``, ``diverged`` or ``failed``.
-
-    Diverged: an output became non-finite, exceeded ``spec.max_abs`` or its bound in
-    ``spec.bounds``, or an output in ``spec.growth`` grew (its largest |value| in the last tenth
-    of the rows exceeds that in the first tenth); the time is the first row where it happened.
-    Failed: the run stopped early for another reason (an FMU error status, a crash, a timeout):
-    ``error`` is that reason. Stable: it finished and none of the above happened.
-
-    Returns
-    -------
-    (status, reason, fail_time)
-        fail_time (s) is None for a stable run.
-    """
-    names = [n for n in signals.dtype.names if n != "time" and signals.dtype[n].kind == "f"]
-    t = signals["time"]
-    first: tuple[float, str] | None = None
-    for n in names:
-        x = signals[n]
-        limit = spec.max_abs
-        for pattern, b in spec.bounds.items():
-            if fnmatch.fnmatchcase(n, pattern):
-                limit = min(limit, b)
-        bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=np.inf)) > limit)
-        if bad.any():
-            i = int(np.argmax(bad))
-            what = (
-                f"{n} = {x[i]:.6g} exceeds the bound {limit:g}"
-                if np.isfinite(x[i])
-                else f"{n} became non-finite"
-            )
-            if first is None or t[i] < first[0]:
-                first = (float(t[i]), what)
-    if first is not None:
-        return "diverged", f"{first[1]} at t = {first[0]:.6g} s", first[0]
-    if error is not None:
-        lowered = error.lower()
-        if "non-finite output" in lowered:
-            return "diverged", error.splitlines()[0], float(t[-1]) if len(t) else None
-        return "failed", error.splitlines()[0], float(t[-1]) if len(t) else None
-    if len(t) >= 8 and spec.growth:
-        w = max(2, int(round(spec.growth_window * len(t))))
-        for n in spec.growth:
-            a = float(np.max(np.abs(signals[n][:w])))
-            b = float(np.max(np.abs(signals[n][-w:])))
-            if b > (1 + spec.growth_tol) * a:
-                return (
-                    "diverged",
-                    f"{n} grew: max |value| {a:.6g} in the first "
-                    f"{spec.growth_window:g} of the run, {b:.6g} in the last",
-                    float(t[-w]),
-                )
-    return "stable", "finished within bounds", None
-
-
-def tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:
-    """The paper system's tracking quality (NaN for other systems or too short runs).
-
-    Windows: t >= ``spec.settle_time`` and off the surface defect (where the cooperation law
-    lowers the force on purpose; the defect has its own numbers ``force_drop_in_defect`` (N, mean
-    F_d - F_n there) and ``mean_delta_in_defect`` (m)).
-
-    Returns
-    -------
-    dict
-        ``max_force_error``, ``rms_force_error`` (N, F_d - F_n), ``max_path_error`` (m,
-        tangential), ``max_delta`` (m, normal deviation), ``final_W_tau_norm``,
-        ``final_W_n_norm`` (-), ``mean_force_in_defect`` (N), ``force_drop_in_defect`` (N),
-        ``mean_delta_in_defect`` (m).
-    """
-    if spec.kind != "paper" or len(signals) < 2:
-        return dict(NAN_TRACKING)
-    from orchestration.paper.metrics import scenario_metrics
-
-    with np.errstate(all="ignore"):
-        m = scenario_metrics(signals, settle_time=spec.settle_time)
-    return {
-        "max_force_error": m["max_abs_force_error_off_defect"],
-        "rms_force_error": m["rms_force_error_off_defect"],
-        "max_path_error": m["max_tangential_error"],
-        "max_delta": m["max_abs_delta_off_defect"],
-        "final_W_tau_norm": float(signals["controller.W_tau_norm"][-1]),
-        "final_W_n_norm": float(signals["controller.W_n_norm"][-1]),
-        "mean_force_in_defect": m["mean_force_in_defect"],
-        "force_drop_in_defect": m["force_drop_in_defect"],
-        "mean_delta_in_defect": m["mean_delta_in_defect"],
-    }
 
 
 def _on_common_grid(t_a, a, t_b, b):
@@ -189,35 +83,44 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
     }
     if ref is None or len(run["time"]) < 2:
         return out
-    t, tr = run["time"], ref["time"]
-    compared = [s for s in run if s != "time" and s in ref and run[s].dtype.kind == "f"]
-    per = {}
-    for s in compared:
-        a, b = _on_common_grid(t, run[s], tr, ref[s])
-        per[s] = float(np.max(np.abs(a - b))) if len(a) else NAN
+    compared = _compared(run, ref)
+    per = {s: _max_difference(run, ref, s) for s in compared}
     out["ref_max_diff"] = per
     if per:
         out["ref_max_output_diff"] = max(per.values())
     forces = [s for s in spec.force if s in compared]
     if forces:
-        a, b = _on_common_grid(
-            t,
-            np.column_stack([run[s] for s in forces]),
-            tr,
-            np.column_stack([ref[s] for s in forces]),
-        )
-        d = np.abs(a - b)
+        d = np.abs(_difference(run, ref, forces))
         out["ref_max_force_diff"] = float(np.max(d))
         out["ref_rms_force_diff"] = float(np.max(np.sqrt(np.mean(d**2, axis=0))))
     pos = [s for s in spec.position if s in compared]
     if pos:
-        a, b = _on_common_grid(
-            t, np.column_stack([run[s] for s in pos]), tr, np.column_stack([ref[s] for s in pos])
-        )
-        d = np.sqrt(np.sum((a - b) ** 2, axis=1))
+        d = np.sqrt(np.sum(_difference(run, ref, pos) ** 2, axis=1))
         out["ref_max_position_diff"] = float(np.max(d))
         out["ref_rms_position_diff"] = float(np.sqrt(np.mean(d**2)))
     return out
+
+
+def _compared(run: dict, ref: dict) -> list[str]:
+    """The Real signals of the run that the reference has too."""
+    return [s for s in run if s != "time" and s in ref and run[s].dtype.kind == "f"]
+
+
+def _max_difference(run: dict, ref: dict, name: str) -> float:
+    """max |run - ref| of one signal on the coarser grid (NaN if the runs do not overlap)."""
+    a, b = _on_common_grid(run["time"], run[name], ref["time"], ref[name])
+    return float(np.max(np.abs(a - b))) if len(a) else NAN
+
+
+def _difference(run: dict, ref: dict, names: list[str]) -> np.ndarray:
+    """run - ref of the signals ``names`` on the coarser grid, one column each."""
+    a, b = _on_common_grid(
+        run["time"],
+        np.column_stack([run[s] for s in names]),
+        ref["time"],
+        np.column_stack([ref[s] for s in names]),
+    )
+    return a - b
 
 
 def received_values(y: np.ndarray, order: int, ahead: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -321,6 +224,18 @@ def bond_energy(
     return e_r, e_s
 
 
+def _order_between(r: dict, fine: dict, metric: str) -> float:
+    """log(e/e_fine)/log(H/H_fine), NaN unless both are stable with finite positive errors."""
+    e, ef = r.get(metric, NAN), fine.get(metric, NAN)
+    if not (r["status"] == fine["status"] == "stable" and r["step"] > fine["step"]):
+        return NAN
+    if e is None or ef is None or not (math.isfinite(e) and math.isfinite(ef)):
+        return NAN
+    if not (e > 0 and ef > 0):
+        return NAN
+    return math.log(e / ef) / math.log(r["step"] / fine["step"])
+
+
 def observed_orders(rows: list[dict], metric: str) -> None:
     """Set ``observed_order`` of each row: p = log(e(H)/e(H'))/log(H/H') with H' the next finer
     step of the same scheme, extrapolation and parameters and e the row field ``metric``; NaN for
@@ -333,20 +248,6 @@ def observed_orders(rows: list[dict], metric: str) -> None:
         groups.setdefault(key, []).append(r)
     for group in groups.values():
         group.sort(key=lambda r: r["step"])
-        for i, r in enumerate(group):
-            r["observed_order"] = NAN
-            if i == 0:
-                continue
-            fine = group[i - 1]
-            e, ef = r.get(metric, NAN), fine.get(metric, NAN)
-            if (
-                r["status"] == fine["status"] == "stable"
-                and e is not None
-                and ef is not None
-                and math.isfinite(e)
-                and math.isfinite(ef)
-                and e > 0
-                and ef > 0
-                and r["step"] > fine["step"]
-            ):
-                r["observed_order"] = math.log(e / ef) / math.log(r["step"] / fine["step"])
+        group[0]["observed_order"] = NAN
+        for fine, r in zip(group, group[1:]):
+            r["observed_order"] = _order_between(r, fine, metric)
