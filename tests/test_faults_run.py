@@ -321,7 +321,7 @@ def test_rows_so_far_of_a_streamed_recording_for_the_watchdog(monkeypatch):
 
     monkeypatch.setattr(recorder, "STREAM_BYTES", 0)
     monkeypatch.setattr(recorder, "_CHUNK_ROWS", 4)
-    rec = recorder._Recording(100, ["time", "a.y"], ["Real", "Real"], all_real=True)
+    rec = recorder.Recording(100, ["time", "a.y"], ["Real", "Real"], all_real=True)
     assert rec.stream
     for r in range(10):  # two chunks on disk, two rows in the buffer
         rec.put(r, [r / 10, float(r * r)])

@@ -103,32 +103,16 @@ class RunControl:
             self._pipe = None
 
     def _watch(self) -> None:
-        seen = 0
+        seen = 0  # signals the watchdog has seen
         while not self.stopped.is_set():
-            now = time.monotonic()
-            waits = [0.5]
-            if self.timeout is not None and self.reason is None:
-                waits.append(self._start + self.timeout - now)
-            if self._requested_at is not None:
-                waits.append(self._requested_at + self.grace - now)
-            wait = max(0.0, min(waits))
-            if self._pipe is not None:
-                ready = select.select([self._pipe[0]], [], [], wait)[0]
-                data = os.read(self._pipe[0], 64) if ready else b""
-            else:
-                time.sleep(wait)
-                data = b""
+            data = self._wait(self._next_wait())
             if self.stopped.is_set():
                 return
             for b in data:
                 if b:  # a signal number (0 is __exit__'s wake-up)
                     seen += 1
                     self.request(f"interrupted by {signal.Signals(b).name}", b)
-            if (
-                self.timeout is not None
-                and self.reason is None
-                and time.monotonic() - self._start >= self.timeout
-            ):
+            if self._timed_out():
                 self.request(f"stopped by --timeout {self.timeout:g} s")
             late = (
                 self._requested_at is not None
@@ -136,6 +120,31 @@ class RunControl:
             )
             if (late or seen > 1) and not self.stopped.is_set():
                 self._hard_stop()
+
+    def _next_wait(self) -> float:
+        """Seconds until the watchdog must look again (at most 0.5 s)."""
+        now = time.monotonic()
+        waits = [0.5]
+        if self.timeout is not None and self.reason is None:
+            waits.append(self._start + self.timeout - now)
+        if self._requested_at is not None:
+            waits.append(self._requested_at + self.grace - now)
+        return max(0.0, min(waits))
+
+    def _wait(self, wait: float) -> bytes:
+        """Wait up to ``wait`` s for the wake-up pipe; the signal numbers (bytes) it brought."""
+        if self._pipe is None:
+            time.sleep(wait)
+            return b""
+        ready = select.select([self._pipe[0]], [], [], wait)[0]
+        return os.read(self._pipe[0], 64) if ready else b""
+
+    def _timed_out(self) -> bool:
+        return (
+            self.timeout is not None
+            and self.reason is None
+            and time.monotonic() - self._start >= self.timeout
+        )
 
     def _hard_stop(self) -> None:
         """The run does not stop (an FMU call that does not return): save what there is, end."""

@@ -1,5 +1,9 @@
-"""The exact time grid: communication steps as exact fractions, and the number of macro steps
-that land on the stop time."""
+"""The exact time grid: communication steps as exact fractions, the interval they must fit, and
+the base points t_k = t0 + k H, each computed exactly and rounded once to a double.
+
+This is the one implementation of the grid: the fixed-step algorithms step on :class:`TimeGrid`,
+the adaptive algorithm checks its interval with :func:`interval` and rounds its exact points the
+same way (``float`` of a Fraction is the correctly rounded quotient)."""
 
 from __future__ import annotations
 
@@ -31,16 +35,24 @@ def parse_step(step: "str | float | Fraction") -> Fraction:
     return h
 
 
-def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) -> int:
-    """Number of base steps N = (stop - start)/step; raises if it is not an integer or a rate
-    factor does not divide it."""
-    if not (math.isfinite(start) and math.isfinite(stop)) or Fraction(
-        repr(float(stop))
-    ) <= Fraction(repr(float(start))):
+def exact_time(t: float) -> Fraction:
+    """The time a user means by the double ``t`` (``0.1`` is 1/10): the fraction of its repr."""
+    return Fraction(repr(float(t)))
+
+
+def interval(start: float, stop: float) -> tuple[Fraction, Fraction]:
+    """The exact start and stop times; raises unless both are finite and stop > start."""
+    if not (math.isfinite(start) and math.isfinite(stop)) or exact_time(stop) <= exact_time(start):
         raise InputError(
             f"stop time {stop!r} s must be finite and after the start time {start!r} s"
         )
-    t0, T = Fraction(repr(float(start))), Fraction(repr(float(stop)))
+    return exact_time(start), exact_time(stop)
+
+
+def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) -> int:
+    """Number of base steps N = (stop - start)/step; raises if it is not an integer or a rate
+    factor does not divide it."""
+    t0, T = interval(start, stop)
     n = (T - t0) / step
     if n.denominator != 1:
         raise InputError(
@@ -54,3 +66,23 @@ def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) 
                 f"{n.numerator} base steps of {step} s"
             )
     return n.numerator
+
+
+class TimeGrid:
+    """The base points of a fixed-step run: ``time(k)`` is t0 + k H rounded once to a double.
+
+    t_k = (A + k P) / D with integers A, P, D; ``int / int`` is correctly rounded in Python, so no
+    error accumulates and ``time(steps)`` is the stop time bit for bit."""
+
+    __slots__ = ("start", "step", "steps", "_a", "_p", "_d")
+
+    def __init__(self, start: float, stop: float, step: Fraction, rates: dict[str, int]) -> None:
+        self.steps = time_grid(start, stop, step, rates)
+        self.start, self.step = exact_time(start), step
+        self._d = self.start.denominator * step.denominator
+        self._a = self.start.numerator * step.denominator
+        self._p = step.numerator * self.start.denominator
+
+    def time(self, k: int) -> float:
+        """Base point k, s."""
+        return (self._a + k * self._p) / self._d

@@ -17,7 +17,7 @@ from orchestration.system.model import ResolvedSystem
 FIELD_DTYPES = {"Real": "f8", "Integer": "i4", "Enumeration": "i4", "Boolean": "?", "String": "U"}
 
 
-def _types(resolved: ResolvedSystem, read_names: dict, columns: list[str]):
+def value_types(resolved: ResolvedSystem, read_names: dict, columns: list[str]):
     """(all_real, real positions per instance (None: all Real), FMI type per column)."""
     infos = resolved.infos
     real_pos = {}
@@ -34,7 +34,7 @@ def _types(resolved: ResolvedSystem, read_names: dict, columns: list[str]):
     return all(p is None for p in real_pos.values()), real_pos, col_types
 
 
-def _structured(rows, columns: list[str], col_types: list[str]) -> np.ndarray:
+def structured(rows, columns: list[str], col_types: list[str]) -> np.ndarray:
     """A structured array with a field of each column's type from ``rows`` (an object array or a
     list of rows of Python values); a String field is as wide as its longest value."""
     data = np.array(rows, dtype=object).reshape(len(rows), len(columns))
@@ -50,6 +50,17 @@ def _structured(rows, columns: list[str], col_types: list[str]) -> np.ndarray:
     return out
 
 
+_structured = structured  # the name orchestration.output.tables imports
+
+
+def rows_to_signals(rows: list, columns: list[str], col_types: list[str], all_real: bool):
+    """The structured array of a list of rows (the adaptive run's recording)."""
+    if all_real:
+        data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
+        return np.ascontiguousarray(data).view(np.dtype([(c, "f8") for c in columns])).reshape(-1)
+    return structured(rows, columns, col_types)
+
+
 #: a recording larger than this is streamed to a temporary file in chunks of _CHUNK_ROWS rows;
 #: its result is a read-only memory map of that file (memory stays bounded)
 STREAM_BYTES = 512 * 1024**2
@@ -58,7 +69,7 @@ STREAM_BYTES = 512 * 1024**2
 _CHUNK_ROWS = 16384
 
 
-class _Recording:
+class Recording:
     """The recorded rows: one preallocated array, or, for a large all-Real recording, a buffer of
     ``_CHUNK_ROWS`` rows written to an unnamed temporary file whenever it is full."""
 
@@ -76,10 +87,23 @@ class _Recording:
         )
         self.file = tempfile.TemporaryFile(prefix="robocosim_rec_") if self.stream else None
         self.off = 0  # rows already in the file
+        # the buffer as doubles, for rows copied from ctypes buffers (all Real)
+        self.flat = memoryview(self.data).cast("B").cast("d") if all_real else None
 
     def put(self, r: int, vals: list) -> None:
         """Row ``r`` (counted from the start of the run)."""
         self.data[r - self.off] = vals
+        if r + 1 - self.off == self.cap:
+            self.flush(r + 1)
+
+    def put_buffers(self, r: int, t: float, segments) -> None:
+        """Row ``r`` at time ``t`` copied buffer to buffer: ``segments`` are (first column, end
+        column, memoryview of doubles) (all Real only)."""
+        base = (r - self.off) * len(self.columns)
+        flat = self.flat
+        flat[base] = t
+        for a, b, view in segments:
+            flat[base + a : base + b] = view
         if r + 1 - self.off == self.cap:
             self.flush(r + 1)
 
@@ -99,7 +123,7 @@ class _Recording:
         if not self.stream:
             if self.all_real:
                 return np.ascontiguousarray(self.data[:rows]).view(self._dtype()).reshape(-1)
-            return _structured(self.data[:rows], self.columns, self.col_types)
+            return structured(self.data[:rows], self.columns, self.col_types)
         if rows > self.off:
             self.flush(rows)
         self.file.flush()
