@@ -20,7 +20,14 @@ from typing import Sequence
 
 from orchestration.cosim.extrapolation import ExtrapolationPlan
 from orchestration.cosim.grid import TimeGrid
-from orchestration.cosim.observers import ControlCheck, NonFinite, Progress, RowRecorder, observers
+from orchestration.cosim.observers import (
+    BufferRecorder,
+    ControlCheck,
+    NonFinite,
+    Progress,
+    RowRecorder,
+    observers,
+)
 from orchestration.cosim.recorder import Recording
 from orchestration.cosim.session import Session
 
@@ -68,7 +75,7 @@ class FixedStep:
         self.done = 0  # complete base steps
         self.counts = {n: 0 for n in plan.rates}  # fmi2DoStep calls per instance
         steps = plan.grid.steps
-        self.recorder = RowRecorder(self.write_row, plan.decimation, steps)
+        self.recorder = self.make_recorder()
         self.observers = observers(
             self.recorder,
             Progress(progress, steps) if progress is not None else None,
@@ -87,6 +94,10 @@ class FixedStep:
     def prepare(self, raw: dict) -> None:
         """Set up the stepping from ``raw``, each reader's buffer after initialization."""
         raise NotImplementedError
+
+    def make_recorder(self) -> RowRecorder:
+        """The observer that records the rows."""
+        return RowRecorder(self.write_row, self.plan.decimation, self.plan.grid.steps)
 
     def write_row(self, r: int, k: int, t: float) -> None:
         raise NotImplementedError
@@ -128,7 +139,11 @@ def _picker(index: dict[str, int], refs):
 
 
 class SingleRate(FixedStep):
-    """Every instance steps every base step; all Real (the fast path)."""
+    """Every instance steps every base step; all Real (the fast path: the loop keeps everything
+    in local variables, rows are copied from the readers' buffers)."""
+
+    def make_recorder(self) -> BufferRecorder:
+        return BufferRecorder(self.recording, [], self.plan.decimation, self.plan.grid.steps)
 
     def prepare(self, raw: dict) -> None:
         s, order = self.session, self.plan.order
@@ -145,46 +160,57 @@ class SingleRate(FixedStep):
             )
             for n in order
         ]
-        self.segments, col = [], 1  # the recorded part of each reader's buffer, in column order
+        col = 1  # the recorded part of each reader's buffer, in column order
         for n in s.instances:
             m = self.rec_len[n]
-            self.segments.append((col, col + m, memoryview(raw[n]).cast("B").cast("d")[:m]))
+            self.recorder.segments.append(
+                (col, col + m, memoryview(raw[n]).cast("B").cast("d")[:m])
+            )
             col += m
-        self.t1 = self.plan.grid.time(0)
-        self.sweep = self._gauss_seidel if self.plan.gauss_seidel else self._jacobi
 
-    def write_row(self, r: int, k: int, t: float) -> None:
-        self.recording.put_buffers(r, t, self.segments)
+    def run(self) -> None:
+        (self._run_gauss_seidel if self.plan.gauss_seidel else self._run_jacobi)()
 
-    def do_step(self, k: int) -> float:
-        t = self.t1  # computed at the previous step
-        t1 = self.t1 = self.plan.grid.time(k + 1)
-        self.sweep(t, t1, t1 - t, k or self.plan.initial_exchange)
-        self.done = k + 1
-        return t1
+    def _run_gauss_seidel(self) -> None:
+        grid, plan, vals_now, obs = self.plan.grid, self.steps_plan, self.vals_now, self.observers
+        A, P, D, send0, isfinite = grid.a, grid.p, grid.d, self.plan.initial_exchange, math.isfinite
+        t1 = A / D
+        for k in range(grid.steps):
+            t = t1  # (A + k P) / D, computed at the previous step
+            t1 = (A + (k + 1) * P) / D
+            h = t1 - t
+            for n, i, step, read, writer, pick in plan:
+                if writer is not None and (k or send0):
+                    writer(pick(vals_now), t)
+                step(t, h)
+                vals = read(t1)[:]
+                if not isfinite(sum(vals)):
+                    raise self.non_finite(n, vals, t1)
+                vals_now[i] = vals
+            self.done = k + 1
+            for observe in obs:
+                observe(k + 1, t1)
 
-    def _gauss_seidel(self, t: float, t1: float, h: float, send) -> None:
-        vals_now, isfinite = self.vals_now, math.isfinite
-        for n, i, step, read, writer, pick in self.steps_plan:
-            if writer is not None and send:
-                writer(pick(vals_now), t)
-            step(t, h)
-            vals = read(t1)[:]
-            if not isfinite(sum(vals)):
-                raise self.non_finite(n, vals, t1)
-            vals_now[i] = vals
-
-    def _jacobi(self, t: float, t1: float, h: float, send) -> None:
-        vals_now, isfinite = self.vals_now, math.isfinite
-        for n, i, step, read, writer, pick in self.steps_plan:
-            if writer is not None and send:
-                writer(pick(vals_now), t)
-        for n, i, step, read, writer, pick in self.steps_plan:
-            step(t, h)
-            vals = read(t1)[:]
-            if not isfinite(sum(vals)):
-                raise self.non_finite(n, vals, t1)
-            vals_now[i] = vals
+    def _run_jacobi(self) -> None:
+        grid, plan, vals_now, obs = self.plan.grid, self.steps_plan, self.vals_now, self.observers
+        A, P, D, send0, isfinite = grid.a, grid.p, grid.d, self.plan.initial_exchange, math.isfinite
+        t1 = A / D
+        for k in range(grid.steps):
+            t = t1
+            t1 = (A + (k + 1) * P) / D
+            h = t1 - t
+            for n, i, step, read, writer, pick in plan:
+                if writer is not None and (k or send0):
+                    writer(pick(vals_now), t)
+            for n, i, step, read, writer, pick in plan:
+                step(t, h)
+                vals = read(t1)[:]
+                if not isfinite(sum(vals)):
+                    raise self.non_finite(n, vals, t1)
+                vals_now[i] = vals
+            self.done = k + 1
+            for observe in obs:
+                observe(k + 1, t1)
 
     def do_step_calls(self) -> dict[str, int]:
         """Complete base steps (each instance steps once per base step)."""

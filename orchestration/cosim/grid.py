@@ -71,18 +71,19 @@ def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) 
 class TimeGrid:
     """The base points of a fixed-step run: ``time(k)`` is t0 + k H rounded once to a double.
 
-    t_k = (A + k P) / D with integers A, P, D; ``int / int`` is correctly rounded in Python, so no
-    error accumulates and ``time(steps)`` is the stop time bit for bit."""
+    t_k = (A + k P) / D with integers A, P, D (``a``, ``p``, ``d``, for a loop that inlines the
+    formula); ``int / int`` is correctly rounded in Python, so no error accumulates and
+    ``time(steps)`` is the stop time bit for bit."""
 
-    __slots__ = ("start", "step", "steps", "_a", "_p", "_d")
+    __slots__ = ("start", "step", "steps", "a", "p", "d")
 
     def __init__(self, start: float, stop: float, step: Fraction, rates: dict[str, int]) -> None:
         self.steps = time_grid(start, stop, step, rates)
         self.start, self.step = exact_time(start), step
-        self._d = self.start.denominator * step.denominator
-        self._a = self.start.numerator * step.denominator
-        self._p = step.numerator * self.start.denominator
+        self.d = self.start.denominator * step.denominator
+        self.a = self.start.numerator * step.denominator
+        self.p = step.numerator * self.start.denominator
 
     def time(self, k: int) -> float:
         """Base point k, s."""
-        return (self._a + k * self._p) / self._d
+        return (self.a + k * self.p) / self.d

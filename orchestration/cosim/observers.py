@@ -48,6 +48,23 @@ class RowRecorder:
             self.rows += 1
 
 
+class BufferRecorder(RowRecorder):
+    """A :class:`RowRecorder` copying each row buffer to buffer from ``segments`` (first column,
+    end column, memoryview of doubles: the readers' ctypes buffers) into ``recording``."""
+
+    def __init__(self, recording, segments: list, decimation: int, steps: int) -> None:
+        super().__init__(self._write, decimation, steps)
+        self.recording, self.segments = recording, segments
+
+    def _write(self, r: int, k: int, t: float) -> None:
+        self.recording.put_buffers(r, t, self.segments)
+
+    def __call__(self, done: int, t: float) -> None:
+        if done % self.decimation == 0 or done == self.steps:
+            self.recording.put_buffers(self.rows, t, self.segments)
+            self.rows += 1
+
+
 class Progress:
     """``progress(done, total)`` about a hundred times per run of ``total`` base steps."""
 
