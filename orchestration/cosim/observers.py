@@ -61,8 +61,15 @@ class BufferRecorder(RowRecorder):
 
     def __call__(self, done: int, t: float) -> None:
         if done % self.decimation == 0 or done == self.steps:
-            self.recording.put_buffers(self.rows, t, self.segments)
-            self.rows += 1
+            rec, r = self.recording, self.rows
+            base = (r - rec.off) * rec.width  # Recording.put_buffers, inlined: once per step
+            flat = rec.flat
+            flat[base] = t
+            for a, b, view in self.segments:
+                flat[base + a : base + b] = view
+            self.rows = r + 1
+            if r + 1 - rec.off == rec.cap:
+                rec.flush(r + 1)
 
 
 class Progress:

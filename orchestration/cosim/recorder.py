@@ -77,7 +77,7 @@ class Recording:
         self, n_rows: int, columns: list[str], col_types: list[str], all_real: bool
     ) -> None:
         self.columns, self.col_types, self.all_real = columns, col_types, all_real
-        width = len(columns)
+        self.width = width = len(columns)
         self.stream = all_real and n_rows * width * 8 > STREAM_BYTES
         check_recording_fits(n_rows, width, all_real, on_disk=self.stream)
         self.cap = _CHUNK_ROWS if self.stream else n_rows + 1  # + 1: never full in memory
@@ -99,7 +99,7 @@ class Recording:
     def put_buffers(self, r: int, t: float, segments) -> None:
         """Row ``r`` at time ``t`` copied buffer to buffer: ``segments`` are (first column, end
         column, memoryview of doubles) (all Real only)."""
-        base = (r - self.off) * len(self.columns)
+        base = (r - self.off) * self.width
         flat = self.flat
         flat[base] = t
         for a, b, view in segments:
