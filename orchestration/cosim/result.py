@@ -16,6 +16,26 @@ class CoSimResult:
     metadata: dict = field(default_factory=dict)
     error: str | None = None
 
+    def to_pandas(self):
+        """The signals as a pandas DataFrame indexed by ``time`` (s), one column per recorded
+        ``<instance>.<variable>``, the values bit for bit those of :attr:`signals`, and
+        :attr:`metadata` in ``DataFrame.attrs``. Needs pandas (``pip install pandas``)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError(
+                "CoSimResult.to_pandas needs pandas, which is not installed: pip install pandas"
+            ) from None
+        names = self.signals.dtype.names
+        frame = pd.DataFrame(
+            {name: np.asarray(self.signals[name]) for name in names[1:]},
+            index=pd.Index(np.asarray(self.signals[names[0]]), name=names[0]),
+        )
+        frame.attrs.update(self.metadata)
+        return frame
+
+    to_dataframe = to_pandas
+
 
 def _versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
