@@ -40,6 +40,8 @@ RUN = SHELLS | {"python", "py"}
 MARK = re.compile(r"<!--\s*(not run|file)\s*:\s*(.*?)\s*-->", re.DOTALL)
 CLI = re.compile(r"\b(robocosim|python3? -m orchestration)\s+(run|study)\b")
 STOP = re.compile(r"--stop-time[ =](\S+)")
+#: bash stops at the first failing command and names it
+PROLOGUE = "set -euo pipefail\ntrap 'echo \"failed: $BASH_COMMAND\" >&2' ERR\n"
 PY_STOP = re.compile(r"\bstop_time\s*=\s*([0-9][0-9_.eE+-]*)")
 
 
@@ -106,7 +108,8 @@ def shell_script(block: Block) -> str:
     lines = block.text.splitlines()
     if block.lang == "console":
         lines = [ln[2:] for ln in lines if ln.startswith("$ ")]
-    return "set -euo pipefail\n" + "\n".join(shorten_shell(ln) for ln in lines) + "\n"
+    body = "\n".join(shorten_shell(ln) for ln in lines)
+    return f"{PROLOGUE}{body}\n"
 
 
 @pytest.fixture(scope="session")
@@ -223,4 +226,4 @@ def test_blocks_and_markers(tmp_path):
         (21, "", None),
     ]
     script = shell_script(Block("x.md", 1, "console", "$ robocosim run\noutput\n", None))
-    assert script == "set -euo pipefail\nrobocosim run --stop-time 0.5\n"
+    assert script == PROLOGUE + "robocosim run --stop-time 0.5\n"
