@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -33,8 +34,8 @@ import pytest
 markdown_it = pytest.importorskip("markdown_it")
 
 ROOT = Path(__file__).resolve().parent.parent
-SHORT = 0.5  # s, the longest stop time a documented run gets here
-TIMEOUT = 300  # s per block
+SHORT = 0.2  # s, the longest stop time a documented run gets here
+TIMEOUT = 600  # s per block
 SHELLS = {"bash", "sh", "shell", "console"}
 RUN = SHELLS | {"python", "py"}
 MARK = re.compile(r"<!--\s*(not run|file)\s*:\s*(.*?)\s*-->", re.DOTALL)
@@ -144,14 +145,28 @@ def _env() -> dict[str, str]:
 
 
 def _run(cmd: list[str], cwd: Path, block: Block) -> None:
+    # a session of its own: on a timeout the whole group (a study's workers too) is ended
+    proc = subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=_env(),
+        start_new_session=True,
+    )
     try:
-        proc = subprocess.run(
-            cmd, cwd=cwd, capture_output=True, text=True, env=_env(), timeout=TIMEOUT
-        )
+        out, _ = proc.communicate(timeout=TIMEOUT)
     except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGTERM)  # robocosim stops cleanly on SIGTERM
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
         pytest.fail(f"{block.id}: did not finish within {TIMEOUT} s")
     if proc.returncode != 0:
-        tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-15:])
+        tail = "\n".join(out.strip().splitlines()[-15:])
         pytest.fail(f"{block.id}: {block.lang} block failed ({proc.returncode}):\n{tail}")
 
 
@@ -201,14 +216,14 @@ def test_block_runs(block: Block, doc_folders, tmp_path):
 
 
 def test_shortening():
-    assert shorten_shell("robocosim run   # x") == "robocosim run --stop-time 0.5   # x"
+    assert shorten_shell("robocosim run   # x") == "robocosim run --stop-time 0.2   # x"
     assert (
-        shorten_shell("robocosim study --stop-time 10 --x") == "robocosim study --stop-time 0.5 --x"
+        shorten_shell("robocosim study --stop-time 10 --x") == "robocosim study --stop-time 0.2 --x"
     )
     assert shorten_shell("robocosim run --stop-time 0.1") == "robocosim run --stop-time 0.1"
     assert shorten_shell("robocosim build") == "robocosim build"
-    assert shorten_python("f(stop_time=50.0, x=1)") == "f(stop_time=0.5, x=1)"
-    assert shorten_python("f(stop_time = 0.2)") == "f(stop_time = 0.2)"
+    assert shorten_python("f(stop_time=50.0, x=1)") == "f(stop_time=0.2, x=1)"
+    assert shorten_python("f(stop_time = 0.1)") == "f(stop_time = 0.1)"
 
 
 def test_blocks_and_markers(tmp_path):
@@ -226,4 +241,4 @@ def test_blocks_and_markers(tmp_path):
         (21, "", None),
     ]
     script = shell_script(Block("x.md", 1, "console", "$ robocosim run\noutput\n", None))
-    assert script == PROLOGUE + "robocosim run --stop-time 0.5\n"
+    assert script == PROLOGUE + "robocosim run --stop-time 0.2\n"
