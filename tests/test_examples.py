@@ -61,6 +61,18 @@ def test_export_fmus(tmp_path):
     ):
         assert (d / name).is_file() and f"wrote out/{name}" in out
     assert "FMPy ran RobotPlant.fmu open loop to 0.2 s" in out
+    # fmus/README.md's stand-alone command: every input of the plant has a column (no warnings)
+    fmpy = subprocess.run(
+        [str(Path(sys.executable).parent / "fmpy"), "simulate", "RobotPlant.fmu"]
+        + ["--input-file", "RobotPlant_input.csv", "--stop-time", "0.2", "--step-size", "0.001"]
+        + ["--output-file", "plant_out.csv"],
+        cwd=d,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert fmpy.returncode == 0 and "missing input" not in fmpy.stdout + fmpy.stderr, fmpy.stdout
+    assert (d / "plant_out.csv").stat().st_size > 0
     # the archive is a system robocosim (and any SSP tool) reads back
     from orchestration import load_ssp
 

@@ -39,7 +39,8 @@ def _markdown(path: Path) -> str:
 STANDALONE = """## Running each FMU on its own
 
 `robocosim build` also writes two input files recorded from a 2 s closed-loop run (the sampled loop
-at 1 ms): `RobotPlant_input.csv` (the joint moments `u1..u3`) and `CooperativeController_input.csv`
+at 1 ms): `RobotPlant_input.csv` (the joint moments `u1..u3`, their slopes to the next sample
+`du1..du3` and `ddu1..ddu3` = 0) and `CooperativeController_input.csv`
 (the measurements `q1 .. dF_n`). FMPy drives each FMU with them:
 
     fmpy simulate fmus/RobotPlant.fmu --input-file fmus/RobotPlant_input.csv \\
@@ -133,13 +134,26 @@ def write_examples(fmu_dir: str | Path, stop_time: float = 2.0) -> list[Path]:
 
     r = run_sampled(Scenario.paper(), 1e-3, stop_time=stop_time)
     d = Path(fmu_dir)
+    t = r["time"]
+    u = [r[f"controller.u{i}"] for i in (1, 2, 3)]
+    # the plant's rate ports: the slope to the next sample, so that inside each step the plant
+    # follows the ramp FMPy interpolates between the samples (and FMPy has a value for every input)
+    du = [np.r_[np.diff(x) / np.diff(t), 0.0] if len(t) > 1 else np.zeros_like(x) for x in u]
+    plant = [f"u{i}" for i in (1, 2, 3)] + [f"du{i}" for i in (1, 2, 3)]
+    plant += [f"ddu{i}" for i in (1, 2, 3)]
     written = []
-    for fname, cols in (
-        ("RobotPlant_input.csv", [f"controller.u{i}" for i in (1, 2, 3)]),
-        ("CooperativeController_input.csv", [f"plant.{n}" for n in INPUT_NAMES]),
+    for fname, header, cols in (
+        ("RobotPlant_input.csv", plant, u + du + [np.zeros_like(t)] * 3),
+        ("CooperativeController_input.csv", INPUT_NAMES, [r[f"plant.{n}"] for n in INPUT_NAMES]),
     ):
-        data = np.column_stack([r["time"]] + [r[c] for c in cols])
-        header = ",".join(["time"] + [c.split(".", 1)[1] for c in cols])
-        np.savetxt(d / fname, data, delimiter=",", header=header, comments="", fmt="%.17g")
+        data = np.column_stack([t, *cols])
+        np.savetxt(
+            d / fname,
+            data,
+            delimiter=",",
+            header=",".join(["time", *header]),
+            comments="",
+            fmt="%.17g",
+        )
         written.append(d / fname)
     return written
