@@ -9,10 +9,14 @@ step of the sweep whose error is at most the adaptive run's; the ratio of their 
 the saving (target of issue 5: at least 30 % fewer calls where that fixed step is 0.2 ms or
 less). All runs are Gauss-Seidel with held inputs.
 
-    python benchmarks/adaptive_work_precision.py [--stop-time 20] [--full]
+    python benchmarks/adaptive_work_precision.py [--stop-time 20] [--full] [--quick]
+                                                 [--measurements-dir DIR]
 
 ``--full`` runs the 80 s scenario (minutes); the default 20 s covers the approach, the contact
-transient and the first part of the path.
+transient and the first part of the path. ``--quick``: 0.02 s (a smoke run). Ratio: adaptive /
+fixed doStep calls, the largest over the tolerances whose best fixed step is 0.2 ms or less (target
+at most 0.7). The record goes to ``docs/measurements/adaptive_work_precision.md``
+(``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -20,13 +24,12 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
+import record
 
 from orchestration.cosim.adaptive import cosimulate_adaptive
 from orchestration.cosim.master import cosimulate
-from orchestration.paper.fmus import build_fmus
 from orchestration.paper.monolithic import run_monolithic
 from orchestration.paper.scenario import Scenario
 from orchestration.paper.wiring import paper_system
@@ -51,22 +54,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop-time", type=float, default=20.0)
     ap.add_argument("--full", action="store_true", help="the 80 s scenario")
+    record.add_options(ap)
     args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        args.full, args.stop_time = False, 0.02
     T = 80.0 if args.full else args.stop_time
     with tempfile.TemporaryDirectory() as d:
-        build_fmus(Path(d))
-        system = paper_system(Path(d))
+        system = paper_system(record.paper_fmus(d))
         t = time.perf_counter()
         ref = run_monolithic(Scenario.paper(stop_time=T), output_interval=1e-4).signals
         print(f"reference: monolithic 0 .. {T:g} s in {time.perf_counter() - t:.1f} s")
         rec = ["plant.F_n"]
-        fixed = []
+        fixed, table = [], []
         print(f"\n{'run':>24s} {'max |dF_n| (N)':>15s} {'doStep calls':>13s} {'wall (s)':>9s}")
         for h in FIXED:
             r = cosimulate(system, h, "gauss-seidel", T, record=rec)
             calls = sum(r.metadata["do_step_calls"].values())
             e = force_error(r.signals, ref)
             fixed.append((float(h), e, calls))
+            table.append([f"fixed H = {h} s", e, calls, r.metadata["wall_time_s"], ""])
             print(f"{'fixed H = ' + h:>24s} {e:15.4g} {calls:13d} {r.metadata['wall_time_s']:9.1f}")
         rows = []
         for rtol, atol in ADAPTIVE:
@@ -85,6 +92,15 @@ def main() -> None:
             ok = [f for f in fixed if f[1] <= e]
             best = max(ok, key=lambda f: f[0]) if ok else None
             rows.append((rtol, atol, e, calls, a, best))
+            table.append(
+                [
+                    f"adaptive tol {rtol:g}/{atol:g}",
+                    e,
+                    calls,
+                    r.metadata["wall_time_s"],
+                    f"{best[0]:g} s, {best[2]} calls" if best else "none reaches it",
+                ]
+            )
             print(
                 f"{f'adaptive tol {rtol:g}/{atol:g}':>24s} {e:15.4g} {calls:13d} "
                 f"{r.metadata['wall_time_s']:9.1f}   trials {a['trials']}, rejected "
@@ -103,6 +119,32 @@ def main() -> None:
                 f"{rtol:>14g} {e:10.4g} {best[0]:13g} {best[2]:12d} {calls:15d} "
                 f"{100 * (1 - calls / best[2]):7.0f}%"
             )
+    fine = [
+        (calls / best[2], rtol) for rtol, _, _, calls, _, best in rows if best and best[0] <= 2e-4
+    ]
+    worst = max(fine, default=(float("nan"), None))
+    record.write(
+        "adaptive_work_precision",
+        f"Work-precision of the adaptive communication step, 0-{T:g} s",
+        ["run", "max |dF_n| (N)", "doStep calls", "wall (s)", "best fixed step as accurate"],
+        table,
+        [
+            record.Ratio(
+                "adaptive / fixed doStep calls where the best fixed step is <= 0.2 ms, worst",
+                worst[0],
+                0.7,
+                note="no tolerance needs a fixed step of 0.2 ms or less"
+                if worst[1] is None
+                else f"tol {worst[1]:g}",
+            )
+        ],
+        args=args,
+        notes="Gauss-Seidel, held inputs. Error: the maximum |F_n - F_n reference| over the run, "
+        "the reference the monolithic run (LSODA, rtol 1e-8, rows every 0.1 ms). Work: doStep "
+        "calls of both FMUs, rejected trials included. The best fixed step is the largest fixed "
+        "step of the sweep at least as accurate. Adaptive runs: rtol = atol as listed, min step "
+        "1e-5 s, max step 0.01 s.",
+    )
 
 
 if __name__ == "__main__":

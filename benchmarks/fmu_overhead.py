@@ -4,27 +4,32 @@ and the fixed overhead per FMI call, side by side in one run.
 Both sides replay the same 2 s of recorded inputs (the closed loop at H = 1 ms), so they do the same
 model work; their difference is FMI (ctypes, the pythonfmu wrapper, argument conversion).
 
-    python benchmarks/fmu_overhead.py
+    python benchmarks/fmu_overhead.py [--quick] [--measurements-dir DIR]
+
+``--quick``: 200 steps, 1/100 of the calls per timing (a smoke run). The record goes to
+``docs/measurements/fmu_overhead.md`` (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import tempfile
 import time
 import timeit
 from pathlib import Path
 
+import record
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2True
 
 from controller_src import INPUT_NAMES
-from orchestration.paper.fmus import build_fmus
 from orchestration.paper.sampled import run_sampled
 from orchestration.paper.scenario import Scenario
 
 N_STEPS = 2000
 H = 1e-3
+CALLS = 20000  # calls per timing in per_call
 
 
 class Fmpy:
@@ -79,11 +84,19 @@ def replay_direct(o: Direct, names, series) -> float:
     return (time.perf_counter() - t0) / N_STEPS * 1e6
 
 
-def per_call(fn, n=20000) -> float:
+def per_call(fn, n=None) -> float:
+    n = CALLS if n is None else max(1, n * CALLS // 20000)
     return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
 
 
 def main() -> None:
+    global N_STEPS, CALLS
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    record.add_options(ap)
+    args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        N_STEPS, CALLS = 200, 200
     from orchestration.paper.adapters.CooperativeController import CooperativeController
     from orchestration.paper.adapters.RobotPlant import RobotPlant
 
@@ -91,7 +104,8 @@ def main() -> None:
     u = [[float(row[f"controller.u{i}"]) for i in (1, 2, 3)] for row in rec[:N_STEPS]]
     m = [[float(row[f"plant.{n}"]) for n in INPUT_NAMES] for row in rec[1 : N_STEPS + 1]]
     with tempfile.TemporaryDirectory() as d:
-        fmus = build_fmus(d)
+        fmu_dir = record.paper_fmus(d)
+        fmus = {name: fmu_dir / f"{name}.fmu" for name in record.PAPER_FMUS}
         rows = []
         for label, path, cls, names, series in (
             ("RobotPlant", fmus["RobotPlant"], RobotPlant, ["u1", "u2", "u3"], u),
@@ -169,6 +183,33 @@ def main() -> None:
     print(f"{'item':64s} {'us':>9s}")
     for k, v in rows:
         print(f"{k:64s} {v:9.2f}")
+    us = dict(rows)
+    ratios = [
+        record.Ratio(
+            f"{label}: setReal + doStep through FMPy / slave class directly",
+            us[f"{label}: setReal + doStep, FMPy"]
+            / us[f"{label}: set_real + do_step, slave class directly"],
+        )
+        for label in ("RobotPlant", "CooperativeController")
+    ]
+    ratios.append(
+        record.Ratio(
+            "getReal of 18 values: the master's call / FMPy method",
+            us["getReal, 18 values, unprototyped fmi2GetReal (the master's call)"]
+            / us["getReal, 18 values, FMPy method"],
+        )
+    )
+    record.write(
+        "fmu_overhead",
+        "Cost of the FMI layer: FMPy against the slave classes called directly",
+        ["item", "us"],
+        [[k, v] for k, v in rows],
+        ratios,
+        args=args,
+        notes=f"Both sides replay the same {N_STEPS * H:g} s of recorded inputs (the closed loop "
+        "at H = 1 ms), best of 3 interleaved; per-call costs are the best of 5 timings of "
+        f"{CALLS} calls. The difference is FMI (ctypes, the FMU binary, argument conversion).",
+    )
 
 
 if __name__ == "__main__":

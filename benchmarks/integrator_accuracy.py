@@ -7,7 +7,12 @@ interval (the "exact" plant). Their difference is the integrator's contribution 
 co-simulation's error; it must be far below the coupling error (sampled loop vs monolithic run),
 printed in the last row. The README's table comes from the default command.
 
-    python benchmarks/integrator_accuracy.py [--stop-time 3] [--step 0.001]
+    python benchmarks/integrator_accuracy.py [--stop-time 3] [--step 0.001] [--quick]
+                                             [--measurements-dir DIR]
+
+Ratio: the coupling error over the integrator error of the default set-up (whole run); the
+target, at least 100, is "far below". ``--quick``: 0.02 s (a smoke run). The record goes to
+``docs/measurements/integrator_accuracy.md`` (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import argparse
 import time
 
 import numpy as np
+import record
 from scipy.integrate import solve_ivp
 
 from orchestration.paper.monolithic import run_monolithic
@@ -56,7 +62,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop-time", type=float, default=3.0)
     ap.add_argument("--step", type=float, default=0.001)
+    record.add_options(ap)
     args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        args.stop_time = 0.02
     sc = Scenario.paper(stop_time=args.stop_time)
     t = time.perf_counter()
     ref = run_sampled(sc, args.step, advance=exact_advance(RobotPlant(sc.plant)))
@@ -67,6 +77,7 @@ def main() -> None:
     print(f"H = {args.step} s over {args.stop_time} s; exact-plant loop took {t_ref:.1f} s")
     head = " ".join(f"{f'{lo:g}-{hi:g} s':>11s}" for lo, hi in windows)
     print(f"{'max |dF_n| against the exact plant':36s} {head} {'us/macro step':>14s}")
+    table, whole = [], {}
     for label, overrides in SETUPS:
         sc_i = Scenario.paper(stop_time=args.stop_time, overrides=overrides)
         t = time.perf_counter()
@@ -75,9 +86,37 @@ def main() -> None:
         d = np.abs(r["plant.F_n"] - ref["plant.F_n"])
         cells = " ".join(f"{window_max(tt, d, lo, hi):9.2e} N" for lo, hi in windows)
         print(f"{label:36s} {cells} {wall / (len(r) - 1) * 1e6:14.1f}")
+        table.append([label, *(window_max(tt, d, lo, hi) for lo, hi in windows)])
+        table[-1].append(wall / (len(r) - 1) * 1e6)
+        whole[label] = float(np.max(d))
     d = np.abs(ref["plant.F_n"] - mono["plant.F_n"])
     cells = " ".join(f"{window_max(tt, d, lo, hi):9.2e} N" for lo, hi in windows)
     print(f"{'coupling: exact plant vs monolithic':36s} {cells}")
+    table.append(
+        ["coupling: exact plant vs monolithic", *(window_max(tt, d, lo, hi) for lo, hi in windows)]
+    )
+    table[-1].append("")
+    default = SETUPS[-1][0]
+    record.write(
+        "integrator_accuracy",
+        "Error of the plant's integrator inside the sampled closed loop",
+        ["max |dF_n| (N) against the exact plant", *(f"{lo:g}-{hi:g} s" for lo, hi in windows)]
+        + ["us per macro step"],
+        table,
+        [
+            record.Ratio(
+                f"coupling error / integrator error of {default}, whole run",
+                float(np.max(d)) / whole[default],
+                100.0,
+                ">=",
+            )
+        ],
+        args=args,
+        notes=f"H = {args.step:g} s over {args.stop_time:g} s, Gauss-Seidel. The exact plant: "
+        "scipy's Radau at rtol 1e-11 on every communication interval "
+        f"({t_ref:.1f} s). The last row is the coupling error (sampled loop against the "
+        "monolithic run), which the integrator's error must stay far below.",
+    )
 
 
 if __name__ == "__main__":

@@ -17,6 +17,10 @@ reported beside two gauges of the machine's speed measured just before it: the i
 one raw FMI call (3-4 us on a machine as fast as the issue's budget assumes).
 
     python benchmarks/master_overhead.py [--seconds 2] [--rounds 7] [--full [--repeat 3]]
+                                         [--quick] [--measurements-dir DIR]
+
+``--quick``: 1 round of 0.05 s, no 80 s runs (a smoke run). The record goes to
+``docs/measurements/master_overhead.md`` (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -29,11 +33,11 @@ import timeit
 from pathlib import Path
 
 import numpy as np
+import record
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2True
 
 from orchestration.cosim.master import cosimulate
-from orchestration.paper.fmus import build_fmus
 from orchestration.paper.wiring import paper_system
 
 H = 1e-3
@@ -205,10 +209,13 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the three loops")
     ap.add_argument("--full", action="store_true", help="also run the full 80 s scenario")
     ap.add_argument("--repeat", type=int, default=3, help="--full: number of 80 s runs")
+    record.add_options(ap)
     args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        args.seconds, args.rounds, args.full = 0.05, 1, False
     with tempfile.TemporaryDirectory() as d:
-        fmu_dir = Path(d)
-        build_fmus(fmu_dir)
+        fmu_dir = record.paper_fmus(d)
         loops = {
             "master": lambda: master_loop(fmu_dir, args.seconds)[0],
             "raw FMPy": lambda: raw_fmpy_loop(fmu_dir, args.seconds),
@@ -241,12 +248,12 @@ def main() -> None:
             f"  master / in-process = {r_in:.3f} (median over rounds; of the bests "
             f"{us['master'] / us['in-process']:.3f})   target <= 1.5"
         )
+        factors, full_rows = [], []
         if args.full:
             print(
                 "full 80 s scenario (wall time in all: unzip, instantiate, run, free), target "
                 "real-time factor >= 10:"
             )
-            factors = []
             for i in range(args.repeat):
                 # the machine's speed just before: the in-process loop (models and adapters,
                 # no FMI) and one raw FMI call (3-4 us at the budget's speed)
@@ -254,6 +261,9 @@ def main() -> None:
                 call = fmi_call_cost(fmu_dir)
                 _, meta = master_loop(fmu_dir, 80.0)
                 factors.append(meta["real_time_factor"])
+                full_rows.append(
+                    [i + 1, meta["wall_time_s"], meta["real_time_factor"], speed, call]
+                )
                 print(
                     f"  run {i + 1}: {meta['wall_time_s']:5.2f} s wall, real-time factor "
                     f"{meta['real_time_factor']:6.2f}   (just before: in-process loop "
@@ -263,6 +273,65 @@ def main() -> None:
                 f"  real-time factor: best {max(factors):.2f}, median "
                 f"{float(np.median(factors)):.2f}, worst {min(factors):.2f}"
             )
+        report(args, us, r_raw, r_in, factors, full_rows)
+
+
+def report(args, us, r_raw, r_in, factors, full_rows) -> None:
+    """Write docs/measurements/master_overhead.md and .json."""
+    rows = [
+        [f"{k}, {args.seconds:g} s loop", f"{v:.1f} us per macro step (best)", f"{1e6 * H / v:.2f}"]
+        for k, v in us.items()
+    ]
+    rows += [
+        [
+            f"80 s run {i}",
+            f"{wall:.2f} s wall (before it: in-process {sp:.1f} us/step, raw "
+            f"fmi2GetReal of 18 values {call:.2f} us)",
+            f"{rtf:.2f}",
+        ]
+        for i, wall, rtf, sp, call in full_rows
+    ]
+    ratios = [
+        record.Ratio(
+            "master / raw FMPy, median of the per-round ratios",
+            r_raw,
+            1.15,
+            note=f"of the bests {us['master'] / us['raw FMPy']:.3f}",
+        ),
+        record.Ratio(
+            "master / in-process, median of the per-round ratios",
+            r_in,
+            1.5,
+            note=f"of the bests {us['master'] / us['in-process']:.3f}",
+        ),
+    ]
+    if factors:
+        ratios.append(
+            record.Ratio(
+                "real-time factor of the 80 s scenario, median of the runs",
+                float(np.median(factors)),
+                10.0,
+                ">=",
+                note=f"best {max(factors):.2f}, worst {min(factors):.2f}",
+            )
+        )
+    record.write(
+        "master_overhead",
+        "Master overhead: the master against a raw FMPy loop and the in-process loop",
+        ["loop", "time", "real-time factor"],
+        rows,
+        ratios,
+        args=args,
+        notes=f"Gauss-Seidel, H = 1 ms, {args.seconds:g} s simulated, all outputs recorded, "
+        f"{args.rounds} rotated rounds. `raw FMPy`: a hand-written loop of the same FMI calls "
+        "with the master's call mechanism (the floor for a master on FMPy); `in-process`: the "
+        "slave classes called directly (no FMI)."
+        + (
+            " The 80 s runs' wall time includes unzip, instantiate and free."
+            if full_rows
+            else " Without `--full`: no 80 s runs."
+        ),
+    )
 
 
 if __name__ == "__main__":

@@ -8,7 +8,11 @@ Target (issue 13): ratio <= 1.3. The ratio is the median of the rounds' ratios (
 machine's speed changing between rounds); the times printed are medians too.
 
     python benchmarks/output_speed.py [--rounds 3] [--stop-time S] [--format csv|npz|parquet]
-                                      [--fmu-dir DIR] [--no-figures]
+                                      [--fmu-dir DIR] [--no-figures] [--quick]
+                                      [--measurements-dir DIR]
+
+``--quick``: 1 round of 0.1 s without figures (a smoke run). The record goes to
+``docs/measurements/output_speed.md`` (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -25,9 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from startup import (
-    cpu_model,  # this folder is on sys.path when a benchmark runs as a script
-)
+import record  # this folder is on sys.path when a benchmark runs as a script
+from startup import cpu_model
 
 HERE = Path(__file__).resolve().parent
 TARGET = 1.3
@@ -72,9 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         "--stop-time", type=float, default=None, help="default: the FMUs' default experiment, 80 s"
     )
     ap.add_argument("--format", default="csv", choices=["csv", "npz", "parquet"])
-    ap.add_argument("--fmu-dir", default=str(HERE.parent / "fmus"))
+    ap.add_argument("--fmu-dir", default=str(record.prebuilt_fmus() or HERE.parent / "fmus"))
     ap.add_argument("--no-figures", action="store_true")
+    record.add_options(ap)
     args = ap.parse_args(argv)
+    record.check_quick(args)
+    if args.quick:
+        args.rounds, args.stop_time, args.no_figures = 1, 0.1, True
     walls, steps, ratios = [], [], []
     with tempfile.TemporaryDirectory(prefix="robocosim-output-speed-") as tmp:
         # build the FMUs first if needed (not timed)
@@ -124,6 +131,26 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"  whole / stepping = {ratio:.2f} (target <= {TARGET}): "
         f"{'met' if ratio <= TARGET else 'NOT met'}"
+    )
+    record.write(
+        "output_speed",
+        f"Output speed: {what}",
+        ["", "whole command (s)", "stepping (s)", "everything else (s)", "whole / stepping"],
+        [[f"round {i + 1}", w, s, w - s, w / s] for i, (w, s) in enumerate(zip(walls, steps))]
+        + [
+            [
+                "median",
+                statistics.median(walls),
+                statistics.median(steps),
+                statistics.median(w - s for w, s in zip(walls, steps)),
+                ratio,
+            ]
+        ],
+        [record.Ratio("whole / stepping, median of the rounds", ratio, TARGET)],
+        args=args,
+        notes="Each round runs the command as a whole process, timed from start to exit, and "
+        "reads `stepping_wall_time_s` (the co-simulation loop alone) from its `metadata.json`; "
+        "the ratio is the cost of everything else (start-up, results file, metadata, figures).",
     )
     return 0
 

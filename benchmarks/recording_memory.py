@@ -8,7 +8,12 @@ baseline of interpreter, FMUs and buffers. ``--full`` adds the 80 s scenario at 
 (800 001 rows, several minutes); ``--fine`` the 80 s scenario at H = 1e-5 s recording every output
 (8 000 001 rows, about 2.8 GB of values, streamed; 15-25 minutes), whose peak must stay below 2 GB.
 
-    python benchmarks/recording_memory.py [--full] [--fine]
+    python benchmarks/recording_memory.py [--full] [--fine] [--quick] [--measurements-dir DIR]
+
+Ratio: RSS growth over (values x 8 B) of the largest run recording every output at every step
+(target at most 1.1: 8 bytes per value, nothing per row). ``--quick``: one 0.1 s run besides the
+baseline (a smoke run; far too small to measure memory). The record goes to
+``docs/measurements/recording_memory.md`` (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -20,10 +25,12 @@ import sys
 import tempfile
 from pathlib import Path
 
+import record as bench_record  # not `record`: main's loop has a variable of that name
+
 CHILD = """
 import json, resource, sys
 from orchestration.cosim.master import cosimulate
-from orchestration.system.model import paper_system
+from orchestration.paper.wiring import paper_system
 seconds, record, dec = float(sys.argv[2]), json.loads(sys.argv[3]), int(sys.argv[4])
 step = sys.argv[5]
 r = cosimulate(paper_system(sys.argv[1]), step, stop_time=seconds, record=record,
@@ -54,12 +61,14 @@ def run(fmu_dir: Path, seconds: float, record, dec: int, step: str = "0.0001"):
 
 
 def main() -> None:
-    from orchestration.paper.fmus import build_fmus
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true")
     ap.add_argument("--fine", action="store_true")
+    bench_record.add_options(ap)
     args = ap.parse_args()
+    bench_record.check_quick(args)
+    if args.quick:
+        args.full = args.fine = False
     import datetime
     import platform
 
@@ -68,8 +77,7 @@ def main() -> None:
         f"Python {platform.python_version()}"
     )
     with tempfile.TemporaryDirectory() as d:
-        fmu_dir = Path(d)
-        build_fmus(fmu_dir)
+        fmu_dir = bench_record.paper_fmus(d)
         base = run(fmu_dir, 0.01, None, 1)[2]
         runs = [
             (2.0, None, 1),
@@ -80,6 +88,9 @@ def main() -> None:
         ]
         if args.full:
             runs += [(80.0, None, 1), (80.0, None, 10)]
+        if args.quick:
+            runs = [(0.1, None, 1)]
+        table = []
         print(f"baseline (10 ms run): peak RSS {base / 1e6:.1f} MB")
         print(
             f"{'simulated':>9} {'record':>8} {'decim.':>6} {'rows':>8} {'columns':>7} "
@@ -93,6 +104,19 @@ def main() -> None:
                 f"{rows:8d} {cols:7d} {grow / 1e6:13.1f} {grow / (rows * cols):11.2f} "
                 f"{rows * cols * 8 / 1e6:16.1f}  {how}"
             )
+            table.append(
+                [
+                    f"{seconds:g} s",
+                    "all" if record is None else ",".join(record),
+                    dec,
+                    rows,
+                    cols,
+                    grow / 1e6,
+                    grow / (rows * cols),
+                    rows * cols * 8 / 1e6,
+                    how,
+                ]
+            )
         if args.fine:
             rows, cols, rss, rtf, how = run(fmu_dir, 80.0, None, 1, "0.00001")
             print(
@@ -101,6 +125,58 @@ def main() -> None:
                 f"{rss / 1e9:.2f} GB (target < 2 GB: {'met' if rss < 2e9 else 'NOT met'}); "
                 f"real-time factor {rtf:.3f}"
             )
+            table.append(
+                [
+                    "80 s, H = 1e-5 s",
+                    "all",
+                    1,
+                    rows,
+                    cols,
+                    (rss - base) / 1e6,
+                    (rss - base) / (rows * cols),
+                    rows * cols * 8 / 1e6,
+                    how,
+                ]
+            )
+    report(args, base, table, rss if args.fine else None)
+
+
+def report(args, base: int, table: list, fine_rss: int | None) -> None:
+    """Write docs/measurements/recording_memory.md and .json."""
+    every = [r for r in table if r[1] == "all" and r[2] == 1 and "1e-5" not in r[0]]
+    largest = max(every, key=lambda r: r[3])
+    ratios = [
+        bench_record.Ratio(
+            f"RSS growth / (values x 8 B), {largest[0]} recording every output",
+            largest[6] / 8,
+            1.1,
+        )
+    ]
+    if fine_rss is not None:
+        ratios.append(
+            bench_record.Ratio("peak RSS of the 80 s run at H = 1e-5 s / 2 GB", fine_rss / 2e9, 1.0)
+        )
+    bench_record.write(
+        "recording_memory",
+        "Memory of the master's recording against the recorded rows",
+        [
+            "simulated",
+            "record",
+            "decimation",
+            "rows",
+            "columns",
+            "RSS growth (MB)",
+            "bytes per value",
+            "values x 8 B (MB)",
+            "recording",
+        ],
+        table,
+        ratios,
+        args=args,
+        notes=f"H = 1e-4 s unless stated. Each run is a fresh process (peak RSS from getrusage); "
+        f"the growth is counted from a 10 ms run's peak RSS, {base / 1e6:.1f} MB (interpreter, "
+        "FMUs and buffers).",
+    )
 
 
 if __name__ == "__main__":

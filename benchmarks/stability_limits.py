@@ -9,6 +9,12 @@ the last quarter of the run against the first), compared with the exact limit of
 x schemes x orders with the error against the exact continuous solution, into ``--output``.
 
     python benchmarks/stability_limits.py [--zeta 0.1 0.05] [--stop-time 20] [--output DIR]
+                                          [--quick] [--measurements-dir DIR]
+
+Ratio: the largest relative difference |estimate / exact - 1| over all configurations, target at
+most 0.02 (twice the bisection's 1 %). ``--quick``: zeta 0.1, k = 0, 2 s, 3 steps in the sweep,
+no signal plot (a smoke run). The record goes to ``docs/measurements/stability_limits.md``
+(``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import record
 
 from orchestration.cosim.master import cosimulate
 from orchestration.errors import CoSimError
@@ -77,7 +84,11 @@ def main() -> None:
         default=None,
         help="report folder (default: a temporary one, removed)",
     )
+    record.add_options(ap)
     args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        args.zeta, args.orders, args.stop_time = [0.1], [0], 2.0
     T = args.stop_time
     with tempfile.TemporaryDirectory() as tmp:
         fmu_dir = Path(tmp) / "fmus"
@@ -86,7 +97,7 @@ def main() -> None:
             f" {'exact':>10} {'vs exact':>9} {'formula':>9} {'vs formula':>10} {'runs':>4}"
             f" {'wall':>6}"
         )
-        limits = []
+        limits, table = [], []
         for zeta in args.zeta:
             c = 2 * zeta * math.sqrt(K * M)
             system = oscillator_system(fmu_dir, M, K, c, X0, V0, stop_time=T)
@@ -123,12 +134,18 @@ def main() -> None:
                     )
                     if zeta == args.zeta[0]:
                         limits.append(lim)
+                    table.append(
+                        [zeta, scheme, k, a, b, exact, lim.relative_difference()]
+                        + [formula if k == 0 else "-", len(lim.evaluations)]
+                    )
 
         # a sweep at the first zeta, judged and measured against the exact solution
         zeta = args.zeta[0]
         c = 2 * zeta * math.sqrt(K * M)
         system = oscillator_system(fmu_dir, M, K, c, X0, V0, stop_time=T)
-        steps = sorted({snap_step(0.0, T, h) for h in np.geomspace(1e-3, 0.05, 8)})
+        steps = sorted(
+            {snap_step(0.0, T, h) for h in np.geomspace(1e-3, 0.05, 3 if args.quick else 8)}
+        )
         rows, signals = [], {}
         for scheme in ("gauss-seidel", "jacobi"):
             for k in args.orders:
@@ -168,10 +185,39 @@ def main() -> None:
             "reference": "exact continuous solution",
             "report": {"signals": ["mass.x", "spring.F"]},
         }
-        paths = write_report(out, rows, limits, config, signals)
+        paths = write_report(out, rows, limits, config, None if args.quick else signals)
         print(f"\nreport: {', '.join(p.name for p in paths)} in {out}")
         if args.output is None:
             print((out / "report.md").read_text())
+    worst = max(table, key=lambda r: abs(r[6]) if r[6] is not None else math.inf)
+    record.write(
+        "stability_limits",
+        "Stability limits of the co-simulated oscillator against theory",
+        [
+            "zeta",
+            "scheme",
+            "extrapolation k",
+            "largest stable (s)",
+            "smallest unstable (s)",
+            "exact (s)",
+            "estimate / exact - 1",
+            "closed form (s)",
+            "runs",
+        ],
+        table,
+        [
+            record.Ratio(
+                "largest |estimate / exact - 1| over the configurations",
+                math.inf if worst[6] is None else abs(worst[6]),
+                0.02,
+                note=f"zeta {worst[0]:g}, {worst[1]}, k = {worst[2]}",
+            )
+        ],
+        args=args,
+        notes=f"Mass (m = {M:g} kg) and spring-damper (k = {K:g} N/m) FMUs over {T:g} s; the "
+        "largest stable step by bisection over N = T/H (1 %), against the exact limit of the "
+        "one-step map and the closed forms of docs/cosimulation.md 2.2 (k = 0).",
+    )
 
 
 if __name__ == "__main__":

@@ -12,7 +12,10 @@ alternates); the ratio is the median of the ratios within a round (robust to the
 changing between rounds), beside the ratio of the best times. Both run with Python's bytecode cache
 on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
 
-    python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR]
+    python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR] [--quick] [--measurements-dir DIR]
+
+``--quick``: 1 round after 1 warm-up (a smoke run). The record goes to
+``docs/measurements/startup.md`` (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -28,18 +31,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import record
+from record import cpu_model  # noqa: F401 (output_speed imports it from here)
+
 HERE = Path(__file__).resolve().parent
 TARGET = 1.5
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 # Python's ordinary behaviour, cached bytecode: without it (PYTHONDONTWRITEBYTECODE set, as on some
@@ -69,7 +65,11 @@ def main() -> None:
         default=None,
         help="the built paper FMUs (default: build them into a temporary folder)",
     )
+    record.add_options(ap)
     args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        args.rounds = 1
     if args.rounds < 1:
         print(f"startup: --rounds {args.rounds} must be >= 1", file=sys.stderr)
         sys.exit(2)
@@ -80,10 +80,7 @@ def main() -> None:
         sys.exit(2)
     with tempfile.TemporaryDirectory() as tmp:
         if args.fmu_dir is None:
-            from orchestration.paper.fmus import build_fmus
-
-            fmu_dir = Path(tmp) / "fmus"
-            build_fmus(fmu_dir)
+            fmu_dir = record.paper_fmus(Path(tmp) / "fmus")
         else:
             fmu_dir = Path(args.fmu_dir)
             missing = [
@@ -115,7 +112,9 @@ def main() -> None:
         python_only = [sys.executable, "-c", "pass"]
         names = list(commands)
         walls: dict[str, list[float]] = {k: [] for k in names + ["python -c pass"]}
-        for _ in range(2):  # warm the page cache and write __pycache__; not counted
+        for _ in range(
+            1 if args.quick else 2
+        ):  # warm the page cache and write __pycache__; not counted
             for cmd in commands.values():
                 timed(cmd)
         for r in range(args.rounds):  # alternating order: neither always runs first
@@ -139,6 +138,26 @@ def main() -> None:
     print(
         f"  robocosim / libcosim = {median:.2f} (median over rounds; of the bests {best:.2f}, "
         f"rounds {min(ratios):.2f} .. {max(ratios):.2f})   target <= {TARGET}"
+    )
+    record.write(
+        "startup",
+        "Start-up: robocosim against libcosim, 1 step of 1 ms of the paper system",
+        ["process", "best (s)", "median (s)", "worst (s)"],
+        [[k, min(v), statistics.median(v), max(v)] for k, v in walls.items()],
+        [
+            record.Ratio(
+                "robocosim / libcosim, median of the per-round ratios",
+                median,
+                TARGET,
+                note=f"of the bests {best:.2f}, rounds {min(ratios):.2f} .. {max(ratios):.2f}",
+            )
+        ],
+        args=args,
+        notes=f"Whole processes from start to exit, {args.rounds} interleaved rounds (the order "
+        "alternates), bytecode cache on, after uncounted warm-up runs. `robocosim run --stop-time "
+        "0.001 --step 0.001 --no-figures` against `benchmarks/libcosim_one_step.py` (libcosimpy "
+        "loading the same two FMUs, wired as the paper system, one 1 ms step). `python -c pass` "
+        "is the interpreter alone.",
     )
 
 
