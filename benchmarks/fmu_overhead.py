@@ -33,13 +33,15 @@ CALLS = 20000  # calls per timing in per_call
 
 
 class Fmpy:
-    def __init__(self, path: Path, name: str) -> None:
+    def __init__(self, path: Path, name: str, unzip_root: str) -> None:
+        """``unzip_root``: the benchmark's temporary folder (FMPy's own unzip folder would be left
+        behind in the system's temporary folder)."""
         md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.outputs = [self.vr[v.name] for v in md.modelVariables if v.causality == "output"]
         self.fmu = FMU2Slave(
             guid=md.guid,
-            unzipDirectory=extract(str(path)),
+            unzipDirectory=extract(str(path), unzipdir=tempfile.mkdtemp(dir=unzip_root)),
             modelIdentifier=md.coSimulation.modelIdentifier,
             instanceName=name,
         )
@@ -119,7 +121,7 @@ def main() -> None:
         ):
             f_us, d_us = [], []
             for _ in range(3):  # interleaved, best of three: the machine is shared and noisy
-                fo, do = Fmpy(path, label), Direct(cls)
+                fo, do = Fmpy(path, label, d), Direct(cls)
                 f_us.append(replay_fmpy(fo, names, series))
                 d_us.append(replay_direct(do, names, series))
                 same = fo.fmu.getReal(fo.outputs) == do.slave.get_real(do.outputs)
@@ -132,7 +134,7 @@ def main() -> None:
             rows.append((f"{label}: set_real + do_step, slave class directly", d_us))
             rows.append((f"{label}: FMI overhead per step (difference)", f_us - d_us))
         # fixed cost per FMI call on the plant (state unchanged between calls)
-        f = Fmpy(fmus["RobotPlant"], "calls")
+        f = Fmpy(fmus["RobotPlant"], "calls", d)
         dr = Direct(RobotPlant)
         one = [f.vr["x_D"]]
         arr1 = (ctypes.c_uint * 1)(*one)

@@ -40,14 +40,19 @@ def benchmarks() -> list[str]:
 def run_one(
     name: str, args: argparse.Namespace, out: Path, env: dict, capture: bool
 ) -> tuple[str, float]:
-    """Run one benchmark; return (failure message or "", wall time in s)."""
+    """Run one benchmark; return (failure message or "", wall time in s).
+
+    It runs with a temporary folder of its own (``TMPDIR``), removed after it: what a benchmark
+    leaves there (FMPy's unzip folders, say) does not pile up in the machine's.
+    """
     before = (out / f"{name}.json").stat().st_mtime_ns if (out / f"{name}.json").exists() else 0
     cmd = [sys.executable, str(HERE / f"{name}.py"), "--measurements-dir", str(out)]
     if args.quick:
         cmd.append("--quick")
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=capture, text=True, env=env)
-    wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory(prefix=f"robocosim-bench-{name}-") as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=capture, text=True, env=dict(env, TMPDIR=tmp))
+        wall = time.perf_counter() - t0
     if capture:
         print(f"===== {name} ({wall:.1f} s) =====\n{proc.stdout}{proc.stderr}", flush=True)
     if proc.returncode != 0:

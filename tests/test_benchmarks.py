@@ -74,7 +74,7 @@ def test_benchmark_writes_its_record(quick_run, name):
     assert "Quick smoke run" in md
     header, rows = data["table"]["header"], data["table"]["rows"]
     assert header and rows and all(len(r) == len(header) for r in rows)
-    assert "| " + " | ".join(header[:1]) in md  # the table is in the Markdown file
+    assert record.markdown_table(header, rows[:0]).splitlines()[0] in md  # the table's header
     for key in ("cpu_model", "cores", "os", "python", "numpy", "fmpy"):
         assert data["machine"][key], key
     for r in data["ratios"]:
