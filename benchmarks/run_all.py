@@ -8,6 +8,7 @@ date, headline ratio and its target. A benchmark that fails or writes no record 
 end, and the exit status is 1.
 
     python benchmarks/run_all.py [--quick] [--measurements-dir DIR] [--jobs N] [NAME ...]
+    python benchmarks/run_all.py --index-only [--measurements-dir DIR]
 
 ``--jobs N`` runs N benchmarks at once: for ``--quick`` smoke runs only, since benchmarks running
 side by side disturb each other's timings.
@@ -102,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     record.add_options(ap)
     ap.add_argument("--jobs", type=int, default=1, help="benchmarks run at once (default 1)")
+    ap.add_argument(
+        "--index-only", action="store_true", help="run nothing: rewrite the index from the records"
+    )
     ap.add_argument("names", nargs="*", help="only these benchmarks (default: all)")
     args = ap.parse_args(argv)
     known = benchmarks()
@@ -114,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = record.output_dir(args)
     out.mkdir(parents=True, exist_ok=True)
+    if args.index_only:
+        print(f"index: {write_index(out)}")
+        return 0
     names = args.names or known
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="robocosim-bench-fmus-") as tmp:
