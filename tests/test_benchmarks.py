@@ -94,7 +94,9 @@ def test_docs_measurements_are_real_runs():
     folder = ROOT / "docs" / "measurements"
     index = (folder / "README.md").read_text()
     for name in run_all.benchmarks():
-        data = json.loads((folder / f"{name}.json").read_text())
+        path = folder / f"{name}.json"
+        assert path.is_file(), f"no {path}: run 'python benchmarks/{name}.py' and commit its record"
+        data = json.loads(path.read_text())
         assert data["quick"] is False, name
         assert f"[{name}]({name}.md)" in index and f"[{name}]({name}.md) (quick)" not in index
 
