@@ -171,14 +171,19 @@ def machine() -> dict:
 
 
 def command(argv: list[str] | None = None) -> str:
-    """The command line that ran this benchmark, the script relative to the repository."""
+    """The command line that ran this benchmark; paths inside the repository relative to it."""
     argv = sys.argv if argv is None else argv
-    script = Path(argv[0])
-    try:
-        script = script.resolve().relative_to(ROOT)
-    except ValueError:
-        pass
-    return shlex.join(["python", str(script), *argv[1:]])
+
+    def shown(arg: str, script: bool = False) -> str:
+        path = Path(arg)
+        if not (script or path.is_absolute()):
+            return arg
+        try:
+            return str(path.resolve().relative_to(ROOT))
+        except (ValueError, OSError):
+            return arg
+
+    return shlex.join(["python", shown(argv[0], script=True), *map(shown, argv[1:])])
 
 
 def markdown_table(header: list[str], rows: list[list]) -> str:

@@ -47,7 +47,9 @@ def run_one(
     leaves there (FMPy's unzip folders, say) does not pile up in the machine's.
     """
     before = (out / f"{name}.json").stat().st_mtime_ns if (out / f"{name}.json").exists() else 0
-    cmd = [sys.executable, str(HERE / f"{name}.py"), "--measurements-dir", str(out)]
+    cmd = [sys.executable, str(HERE / f"{name}.py")]
+    if args.measurements_dir:  # else the benchmark finds the same folder ($ROBOCOSIM_... or docs/)
+        cmd += ["--measurements-dir", str(out)]
     if args.quick:
         cmd.append("--quick")
     with tempfile.TemporaryDirectory(prefix=f"robocosim-bench-{name}-") as tmp:
