@@ -27,6 +27,8 @@ test: $(STAMP)
 fmus: $(STAMP)
 	$(PY) -m orchestration build --output-dir fmus
 
+# every benchmark, one after the other; writes docs/measurements/ (commit it). A smoke run of all:
+# $(PY) benchmarks/run_all.py --quick --jobs 3 --measurements-dir /tmp/m
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
