@@ -29,8 +29,9 @@ sys.path.insert(0, str(ROOT))
 
 import record  # noqa: E402 (this folder is on sys.path when a benchmark runs as a script)
 
+from orchestration.paper.study import KIND  # noqa: E402
 from orchestration.study import StudyConfig, prepare, run_study  # noqa: E402
-from orchestration.study.execute import WorkerProcess  # noqa: E402
+from orchestration.study.execute import Task, WorkerProcess  # noqa: E402
 
 
 def worker_startup(n: int = 3) -> float:
@@ -40,16 +41,17 @@ def worker_startup(n: int = 3) -> float:
         t = time.perf_counter()
         w = WorkerProcess()
         w.send(
-            {
-                "kind": "monolithic",
-                "system": {"preset": "no-such-preset"},
-                "params": {},
-                "stop_time": 1.0,
-                "reference_interval": 0.1,
-                "reference_rtol": 1e-6,
-                "metrics": {},
-                "plot_rows": 10,
-            },
+            Task(
+                kind="monolithic",
+                system={"preset": "no-such-preset"},
+                params={},
+                stop_time=1.0,
+                reference_interval=0.1,
+                reference_rtol=1e-6,
+                metrics={},
+                plot_rows=10,
+                study_kind=KIND.ref,
+            ),
             {},
         )
         w.receive()
@@ -71,6 +73,7 @@ def study(
             "schemes": "jacobi,gauss-seidel",
             "extrapolation": "0" if quick else "0,1",
             "workers": workers,
+            "kind": KIND,
         }
     )
     prepare(cfg)

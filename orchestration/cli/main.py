@@ -20,6 +20,7 @@ import numpy as np
 from orchestration.cosim.control import RunControl
 from orchestration.errors import FmuFileError, FormatUnavailable, InputError, UsageError
 from orchestration.output.folder import RunFolder
+from orchestration.system.files import load_system_file
 from plant_src.parameters import ParameterError
 
 
@@ -102,16 +103,9 @@ def _size(n: int) -> str:
 
 def _ensure_fmus(fmu_dir: Path) -> None:
     """Build the paper's FMUs into ``fmu_dir`` if they are missing or older than the sources."""
-    from orchestration.paper.fmus import build_fmus, stale_fmus
+    from orchestration.paper.fmus import ensure_fmus
 
-    stale = stale_fmus(fmu_dir)
-    if stale:
-        print(
-            f"building {', '.join(stale)} into {fmu_dir}/ (missing or built from other "
-            f"sources) ...",
-            flush=True,
-        )
-        build_fmus(fmu_dir, stale)
+    ensure_fmus(fmu_dir, lambda text: print(text, flush=True))
 
 
 def _parse_rates(items: list[str]) -> dict[str, int]:
@@ -145,22 +139,12 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _load_any_system(path: str):
-    from orchestration.system.files import load_system
-
-    if Path(path).suffix.lower() == ".ssp":
-        from orchestration.system.ssp import load_ssp
-
-        return load_ssp(path)
-    return load_system(path)
-
-
 def _cmd_export_ssp(args: argparse.Namespace) -> int:
     from orchestration.paper.wiring import paper_system
     from orchestration.system.ssp import export_ssp
 
     if args.system:
-        system = _load_any_system(args.system)
+        system = load_system_file(args.system)
         for k, v in _parse_sets(args.set).items():
             system.set(k, v)
     else:
@@ -183,7 +167,7 @@ def _cmd_cosim(args: argparse.Namespace) -> int:
 
     sets = _parse_sets(args.set)
     if args.system:
-        system = _load_any_system(args.system)
+        system = load_system_file(args.system)
         for k, v in sets.items():
             system.set(k, v)
         title = f"co-simulation of {args.system}"
@@ -490,7 +474,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         if i:
             print()
         if Path(path).suffix.lower() in (".toml", ".json", ".ssp"):
-            resolved = _load_any_system(path).resolve()
+            resolved = load_system_file(path).resolve()
             print(
                 f"system {path}: {len(resolved.infos)} instances, "
                 f"{len(resolved.connections)} connections"

@@ -1,29 +1,38 @@
 """Stability of co-simulation runs: the verdict on one run and the largest stable step.
 
-Verdict (:func:`assess_run`, :func:`divergence_verdict`). A run is *stable* when its response is
-bounded: it finished (reached the stop time without an error), every judged signal is finite,
-stays within an optional absolute bound, and its amplitude does not grow. The amplitude of a signal
-in a window is half its peak-to-peak range, (max - min)/2, which ignores a constant offset (a
-force settling at 10 N is not "growing"); the run is growing when the amplitude in the last
-``window`` fraction of the run exceeds the amplitude in the first fraction by more than
-``growth_tol``. For an oscillatory instability, whose envelope grows geometrically, this ratio
-is exp(sigma (1 - window) T) and separates growth from decay sharply as soon as the run holds a
-few periods; a slow monotone drift without oscillation is caught only by the bound. The time of
+Verdict (:func:`assess_run`, :func:`divergence_verdict`; :func:`study_verdict` for a study's runs,
+so the per-run verdict of a study and its stability-limit search use this one rule). A run is
+*stable* when its response is bounded: it finished (reached the stop time without an error), every
+judged signal is finite, stays within an optional absolute bound, and its amplitude does not grow.
+The amplitude of a signal in a window is half its peak-to-peak range, (max - min)/2, which ignores
+a constant offset (a force settling at 10 N is not "growing"); the run is growing when the
+amplitude in the last ``window`` fraction of the run's time exceeds the amplitude in the first
+fraction by more than ``growth_tol``. For an oscillatory instability, whose envelope grows
+geometrically, this ratio is exp(sigma (1 - window) T) and separates growth from decay sharply as
+soon as the run holds a few periods; a slow monotone drift without oscillation is caught only by the bound. The time of
 divergence is the first time the signal leaves the range of the run's first window/5 (5 % of
-the run by default) widened by the tolerance, or exceeds the bound, or turns non-finite.
+the run by default) widened by the tolerance, or exceeds the bound, or turns non-finite. A run the
+master stopped with an error is diverged if the error is a non-finite output or the record left
+its bounds before it, else failed.
 
 Limit (:func:`stability_limit`). Bisection over the integer number of steps N (H = (T - t0)/N,
-so every tried step fits the stop time exactly), between the largest and the smallest step in
-[lo, hi] that fit, until the bracket [largest stable, smallest unstable] is narrower than
-``rel_tol`` (or the two are neighbouring steps of the grid). It assumes one transition: stable
-for every step below the limit, unstable above. A finding that contradicts it (the largest step
-stable but the smallest unstable, or, with ``verify``, an unstable step below a stable one) is
-reported in ``StabilityLimit.monotone`` and ``note``.
+so every tried step fits the stop time exactly). First the largest fitting step in [lo, hi] is
+tried (stable: the whole range is stable, done), then the smallest (unstable: nothing in the
+range is stable, done); then the bracket is halved in log H (N_mid = sqrt(N_stable N_unstable))
+until (H_unstable - H_stable)/H_stable <= ``rel_tol`` or the two are neighbouring steps of the
+grid. It assumes one transition: stable for every step below the limit, unstable above. With
+``verify`` = n, n more steps below the largest stable one (geometric, down to lo) and n above the
+smallest unstable one (up to hi) are tried after the bisection. A finding that contradicts the
+assumption (an unstable step below a stable one, a stable one above an unstable one, or a
+stable largest step with an unstable smallest step) sets ``StabilityLimit.monotone = False`` and
+says so in ``note``; the largest stable step found is then the edge of *a* stable region, not
+necessarily of the one at small steps.
 """
 
 from __future__ import annotations
 
 import fnmatch
+import glob
 import math
 import re
 from dataclasses import dataclass, field
@@ -44,6 +53,7 @@ __all__ = [
     "Verdict",
     "assess_run",
     "divergence_verdict",
+    "study_verdict",
 ]
 
 
@@ -299,36 +309,22 @@ def stability_limit(
     verify: int = 0,
     rates: Mapping[str, int] | None = None,
 ) -> StabilityLimit:
-    """Find the largest stable communication step in [lo, hi] by bisection over N.
-
-    The steps tried are H = (stop - start)/N (exact fractions that fit the time grid). First the
-    largest fitting step is tried (stable: the whole range is stable, done), then the smallest
-    (unstable: nothing in the range is stable, done); then the bracket is halved in log H
-    (N_mid = sqrt(N_stable N_unstable)) until (H_unstable - H_stable)/H_stable <= rel_tol or the
-    two are neighbouring steps of the grid. About log2(log(hi/lo)/rel_tol) + 2 runs.
-
-    Assumption: a single transition (stable below the limit, unstable above). With ``verify`` = n,
-    n more steps below the largest stable one (geometric, down to lo) and n above the smallest
-    unstable one (up to hi) are tried after the bisection; an unstable step below or a stable
-    one above (or a stable largest step with an unstable smallest step) sets ``monotone = False``
-    and says so in ``note``. The largest stable step found is then the edge of *a* stable
-    region, not necessarily of the one at small steps.
+    """Find the largest stable communication step in [lo, hi] by bisection over N (the module
+    docstring describes the search, its assumption and ``verify``): about
+    log2(log(hi/lo)/rel_tol) + 2 runs.
 
     Parameters
     ----------
     is_stable : callable
         ``is_stable(H) -> (stable, reason)`` for one run with step H (Fraction, s). Whether a
         failed run counts as unstable is the caller's choice.
-    start, stop : float
-        t0 and T, s.
-    lo, hi : float, str or Fraction
-        Range of steps, s.
+    start, stop, lo, hi : float (lo, hi also str or Fraction)
+        t0 and T, s; the range of steps, s.
     rel_tol : float
         Relative bracket width at which to stop (default 0.01), > 0.
-    label : str
-        Name of the configuration, for reports.
-    scheme, extrapolation, params, theory : optional
-        Copied into the result (theory: a theoretical limit, s, to compare with).
+    label, scheme, extrapolation, params, theory : optional
+        Copied into the result (label: the configuration's name, for reports; theory: a
+        theoretical limit, s, to compare with).
     verify : int
         Extra checks on each side of the found bracket (default 0; each costs a run).
     rates : mapping, optional
@@ -343,99 +339,115 @@ def stability_limit(
     InputError
         Bad rel_tol, lo > hi, no step in [lo, hi] fits the interval.
     """
+    _check_search(rel_tol, verify)
+    _, span = _interval(start, stop)
+    n_min, n_max, mult = step_counts(start, stop, lo, hi, rates)
+    scheme = getattr(scheme, "value", scheme)
+    k = None if extrapolation is None else int(extrapolation)
+    result = StabilityLimit(label, None, None, [], scheme, k, dict(params or {}), theory)
+    result.lo, result.hi, result.rel_tol = parse_step(lo), parse_step(hi), float(rel_tol)
+    search = _Bisection(is_stable, span, mult, result)
+    if search.at_an_end(n_min, n_max):
+        return result
+    n_s, n_u = search.bisect(n_max, n_min)
+    search.verify(n_s, n_u, n_min, n_max, verify)  # nothing to do for verify = 0
+    result.note = "; ".join(search.notes)
+    return result
+
+
+def _check_search(rel_tol, verify) -> None:
     if not (isinstance(rel_tol, (int, float)) and math.isfinite(rel_tol) and rel_tol > 0):
         raise InputError(f"relative tolerance {rel_tol!r} of the stability limit must be > 0")
     if not isinstance(verify, int) or verify < 0:
         raise InputError(f"verify = {verify!r} must be an integer >= 0")
-    _, span = _interval(start, stop)
-    n_min, n_max, mult = step_counts(start, stop, lo, hi, rates)
-    scheme = getattr(scheme, "value", scheme)
-    result = StabilityLimit(
-        label,
-        None,
-        None,
-        [],
-        scheme,
-        None if extrapolation is None else int(extrapolation),
-        dict(params or {}),
-        theory,
-        parse_step(lo),
-        parse_step(hi),
-        float(rel_tol),
-    )
-    verdicts: dict[int, bool] = {}
 
-    def judge(n: int) -> bool:
-        if n not in verdicts:
-            h = span / n
-            ok, reason = is_stable(h)
-            verdicts[n] = bool(ok)
-            result.evaluations.append((h, bool(ok), str(reason)))
-        return verdicts[n]
 
-    notes = []
-    if judge(n_min):
-        result.largest_stable = span / n_min
-        notes.append(
-            f"stable up to the largest step of the range ({float(span / n_min):.6g} s): "
-            f"the limit is above it"
-        )
-        if n_max != n_min and not judge(n_max):
-            result.smallest_unstable = span / n_max
-            result.monotone = False
-            notes.append(
-                f"non-monotone: the smallest step {float(span / n_max):.6g} s is unstable "
-                f"while the largest is stable"
+class _Bisection:
+    """The state of one search of :func:`stability_limit`: the verdict per step count N (each
+    run once), the result being filled in and its notes."""
+
+    def __init__(self, is_stable, span: Fraction, mult: int, result: StabilityLimit):
+        self.is_stable, self.span, self.mult, self.result = is_stable, span, mult, result
+        self.verdicts: dict[int, bool] = {}
+        self.notes: list[str] = []
+
+    def judge(self, n: int) -> bool:
+        if n not in self.verdicts:
+            h = self.span / n
+            ok, reason = self.is_stable(h)
+            self.verdicts[n] = bool(ok)
+            self.result.evaluations.append((h, bool(ok), str(reason)))
+        return self.verdicts[n]
+
+    def _s(self, n: int) -> str:
+        return f"{float(self.span / n):.6g}"
+
+    def at_an_end(self, n_min: int, n_max: int) -> bool:
+        """Judge the largest and the smallest step; True (the result complete) if the largest is
+        stable or the smallest unstable."""
+        result, span = self.result, self.span
+        if self.judge(n_min):
+            result.largest_stable = span / n_min
+            self.notes.append(
+                f"stable up to the largest step of the range ({self._s(n_min)} s): "
+                f"the limit is above it"
             )
-        result.note = "; ".join(notes)
-        return result
-    result.smallest_unstable = span / n_min
-    if n_max == n_min or not judge(n_max):
-        result.smallest_unstable = span / n_max
-        result.note = (
-            f"unstable down to the smallest step of the range "
-            f"({float(span / n_max):.6g} s): the limit is below it"
-        )
-        return result
-    n_s, n_u = n_max, n_min  # stable at many steps (small H), unstable at few
-    while n_s - n_u > mult and (Fraction(n_s, n_u) - 1) > rel_tol:
-        mid = math.isqrt(n_s * n_u) // mult * mult
-        if mid <= n_u:
-            mid = n_u + mult
-        if mid >= n_s:
-            mid = n_s - mult
-        if judge(mid):
-            n_s = mid
-        else:
-            n_u = mid
-    result.largest_stable, result.smallest_unstable = span / n_s, span / n_u
-    if n_s - n_u == mult and Fraction(n_s, n_u) - 1 > rel_tol:
-        notes.append(
-            f"bracket limited by the time grid: neighbouring steps {float(span / n_s):.6g} "
-            f"and {float(span / n_u):.6g} s (a longer stop time refines it)"
-        )
-    if verify:
-
-        def inside(a: int, b: int) -> list[int]:
-            ns = np.round(np.geomspace(a, b, verify + 2)[1:-1]).astype(int) // mult * mult
-            return sorted({int(n) for n in ns if min(a, b) < n < max(a, b)})
-
-        for n in inside(n_s, n_max):  # below the limit: all should be stable
-            if not judge(n):
+            if n_max != n_min and not self.judge(n_max):
+                result.smallest_unstable = span / n_max
                 result.monotone = False
-                notes.append(
-                    f"non-monotone: {float(span / n):.6g} s is unstable below the stable "
-                    f"{float(span / n_s):.6g} s"
+                self.notes.append(
+                    f"non-monotone: the smallest step {self._s(n_max)} s is unstable "
+                    f"while the largest is stable"
                 )
-        for n in inside(n_u, n_min):  # above it: all should be unstable
-            if judge(n):
-                result.monotone = False
-                notes.append(
-                    f"non-monotone: {float(span / n):.6g} s is stable above the unstable "
-                    f"{float(span / n_u):.6g} s"
+            result.note = "; ".join(self.notes)
+            return True
+        result.smallest_unstable = span / n_min
+        if n_max == n_min or not self.judge(n_max):
+            result.smallest_unstable = span / n_max
+            result.note = (
+                f"unstable down to the smallest step of the range "
+                f"({self._s(n_max)} s): the limit is below it"
+            )
+            return True
+        return False
+
+    def bisect(self, n_s: int, n_u: int) -> tuple[int, int]:
+        """Halve [n_u, n_s] (unstable at few steps, stable at many) in log H; the final bracket."""
+        mult, rel_tol = self.mult, self.result.rel_tol
+        while n_s - n_u > mult and (Fraction(n_s, n_u) - 1) > rel_tol:
+            mid = math.isqrt(n_s * n_u) // mult * mult
+            mid = min(max(mid, n_u + mult), n_s - mult)
+            if self.judge(mid):
+                n_s = mid
+            else:
+                n_u = mid
+        self.result.largest_stable = self.span / n_s
+        self.result.smallest_unstable = self.span / n_u
+        if n_s - n_u == mult and Fraction(n_s, n_u) - 1 > rel_tol:
+            self.notes.append(
+                f"bracket limited by the time grid: neighbouring steps {self._s(n_s)} "
+                f"and {self._s(n_u)} s (a longer stop time refines it)"
+            )
+        return n_s, n_u
+
+    def _inside(self, a: int, b: int, count: int) -> list[int]:
+        ns = np.round(np.geomspace(a, b, count + 2)[1:-1]).astype(int) // self.mult * self.mult
+        return sorted({int(n) for n in ns if min(a, b) < n < max(a, b)})
+
+    def verify(self, n_s: int, n_u: int, n_min: int, n_max: int, count: int) -> None:
+        """``count`` more steps on each side of the bracket; a contradiction clears monotone."""
+        for n in self._inside(n_s, n_max, count):  # below the limit: all should be stable
+            if not self.judge(n):
+                self.result.monotone = False
+                self.notes.append(
+                    f"non-monotone: {self._s(n)} s is unstable below the stable {self._s(n_s)} s"
                 )
-    result.note = "; ".join(notes)
-    return result
+        for n in self._inside(n_u, n_min, count):  # above it: all should be unstable
+            if self.judge(n):
+                self.result.monotone = False
+                self.notes.append(
+                    f"non-monotone: {self._s(n)} s is stable above the unstable {self._s(n_u)} s"
+                )
 
 
 # ------------------------------------------------------------------------------ verdict
@@ -471,29 +483,182 @@ class Verdict:
 _TIME_IN_ERROR = re.compile(r"t = ([-+0-9.eE]+) s")
 
 
-def _select(signals: np.ndarray, names: Sequence[str]) -> list[str]:
+def _not_judged(signals: np.ndarray, pattern: str) -> InputError:
     fields = [f for f in (signals.dtype.names or ()) if f != "time"]
-    out: list[str] = []
+    if any(fnmatch.fnmatchcase(f, pattern) for f in fields):
+        return InputError(f"signal '{pattern}' to judge is not Real: only Real signals are judged")
+    shown = ", ".join(fields[:12]) + (", ..." if len(fields) > 12 else "")
+    return InputError(f"signal '{pattern}' to judge is not recorded (recorded: {shown})")
+
+
+def _select(signals: np.ndarray, names: Sequence[str]) -> list[str]:
+    """The Real fields matching the patterns ``names``, in order, each once."""
+    dtype = signals.dtype
+    real = [f for f in (dtype.names or ()) if f != "time" and dtype[f].kind == "f"]
+    out: dict[str, None] = {}
     for pat in names:
-        hits = [f for f in fields if fnmatch.fnmatchcase(f, pat)]
+        hits = [f for f in real if fnmatch.fnmatchcase(f, pat)]
         if not hits:
-            raise InputError(
-                f"signal '{pat}' to judge is not recorded (recorded: "
-                f"{', '.join(fields[:12])}{', ...' if len(fields) > 12 else ''})"
-            )
-        out.extend(h for h in hits if h not in out)
-    return out
+            raise _not_judged(signals, pat)
+        out.update(dict.fromkeys(hits))
+    return list(out)
 
 
 def _bound_of(bound, name: str) -> float | None:
+    """The bound on |name|: ``bound`` itself, or the smallest value of the patterns it matches."""
     if bound is None:
         return None
     if isinstance(bound, Mapping):
-        for pat, value in bound.items():
-            if fnmatch.fnmatchcase(name, pat):
-                return float(value)
-        return None
+        hits = [float(v) for pat, v in bound.items() if fnmatch.fnmatchcase(name, pat)]
+        return min(hits) if hits else None
     return float(bound)
+
+
+def _error_verdict(signals: np.ndarray | None, error: str) -> Verdict:
+    """A run the master stopped: "non-finite" is a divergence, anything else a failure, at the
+    time the message names (else the last recorded row)."""
+    first = str(error).strip().splitlines()[0] if str(error).strip() else "error"
+    m = _TIME_IN_ERROR.search(first)
+    if m:
+        t_err = float(m.group(1))
+    else:
+        t_err = float(signals["time"][-1]) if signals is not None and len(signals) else None
+    return Verdict("diverged" if "non-finite" in first else "failed", first, t_err)
+
+
+def _first_offence(t: np.ndarray, y: np.ndarray, name: str, b: float | None):
+    """(time, reason) of the first non-finite or out-of-bounds value of one signal, or None."""
+    bad = ~np.isfinite(y)
+    found = []
+    if bad.any():
+        k = int(np.argmax(bad))
+        found.append((float(t[k]), f"{name} is not finite ({y[k]!r}) at t = {t[k]:.6g} s"))
+    if b is not None:
+        over = np.abs(np.where(bad, 0.0, y)) > b
+        if over.any():
+            k = int(np.argmax(over))
+            found.append(
+                (
+                    float(t[k]),
+                    f"|{name}| = {abs(y[k]):.4g} exceeds the bound {b:.4g} at t = {t[k]:.6g} s",
+                )
+            )
+    return min(found, key=lambda c: c[0]) if found else None
+
+
+def _bounds_verdict(signals: np.ndarray, cols: list[str], bound) -> Verdict | None:
+    """Diverged at the earliest non-finite or out-of-bounds value of the judged signals."""
+    t = np.asarray(signals["time"], dtype=float)
+    worst = None
+    for name in cols:
+        cand = _first_offence(
+            t, np.asarray(signals[name], dtype=float), name, _bound_of(bound, name)
+        )
+        if cand is not None and (worst is None or cand[0] < worst[0]):
+            worst = cand
+    return None if worst is None else Verdict("diverged", worst[1], worst[0])
+
+
+def _windows(t: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the first and the last ``window`` fraction of the run's time (of its rows if a
+    time window holds fewer than two)."""
+    t0, t1 = t[0], t[-1]
+    first = t <= t0 + window * (t1 - t0)
+    last = t >= t1 - window * (t1 - t0)
+    if first.sum() < 2 or last.sum() < 2:
+        first = np.zeros(len(t), bool)
+        last = np.zeros(len(t), bool)
+        n = max(2, int(round(window * len(t))))
+        first[:n] = True
+        last[-n:] = True
+    return first, last
+
+
+def _amplitude_ratio(y: np.ndarray, first, last, floor: float) -> tuple[float, float, float]:
+    """(a2 / a1, a1, a2): the amplitudes (max - min)/2 in the first and last window; 0 if the
+    signal settled (to round-off), inf if it grows from rest."""
+    scale = float(np.max(np.abs(y[first])))  # the signal's size at the start
+    a1 = 0.5 * float(y[first].max() - y[first].min())
+    a2 = 0.5 * float(y[last].max() - y[last].min())
+    if a2 == 0.0 or (scale > 0.0 and a2 <= floor * scale):
+        return 0.0, a1, a2
+    if a1 == 0.0 or a1 <= floor * scale:
+        return math.inf, a1, a2
+    return a2 / a1, a1, a2
+
+
+def _divergence_time(t, y, last, window: float, growth_tol: float, floor: float) -> float:
+    """The first time the signal leaves the range of the run's first window/5, widened by the
+    tolerance, for good growth (an oscillation from rest may leave it earlier)."""
+    t0, t1 = t[0], t[-1]
+    ref = t <= t0 + 0.2 * window * (t1 - t0)
+    if ref.sum() < 2:
+        ref = np.zeros(len(t), bool)
+        ref[:2] = True
+    centre = 0.5 * float(y[ref].max() + y[ref].min())
+    a0 = max(0.5 * float(y[ref].max() - y[ref].min()), floor * float(np.max(np.abs(y[ref]))))
+    out = (np.abs(y - centre) > (1.0 + growth_tol) * a0) & ~ref
+    return float(t[int(np.argmax(out))]) if out.any() else float(t[last][0])
+
+
+def _growth_verdict(
+    signals: np.ndarray, cols: list[str], window: float, growth_tol: float, floor: float
+) -> Verdict:
+    """Diverged if the amplitude of a judged signal grows from the first to the last window."""
+    t = np.asarray(signals["time"], dtype=float)
+    if len(t) < 4:
+        return Verdict(
+            "stable",
+            f"bounded: finished at t = {t[-1]:.6g} s with {len(t)} rows (too few to judge growth)",
+        )
+    if not cols:
+        return Verdict(
+            "stable", f"bounded: finished at t = {t[-1]:.6g} s, finite (no growth judged)"
+        )
+    first, last = _windows(t, window)
+    growth_max, culprit = 0.0, None
+    for name in cols:
+        ratio, a1, a2 = _amplitude_ratio(np.asarray(signals[name], dtype=float), first, last, floor)
+        if culprit is None or ratio > growth_max:
+            growth_max, culprit = ratio, (name, a1, a2)
+    name, a1, a2 = culprit
+    pct = f"{100 * window:.0f}%"
+    if growth_max <= 1.0 + growth_tol:
+        return Verdict(
+            "stable",
+            f"bounded: finished at t = {t[-1]:.6g} s, finite; largest amplitude ratio last/first "
+            f"{pct} {growth_max:.4g} ({name}: {a2:.4g} against {a1:.4g})",
+            None,
+            growth_max,
+        )
+    y = np.asarray(signals[name], dtype=float)
+    t_div = _divergence_time(t, y, last, window, growth_tol, floor)
+    return Verdict(
+        "diverged",
+        f"amplitude of {name} grows: {a2:.4g} in the last {pct} against {a1:.4g} "
+        f"in the first (ratio {growth_max:.4g} > {1 + growth_tol:.4g}); it leaves the "
+        f"range of its first {100 * 0.2 * window:.0f}% at t = {t_div:.6g} s",
+        t_div,
+        growth_max,
+    )
+
+
+def _stopped_early(signals: np.ndarray, stop_time: float | None) -> Verdict | None:
+    if stop_time is None:
+        return None
+    T, t_end = float(stop_time), float(signals["time"][-1])
+    if t_end < T - 1e-12 * max(1.0, abs(T)):
+        return Verdict(
+            "failed", f"stopped at t = {t_end:.6g} s before the stop time {T:.6g} s", t_end
+        )
+    return None
+
+
+def _check_growth(window: float, growth_tol: float) -> None:
+    if not (0 < window <= 0.5):
+        raise InputError(f"window {window!r} must be in (0, 0.5]")
+    if not (growth_tol >= 0 and math.isfinite(growth_tol)):
+        raise InputError(f"growth tolerance {growth_tol!r} must be finite and >= 0")
 
 
 def assess_run(
@@ -505,143 +670,56 @@ def assess_run(
     window: float = 0.25,
     growth_tol: float = 0.02,
     floor: float = 1e-9,
+    *,
+    growth: Sequence[str] | None = None,
 ) -> Verdict:
-    """Judge whether one run's response is bounded (see the module docstring).
+    """Judge whether one run's response is bounded (see the module docstring): the one verdict
+    of this project, for a single run, a study's runs and the stability-limit search.
 
     Parameters
     ----------
     signals : structured ndarray or None
         The recorded result (``time`` first, ``instance.variable`` fields), possibly partial.
     names : sequence of str
-        Signals to judge (``fnmatch`` patterns, e.g. ``"mass.*"``).
+        Signals judged for finiteness and bounds (``fnmatch`` patterns, e.g. ``"mass.*"``; only
+        Real signals are judged).
     bound : float or mapping, optional
-        Absolute bound on |signal| (one value, or pattern -> value in the signal's unit); None: no
-        bound (default).
+        Absolute bound on |signal| (one value, or pattern -> value in the signal's unit; a signal
+        matching several patterns has the smallest); None: no bound (default).
     stop_time : float, optional
         T, s: a run whose last row is before T did not finish.
     error : str, optional
-        The master's error message (``CoSimError``), if the run stopped: "non-finite output" is a
-        divergence, anything else a failure.
+        The master's error message (``CoSimError``), if the run stopped: "non-finite" is a
+        divergence, anything else a failure, unless the record shows a non-finite or
+        out-of-bounds value before it (then the run diverged there).
     window : float
-        Fraction of the run in the first and in the last window (default 0.25), in (0, 0.5].
+        Fraction of the run's time in the first and in the last window (default 0.25), in
+        (0, 0.5].
     growth_tol : float
         Relative amplitude growth tolerated between the windows (default 0.02).
     floor : float
         Amplitudes below ``floor`` times the signal's largest magnitude in the first window count
         as settled (default 1e-9), so a response decayed to round-off is not judged by its noise;
         a signal at rest in the first window that moves later is growing (ratio inf).
+    growth : sequence of str, optional
+        Signals judged for amplitude growth (patterns; default: ``names``; empty: none).
 
     Returns
     -------
     Verdict
     """
-    if not (0 < window <= 0.5):
-        raise InputError(f"window {window!r} must be in (0, 0.5]")
-    if not (growth_tol >= 0 and math.isfinite(growth_tol)):
-        raise InputError(f"growth tolerance {growth_tol!r} must be finite and >= 0")
-    if error:
-        first = str(error).strip().splitlines()[0] if str(error).strip() else "error"
-        m = _TIME_IN_ERROR.search(first)
-        t_err = (
-            float(m.group(1))
-            if m
-            else (float(signals["time"][-1]) if signals is not None and len(signals) else None)
-        )
-        if "non-finite" in first:
-            return Verdict("diverged", first, t_err)
-        return Verdict("failed", first, t_err)
+    _check_growth(window, growth_tol)
     if signals is None or len(signals) == 0:
-        return Verdict("failed", "no rows recorded", None)
+        return _error_verdict(signals, error) if error else Verdict("failed", "no rows recorded")
     cols = _select(signals, names)
-    t = np.asarray(signals["time"], dtype=float)
-    # non-finite and out of bounds: the earliest offender
-    worst: tuple[float, str] | None = None
-    for name in cols:
-        y = np.asarray(signals[name], dtype=float)
-        bad = ~np.isfinite(y)
-        if bad.any():
-            k = int(np.argmax(bad))
-            cand = (float(t[k]), f"{name} is not finite ({y[k]!r}) at t = {t[k]:.6g} s")
-            worst = cand if worst is None or cand[0] < worst[0] else worst
-        b = _bound_of(bound, name)
-        if b is not None:
-            over = np.abs(np.where(bad, 0.0, y)) > b
-            if over.any():
-                k = int(np.argmax(over))
-                cand = (
-                    float(t[k]),
-                    f"|{name}| = {abs(y[k]):.4g} exceeds the bound {b:.4g} at t = {t[k]:.6g} s",
-                )
-                worst = cand if worst is None or cand[0] < worst[0] else worst
-    if worst is not None:
-        return Verdict("diverged", worst[1], worst[0])
-    if stop_time is not None:
-        T = float(stop_time)
-        if t[-1] < T - 1e-12 * max(1.0, abs(T)):
-            return Verdict(
-                "failed",
-                f"stopped at t = {t[-1]:.6g} s before the stop time {T:.6g} s",
-                float(t[-1]),
-            )
-    if len(t) < 4:
-        return Verdict(
-            "stable",
-            f"bounded: finished at t = {t[-1]:.6g} s with {len(t)} rows (too few to judge growth)",
-            None,
-            None,
-        )
-    t0, t1 = t[0], t[-1]
-    first = t <= t0 + window * (t1 - t0)
-    last = t >= t1 - window * (t1 - t0)
-    if first.sum() < 2 or last.sum() < 2:
-        first = np.zeros(len(t), bool)
-        last = np.zeros(len(t), bool)
-        n = max(2, int(round(window * len(t))))
-        first[:n] = True
-        last[-n:] = True
-    growth_max, culprit = 0.0, None
-    for name in cols:
-        y = np.asarray(signals[name], dtype=float)
-        scale = float(np.max(np.abs(y[first])))  # the signal's size at the start
-        a1 = 0.5 * float(y[first].max() - y[first].min())
-        a2 = 0.5 * float(y[last].max() - y[last].min())
-        if a2 == 0.0 or (scale > 0.0 and a2 <= floor * scale):
-            ratio = 0.0  # settled (to round-off)
-        elif a1 == 0.0 or a1 <= floor * scale:
-            ratio = math.inf  # grows from rest
-        else:
-            ratio = a2 / a1
-        if culprit is None or ratio > growth_max:
-            growth_max, culprit = ratio, (name, a1, a2, ratio)
-    name, a1, a2, ratio = culprit
-    pct = f"{100 * window:.0f}%"
-    if growth_max > 1.0 + growth_tol:
-        # time of divergence: the signal leaves the range of the run's first window/5, widened by
-        # the tolerance, for good growth (an oscillation from rest may leave it earlier)
-        y = np.asarray(signals[name], dtype=float)
-        ref = t <= t0 + 0.2 * window * (t1 - t0)
-        if ref.sum() < 2:
-            ref = np.zeros(len(t), bool)
-            ref[:2] = True
-        centre = 0.5 * float(y[ref].max() + y[ref].min())
-        a0 = max(0.5 * float(y[ref].max() - y[ref].min()), floor * float(np.max(np.abs(y[ref]))))
-        out = (np.abs(y - centre) > (1.0 + growth_tol) * a0) & ~ref
-        t_div = float(t[int(np.argmax(out))]) if out.any() else float(t[last][0])
-        return Verdict(
-            "diverged",
-            f"amplitude of {name} grows: {a2:.4g} in the last {pct} against {a1:.4g} "
-            f"in the first (ratio {ratio:.4g} > {1 + growth_tol:.4g}); it leaves the "
-            f"range of its first {100 * 0.2 * window:.0f}% at t = {t_div:.6g} s",
-            t_div,
-            ratio,
-        )
-    return Verdict(
-        "stable",
-        f"bounded: finished at t = {t1:.6g} s, finite; largest amplitude ratio last/first "
-        f"{pct} {ratio:.4g} ({name}: {a2:.4g} against {a1:.4g})",
-        None,
-        growth_max,
-    )
+    out = _bounds_verdict(signals, cols, bound)
+    if out is None and error:
+        out = _error_verdict(signals, error)
+    out = out or _stopped_early(signals, stop_time)
+    if out is not None:
+        return out
+    judged = cols if growth is None else _select(signals, growth)
+    return _growth_verdict(signals, judged, window, growth_tol, floor)
 
 
 def divergence_verdict(
@@ -651,3 +729,23 @@ def divergence_verdict(
     and, for a divergence, its time."""
     v = assess_run(signals, names, bound, **kwargs)
     return v.stable, v.reason
+
+
+def study_verdict(
+    signals: np.ndarray | None, spec, error: str | None, stop_time: float | None = None
+) -> Verdict:
+    """:func:`assess_run` with a study's ``[verdict]`` (``VerdictSpec``): every Real output is
+    judged for finiteness and for ``max_abs`` and its ``bounds``, the outputs in ``growth`` for
+    amplitude growth over ``growth_window`` of the run's time with ``growth_tol``."""
+    names = signals.dtype.names if signals is not None else ()
+    real = [n for n in names if n != "time" and signals.dtype[n].kind == "f"]
+    return assess_run(
+        signals,
+        [glob.escape(n) for n in real],
+        {"*": spec.max_abs, **spec.bounds},
+        stop_time,
+        error,
+        spec.growth_window,
+        spec.growth_tol,
+        growth=[glob.escape(n) for n in spec.growth],
+    )
