@@ -6,7 +6,9 @@ best wall time per macro step of each and their ratio (FMI 3.0 / FMI 2.0). The r
 to be equal bit for bit, so both sides do the same model work and differ only in the FMI layer
 (FmuInstance on FMU2Slave against FmuInstance3 on FMU3Slave, fmi2.c against fmi3.c).
 
-    python benchmarks/fmi3_cost.py [--stop-time 3] [--repeats 5]
+    python benchmarks/fmi3_cost.py [--stop-time 3] [--repeats 5] [--quick] [--measurements-dir DIR]
+
+``--quick``: 0.05 s, 1 repeat (a smoke run, not a measurement).
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import record
 
 from orchestration import cosimulate, paper_system
 from orchestration.paper.fmus import build_fmus, fmu_folder
 
-LIMIT = 1.1  # the issue's bound on the ratio
+LIMIT = 1.1  # the target: one macro step through the FMI 3.0 pair within 1.1 of the FMI 2.0 pair
 
 
 def _run(fmu_dir: Path, version: int, stop_time: float):
@@ -36,7 +39,11 @@ def main() -> bool:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop-time", type=float, default=3.0)
     ap.add_argument("--repeats", type=int, default=5)
+    record.add_options(ap)
     args = ap.parse_args()
+    record.check_quick(args)
+    if args.quick:
+        args.stop_time, args.repeats = 0.05, 1
     with tempfile.TemporaryDirectory(prefix="robocosim-bench-") as tmp:
         d = Path(tmp)
         for version in (2, 3):
@@ -56,6 +63,16 @@ def main() -> bool:
     for version in (2, 3):
         print(f"  FMI {version}.0 pair: {best[version] / steps * 1e6:8.1f} us per macro step")
     print(f"  ratio FMI 3.0 / FMI 2.0: {ratio:.3f} (limit {LIMIT}); results bit-identical: {same}")
+    record.write(
+        "fmi3_cost",
+        "One macro step through the FMI 3.0 pair against the FMI 2.0 pair",
+        ["pair", f"best of {args.repeats} (us per macro step)"],
+        [[f"FMI {v}.0", best[v] / steps * 1e6] for v in (2, 3)],
+        [record.Ratio("FMI 3.0 / FMI 2.0", ratio, LIMIT)],
+        args=args,
+        notes=f"The paper's closed loop, Gauss-Seidel, H = 1 ms, {steps} macro steps, the two "
+        f"pairs interleaved; results bit-identical: {same}.",
+    )
     return same and ratio <= LIMIT
 
 

@@ -18,6 +18,7 @@ import math
 import sys
 from pathlib import Path
 
+from orchestration.paper.study import KIND  # the paper's system, its reference and metrics
 from orchestration.study import StudyConfig, prepare, run_study
 from orchestration.study.config import parse_step_list
 
@@ -32,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     cfg = StudyConfig(
+        kind=KIND,
         steps=parse_step_list(args.steps),  # exact fractions: every step fits the stop time
         schemes=["gauss-seidel", "jacobi"],
         extrapolations=[0],

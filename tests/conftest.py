@@ -61,3 +61,13 @@ def analytic_fmus(tmp_path_factory):
     from script_fmus import build_test_fmus
 
     return build_test_fmus(tmp_path_factory.mktemp("analytic_fmus"))
+
+
+#: fixtures that compile C code of the tests (test FMUs, hosts) with gcc
+GCC_FIXTURES = {"leaky", "cf", "c_host"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if GCC_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.gcc)

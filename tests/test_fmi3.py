@@ -273,6 +273,7 @@ def test_fmpy_simulate_fmu_runs_the_fmi3_fmus_twice_in_one_process(fmu_dir, tmp_
 
 
 @linux_gcc
+@pytest.mark.gcc
 def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_dir, tmp_path):
     import fmpy
     from test_fmu_c_host import host_environment

@@ -34,6 +34,7 @@ def host_environment() -> dict[str, str]:
     }
 
 
+@pytest.mark.gcc
 def test_c_host_runs_both_fmus_matches_fmpy_and_exits_cleanly(built_fmus, tmp_path):
     exe = tmp_path / "host"
     subprocess.run(

@@ -307,6 +307,8 @@ def test_c_host_has_no_python_until_the_fmu_loads_it(c_host):
 
 
 @linux_gcc
+@pytest.mark.valgrind
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
 def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(built_fmus, c_host, tmp_path):
     args = _c_host_args(c_host, built_fmus, tmp_path, n_steps=20)

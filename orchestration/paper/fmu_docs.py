@@ -168,7 +168,7 @@ def write_examples(fmu_dir: str | Path, stop_time: float = 2.0) -> list[Path]:
     r = run_sampled(Scenario.paper(), 1e-3, stop_time=stop_time)
     d = Path(fmu_dir)
     t = r["time"]
-    u = [r[f"controller.u{i}"] for i in (1, 2, 3)]
+    u = [r[c] for c in sources_of("plant")]  # the moments u1..u3
     # the plant's rate ports: the slope to the next sample, so that inside each step the plant
     # follows the ramp FMPy interpolates between the samples (and FMPy has a value for every input)
     du = [np.r_[np.diff(x) / np.diff(t), 0.0] if len(t) > 1 else np.zeros_like(x) for x in u]
