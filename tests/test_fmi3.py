@@ -3,6 +3,7 @@ alone and mixed with the FMI 2.0 ones, bit for bit like the FMI 2.0 pair."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import shutil
 import subprocess
@@ -12,8 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import robocosim
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
+from shadow_hosts import check_shadowed_run, run_shadowed
 
 from orchestration import cosimulate, cosimulate_adaptive, paper_system
 from orchestration.errors import FmuFileError, InputError
@@ -272,6 +275,25 @@ def test_fmpy_simulate_fmu_runs_the_fmi3_fmus_twice_in_one_process(fmu_dir, tmp_
     assert r.returncode == 0 and r.stdout.strip() == "done", r.stderr[-2000:]
 
 
+def test_fmi3_fmus_run_their_own_code_not_the_host_modules_of_the_same_names(fmu_dir, tmp_path):
+    """A host whose sys.path has packages plant_src, controller_src, orchestration and pythonfmu
+    that raise on import runs the FMI 3.0 pair as this process (the checkout's packages loaded)
+    runs it, and as the FMI 2.0 pair runs."""
+    from fmpy import simulate_fmu
+
+    names = ("RobotPlant", "CooperativeController")
+    paths = [str(fmu_dir / "fmi3" / f"{n}.fmu") for n in names]
+    out = run_shadowed(paths, tmp_path)
+    check_shadowed_run(out)
+    for name, p in zip(names, paths):
+        column = "F_n" if name == "RobotPlant" else "u1"
+        kw = dict(stop_time=0.05, step_size=1e-3, output_interval=1e-3)
+        expected = simulate_fmu(p, **kw)[column].tolist()
+        assert len(expected) == 51 and any(expected)
+        assert out["rows"][p] == [expected, expected]
+        assert simulate_fmu(str(fmu_dir / f"{name}.fmu"), **kw)[column].tolist() == expected
+
+
 @linux_gcc
 @pytest.mark.gcc
 def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_dir, tmp_path):
@@ -368,3 +390,54 @@ def test_build_refuses_an_unknown_fmi_version(tmp_path):
     )
     assert r.returncode == 2 and "--fmi-version" in r.stderr
     assert not any(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------ studies
+def _paper_system_toml(path: Path, fmu_dir: Path, fmi_version: int) -> Path:
+    """A system file of the paper's system: its FMUs of ``fmi_version``, the parameters
+    paper_system sets (none: the scenario's are the FMUs' defaults), wired by CONNECTIONS."""
+    from orchestration.paper.connections import CONNECTIONS
+
+    system = paper_system(fmu_dir, fmi_version=fmi_version)
+    lines = []
+    for inst in system.instances:
+        lines += ["[[instances]]", f'name = "{inst.name}"', f'fmu = "{inst.fmu}"']
+        if inst.parameters:
+            lines.append("[instances.parameters]")
+            lines += [f"{k} = {v!r}" for k, v in inst.parameters.items()]
+    for source, target in CONNECTIONS:
+        lines += ["[[connections]]", f'from = "{source}"', f'to = "{target}"']
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _study(system_file: Path, out: Path) -> list[dict]:
+    r = robocosim(
+        "study",
+        "--system",
+        str(system_file),
+        "--steps",
+        "1/1000,1/500",
+        "--schemes",
+        "gauss-seidel",
+        "--extrapolation",
+        "0",
+        "--stop-time",
+        "0.2",
+        "--output",
+        str(out),
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    return list(csv.DictReader((out / "runs.csv").open()))
+
+
+def test_step_size_study_over_an_fmi3_system_file_equals_the_fmi2_one(fmu_dir, tmp_path):
+    rows3 = _study(_paper_system_toml(tmp_path / "p3.toml", fmu_dir, 3), tmp_path / "s3")
+    assert [r["step_exact"] for r in rows3] == ["1/1000", "1/500"]
+    assert all(r["status"] == "stable" for r in rows3), [r["reason"] for r in rows3]
+    rows2 = _study(_paper_system_toml(tmp_path / "p2.toml", fmu_dir, 2), tmp_path / "s2")
+    # the finest step is the reference; 1/500 differs from it
+    assert float(rows3[1]["ref_max_output_diff"]) > 0 and rows3[0]["ref_max_output_diff"] == "nan"
+    assert "ref_max_diff.plant.F_n" in rows3[0] and "defect.plant.F_n -> controller.F_n" in rows3[0]
+    values = [k for k in rows3[0] if k not in ("run_id", "wall_time_s", "real_time_factor")]
+    assert [{k: r[k] for k in values} for r in rows3] == [{k: r[k] for k in values} for r in rows2]

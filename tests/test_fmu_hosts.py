@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 from fmpy_helpers import Opened
+from shadow_hosts import check_shadowed_run, run_shadowed
 
 from orchestration.fmi.build import compile_binary
 
@@ -124,41 +125,17 @@ def test_simulate_fmu_three_times_in_a_venv_with_only_fmpy_and_pythonfmu(
 
 
 # ------------------------------------------------------------------ host modules are never used
-_SHADOWED = """
-import json, sys
-from fmpy import simulate_fmu
-rows = {p: [simulate_fmu(p, stop_time=0.05)["F_n" if "Plant" in p else "u1"].tolist()
-            for _ in range(2)] for p in sys.argv[1:]}
-errors = {}
-for name in ("plant_src", "controller_src", "orchestration", "pythonfmu"):
-    try:
-        __import__(name)
-    except ImportError as exc:
-        errors[name] = str(exc)
-print(json.dumps({"rows": rows, "errors": errors,
-                  "loaded": sorted(m for m in sys.modules if m.split(".")[0] in errors)}))
-"""
-
-
 def test_host_modules_of_the_same_names_are_neither_used_nor_touched(built_fmus, tmp_path):
     """A host whose sys.path has packages of the FMUs' names that fail on import."""
-    shadow = tmp_path / "shadow"
-    for name in ("plant_src", "controller_src", "orchestration", "pythonfmu"):
-        (shadow / name).mkdir(parents=True)
-        (shadow / name / "__init__.py").write_text(f"raise ImportError('host copy of {name}')\n")
     paths = [str(built_fmus[n]) for n in ("RobotPlant", "CooperativeController")]
-    env = {**os.environ, "PYTHONPATH": str(shadow)}
-    out = json.loads(_run(sys.executable, _SHADOWED, *paths, cwd=tmp_path, env=env).stdout)
+    out = run_shadowed(paths, tmp_path)
     from fmpy import simulate_fmu
 
     for p in paths:  # the same values as in this process, where the checkout's packages are loaded
-        expected = simulate_fmu(p, stop_time=0.05)["F_n" if "Plant" in p else "u1"].tolist()
+        r = simulate_fmu(p, stop_time=0.05, step_size=1e-3, output_interval=1e-3)
+        expected = r["F_n" if "Plant" in p else "u1"].tolist()
         assert out["rows"][p] == [expected, expected]
-    assert out["errors"] == {
-        n: f"host copy of {n}"
-        for n in ("plant_src", "controller_src", "orchestration", "pythonfmu")
-    }
-    assert out["loaded"] == []  # the FMUs' modules live under private names only
+    check_shadowed_run(out)
 
 
 def _patched(src: Path, dest: Path, member: str, old: bytes, new: bytes) -> Path:
