@@ -3,6 +3,7 @@ co-simulation FMUs (Linux only)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -130,3 +131,12 @@ def leaky_fmu(dest: Path, state: bool = True) -> Path:
         z.writestr("modelDescription.xml", LEAKY_MD.format(state="true" if state else "false"))
         z.write(lib, "binaries/linux64/Leaky.so")
     return fmu
+
+
+def host_environment() -> dict[str, str]:
+    """A plain C process: no Python variables, nothing preloaded (the FMU finds Python itself)."""
+    return {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith("PYTHON") and k not in ("LD_PRELOAD", "LD_LIBRARY_PATH")
+    }

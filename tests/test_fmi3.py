@@ -298,7 +298,7 @@ def test_fmi3_fmus_run_their_own_code_not_the_host_modules_of_the_same_names(fmu
 @pytest.mark.gcc
 def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_dir, tmp_path):
     import fmpy
-    from test_fmu_c_host import host_environment
+    from c_fmus import host_environment
 
     from orchestration.paper.sampled import run_sampled
     from orchestration.paper.scenario import Scenario

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -11,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from c_fmus import host_environment
 from fmpy import extract, read_model_description
 
 from orchestration.paper.sampled import run_sampled
@@ -23,15 +23,6 @@ STEP = Fraction(1, 1000)
 pytestmark = pytest.mark.skipif(
     shutil.which("gcc") is None or not sys.platform.startswith("linux"), reason="needs gcc on Linux"
 )
-
-
-def host_environment() -> dict[str, str]:
-    """A plain C process: no Python variables, nothing preloaded (the FMU finds Python itself)."""
-    return {
-        k: v
-        for k, v in os.environ.items()
-        if not k.startswith("PYTHON") and k not in ("LD_PRELOAD", "LD_LIBRARY_PATH")
-    }
 
 
 @pytest.mark.gcc

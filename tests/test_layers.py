@@ -59,3 +59,17 @@ def test_functions_are_short_and_simple(package):
     files = sorted(base.glob("*.py")) if package == "." else sorted((base / package).rglob("*.py"))
     offenders = _offenders([f for f in files if "__pycache__" not in f.parts])
     assert not offenders, "\n".join(offenders)
+
+
+def test_no_test_module_imports_another():
+    """Shared fixtures live in conftest.py, shared helpers in modules that are not test modules."""
+    imports = []
+    for f in sorted((ROOT / "tests").glob("test_*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            imports += [f"{f.name}: {n}" for n in names if n.split(".")[0].startswith("test_")]
+    assert not imports, "\n".join(imports)
