@@ -9,7 +9,7 @@ every output recorded at every communication point into a preallocated array):
   types, arguments already of the exact ctypes types), the floor for any master on FMPy;
 * ``in-process``: the same loop on the two slave classes called directly (no FMI at all).
 
-Targets (issue 4): master / raw FMPy <= 1.15, master / in-process <= 1.5, real-time factor of the
+Targets: master / raw FMPy <= 1.05 (the master's structure costs nothing over a hand-written loop), master / in-process <= 1.5, real-time factor of the
 80 s scenario >= 10. The short loops run in interleaved rounds; the ratios are the medians of the
 ratios within a round (robust to the machine's speed changing between rounds), beside the ratio of
 the best times. With ``--full`` the 80 s scenario is run ``--repeat`` times and every run is
@@ -242,7 +242,7 @@ def main() -> None:
             )
         print(
             f"  master / raw FMPy   = {r_raw:.3f} (median over rounds; of the bests "
-            f"{us['master'] / us['raw FMPy']:.3f})   target <= 1.15"
+            f"{us['master'] / us['raw FMPy']:.3f})   target <= 1.05"
         )
         print(
             f"  master / in-process = {r_in:.3f} (median over rounds; of the bests "
@@ -295,7 +295,7 @@ def report(args, us, r_raw, r_in, factors, full_rows) -> None:
         record.Ratio(
             "master / raw FMPy, median of the per-round ratios",
             r_raw,
-            1.15,
+            1.05,
             note=f"of the bests {us['master'] / us['raw FMPy']:.3f}",
         ),
         record.Ratio(

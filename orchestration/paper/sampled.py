@@ -1,6 +1,6 @@
 """The sampled closed loop run in-process on the model classes (no FMI), Gauss-Seidel order.
 
-This is the computation the FMU adapters (issue 3) are to reproduce bit for bit, without the FMI
+This is the computation the FMU adapters are to reproduce bit for bit, without the FMI
 layer: the plant integrates over each communication step [t_n, t_n+1] under the held moments u_n;
 the controller then samples the plant's outputs at t_n+1 and steps (``controller_src.sampled``). It serves as the reference for bit-identity
 tests of the FMUs and as the "no FMI" side of the overhead benchmarks.

@@ -1,4 +1,4 @@
-"""Step-size sensitivity studies on the master's public API (issue 6).
+"""Step-size sensitivity studies on the master's public API.
 
 A study sweeps the communication step, the coupling scheme, the input extrapolation order and any
 FMU parameter, each combination an independent co-simulation run in a worker process (locally, or
