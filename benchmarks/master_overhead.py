@@ -12,7 +12,8 @@ every output recorded at every communication point into a preallocated array):
 Targets: master / raw FMPy <= 1.05 (the master's structure costs next to nothing over a
 hand-written loop), master / in-process <= 1.5, real-time factor of the 80 s scenario >= 10.
 The short loops run in interleaved rounds; the ratios are the medians of the ratios within a
-round (robust to the machine's speed changing between rounds), beside the ratio of the best times. With ``--full`` the 80 s scenario is run ``--repeat`` times and every run is
+round (robust to the machine's speed changing between rounds), beside the ratio of the best times.
+With ``--full`` the 80 s scenario is run ``--repeat`` times and every run is
 reported beside two gauges of the machine's speed measured just before it: the in-process loop and
 one raw FMI call (3-4 us on a machine as fast as the issue's budget assumes).
 
