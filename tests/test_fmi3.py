@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import re
 import shutil
 import subprocess
 import sys
@@ -294,16 +295,12 @@ def test_fmi3_fmus_run_their_own_code_not_the_host_modules_of_the_same_names(fmu
         assert simulate_fmu(str(fmu_dir / f"{name}.fmu"), **kw)[column].tolist() == expected
 
 
-@linux_gcc
-@pytest.mark.gcc
-def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_dir, tmp_path):
+@pytest.fixture(scope="module")
+def host3(tmp_path_factory) -> Path:
+    """tests/c_host/host3.c compiled: a C host of the FMI 3.0 pair, no libpython linked."""
     import fmpy
-    from c_fmus import host_environment
 
-    from orchestration.paper.sampled import run_sampled
-    from orchestration.paper.scenario import Scenario
-
-    exe = tmp_path / "host3"
+    exe = tmp_path_factory.mktemp("host3") / "host3"
     include = Path(fmpy.__file__).parent / "c-code"
     subprocess.run(
         [
@@ -318,9 +315,16 @@ def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_d
         ],
         check=True,
     )
+    return exe
+
+
+def _host3_args(
+    exe: Path, fmus: dict, tmp_path: Path, n_steps: int, plant_token: str | None = None
+) -> list[str]:
+    """host3's command line for the plant and controller at ``fmus`` (name -> path), unzipped in
+    ``tmp_path``; ``plant_token`` replaces the plant's instantiation token."""
     dirs, tokens, vr, outs, ins = {}, {}, {}, {}, {}
-    for name in ("RobotPlant", "CooperativeController"):
-        path = fmu_dir / "fmi3" / f"{name}.fmu"
+    for name, path in fmus.items():
         md = read_model_description(str(path))
         dirs[name] = extract(str(path), unzipdir=str(tmp_path / name))
         tokens[name] = md.instantiationToken
@@ -328,35 +332,277 @@ def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(fmu_d
         outs[name] = [v.name for v in md.modelVariables if v.causality == "output"]
         ins[name] = [v.name for v in md.modelVariables if v.causality == "input"]
     pout, cin = outs["RobotPlant"], ins["CooperativeController"]
-    n_steps = 200
+    return [
+        str(exe),
+        dirs["RobotPlant"],
+        plant_token or tokens["RobotPlant"],
+        dirs["CooperativeController"],
+        tokens["CooperativeController"],
+        str(n_steps),
+        "1000",
+        ",".join(str(vr["RobotPlant"][x]) for x in pout),
+        ",".join(str(pout.index(x)) for x in cin),
+        ",".join(str(vr["CooperativeController"][x]) for x in cin),
+        ",".join(str(vr["CooperativeController"][f"u{i}"]) for i in (1, 2, 3)),
+        ",".join(str(vr["RobotPlant"][f"u{i}"]) for i in (1, 2, 3)),
+    ]
 
-    def args(plant_token, n):
-        return [
-            str(exe),
-            dirs["RobotPlant"],
-            plant_token,
-            dirs["CooperativeController"],
-            tokens["CooperativeController"],
-            str(n),
-            "1000",
-            ",".join(str(vr["RobotPlant"][x]) for x in pout),
-            ",".join(str(pout.index(x)) for x in cin),
-            ",".join(str(vr["CooperativeController"][x]) for x in cin),
-            ",".join(str(vr["CooperativeController"][f"u{i}"]) for i in (1, 2, 3)),
-            ",".join(str(vr["RobotPlant"][f"u{i}"]) for i in (1, 2, 3)),
-        ]
 
-    run = dict(capture_output=True, text=True, env=host_environment(), timeout=300, cwd=tmp_path)
-    r = subprocess.run(args(tokens["RobotPlant"], n_steps), **run)
-    assert r.returncode == 0, r.stderr[-2000:]
-    rows = np.array([[float(v) for v in line.split(",")] for line in r.stdout.splitlines()])
+def _fmi3_pair(fmu_dir: Path) -> dict[str, Path]:
+    return {n: fmu_dir / "fmi3" / f"{n}.fmu" for n in ("RobotPlant", "CooperativeController")}
+
+
+@linux_gcc
+@pytest.mark.gcc
+def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(
+    fmu_dir, host3, tmp_path
+):
     from fractions import Fraction
 
+    from c_fmus import host_environment
+
+    from orchestration.paper.sampled import run_sampled
+    from orchestration.paper.scenario import Scenario
+
+    n_steps = 200
+    run = dict(capture_output=True, text=True, env=host_environment(), timeout=300, cwd=tmp_path)
+    args = _host3_args(host3, _fmi3_pair(fmu_dir), tmp_path, n_steps)
+    r = subprocess.run(args, **run)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = np.array([[float(v) for v in line.split(",")] for line in r.stdout.splitlines()])
+    pout = [
+        v.name
+        for v in read_model_description(str(_fmi3_pair(fmu_dir)["RobotPlant"])).modelVariables
+        if v.causality == "output"
+    ]
     ref = run_sampled(Scenario.paper(), Fraction(1, 1000), stop_time=n_steps / 1000)
     expected = np.column_stack([ref[f"plant.{n}"] for n in pout])[1:]
     assert np.array_equal(rows, expected)
-    r = subprocess.run(args("{not-this-build}", 0), **run)
+    args = _host3_args(host3, _fmi3_pair(fmu_dir), tmp_path / "t", 0, "{not-this-build}")
+    r = subprocess.run(args, **run)
     assert r.returncode == 5 and "instantiationToken {not-this-build} does not match" in r.stderr
+
+
+@linux_gcc
+@pytest.mark.gcc
+def test_host3_has_no_python_until_the_fmu_loads_it(host3):
+    r = subprocess.run(["ldd", str(host3)], capture_output=True, text=True, check=True)
+    assert "python" not in r.stdout
+
+
+@linux_gcc
+@pytest.mark.gcc
+@pytest.mark.valgrind
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+def test_host3_under_valgrind_no_invalid_access_in_the_fmi3_fmu_libraries(fmu_dir, host3, tmp_path):
+    from c_fmus import host_environment
+
+    args = _host3_args(host3, _fmi3_pair(fmu_dir), tmp_path, n_steps=20)
+    # PYTHONMALLOC=malloc: valgrind cannot follow CPython's own allocator
+    env = {**host_environment(), "PYTHONMALLOC": "malloc"}
+    r = subprocess.run(
+        ["valgrind", "--error-exitcode=0", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "ERROR SUMMARY" in r.stderr and len(r.stdout.splitlines()) == 20
+    blocks = re.split(r"==\d+== \n", r.stderr)
+    bad = [
+        b
+        for b in blocks
+        if re.search(r"Invalid (read|write|free)", b) and "binaries/x86_64-linux" in b
+    ]
+    assert bad == [], "\n".join(bad)[:3000]
+
+
+def _rebinarized3(src: Path, dest: Path, tmp_path: Path, **python) -> Path:
+    """A copy of the FMI 3.0 FMU whose binary looks for another Python (``python_config``
+    entries), with the same instantiation token."""
+    from orchestration.fmi.build import compile_binary
+
+    md = read_model_description(str(src))
+    ident = md.coSimulation.modelIdentifier
+    lib = compile_binary(
+        tmp_path / f"{ident}.so", md.instantiationToken, ident, python=python, source="fmi3.c"
+    )
+    member = f"binaries/x86_64-linux/{ident}.so"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        assert member in zin.namelist()
+        for item in zin.infolist():
+            data = lib.read_bytes() if item.filename == member else zin.read(item.filename)
+            zout.writestr(item, data)
+    return dest
+
+
+@linux_gcc
+@pytest.mark.gcc
+def test_host3_without_the_python_library_gets_a_clear_message(fmu_dir, host3, tmp_path):
+    from c_fmus import host_environment
+
+    plant = _rebinarized3(
+        fmu_dir / "fmi3" / "RobotPlant.fmu",
+        tmp_path / "RobotPlant.fmu",
+        tmp_path,
+        libpython="/nonexistent/libpython3.11.so.1.0",
+        soname="libpython3.11-missing.so.1.0",
+    )
+    fmus = {**_fmi3_pair(fmu_dir), "RobotPlant": plant}
+    r = subprocess.run(
+        _host3_args(host3, fmus, tmp_path / "u", 5),
+        capture_output=True,
+        text=True,
+        env=host_environment(),
+        timeout=120,
+    )
+    assert r.returncode == 5, r.stderr  # host3's "plant refused" with a message, not a crash
+    assert "this FMU needs the shared library of Python 3.11 and found none" in r.stderr
+    assert "/nonexistent/libpython3.11.so.1.0" in r.stderr and "libpython3.11-missing" in r.stderr
+
+
+@linux_gcc
+def test_fmi3_fmu_for_another_python_is_refused_in_one_line(fmu_dir, tmp_path):
+    plant = fmu_dir / "fmi3" / "RobotPlant.fmu"
+    bad = _rebinarized3(plant, tmp_path / "RobotPlant.fmu", tmp_path, version="3.10")
+    system_file = _paper_system_toml(tmp_path / "p3.toml", fmu_dir, 3)
+    text = system_file.read_text()
+    assert f'fmu = "{plant}"' in text
+    system_file.write_text(text.replace(f'fmu = "{plant}"', f'fmu = "{bad}"'))
+    r = robocosim(
+        "run",
+        "--system",
+        str(system_file),
+        "--stop-time",
+        "0.01",
+        "--no-figures",
+        "--output",
+        str(tmp_path / "out"),
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip()
+    assert "\n" not in line and "instance 'plant'" in line
+    assert "this FMU was built for Python 3.10, the host process runs Python 3.11" in line
+
+
+def _patched(src: Path, dest: Path, member: str, old: bytes, new: bytes) -> Path:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == member:
+                assert old in data
+                data = data.replace(old, new)
+            zout.writestr(item, data)
+    return dest
+
+
+class _Opened3:
+    """An instantiated FMI 3.0 FMU (FMPy) with name -> value reference map."""
+
+    def __init__(self, path: Path, instance_name: str) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        md = read_model_description(str(path))
+        self.dir = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.fmu = FMU3Slave(
+            guid=md.instantiationToken,
+            unzipDirectory=self.dir,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        self.fmu.instantiate()
+
+    def get(self, names):
+        return self.fmu.getFloat64([self.vr[n] for n in names])
+
+    def close(self) -> None:
+        if self.fmu is not None:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+            self.fmu = None
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def test_each_fmi3_fmu_runs_the_code_it_carries_side_by_side(fmu_dir, tmp_path):
+    """A changed module inside a copy of the FMI 3.0 plant (the default Ke doubled) takes effect
+    in this process, where the checkout's plant_src is imported, and the original FMU,
+    instantiated at the same time, keeps its own code."""
+    import plant_src.model
+
+    src = fmu_dir / "fmi3" / "RobotPlant.fmu"
+    changed = _patched(
+        src,
+        tmp_path / "RobotPlant.fmu",
+        "resources/plant_src/model.py",
+        b'"Ke",\n        1.0e4,',
+        b'"Ke",\n        2.0e4,',
+    )
+    a = _Opened3(src, "original")
+    b = None
+    try:
+        b = _Opened3(changed, "changed")
+        for o in (a, b):
+            o.fmu.enterInitializationMode(startTime=0.0, stopTime=0.01)
+            o.fmu.exitInitializationMode()
+        assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
+        for k in range(5):  # interleaved steps of both
+            for o in (a, b):
+                o.fmu.doStep(k * 1e-3, 1e-3)
+        assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
+        fa, fb = a.get(["F_n"]), b.get(["F_n"])
+        assert fa != fb  # the stiffer surface pushes back differently
+    finally:
+        a.close()
+        if b is not None:
+            b.close()
+    assert (
+        "site-packages" not in plant_src.model.__file__
+        and "resources" not in plant_src.model.__file__
+    )
+
+
+#: the FMI 3.0 co-simulation functions a host calls (all of them must be exported)
+FMI3_CS_FUNCTIONS = """fmi3GetVersion fmi3SetDebugLogging fmi3InstantiateCoSimulation
+fmi3FreeInstance fmi3EnterInitializationMode fmi3ExitInitializationMode fmi3Terminate fmi3Reset
+fmi3GetFloat64 fmi3SetFloat64 fmi3GetInt32 fmi3SetInt32 fmi3GetBoolean fmi3SetBoolean
+fmi3GetString fmi3SetString fmi3GetFMUState fmi3SetFMUState fmi3FreeFMUState
+fmi3SerializedFMUStateSize fmi3SerializeFMUState fmi3DeserializeFMUState fmi3EnterStepMode
+fmi3DoStep fmi3GetOutputDerivatives fmi3EnterEventMode fmi3EnterConfigurationMode
+fmi3ExitConfigurationMode fmi3GetDirectionalDerivative""".split()
+
+
+def _fmi3_header_functions() -> set[str]:
+    """Every function of the FMI 3.0 standard, from FMPy's copy of fmi3Functions.h."""
+    import fmpy
+
+    header = (Path(fmpy.__file__).parent / "c-code" / "fmi3Functions.h").read_text()
+    return set(re.findall(r"#define (fmi3\w+)\s+fmi3FullName\(\1\)", header))
+
+
+@pytest.mark.skipif(shutil.which("nm") is None, reason="needs nm")
+@pytest.mark.parametrize("name", ["RobotPlant", "CooperativeController"])
+def test_the_fmi3_binary_exports_the_fmi3_functions_and_nothing_of_python(fmu_dir, tmp_path, name):
+    with zipfile.ZipFile(fmu_dir / "fmi3" / f"{name}.fmu") as z:
+        lib = tmp_path / f"{name}.so"
+        lib.write_bytes(z.read(f"binaries/x86_64-linux/{name}.so"))
+    defined = subprocess.run(
+        ["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True, check=True
+    ).stdout.split()
+    exported = {n for n in defined if n.startswith("fmi3")}
+    assert set(FMI3_CS_FUNCTIONS) <= exported, sorted(set(FMI3_CS_FUNCTIONS) - exported)
+    standard = _fmi3_header_functions()
+    assert len(standard) > 70 and set(FMI3_CS_FUNCTIONS) <= standard
+    assert exported == standard  # the whole API (model exchange ones refuse), nothing else
+    assert not [n for n in defined if n.startswith(("Py", "_Py"))]  # no Python defined
+    undefined = subprocess.run(
+        ["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True, check=True
+    ).stdout
+    assert "Py" not in undefined  # Python is looked up at run time, not linked
 
 
 # ------------------------------------------------------------------ SSP, inspect, build options
