@@ -64,7 +64,7 @@ def analytic_fmus(tmp_path_factory):
 
 
 #: fixtures that compile C code of the tests (test FMUs, hosts) with gcc
-GCC_FIXTURES = {"leaky", "cf", "c_host"}
+GCC_FIXTURES = {"leaky", "cf", "c_host", "host3"}
 
 
 def pytest_collection_modifyitems(config, items):
