@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cli_helpers import robocosim
 
 from orchestration.paper.figures import (
     INSET_LABEL,
@@ -299,3 +300,39 @@ def test_a_failure_in_the_child_process_is_reported(tmp_path, monkeypatch):
     monkeypatch.setitem(figures._FIGURES, "control_components", (broken, size))
     with pytest.raises(RuntimeError, match="ValueError: cannot draw this"):
         write_figures(_signals(), tmp_path, processes=2)
+
+
+def test_weights_figure_shows_every_weight_of_each_network():
+    """The paper's Fig. 12: the individual weights, from the reference run's states."""
+    from controller_src import CooperativeController
+    from orchestration.paper.figures import WEIGHT_NETWORKS, build_weights_figure
+    from orchestration.paper.monolithic import run_monolithic
+    from orchestration.paper.scenario import Scenario
+
+    sc = Scenario.paper("default", stop_time=1.0)
+    res = run_monolithic(sc, output_interval=0.01)
+    names = CooperativeController(sc.controller).state_names()
+    w = res.states[:, -len(names) :]
+    weights = {n: w[:, k] for k, n in enumerate(names)}
+    fig = build_weights_figure(res.signals["time"], weights, "title", "caption line")
+    axes = fig.axes
+    assert len(axes) == len(WEIGHT_NETWORKS) == 3
+    for ax, (prefix, _) in zip(axes, WEIGHT_NETWORKS):
+        mine = [n for n in names if n.startswith(prefix)]
+        assert len(ax.get_lines()) == len(mine) == 15
+        assert f"{len(mine)} weights" in ax.get_title() and ax.get_ylabel() == "weight [-]"
+        assert ax.get_legend() is None
+        # each line is the weight itself (its envelope keeps every value of this short run)
+        finals = sorted(line.get_ydata()[-1] for line in ax.get_lines())
+        assert finals == sorted(weights[n][-1] for n in mine)
+        assert any(abs(v) > 1e-3 for v in finals)  # the networks have learnt something
+    assert axes[-1].get_xlabel() == "time [s]"
+    assert fig._suptitle.get_text() == "title" and fig._supxlabel.get_text() == "caption line"
+    with pytest.raises(KeyError, match="W_n_"):
+        build_weights_figure(res.signals["time"], {n: weights[n] for n in names[:30]})
+
+
+def test_reference_writes_the_weights_figure(tmp_path):
+    r = robocosim("reference", "--stop-time", "0.5", "--output", str(tmp_path / "ref"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "ref" / "figures" / "weights_individual.png").is_file()

@@ -90,6 +90,8 @@ def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path
         figure_format=args.figure_format,
         shown_as=out,
     )
+    if not args.no_figures and len(result.signals) > 1:
+        written.append(_weights_figure(result, scenario, metadata, folder.path, args.figure_format))
     folder.commit()
     print(
         f"done in {wall:.1f} s ({result.info['nfev']} evaluations); wrote {len(written)} files "
@@ -97,3 +99,22 @@ def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path
     )
     print(format_metrics(metrics))
     return 0
+
+
+def _weights_figure(result, scenario, metadata: dict, out: Path, fmt: str) -> Path:
+    """The individual weights (the paper's Fig. 12), from the reference run's states: the
+    controller's weights are its state, which only the monolithic run records."""
+    from controller_src import CooperativeController
+    from orchestration.paper.figures import caption_from_metadata, write_weights_figure
+
+    names = CooperativeController(scenario.controller).state_names()
+    w = result.states[:, -len(names) :]
+    weights = {n: w[:, k] for k, n in enumerate(names)}
+    return write_weights_figure(
+        result.signals["time"],
+        weights,
+        out / "figures",
+        metadata.get("title", ""),
+        caption_from_metadata(metadata),
+        fmt,
+    )

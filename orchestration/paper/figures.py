@@ -550,3 +550,56 @@ def _join(pid: int, read_end: int) -> str:
         message = f.read().decode(errors="replace")
     _, status = os.waitpid(pid, 0)
     return message or (f"status {status}" if status != 0 else "")
+
+
+#: the three networks of the weights figure: state-name prefix, panel title
+WEIGHT_NETWORKS = (
+    ("W_tau1_", "tangential network 1, W_tau1"),
+    ("W_tau2_", "tangential network 2, W_tau2"),
+    ("W_n_", "normal network, W_n"),
+)
+
+
+def build_weights_figure(t: np.ndarray, weights: dict[str, np.ndarray], title="", caption=""):
+    """The paper's Fig. 12: every output weight of the three networks over time, one panel per
+    network. ``weights`` maps the controller's state names (``W_tau1_0`` ...) to their values at
+    ``t``; the FMUs keep the weights as internal state, so they come from the reference run."""
+    from matplotlib.figure import Figure
+
+    size = (8, 7)
+    fig = Figure(figsize=size, dpi=DPI)
+    axes = fig.subplots(len(WEIGHT_NETWORKS), 1, sharex=True)
+    for ax, (prefix, name) in zip(axes, WEIGHT_NETWORKS):
+        names = [n for n in weights if n.startswith(prefix)]
+        if not names:
+            raise KeyError(f"no weights {prefix}* for the weights figure")
+        for n in names:
+            ax.plot(*envelope(t, weights[n]), "-", lw=0.8)
+        ax.set_title(f"{name}: {len(names)} weights", fontsize="small")
+        ax.set_ylabel("weight [-]")
+        ax.grid(True, alpha=0.3)
+        ax.locator_params(nbins=6)
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, y=1 - 0.12 / size[1], va="top")
+    if caption:
+        fig.supxlabel(caption, y=0.06 / size[1], va="bottom", fontsize="x-small")
+    _layout(fig, bool(title), bool(caption))
+    return fig
+
+
+def write_weights_figure(
+    t: np.ndarray,
+    weights: dict[str, np.ndarray],
+    out_dir: str | pathlib.Path,
+    title: str = "",
+    caption: str = "",
+    fmt: str = "png",
+) -> pathlib.Path:
+    """Write ``weights_individual.<fmt>`` (:func:`build_weights_figure`) into ``out_dir``."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"weights_individual.{fmt}"
+    extra = {"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}
+    build_weights_figure(t, weights, title, caption).savefig(path, dpi=DPI, **extra)
+    return path
