@@ -42,7 +42,8 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["parameters"]["controller"]["w_delta"] == 0.0
     assert meta["parameters"]["plant"]["mu"] == 0.2
-    assert len(list((out / "figures").glob("*.png"))) == 9
+    figures = {p.stem for p in (out / "figures").glob("*.png")}
+    assert len(figures) == 10 and "weights_individual" in figures  # 9 + Fig. 12 (the reference)
     assert "outputs in " in r.stdout and "results.csv" in r.stdout
 
 
