@@ -348,26 +348,28 @@ class FmuInstance:
 
         return step
 
-    def get_state(self, time: float | None = None) -> fmi2FMUstate:
-        """fmi2GetFMUstate: a new saved state (free it with :meth:`free_state`)."""
-        state = fmi2FMUstate()
-        self._check(
-            self.fmu._functions["fmi2GetFMUstate"](self._component, ctypes.byref(state)),
-            "fmi2GetFMUstate",
-            time,
-        )
+    #: the FMU-state calls and their state type (FMI 3.0: :class:`FmuInstance3` has its own)
+    _STATE_CALLS = ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate")
+    _STATE_TYPE = fmi2FMUstate
+
+    def get_state(self, time: float | None = None):
+        """fmi2GetFMUstate (fmi3GetFMUState): a new saved state (free it with
+        :meth:`free_state`)."""
+        state = self._STATE_TYPE()
+        call = self._STATE_CALLS[0]
+        self._check(self.fmu._functions[call](self._component, ctypes.byref(state)), call, time)
         return state
 
-    def set_state(self, state: fmi2FMUstate, time: float | None = None) -> None:
-        """fmi2SetFMUstate: restore a saved state."""
-        self._check(
-            self.fmu._functions["fmi2SetFMUstate"](self._component, state), "fmi2SetFMUstate", time
-        )
+    def set_state(self, state, time: float | None = None) -> None:
+        """fmi2SetFMUstate (fmi3SetFMUState): restore a saved state."""
+        call = self._STATE_CALLS[1]
+        self._check(self.fmu._functions[call](self._component, state), call, time)
 
-    def free_state(self, state: fmi2FMUstate) -> None:
-        """fmi2FreeFMUstate (status ignored: nothing is left to do about a failure)."""
+    def free_state(self, state) -> None:
+        """fmi2FreeFMUstate (fmi3FreeFMUState); status ignored: nothing is left to do about a
+        failure."""
         if self.fmu is not None and state:
-            self.fmu._functions["fmi2FreeFMUstate"](self._component, ctypes.byref(state))
+            self.fmu._functions[self._STATE_CALLS[2]](self._component, ctypes.byref(state))
 
     def terminated(self) -> bool:
         """fmi2GetBooleanStatus(fmi2Terminated), after a step returned fmi2Discard (False if the FMU

@@ -291,26 +291,8 @@ class FmuInstance3(FmuInstance):
         return step
 
     # ------------------------------------------------------------------ rollback
-    def get_state(self, time: float | None = None) -> fmi3FMUState:
-        """fmi3GetFMUState: a new saved state (free it with :meth:`free_state`)."""
-        state = fmi3FMUState()
-        self._check(
-            self.fmu._functions["fmi3GetFMUState"](self._component, ctypes.byref(state)),
-            "fmi3GetFMUState",
-            time,
-        )
-        return state
-
-    def set_state(self, state: fmi3FMUState, time: float | None = None) -> None:
-        """fmi3SetFMUState: restore a saved state."""
-        self._check(
-            self.fmu._functions["fmi3SetFMUState"](self._component, state), "fmi3SetFMUState", time
-        )
-
-    def free_state(self, state: fmi3FMUState) -> None:
-        """fmi3FreeFMUState (status ignored: nothing is left to do about a failure)."""
-        if self.fmu is not None and state:
-            self.fmu._functions["fmi3FreeFMUState"](self._component, ctypes.byref(state))
+    _STATE_CALLS = ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
+    _STATE_TYPE = fmi3FMUState
 
     def terminated(self) -> bool:
         """terminateSimulation of the last fmi3DoStep that did not return OK."""
