@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from contextlib import nullcontext
 
 import numpy as np
@@ -133,15 +134,17 @@ print(status, ' '.join(m for m in ('scipy', 'matplotlib', 'tqdm') if m in sys.mo
 
 
 @pytest.mark.parametrize(
-    "extra,imported",
+    "extra,imported,figures",
     [
-        (["--no-figures"], ""),
-        (["--record", "plant.F_n"], ""),  # not the paper's columns: no figures to draw
-        ([], "matplotlib"),  # the figures, and only they, need matplotlib
+        (["--no-figures"], "", False),
+        (["--record", "plant.F_n"], "", False),  # not the paper's columns: no figures to draw
+        # the figures, and only they, need matplotlib: on Linux only the painter processes
+        # import it, forked before the run
+        ([], "" if sys.platform.startswith("linux") else "matplotlib", True),
     ],
 )
 def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
-    tmp_path, built_fmus, extra, imported
+    tmp_path, built_fmus, extra, imported, figures
 ):
     import subprocess
     import sys
@@ -168,7 +171,7 @@ def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
     assert r.returncode == 0, r.stderr
     status, _, modules = r.stdout.strip().splitlines()[-1].partition(" ")
     assert status == "0" and modules == imported
-    assert (tmp_path / "res" / "figures").is_dir() == bool(imported)
+    assert (tmp_path / "res" / "figures").is_dir() == figures
 
 
 # ---------------------------------------------------------------------- one subcommand per mode

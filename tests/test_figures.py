@@ -3,6 +3,10 @@ the start-up transient), the min/max envelope."""
 
 from __future__ import annotations
 
+import os
+import signal
+import time
+
 import numpy as np
 import pytest
 from cli_helpers import robocosim
@@ -15,6 +19,7 @@ from orchestration.paper.figures import (
     caption_from_metadata,
     envelope,
     panels,
+    start_painters,
     thin_path,
     write_figures,
 )
@@ -296,10 +301,72 @@ def test_a_failure_in_the_child_process_is_reported(tmp_path, monkeypatch):
     def broken(fig, t, s):
         raise ValueError("cannot draw this")
 
-    size = figures._FIGURES["control_components"][1]
-    monkeypatch.setitem(figures._FIGURES, "control_components", (broken, size))
+    _, size, grid = figures._FIGURES["control_components"]
+    monkeypatch.setitem(figures._FIGURES, "control_components", (broken, size, grid))
     with pytest.raises(RuntimeError, match="ValueError: cannot draw this"):
         write_figures(_signals(), tmp_path, processes=2)
+    # the same from painters started before (they draw with the code they were forked with)
+    with pytest.raises(RuntimeError, match="ValueError: cannot draw this"):
+        write_figures(_signals(), tmp_path / "p", painters=start_painters())
+
+
+def _bytes(paths) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in paths}
+
+
+def test_painters_draw_the_same_files_as_this_process(tmp_path):
+    """Figures made ahead in painters (axes and ticks before the data) are byte for byte those
+    drawn here from nothing."""
+    here = write_figures(_signals(2000), tmp_path / "here", title="t", caption=CAPTION)
+    calls = []
+    painters = start_painters()
+    there = write_figures(
+        _signals(2000),
+        tmp_path / "there",
+        title="t",
+        caption=CAPTION,
+        painters=painters,
+        meanwhile=lambda: calls.append(1),
+    )
+    assert calls == [1]
+    assert [p.name for p in there] == FILES
+    assert _bytes(there) == _bytes(here)
+    assert all(w.pid is None for w in painters)  # waited for
+
+
+@pytest.mark.parametrize("when", ["before its job", "during its job"])
+def test_the_share_of_a_killed_painter_is_drawn_here(tmp_path, monkeypatch, when):
+    import orchestration.paper.figures as figures
+
+    parent = os.getpid()
+
+    def slow_in_a_painter(draw):
+        def drawn(axes, t, s):
+            if os.getpid() != parent:
+                time.sleep(60)  # killed meanwhile
+            draw(axes, t, s)
+
+        return drawn
+
+    for name, (draw, size, grid) in list(figures._FIGURES.items()):
+        monkeypatch.setitem(figures._FIGURES, name, (slow_in_a_painter(draw), size, grid))
+    painters = start_painters()
+
+    def kill() -> None:
+        for w in painters:
+            os.kill(w.pid, signal.SIGKILL)
+        time.sleep(0.2)
+
+    if when == "before its job":
+        kill()
+    paths = write_figures(
+        _signals(),
+        tmp_path,
+        painters=painters,
+        meanwhile=kill if when != "before its job" else None,
+    )
+    assert [p.name for p in paths] == FILES
+    assert all(p.is_file() and p.read_bytes().startswith(b"\x89PNG") for p in paths)
 
 
 def test_weights_figure_shows_every_weight_of_each_network():

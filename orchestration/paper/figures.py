@@ -26,6 +26,7 @@ Matplotlib is imported when figures are drawn, not with this module: ``robocosim
 
 from __future__ import annotations
 
+import functools
 import os
 import pathlib
 import sys
@@ -44,6 +45,8 @@ __all__ = [
     "build_figure",
     "build_figures",
     "write_figures",
+    "start_painters",
+    "warm_up",
     "caption_from_metadata",
     "envelope",
     "thin_path",
@@ -56,6 +59,9 @@ FORMATS = ("png", "pdf", "svg")
 COLUMNS = 2000  # envelope columns per line (more than any axes is wide in pixels)
 INSET_LABEL = "transient"
 _DESIRED_Z, _REALISED_Z = 3, 2
+# a title's height given (where matplotlib puts it anyway): it then skips placing it above every
+# inset's tick labels, which measures them all (a twentieth of the drawing time)
+_TITLE_Y = 1.0
 
 # Fields each figure needs (the time axis is checked for every figure).
 REQUIRED: dict[str, tuple[str, ...]] = {
@@ -205,7 +211,7 @@ def _transient_inset(ax, series, t: np.ndarray) -> None:
             zorder=_DESIRED_Z if desired else _REALISED_Z,
         )
     inset.set_xlim(t[0], TRANSIENT_S)
-    inset.set_title(f"start-up, t < {TRANSIENT_S:g} s", fontsize="x-small", pad=2)
+    inset.set_title(f"start-up, t < {TRANSIENT_S:g} s", fontsize="x-small", pad=2, y=_TITLE_Y)
     inset.tick_params(labelsize="x-small")
     inset.grid(True, alpha=0.3)
 
@@ -223,8 +229,8 @@ def _finish(ax, ylabel: str, xlabel: str = "time [s]") -> None:
         ax.legend(loc="upper left" if ax.child_axes else "best", fontsize="small")
 
 
-def _path(fig, t, s) -> None:
-    ax1, ax2 = fig.subplots(1, 2)
+def _path(axes, t, s) -> None:
+    ax1, ax2 = axes
     ax1.plot(*thin_path(s("plant.x_D"), s("plant.y_D")), "-", label="realised", zorder=_REALISED_Z)
     ax1.plot(
         *thin_path(s("controller.x_d"), s("controller.y_d")),
@@ -241,8 +247,8 @@ def _path(fig, t, s) -> None:
     _finish(ax2, "position [m]")
 
 
-def _force(fig, t, s) -> None:
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+def _force(axes, t, s) -> None:
+    ax1, ax2 = axes
     _line(ax1, t, s("plant.F_n"), "F_n (measured)")
     _line(ax1, t, s("controller.F_d"), "F_d (desired)", True)
     _finish(ax1, "normal force [N]")
@@ -250,8 +256,8 @@ def _force(fig, t, s) -> None:
     _finish(ax2, "force error e_F [N]")
 
 
-def _surface(fig, t, s) -> None:
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+def _surface(axes, t, s) -> None:
+    ax1, ax2 = axes
     z_s = s("plant.z_s")
     finite = z_s[np.isfinite(z_s)]
     z0 = finite[0] if finite.size else 0.0
@@ -262,14 +268,12 @@ def _surface(fig, t, s) -> None:
     _finish(ax2, "deformation [mm]")
 
 
-def _normal_deviation(fig, t, s) -> None:
-    ax = fig.subplots()
+def _normal_deviation(ax, t, s) -> None:
     _line(ax, t, s("controller.delta", MM), "delta")
     _finish(ax, "normal deviation delta [mm]")
 
 
-def _control_components(fig, t, s) -> None:
-    axes = fig.subplots(4, 2, sharex=True)
+def _control_components(axes, t, s) -> None:
     rows = (
         ("PD", "PD"),
         ("comp", "compensation"),
@@ -282,49 +286,47 @@ def _control_components(fig, t, s) -> None:
         _finish(ax_t, f"{name} [N]")
         _line(ax_n, t, s(f"controller.U_{key}3"), f"U_{key}3")
         _finish(ax_n, f"{name} [N]")
-    axes[0, 0].set_title("tangential")
-    axes[0, 1].set_title("normal")
+    axes[0, 0].set_title("tangential", y=_TITLE_Y)
+    axes[0, 1].set_title("normal", y=_TITLE_Y)
 
 
-def _task_space_control(fig, t, s) -> None:
-    axes = fig.subplots(3, 1, sharex=True)
+def _task_space_control(axes, t, s) -> None:
     for i, ax in enumerate(axes, start=1):
         _line(ax, t, s(f"controller.U{i}"), f"U{i}")
         _finish(ax, f"U{i} [N]")
-    axes[0].set_title("task-space control (tangential U1, U2; normal U3)")
+    axes[0].set_title("task-space control (tangential U1, U2; normal U3)", y=_TITLE_Y)
 
 
-def _errors(fig, t, s) -> None:
-    ax = fig.subplots()
+def _errors(ax, t, s) -> None:
     _line(ax, t, s("controller.e_x", MM), "e_x")
     _line(ax, t, s("controller.e_y", MM), "e_y")
     _finish(ax, "tangential error [mm]")
 
 
-def _weights(fig, t, s) -> None:
-    ax = fig.subplots()
+def _weights(ax, t, s) -> None:
     _line(ax, t, s("controller.W_tau_norm"), "||W_tau||")
     _line(ax, t, s("controller.W_n_norm"), "||W_n||")
     _finish(ax, "weight norm [-]")
 
 
-def _joint_moments(fig, t, s) -> None:
-    ax = fig.subplots()
+def _joint_moments(ax, t, s) -> None:
     for i in (1, 2, 3):
         _line(ax, t, s(f"controller.u{i}"), f"u{i}")
     _finish(ax, "joint moment [N m]")
 
 
-_FIGURES: dict[str, tuple[Callable, tuple[float, float]]] = {
-    "path": (_path, (11, 5)),
-    "force": (_force, (8, 6)),
-    "surface": (_surface, (8, 6)),
-    "normal_deviation": (_normal_deviation, (8, 4)),
-    "control_components": (_control_components, (11, 10)),
-    "task_space_control": (_task_space_control, (8, 7)),
-    "errors": (_errors, (8, 4)),
-    "weights": (_weights, (8, 4)),
-    "joint_moments": (_joint_moments, (8, 4)),
+#: each figure: its drawing function (given the axes of the grid), size in inches, and grid of
+#: panels (rows, columns, shared time axis)
+_FIGURES: dict[str, tuple[Callable, tuple[float, float], tuple[int, int, bool]]] = {
+    "path": (_path, (11, 5), (1, 2, False)),
+    "force": (_force, (8, 6), (2, 1, True)),
+    "surface": (_surface, (8, 6), (2, 1, True)),
+    "normal_deviation": (_normal_deviation, (8, 4), (1, 1, False)),
+    "control_components": (_control_components, (11, 10), (4, 2, True)),
+    "task_space_control": (_task_space_control, (8, 7), (3, 1, True)),
+    "errors": (_errors, (8, 4), (1, 1, False)),
+    "weights": (_weights, (8, 4), (1, 1, False)),
+    "joint_moments": (_joint_moments, (8, 4), (1, 1, False)),
 }
 
 
@@ -434,16 +436,29 @@ def _layout(fig, title: bool, caption: bool) -> None:
     )
 
 
-def build_figure(name: str, signals: np.ndarray, title: str = "", caption: str = ""):
-    """The figure ``name`` (a key of :data:`REQUIRED`) as a matplotlib Figure (no pyplot: the
-    caller owns it; nothing global is kept)."""
-    _check(signals, [name])
+def _skeleton(name: str, ticks: int = 0):
+    """The figure ``name`` before anything is drawn: (Figure, its axes as ``fig.subplots``
+    returns them), each axis with ``ticks`` tick objects made ahead (they are reused)."""
     from matplotlib.figure import Figure
 
-    draw, size = _FIGURES[name]
+    _, size, (rows, cols, sharex) = _FIGURES[name]
     fig = Figure(figsize=size, dpi=DPI)
+    axes = fig.subplots(rows, cols, sharex=sharex)
+    for ax in np.ravel(axes) if ticks else ():
+        ax.xaxis.get_major_ticks(ticks)
+        ax.yaxis.get_major_ticks(ticks)
+    return fig, axes
+
+
+def build_figure(name: str, signals: np.ndarray, title: str = "", caption: str = "", skeleton=None):
+    """The figure ``name`` (a key of :data:`REQUIRED`) as a matplotlib Figure (no pyplot: the
+    caller owns it; nothing global is kept). ``skeleton``: its (Figure, axes) made ahead by
+    :func:`_skeleton`."""
+    _check(signals, [name])
+    draw, size, _ = _FIGURES[name]
+    fig, axes = skeleton if skeleton is not None else _skeleton(name)
     s = _Signals(signals)
-    draw(fig, s("time"), s)
+    draw(axes, s("time"), s)
     if title:
         fig.suptitle(title, y=1 - 0.12 / size[1], va="top")
     if caption:
@@ -462,20 +477,89 @@ def _save(names, signals, out: pathlib.Path, title: str, caption: str, fmt: str)
     # zlib level 1: a third of the default level's time, files about 10 % larger
     extra = {"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}
     for name in names:
-        build_figure(name, signals, title, caption).savefig(out / f"{name}.{fmt}", dpi=DPI, **extra)
+        fig = build_figure(name, signals, title, caption, _PREPARED.pop(name, None))
+        fig.savefig(out / f"{name}.{fmt}", dpi=DPI, **extra)
 
 
-def _share(names: list[str], head_start: int) -> tuple[list[str], list[str]]:
-    """Split the figures by their panel counts into (child's, parent's), the parent starting
+def _share(names: list[str], head_start: int, ways: int = 2) -> list[list[str]]:
+    """Split the figures by their panel counts into ``ways`` shares, the last starting
     ``head_start`` panels behind (it has other work)."""
     weight = {"path": 2, "force": 2, "surface": 2, "control_components": 8, "task_space_control": 3}
-    child, parent = [], []
-    load = [0, head_start]
+    shares: list[list[str]] = [[] for _ in range(ways)]
+    load = [0] * (ways - 1) + [head_start]
     for name in sorted(names, key=lambda n: -weight.get(n, 1)):
-        k = 0 if load[0] <= load[1] else 1
-        (child, parent)[k].append(name)
+        k = load.index(min(load))
+        shares[k].append(name)
         load[k] += weight.get(name, 1)
-    return child, parent
+    return shares
+
+
+#: figures made ahead in this process (a painter's, by :func:`warm_up`), name -> skeleton
+_PREPARED: dict[str, tuple] = {}
+_TICKS_AHEAD = 8  # tick objects made ahead per axis (nbins=6 needs at most 8)
+
+
+def warm_up(names=()) -> None:
+    """Import matplotlib and draw a small figure once (Agg, fonts, text layout, the PNG encoder),
+    and make the figures ``names`` ahead, up to their data: what a :func:`start_painters`
+    process does while the run steps."""
+    import io
+
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3, 2), dpi=DPI)
+    ax = fig.add_subplot()
+    ax.plot([0.0, 1.0], [0.0, 1.0], "--", label="desired")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper right", fontsize="small")
+    fig.suptitle("warm-up")
+    fig.supxlabel("caption", fontsize="x-small")
+    fig.savefig(io.BytesIO(), format="png", pil_kwargs={"compress_level": 1})
+    for name in names:
+        _PREPARED[name] = _skeleton(name, _TICKS_AHEAD)
+
+
+def start_painters(n: int = 2) -> list:
+    """``n`` processes forked now (Linux; none elsewhere) that import matplotlib, warm it up and
+    make their share of the figures ahead while a run steps, for :func:`write_figures` to draw
+    in when the results are there."""
+    from orchestration.output.workers import Worker, forking
+
+    if not forking():
+        return []
+    return [Worker(functools.partial(warm_up, share)) for share in _share(list(_FIGURES), 0, n)]
+
+
+def _columns_of(signals: np.ndarray, names) -> np.ndarray:
+    """The columns the figures ``names`` draw, packed (what a painter is sent)."""
+    fields = ["time"] + sorted({f for n in names for f in REQUIRED[n]})
+    out = np.empty(len(signals), dtype=[(f, signals.dtype[f]) for f in fields])
+    for f in fields:
+        out[f] = signals[f]
+    return out
+
+
+def _draw_in(painters: list, names, signals, out, title, caption, fmt, meanwhile) -> None:
+    """Draw ``names`` in the started ``painters`` (a share each) while ``meanwhile()`` runs here;
+    a share whose painter is gone is drawn here."""
+    shares = _share(names, 0, len(painters))
+    args = (signals, out, title, caption, fmt)
+    sent, left = [], []
+    for w, share in zip(painters, shares):
+        if w.submit(_save, share, _columns_of(signals, share), *args[1:]):
+            sent.append((w, share))
+        else:
+            left.append(share)
+    try:
+        if meanwhile is not None:
+            meanwhile()
+    finally:
+        reports = [(w.wait(), share) for w, share in sent]
+    failures = [r for r, _ in reports if r]
+    if failures:
+        raise RuntimeError(f"drawing figures failed: {failures[0]}")
+    for share in left + [share for r, share in reports if r is None]:
+        _save(share, *args)
 
 
 def write_figures(
@@ -486,6 +570,7 @@ def write_figures(
     fmt: str = "png",
     processes: int = 1,
     meanwhile: Callable[[], object] | None = None,
+    painters: list | None = None,
 ) -> list[pathlib.Path]:
     """Write the result figures, ``<name>.<fmt>`` in the order of :data:`REQUIRED`; return their
     paths.
@@ -495,19 +580,35 @@ def write_figures(
     ``title`` is every figure's suptitle, ``caption`` a line under it (e.g. from
     :func:`caption_from_metadata`; none if empty), ``fmt`` one of :data:`FORMATS`. With
     ``processes=2`` a share of the figures is drawn in a forked child process (on Linux), the rest
-    here, after ``meanwhile()`` (e.g. writing the results file while the child draws).
-    Non-finite values (e.g. a diverged run) are left out of the plots.
+    here, after ``meanwhile()`` (e.g. writing the results file while the child draws). With
+    ``painters`` (from :func:`start_painters`, forked before the run) the figures are drawn in
+    those, a share each, while ``meanwhile()`` runs here; they are ended in any case. A share
+    whose painter is gone (killed) is drawn here. Non-finite values (e.g. a diverged run) are
+    left out of the plots.
 
     Raises KeyError if a field a figure needs is missing (checked before anything is written),
-    ValueError for an unknown ``fmt``, RuntimeError if the child process failed to draw its
+    ValueError for an unknown ``fmt``, RuntimeError if a child process failed to draw its
     figures.
     """
-    if fmt not in FORMATS:
-        raise ValueError(f"figure format {fmt!r} is not one of {', '.join(FORMATS)}")
-    _check(signals, REQUIRED)
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    names = list(_FIGURES)
+    try:
+        if fmt not in FORMATS:
+            raise ValueError(f"figure format {fmt!r} is not one of {', '.join(FORMATS)}")
+        _check(signals, REQUIRED)
+        out = pathlib.Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        names = list(_FIGURES)
+        if painters and not isinstance(signals, np.memmap):  # a memmap would be copied to them
+            _draw_in(painters, names, signals, out, title, caption, fmt, meanwhile)
+        else:
+            _draw_here(names, signals, out, title, caption, fmt, processes, meanwhile)
+    finally:
+        for w in painters or ():
+            w.close()
+    return [out / f"{name}.{fmt}" for name in names]
+
+
+def _draw_here(names, signals, out, title, caption, fmt, processes, meanwhile) -> None:
+    """Draw ``names`` here, a share in a child forked now if ``processes > 1``."""
     import matplotlib.figure  # noqa: F401  (imported once, before the fork: the child has it)
 
     child = None
@@ -523,7 +624,6 @@ def write_figures(
         failure = None if child is None else _join(*child)
     if failure:
         raise RuntimeError(f"drawing figures failed: {failure}")
-    return [out / f"{name}.{fmt}" for name in names]
 
 
 def _fork(work: Callable[[], object]) -> tuple[int, int]:
@@ -575,7 +675,7 @@ def build_weights_figure(t: np.ndarray, weights: dict[str, np.ndarray], title=""
             raise KeyError(f"no weights {prefix}* for the weights figure")
         for n in names:
             ax.plot(*envelope(t, weights[n]), "-", lw=0.8)
-        ax.set_title(f"{name}: {len(names)} weights", fontsize="small")
+        ax.set_title(f"{name}: {len(names)} weights", fontsize="small", y=_TITLE_Y)
         ax.set_ylabel("weight [-]")
         ax.grid(True, alpha=0.3)
         ax.locator_params(nbins=6)
