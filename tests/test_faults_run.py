@@ -197,6 +197,41 @@ def test_a_signal_stops_the_run_and_keeps_its_rows(built_fmus, tmp_path, sig, st
     assert set(_unzip_folders()) <= before  # the FMUs' folders are gone
 
 
+def _processes_with(text: str) -> list[int]:
+    """The processes whose command line holds ``text`` (the run's forked helpers share it)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and text.encode() in (d / "cmdline").read_bytes():
+                pids.append(int(d.name))
+        except OSError:
+            pass
+    return pids
+
+
+@linux
+def test_a_signal_during_a_run_with_figures_keeps_every_output_and_no_helper(built_fmus, tmp_path):
+    """The CSV writer and the painters, forked before the run, finish the partial results and
+    are gone when the command ends."""
+    from orchestration.output.tables import read_results, write_csv
+
+    fmu_dir = Path(built_fmus["RobotPlant"]).parent
+    out = tmp_path / "with-figures-o"
+    p = _start("--fmu-dir", str(fmu_dir), "--stop-time", "60", "--output", str(out), cwd=tmp_path)
+    _wait_for(tmp_path / ".with-figures-o.lock")
+    time.sleep(2.5)  # stepping by now, a block or more of rows streamed
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    meta = _meta(out)
+    rows = _rows(out)
+    assert 1 < rows == meta["rows"] < 60001
+    write_csv(read_results(out), tmp_path / "again.csv")  # what the parent would have written
+    assert (tmp_path / "again.csv").read_bytes() == (out / "results.csv").read_bytes()
+    assert len(list((out / "figures").glob("*.png"))) == 9
+    assert _processes_with(str(out)) == []
+
+
 # ------------------------------------------------------------------ nothing runs for ever
 def test_timeout_stops_a_slow_run_at_the_next_step(built_fmus, tmp_path):
     fmu_dir = Path(built_fmus["RobotPlant"]).parent

@@ -203,3 +203,23 @@ def test_parquet_without_pyarrow_is_one_line_naming_it(tmp_path, built_fmus):
     assert "pyarrow" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "res").exists()  # refused before the run
+
+
+def test_the_csv_written_while_the_run_steps_is_write_csvs(tmp_path, built_fmus):
+    """``run`` streams results.csv during the run: byte for byte what write_csv writes of the
+    same rows (those of an npz run)."""
+    from pathlib import Path
+
+    fmu_dir = str(Path(built_fmus["RobotPlant"]).parent)
+    for fmt in ("csv", "npz"):
+        r = subprocess.run(
+            [sys.executable, "-m", "orchestration", "run", "--stop-time", "20", "--no-figures"]
+            + ["--fmu-dir", fmu_dir, "--format", fmt, "--output", str(tmp_path / fmt)],
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 0, r.stderr
+    write_csv(read_results(tmp_path / "npz"), tmp_path / "direct.csv")
+    streamed = (tmp_path / "csv" / "results.csv").read_bytes()
+    assert streamed.count(b"\n") == 20002  # header + 20 001 rows: more than two blocks streamed
+    assert streamed == (tmp_path / "direct.csv").read_bytes()

@@ -76,6 +76,8 @@ class CosimRun:
         self.args, self.title, self.split = args, title, split
         self.out = Path(args.output)
         self.folder: RunFolder | None = None
+        self.painters: list = []  # processes that draw the figures, forked before the run
+        self.stream = None  # the CsvStream that writes results.csv while the run steps
 
     def run(self, simulate: Simulate, progress_format: str | None = None):
         """Run ``simulate`` and write its results.
@@ -86,23 +88,70 @@ class CosimRun:
         """
         from orchestration.errors import CoSimError
 
-        with RunFolder(self.out) as folder:  # checked and locked before the first step
-            self.folder = folder
-            control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
-            try:
-                with warnings.catch_warnings(record=True) as caught, control:
-                    warnings.simplefilter("always")
-                    with Progress(show=self.args.progress, bar_format=progress_format) as bar:
-                        result = simulate(control, bar.callback)
-                for w in caught:
-                    print(f"robocosim: warning: {w.message}", file=sys.stderr)
-                failed = None
-            except CoSimError as exc:
-                result, failed = exc.result, exc
-            # a signal while the results are written is answered once they are complete
-            with RunControl(grace=math.inf, on_hang=self._abandon) as writing:
-                written = self.finish(result, figures=True)
+        self._start_helpers()
+        try:
+            with RunFolder(self.out) as folder:  # checked and locked before the first step
+                self.folder = folder
+                if self.stream is not None:
+                    self.stream.start(folder.path / "results.csv")
+                control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
+                try:
+                    with warnings.catch_warnings(record=True) as caught, control:
+                        warnings.simplefilter("always")
+                        with Progress(show=self.args.progress, bar_format=progress_format) as bar:
+                            result = simulate(control, self._progress(control, bar.callback))
+                    for w in caught:
+                        print(f"robocosim: warning: {w.message}", file=sys.stderr)
+                    failed = None
+                except CoSimError as exc:
+                    result, failed = exc.result, exc
+                # a signal while the results are written is answered once they are complete
+                with RunControl(grace=math.inf, on_hang=self._abandon) as writing:
+                    written = self.finish(result, figures=True)
+        finally:  # not used: the run raised
+            for w in self._take_painters():
+                w.close()
+            if (stream := self._take_stream()) is not None:
+                stream.close()
         return result, written, failed, control, writing
+
+    def _start_helpers(self) -> None:
+        """Fork, before the run, the processes that write its outputs while it steps: the CSV
+        writer, fed the rows recorded so far, and the painters, which warm up matplotlib on the
+        idle core and draw the figures when the results are there."""
+        if self.args.format == "csv":
+            from orchestration.output.tables import CsvStream
+
+            self.stream = CsvStream()
+        if not self.args.no_figures:
+            from orchestration.paper.figures import start_painters
+
+            self.painters = start_painters()
+
+    def _progress(self, control: RunControl, bar: Callable[[int, int], None] | None):
+        """The run's progress callback: the bar, and about a hundred times a run the rows
+        recorded so far to the CSV writer (when the master offers them as a view)."""
+        stream = self.stream
+        if stream is None:
+            return bar
+        last = [0]
+
+        def progress(done: int, total: int) -> None:
+            if bar is not None:
+                bar(done, total)
+            if 100 * (done - last[0]) >= total and control.rows is not None:
+                last[0] = done
+                stream.poll(control.rows())
+
+        return progress
+
+    def _take_painters(self) -> list:
+        painters, self.painters = self.painters, []
+        return painters
+
+    def _take_stream(self):
+        stream, self.stream = self.stream, None
+        return stream
 
     def finish(self, result, figures: bool) -> list[Path]:
         """Write ``result`` into the new folder and make it the output folder; the files as
@@ -118,6 +167,8 @@ class CosimRun:
             fmt=args.format,
             figure_format=args.figure_format,
             shown_as=self.out,
+            painters=self._take_painters(),
+            stream=self._take_stream(),
         )
         written += [write(folder.path) for write in extra]
         new = folder.path
@@ -125,6 +176,10 @@ class CosimRun:
         return [self.out / p.relative_to(new) for p in written]
 
     def _on_hang(self, ctl: RunControl) -> None:  # the watchdog's thread: an FMU call hangs
+        for w in self._take_painters():  # no figures, and the table written here
+            w.close()
+        if (stream := self._take_stream()) is not None:
+            stream.close()
         partial = ctl.partial() if ctl.partial is not None else None
         if partial is not None:
             t = partial.signals["time"][-1] if len(partial.signals) else None

@@ -18,44 +18,39 @@ def write_results(
     fmt: str = "csv",
     figure_format: str = "png",
     shown_as: Path | None = None,
+    painters: list | None = None,
+    stream=None,
 ) -> list[Path]:
     """Write ``results.<fmt>`` (csv, npz or parquet), ``metadata.json`` and (optionally) the
     figures (``figure_format``: png, pdf or svg) into ``out_dir``; print their sizes, naming the
     folder ``shown_as`` (default ``out_dir``: a run writes into a new folder that then replaces
-    the output folder)."""
+    the output folder). ``painters`` (from :func:`orchestration.paper.figures.start_painters`,
+    started before the run) draw the figures; ``stream`` (a
+    :class:`orchestration.output.tables.CsvStream` fed during the run) finishes ``results.csv``.
+    Both are ended in any case; what they could not do is done here."""
     from orchestration.output.tables import write_table
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    names = signals.dtype.names
-    meta = out_dir / "metadata.json"
-    metadata = dict(metadata, results_file=f"results.{fmt}")
-    meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
-    tables: list[Path] = []
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        meta = out_dir / "metadata.json"
+        metadata = dict(metadata, results_file=f"results.{fmt}")
+        meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
+        tables: list[Path] = []
 
-    def table() -> None:
-        tables.append(write_table(signals, out_dir, fmt))
+        def table() -> None:
+            done = stream.finish(signals, out_dir / "results.csv") if stream else None
+            tables.append(done or write_table(signals, out_dir, fmt))
 
-    figs: list[Path] = []
-    if figures and len(signals) > 1:
-        from orchestration.paper.figures import (
-            REQUIRED,
-            caption_from_metadata,
-            write_figures,
+        figs = (
+            _figures(signals, out_dir, metadata, figure_format, table, painters) if figures else []
         )
-
-        if {f for fields in REQUIRED.values() for f in fields} <= set(names):
-            # a child process draws a share of the figures while this one writes the table
-            figs = write_figures(
-                signals,
-                out_dir / "figures",
-                title=metadata.get("title", ""),
-                caption=caption_from_metadata(metadata),
-                fmt=figure_format,
-                processes=2,
-                meanwhile=table,
-            )
-    if not tables:
-        table()
+        if not tables:
+            table()
+    finally:
+        for w in painters or ():
+            w.close()
+        if stream is not None:
+            stream.close()
     written = [tables[0], meta]
     sizes = [f"{p.name} {_size(p.stat().st_size)}" for p in written]
     if figs:
@@ -64,6 +59,28 @@ def write_results(
         )
     print(f"outputs in {shown_as or out_dir}/: {', '.join(sizes)}", flush=True)
     return written + figs
+
+
+def _figures(signals, out_dir: Path, metadata: dict, fmt: str, table, painters) -> list[Path]:
+    """The figures of the paper's system, if ``signals`` has their columns; ``table()`` writes
+    the results file meanwhile."""
+    from orchestration.paper.figures import REQUIRED, caption_from_metadata, write_figures
+
+    if len(signals) < 2 or not {f for v in REQUIRED.values() for f in v} <= set(
+        signals.dtype.names
+    ):
+        return []
+    # the painters (or a child forked now) draw the figures while this process writes the table
+    return write_figures(
+        signals,
+        out_dir / "figures",
+        title=metadata.get("title", ""),
+        caption=caption_from_metadata(metadata),
+        fmt=fmt,
+        processes=2,
+        meanwhile=table,
+        painters=painters,
+    )
 
 
 def _size(n: int) -> str:

@@ -55,6 +55,9 @@ class RunControl:
         self.signum: int | None = None
         self.stopped = threading.Event()  # the run has stopped (set by __exit__)
         self.partial: Callable[[], object] | None = None  # set by the master: rows so far
+        # set by a master whose rows so far are a view in memory (cheap to take at any step):
+        # the structured array of them, for writing them out while the run goes on
+        self.rows: Callable[[], object] | None = None
         self.unzip_dirs: Callable[[], list[str]] = list  # set by the master: its FMU folders
         self._old: dict = {}
         self._pipe: tuple[int, int] | None = None

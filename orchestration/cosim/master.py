@@ -157,6 +157,7 @@ def _run(resolved, plan: FixedStepPlan, sch, order, progress, control) -> CoSimR
     if control is not None:
         control.partial = lambda: CoSimResult(recording.partial(), meta.to_dict(), None, meta)
         control.unzip_dirs = session.unzip_dirs
+        control.rows = None if recording.stream else recording.partial
     algorithm = (SingleRate if plan.single_rate else Multirate)(
         plan, session, recording, progress, control
     )

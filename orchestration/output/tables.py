@@ -11,6 +11,7 @@ formatter. Without orjson the same values go through Python's ``repr`` (exact to
 from __future__ import annotations
 
 import json
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,91 @@ def write_csv(signals: np.ndarray, path: Path) -> Path:
             zip(*[c.tolist() for c in columns])
         )
     return path
+
+
+def _csv_from_blocks(path: str, names: list[str], blocks) -> None:
+    """The worker's side of :class:`CsvStream`: the header, then each block of rows (float64
+    bytes, ``len(names)`` a row) as :func:`write_csv` writes it."""
+    with open(path, "wb") as f:
+        f.write((",".join(names) + "\n").encode())
+        for block in blocks:
+            _write_float_rows(f, np.frombuffer(block, dtype=np.float64).reshape(-1, len(names)))
+
+
+class CsvStream:
+    """``results.csv`` written while the run steps: a worker process (forked now, Linux only)
+    is fed the rows recorded so far in blocks of ``_CHUNK`` rows, so the file is nearly complete
+    when the run ends. The file is byte for byte what :func:`write_csv` writes; only all-float
+    results are streamed. :meth:`finish` checks the rows sent against the final result (a
+    checksum per block) and returns None when it cannot stand for it (rows changed, the worker
+    gone or failed, other columns): the caller then writes the table itself."""
+
+    def __init__(self) -> None:
+        from orchestration.output.workers import Worker, forking
+
+        self.worker = Worker() if forking() else None
+        self.sent = 0  # rows sent
+        self.sums: list[int] = []  # a checksum of each block sent
+        self.path: Path | None = None
+
+    def start(self, path: Path) -> None:
+        """Write into ``path`` (the run's new folder exists)."""
+        self.path = path
+
+    def poll(self, rows: np.ndarray) -> None:
+        """Send the complete blocks of ``rows`` (the rows recorded so far) not sent yet."""
+        if self.worker is None or self.path is None or len(rows) - self.sent < _CHUNK:
+            return
+        if self.sent == 0:
+            names = list(rows.dtype.names or ())
+            if not _all_f8(rows) or not self.worker.submit(
+                _csv_from_blocks, str(self.path), names, stream=True
+            ):
+                return self.close()
+        while len(rows) - self.sent >= _CHUNK:
+            if not self._send(rows[self.sent : self.sent + _CHUNK]):
+                return self.close()
+
+    def _send(self, block: np.ndarray) -> bool:
+        data = block.tobytes()
+        self.sums.append(zlib.crc32(data))
+        self.sent += len(block)
+        return self.worker.send(data)
+
+    def finish(self, signals: np.ndarray, path: Path) -> Path | None:
+        """Send the rest of ``signals`` (the final result), wait for the file; ``path`` if it
+        is complete, else None (nothing streamed, or it does not match)."""
+        if self.worker is None or self.sent == 0 or path != self.path or not _all_f8(signals):
+            return self.close()
+        ok = len(signals) >= self.sent and all(
+            zlib.crc32(signals[i * _CHUNK : (i + 1) * _CHUNK].tobytes()) == crc
+            for i, crc in enumerate(self.sums)
+        )
+        if not ok:
+            return self.close()
+        rest = signals[self.sent :]
+        sent = not len(rest) or self.worker.send(rest.tobytes())
+        report = self.worker.wait()
+        self.worker = None
+        return path if sent and report == "" else None
+
+    def close(self) -> None:
+        """End the worker without using its file (the caller writes the table)."""
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+
+def _all_f8(rows: np.ndarray) -> bool:
+    """Whether ``rows`` are packed float64 fields in order (their bytes are the CSV's values)."""
+    dt = rows.dtype
+    return (
+        dt.names is not None
+        and rows.flags.c_contiguous
+        and [(dt.fields[n][0], dt.fields[n][1]) for n in dt.names]
+        == [(np.dtype(np.float64), 8 * i) for i in range(len(dt.names))]
+        and dt.itemsize == 8 * len(dt.names)
+    )
 
 
 def _require_pyarrow():
