@@ -70,10 +70,16 @@ class CosimRun:
     split : callable, optional
         ``split(metadata) -> [write(folder) -> Path, ...]``: takes parts out of the metadata
         (changing it) that go into files of their own (the adaptive run's trials).
+    rows : int, optional
+        The rows the run is expected to record (None: unknown, many). With ``--format csv``
+        and rows enough for the file to be written while the run steps (two blocks or more),
+        a :class:`orchestration.output.tables.CsvStream` is started; 0 never starts one.
     """
 
-    def __init__(self, args: argparse.Namespace, title: str, split=None) -> None:
-        self.args, self.title, self.split = args, title, split
+    def __init__(
+        self, args: argparse.Namespace, title: str, split=None, rows: int | None = 0
+    ) -> None:
+        self.args, self.title, self.split, self.rows = args, title, split, rows
         self.out = Path(args.output)
         self.folder: RunFolder | None = None
         self.painters: list = []  # processes that draw the figures, forked before the run
@@ -119,9 +125,9 @@ class CosimRun:
         """Fork, before the run, the processes that write its outputs while it steps: the CSV
         writer, fed the rows recorded so far, and the painters, which warm up matplotlib on the
         idle core and draw the figures when the results are there."""
-        if self.args.format == "csv":
-            from orchestration.output.tables import CsvStream
+        from orchestration.output.tables import STREAM_ROWS, CsvStream
 
+        if self.args.format == "csv" and (self.rows is None or self.rows >= STREAM_ROWS):
             self.stream = CsvStream()
         if not self.args.no_figures:
             from orchestration.paper.figures import start_painters

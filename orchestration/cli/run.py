@@ -70,7 +70,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             control=control,
         )
 
-    run = CosimRun(args, f"{title}, H = {args.step} s, {scheme.value}")
+    rows = None  # the FMUs' default experiment: 80 s for the paper's system
+    if args.stop_time is not None:
+        rows = int(args.stop_time / float(parse_step(args.step))) // max(args.decimation, 1) + 1
+    run = CosimRun(args, f"{title}, H = {args.step} s, {scheme.value}", rows=rows)
     result, written, *ends = run.run(simulate)
     status = report(run.out, result, *ends)
     if status is not None:

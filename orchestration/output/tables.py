@@ -21,7 +21,10 @@ from orchestration.errors import FormatUnavailable
 FORMATS = ("csv", "npz", "parquet")
 
 
-_CHUNK = 8192  # rows per orjson call
+_CHUNK = 8192  # rows per orjson call, and per block a CsvStream is sent
+
+#: the fewest rows worth a CsvStream (fewer are written at the end in a few milliseconds)
+STREAM_ROWS = 2 * _CHUNK
 
 
 def _write_float_rows(f, data: np.ndarray) -> None:
