@@ -66,9 +66,8 @@ def _figures(signals, out_dir: Path, metadata: dict, fmt: str, table, painters) 
     the results file meanwhile."""
     from orchestration.paper.figures import REQUIRED, caption_from_metadata, write_figures
 
-    if len(signals) < 2 or not {f for v in REQUIRED.values() for f in v} <= set(
-        signals.dtype.names
-    ):
+    needed = {f for fields in REQUIRED.values() for f in fields}
+    if len(signals) < 2 or not needed <= set(signals.dtype.names):
         return []
     # the painters (or a child forked now) draw the figures while this process writes the table
     return write_figures(

@@ -157,7 +157,8 @@ def _run(resolved, plan: FixedStepPlan, sch, order, progress, control) -> CoSimR
     if control is not None:
         control.partial = lambda: CoSimResult(recording.partial(), meta.to_dict(), None, meta)
         control.unzip_dirs = session.unzip_dirs
-        control.rows = None if recording.stream else recording.partial
+        # all-Real rows in memory: a view, so cheap to take at every progress report
+        control.rows = recording.partial if recording.all_real and not recording.stream else None
     algorithm = (SingleRate if plan.single_rate else Multirate)(
         plan, session, recording, progress, control
     )

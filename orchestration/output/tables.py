@@ -96,6 +96,7 @@ class CsvStream:
 
         self.worker = Worker() if forking() else None
         self.sent = 0  # rows sent
+        self.names: tuple[str, ...] | None = None  # their columns
         self.sums: list[int] = []  # a checksum of each block sent
         self.path: Path | None = None
 
@@ -108,14 +109,15 @@ class CsvStream:
         if self.worker is None or self.path is None or len(rows) - self.sent < _CHUNK:
             return
         if self.sent == 0:
-            names = list(rows.dtype.names or ())
-            if not _all_f8(rows) or not self.worker.submit(
-                _csv_from_blocks, str(self.path), names, stream=True
-            ):
-                return self.close()
+            self.names = rows.dtype.names
+            job = (_csv_from_blocks, str(self.path), list(self.names or ()))
+            if not _all_f8(rows) or not self.worker.submit(*job, stream=True):
+                self.close()
+                return
         while len(rows) - self.sent >= _CHUNK:
             if not self._send(rows[self.sent : self.sent + _CHUNK]):
-                return self.close()
+                self.close()
+                return
 
     def _send(self, block: np.ndarray) -> bool:
         data = block.tobytes()
@@ -126,9 +128,10 @@ class CsvStream:
     def finish(self, signals: np.ndarray, path: Path) -> Path | None:
         """Send the rest of ``signals`` (the final result), wait for the file; ``path`` if it
         is complete, else None (nothing streamed, or it does not match)."""
-        if self.worker is None or self.sent == 0 or path != self.path or not _all_f8(signals):
+        if self.worker is None or self.sent == 0 or path != self.path:
             return self.close()
-        ok = len(signals) >= self.sent and all(
+        ok = signals.dtype.names == self.names and _all_f8(signals) and len(signals) >= self.sent
+        ok = ok and all(
             zlib.crc32(signals[i * _CHUNK : (i + 1) * _CHUNK].tobytes()) == crc
             for i, crc in enumerate(self.sums)
         )
