@@ -45,17 +45,26 @@ def add_parser(subparsers) -> None:
 
 def cmd_reference(args: argparse.Namespace) -> int:
     """Run the monolithic reference of ``args``; the exit status."""
+    from orchestration.paper.figures import start_painters
     from orchestration.paper.scenario import Scenario
 
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
     scenario = Scenario.paper(args.preset, parse_sets(args.set), args.stop_time)
     out = Path(args.output)
-    with RunFolder(out) as folder:  # checked and locked before the run
-        return _monolithic(args, scenario, folder, out)
+    # processes that warm up matplotlib while the reference runs, then draw its figures
+    painters = [] if args.no_figures else start_painters()
+    try:
+        with RunFolder(out) as folder:  # checked and locked before the run
+            return _monolithic(args, scenario, folder, out, painters)
+    finally:
+        for w in painters:  # not used: the run raised
+            w.close()
 
 
-def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path) -> int:
+def _monolithic(
+    args: argparse.Namespace, scenario, folder: RunFolder, out: Path, painters: list
+) -> int:
     from orchestration.paper.metrics import format_metrics, scenario_metrics
     from orchestration.paper.monolithic import run_monolithic
 
@@ -89,6 +98,7 @@ def _monolithic(args: argparse.Namespace, scenario, folder: RunFolder, out: Path
         fmt=args.format,
         figure_format=args.figure_format,
         shown_as=out,
+        painters=painters,
     )
     if not args.no_figures and len(result.signals) > 1:
         written.append(_weights_figure(result, scenario, metadata, folder.path, args.figure_format))
