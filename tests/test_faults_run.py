@@ -232,6 +232,30 @@ def test_a_signal_during_a_run_with_figures_keeps_every_output_and_no_helper(bui
     assert _processes_with(str(out)) == []
 
 
+@linux
+def test_a_second_signal_while_the_outputs_are_written_leaves_nothing_behind(built_fmus, tmp_path):
+    """The second signal abandons the outputs: the unfinished folder is removed, the helpers
+    that were writing into it are ended, the command ends with the signal's status."""
+    fmu_dir = Path(built_fmus["RobotPlant"]).parent
+    out = tmp_path / "twice-o"
+    p = _start("--fmu-dir", str(fmu_dir), "--stop-time", "20", "--output", str(out), cwd=tmp_path)
+    end = time.monotonic() + 120
+    while not list(tmp_path.glob(".twice-o.*/metadata.json")):  # the outputs are being written
+        assert time.monotonic() < end and p.poll() is None, "the writing was not seen"
+        time.sleep(0.01)
+    p.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    p.wait(timeout=120)
+    end = time.monotonic() + 0.2  # the painters draw for half a second more unless ended
+    while _processes_with(str(out)) and time.monotonic() < end:
+        time.sleep(0.01)
+    assert _processes_with(str(out)) == []
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert sorted(q.name for q in tmp_path.iterdir()) == []  # no output, folder or lock left
+
+
 # ------------------------------------------------------------------ nothing runs for ever
 def test_timeout_stops_a_slow_run_at_the_next_step(built_fmus, tmp_path):
     fmu_dir = Path(built_fmus["RobotPlant"]).parent

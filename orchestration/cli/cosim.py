@@ -84,6 +84,7 @@ class CosimRun:
         self.folder: RunFolder | None = None
         self.painters: list = []  # processes that draw the figures, forked before the run
         self.stream = None  # the CsvStream that writes results.csv while the run steps
+        self.workers: list = []  # every helper process started (the stream's and the painters)
 
     def run(self, simulate: Simulate, progress_format: str | None = None):
         """Run ``simulate`` and write its results.
@@ -92,34 +93,44 @@ class CosimRun:
         partial), the files written, the CoSimError if the run failed, and the RunControls of
         the run and of the writing (for :func:`report`).
         """
-        from orchestration.errors import CoSimError
-
         self._start_helpers()
         try:
             with RunFolder(self.out) as folder:  # checked and locked before the first step
                 self.folder = folder
-                if self.stream is not None:
-                    self.stream.start(folder.path / "results.csv")
-                control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
                 try:
-                    with warnings.catch_warnings(record=True) as caught, control:
-                        warnings.simplefilter("always")
-                        with Progress(show=self.args.progress, bar_format=progress_format) as bar:
-                            result = simulate(control, self._progress(control, bar.callback))
-                    for w in caught:
-                        print(f"robocosim: warning: {w.message}", file=sys.stderr)
-                    failed = None
-                except CoSimError as exc:
-                    result, failed = exc.result, exc
-                # a signal while the results are written is answered once they are complete
-                with RunControl(grace=math.inf, on_hang=self._abandon) as writing:
-                    written = self.finish(result, figures=True)
-        finally:  # not used: the run raised
-            for w in self._take_painters():
-                w.close()
-            if (stream := self._take_stream()) is not None:
-                stream.close()
+                    return self._run_in(folder, simulate, progress_format)
+                finally:  # before an unfinished folder is removed
+                    self._end_helpers()
+        finally:  # the folder could not be taken
+            self._end_helpers()
+
+    def _run_in(self, folder: RunFolder, simulate: Simulate, progress_format: str | None):
+        from orchestration.errors import CoSimError
+
+        if self.stream is not None:
+            self.stream.start(folder.path / "results.csv")
+        control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
+        try:
+            with warnings.catch_warnings(record=True) as caught, control:
+                warnings.simplefilter("always")
+                with Progress(show=self.args.progress, bar_format=progress_format) as bar:
+                    result = simulate(control, self._progress(control, bar.callback))
+            for w in caught:
+                print(f"robocosim: warning: {w.message}", file=sys.stderr)
+            failed = None
+        except CoSimError as exc:
+            result, failed = exc.result, exc
+        # a signal while the results are written is answered once they are complete
+        with RunControl(grace=math.inf, on_hang=self._abandon) as writing:
+            written = self.finish(result, figures=True)
         return result, written, failed, control, writing
+
+    def _end_helpers(self) -> None:
+        """End the helpers not handed to :func:`write_results` (the run raised, or hangs)."""
+        for w in self._take_painters():
+            w.close()
+        if (stream := self._take_stream()) is not None:
+            stream.close()
 
     def _start_helpers(self) -> None:
         """Fork, before the run, the processes that write its outputs while it steps: the CSV
@@ -129,10 +140,12 @@ class CosimRun:
 
         if self.args.format == "csv" and (self.rows is None or self.rows >= STREAM_ROWS):
             self.stream = CsvStream()
+            self.workers += [self.stream.worker] if self.stream.worker else []
         if not self.args.no_figures:
             from orchestration.paper.figures import start_painters
 
             self.painters = start_painters()
+            self.workers += self.painters
 
     def _progress(self, control: RunControl, bar: Callable[[int, int], None] | None):
         """The run's progress callback: the bar, and about a hundred times a run the rows
@@ -182,10 +195,7 @@ class CosimRun:
         return [self.out / p.relative_to(new) for p in written]
 
     def _on_hang(self, ctl: RunControl) -> None:  # the watchdog's thread: an FMU call hangs
-        for w in self._take_painters():  # no figures, and the table written here
-            w.close()
-        if (stream := self._take_stream()) is not None:
-            stream.close()
+        self._end_helpers()  # no figures, and the table written here
         partial = ctl.partial() if ctl.partial is not None else None
         if partial is not None:
             t = partial.signals["time"][-1] if len(partial.signals) else None
@@ -209,6 +219,8 @@ class CosimRun:
         )
 
     def _abandon(self, ctl: RunControl) -> None:  # a second signal while the results are written
+        for w in self.workers:  # nothing writes into the folder once it is removed
+            w.kill()
         self.folder.release()
 
 

@@ -180,6 +180,15 @@ class Worker:
             return ""
         return report or None
 
+    def kill(self) -> None:
+        """End the worker now, from any thread, without reaping it (the process is ending)."""
+        pid = self.pid
+        if pid is not None:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
     def close(self) -> None:
         """End a worker that got no job (or whose job is not wanted any more) and reap it."""
         if self.pid is None:
