@@ -521,3 +521,25 @@ def test_a_worker_never_runs_stale_fmu_code(loop_files, tmp_path):
     np.testing.assert_allclose(r2["plot"]["gain.y"], k * r2["plot"]["integ.y"] + 100.0)
     np.testing.assert_allclose(r3["plot"]["gain.y"], r1["plot"]["gain.y"])
     worker.close()
+
+
+def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built_fmus, tmp_path):
+    """The study engine names no signal of any system: the report's units are those the FMUs
+    declare, with a kind's display units over them, and the overlaid signals are the kind's
+    choice."""
+    from orchestration.oscillator.system import write_oscillator_system
+    from orchestration.study.runner import _report_config
+
+    cfg = _cfg(write_oscillator_system(tmp_path / "osc", stop_time=1.0), tmp_path / "s")
+    shown = _report_config(cfg, cfg.to_dict())["report"]
+    assert shown["signals"] == []  # no kind: the first recorded columns
+    assert shown["units"]["mass.x"] == ("m", 1.0) and shown["units"]["mass.v"] == ("m/s", 1.0)
+
+    paper = StudyConfig()
+    paper.kind = "orchestration.paper.study:KIND"  # what the command line passes
+    paper.update({"fmu_dir": str(next(iter(built_fmus.values())).parent), "output": "x"})
+    paper = prepare(paper)
+    shown = _report_config(paper, paper.to_dict())["report"]
+    assert shown["signals"] == ["plant.F_n", "controller.delta"]
+    assert shown["units"]["plant.F_n"] == ("N", 1.0)  # from the plant FMU
+    assert shown["units"]["controller.delta"] == ("mm", 1e3)  # the paper kind's display unit

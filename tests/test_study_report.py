@@ -323,7 +323,8 @@ def test_signals_show_the_difference_to_the_reference_and_where_it_is_largest(tm
     from orchestration.study.report import largest_difference, signals_figure
 
     rows, sig = sweep(), _with_reference()
-    config = dict(CONFIG, report={"signals": ["plant.F_n", "plant.z_D"]})
+    units = {"plant.F_n": ("N", 1.0), "plant.z_D": ("mm", 1e3)}  # what the study passes
+    config = dict(CONFIG, report={"signals": ["plant.F_n", "plant.z_D"], "units": units})
     where = largest_difference(sig, rows, config)
     assert where["run_id"] == "gs-3" and where["column"] == "plant.F_n"
     assert where["time"] == pytest.approx(0.1, abs=4e-3)

@@ -113,6 +113,19 @@ class PaperKind:
         default_factory=lambda: {"bounds": {"plant.F_n": 1000.0}}
     )
     default_reference: str = "monolithic"
+    #: the signals a study report overlays unless the study file names others
+    report_signals: tuple[str, ...] = ("plant.F_n", "controller.delta")
+    #: the report's display units over the FMUs' declared ones: positions and deviations in mm
+    signal_units: Mapping[str, tuple[str, float]] = field(
+        default_factory=lambda: {
+            f"{inst}.{v}": ("mm", 1e3)
+            for inst, names in (
+                ("plant", ("x_D", "y_D", "z_D", "z_s", "penetration")),
+                ("controller", ("delta", "e_x", "e_y", "x_d", "y_d", "c_n_nom")),
+            )
+            for v in names
+        }
+    )
 
     @property
     def report_extras(self) -> tuple:

@@ -10,8 +10,9 @@ configuration into, in the study folder,
 * ``work_precision.png``: the same error against the doStep calls and the wall time;
 * ``stability_map.png``: every run at its step, per configuration, marked stable, diverged or
   failed, with the bisection brackets of the largest stable step and the theory where given;
-* ``signals.png``: recorded signals of selected runs overlaid (if ``signals`` are passed), in SI
-  units (positions and deviations in mm); with a reference among them, the difference to it on a
+* ``signals.png``: recorded signals of selected runs overlaid (if ``signals`` are passed), in the
+  units of ``config["report"]["units"]`` (the FMUs' declared units; the paper's kind shows
+  positions and deviations in mm); with a reference among them, the difference to it on a
   log scale, whole run and zoomed into the window of the largest difference, which ``report.md``
   states with its time;
 * the figures of a study kind's extras (``extras``, e.g. a :class:`Tradeoff`: two metrics of a
@@ -576,39 +577,26 @@ def _signal_columns(signals: dict, config: dict) -> list[str]:
     if not arrays:
         return []
     common = _common_columns(arrays)
-    if wanted:
-        return [n for n in wanted if n in common][:3]
-    for preferred in (["plant.F_n", "controller.delta"], ["mass.x", "mass.v"]):
-        hit = [n for n in preferred if n in common]
-        if hit:
-            return hit
-    return common[:2]
+    hit = [n for n in wanted or () if n in common][:3]
+    return hit or common[:2]
 
 
-#: signal -> (unit shown, scale from SI); positions and deviations in mm
-_SIGNAL_UNITS = {
-    "plant.F_n": ("N", 1.0),
-    "controller.F_d": ("N", 1.0),
-    "controller.e_F": ("N", 1.0),
-    "controller.delta": ("mm", 1e3),
-    "plant.x_D": ("mm", 1e3),
-    "plant.y_D": ("mm", 1e3),
-    "plant.z_D": ("mm", 1e3),
-    "plant.penetration": ("mm", 1e3),
-    "controller.e_x": ("mm", 1e3),
-    "controller.e_y": ("mm", 1e3),
-    "mass.x": ("m", 1.0),
-    "mass.v": ("m/s", 1.0),
-}
 REFERENCE_KEY = "monolithic reference"
 
 
-def _unit(column: str) -> tuple[str, float]:
-    return _SIGNAL_UNITS.get(column, ("", 1.0))
+def signal_units(config: dict) -> dict[str, tuple[str, float]]:
+    """column -> (unit shown, factor from the recorded value), from ``config["report"]["units"]``
+    (the study gives the FMUs' declared units, with a study kind's display units over them)."""
+    units = (config.get("report") or {}).get("units") or {}
+    return {c: (str(u), float(k)) for c, (u, k) in units.items()}
 
 
-def _axis_label(column: str, prefix: str = "") -> str:
-    unit = _unit(column)[0]
+def _unit(column: str, units: dict) -> tuple[str, float]:
+    return units.get(column, ("", 1.0))
+
+
+def _axis_label(column: str, units: dict, prefix: str = "") -> str:
+    unit = _unit(column, units)[0]
     return f"{prefix}{column}" + (f" [{unit}]" if unit else " (unit not recorded)")
 
 
@@ -665,7 +653,7 @@ def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | 
     best = _largest_of_runs(signals, ref_id, ref, cols[0])
     if best is None or not best["value"] > 0:
         return None  # no run differs from the reference anywhere
-    unit, scale = _unit(cols[0])
+    unit, scale = _unit(cols[0], signal_units(config))
     t_ref = np.asarray(ref["time"], dtype=float)
     duration = float(t_ref[-1] - t_ref[0]) if len(t_ref) > 1 else 0.0
     half = max(0.02 * duration, 0.05)
@@ -690,7 +678,7 @@ def _run_label(run_id: str, r: dict) -> str:
     return label
 
 
-def _stable_ranges(signals: dict, by_id: dict, ref_id, cols: list[str]) -> dict:
+def _stable_ranges(signals: dict, by_id: dict, ref_id, cols: list[str], units: dict) -> dict:
     """Per column, [min, max] (shown unit) over the reference and the stable runs."""
     out = {c: [math.inf, -math.inf] for c in cols}
     for run_id, sig in signals.items():
@@ -699,15 +687,17 @@ def _stable_ranges(signals: dict, by_id: dict, ref_id, cols: list[str]) -> dict:
         if run_id != ref_id and by_id.get(run_id, {}).get("status") != "stable":
             continue
         for c in cols:
-            y = np.asarray(sig[c], dtype=float) * _unit(c)[1]
+            y = np.asarray(sig[c], dtype=float) * _unit(c, units)[1]
             y = y[np.isfinite(y)]
             if len(y):
                 out[c] = [min(out[c][0], y.min()), max(out[c][1], y.max())]
     return out
 
 
-def _draw_signal(grid, cols, i: int, run_id: str, sig, by_id: dict, ref_id, ref, where) -> None:
-    """One run in every row of the grid: the signal, and its difference to the reference."""
+def _draw_signal(grid, cols, i: int, run_id: str, sig, by_id: dict, ref, where, units) -> None:
+    """One run in every row of the grid: the signal, and its difference to the reference
+    (``ref``: (run id, array))."""
+    ref_id, ref = ref
     is_ref = run_id == ref_id
     style = (
         dict(lw=1.2, ls="--", color="black", zorder=3)
@@ -719,7 +709,7 @@ def _draw_signal(grid, cols, i: int, run_id: str, sig, by_id: dict, ref_id, ref,
     )
     t = np.asarray(sig["time"], dtype=float)
     for row_axes, c in zip(grid, cols):
-        scale = _unit(c)[1]
+        scale = _unit(c, units)[1]
         y = np.asarray(sig[c], dtype=float) * scale
         row_axes[0].plot(t, y, label=label, **style)
         if where and not is_ref:
@@ -729,9 +719,9 @@ def _draw_signal(grid, cols, i: int, run_id: str, sig, by_id: dict, ref_id, ref,
                 ax.plot(t, d, lw=0.9, color=style["color"], label=label)
 
 
-def _format_signal_row(row_axes, c: str, stable_range, where) -> None:
+def _format_signal_row(row_axes, c: str, stable_range, where, units: dict) -> None:
     ax = row_axes[0]
-    ax.set_ylabel(_axis_label(c))
+    ax.set_ylabel(_axis_label(c, units))
     ax.grid(True, alpha=0.3)
     lo, hi = stable_range
     y0, y1 = ax.get_ylim()
@@ -741,7 +731,7 @@ def _format_signal_row(row_axes, c: str, stable_range, where) -> None:
         ax.set_title("y range of the stable runs (diverged runs clipped)", fontsize="small")
     if not where:
         return
-    unit = _unit(c)[0]
+    unit = _unit(c, units)[0]
     for ax in row_axes[1:]:
         ax.set_yscale("log")
         ax.set_ylabel(f"|{c} - reference|" + (f" [{unit}]" if unit else ""))
@@ -778,12 +768,13 @@ def signals_figure(signals: dict, rows: list[dict], config: dict) -> Figure | No
     ncol = 3 if where else 1
     fig = Figure(figsize=(5 * ncol if where else 10, 2.8 * len(cols) + 0.8), layout="constrained")
     grid = fig.subplots(len(cols), ncol, squeeze=False)
-    ranges = _stable_ranges(signals, by_id, ref_id, cols)
+    units = signal_units(config)
+    ranges = _stable_ranges(signals, by_id, ref_id, cols, units)
     for i, (run_id, sig) in enumerate(signals.items()):
         if sig is not None and len(sig):
-            _draw_signal(grid, cols, i, run_id, sig, by_id, ref_id, ref, where)
+            _draw_signal(grid, cols, i, run_id, sig, by_id, (ref_id, ref), where, units)
     for row_axes, c in zip(grid, cols):
-        _format_signal_row(row_axes, c, ranges[c], where)
+        _format_signal_row(row_axes, c, ranges[c], where, units)
     _signal_titles(fig, grid, where)
     return fig
 

@@ -1006,6 +1006,27 @@ def _write_outputs(
     if report:
         from orchestration.study.report import write_report
 
-        extras = getattr(cfg.study_kind(), "report_extras", ())
-        written += list(write_report(out, rows, limits, config, signals or None, extras=extras))
+        kind = cfg.study_kind()
+        extras = getattr(kind, "report_extras", ())
+        shown = _report_config(cfg, config)
+        written += list(write_report(out, rows, limits, shown, signals or None, extras=extras))
     return written
+
+
+def _report_config(cfg: StudyConfig, config: dict) -> dict:
+    """``config`` as the report gets it: ``report.units`` (column -> (unit, factor)), the units
+    the FMUs declare with the study kind's display units over them, and ``report.signals``, the
+    kind's choice of signals to overlay (the report takes those recorded, else the first two
+    recorded columns)."""
+    from fmpy import read_model_description
+
+    units: dict[str, tuple[str, float]] = {}
+    for inst in cfg.build_system(cfg.param_sets()[0]).instances:
+        for v in read_model_description(str(inst.fmu)).modelVariables:
+            unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+            if unit:
+                units[f"{inst.name}.{v.name}"] = (unit, 1.0)
+    kind = cfg.study_kind()
+    units.update(getattr(kind, "signal_units", {}))
+    signals = list(getattr(kind, "report_signals", ()))
+    return dict(config, report=dict(config.get("report") or {}, units=units, signals=signals))
