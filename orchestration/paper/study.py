@@ -113,7 +113,7 @@ class PaperKind:
         default_factory=lambda: {"bounds": {"plant.F_n": 1000.0}}
     )
     default_reference: str = "monolithic"
-    #: the signals a study report overlays unless the study file names others
+    #: the signals a study report overlays
     report_signals: tuple[str, ...] = ("plant.F_n", "controller.delta")
     #: the report's display units over the FMUs' declared ones: positions and deviations in mm
     signal_units: Mapping[str, tuple[str, float]] = field(

@@ -53,8 +53,8 @@ class StudyKind(Protocol):
         Sections of its own for the study report (e.g. a
         :class:`~orchestration.study.report.Tradeoff`), passed to ``write_report(extras=...)``.
     report_signals : tuple of str, optional
-        The signals the report overlays unless the study file names others (``report.signals``;
-        without either, the first two recorded columns).
+        The signals the report overlays, those of them that were recorded (without any, the
+        first two recorded columns).
     signal_units : mapping, optional
         ``column -> (unit, factor)``: how the report shows a signal, over the unit its FMU
         declares (e.g. positions in mm, factor 1e3).
