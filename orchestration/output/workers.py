@@ -68,8 +68,9 @@ def _messages(fd: int):
         yield message
 
 
-def _serve(jobs: int, done: int, warm: Callable[[], object] | None) -> int:
-    """The worker's life: warm up, wait for one job, run it, report; its exit status."""
+def _serve(jobs: int, done: int, warm: Callable[[], object] | None, job) -> int:
+    """The worker's life: warm up, wait for one job (or run ``job``, given at the fork), run it,
+    report; its exit status."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
     try:  # the run that steps meanwhile keeps its core; a waiting parent leaves its core free
@@ -81,12 +82,15 @@ def _serve(jobs: int, done: int, warm: Callable[[], object] | None) -> int:
             warm()
     except Exception:  # noqa: BLE001 - the job itself will meet the cause again
         pass
-    payload = _message(jobs)
-    if payload is None:  # closed without a job: not needed
+    payload = None if job is not None else _message(jobs)
+    if job is None and payload is None:  # closed without a job: not needed
         return 0
     try:
-        fn, args, stream = pickle.loads(payload)
-        fn(*args, _messages(jobs)) if stream else fn(*args)
+        if job is not None:
+            job()
+        else:
+            fn, args, stream = pickle.loads(payload)
+            fn(*args, _messages(jobs)) if stream else fn(*args)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
         os.write(done, f"{type(exc).__name__}: {exc}".encode()[:4000] or b"failed")
         return 1
@@ -98,9 +102,13 @@ class Worker:
     """One process forked now; ``warm()`` (optional) runs in it at once.
 
     Give it one job with :meth:`submit`, then :meth:`wait` for it; or :meth:`close` it unused.
+    A ``job`` given here is the worker's job at once: it runs on the memory forked (nothing is
+    pickled, e.g. a memory-mapped result); then only :meth:`wait` for it.
     """
 
-    def __init__(self, warm: Callable[[], object] | None = None) -> None:
+    def __init__(
+        self, warm: Callable[[], object] | None = None, job: Callable[[], object] | None = None
+    ) -> None:
         jobs_r, jobs_w = os.pipe()
         # a job's data in fewer, larger writes
         if fcntl is not None and hasattr(fcntl, "F_SETPIPE_SZ"):
@@ -121,7 +129,7 @@ class Worker:
                 quiet = os.open(os.devnull, os.O_WRONLY)  # nothing of a worker goes to stdout
                 os.dup2(quiet, 1)
                 os.close(quiet)
-                status = _serve(jobs_r, done_w, warm)
+                status = _serve(jobs_r, done_w, warm, job)
             finally:
                 os._exit(status)
         os.close(jobs_r)
@@ -129,6 +137,9 @@ class Worker:
         _PARENT_ENDS.update((jobs_w, self._done))
         self.pid: int | None = pid
         self.submitted = False
+        if job is not None:
+            self.submitted = True
+            self._end_messages()
 
     def submit(self, fn: Callable[..., object], *args, stream: bool = False) -> bool:
         """Hand the worker ``fn(*args)`` (``fn`` importable by name, ``args`` picklable); False

@@ -27,9 +27,7 @@ Matplotlib is imported when figures are drawn, not with this module: ``robocosim
 from __future__ import annotations
 
 import functools
-import os
 import pathlib
-import sys
 from typing import Callable
 
 import numpy as np
@@ -608,48 +606,27 @@ def write_figures(
 
 
 def _draw_here(names, signals, out, title, caption, fmt, processes, meanwhile) -> None:
-    """Draw ``names`` here, a share in a child forked now if ``processes > 1``."""
+    """Draw ``names`` here, a share in a worker forked now if ``processes > 1`` (it draws on
+    the memory forked: a memory-mapped result is not copied)."""
     import matplotlib.figure  # noqa: F401  (imported once, before the fork: the child has it)
+
+    from orchestration.output.workers import Worker, forking
 
     child = None
     mine = names
-    if processes > 1 and sys.platform.startswith("linux"):  # fork is safe with Agg there
+    if processes > 1 and forking():  # fork is safe with Agg there
         shared, mine = _share(names, head_start=3 if meanwhile else 0)
-        child = _fork(lambda: _save(shared, signals, out, title, caption, fmt))
+        child = Worker(job=lambda: _save(shared, signals, out, title, caption, fmt))
     try:
         if meanwhile is not None:
             meanwhile()
         _save(mine, signals, out, title, caption, fmt)
     finally:
-        failure = None if child is None else _join(*child)
-    if failure:
-        raise RuntimeError(f"drawing figures failed: {failure}")
-
-
-def _fork(work: Callable[[], object]) -> tuple[int, int]:
-    """Run ``work`` in a forked child process; return (its pid, the pipe it reports a failure
-    through). The child leaves without clean-up."""
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: draw, report, leave without clean-up
-        os.close(read_end)
-        status = 0
-        try:
-            work()
-        except BaseException as exc:  # noqa: BLE001 - reported to the parent
-            os.write(write_end, f"{type(exc).__name__}: {exc}".encode()[:4000])
-            status = 1
-        os._exit(status)
-    os.close(write_end)
-    return pid, read_end
-
-
-def _join(pid: int, read_end: int) -> str:
-    """Wait for the child of :func:`_fork`: its failure message ("" when it succeeded)."""
-    with os.fdopen(read_end, "rb") as f:
-        message = f.read().decode(errors="replace")
-    _, status = os.waitpid(pid, 0)
-    return message or (f"status {status}" if status != 0 else "")
+        report = "" if child is None else child.wait()
+    if report is None:
+        report = "the child process ended without a report"
+    if report:
+        raise RuntimeError(f"drawing figures failed: {report}")
 
 
 #: the three networks of the weights figure: state-name prefix, panel title
