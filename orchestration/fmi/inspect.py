@@ -156,6 +156,16 @@ def _check_archive(z, name: str, model_identifier: str, fmi_version: str = "2.0"
             raise FmuFileError(f"'{name}': its binary '{binary}' is damaged: {why}")
 
 
+def _unit_of(v) -> str | None:
+    """The unit a model variable declares, itself or through its declared type (None: none)."""
+    return v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType else None)
+
+
+def declared_units(path: str | Path) -> dict[str, str]:
+    """variable name -> the unit it declares, for each variable of the FMU that declares one."""
+    return {v.name: u for v in _model_description(path).modelVariables if (u := _unit_of(v))}
+
+
 def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
     """(name, causality, unit, start, description) of every variable, in model-description order."""
     md = _model_description(path)
@@ -163,7 +173,7 @@ def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str]]:
         (
             v.name,
             v.causality or "local",
-            v.unit or "1",
+            _unit_of(v) or "1",
             "" if v.start is None else str(v.start),
             (v.description or "").rsplit(" [", 1)[0],
         )

@@ -1018,14 +1018,13 @@ def _report_config(cfg: StudyConfig, config: dict) -> dict:
     the FMUs declare with the study kind's display units over them, and ``report.signals``, the
     kind's choice of signals to overlay (the report takes those recorded, else the first two
     recorded columns)."""
-    from fmpy import read_model_description
+    from orchestration.fmi.inspect import declared_units
 
-    units: dict[str, tuple[str, float]] = {}
-    for inst in cfg.build_system(cfg.param_sets()[0]).instances:
-        for v in read_model_description(str(inst.fmu)).modelVariables:
-            unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
-            if unit:
-                units[f"{inst.name}.{v.name}"] = (unit, 1.0)
+    units: dict[str, tuple[str, float]] = {
+        f"{inst.name}.{name}": (unit, 1.0)
+        for inst in cfg.build_system(cfg.param_sets()[0]).instances
+        for name, unit in declared_units(inst.fmu).items()
+    }
     kind = cfg.study_kind()
     units.update(getattr(kind, "signal_units", {}))
     signals = list(getattr(kind, "report_signals", ()))
