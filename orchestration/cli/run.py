@@ -52,7 +52,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from orchestration.cosim.grid import parse_step
     from orchestration.cosim.master import cosimulate
 
-    parse_step(args.step)  # a bad step is one line before anything is printed
+    step = parse_step(args.step)  # a bad step is one line before anything is printed
     resolved, scheme, order, title = prepare(args, parse_rates(args.rate))
     announce(resolved, f"step {args.step} s, {scheme.value}")
 
@@ -72,7 +72,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     rows = None  # the FMUs' default experiment: 80 s for the paper's system
     if args.stop_time is not None:
-        rows = int(args.stop_time / float(parse_step(args.step))) // max(args.decimation, 1) + 1
+        rows = int(args.stop_time / float(step)) // max(args.decimation, 1) + 1
     run = CosimRun(args, f"{title}, H = {args.step} s, {scheme.value}", rows=rows)
     result, written, *ends = run.run(simulate)
     status = report(run.out, result, *ends)
