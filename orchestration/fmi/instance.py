@@ -83,15 +83,7 @@ class FmuInstance:
             try:
                 self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
             except Exception:  # FMPy: "Failed to instantiate model"; the reason is in the log
-                why = (
-                    self.log[-1].strip()
-                    if self.log
-                    else "fmi2Instantiate failed and logged nothing"
-                )
-                raise FmuFileError(
-                    f"instance '{self.name}': {self.info.instance.fmu} cannot be "
-                    f"instantiated: {why}"
-                ) from None
+                raise self._not_instantiated("fmi2Instantiate") from None
             self._alive = True
             self._raw()
             self._check(
@@ -158,6 +150,13 @@ class FmuInstance:
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         return cb
+
+    def _not_instantiated(self, call: str) -> FmuFileError:
+        """The one-line error of an instantiation that failed: the FMU's last log line."""
+        why = self.log[-1].strip() if self.log else f"{call} failed and logged nothing"
+        return FmuFileError(
+            f"instance '{self.name}': {self.info.instance.fmu} cannot be instantiated: {why}"
+        )
 
     def _raw(self) -> None:
         # FMPy's fmi2* methods raise on any non-OK status and log; the ctypes functions behind

@@ -21,7 +21,7 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3FMUState
 
-from orchestration.errors import STATUS_NAMES, FmuFileError
+from orchestration.errors import STATUS_NAMES
 from orchestration.fmi.instance import FmuInstance
 
 #: the FMI 3.0 call of each type, its C type, and conversions from and to Python values
@@ -82,15 +82,7 @@ class FmuInstance3(FmuInstance):
             try:
                 self.fmu.instantiate(loggingOn=True, logMessage=self._logger())
             except Exception:  # FMPy: "Failed to instantiate FMU"; the reason is in the log
-                why = (
-                    self.log[-1].strip()
-                    if self.log
-                    else "fmi3InstantiateCoSimulation failed and logged nothing"
-                )
-                raise FmuFileError(
-                    f"instance '{self.name}': {self.info.instance.fmu} cannot be "
-                    f"instantiated: {why}"
-                ) from None
+                raise self._not_instantiated("fmi3InstantiateCoSimulation") from None
             self._alive = True
             self._raw()
             self._set_start_values()
