@@ -154,6 +154,11 @@ def parse_rates(items: list[str]) -> dict[str, int]:
             k = 0
         if not sep or k < 1:
             raise UsageError(f"--rate '{item}' must be instance=k with an integer k >= 1")
+        if name.strip() in out:
+            raise UsageError(
+                f"--rate: instance '{name.strip()}' is given twice "
+                f"({name.strip()}={out[name.strip()]} and {item.strip()})"
+            )
         out[name.strip()] = k
     return out
 

@@ -26,7 +26,7 @@ def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
 
     Returns ``(resolved, scheme, order, title)``; bad input raises before anything is written.
     """
-    from orchestration.cosim.plan import Scheme, algebraic_loop_warnings
+    from orchestration.cosim.plan import Scheme, algebraic_loop_warnings, check_order
 
     check_positive("--stop-time", args.stop_time)
     check_positive("--timeout", args.timeout)
@@ -35,7 +35,9 @@ def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
         system.instance(name).rate = k
     resolved = system.resolve()
     scheme = Scheme.parse(args.scheme)
-    order = [s.strip() for s in args.order.split(",")] if args.order else None
+    order = (
+        check_order(resolved, [s.strip() for s in args.order.split(",")]) if args.order else None
+    )
     for w in algebraic_loop_warnings(resolved, scheme, order):
         print(f"robocosim: warning: {w}", file=sys.stderr)
     title = (

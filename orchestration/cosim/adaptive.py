@@ -47,7 +47,13 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 from orchestration.cosim.grid import interval, parse_step
 from orchestration.cosim.observers import ControlCheck, FractionProgress, observers
-from orchestration.cosim.plan import Scheme, algebraic_loop_warnings, coupling_order, selection
+from orchestration.cosim.plan import (
+    Scheme,
+    algebraic_loop_warnings,
+    check_order,
+    coupling_order,
+    selection,
+)
 from orchestration.cosim.recorder import rows_to_signals, value_types
 from orchestration.cosim.result import AdaptiveStats, CoSimResult, RunMetadata, versions
 from orchestration.cosim.session import RunStop, Session, execute
@@ -214,7 +220,7 @@ def cosimulate_adaptive(
     initial_step: "str | float | Fraction | None" = None,
     scheme: "Scheme | str" = Scheme.GAUSS_SEIDEL,
     stop_time: float | None = None,
-    start_time: float = 0.0,
+    start_time: float | None = None,
     record: Sequence[str] | None = None,
     error_signals: Sequence[str] | None = None,
     order: Sequence[str] | None = None,
@@ -294,6 +300,8 @@ def _plan(resolved, sch, steps: tuple, times: tuple, selected: tuple, controller
     if hmin > hmax:
         raise InputError(f"minimum step {min_step} s is larger than the maximum step {max_step} s")
     T = resolved.stop_time() if stop_time is None else float(stop_time)
+    if start_time is None:
+        start_time = resolved.start_time()
     t0, Tf = interval(start_time, T)
     if hmin > Tf - t0:
         raise InputError(f"minimum step {min_step} s is longer than the run ({T - start_time:g} s)")
@@ -302,6 +310,8 @@ def _plan(resolved, sch, steps: tuple, times: tuple, selected: tuple, controller
     units, units_max = _units(hmin, hmax, initial_step)
     gs = sch is Scheme.GAUSS_SEIDEL
     seq = coupling_order(resolved, order) if gs else list(resolved.infos)
+    if order and not gs:
+        check_order(resolved, order)  # a wrong order is refused under Jacobi too
     reads = _reads(resolved, record, err_refs)
     return AdaptivePlan(
         gs, seq, t0, Tf, T, hmin, hmax, units, units_max, *controller, err_refs, *reads

@@ -28,7 +28,7 @@ def parse_step(step: "str | float | Fraction") -> Fraction:
             h = Fraction(step).limit_denominator(10**9)
             if float(h) != step:
                 h = Fraction(repr(float(step)))
-    except (ValueError, ZeroDivisionError):
+    except (TypeError, ValueError, ZeroDivisionError):
         raise InputError(f"communication step {step!r} is not a number or a fraction p/q") from None
     if h <= 0:
         raise InputError(f"communication step {step!r} must be > 0")

@@ -72,6 +72,7 @@ from orchestration.cosim.plan import (
     Extrapolation,
     Scheme,
     algebraic_loop_warnings,
+    check_order,
     coupling_order,
     selection,
 )
@@ -92,7 +93,7 @@ def cosimulate(
     step: "str | float | Fraction" = "0.001",
     scheme: "Scheme | str" = Scheme.GAUSS_SEIDEL,
     stop_time: float | None = None,
-    start_time: float = 0.0,
+    start_time: float | None = None,
     record: Sequence[str] | None = None,
     decimation: int = 1,
     order: Sequence[str] | None = None,
@@ -110,7 +111,8 @@ def cosimulate(
         Base communication step H, s (exact: "1/60" is 1/60).
     scheme : Scheme or "jacobi" | "gauss-seidel"
     stop_time, start_time : float
-        End time T (default: the system's, else the FMUs' default experiment) and t0, s.
+        End time T (default: the system's, else the FMUs' default experiment) and t0 (default:
+        the system's, else 0), s.
     record : sequence of str, optional
         ``fnmatch`` patterns on ``instance.variable`` of the recorded outputs (default: all).
     decimation : int
@@ -178,9 +180,12 @@ def _plan(resolved, step, sch, stop_time, start_time, record, decimation, order)
         raise InputError(f"decimation {decimation!r} must be an integer >= 1")
     T = resolved.stop_time() if stop_time is None else float(stop_time)
     rates = {n: i.instance.rate for n, i in resolved.infos.items()}
-    grid = TimeGrid(start_time, T, H, rates)
+    t0 = resolved.start_time() if start_time is None else float(start_time)
+    grid = TimeGrid(t0, T, H, rates)
     gs = sch is Scheme.GAUSS_SEIDEL
     seq = coupling_order(resolved, order) if gs else list(resolved.infos)
+    if order and not gs:
+        check_order(resolved, order)  # a wrong order is refused under Jacobi too
     return FixedStepPlan(
         grid=grid,
         step=H,

@@ -104,12 +104,27 @@ def coupling_order(resolved: ResolvedSystem, explicit: Sequence[str] | None = No
     declaration order."""
     names = list(resolved.infos)
     if explicit:
-        order = list(explicit)
-        unknown = [n for n in order if n not in resolved.infos]
-        if unknown:
-            raise InputError(f"unknown instance '{unknown[0]}' in the coupling order")
+        order = check_order(resolved, explicit)
         return order + [n for n in names if n not in order]
     return _topological(names, _feedthrough_edges(resolved))
+
+
+def check_order(resolved: ResolvedSystem, explicit: Sequence[str]) -> list[str]:
+    """An explicit coupling order as a list: every name an instance of the system, none twice
+    (an instance named twice would be stepped twice per communication step)."""
+    order = list(explicit)
+    for k, n in enumerate(order):
+        if n not in resolved.infos:
+            raise InputError(
+                f"unknown instance '{n}' in the coupling order "
+                f"(known: {', '.join(resolved.infos)})"
+            )
+        if n in order[:k]:
+            raise InputError(
+                f"instance '{n}' is twice in the coupling order {','.join(order)}: "
+                f"each instance steps once per communication step"
+            )
+    return order
 
 
 def _feedthrough_edges(resolved: ResolvedSystem) -> dict[str, set[str]]:

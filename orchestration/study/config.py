@@ -76,6 +76,11 @@ __all__ = [
 ]
 
 DEFAULT_STEP_RANGE = (1e-4, 5e-2, 10)  # s, s, count: about a factor 2 between neighbours
+#: the most communication steps a study sweeps (explicit, or the count of a step range)
+MAX_STEPS = 10_000
+#: the most runs a study holds (steps x schemes x extrapolation orders x parameter sets), checked
+#: before the sweep is expanded
+MAX_RUNS = 1_000_000
 
 #: a system without a kind: no tracking metrics; reference differences over the connection
 #: sources
@@ -148,27 +153,52 @@ class MetricSpec:
             allowed = " or ".join(f"'{k}'" for k in kinds)
             raise _usage(f"metrics.kind '{d['kind']}' must be {allowed}")
         try:
+            if isinstance(d["settle_time"], bool):
+                raise TypeError
             d["settle_time"] = float(d["settle_time"])
         except (TypeError, ValueError):
             raise _usage(f"metrics.settle_time {d['settle_time']!r} is not a number") from None
+        _check_metric_types(d)
         for bond in d["power_bonds"]:
             if (
                 not isinstance(bond, Mapping)
                 or not {"effort", "flow"} <= set(bond)
                 or set(bond) - {"effort", "flow", "displacement"}
+                or not all(isinstance(x, str) for x in bond.values())
             ):
                 raise _usage(
-                    f"power bond {bond!r} needs 'effort' and 'flow' (and optionally 'displacement')"
+                    f"power bond {bond!r} needs 'effort' and 'flow' (and optionally 'displacement'), "
+                    f"each an 'instance.variable' name"
                 )
         return cls(**d)
 
 
+def _check_metric_types(d: dict) -> None:
+    """The ``metrics.*`` values of the right types: lists of signal names (``compare`` and
+    ``plot_signals`` also None), ``order_metric`` and ``kind`` names, ``power_bonds`` a list."""
+    for key in ("force", "position", "compare", "plot_signals"):
+        v = d[key]
+        if v is None and key in ("compare", "plot_signals"):
+            continue
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+            raise _usage(f"metrics.{key} {v!r} must be a list of 'instance.variable' names")
+    for key in ("kind", "order_metric"):
+        if not isinstance(d[key], str):
+            raise _usage(f"metrics.{key} {d[key]!r} must be a name (a string)")
+    if not isinstance(d["power_bonds"], (list, tuple)):
+        raise _usage(f"metrics.power_bonds {d['power_bonds']!r} must be a list of tables")
+
+
 def _bounds(v) -> dict[str, float]:
-    return {str(p): float(b) for p, b in dict(v).items()}
+    if not isinstance(v, Mapping) or any(isinstance(b, bool) for b in v.values()):
+        raise TypeError("not a table of numbers")
+    return {str(p): float(b) for p, b in v.items()}
 
 
 def _names(v) -> list[str]:
-    return [str(s) for s in v]
+    if not isinstance(v, (list, tuple)) or not all(isinstance(s, str) for s in v):
+        raise TypeError("not a list of names")
+    return list(v)
 
 
 @dataclass
@@ -231,14 +261,25 @@ def _parse_step_range(value, cfg, base) -> dict:
     return {"step_range": parse_step_range(value), "steps": None}
 
 
+def _distinct(values) -> list:
+    """``values`` without repetitions (by value: 0 and 0.0 are one), in their first order."""
+    seen: dict = {}
+    for v in values:
+        seen.setdefault((isinstance(v, bool), v), v)  # True is no 1
+    return list(seen.values())
+
+
 def _parse_schemes(value, cfg, base) -> dict:
+    items = _comma_list(value)
+    if not all(isinstance(s, str) for s in items):
+        raise _usage(f"schemes {value!r} must be scheme names (jacobi, gauss-seidel)")
     try:
-        schemes = [Scheme.parse(s.strip()).value for s in _comma_list(value) if s.strip()]
+        schemes = [Scheme.parse(s.strip()).value for s in items if s.strip()]
     except InputError as exc:
         raise _usage(f"--schemes: {exc}") from None
     if not schemes:
         raise _usage("--schemes is empty")
-    return {"schemes": schemes}
+    return {"schemes": _distinct(schemes)}
 
 
 def _parse_extrapolation(value, cfg, base) -> dict:
@@ -249,30 +290,45 @@ def _parse_extrapolation(value, cfg, base) -> dict:
         raise _usage(f"--extrapolation {value!r}: orders must be 0, 1 or 2") from None
     if not orders:
         raise _usage("--extrapolation is empty")
-    return {"extrapolations": orders}
+    return {"extrapolations": _distinct(orders)}
 
 
 def _parse_params(value, cfg, base) -> dict:
-    items = value.items() if isinstance(value, Mapping) else [parse_param(v) for v in value]
+    if isinstance(value, Mapping):
+        items = list(value.items())
+    elif isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
+        items = [parse_param(v) for v in value]
+    else:
+        raise _usage(
+            f"params {value!r} must be a table of instance.variable = [values] (or "
+            f"--param instance.variable=V1,V2,...)"
+        )
+    keys = [str(k) for k, _ in items]
+    twice = [k for i, k in enumerate(keys) if k in keys[:i]]
+    if twice:
+        raise _usage(f"parameter '{twice[0]}' is swept twice: give all its values at once")
     params = dict(cfg.params)
     for k, vals in items:
         vals = list(vals) if isinstance(vals, (list, tuple)) else [vals]
         if "." not in str(k) or not vals:
             raise _usage(f"parameter '{k}' must be instance.variable with at least one value")
-        params[str(k)] = vals
+        for v in vals:
+            if not isinstance(v, (str, int, float)):
+                raise _usage(f"parameter '{k}': value {v!r} must be a number, boolean or string")
+        params[str(k)] = _distinct(vals)
     return {"params": params}
 
 
-def _positive(name: str, label: str, finite: bool = True) -> Parser:
-    """A parser of a number > 0 (and finite if ``finite``), s."""
+def _positive(name: str, label: str, finite: bool = True, unit: str = " s") -> Parser:
+    """A parser of a number > 0 (and finite if ``finite``), in ``unit``."""
 
     def parse(value, cfg, base) -> dict:
         try:
-            x = float(value)
+            x = math.nan if isinstance(value, bool) else float(value)
         except (TypeError, ValueError):
             x = math.nan
         if not (x > 0 and (math.isfinite(x) or not finite)):
-            raise _usage(f"{label} {value!r} must be {'finite and ' if finite else ''}> 0 s")
+            raise _usage(f"{label} {value!r} must be {'finite and ' if finite else ''}> 0{unit}")
         return {name: x}
 
     return parse
@@ -281,6 +337,8 @@ def _positive(name: str, label: str, finite: bool = True) -> Parser:
 def _number(name: str) -> Parser:
     def parse(value, cfg, base) -> dict:
         try:
+            if isinstance(value, bool):
+                raise TypeError
             return {name: float(value)}
         except (TypeError, ValueError):
             raise _usage(f"{name} {value!r} is not a number") from None
@@ -299,11 +357,11 @@ def _choice(name: str, label: str, choices: tuple[str, ...]) -> Parser:
 
 def _parse_workers(value, cfg, base) -> dict:
     try:
-        n = int(value)
+        n = int(value) if isinstance(value, (int, str)) and not isinstance(value, bool) else 0
     except (TypeError, ValueError):
         n = 0
     if n < 1:
-        raise _usage(f"--workers {value!r} must be >= 1")
+        raise _usage(f"--workers {value!r} must be an integer >= 1")
     return {"workers": n}
 
 
@@ -317,6 +375,8 @@ def _path(name: str) -> Parser:
     """A path, relative to the study file's folder (``base``) unless absolute."""
 
     def parse(value, cfg, base) -> dict:
+        if not isinstance(value, (str, Path)) or not str(value).strip():
+            raise _usage(f"{name} {value!r} must be a path (a string)")
         p = Path(value)
         return {name: p if p.is_absolute() or base is None else base / p}
 
@@ -325,16 +385,21 @@ def _path(name: str) -> Parser:
 
 def _parse_stability(value, cfg, base) -> dict:
     if not isinstance(value, Mapping):
-        return {"stability": bool(value)}
+        if not isinstance(value, bool):
+            raise _usage(f"stability {value!r} must be true, false or a table")
+        return {"stability": value}
     unknown = sorted(set(value) - {"lo", "hi", "rel_tol", "enabled"})
     if unknown:
         raise _usage(f"unknown key 'stability.{unknown[0]}' (known: enabled, hi, lo, rel_tol)")
-    return {
-        "stability": bool(value.get("enabled", True)),
-        "stability_lo": value.get("lo", cfg.stability_lo),
-        "stability_hi": value.get("hi", cfg.stability_hi),
-        "stability_rel_tol": float(value.get("rel_tol", cfg.stability_rel_tol)),
-    }
+    if not isinstance(value.get("enabled", True), bool):
+        raise _usage(f"stability.enabled {value['enabled']!r} must be true or false")
+    out = {"stability": value.get("enabled", True)}
+    for key in ("lo", "hi", "rel_tol"):
+        if value.get(key) is not None:
+            unit = "" if key == "rel_tol" else " s"
+            check = _positive(f"stability_{key}", f"stability.{key}", unit=unit)
+            out.update(check(value[key], cfg, base))
+    return out
 
 
 def _overrides(name: str) -> Parser:
@@ -359,14 +424,16 @@ def _parse_str(name: str) -> Parser:
 
 
 def parse_step_list(text: "str | list") -> list[Fraction]:
-    """``"0.001,1/500"`` or a list -> exact steps (s)."""
-    items = [
-        s for s in (text.split(",") if isinstance(text, str) else list(text)) if str(s).strip()
-    ]
+    """``"0.001,1/500"`` or a list -> exact steps (s), at most :data:`MAX_STEPS`."""
+    items = [s for s in _comma_list(text) if str(s).strip()]
     if not items:
         raise _usage("--steps is empty: give at least one step, e.g. --steps 0.001,0.002")
+    if len(items) > MAX_STEPS:
+        raise _usage(f"--steps: {len(items)} steps, more than the {MAX_STEPS} a study sweeps")
     out = []
     for s in items:
+        if isinstance(s, bool) or not isinstance(s, (str, int, float)):
+            raise _usage(f"--steps: {s!r} is not a step (a number or a fraction p/q, s)")
         try:
             out.append(parse_step(s.strip() if isinstance(s, str) else s))
         except InputError as exc:
@@ -377,13 +444,13 @@ def parse_step_list(text: "str | list") -> list[Fraction]:
 def parse_step_range(text: "str | list") -> tuple[float, float, int]:
     """``"LO:HI:N"`` or ``[lo, hi, n]`` -> (lo s, hi s, n >= 1); an empty or inverted range is an
     error."""
-    parts = text.split(":") if isinstance(text, str) else list(text)
+    parts = text.split(":") if isinstance(text, str) else _comma_list(text)
     if len(parts) != 3:
         raise _usage(f"--step-range '{text}' must be LO:HI:N (s, s, count), e.g. 1e-4:5e-2:10")
     try:
         lo, hi = float(parts[0]), float(parts[1])
         n = int(str(parts[2]).strip())
-    except ValueError:
+    except (TypeError, ValueError):
         raise _usage(
             f"--step-range '{text}' must be LO:HI:N with numbers LO, HI and an integer N"
         ) from None
@@ -393,6 +460,10 @@ def parse_step_range(text: "str | list") -> tuple[float, float, int]:
         raise _usage(f"--step-range '{text}' is inverted: HI = {hi:g} s < LO = {lo:g} s")
     if n < 1 or (n == 1 and hi != lo):
         raise _usage(f"--step-range '{text}' is empty: N = {n} steps (need N >= 2 for LO < HI)")
+    if n > MAX_STEPS:
+        raise _usage(
+            f"--step-range '{text}': N = {n} steps, more than the {MAX_STEPS} a study sweeps"
+        )
     return lo, hi, n
 
 

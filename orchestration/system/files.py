@@ -132,6 +132,12 @@ class _SystemEntry:
             lambda v, prefix: None if v is None else _check_stop_time(v, prefix + "stop_time")
         ),
     )
+    start_time: Any = field(
+        default=None,
+        metadata=_rule(
+            lambda v, prefix: None if v is None else _check_stop_time(v, prefix + "start_time")
+        ),
+    )
     error_signals: list = field(
         default_factory=list,
         metadata=_rule(
@@ -185,4 +191,4 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
     for k, c in enumerate(top.connections, start=1):
         e = _entry(_ConnectionEntry, c, origin, k)
         conns.append(Connection(str(e.source), str(e.target), e.extrapolation))
-    return System(instances, conns, top.stop_time, list(top.error_signals))
+    return System(instances, conns, top.stop_time, list(top.error_signals), top.start_time)

@@ -11,6 +11,7 @@ offending ``instance.variable``.
 File format (TOML; JSON is the same structure)::
 
     stop_time = 80.0                 # optional, s (default: the FMUs' default experiment)
+    start_time = 0.0                 # optional, s (default 0)
     error_signals = ["plant.F_n"]    # optional: outputs whose error controls the adaptive step
                                      # (default: every connected output)
 
@@ -82,6 +83,10 @@ class ResolvedSystem:
             chain.append(nxt[0])
             cur = nxt[0]
 
+    def start_time(self) -> float:
+        """The system's start time t0, s (default 0)."""
+        return 0.0 if self.system.start_time is None else float(self.system.start_time)
+
     def stop_time(self) -> float:
         if self.system.stop_time is not None:
             return float(self.system.stop_time)
@@ -107,13 +112,15 @@ def _split(ref: str, what: str) -> tuple[str, str]:
 
 @dataclass
 class System:
-    """Instances, connections, an optional stop time and the outputs whose error controls an
-    adaptive communication step (``instance.variable`` patterns; empty: every connected output)."""
+    """Instances, connections, an optional stop time, the outputs whose error controls an
+    adaptive communication step (``instance.variable`` patterns; empty: every connected output)
+    and an optional start time (s, default 0)."""
 
     instances: list[Instance]
     connections: list[Connection] = field(default_factory=list)
     stop_time: float | None = None
     error_signals: list[str] = field(default_factory=list)
+    start_time: float | None = None
 
     def instance(self, name: str) -> Instance:
         for inst in self.instances:
@@ -132,6 +139,8 @@ class System:
         """Read every FMU's model description and check the whole description."""
         if self.stop_time is not None:
             _check_stop_time(self.stop_time, "the system's stop time")
+        if self.start_time is not None:
+            _check_stop_time(self.start_time, "the system's start time")
         names = [i.name for i in self.instances]
         if not names:
             raise InputError("the system has no instances")
@@ -170,6 +179,8 @@ class System:
             return str(p)
 
         d: dict[str, Any] = {}
+        if self.start_time is not None:
+            d["start_time"] = self.start_time
         if self.stop_time is not None:
             d["stop_time"] = self.stop_time
         d["instances"] = [

@@ -16,6 +16,7 @@ SSP 1.0 has no rate factors: a multirate system cannot be exported (a clear erro
 from __future__ import annotations
 
 import atexit
+import math
 import re
 import shutil
 import tempfile
@@ -139,14 +140,15 @@ def _enumerations(root, enums: dict[str, dict[int, str]]) -> None:
 
 
 def _default_experiment(root, system: System, resolved) -> None:
-    """``ssd:DefaultExperiment``: from 0 to the system's stop time (or the FMUs' common one)."""
+    """``ssd:DefaultExperiment``: from the system's start time (default 0) to its stop time (or
+    the FMUs' common one)."""
     stop = system.stop_time
     if stop is None:
         try:
             stop = resolved.stop_time()
         except InputError:
             stop = None
-    exp = {"startTime": "0.0"}
+    exp = {"startTime": repr(resolved.start_time())}
     if stop is not None:
         exp["stopTime"] = repr(float(stop))
     ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp)
@@ -232,7 +234,6 @@ def load_ssp(path: str | Path) -> System:
         z.extractall(tmp)
         # FMPy's reader leaves out the default experiment: its stop time is the system's
         de = ET.fromstring(z.read("SystemStructure.ssd")).find("ssd:DefaultExperiment", NS)
-    stop = de.get("stopTime") if de is not None else None
     instances = []
     for el in ssd.system.elements:
         if not isinstance(el, Component):
@@ -246,11 +247,22 @@ def load_ssp(path: str | Path) -> System:
         Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}")
         for c in ssd.system.connections
     ]
+    start_time, stop_time = (_experiment_time(p, de, key) for key in ("startTime", "stopTime"))
+    return System(instances, conns, stop_time, start_time=start_time)
+
+
+def _experiment_time(p: Path, de, key: str) -> float | None:
+    """The default experiment's ``key`` (startTime or stopTime), s; None if not given."""
+    text = de.get(key) if de is not None else None
+    if text is None:
+        return None
     try:
-        stop_time = None if stop is None else float(stop)
+        value = float(text)
     except ValueError:
-        raise InputError(f"SSP file '{p}': stopTime {stop!r} is not a number") from None
-    return System(instances, conns, stop_time)
+        value = math.nan
+    if not math.isfinite(value):
+        raise InputError(f"SSP file '{p}': {key} {text!r} is not a finite number of seconds")
+    return value
 
 
 def _read_ssd(p: Path):
