@@ -8,6 +8,7 @@ with its cache, returns at once).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from orchestration.cli.common import flags
@@ -153,12 +154,12 @@ def run_study(args: argparse.Namespace) -> int:
     from orchestration.study import runner
 
     cfg = runner.prepare(config_from_args(args))
-    n = len(cfg.resolved_steps) * len(cfg.schemes) * len(cfg.extrapolations) * len(cfg.param_sets())
-    where = cfg.scheduler or f"{cfg.workers} local worker process(es)"
+    n, sets = cfg.run_count(), math.prod(len(v) for v in cfg.params.values())
+    where = cfg.scheduler or f"{cfg.local_workers()} local worker process(es)"
     print(
         f"study: {n} runs ({len(cfg.resolved_steps)} steps x {len(cfg.schemes)} schemes x "
-        f"{len(cfg.extrapolations)} extrapolation orders x {len(cfg.param_sets())} parameter "
-        f"sets), 0 .. {cfg.stop_time:g} s, reference {cfg.reference}, on {where}",
+        f"{len(cfg.extrapolations)} extrapolation orders x {sets} parameter "
+        f"sets), {cfg.start_time:g} .. {cfg.stop_time:g} s, reference {cfg.reference}, on {where}",
         flush=True,
     )
     result = runner.run_study(cfg, report=not args.no_report, show_progress=args.progress)

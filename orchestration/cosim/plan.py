@@ -116,8 +116,7 @@ def check_order(resolved: ResolvedSystem, explicit: Sequence[str]) -> list[str]:
     for k, n in enumerate(order):
         if n not in resolved.infos:
             raise InputError(
-                f"unknown instance '{n}' in the coupling order "
-                f"(known: {', '.join(resolved.infos)})"
+                f"unknown instance '{n}' in the coupling order (known: {', '.join(resolved.infos)})"
             )
         if n in order[:k]:
             raise InputError(

@@ -52,7 +52,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -704,29 +704,86 @@ class StudyConfig:
         kind = self.study_kind()
         if kind is not None:
             return kind.build_system(params, Path(fmu_dir or self.fmu_dir), self.preset)
-        from orchestration.system.files import load_system_file
-
-        system = load_system_file(self.system)
+        system = self._system_file()
+        system = replace(
+            system,
+            instances=[replace(i, parameters=dict(i.parameters)) for i in system.instances],
+            connections=list(system.connections),
+            error_signals=list(system.error_signals),
+        )
         for k, v in params.items():
             system.set(k, v)
         return system
+
+    def _system_file(self):
+        """The system of the ``system`` file, read once (an SSP is unpacked once)."""
+        from orchestration.system.files import load_system_file
+
+        key = str(self.system)
+        loaded = getattr(self, "_loaded", None)
+        if loaded is None or loaded[0] != key:
+            loaded = self._loaded = (key, load_system_file(self.system))
+        return loaded[1]
 
     def param_sets(self) -> list[dict[str, Any]]:
         """Every combination of the swept parameter values (one empty dict if none)."""
         keys = list(self.params)
         return [dict(zip(keys, combo)) for combo in itertools.product(*self.params.values())]
 
+    def run_count(self) -> int:
+        """The runs of the sweep (steps x schemes x orders x parameter sets), counted without
+        expanding it (the steps: the resolved ones, else the explicit or the range's count)."""
+        steps = len(self.resolved_steps or self.steps or []) or self.step_range[2]
+        n = steps * len(self.schemes) * len(self.extrapolations)
+        return n * math.prod(len(v) for v in self.params.values())
+
+    def local_workers(self) -> int:
+        """The local worker processes a study starts: ``workers``, at most one per run."""
+        return max(1, min(self.workers, self.run_count()))
+
+    def _check_size(self) -> None:
+        """At most :data:`MAX_RUNS` runs, checked before the sweep is expanded."""
+        n = self.run_count()
+        if n > MAX_RUNS:
+            counts = [len(self.resolved_steps or self.steps or []) or self.step_range[2]]
+            counts += [len(self.schemes), len(self.extrapolations)]
+            counts += [len(v) for v in self.params.values()]
+            raise _usage(
+                f"the study sweeps {n} runs ({' x '.join(map(str, counts))}: steps, schemes, "
+                f"extrapolation orders, parameter values), more than the {MAX_RUNS} a study "
+                f"holds: sweep fewer values"
+            )
+
+    def _check_param_sets(self):
+        """The system of the first parameter set, resolved; every other value of each swept
+        parameter checked once (with the first values of the others) against its model
+        descriptions, not every combination: a value's check does not depend on the others."""
+        from orchestration.fmi.types import check_value
+
+        first = {k: v[0] for k, v in self.params.items()}
+        r0 = self.build_system(first).resolve()
+        by_kind = self.study_kind() is not None  # a kind may derive other values from one
+        for k, values in self.params.items():
+            inst, var = k.split(".", 1)
+            for v in values[1:]:
+                if by_kind:
+                    self.build_system(dict(first, **{k: v})).resolve(known=r0)
+                else:  # a system file's set changes this value only
+                    check_value(k, r0.infos[inst].variables[var], v)
+        return r0
+
     def validate(self) -> "StudyConfig":
-        """Resolve steps, stop time, metrics and verdict, and check every parameter set against
+        """Resolve steps, stop time, metrics and verdict, and check every parameter value against
         the FMUs' model descriptions (nothing runs). Returns self."""
         kind = self.study_kind()
         self._resolve_reference(kind)
         if self.system is not None and not Path(self.system).is_file():
             raise _usage(f"system file '{self.system}' does not exist")
-        resolved = [self.build_system(p).resolve() for p in self.param_sets()]
-        r0 = resolved[0]  # names, types and values of parameters checked for every set
+        self._check_size()
+        r0 = self._check_param_sets()
         if self.stop_time is None:
             self.stop_time = r0.stop_time()
+        self.start_time = r0.start_time()
         self.resolved_steps = self._resolve_steps()
         base = kind.metric_defaults if kind else GENERIC_METRICS
         names = ("generic", kind.name) if kind else ("generic",)

@@ -20,8 +20,10 @@ the SHA-256 of every FMU file's bytes (and, for the monolithic reference, the fi
 model packages): rerunning a study skips what is cached, an interrupted one continues, and a
 rebuilt FMU makes new ids. Only results that belong to the configuration are cached: a timeout, a
 worker killed or exited, an exception outside the run (MemoryError, a damaged FMU copy) or a Dask
-failure is not (``transient`` results). A damaged entry (unreadable JSON or ``.npz``) is removed
-with a one-line note and the run is done again.
+failure is not (``transient`` results). Each entry carries the SHA-256 of its content (and of
+its ``.npz``): an entry that does not match it (edited by hand, damaged) or is unreadable is
+removed with a one-line note naming the run, and the run is done again; entries of an earlier
+format (without the checksum) are run again after one note.
 
 Runs without a ``timeout`` get one derived from the study's own runs (:class:`AutoTimeout`), so a
 hung FMU never holds a study for ever.
@@ -32,6 +34,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import hashlib
+import io
 import json
 import math
 import os
@@ -78,6 +81,9 @@ __all__ = [
 
 #: part of every run id: bump when the meaning of a row changes
 ENGINE_VERSION = 1
+#: the layout of a cache entry: 2 carries a checksum of its content (entries without one are
+#: run again)
+CACHE_FORMAT = 2
 NAN = float("nan")
 PLOT_ROWS = 2000  # rows of each run's signals kept for the report's overlays
 
@@ -402,29 +408,66 @@ def _no_nan(x):
     return x
 
 
+class _OldEntry(Exception):
+    """A cache entry of an earlier format (without a checksum)."""
+
+
+class _Mismatch(Exception):
+    """A cache entry whose content does not match its checksum (edited or damaged)."""
+
+
+def _checksum(body: dict) -> str:
+    """SHA-256 of a cache entry's content (everything but the checksum), as canonical JSON."""
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _read_entry(j: Path, z: Path) -> tuple[dict, dict]:
-    """(result, arrays) of a cache entry; raises if it is damaged."""
+    """(result, arrays) of a cache entry; raises _OldEntry for an entry of an earlier format,
+    _Mismatch (with the entry's task) if its JSON or ``.npz`` does not match its checksum, and
+    another exception if it is unreadable."""
     data = json.loads(j.read_text())
+    if not isinstance(data, dict) or data.get("format") != CACHE_FORMAT:
+        raise _OldEntry()
+    body = {k: v for k, v in data.items() if k != "checksum"}
+    raw = z.read_bytes() if data["npz"] else b""
+    if data.get("checksum") != _checksum(body) or (
+        data["npz"] and hashlib.sha256(raw).hexdigest() != data.get("npz_sha256")
+    ):
+        raise _Mismatch(data.get("task"))
     result = data["result"]
     if not isinstance(result, dict) or not isinstance(result.get("row", {}), (dict, type(None))):
         raise ValueError("no result object")
     arrays = {}
-    if data.get("npz", z.exists()):  # entries written before "npz": the file if any
-        with np.load(z, allow_pickle=False) as f:
+    if data["npz"]:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
     return result, arrays
+
+
+def _task_label(task) -> str:
+    """The run a cache entry's task describes, for a note."""
+    if not isinstance(task, dict):
+        return "an unknown run"
+    params = task.get("params") or {}
+    tail = f", {_params_label(params)}" if isinstance(params, dict) and params else ""
+    if task.get("kind") == "monolithic":
+        return f"the monolithic reference{tail}"
+    return f"{task.get('scheme')}, k = {task.get('extrapolation')}, H = {task.get('step')} s{tail}"
 
 
 class Cache:
     """Finished runs in ``folder``: ``<run_id>.json`` (row) and ``<run_id>.npz`` (signals).
 
-    ``note`` receives a one-line message when an entry is damaged (the entry is then removed and
-    the run counts as not cached)."""
+    ``note`` receives a one-line message when an entry is damaged or does not match its checksum
+    (the entry is then removed and the run counts as not cached), and one for all entries of an
+    earlier format (run again)."""
 
     def __init__(self, folder: Path, note: Callable[[str], None] | None = None) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.note = note or (lambda text: print(text, file=sys.stderr, flush=True))
+        self._old_noted = False
 
     def get(self, run_id: str, need_compare: bool = False) -> dict | None:
         """The cached result of ``run_id`` with its ``plot`` and ``compare`` signals, or None
@@ -434,6 +477,23 @@ class Cache:
             return None
         try:
             result, arrays = _read_entry(j, z)
+        except _OldEntry:
+            if not self._old_noted:
+                self._old_noted = True
+                self.note(
+                    f"robocosim: note: the cache {self.folder} holds entries of an earlier "
+                    f"robocosim (without checksums): running them again"
+                )
+            return None
+        except _Mismatch as exc:
+            self.note(
+                f"robocosim: note: cache entry {self.folder / run_id}.* "
+                f"({_task_label(exc.args[0])}) is damaged or edited (its content does not "
+                f"match its checksum): running it again"
+            )
+            for f in (j, z):
+                f.unlink(missing_ok=True)
+            return None
         except Exception as exc:  # noqa: BLE001 - truncated zip, bad JSON, missing keys, ...
             what = str(exc).strip().splitlines()
             self.note(
@@ -456,16 +516,22 @@ class Cache:
         arrays = {f"plot:{k}": v for k, v in (result.get("plot") or {}).items()}
         arrays.update({f"compare:{k}": v for k, v in (result.get("compare") or {}).items()})
         tmp = self.folder / f"{run_id}.tmp{os.getpid()}"
+        npz_sha = None
         if arrays:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+            buf = io.BytesIO()
+            np.savez(buf, **arrays)
+            npz_sha = hashlib.sha256(buf.getvalue()).hexdigest()
+            tmp.write_bytes(buf.getvalue())
             os.replace(tmp, self.folder / f"{run_id}.npz")
-        tmp.write_text(
-            json.dumps(
-                {"result": _jsonable(keep), "task": _jsonable(description), "npz": bool(arrays)},
-                indent=1,
-            )
-        )
+        body = {
+            "format": CACHE_FORMAT,
+            "result": _jsonable(keep),
+            "task": _jsonable(description),
+            "npz": bool(arrays),
+            "npz_sha256": npz_sha,
+        }
+        body = json.loads(json.dumps(body))  # as read back (tuples as lists, ...)
+        tmp.write_text(json.dumps(dict(body, checksum=_checksum(body)), indent=1))
         os.replace(tmp, self.folder / f"{run_id}.json")
 
 
@@ -565,6 +631,7 @@ def _system_spec(cfg: StudyConfig) -> tuple[dict, dict, dict]:
                 k: v for k, v in i["parameters"].items() if f"{i['name']}.{k}" not in cfg.params
             }
         d.pop("stop_time", None)
+        d.pop("start_time", None)  # the task's
         spec = {"paper": False, "dict": d, "fmus": by_instance, "names": names}
     return spec, fmus, files
 
@@ -763,7 +830,7 @@ def run_study(
     executor = (
         DaskExecutor(cfg.scheduler, study.fmus, cfg.timeout)
         if cfg.scheduler
-        else LocalExecutor(max(1, cfg.workers), study.fmus, cfg.timeout)
+        else LocalExecutor(cfg.local_workers(), study.fmus, cfg.timeout)
     )
     try:
         run, refs, results, limits = _run_all(

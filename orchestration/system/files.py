@@ -15,6 +15,7 @@ from orchestration.system.model import (
     Instance,
     System,
     _check_stop_time,
+    check_instance_names,
 )
 
 
@@ -183,10 +184,9 @@ def system_from_dict(data: Mapping, base: Path, origin: str = "system") -> Syste
         e = _entry(_InstanceEntry, d, origin, k)
         fmu = Path(e.fmu)
         instances.append(
-            Instance(
-                str(e.name), fmu if fmu.is_absolute() else base / fmu, dict(e.parameters), e.rate
-            )
+            Instance(e.name, fmu if fmu.is_absolute() else base / fmu, dict(e.parameters), e.rate)
         )
+    check_instance_names([i.name for i in instances], f"{origin}: ")
     conns = []
     for k, c in enumerate(top.connections, start=1):
         e = _entry(_ConnectionEntry, c, origin, k)

@@ -135,21 +135,20 @@ class System:
         inst, var = _split(ref, "--set")
         self.instance(inst).parameters[var] = value
 
-    def resolve(self) -> ResolvedSystem:
-        """Read every FMU's model description and check the whole description."""
+    def resolve(self, known: "ResolvedSystem | None" = None) -> ResolvedSystem:
+        """Read every FMU's model description and check the whole description. ``known``: a
+        resolved system whose model descriptions are taken for instances of the same name, FMU
+        file and rate instead of being read again (a study checks its parameter sets so)."""
         if self.stop_time is not None:
             _check_stop_time(self.stop_time, "the system's stop time")
         if self.start_time is not None:
             _check_stop_time(self.start_time, "the system's start time")
-        names = [i.name for i in self.instances]
-        if not names:
+        if not self.instances:
             raise InputError("the system has no instances")
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise InputError(f"duplicate instance name '{sorted(dup)[0]}'")
+        check_instance_names([i.name for i in self.instances])
         infos: dict[str, InstanceInfo] = {}
         for inst in self.instances:
-            infos[inst.name] = _read_instance(inst)
+            infos[inst.name] = _read_instance(inst, known)
             _check_parameters(infos[inst.name])
         conns = []
         orders: dict[tuple[str, str], int | None] = {}
@@ -205,8 +204,29 @@ def _a(word: str | None) -> str:
     return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
 
 
-def _read_instance(inst: Instance) -> InstanceInfo:
-    """``inst``'s rate factor checked and its FMU read; errors name the instance."""
+def check_instance_names(names: list, where: str = "") -> None:
+    """Every instance name a non-empty string without surrounding blanks and without '.' (it
+    names the instance in ``instance.variable``), and none twice; ``where``: the message's start
+    (e.g. the file's name and ": ")."""
+    for k, name in enumerate(names, start=1):
+        if not isinstance(name, str):
+            raise InputError(f"{where}instance #{k}: name {name!r} must be a string")
+        if not name.strip():
+            raise InputError(f"{where}instance #{k} has an empty name {name!r}")
+        if name != name.strip() or "." in name:
+            raise InputError(
+                f"{where}instance name {name!r} must not contain '.' or begin or end with a "
+                f"blank (it is the first part of 'instance.variable')"
+            )
+        if name in names[: k - 1]:
+            raise InputError(f"{where}duplicate instance name '{name}'")
+
+
+def _read_instance(inst: Instance, known: "ResolvedSystem | None" = None) -> InstanceInfo:
+    """``inst``'s rate factor checked and its FMU read (or taken from ``known``); errors name the
+    instance."""
+    from dataclasses import replace
+
     from orchestration.errors import FmuFileError
     from orchestration.fmi.inspect import _model_description, check_fmu_archive, instance_info
 
@@ -214,6 +234,11 @@ def _read_instance(inst: Instance) -> InstanceInfo:
         raise InputError(
             f"rate factor of instance '{inst.name}' = {inst.rate!r} must be an integer >= 1"
         )
+    same = known.infos.get(inst.name) if known is not None else None
+    if same is not None and (
+        same.instance.fmu == inst.fmu or Path(same.instance.fmu) == Path(inst.fmu)
+    ):
+        return replace(same, instance=inst)
     try:
         md = _model_description(inst.fmu)
         if md.coSimulation is None:

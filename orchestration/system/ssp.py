@@ -26,7 +26,7 @@ from pathlib import Path, PurePosixPath
 
 from orchestration.errors import InputError
 from orchestration.fmi.types import python_value, ssp_text
-from orchestration.system.model import Connection, Instance, System
+from orchestration.system.model import Connection, Instance, System, check_instance_names
 
 __all__ = ["export_ssp", "load_ssp"]
 
@@ -234,6 +234,7 @@ def load_ssp(path: str | Path) -> System:
         z.extractall(tmp)
         # FMPy's reader leaves out the default experiment: its stop time is the system's
         de = ET.fromstring(z.read("SystemStructure.ssd")).find("ssd:DefaultExperiment", NS)
+    check_instance_names([el.name for el in ssd.system.elements], f"SSP file '{p}': ")
     instances = []
     for el in ssd.system.elements:
         if not isinstance(el, Component):
