@@ -294,6 +294,21 @@ def _parse_extrapolation(value, cfg, base) -> dict:
 
 
 def _parse_params(value, cfg, base) -> dict:
+    items = _param_items(value)
+    params = dict(cfg.params)
+    for k, vals in items:
+        vals = list(vals) if isinstance(vals, (list, tuple)) else [vals]
+        if "." not in str(k) or not vals:
+            raise _usage(f"parameter '{k}' must be instance.variable with at least one value")
+        for v in vals:
+            if not isinstance(v, (str, int, float)):
+                raise _usage(f"parameter '{k}': value {v!r} must be a number, boolean or string")
+        params[str(k)] = _distinct(vals)
+    return {"params": params}
+
+
+def _param_items(value) -> list[tuple]:
+    """(name, values) of a ``params`` table or of ``--param`` items, none named twice."""
     if isinstance(value, Mapping):
         items = list(value.items())
     elif isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
@@ -307,16 +322,7 @@ def _parse_params(value, cfg, base) -> dict:
     twice = [k for i, k in enumerate(keys) if k in keys[:i]]
     if twice:
         raise _usage(f"parameter '{twice[0]}' is swept twice: give all its values at once")
-    params = dict(cfg.params)
-    for k, vals in items:
-        vals = list(vals) if isinstance(vals, (list, tuple)) else [vals]
-        if "." not in str(k) or not vals:
-            raise _usage(f"parameter '{k}' must be instance.variable with at least one value")
-        for v in vals:
-            if not isinstance(v, (str, int, float)):
-                raise _usage(f"parameter '{k}': value {v!r} must be a number, boolean or string")
-        params[str(k)] = _distinct(vals)
-    return {"params": params}
+    return items
 
 
 def _positive(name: str, label: str, finite: bool = True, unit: str = " s") -> Parser:

@@ -471,12 +471,26 @@ class Cache:
 
     def get(self, run_id: str, need_compare: bool = False) -> dict | None:
         """The cached result of ``run_id`` with its ``plot`` and ``compare`` signals, or None
-        (not cached, damaged, or without the compared signals ``need_compare`` asks for)."""
+        (not cached, damaged, edited, of an earlier format, or without the compared signals
+        ``need_compare`` asks for)."""
+        entry = self._load(run_id)
+        if entry is None:
+            return None
+        result, arrays = entry
+        plot = {k[5:]: v for k, v in arrays.items() if k.startswith("plot:")}
+        compare = {k[8:]: v for k, v in arrays.items() if k.startswith("compare:")} or None
+        if need_compare and compare is None and _status(result) == "stable":
+            return None
+        return dict(result, plot=plot, compare=compare)
+
+    def _load(self, run_id: str) -> tuple[dict, dict] | None:
+        """(result, arrays) of the entry ``run_id``, or None: missing, or after the note of an
+        entry of an earlier format, or of a damaged or edited one (then removed)."""
         j, z = self.folder / f"{run_id}.json", self.folder / f"{run_id}.npz"
         if not j.exists():
             return None
         try:
-            result, arrays = _read_entry(j, z)
+            return _read_entry(j, z)
         except _OldEntry:
             if not self._old_noted:
                 self._old_noted = True
@@ -491,23 +505,15 @@ class Cache:
                 f"({_task_label(exc.args[0])}) is damaged or edited (its content does not "
                 f"match its checksum): running it again"
             )
-            for f in (j, z):
-                f.unlink(missing_ok=True)
-            return None
         except Exception as exc:  # noqa: BLE001 - truncated zip, bad JSON, missing keys, ...
             what = str(exc).strip().splitlines()
             self.note(
                 f"robocosim: note: cache entry {self.folder / run_id}.* is damaged "
                 f"({type(exc).__name__}{': ' + what[0] if what else ''}): running it again"
             )
-            for f in (j, z):
-                f.unlink(missing_ok=True)
-            return None
-        plot = {k[5:]: v for k, v in arrays.items() if k.startswith("plot:")}
-        compare = {k[8:]: v for k, v in arrays.items() if k.startswith("compare:")} or None
-        if need_compare and compare is None and _status(result) == "stable":
-            return None
-        return dict(result, plot=plot, compare=compare)
+        for f in (j, z):
+            f.unlink(missing_ok=True)
+        return None
 
     def put(self, run_id: str, result: dict, description: dict) -> None:
         if result.get("transient"):
