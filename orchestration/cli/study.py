@@ -82,7 +82,7 @@ def _engine_flags(p) -> None:
         "--workers",
         type=int,
         default=None,
-        help="local worker processes (default: the number of cores)",
+        help="local worker processes (default: the number of cores; at most one per run)",
     )
     p.add_argument(
         "--scheduler",
