@@ -110,6 +110,9 @@ def test_an_ssp_start_time_is_honoured(loop, tmp_path):
     assert (t[0], t[-1], len(t)) == (5.0, 6.0, 11)
     assert res.metadata["start_time_s"] == 5.0
     assert list(t) == [(50 + k) / 10 for k in range(11)]  # exact points, not accumulated
+    cfg = StudyConfig()  # a study of it runs from 5 s too
+    cfg.update({"system": str(moved), "output": str(tmp_path / "s"), "step_range": "0.1:1:3"})
+    assert (cfg.validate().start_time, cfg.stop_time, cfg.resolved_steps[-1]) == (5.0, 6.0, 1)
     again = export_ssp(system, tmp_path / "again.ssp")  # the start time is exported
     assert load_ssp(again).start_time == 5.0
     bad = _ssp_with(
