@@ -2,8 +2,8 @@
 
 A system is independent of robots: any FMI 2.0 co-simulation FMUs. It comes from Python
 (:class:`System`), from a TOML or JSON file (:func:`load_system`), or is the paper's default
-(:func:`paper_system`). It is validated when built (:meth:`System.resolve`): instance and variable
-names exist, connections go from an output to an input of the same type (Real, Integer, Boolean,
+(:func:`paper_system`). It is validated when built (:meth:`System.resolve`): instance names are
+non-empty, without '.' and distinct, instance and variable names exist, connections go from an output to an input of the same type (Real, Integer, Boolean,
 String or Enumeration), every input is connected, given a value or has a start value in its model
 description (it then keeps that value), values fit their variable's type, and errors name the
 offending ``instance.variable``.
