@@ -14,6 +14,7 @@ from typing import Callable
 from orchestration.cosim.extrapolation import ExtrapolationPlan, InputExtrapolation
 from orchestration.cosim.observers import NonFinite, Stopped
 from orchestration.cosim.result import RunMetadata, RunStats
+from orchestration.cosim.slave import Slave
 from orchestration.errors import FmuCallError
 from orchestration.fmi.instance import FmuInstance
 from orchestration.system.model import ResolvedSystem
@@ -41,7 +42,7 @@ class Session:
     ) -> None:
         self.resolved, self.read_names, self.typed = resolved, read_names, typed
         self.start_time, self.stop_time = start_time, stop_time
-        self.instances: dict[str, FmuInstance] = {}
+        self.instances: dict[str, Slave] = {}
         self.readers: dict[str, Callable] = {}
         self.gathers: dict[str, tuple] = {}
 
@@ -57,7 +58,9 @@ class Session:
         """Instantiate every instance, build its reader and, for a receiver, its writer (its
         inputs' extrapolation over ``receiver_step[n]`` from ``extrapolation``)."""
         for n, info in self.resolved.infos.items():
-            inst = FmuInstance(info, self.start_time, self.stop_time)
+            # a model given in Python (cosim.slave.FakeModel) makes its own instance
+            make = getattr(info.instance.fmu, "instantiate", None) or FmuInstance
+            inst = make(info, self.start_time, self.stop_time)
             self.instances[n] = inst
             inst.__enter__()
         for n, inst in self.instances.items():

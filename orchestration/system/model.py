@@ -41,10 +41,12 @@ from orchestration.fmi.types import check_value
 
 @dataclass
 class Instance:
-    """One FMU instance: name, FMU path, start values (parameters or inputs), rate factor."""
+    """One FMU instance: name, FMU path (or a model given in Python, with the methods
+    ``instance_info`` and ``instantiate`` of :class:`orchestration.cosim.slave.FakeModel`), start
+    values (parameters or inputs), rate factor."""
 
     name: str
-    fmu: str | Path
+    fmu: str | Path | Any
     parameters: dict[str, Any] = field(default_factory=dict)
     rate: int = 1
 
@@ -161,6 +163,8 @@ class System:
     # ------------------------------------------------------------------ files
     def to_dict(self, base: Path | None = None) -> dict:
         def rel(p):
+            if not isinstance(p, (str, Path)):
+                return repr(p)  # a model given in Python
             p = Path(p)
             if base is not None:
                 try:
@@ -203,6 +207,9 @@ def _read_instance(inst: Instance) -> InstanceInfo:
         raise InputError(
             f"rate factor of instance '{inst.name}' = {inst.rate!r} must be an integer >= 1"
         )
+    describe = getattr(inst.fmu, "instance_info", None)
+    if describe is not None:  # a model given in Python (cosim.slave.FakeModel): no file
+        return describe(inst)
     try:
         md = _model_description(inst.fmu)
         if md.coSimulation is None:
