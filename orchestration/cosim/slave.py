@@ -381,12 +381,12 @@ class FakeSlave:
         self._need("fmi2SetFMUstate", time, "initialization", "stepping")
         if not isinstance(state, _Saved) or state.freed or state not in self.saved:
             self._fail("fmi2SetFMUstate", time, "not a live state of this instance")
+        # like a pythonfmu FMU, the terminated status is not part of the state
         self.state, self.values, self.time = (
             copy.deepcopy(state.state),
             dict(state.values),
             state.time,
         )
-        self._terminated = False
 
     def free_state(self, state: _Saved) -> None:
         if isinstance(state, _Saved) and state in self.saved:
