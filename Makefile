@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all install demo test fmus bench clean
+.PHONY: all install demo test test-fast fmus bench clean
 
 all: test
 
@@ -23,6 +23,10 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -q
+
+# the core of the suite in under a minute: no FMU build, no gcc, no figures, nothing slow
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow and not gcc and not fmus and not plots"
 
 fmus: $(STAMP)
 	$(PY) -m orchestration build --output-dir fmus

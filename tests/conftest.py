@@ -67,7 +67,17 @@ def analytic_fmus(tmp_path_factory):
 GCC_FIXTURES = {"leaky", "cf", "c_host", "host3"}
 
 
+#: fixtures that build FMUs (the paper's, the analytical test FMUs, the oscillator, a benchmark
+#: run), directly or through the fixtures they use
+FMU_FIXTURES = {"built_fmus", "analytic_fmus", "fmus", "osc_dir", "loop_files", "quick_run"}
+
+
 def pytest_collection_modifyitems(config, items):
+    """Mark the tests that use a fixture of GCC_FIXTURES ``gcc`` and of FMU_FIXTURES ``fmus`` (also
+    through another fixture): ``make test-fast`` leaves them out."""
     for item in items:
-        if GCC_FIXTURES & set(getattr(item, "fixturenames", ())):
+        used = set(getattr(item, "fixturenames", ()))
+        if GCC_FIXTURES & used:
             item.add_marker(pytest.mark.gcc)
+        if FMU_FIXTURES & used:
+            item.add_marker(pytest.mark.fmus)

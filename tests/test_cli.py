@@ -11,6 +11,7 @@ import pytest
 from cli_helpers import robocosim
 
 
+@pytest.mark.slow
 def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
     out = tmp_path / "res"
     r = robocosim(
@@ -69,6 +70,7 @@ def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.fmus
 def test_build_and_inspect(tmp_path):
     out = tmp_path / "fmus"
     r = robocosim("build", "--output-dir", str(out))
@@ -101,6 +103,7 @@ def test_inspect_missing_or_corrupt_fmu_is_one_line(tmp_path, content):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.fmus
 def test_run_rebuilds_missing_or_stale_fmus(tmp_path):
     from orchestration.paper.fmus import build_fmus, stale_fmus
 

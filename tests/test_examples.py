@@ -48,6 +48,7 @@ def test_every_example_has_a_test():
     ]
 
 
+@pytest.mark.fmus
 def test_export_fmus(tmp_path):
     out = _example("export_fmus.py", tmp_path, "out", "--stop-time", "0.2")
     d = tmp_path / "out"
@@ -89,6 +90,7 @@ def test_cosimulation(tmp_path, built_fmus):
     assert "after the start-up transient:" in out and "controller.F_d" in out
 
 
+@pytest.mark.fmus
 def test_cosimulation_builds_missing_fmus(tmp_path):
     """From a folder without FMUs, as a new user runs it: paper_system(build=True) builds them."""
     out = _example("cosimulation.py", tmp_path, "--stop-time", "0.01", "--fmu-dir", "new")

@@ -24,6 +24,9 @@ from orchestration.paper.figures import (
     write_figures,
 )
 
+#: every test here draws figures with matplotlib (seconds each): `make test-fast` leaves them out
+pytestmark = pytest.mark.plots
+
 NAMES = [
     "path",
     "force",
@@ -314,6 +317,7 @@ def _bytes(paths) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in paths}
 
 
+@pytest.mark.slow
 def test_painters_draw_the_same_files_as_this_process(tmp_path):
     """Figures made ahead in painters (axes and ticks before the data) are byte for byte those
     drawn here from nothing."""
@@ -399,6 +403,7 @@ def test_weights_figure_shows_every_weight_of_each_network():
         build_weights_figure(res.signals["time"], {n: weights[n] for n in names[:30]})
 
 
+@pytest.mark.slow
 def test_reference_writes_the_weights_figure(tmp_path):
     r = robocosim("reference", "--stop-time", "0.5", "--output", str(tmp_path / "ref"))
     assert r.returncode == 0, r.stderr

@@ -31,12 +31,14 @@ def runs():
     return out
 
 
+@pytest.mark.slow
 def test_force_follows_desired_force_off_the_defect(runs):
     m = runs[1.0e4][2]
     assert m["max_abs_force_error_off_defect"] < 0.3  # N (measured about 0.10 N)
     assert m["rms_force_error_off_defect"] < 0.15
 
 
+@pytest.mark.slow
 def test_defect_lowers_force_and_deviates_tool_by_predicted_amounts(runs):
     sc, res, m = runs[1.0e4]
     Ke, h, w = sc.plant.Ke, sc.plant.defect_depth, sc.controller.w_delta
@@ -47,12 +49,14 @@ def test_defect_lowers_force_and_deviates_tool_by_predicted_amounts(runs):
     assert m["mean_delta_in_defect"] == pytest.approx(Ke * h / (Ke + w), abs=3e-5)
 
 
+@pytest.mark.slow
 def test_without_cooperation_force_is_held_and_tool_follows_defect(runs):
     sc, _, m = runs[0.0]
     assert abs(m["force_drop_in_defect"]) < 0.3
     assert m["mean_delta_in_defect"] == pytest.approx(sc.plant.defect_depth, abs=3e-5)
 
 
+@pytest.mark.slow
 def test_larger_cooperation_gain_smaller_deviation_larger_force_drop(runs):
     ws = sorted(W_DELTAS)
     dev = [runs[w][2]["mean_delta_in_defect"] for w in ws]
@@ -67,6 +71,7 @@ def test_larger_cooperation_gain_smaller_deviation_larger_force_drop(runs):
         )
 
 
+@pytest.mark.slow
 def test_weights_bounded_and_tangential_errors_small(runs):
     for w in W_DELTAS:
         m = runs[w][2]
@@ -75,6 +80,7 @@ def test_weights_bounded_and_tangential_errors_small(runs):
         assert np.all(np.isfinite(runs[w][1].states))
 
 
+@pytest.mark.slow
 def test_initial_pose_is_on_the_path_start_on_the_surface(runs):
     sc, res, _ = runs[1.0e4]
     s0 = res.signals[0]

@@ -31,6 +31,7 @@ def _stable_columns(path: Path) -> list[list[str]]:
     return [[r[i] for i in keep] for r in rows]
 
 
+@pytest.mark.fmus
 def test_a_small_study_gives_the_rows_of_the_engine_before(tmp_path):
     fmus = build_test_fmus(tmp_path)
     system = loop_toml(tmp_path / "loop.toml", fmus["integrator"].name, fmus["gain"].name)

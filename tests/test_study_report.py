@@ -23,6 +23,9 @@ from orchestration.study.report import (
 )
 from orchestration.study.stability import StabilityLimit
 
+#: every test here draws figures with matplotlib (seconds each): `make test-fast` leaves them out
+pytestmark = pytest.mark.plots
+
 NAN = math.nan
 STEPS = [Fraction(1, 2000), Fraction(1, 1000), Fraction(1, 500), Fraction(1, 250)]
 
@@ -238,6 +241,7 @@ def test_report_is_robust_to_a_single_step_one_scheme_and_no_stable_run(tmp_path
     assert "0 runs" in (tmp_path / "empty" / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_w_delta_sweep_gives_the_tradeoff_curve(tmp_path):
     ke, depth = 1e4, 1e-3  # N/m, m: delta = Ke h/(Ke + w), drop = Ke h w/(Ke + w)
     rows = []
