@@ -371,15 +371,36 @@ def test_a_discard_that_terminates_stops_the_run():
     assert integ.instances[-1].saved == []
 
 
-def test_a_model_without_state_support_is_refused_before_it_runs():
-    integ = integrator(can_get_set_state=False)
+@pytest.mark.parametrize(
+    "missing", ["canGetAndSetFMUstate", "canHandleVariableCommunicationStepSize"]
+)
+def test_a_model_without_rollback_or_variable_steps_is_refused_before_it_runs(missing):
+    integ = integrator(
+        can_get_set_state=missing != "canGetAndSetFMUstate",
+        can_variable_step=missing == "canGetAndSetFMUstate",
+    )
     with pytest.raises(InputError) as e:
         cosimulate_adaptive(_decay(integ))
     assert str(e.value) == (
         "--adaptive needs rollback and variable steps: instance 'integ' (FakeModel('FakeModel')) "
-        "does not declare canGetAndSetFMUstate"
+        f"does not declare {missing}"
     )
     assert integ.instances == []
+
+
+def test_init_makes_the_state_from_the_parameters_before_the_initial_exchange():
+    integ = FakeModel(
+        inputs=["u"],
+        outputs=["y"],
+        parameters={"y0": 1.0},
+        init=lambda u: u["y0"],
+        step=lambda x, u, t, h: x + h * u["u"],
+        out=lambda x, u: [x],
+    )
+    system = loop(integ, gain())
+    system.instances[0].parameters["y0"] = 4.0
+    r = cosimulate(system, "1/4", stop_time=0.5)
+    assert r.signals["gain.y"].tolist() == [8.0, 12.0, 18.0]  # y = 4, 6, 9: y += h 2 y
 
 
 def test_a_fake_describes_itself_to_the_system_checks():
@@ -408,3 +429,45 @@ def test_the_fakes_match_the_analytical_fmus_bit_for_bit(analytic_fmus):
         fake = cosimulate(loop(integrator(), gain()), "0.1", scheme, stop_time=1.0).signals
         for c in ("time", "integ.y", "gain.y"):
             np.testing.assert_array_equal(fake[c], real[c])
+
+
+@pytest.mark.parametrize(
+    "kw,message",
+    [
+        ({"inputs": ["u"], "outputs": ["u"]}, "FakeModel('m'): variable 'u' is declared twice"),
+        (
+            {"inputs": {"u": [1.0]}},
+            "FakeModel('m'): start value [1.0] of 'u' is not a float, int, bool or str",
+        ),
+        (
+            {"inputs": ["u"], "derivatives": {"du": "u"}},
+            "FakeModel('m'): derivative du of u: both must be inputs",
+        ),
+        (
+            {"inputs": ["u"], "outputs": ["y"], "feedthrough": {"y": ["v"]}},
+            "FakeModel('m'): feedthrough y <- ['v']: unknown 'v'",
+        ),
+    ],
+)
+def test_a_fake_models_declarations_are_checked_when_the_system_is(kw, message):
+    with pytest.raises(InputError) as e:
+        System([Instance("m", FakeModel(name="m", **kw))]).resolve()
+    assert str(e.value) == message
+
+
+@pytest.mark.parametrize(
+    "out,message",
+    [
+        (lambda x, u: {}, "out gave no value of output 'y'"),
+        (lambda x, u: [1.0, 2.0], "out: ValueError: zip() argument 2 is longer than argument 1"),
+        (lambda x, u: {"y": "high"}, "out: ValueError: could not convert string to float: 'high'"),
+        (lambda x, u: {"y": 1 / 0}, "out: ZeroDivisionError: division by zero"),
+    ],
+)
+def test_outputs_a_model_cannot_give_are_an_fmi_error(out, message):
+    model = FakeModel(outputs=["y"], out=out)
+    with pytest.raises(CoSimError) as e:
+        cosimulate(System([Instance("m", model)]), "1/2", stop_time=1.0)
+    assert str(e.value).splitlines()[0] == (
+        f"instance 'm': fmi2GetReal at t = 0.0 s returned fmi2Error: [Error] {message}"
+    )

@@ -26,9 +26,18 @@ import copy
 import ctypes
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol, Sequence, runtime_checkable
+from typing import (
+    TYPE_CHECKING,
+    Any,
+    Callable,
+    Mapping,
+    NoReturn,
+    Protocol,
+    Sequence,
+    runtime_checkable,
+)
 
-from orchestration.errors import FmuCallError
+from orchestration.errors import FmuCallError, InputError
 from orchestration.fmi.inspect import InstanceInfo, VariableInfo
 from orchestration.fmi.types import python_value
 
@@ -112,12 +121,12 @@ class Discard(Exception):
         self.terminate = terminate
 
 
-def _family(value: Any) -> str:
+def _family(model: str, name: str, value: Any) -> str:
     """The FMI 2.0 type of a start value: bool Boolean, int Integer, float Real, str String."""
     for typ, family in ((bool, "Boolean"), (int, "Integer"), (float, "Real"), (str, "String")):
         if isinstance(value, typ):
             return family
-    raise TypeError(f"start value {value!r} is not a float, int, bool or str")
+    raise InputError(f"{model}: start value {value!r} of '{name}' is not a float, int, bool or str")
 
 
 def _named(values: Sequence[str] | Mapping[str, Any]) -> dict[str, Any]:
@@ -174,21 +183,31 @@ class FakeModel:
         groups = (("parameter", self.parameters), ("input", self.inputs), ("output", self.outputs))
         for causality, values in groups:
             for name, start in _named(values).items():
-                typ = _family(start)
+                if name in out:
+                    raise InputError(f"{self!r}: variable '{name}' is declared twice")
+                typ = _family(repr(self), name, start)
                 variability = "fixed" if causality == "parameter" else "discrete"
                 if typ == "Real" and causality != "parameter":
                     variability = "continuous"
                 out[name] = VariableInfo(
                     name, len(out), typ, causality, variability, start, self.derivatives.get(name)
                 )
+        inputs = [n for n, v in out.items() if v.causality == "input"]
+        for rate, of in self.derivatives.items():
+            if rate not in inputs or of not in inputs:
+                raise InputError(f"{self!r}: derivative {rate} of {of}: both must be inputs")
         return out
 
     def dependencies(self) -> dict[str, list[str] | None]:
         """output -> the inputs it depends on directly (None: every input)."""
-        outs = list(_named(self.outputs))
-        if isinstance(self.feedthrough, Mapping):
-            return {o: list(self.feedthrough.get(o, [])) for o in outs}
-        return {o: None if self.feedthrough else [] for o in outs}
+        outs, inputs = list(_named(self.outputs)), list(_named(self.inputs))
+        if not isinstance(self.feedthrough, Mapping):
+            return {o: None if self.feedthrough else [] for o in outs}
+        for o, deps in self.feedthrough.items():
+            bad = [x for x in [o] if x not in outs] + [d for d in deps if d not in inputs]
+            if bad:
+                raise InputError(f"{self!r}: feedthrough {o} <- {list(deps)}: unknown '{bad[0]}'")
+        return {o: list(self.feedthrough.get(o, [])) for o in outs}
 
     def instance_info(self, instance: "Instance") -> InstanceInfo:
         """What the master needs of ``instance`` (a system's :meth:`System.resolve` asks)."""
@@ -237,7 +256,7 @@ class FakeSlave:
         self.values: dict[str, Any] = {}
         self.state: Any = None
         self.time = start_time
-        self.mode = "new"  # instantiated, initialization, stepping, terminated, closed
+        self.mode = "new"  # then instantiated, initialization, stepping, closed
         self._terminated = False
         self._outputs = list(_named(model.outputs))
 
@@ -262,7 +281,7 @@ class FakeSlave:
     def close(self) -> None:
         self.mode = "closed"
 
-    def _fail(self, call: str, time: float | None, message: str, status: int = ERROR):
+    def _fail(self, call: str, time: float | None, message: str, status: int = ERROR) -> NoReturn:
         """Log ``message`` and raise the FmuCallError of ``call``."""
         self.log.append(f"[{'Discard' if status == DISCARD else 'Error'}] {message}")
         raise FmuCallError(self.name, call, time, status, list(self.log))
@@ -272,38 +291,54 @@ class FakeSlave:
             self._fail(call, time, f"{call} called in state '{self.mode}'")
 
     # ------------------------------------------------------------------ variables
-    def _current(self, names: Sequence[str], time: float | None, call: str) -> list:
-        """The current values of ``names`` (outputs from the model's ``out``)."""
-        self._need(call, time, "instantiated", "initialization", "stepping")
-        outs: dict[str, Any] = {}
-        if self.model.out is not None and any(n in self._outputs for n in names):
-            try:
-                got = self.model.out(self.state, self.values)
-            except Exception as exc:  # noqa: BLE001 - the model's failure is the FMU's fmi2Error
-                self._fail(call, time, f"{type(exc).__name__}: {exc}")
-            outs = dict(got) if isinstance(got, Mapping) else dict(zip(self._outputs, got))
+    def _outs(self, time: float | None, call: str) -> dict[str, Any]:
+        """Every output's current value, from the model's ``out`` (an exception in it, or a result
+        without every output, is an fmi2Error)."""
         variables = self.info.variables
-        return [
-            outs.get(n, variables[n].start) if n in self._outputs else self.values[n] for n in names
-        ]
+        if self.model.out is None:
+            return {n: variables[n].start for n in self._outputs}
+        try:
+            got = self.model.out(self.state, self.values)
+            outs = (
+                dict(got)
+                if isinstance(got, Mapping)
+                else dict(zip(self._outputs, got, strict=True))
+            )
+        except Exception as exc:  # noqa: BLE001 - the model's failure is the FMU's fmi2Error
+            self._fail(call, time, f"out: {type(exc).__name__}: {exc}")
+        missing = [n for n in self._outputs if n not in outs]
+        if missing:
+            self._fail(call, time, f"out gave no value of output '{missing[0]}'")
+        return outs
+
+    def _current(self, names: Sequence[str], time: float | None, call: str) -> list:
+        """The current values of ``names``, each of its variable's type."""
+        self._need(call, time, "instantiated", "initialization", "stepping")
+        outs = self._outs(time, call) if any(n in self._outputs for n in names) else {}
+        variables = self.info.variables
+        try:
+            return [
+                python_value(variables[n].type, outs[n] if n in outs else self.values[n])
+                for n in names
+            ]
+        except (TypeError, ValueError) as exc:
+            self._fail(call, time, f"out: {type(exc).__name__}: {exc}")
 
     def real_reader(self, names: Sequence[str]):
         names = list(names)
         vals = (ctypes.c_double * len(names))()
 
         def read(time: float | None = None) -> ctypes.Array:
-            vals[:] = [float(v) for v in self._current(names, time, "fmi2GetReal")]
+            vals[:] = self._current(names, time, "fmi2GetReal")
             return vals
 
         return read
 
     def typed_reader(self, names: Sequence[str]):
         names = list(names)
-        types = [self.info.variables[n].type for n in names]
 
         def read(time: float | None = None) -> list:
-            got = self._current(names, time, "fmi2Get")
-            return [python_value(t, v) for t, v in zip(types, got)]
+            return self._current(names, time, "fmi2Get")
 
         return read
 
