@@ -57,12 +57,14 @@ def test_every_benchmark_is_run():
     assert KNOWN <= set(run_all.benchmarks())
 
 
+@pytest.mark.slow
 def test_run_all_succeeds(quick_run):
     out, proc = quick_run
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
 
 @pytest.mark.parametrize("name", run_all.benchmarks())
+@pytest.mark.slow
 def test_benchmark_writes_its_record(quick_run, name):
     out, _ = quick_run
     md = (out / f"{name}.md").read_text()
@@ -82,6 +84,7 @@ def test_benchmark_writes_its_record(quick_run, name):
         assert r["verdict"] in ("met", "NOT met", "no target", "not measured")
 
 
+@pytest.mark.slow
 def test_index_lists_every_record(quick_run):
     out, _ = quick_run
     index = (out / "README.md").read_text()

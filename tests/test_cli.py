@@ -71,6 +71,7 @@ def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
 
 
 @pytest.mark.fmus
+@pytest.mark.slow
 def test_build_and_inspect(tmp_path):
     out = tmp_path / "fmus"
     r = robocosim("build", "--output-dir", str(out))
@@ -251,6 +252,7 @@ def test_every_subcommand_has_its_help():
 
 @pytest.mark.parametrize("mode", ["run", "adaptive"])
 @pytest.mark.parametrize("progress", [None, "--progress", "--no-progress"])
+@pytest.mark.slow
 def test_progress_bar_on_stderr_only_on_a_terminal_or_when_asked(
     built_fmus, tmp_path, mode, progress
 ):

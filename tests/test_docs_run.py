@@ -192,7 +192,17 @@ RUNNABLE = [
 ]
 
 
-@pytest.mark.parametrize("block", RUNNABLE, ids=[b.id for b in RUNNABLE])
+#: a block of this many commands of the CLI or more takes over 10 s (marked slow)
+SLOW_COMMANDS = 3
+COMMAND = re.compile(r"^\s*(?:\$ )?(?:robocosim|python3? -m orchestration)\s", re.MULTILINE)
+
+
+def _param(block: Block):
+    slow = len(COMMAND.findall(block.text)) >= SLOW_COMMANDS
+    return pytest.param(block, id=block.id, marks=[pytest.mark.slow] if slow else [])
+
+
+@pytest.mark.parametrize("block", [_param(b) for b in RUNNABLE])
 def test_block_runs(block: Block, doc_folders, tmp_path):
     cwd = doc_folders(block.doc)
     if block.mark and block.mark[0] == "file":

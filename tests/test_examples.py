@@ -49,6 +49,7 @@ def test_every_example_has_a_test():
 
 
 @pytest.mark.fmus
+@pytest.mark.slow
 def test_export_fmus(tmp_path):
     out = _example("export_fmus.py", tmp_path, "out", "--stop-time", "0.2")
     d = tmp_path / "out"
@@ -81,6 +82,7 @@ def test_export_fmus(tmp_path):
     assert sorted(i.name for i in system.instances) == ["controller", "plant"]
 
 
+@pytest.mark.slow
 def test_cosimulation(tmp_path, built_fmus):
     _fmus_in(tmp_path, built_fmus)
     out = _example("cosimulation.py", tmp_path, "--stop-time", "0.5")
@@ -101,6 +103,7 @@ def test_cosimulation_builds_missing_fmus(tmp_path):
     ]
 
 
+@pytest.mark.slow
 def test_step_size_study_script(tmp_path, built_fmus):
     _fmus_in(tmp_path, built_fmus)
     out = _example(
@@ -118,6 +121,7 @@ def test_step_size_study_script(tmp_path, built_fmus):
     assert (tmp_path / "s" / "runs.csv").is_file() and (tmp_path / "s" / "report.md").is_file()
 
 
+@pytest.mark.slow
 def test_step_size_study_notebook(tmp_path, built_fmus):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")

@@ -210,6 +210,7 @@ def _processes_with(text: str) -> list[int]:
 
 
 @linux
+@pytest.mark.slow
 def test_a_signal_during_a_run_with_figures_keeps_every_output_and_no_helper(built_fmus, tmp_path):
     """The CSV writer and the painters, forked before the run, finish the partial results and
     are gone when the command ends."""
@@ -233,6 +234,7 @@ def test_a_signal_during_a_run_with_figures_keeps_every_output_and_no_helper(bui
 
 
 @linux
+@pytest.mark.slow
 def test_a_second_signal_while_the_outputs_are_written_leaves_nothing_behind(built_fmus, tmp_path):
     """The second signal abandons the outputs: the unfinished folder is removed, the helpers
     that were writing into it are ended, the command ends with the signal's status."""
@@ -281,6 +283,7 @@ def test_timeout_stops_a_slow_run_at_the_next_step(built_fmus, tmp_path):
 
 @linux
 @pytest.mark.parametrize("how", ["timeout", "SIGTERM"])
+@pytest.mark.slow
 def test_a_hung_fmu_is_ended_with_its_rows_kept(sleeper_system, tmp_path, how):
     before = set(_unzip_folders())
     extra = ["--timeout", "1"] if how == "timeout" else []
@@ -302,6 +305,7 @@ def test_a_hung_fmu_is_ended_with_its_rows_kept(sleeper_system, tmp_path, how):
 
 
 # ------------------------------------------------------------------ memory
+@pytest.mark.slow
 def test_an_oversized_recording_is_refused_in_one_line(built_fmus, tmp_path):
     fmu_dir = Path(built_fmus["RobotPlant"]).parent
     r = robocosim(

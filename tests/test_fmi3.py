@@ -103,6 +103,7 @@ def test_fmi3_build_is_deterministic_and_stale_detection_works(fmu_dir, tmp_path
 
 
 # ------------------------------------------------------------------ the master
+@pytest.mark.slow
 def test_closed_loop_fmi3_and_mixed_equal_fmi2_bit_for_bit_over_10_s(fmu_dir):
     ref = cosimulate(paper_system(fmu_dir), "0.001", stop_time=10.0)
     assert ref.error is None and len(ref.signals) == 10001
@@ -677,6 +678,7 @@ def _study(system_file: Path, out: Path) -> list[dict]:
     return list(csv.DictReader((out / "runs.csv").open()))
 
 
+@pytest.mark.slow
 def test_step_size_study_over_an_fmi3_system_file_equals_the_fmi2_one(fmu_dir, tmp_path):
     rows3 = _study(_paper_system_toml(tmp_path / "p3.toml", fmu_dir, 3), tmp_path / "s3")
     assert [r["step_exact"] for r in rows3] == ["1/1000", "1/500"]

@@ -110,6 +110,7 @@ def run_libcosim(fmu_dir) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.slow
 def test_libcosim_matches_jacobi(built_fmus):
     fmu_dir = next(iter(built_fmus.values())).parent
     theirs = run_libcosim(fmu_dir)

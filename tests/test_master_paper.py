@@ -43,6 +43,7 @@ def test_converges_to_the_monolithic_reference_as_H_shrinks(fmu_dir):
     assert errs[2] < 0.1  # N
 
 
+@pytest.mark.slow
 def test_cooperative_behaviour_through_the_fmus(fmu_dir):
     T = 46.0  # through the defect
     r = cosimulate(paper_system(fmu_dir), "0.001", Scheme.GAUSS_SEIDEL, stop_time=T)
@@ -165,6 +166,7 @@ def test_cli_missing_corrupt_fmu_and_unconnected_input(fmu_dir, tmp_path):
     assert r.returncode == 2 and "is malformed" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_cli_system_file_runs_and_inspects(fmu_dir, tmp_path):
     sysfile = tmp_path / "paper.toml"
     lines = [

@@ -141,6 +141,7 @@ def _run(*args, env_path=None):
     )
 
 
+@pytest.mark.slow
 def test_run_writes_npz_and_prints_the_sizes(tmp_path, built_fmus):
     fmu_dir = next(iter(built_fmus.values())).parent
     out = tmp_path / "res"
@@ -205,6 +206,7 @@ def test_parquet_without_pyarrow_is_one_line_naming_it(tmp_path, built_fmus):
     assert not (tmp_path / "res").exists()  # refused before the run
 
 
+@pytest.mark.slow
 def test_the_csv_written_while_the_run_steps_is_write_csvs(tmp_path, built_fmus):
     """``run`` streams results.csv during the run: byte for byte what write_csv writes of the
     same rows (those of an npz run)."""

@@ -405,6 +405,7 @@ def test_stability_limit_of_the_euler_loop(loop_files, tmp_path):
     assert study["stability_limits"][0]["largest_stable"] == "1/25"
 
 
+@pytest.mark.slow
 def test_dask_cluster_on_loopback_gives_the_local_results(loop_files, tmp_path):
     distributed = pytest.importorskip("distributed")
     kw = dict(steps="1/40,1/20,1/10", schemes="jacobi,gauss-seidel")
@@ -430,6 +431,7 @@ def test_dask_cluster_on_loopback_gives_the_local_results(loop_files, tmp_path):
     assert all(_same(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_cli_end_to_end_on_the_paper_system(built_fmus, tmp_path):
     fmu_dir = next(iter(built_fmus.values())).parent
     out = tmp_path / "study"

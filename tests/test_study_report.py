@@ -323,6 +323,7 @@ def _with_reference():
     return out
 
 
+@pytest.mark.slow
 def test_signals_show_the_difference_to_the_reference_and_where_it_is_largest(tmp_path):
     from orchestration.study.report import largest_difference, signals_figure
 
