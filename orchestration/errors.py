@@ -18,10 +18,7 @@ of the model packages, which import nothing of this one; the command line treats
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from orchestration.cosim.result import CoSimResult
+from typing import Any
 
 __all__ = [
     "RobocosimError",
@@ -73,9 +70,10 @@ class BuildError(RobocosimError, RuntimeError):
 
 
 class CoSimError(RobocosimError, RuntimeError):
-    """A run that stopped early; ``result`` holds everything recorded until then."""
+    """A run that stopped early; ``result`` holds everything recorded until then (the
+    :class:`~orchestration.cosim.result.CoSimResult` of the layer above, so typed ``Any`` here)."""
 
-    def __init__(self, message: str, result: CoSimResult) -> None:
+    def __init__(self, message: str, result: Any) -> None:
         super().__init__(message)
         self.result = result
 

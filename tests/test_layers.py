@@ -30,6 +30,14 @@ def test_layers_import_only_downwards():
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
 
 
+def test_the_layer_check_counts_type_hints_too():
+    """An import under ``if TYPE_CHECKING:`` is an import: the contracts do not exclude them."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    assert config.get("exclude_type_checking_imports", False) is False
+
+
 def _functions(path: Path):
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):

@@ -5,12 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable, Protocol
 
 from orchestration.errors import FmuFileError
-
-if TYPE_CHECKING:
-    from orchestration.system.model import Instance
 
 
 #: FMU file name -> how to build a missing one (a function of its path): registered by the layers
@@ -224,6 +221,16 @@ class VariableInfo:
     declared_type: str | None = None  # an Enumeration's type name
     items: dict[int, str] | None = None  # an Enumeration's items: value -> name
     fmi_type: str | None = None  # the FMI 3.0 type (Float64, Int32, ...); None in FMI 2.0
+
+
+class Instance(Protocol):
+    """What this layer needs of an instance of a system (``orchestration.system.model.Instance``,
+    from the layer above, is one): its name, its FMU, its parameter values and its rate factor."""
+
+    name: str
+    fmu: Any
+    parameters: dict[str, Any]
+    rate: int
 
 
 @dataclass
