@@ -9,7 +9,6 @@ from typing import Any, Callable, Protocol
 
 from orchestration.errors import FmuFileError
 
-
 #: FMU file name -> how to build a missing one (a function of its path): registered by the layers
 #: that build FMUs (the paper's: :mod:`orchestration.paper.fmus`)
 _BUILD_HINTS: dict[str, Callable[[Path], str]] = {}
