@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 fmus: $(STAMP)
-	$(PY) -m orchestration build --output-dir fmus
+	$(PY) -m orchestration build --fmu-dir fmus
 
 # every benchmark, one after the other; writes docs/measurements/ (commit it). A smoke run of all:
 # $(PY) benchmarks/run_all.py --quick --jobs 3 --measurements-dir /tmp/m

@@ -71,7 +71,7 @@ def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
 
 def test_build_and_inspect(tmp_path):
     out = tmp_path / "fmus"
-    r = robocosim("build", "--output-dir", str(out))
+    r = robocosim("build", "--fmu-dir", str(out))
     assert r.returncode == 0, r.stderr
     for f in (
         "RobotPlant.fmu",
@@ -228,7 +228,7 @@ def test_old_spellings_are_refused_before_anything_runs(tmp_path):
         r = robocosim("run", old, "--stop-time", "0.1", "--output", str(tmp_path / "o"))
         assert r.returncode == 2 and r.stdout == ""
         assert r.stderr.strip() == (
-            f"robocosim: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
+            f"robocosim run: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
             f"--stop-time 0.1 --output {tmp_path / 'o'}"
         )
         assert not (tmp_path / "o").exists()

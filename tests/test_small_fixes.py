@@ -42,7 +42,7 @@ def test_paper_system_from_another_folder_says_how_to_build(tmp_path, monkeypatc
     msg = str(info.value)
     assert "FMU file 'fmus/RobotPlant.fmu' does not exist" in msg
     assert f"seen from {tmp_path}" in msg
-    assert "paper_system('fmus', build=True)" in msg and "robocosim build --output-dir fmus" in msg
+    assert "paper_system('fmus', build=True)" in msg and "robocosim build --fmu-dir fmus" in msg
     assert "\n" not in msg
 
 

@@ -180,7 +180,7 @@ def test_bad_input_is_one_line_with_status_2(loop_files, tmp_path, args, message
     )
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("robocosim: error:"), r.stderr
+    assert len(lines) == 1 and lines[0].startswith("robocosim study: error:"), r.stderr
     assert message in lines[0], lines[0]
     assert not (tmp_path / "o" / "runs.csv").exists()  # nothing ran
 

@@ -12,7 +12,9 @@ def add_parser(subparsers) -> None:
     """Register ``build`` on ``subparsers`` (an argparse sub-parsers action)."""
     # the FMUs' names are in their registry (orchestration.paper.fmus), not imported for --help
     p = subparsers.add_parser("build", help="build the paper's FMUs (robot plant and controller)")
-    p.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")
+    p.add_argument("--fmu-dir", default="fmus", help="where to write the FMUs (default fmus/)")
+    # the flag's old name, kept for scripts that use it
+    p.add_argument("--output-dir", dest="fmu_dir", help=argparse.SUPPRESS)
     p.add_argument(
         "--fmi-version",
         choices=("2", "3", "all"),
@@ -23,11 +25,11 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    """Build the FMUs into ``args.output_dir``; the exit status."""
+    """Build the FMUs into ``args.fmu_dir``; the exit status."""
     from orchestration.paper.fmu_docs import fmus_readme, write_examples
     from orchestration.paper.fmus import build_fmus, fmu_folder
 
-    out = Path(args.output_dir)
+    out = Path(args.fmu_dir)
     versions = (2, 3) if args.fmi_version == "all" else (int(args.fmi_version),)
     for version in versions:  # FMI 3.0 FMUs beside the FMI 2.0 ones, in <dir>/fmi3/
         for path in build_fmus(fmu_folder(out, version), fmi_version=version).values():

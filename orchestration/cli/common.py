@@ -58,7 +58,9 @@ _FLAGS: dict[str, dict] = {
         default="fmus",
         help="where the paper FMUs are, built if missing or stale (default fmus/)",
     ),
-    "--preset": dict(default="default", help="controller gains: default | paper-table1"),
+    "--preset": dict(
+        default="default", help="controller gains: default | paper-table1 (default: default)"
+    ),
     "--set": dict(
         action="append",
         default=[],
@@ -75,7 +77,8 @@ _FLAGS: dict[str, dict] = {
         type=float,
         default=None,
         metavar="SECONDS",
-        help="stop the run after this wall-clock time and keep its rows (exit status 1)",
+        help="stop the run after this wall-clock time, s, and keep its rows (exit status 1; "
+        "default: no limit)",
     ),
     "--progress": dict(
         action=argparse.BooleanOptionalAction,

@@ -17,7 +17,13 @@ def add_parser(subparsers) -> None:
         "inspect",
         help="list an FMU's variables, or a system's instances, variables and connections",
     )
-    p.add_argument("files", nargs="+", metavar="FILE.fmu|SYSTEM.toml|SYSTEM.json|SYSTEM.ssp")
+    p.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE.fmu|SYSTEM.toml|SYSTEM.json|SYSTEM.ssp",
+        help="FMUs (their variables) or system files (instances, connections and the variables "
+        "of their FMUs), one after the other",
+    )
     p.set_defaults(func=cmd_inspect)
 
 

@@ -25,15 +25,41 @@ __all__ = ["build_parser", "main"]
 _OLD_MODES = {"--adaptive": "adaptive", "--monolithic": "reference"}
 
 
+_COMMANDS = ("run", "adaptive", "reference", "build", "inspect", "export-ssp", "study")
+
+#: what ``robocosim --help`` says above the subcommands
+DESCRIPTION = (
+    "FMI co-simulation of the paper's robot plant and neural controller (or of any system of "
+    "FMUs): fixed and adaptive steps, the monolithic reference, step-size studies. "
+    "'robocosim COMMAND --help' gives the flags of a command."
+)
+
+
 def build_parser() -> Parser:
     """The parser of ``robocosim`` and its subcommands."""
-    ap = Parser(prog="robocosim", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=Parser)
+    from orchestration import __version__
+
+    ap = Parser(prog="robocosim", description=DESCRIPTION)
+    ap.add_argument("--version", action="version", version=f"robocosim {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for module in (run, adaptive, reference, build, inspect, ssp):
         module.add_parser(sub)
     add_study_parser(sub)
+    for p in sub.choices.values():  # each command's help line is its description too
+        p.description = p.description or _help_of(sub, p.prog.split()[-1])
     ap.subcommands = sub.choices  # name: parser
     return ap
+
+
+def _help_of(sub, name: str) -> str | None:
+    """The help line the sub-parsers action ``sub`` shows for the command ``name``."""
+    return next((a.help for a in sub._choices_actions if a.dest == name), None)
+
+
+def _prog(argv: list[str]) -> str:
+    """The prefix of an error line: ``robocosim COMMAND`` (argparse's form), or ``robocosim``
+    before a command is known."""
+    return f"robocosim {argv[0]}" if argv and argv[0] in _COMMANDS else "robocosim"
 
 
 def _old_spelling(argv: list[str]) -> None:
@@ -85,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
         _old_spelling(argv)
         parser = build_parser()
         args, unknown = parser.parse_known_args(argv)
+        if args.command is None:  # a bare ``robocosim``: the usage and the commands
+            parser.print_help(sys.stderr)
+            return 2
         if unknown:
             _refuse_unknown(parser, args.command, unknown)
         if getattr(args, "format", None):
@@ -93,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
             check_format(args.format)  # before the run: a missing package is bad input
         return args.func(args)
     except (ParameterError, UsageError, FmuFileError, InputError, FormatUnavailable) as exc:
-        print(f"robocosim: error: {exc}", file=sys.stderr)
+        print(f"{_prog(argv)}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("robocosim: interrupted", file=sys.stderr)

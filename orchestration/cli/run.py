@@ -36,7 +36,8 @@ def add_parser(subparsers) -> None:
         action="append",
         default=[],
         metavar="INSTANCE=K",
-        help="instance steps K base steps at a time (repeatable)",
+        help="instance steps K base steps at a time, e.g. controller=2: 2 ms at --step 0.001 "
+        "(repeatable; default 1, every base step)",
     )
     p.add_argument(
         "--decimation",
@@ -49,11 +50,14 @@ def add_parser(subparsers) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the co-simulation of ``args``; the exit status."""
-    from orchestration.cosim.grid import parse_step
+    from orchestration.cosim.grid import parse_step, time_grid
     from orchestration.cosim.master import cosimulate
 
     step = parse_step(args.step)  # a bad step is one line before anything is printed
     resolved, scheme, order, title = prepare(args, parse_rates(args.rate))
+    stop = resolved.stop_time() if args.stop_time is None else args.stop_time
+    # a step or rate that does not fit the interval: one line, before the announcement
+    time_grid(0.0, stop, step, {n: i.instance.rate for n, i in resolved.infos.items()})
     announce(resolved, f"step {args.step} s, {scheme.value}")
 
     def simulate(control, progress):

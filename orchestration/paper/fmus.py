@@ -114,7 +114,7 @@ def _build_hint(p: Path) -> str:
     d = str(p.parent)
     return (
         f" (seen from {Path.cwd()}): build the paper FMUs with paper_system({d!r}, "
-        f"build=True) or `robocosim build --output-dir {d}`"
+        f"build=True) or `robocosim build --fmu-dir {d}`"
     )
 
 
