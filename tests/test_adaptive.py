@@ -15,6 +15,7 @@ from cli_helpers import robocosim
 
 from orchestration.cosim.adaptive import cosimulate_adaptive
 from orchestration.errors import CoSimError, InputError
+from orchestration.output.tables import read_results
 from orchestration.system.model import Connection, Instance, System
 
 HERE = Path(__file__).resolve().parent
@@ -241,7 +242,7 @@ def test_paper_system_adaptive_through_the_cli(built_fmus, tmp_path):
     assert a["accepted"] > 0 and meta["do_step_calls"]["plant"] == 3 * a["trials"]
     steps = np.genfromtxt(out / "adaptive_steps.csv", delimiter=",", names=True)
     assert len(steps) == a["trials"] and np.all(steps["H"] <= 0.01)
-    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
+    data = read_results(out / "results.csv")
     assert data["time"][-1] == 1.0 and len(data) == 2 * a["accepted"] + 1
     assert "accepted" in r.stdout and "rejected" in r.stdout
 

@@ -6,9 +6,10 @@ import json
 import sys
 from contextlib import nullcontext
 
-import numpy as np
 import pytest
 from cli_helpers import robocosim
+
+from orchestration.output.tables import read_results
 
 
 def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
@@ -25,7 +26,7 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
         "plant.mu=0.2",
     )
     assert r.returncode == 0, r.stderr
-    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
+    data = read_results(out / "results.csv")
     names = data.dtype.names
     assert names[0] == "time"
     for col in (

@@ -11,6 +11,7 @@ from cli_helpers import robocosim
 
 from orchestration.cosim.master import cosimulate
 from orchestration.cosim.plan import Scheme
+from orchestration.output.tables import read_results
 from orchestration.paper.metrics import scenario_metrics
 from orchestration.paper.monolithic import run_monolithic
 from orchestration.paper.scenario import Scenario
@@ -90,7 +91,7 @@ def test_cli_run_writes_csv_and_metadata(fmu_dir, tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert "warning" not in r.stderr, r.stderr  # e.g. a file left open inside an FMU
-    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
+    data = read_results(out / "results.csv")
     assert data.dtype.names[0] == "time" and len(data) == 201
     assert "controller.u1" in data.dtype.names and "controller.F_d" not in data.dtype.names
     assert data["time"][-1] == 0.5
@@ -225,6 +226,6 @@ def test_paper_system_with_linear_extrapolation_of_the_moments(fmu_dir, tmp_path
     meta = json.loads((tmp_path / "e" / "metadata.json").read_text())
     assert meta["extrapolation"]["plant.u1"] == 1 and meta["extrapolation"]["controller.F_n"] == 0
     hold = cosimulate(paper_system(fmu_dir), "0.001", stop_time=0.3, record=["plant.F_n"]).signals
-    data = np.genfromtxt(tmp_path / "e" / "results.csv", delimiter=",", names=True, deletechars="")
+    data = read_results(tmp_path / "e" / "results.csv")
     d = np.max(np.abs(data["plant.F_n"] - hold["plant.F_n"]))
     assert 1e-6 < d < 0.5  # the moments now ramp inside each step

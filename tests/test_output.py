@@ -219,7 +219,8 @@ def test_the_csv_written_while_the_run_steps_is_write_csvs(tmp_path, built_fmus)
             text=True,
         )
         assert r.returncode == 0, r.stderr
-    write_csv(read_results(tmp_path / "npz"), tmp_path / "direct.csv")
+    units = json.loads((tmp_path / "npz" / "metadata.json").read_text())["units"]
+    write_csv(read_results(tmp_path / "npz"), tmp_path / "direct.csv", units)
     streamed = (tmp_path / "csv" / "results.csv").read_bytes()
     assert streamed.count(b"\n") == 20002  # header + 20 001 rows: more than two blocks streamed
     assert streamed == (tmp_path / "direct.csv").read_bytes()

@@ -198,7 +198,7 @@ def test_types_survive_the_csv_round_trip(cf, tmp_path):
     for name in ours.dtype.names:
         np.testing.assert_array_equal(back[name], ours[name], err_msg=name)
     lines = (out / "results.csv").read_text().splitlines()
-    assert lines[0] == ("time,c.count,p.real_out,p.int_out,p.enum_out,p.bool_out,p.string_out")
+    assert lines[0] == ("time [s],c.count,p.real_out,p.int_out,p.enum_out,p.bool_out,p.string_out")
     # integers as integers, booleans as 0/1, strings quoted (quotes doubled)
     assert lines[2] == '0.125,6,1.5,6,3,0,"a, ""quoted"" text"'
     rows = list(csv.reader(lines))

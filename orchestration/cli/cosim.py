@@ -18,7 +18,7 @@ from orchestration.cosim.control import RunControl
 from orchestration.output.folder import RunFolder
 from orchestration.output.progress import Progress
 
-__all__ = ["prepare", "announce", "CosimRun", "report"]
+__all__ = ["prepare", "announce", "all_units", "CosimRun", "report"]
 
 
 def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
@@ -42,6 +42,14 @@ def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
         f"co-simulation of {args.system}" if args.system else f"co-simulation, preset {args.preset}"
     )
     return resolved, scheme, order, title
+
+
+def all_units(resolved) -> dict[str, str]:
+    """The unit of every variable of ``resolved`` that declares one, as the column it would be."""
+    from orchestration.cosim.result import column_units
+
+    columns = [f"{n}.{v}" for n, i in resolved.infos.items() for v in i.variables]
+    return column_units(resolved, columns)
 
 
 def announce(resolved, what: str) -> None:
@@ -85,6 +93,7 @@ class CosimRun:
         self.painters: list = []  # processes that draw the figures, forked before the run
         self.stream = None  # the CsvStream that writes results.csv while the run steps
         self.workers: list = []  # every helper process started (the stream's and the painters)
+        self.units: dict[str, str] | None = None  # the columns' units, for the streamed header
 
     def run(self, simulate: Simulate, progress_format: str | None = None):
         """Run ``simulate`` and write its results.
@@ -108,7 +117,7 @@ class CosimRun:
         from orchestration.errors import CoSimError
 
         if self.stream is not None:
-            self.stream.start(folder.path / "results.csv")
+            self.stream.start(folder.path / "results.csv", self.units)
         control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
         try:
             with warnings.catch_warnings(record=True) as caught, control:

@@ -66,7 +66,7 @@ def _monolithic(
     args: argparse.Namespace, scenario, folder: RunFolder, out: Path, painters: list
 ) -> int:
     from orchestration.paper.metrics import format_metrics, scenario_metrics
-    from orchestration.paper.monolithic import run_monolithic
+    from orchestration.paper.monolithic import result_units, run_monolithic
 
     print(
         f"monolithic run: preset '{scenario.preset}', 0 .. {scenario.stop_time:g} s, "
@@ -89,6 +89,7 @@ def _monolithic(
         "wall_time_s": wall,
         "parameters": scenario.parameters(),
         "metrics": metrics,
+        "units": result_units(),
     }
     written = write_results(
         result.signals,

@@ -37,9 +37,11 @@ def write_results(
         meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
         tables: list[Path] = []
 
+        units = metadata.get("units")
+
         def table() -> None:
-            done = stream.finish(signals, out_dir / "results.csv") if stream else None
-            tables.append(done or write_table(signals, out_dir, fmt))
+            done = stream.finish(signals, out_dir / "results.csv", units) if stream else None
+            tables.append(done or write_table(signals, out_dir, fmt, units))
 
         figs = (
             _figures(signals, out_dir, metadata, figure_format, table, painters) if figures else []
@@ -66,8 +68,12 @@ def _figures(signals, out_dir: Path, metadata: dict, fmt: str, table, painters) 
     the results file meanwhile."""
     from orchestration.paper.figures import REQUIRED, caption_from_metadata, write_figures
 
-    needed = {f for fields in REQUIRED.values() for f in fields}
-    if len(signals) < 2 or not needed <= set(signals.dtype.names):
+    needed = [f for fields in REQUIRED.values() for f in fields]
+    missing = sorted(set(needed) - set(signals.dtype.names), key=needed.index)
+    if missing:  # the figures are the paper system's: say which of their signals are absent
+        names = ", ".join(missing[:4]) + (f", ... ({len(missing)} in all)" if missing[4:] else "")
+        print(f"note: no figures: they plot signals not recorded: {names}", flush=True)
+    if len(signals) < 2 or missing:
         return []
     # the painters (or a child forked now) draw the figures while this process writes the table
     return write_figures(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from orchestration.cli.common import COSIM, OUTPUT, flags, parse_rates
-from orchestration.cli.cosim import CosimRun, announce, prepare, report
+from orchestration.cli.cosim import CosimRun, all_units, announce, prepare, report
 
 __all__ = ["add_parser", "cmd_run"]
 
@@ -78,6 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.stop_time is not None:
         rows = int(args.stop_time / float(step)) // max(args.decimation, 1) + 1
     run = CosimRun(args, f"{title}, H = {args.step} s, {scheme.value}", rows=rows)
+    run.units = all_units(resolved)
     result, written, *ends = run.run(simulate)
     status = report(run.out, result, *ends)
     if status is not None:

@@ -49,7 +49,13 @@ from orchestration.cosim.grid import interval, parse_step
 from orchestration.cosim.observers import ControlCheck, FractionProgress, observers
 from orchestration.cosim.plan import Scheme, algebraic_loop_warnings, coupling_order, selection
 from orchestration.cosim.recorder import rows_to_signals, value_types
-from orchestration.cosim.result import AdaptiveStats, CoSimResult, RunMetadata, versions
+from orchestration.cosim.result import (
+    AdaptiveStats,
+    CoSimResult,
+    RunMetadata,
+    column_units,
+    versions,
+)
 from orchestration.cosim.session import RunStop, Session, execute
 from orchestration.errors import CoSimError, InputError
 from orchestration.system.model import ResolvedSystem, System
@@ -320,6 +326,7 @@ def _metadata(resolved, plan: AdaptivePlan, sch, order) -> RunMetadata:
         versions=versions(),
         inputs_at_start_value=list(resolved.start_inputs),
         column_types=dict(zip(plan.columns, plan.col_types)),
+        units=column_units(resolved, plan.columns),
         extrapolation={},
         warnings=algebraic_loop_warnings(resolved, sch, order),
         adaptive=AdaptiveStats(

@@ -76,7 +76,13 @@ from orchestration.cosim.plan import (
     selection,
 )
 from orchestration.cosim.recorder import Recording, value_types
-from orchestration.cosim.result import CoSimResult, FixedStepInfo, RunMetadata, versions
+from orchestration.cosim.result import (
+    CoSimResult,
+    FixedStepInfo,
+    RunMetadata,
+    column_units,
+    versions,
+)
 from orchestration.cosim.session import Session, execute
 from orchestration.errors import CoSimError, InputError
 from orchestration.system.model import ResolvedSystem, System
@@ -212,6 +218,7 @@ def _metadata(resolved, plan: FixedStepPlan, sch, order, column_types) -> RunMet
         versions=versions(),
         inputs_at_start_value=list(resolved.start_inputs),
         column_types=column_types,
+        units=column_units(resolved, column_types),
         extrapolation={f"{ti}.{tv}": k for (ti, tv), k in plan.extrapolation.orders.items()},
         # the algebraic loops too (the command line prints them before the run)
         warnings=plan.extrapolation.warnings + algebraic_loop_warnings(resolved, sch, order),

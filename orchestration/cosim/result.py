@@ -64,13 +64,13 @@ class AdaptiveStats:
 #: the keys of metadata.json in the order they are written, per kind of run
 FIXED_KEYS = (
     "system step step_s initial_exchange extrapolation warnings scheme order start_time_s "
-    "stop_time_s base_steps decimation rates guids inputs_at_start_value column_types versions "
+    "stop_time_s base_steps decimation rates guids inputs_at_start_value column_types units versions "
     "interrupted wall_time_s stepping_wall_time_s do_step_calls rows real_time_factor error "
     "recording"
 ).split()
 ADAPTIVE_KEYS = (
     "system step scheme order start_time_s stop_time_s guids versions inputs_at_start_value "
-    "column_types extrapolation warnings interrupted wall_time_s stepping_wall_time_s "
+    "column_types units extrapolation warnings interrupted wall_time_s stepping_wall_time_s "
     "do_step_calls rows error real_time_factor adaptive"
 ).split()
 
@@ -93,6 +93,7 @@ class RunMetadata:
     column_types: dict[str, str]
     extrapolation: dict[str, int]
     warnings: list[str]
+    units: dict[str, str] | None = None  # column -> the unit its FMU declares (time: s)
     fixed: FixedStepInfo | None = None
     adaptive: AdaptiveStats | None = None
     interrupted: dict | None = None
@@ -133,7 +134,8 @@ class CoSimResult:
     def to_pandas(self):
         """The signals as a pandas DataFrame indexed by ``time`` (s), one column per recorded
         ``<instance>.<variable>``, the values bit for bit those of :attr:`signals`, and
-        :attr:`metadata` in ``DataFrame.attrs``. Needs pandas (``pip install pandas``)."""
+        :attr:`metadata` in ``DataFrame.attrs`` (``attrs["units"]``: column -> unit, the index's
+        too). Needs pandas (``pip install pandas``)."""
         try:
             import pandas as pd
         except ImportError:
@@ -170,3 +172,16 @@ def versions() -> dict[str, str]:
         "python": platform.python_version(),
         "numpy": np.__version__,
     }
+
+
+def column_units(resolved, columns) -> dict[str, str]:
+    """The unit of each column ``<instance>.<variable>`` of ``resolved`` (a ResolvedSystem) whose
+    variable declares one; ``time`` is in s."""
+    units = {"time": "s"}
+    for column in columns:
+        inst, _, var = column.partition(".")
+        info = resolved.infos.get(inst)
+        v = info.variables.get(var) if info is not None else None
+        if v is not None and v.unit:
+            units[column] = v.unit
+    return units

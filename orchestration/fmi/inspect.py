@@ -224,6 +224,7 @@ class VariableInfo:
     declared_type: str | None = None  # an Enumeration's type name
     items: dict[int, str] | None = None  # an Enumeration's items: value -> name
     fmi_type: str | None = None  # the FMI 3.0 type (Float64, Int32, ...); None in FMI 2.0
+    unit: str | None = None  # the unit it declares, itself or through its type (None: none)
 
 
 @dataclass
@@ -283,6 +284,7 @@ def _variable_info(v, fmi3: bool = False) -> VariableInfo:
         declared,
         items,
         v.type if fmi3 else None,
+        _unit_of(v),
     )
 
 

@@ -45,10 +45,24 @@ def _write_float_rows(f, data: np.ndarray) -> None:
         f.write(b"\n")
 
 
-def write_csv(signals: np.ndarray, path: Path) -> Path:
+def header(names, units: dict[str, str] | None = None) -> list[str]:
+    """The CSV header of the columns ``names``: each name, with `` [unit]`` after it when
+    ``units`` gives it one (``time [s]``, ``plant.F_n [N]``)."""
+    units = units or {}
+    return [f"{n} [{units[n]}]" if units.get(n) else n for n in names]
+
+
+def _strip_unit(column: str) -> str:
+    """A header's column name without its `` [unit]`` (a file without units: as it is)."""
+    name, sep, unit = column.rpartition(" [")
+    return name if sep and unit.endswith("]") and name else column
+
+
+def write_csv(signals: np.ndarray, path: Path, units: dict[str, str] | None = None) -> Path:
     """``signals`` as CSV, each column in its field's type: floats in their shortest round-trip
     digits (``repr``'s), integers as integers, booleans as 0/1, strings quoted (the csv module's
-    quoting, so commas and quotes inside survive); a header line of the field names."""
+    quoting, so commas and quotes inside survive); a header line of the field names, each with
+    its unit from ``units`` (:func:`header`)."""
     import csv
 
     names = signals.dtype.names
@@ -59,14 +73,14 @@ def write_csv(signals: np.ndarray, path: Path) -> Path:
             else np.empty((0, len(names)))
         )
         with open(path, "wb") as f:
-            f.write((",".join(names) + "\n").encode())
+            f.write((",".join(header(names, units)) + "\n").encode())
             _write_float_rows(f, data)
         return path
     columns = [
         signals[n].astype(np.uint8) if signals.dtype[n].kind == "b" else signals[n] for n in names
     ]
     with open(path, "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerow(names)
+        csv.writer(f, lineterminator="\n").writerow(header(names, units))
         # QUOTE_NONNUMERIC quotes exactly the str values; tolist() gives Python float/int/str
         csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n").writerows(
             zip(*[c.tolist() for c in columns])
@@ -74,13 +88,13 @@ def write_csv(signals: np.ndarray, path: Path) -> Path:
     return path
 
 
-def _csv_from_blocks(path: str, names: list[str], blocks) -> None:
-    """The worker's side of :class:`CsvStream`: the header, then each block of rows (float64
-    bytes, ``len(names)`` a row) as :func:`write_csv` writes it."""
+def _csv_from_blocks(path: str, columns: list[str], blocks) -> None:
+    """The worker's side of :class:`CsvStream`: the header ``columns``, then each block of rows
+    (float64 bytes, ``len(columns)`` a row) as :func:`write_csv` writes it."""
     with open(path, "wb") as f:
-        f.write((",".join(names) + "\n").encode())
+        f.write((",".join(columns) + "\n").encode())
         for block in blocks:
-            _write_float_rows(f, np.frombuffer(block, dtype=np.float64).reshape(-1, len(names)))
+            _write_float_rows(f, np.frombuffer(block, dtype=np.float64).reshape(-1, len(columns)))
 
 
 class CsvStream:
@@ -99,10 +113,12 @@ class CsvStream:
         self.names: tuple[str, ...] | None = None  # their columns
         self.sums: list[int] = []  # a checksum of each block sent
         self.path: Path | None = None
+        self.units: dict[str, str] | None = None  # of the header's columns
 
-    def start(self, path: Path) -> None:
-        """Write into ``path`` (the run's new folder exists)."""
-        self.path = path
+    def start(self, path: Path, units: dict[str, str] | None = None) -> None:
+        """Write into ``path`` (the run's new folder exists), the columns' ``units`` in the
+        header (a column not in it: none)."""
+        self.path, self.units = path, units
 
     def poll(self, rows: np.ndarray) -> None:
         """Send the complete blocks of ``rows`` (the rows recorded so far) not sent yet."""
@@ -110,7 +126,7 @@ class CsvStream:
             return
         if self.sent == 0:
             self.names = rows.dtype.names
-            job = (_csv_from_blocks, str(self.path), list(self.names or ()))
+            job = (_csv_from_blocks, str(self.path), header(self.names or (), self.units))
             if not _all_f8(rows) or not self.worker.submit(*job, stream=True):
                 self.close()
                 return
@@ -125,10 +141,16 @@ class CsvStream:
         self.sent += len(block)
         return self.worker.send(data)
 
-    def finish(self, signals: np.ndarray, path: Path) -> Path | None:
+    def finish(
+        self, signals: np.ndarray, path: Path, units: dict[str, str] | None = None
+    ) -> Path | None:
         """Send the rest of ``signals`` (the final result), wait for the file; ``path`` if it
-        is complete, else None (nothing streamed, or it does not match)."""
+        is complete, else None (nothing streamed, or it, or its header of ``units``, does not
+        match)."""
         if self.worker is None or self.sent == 0 or path != self.path:
+            return self.close()
+        names = signals.dtype.names
+        if header(names, units) != header(names, self.units):
             return self.close()
         ok = signals.dtype.names == self.names and _all_f8(signals) and len(signals) >= self.sent
         ok = ok and all(
@@ -182,16 +204,19 @@ def check_format(fmt: str) -> None:
         _require_pyarrow()
 
 
-def write_table(signals: np.ndarray, out_dir: Path, fmt: str = "csv") -> Path:
-    """``signals`` into ``out_dir`` as ``results.<fmt>``: ``csv``, ``npz`` (one array per
-    column, named as the column; strings as NumPy unicode) or ``parquet`` (one column each)."""
+def write_table(
+    signals: np.ndarray, out_dir: Path, fmt: str = "csv", units: dict[str, str] | None = None
+) -> Path:
+    """``signals`` into ``out_dir`` as ``results.<fmt>``: ``csv`` (the ``units`` in its header),
+    ``npz`` (one array per column, named as the column; strings as NumPy unicode) or
+    ``parquet`` (one column each); the units of npz and parquet are in ``metadata.json``."""
     check_format(fmt)
     path = out_dir / f"results.{fmt}"
     for other in FORMATS:  # a previous run's results in another format would be read instead
         if other != fmt:
             (out_dir / f"results.{other}").unlink(missing_ok=True)
     if fmt == "csv":
-        return write_csv(signals, path)
+        return write_csv(signals, path, units)
     if fmt == "npz":
         with open(path, "wb") as f:  # np.savez would append .npz to a str name
             np.savez(f, **{n: signals[n] for n in signals.dtype.names})
@@ -219,15 +244,13 @@ def results_file(out_dir: Path) -> Path:
 
 
 def read_results(out_dir: Path) -> np.ndarray:
-    """The results of ``out_dir`` (whichever of ``results.csv``, ``.npz``, ``.parquet`` is there)
-    back as the structured array they were written from, each field of the type
-    ``metadata.json`` records for its column (all float64 without that record)."""
+    """The results of the run folder ``out_dir`` (whichever of ``results.csv``, ``.npz``,
+    ``.parquet`` is there), or of the results file ``out_dir`` itself, back as the structured
+    array they were written from, each field of the type ``metadata.json`` (beside the file)
+    records for its column (all float64 without that record)."""
     from orchestration.cosim.recorder import FIELD_DTYPES
 
-    out_dir = Path(out_dir)
-    meta_path = out_dir / "metadata.json"
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-    path = out_dir / meta["results_file"] if "results_file" in meta else results_file(out_dir)
+    path, meta = _results_and_metadata(Path(out_dir))
     kinds = meta.get("column_types") or {}
     if path.suffix == ".npz":
         with np.load(path) as z:
@@ -258,6 +281,19 @@ def read_results(out_dir: Path) -> np.ndarray:
     return out
 
 
+def _results_and_metadata(given: Path) -> tuple[Path, dict]:
+    """The results file of the folder or file ``given``, and the metadata beside it ({} if
+    there is none)."""
+    out_dir = given.parent if given.is_file() else given
+    meta_path = out_dir / "metadata.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    if given.is_file():
+        return given, meta
+    if "results_file" in meta:
+        return out_dir / meta["results_file"], meta
+    return results_file(out_dir), meta
+
+
 def _read_csv(path: Path, kinds: dict) -> np.ndarray:
     import csv
 
@@ -266,7 +302,7 @@ def _read_csv(path: Path, kinds: dict) -> np.ndarray:
 
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
-    names, rows = rows[0], rows[1:]
+    names, rows = [_strip_unit(c) for c in rows[0]], rows[1:]
     types = [kinds.get(n, "Real") for n in names]
     assert set(types) <= set(FIELD_DTYPES)
     return _structured([[parse[t](x) for t, x in zip(types, r)] for r in rows], names, types)

@@ -26,6 +26,7 @@ __all__ = [
     "run_monolithic",
     "closed_loop_rhs",
     "result_dtype",
+    "result_units",
     "measurements",
     "signals_from_rows",
 ]
@@ -38,6 +39,17 @@ def result_dtype() -> np.dtype:
         + [f"controller.{n}" for n in CONTROLLER_OUTPUTS]
     )
     return np.dtype([(n, "f8") for n in names])
+
+
+def result_units() -> dict[str, str]:
+    """The unit of each column of :func:`result_dtype`: the ports' units, as the FMUs declare."""
+    from controller_src.law import OUTPUT_PORTS as CONTROLLER_PORTS
+    from plant_src.model import OUTPUT_PORTS as PLANT_PORTS
+
+    units = {"time": "s"}
+    units.update({f"plant.{p.name}": p.unit for p in PLANT_PORTS})
+    units.update({f"controller.{p.name}": p.unit for p in CONTROLLER_PORTS})
+    return units
 
 
 @dataclass
