@@ -37,12 +37,14 @@ def main(argv: list[str] | None = None) -> int:
         f"{sum(res.metadata['do_step_calls'].values())} doStep calls (both FMUs)"
     )
 
-    ref = run_monolithic(Scenario.paper("default", overrides, stop_time=args.stop_time)).signals
-    # the reference's rows are at the same 1 ms grid when H = 1 ms; interpolate in general
-    f_ref = np.interp(s["time"], ref["time"], ref["plant.F_n"])
-    diff = np.abs(s["plant.F_n"] - f_ref)
+    scenario = Scenario.paper("default", overrides, stop_time=args.stop_time)
+    ref = run_monolithic(scenario, output_interval=0.001).signals  # rows every 1 ms
+    # both on a common 1 ms grid: the reference's rows, the co-simulation's interpolated (its own
+    # rows when H = 1 ms, or a divisor of it)
+    grid = ref["time"]
+    diff = np.abs(np.interp(grid, s["time"], s["plant.F_n"]) - ref["plant.F_n"])
     i = int(np.argmax(diff))
-    print(f"max |F_n - F_n monolithic| = {diff[i]:.4f} N at t = {s['time'][i]:.3f} s")
+    print(f"max |F_n - F_n monolithic| = {diff[i]:.4f} N at t = {grid[i]:.3f} s (1 ms grid)")
 
     try:
         frame = res.to_pandas()

@@ -3,6 +3,8 @@ text, the study report's names and the documented examples."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from orchestration.cli.main import build_parser, main
@@ -140,3 +142,271 @@ def test_a_run_without_the_figures_signals_says_why_in_one_line(built_fmus, tmp_
         "controller.F_d, controller.e_F, ... (27 in all)"
     ]
     assert not (tmp_path / "o" / "figures").exists()
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _paper_signals(n: int = 4001, stop: float = 10.0, dip=(4.0, 6.0)):
+    """Synthetic paper-system signals; z_s 1 mm below the nominal plane for t in ``dip``."""
+    import numpy as np
+
+    from orchestration.paper.figures import REQUIRED
+
+    names = ["time"] + sorted({f for fields in REQUIRED.values() for f in fields})
+    sig = np.zeros(n, dtype=[(f, "f8") for f in names])
+    t = np.linspace(0.0, stop, n)
+    sig["time"] = t
+    for k, f in enumerate(names[1:], start=1):
+        sig[f] = 0.01 * k * np.sin(0.3 * k * t) + np.where(t < 1.0, 2.0, 0.0)
+    sig["plant.z_s"] = 0.1 - np.where((t >= dip[0]) & (t <= dip[1]), 0.001, 0.0) if dip else 0.1
+    return sig
+
+
+def _rendered(fig):
+    fig.canvas.draw() if hasattr(fig.canvas, "draw") else None
+    return fig.canvas.get_renderer()
+
+
+def _overlaps(a, b) -> bool:
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+LONG_CAPTION = (
+    "system plant = RobotPlant.fmu, controller = CooperativeController.fmu; gauss-seidel, "
+    "H = 0.001 s; rates controller = 2; non-default parameters: plant.Ke = 20000, plant.mu = 0.2, "
+    "controller.F_max = 12, controller.K_Dtau1 = 120, controller.Lambda_n = 3, "
+    "controller.w_delta = 5000"
+)
+
+
+@pytest.mark.parametrize("name", ["force", "normal_deviation", "control_components"])
+def test_a_long_caption_is_wrapped_inside_the_figure(name):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from orchestration.paper.figures import build_figure
+
+    fig = build_figure(name, _paper_signals(), "title", LONG_CAPTION)
+    FigureCanvasAgg(fig)
+    renderer = _rendered(fig)
+    caption = fig._supxlabel
+    assert " ".join(caption.get_text().split()) == LONG_CAPTION
+    assert caption.get_text().count("\n") >= 1  # wrapped
+    box, page = caption.get_window_extent(renderer), fig.bbox
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0, (box, page)
+    for ax in fig.axes:  # no tick label or axis label runs into it
+        for text in ax.get_xticklabels() + [ax.xaxis.label]:
+            if text.get_text() and text.get_visible():
+                assert not _overlaps(text.get_window_extent(renderer), box), text.get_text()
+
+
+def test_the_defect_window_is_shaded_in_every_time_panel():
+    from orchestration.paper.figures import (
+        DEFECT_LABEL,
+        build_figures,
+        defect_windows,
+        panels,
+    )
+
+    sig = _paper_signals()
+    ((a, b),) = defect_windows(sig["time"], sig["plant.z_s"])
+    assert a == pytest.approx(4.0, abs=3e-3) and b == pytest.approx(6.0, abs=3e-3)
+    for name, fig in build_figures(sig).items():
+        for ax in panels(fig):
+            shades = [p for p in ax.patches if p.get_label() == DEFECT_LABEL]
+            if ax.get_xlabel() in ("x [m]",):  # the path in the plane has no time axis
+                assert not shades
+                continue
+            assert len(shades) == 1, (name, ax.get_ylabel())
+            x0 = shades[0].get_x()
+            assert x0 == pytest.approx(a) and x0 + shades[0].get_width() == pytest.approx(b)
+            legend = [t.get_text() for t in ax.get_legend().get_texts()]
+            assert DEFECT_LABEL in legend, (name, ax.get_ylabel())
+    assert defect_windows(sig["time"], sig["plant.z_s"] * 0 + 0.1) == []
+
+
+def test_every_panel_names_its_signals_and_time_axes_have_no_margins():
+    from orchestration.paper.figures import build_figures, panels
+
+    sig = _paper_signals(dip=None)
+    figs = build_figures(sig)
+    right = panels(figs["control_components"])[1::2]
+    assert [[t.get_text() for t in ax.get_legend().get_texts()] for ax in right] == [
+        ["U_PD3"],
+        ["U_comp3"],
+        ["U_lambda3"],
+        ["U_robust3"],
+    ]
+    for name, fig in figs.items():
+        for ax in panels(fig):
+            if ax.get_xlabel() != "x [m]":
+                assert ax.get_xlim() == (0.0, 10.0), (name, ax.get_ylabel())
+
+
+def test_inset_titles_clear_their_frames_and_the_panel():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from orchestration.paper.figures import build_figure, panels
+
+    fig = build_figure("control_components", _paper_signals(), "title", "caption")
+    FigureCanvasAgg(fig)
+    renderer = _rendered(fig)
+    insets = [(ax, inset) for ax in panels(fig) for inset in ax.child_axes]
+    assert len(insets) == 8
+    for ax, inset in insets:
+        title = inset.title if inset.title.get_text() else inset._right_title
+        box = title.get_window_extent(renderer)
+        frame = inset.get_window_extent(renderer)
+        assert box.y0 >= frame.y1 - 0.5, (box, frame)  # above the inset's frame
+        assert box.y1 <= ax.get_window_extent(renderer).y1  # inside the panel
+        for label in inset.get_yticklabels() + [inset.yaxis.get_offset_text()]:
+            if label.get_text():
+                assert not _overlaps(label.get_window_extent(renderer), box)
+
+
+def test_a_multirate_run_names_the_slower_instance_in_its_title(built_fmus, tmp_path, capsys):
+    import json
+
+    fmu_dir = next(iter(built_fmus.values())).parent
+    _run(fmu_dir, tmp_path / "o", "--rate", "controller=2")
+    meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
+    assert meta["title"] == (
+        "co-simulation, preset default, H = 0.001 s, controller at 0.002 s, gauss-seidel"
+    )
+    out = capsys.readouterr().out
+    assert "real-time factor" in out and "simulated s per wall-clock s" in out
+
+
+def test_reference_counts_the_figures_it_writes_and_says_why_metrics_are_nan(tmp_path, capsys):
+    out = tmp_path / "ref"
+    assert main(["reference", "--stop-time", "0.1", "--output", str(out)]) == 0
+    text = capsys.readouterr().out
+    figures = sorted((out / "figures").iterdir())
+    assert len(figures) == 10 and f"{len(figures)} figures (png)" in text
+    assert "note: the metrics after settling cover t >= 3 s and this run ends at 0.1 s" in text
+    from orchestration.output.tables import read_results
+
+    t = read_results(out)["time"]
+    assert len(t) == 101 and t[1] == 0.001  # 1 ms rows, as run's
+
+
+# --------------------------------------------------------------------------- study report
+
+
+def _report_rows():
+    from fractions import Fraction
+
+    rows = []
+    for i, (h, e, wall) in enumerate(
+        [(Fraction(1, 1000), 0.16, 0.3), (Fraction(1, 500), 0.3, 0.23)]
+    ):
+        rows.append(
+            dict(
+                run_id=f"{i:016x}",
+                scheme="gauss-seidel",
+                step=float(h),
+                step_exact=str(h),
+                extrapolation=0,
+                params={"controller.w_delta": 5000.0},
+                status="stable",
+                reason="finished",
+                fail_time=None,
+                ref_max_force_diff=e,
+                do_step_calls=int(2 / h),
+                wall_time_s=wall,
+                real_time_factor=1 / wall,
+            )
+        )
+    rows.append(dict(rows[0], run_id="f" * 16, step=1 / 317 * 2, step_exact="2/317"))
+    return rows
+
+
+def test_a_two_run_study_has_one_best_and_one_worst():
+    from orchestration.study.report import _picks, _Report
+
+    rows = _report_rows()[:2]
+    rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
+    assert [w for w, _ in _picks(rep)] == ["1 (best)", "2 (worst)"]
+
+
+def test_runs_are_named_by_step_scheme_and_parameters_not_hashes():
+    from orchestration.study.report import _run_label, run_name
+
+    rows = _report_rows()
+    assert run_name(rows[0]) == "H = 0.001 s, gauss-seidel, k = 0, w_delta = 5000"
+    assert run_name(rows[2]).startswith("H = 0.00630915 (2/317) s, gauss-seidel")
+    assert rows[0]["run_id"] not in _run_label(rows[0]["run_id"], rows[0])
+
+
+def test_work_precision_tick_labels_do_not_collide(tmp_path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from orchestration.study.report import _work_panel, plain_log_ticks
+
+    fig = Figure(figsize=(6.4, 4.8))
+    ax = fig.add_subplot()
+    assert _work_panel(ax, _report_rows()[:2], "ref_max_force_diff", "wall_time_s", [])
+    plain_log_ticks(ax)
+    FigureCanvasAgg(fig)
+    renderer = _rendered(fig)
+    for axis in (ax.xaxis, ax.yaxis):
+        ticks = [t for t in axis.get_ticklabels(which="both") if t.get_text() and t.get_visible()]
+        ticks = [t for t in ticks if ax.bbox.x0 - 30 <= t.get_window_extent(renderer).x0]
+        boxes = [t.get_window_extent(renderer) for t in ticks]
+        assert len(boxes) >= 2 and all("10^" not in t.get_text() for t in ticks)
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1 :]:
+                assert not _overlaps(a, b), [t.get_text() for t in ticks]
+
+
+@pytest.mark.parametrize("theory", [None, 0.002])
+def test_the_stability_map_legend_lists_theory_only_when_drawn(tmp_path, theory):
+    from fractions import Fraction
+
+    from matplotlib.figure import Figure
+
+    from orchestration.study.report import _draw_limit, _map_legend
+    from orchestration.study.stability import StabilityLimit
+
+    lim = StabilityLimit(
+        "gauss-seidel k=0",
+        Fraction(1, 500),
+        None,
+        [(Fraction(1, 500), True, "ok")],
+        scheme="gauss-seidel",
+        extrapolation=0,
+        theory=theory,
+    )
+    ax = Figure().add_subplot()
+    _draw_limit(ax, 0, lim)
+    _map_legend(ax, [lim])
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ("theory" in texts) == (theory is not None)
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(dashed) == (theory is not None)
+
+
+def test_the_cli_prints_a_limit_without_none_and_steps_as_decimals():
+    from fractions import Fraction
+
+    from orchestration.cli.study import _limit_text
+    from orchestration.cosim.grid import step_text
+    from orchestration.study.stability import StabilityLimit
+
+    def lim(a, b):
+        return StabilityLimit("gs", a, b, [])
+
+    assert _limit_text(lim(Fraction(1, 500), None)) == (
+        "0.002 s, the largest step tried (no step tried was unstable)"
+    )
+    assert _limit_text(lim(Fraction(2, 317), Fraction(1, 150))) == (
+        "0.00630915 (2/317) s (first unstable 0.00666667 (1/150) s)"
+    )
+    assert "None" not in _limit_text(lim(None, Fraction(1, 1000)))
+    assert [step_text(s) for s in ("1/1000", "1/8", "2", "1/60")] == [
+        "0.001",
+        "0.125",
+        "2",
+        "0.0166667 (1/60)",
+    ]

@@ -178,13 +178,14 @@ def test_report_states_fitted_orders_limits_and_failures(tmp_path):
     assert "| jacobi k=1 | 0.0125 | 0.012658 | 1.27 % | 0.012579 | n/a | n/a | 3 |" in md
     # failures with their reasons, the pipe escaped so that the table holds
     assert (
-        "| j-big | jacobi | 1 | 1/50 | - | diverged | 1.25 | amplitude of plant.F_n grows \\| ratio 3.1 |"
-        in md
+        "| jacobi | 1 | 0.02 | - | diverged | 1.25 | amplitude of plant.F_n grows \\| ratio 3.1 "
+        "| j-big |" in md
     )
     assert "worker crashed: signal SIGSEGV" in md
     # best run: the smallest error (Jacobi at 1/2000: 2e4 * 2.5e-7 = 0.005 N)
-    assert "| best | j-0 | jacobi | 1 | 1/2000 | - | 0.005 |" in md
-    assert "| worst | j-3 | jacobi | 1 | 1/250 | - | 0.32 |" in md
+    assert "| 1 (best) | jacobi | 1 | 0.0005 | - | 0.005 |" in md
+    assert "| 6 | jacobi | 1 | 0.004 | - | 0.32 |" in md
+    assert "| 8 (worst) | gauss-seidel | 0 | 0.004 | - | 1.2 |" in md
     assert "![stability_map](stability_map.png)" in md
     saved = json.loads((tmp_path / "study" / "stability_limits.json").read_text())
     assert saved[0]["largest_stable"] == "1/25" and saved[0]["theory_s"] == 0.04

@@ -102,7 +102,8 @@ def cmd_adaptive(args: argparse.Namespace) -> int:
     a = m["adaptive"]
     print(
         f"done: {a['accepted']} steps accepted, {a['rejected']} rejected ({a['trials']} "
-        f"trials, {a['rollbacks']} rollbacks; H {a['smallest_accepted_step_s']:.3g} .. "
+        f"trials, each a step H and two of H/2 from its restored start: {a['rollbacks']} "
+        f"state restores; H {a['smallest_accepted_step_s']:.3g} .. "
         f"{a['largest_accepted_step_s']:.3g} s; doStep calls "
         f"{sum(m['do_step_calls'].values())}) in {m['wall_time_s']:.1f} s; wrote "
         f"{len(written)} files to {run.out}/"

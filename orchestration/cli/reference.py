@@ -28,8 +28,9 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--output-interval",
         type=float,
-        default=0.01,
-        help="spacing of recorded rows, s (default 0.01)",
+        default=0.001,
+        help="spacing of recorded rows, s, as run's at its default step (default 0.001; the "
+        "solver's own steps do not depend on it)",
     )
     p.add_argument(
         "--rtol", type=float, default=1e-8, help="relative tolerance of solve_ivp (default 1e-8)"
@@ -65,7 +66,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
 def _monolithic(
     args: argparse.Namespace, scenario, folder: RunFolder, out: Path, painters: list
 ) -> int:
-    from orchestration.paper.metrics import format_metrics, scenario_metrics
+    from orchestration.paper.metrics import SETTLE_TIME_S, format_metrics, scenario_metrics
     from orchestration.paper.monolithic import result_units, run_monolithic
 
     print(
@@ -100,19 +101,24 @@ def _monolithic(
         figure_format=args.figure_format,
         shown_as=out,
         painters=painters,
+        more_figures=lambda d: [_weights_figure(result, scenario, metadata, d, args.figure_format)],
     )
-    if not args.no_figures and len(result.signals) > 1:
-        written.append(_weights_figure(result, scenario, metadata, folder.path, args.figure_format))
     folder.commit()
     print(
         f"done in {wall:.1f} s ({result.info['nfev']} evaluations); wrote {len(written)} files "
         f"to {out}/"
     )
     print(format_metrics(metrics))
+    if scenario.stop_time < SETTLE_TIME_S:  # every window after settling is empty
+        print(
+            f"note: the metrics after settling cover t >= {SETTLE_TIME_S:g} s and this run ends "
+            f"at {scenario.stop_time:g} s: they are nan (--stop-time {SETTLE_TIME_S:g} or more "
+            f"gives them)"
+        )
     return 0
 
 
-def _weights_figure(result, scenario, metadata: dict, out: Path, fmt: str) -> Path:
+def _weights_figure(result, scenario, metadata: dict, figures: Path, fmt: str) -> Path:
     """The individual weights (the paper's Fig. 12), from the reference run's states: the
     controller's weights are its state, which only the monolithic run records."""
     from controller_src import CooperativeController
@@ -124,7 +130,7 @@ def _weights_figure(result, scenario, metadata: dict, out: Path, fmt: str) -> Pa
     return write_weights_figure(
         result.signals["time"],
         weights,
-        out / "figures",
+        figures,
         metadata.get("title", ""),
         caption_from_metadata(metadata),
         fmt,

@@ -20,6 +20,7 @@ def write_results(
     shown_as: Path | None = None,
     painters: list | None = None,
     stream=None,
+    more_figures=None,
 ) -> list[Path]:
     """Write ``results.<fmt>`` (csv, npz or parquet), ``metadata.json`` and (optionally) the
     figures (``figure_format``: png, pdf or svg) into ``out_dir``; print their sizes, naming the
@@ -27,7 +28,8 @@ def write_results(
     the output folder). ``painters`` (from :func:`orchestration.paper.figures.start_painters`,
     started before the run) draw the figures; ``stream`` (a
     :class:`orchestration.output.tables.CsvStream` fed during the run) finishes ``results.csv``.
-    Both are ended in any case; what they could not do is done here."""
+    Both are ended in any case; what they could not do is done here. ``more_figures(folder)``
+    draws figures of the run's own (the reference's weights), counted with the others."""
     from orchestration.output.tables import write_table
 
     try:
@@ -48,6 +50,8 @@ def write_results(
         )
         if not tables:
             table()
+        if figs and more_figures is not None:
+            figs += more_figures(out_dir / "figures")
     finally:
         for w in painters or ():
             w.close()

@@ -50,15 +50,16 @@ def add_parser(subparsers) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the co-simulation of ``args``; the exit status."""
-    from orchestration.cosim.grid import parse_step, time_grid
+    from orchestration.cosim.grid import parse_step, step_text, time_grid
     from orchestration.cosim.master import cosimulate
 
     step = parse_step(args.step)  # a bad step is one line before anything is printed
-    resolved, scheme, order, title = prepare(args, parse_rates(args.rate))
+    rates = parse_rates(args.rate)
+    resolved, scheme, order, title = prepare(args, rates)
     stop = resolved.stop_time() if args.stop_time is None else args.stop_time
     # a step or rate that does not fit the interval: one line, before the announcement
     time_grid(0.0, stop, step, {n: i.instance.rate for n, i in resolved.infos.items()})
-    announce(resolved, f"step {args.step} s, {scheme.value}")
+    announce(resolved, f"step {step_text(step)} s, {scheme.value}")
 
     def simulate(control, progress):
         return cosimulate(
@@ -77,7 +78,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     rows = None  # the FMUs' default experiment: 80 s for the paper's system
     if args.stop_time is not None:
         rows = int(args.stop_time / float(step)) // max(args.decimation, 1) + 1
-    run = CosimRun(args, f"{title}, H = {args.step} s, {scheme.value}", rows=rows)
+    # a multirate run's title names the instances that step slower: "controller at 0.002 s"
+    slower = "".join(f", {n} at {step_text(k * step)} s" for n, k in rates.items() if k != 1)
+    run = CosimRun(args, f"{title}, H = {step_text(step)} s{slower}, {scheme.value}", rows=rows)
     run.units = all_units(resolved)
     result, written, *ends = run.run(simulate)
     status = report(run.out, result, *ends)
@@ -86,6 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     m = result.metadata
     print(
         f"done: {m['base_steps']} steps in {m['wall_time_s']:.1f} s (real-time factor "
-        f"{m['real_time_factor']:.1f}); wrote {len(written)} files to {run.out}/"
+        f"{m['real_time_factor']:.1f}: simulated s per wall-clock s); wrote {len(written)} files "
+        f"to {run.out}/"
     )
     return 0

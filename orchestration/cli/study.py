@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from orchestration.cli.common import flags
+from orchestration.cosim.grid import step_text
 
 __all__ = ["add_study_parser", "run_study", "config_from_args"]
 
@@ -146,6 +147,18 @@ def config_from_args(args: argparse.Namespace):
     return cfg
 
 
+def _limit_text(limit) -> str:
+    """A stability limit's bracket in one phrase, steps as the report writes them."""
+    a, b = limit.largest_stable, limit.smallest_unstable
+    if a is not None and b is not None:
+        return f"{step_text(a)} s (first unstable {step_text(b)} s)"
+    if a is not None:
+        return f"{step_text(a)} s, the largest step tried (no step tried was unstable)"
+    if b is not None:
+        return f"none (unstable down to the smallest step tried, {step_text(b)} s)"
+    return "none (no run finished)"
+
+
 def run_study(args: argparse.Namespace) -> int:
     """Run the study of ``args``: 0 when the study is complete (diverged and failed runs are
     results, listed on stderr); bad input raises a usage error (one line, status 2), a failing
@@ -171,14 +184,12 @@ def run_study(args: argparse.Namespace) -> int:
         f"{len(result.files)} files to {cfg.output}/"
     )
     for L in result.limits:
-        print(
-            f"  largest stable step, {L.label}: {L.largest_stable} s (first unstable "
-            f"{L.smallest_unstable} s)"
-        )
+        print(f"  largest stable step, {L.label}: {_limit_text(L)}")
     for r in result.rows:
         if r["status"] == "failed":
             print(
-                f"  failed: {r['scheme']}, k = {r['extrapolation']}, H = {r['step_exact']} s"
+                f"  failed: {r['scheme']}, k = {r['extrapolation']}, "
+                f"H = {step_text(r['step_exact'])} s"
                 f"{', ' + str(r['params']) if r['params'] else ''}: {r['reason']}",
                 file=sys.stderr,
             )

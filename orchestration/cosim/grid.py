@@ -35,6 +35,26 @@ def parse_step(step: "str | float | Fraction") -> Fraction:
     return h
 
 
+def step_text(step: "str | float | Fraction") -> str:
+    """A step as it is printed everywhere: its exact decimal when it has one (``0.002``), else
+    the decimal to 6 digits with the exact fraction (``0.00630915 (2/317)``)."""
+    h = parse_step(step) if not isinstance(step, Fraction) else step
+    d = h.denominator
+    for p in (2, 5):
+        while d % p == 0:
+            d //= p
+    if d != 1:
+        return f"{float(h):.6g} ({h})"
+    digits = 0
+    while (h * 10**digits).denominator != 1:
+        digits += 1
+    text = f"{h.numerator * 10**digits // h.denominator}"
+    if digits:
+        text = text.rjust(digits + 1, "0")
+        text = f"{text[:-digits]}.{text[-digits:]}"
+    return text
+
+
 def exact_time(t: float) -> Fraction:
     """The time a user means by the double ``t`` (``0.1`` is 1/10): the fraction of its repr."""
     return Fraction(repr(float(t)))

@@ -60,6 +60,9 @@ _DESIRED_Z, _REALISED_Z = 3, 2
 # a title's height given (where matplotlib puts it anyway): it then skips placing it above every
 # inset's tick labels, which measures them all (a twentieth of the drawing time)
 _TITLE_Y = 1.0
+# characters of an x-small caption line per inch of figure width (DejaVu Sans at 6.9 pt: about
+# 0.55 em a character, with the figure's side margins left free)
+_CAPTION_CHARS_PER_INCH = 16
 
 # Fields each figure needs (the time axis is checked for every figure).
 REQUIRED: dict[str, tuple[str, ...]] = {
@@ -178,7 +181,7 @@ def _scale_after_transient(ax) -> None:
     span = late[1] - late[0]
     span = span if span > 0 else max(abs(late[0]), 1e-12)
     # the data fill the lower half: the legend (upper left) and the inset (upper right) above
-    ax.set_ylim(late[0] - 0.05 * span, late[1] + 1.0 * span)
+    ax.set_ylim(late[0] - 0.05 * span, late[1] + 1.2 * span)
     ax.set_xlim(t[0], t[-1])
     _transient_inset(ax, series, t)
 
@@ -197,7 +200,7 @@ def _late_range(series, after: np.ndarray) -> tuple[float, float] | None:
 
 def _transient_inset(ax, series, t: np.ndarray) -> None:
     """t < TRANSIENT_S of every series in an inset in the upper right of ``ax``."""
-    inset = ax.inset_axes([0.62, 0.6, 0.36, 0.36])
+    inset = ax.inset_axes([0.62, 0.52, 0.36, 0.34])  # its title inside the panel
     inset.set_label(INSET_LABEL)
     before = t <= TRANSIENT_S
     for tt, y, label, desired, color in series:
@@ -209,13 +212,19 @@ def _transient_inset(ax, series, t: np.ndarray) -> None:
             zorder=_DESIRED_Z if desired else _REALISED_Z,
         )
     inset.set_xlim(t[0], TRANSIENT_S)
-    inset.set_title(f"start-up, t < {TRANSIENT_S:g} s", fontsize="x-small", pad=2, y=_TITLE_Y)
+    # at the right, clear of the frame and of a y multiplier (1e-5) at the left
+    inset.set_title(
+        f"start-up, t < {TRANSIENT_S:g} s", fontsize="x-small", pad=4, y=_TITLE_Y, loc="right"
+    )
     inset.tick_params(labelsize="x-small")
     inset.grid(True, alpha=0.3)
 
 
 def _finish(ax, ylabel: str, xlabel: str = "time [s]") -> None:
     if xlabel.startswith("time"):
+        series = getattr(ax, "_series", [])
+        if series:  # the run's interval, no margins: every time panel alike
+            ax.set_xlim(series[0][0][0], series[0][0][-1])
         _scale_after_transient(ax)
     if ax.get_shared_x_axes().get_siblings(ax) != [ax] and not ax.get_subplotspec().is_last_row():
         xlabel = ""  # shared time axis: label only the bottom row
@@ -224,7 +233,37 @@ def _finish(ax, ylabel: str, xlabel: str = "time [s]") -> None:
     ax.grid(True, alpha=0.3)
     ax.locator_params(nbins=6)  # fewer tick objects: they are most of the drawing time
     if len(ax.get_lines()) > 1:
-        ax.legend(loc="upper left" if ax.child_axes else "best", fontsize="small")
+        _legend(ax)
+
+
+def _legend(ax) -> None:
+    ax.legend(loc="upper left" if ax.child_axes else "best", fontsize="small")
+
+
+def defect_windows(t: np.ndarray, z_s: np.ndarray) -> list[tuple[float, float]]:
+    """The time intervals in which the tool is over the surface's depression: z_s below its
+    nominal plane (its maximum), as (start, end) pairs, s."""
+    finite = np.isfinite(z_s)
+    if not finite.any():
+        return []
+    below = finite & (z_s < np.max(z_s[finite]) - 1e-12)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], below.astype(np.int8), [0]))))
+    return [(float(t[a]), float(t[min(b, len(t) - 1)])) for a, b in zip(edges[::2], edges[1::2])]
+
+
+DEFECT_LABEL = "over the defect"
+
+
+def _shade_defect(fig, windows: list[tuple[float, float]]) -> None:
+    """Shade ``windows`` (:func:`defect_windows`) in every time panel, named in its legend."""
+    for ax in panels(fig):
+        if not hasattr(ax, "_series"):
+            continue  # not a time axis (the path in the plane)
+        for k, (a, b) in enumerate(windows):
+            label = DEFECT_LABEL if k == 0 else None
+            ax.axvspan(a, b, color="0.85", zorder=0, lw=0, label=label)
+        if ax.get_legend() is not None or windows:
+            _legend(ax)
 
 
 def _path(axes, t, s) -> None:
@@ -284,6 +323,7 @@ def _control_components(axes, t, s) -> None:
         _finish(ax_t, f"{name} [N]")
         _line(ax_n, t, s(f"controller.U_{key}3"), f"U_{key}3")
         _finish(ax_n, f"{name} [N]")
+        _legend(ax_n)  # one line, named as in the left column
     axes[0, 0].set_title("tangential", y=_TITLE_Y)
     axes[0, 1].set_title("normal", y=_TITLE_Y)
 
@@ -391,11 +431,16 @@ def _options_text(meta: dict) -> list[str]:
 
 def _step_text(meta: dict) -> str:
     """The communication step of a co-simulation: fixed, or the adaptive range and tolerances."""
+    from orchestration.cosim.grid import step_text
+
+    def h(step) -> str:
+        return "?" if step is None else step_text(step)
+
     if "adaptive" not in meta:
-        return f"H = {meta.get('step', '?')} s"
+        return f"H = {h(meta.get('step'))} s"
     a = meta["adaptive"]
     return (
-        f"adaptive H {a.get('min_step', '?')} .. {a.get('max_step', '?')} s, "
+        f"adaptive H {h(a.get('min_step'))} .. {h(a.get('max_step'))} s, "
         f"rtol {_format_value(a.get('rtol', '?'))}, "
         f"atol {_format_value(a.get('atol', '?'))}"
     )
@@ -416,14 +461,14 @@ def _check(signals: np.ndarray, names) -> None:
                 )
 
 
-def _layout(fig, title: bool, caption: bool) -> None:
+def _layout(fig, title: bool, caption_lines: int) -> None:
     """Fixed margins in inches (a third of the time of matplotlib's layout engines, which
-    measure every text first)."""
+    measure every text first), ``caption_lines`` lines of caption below."""
     w, h = fig.get_size_inches()
     top = 0.6 if title else 0.3
     if any(ax.get_title() for ax in panels(fig)):
         top += 0.2
-    bottom = 0.55 + (0.25 if caption else 0.0)
+    bottom = 0.55 + (0.1 + 0.13 * caption_lines if caption_lines else 0.0)
     fig.subplots_adjust(
         left=1.15 / w,
         right=1 - 0.25 / w,
@@ -457,12 +502,26 @@ def build_figure(name: str, signals: np.ndarray, title: str = "", caption: str =
     fig, axes = skeleton if skeleton is not None else _skeleton(name)
     s = _Signals(signals)
     draw(axes, s("time"), s)
+    if "plant.z_s" in (signals.dtype.names or ()):
+        _shade_defect(fig, defect_windows(s("time"), s("plant.z_s")))
+    _titles(fig, size, title, caption)
+    return fig
+
+
+def _titles(fig, size, title: str, caption: str) -> None:
+    """The title and the caption, wrapped to the figure's width; the margins that fit them."""
+    import textwrap
+
     if title:
         fig.suptitle(title, y=1 - 0.12 / size[1], va="top")
-    if caption:
-        fig.supxlabel(caption, y=0.06 / size[1], va="bottom", fontsize="x-small")
-    _layout(fig, bool(title), bool(caption))
-    return fig
+    lines = (
+        textwrap.wrap(caption, int(size[0] * _CAPTION_CHARS_PER_INCH), break_on_hyphens=False)
+        if caption
+        else []
+    )
+    if lines:
+        fig.supxlabel("\n".join(lines), y=0.06 / size[1], va="bottom", fontsize="x-small")
+    _layout(fig, bool(title), len(lines))
 
 
 def build_figures(signals: np.ndarray, title: str = "", caption: str = "") -> dict:
@@ -530,7 +589,7 @@ def start_painters(n: int = 2) -> list:
 
 def _columns_of(signals: np.ndarray, names) -> np.ndarray:
     """The columns the figures ``names`` draw, packed (what a painter is sent)."""
-    fields = ["time"] + sorted({f for n in names for f in REQUIRED[n]})
+    fields = ["time"] + sorted({f for n in names for f in REQUIRED[n]} | {"plant.z_s"})
     out = np.empty(len(signals), dtype=[(f, signals.dtype[f]) for f in fields])
     for f in fields:
         out[f] = signals[f]
@@ -657,11 +716,7 @@ def build_weights_figure(t: np.ndarray, weights: dict[str, np.ndarray], title=""
         ax.grid(True, alpha=0.3)
         ax.locator_params(nbins=6)
     axes[-1].set_xlabel("time [s]")
-    if title:
-        fig.suptitle(title, y=1 - 0.12 / size[1], va="top")
-    if caption:
-        fig.supxlabel(caption, y=0.06 / size[1], va="bottom", fontsize="x-small")
-    _layout(fig, bool(title), bool(caption))
+    _titles(fig, size, title, caption)
     return fig
 
 

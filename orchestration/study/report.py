@@ -42,6 +42,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import LogFormatter
 
 from orchestration.study.execute import ROW_KEYS
 from orchestration.study.stability import StabilityLimit
@@ -373,6 +374,7 @@ def _error_panel(ax, rows: list[dict], metric: str, config: dict) -> None:
     ax.set_ylabel(_label_of(metric))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
+    plain_log_ticks(ax)
     ax.set_title(
         f"{METRIC_LABELS.get(metric, (metric, ''))[0]} against H (dashed: fit)",
         fontsize="medium",
@@ -426,8 +428,28 @@ def _plot_work_precision(path: Path, rows: list[dict], metric: str | None, confi
         ax.set_ylabel(_label_of(metric))
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize="small")
+        plain_log_ticks(ax)
     fig.suptitle("work-precision: error against cost (lower left is better)")
     return _save(fig, path)
+
+
+class _PlainLogFormatter(LogFormatter):
+    """matplotlib's choice of which log ticks to label, each label a plain number (3000, 0.25)."""
+
+    def _num_to_string(self, x, vmin, vmax):
+        return f"{x:.4g}"
+
+
+def plain_log_ticks(ax) -> None:
+    """Tick labels of the log axes of ``ax`` in plain numbers (3000, 0.25) instead of
+    3x10^3: an axis spanning less than a decade labels its minor ticks, and the long scientific
+    labels run into each other there."""
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() == "log":
+            axis.set_major_formatter(_PlainLogFormatter(labelOnlyBase=False))
+            axis.set_minor_formatter(
+                _PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4))
+            )
 
 
 def _limit_key(lim: StabilityLimit) -> tuple | None:
@@ -513,8 +535,12 @@ def _draw_limit(ax, x: int, lim: StabilityLimit) -> None:
     )
     ax.scatter([x + 0.22] * len(ev_u), ev_u, marker="x", color="tab:red", s=18, zorder=3)
     _draw_bracket(ax, x, lim)
-    if lim.theory is not None and math.isfinite(lim.theory) and lim.theory > 0:
+    if _has_theory(lim):
         ax.plot([x - 0.4, x + 0.26], [lim.theory] * 2, "--", color="tab:blue", lw=1.2)
+
+
+def _has_theory(lim: StabilityLimit) -> bool:
+    return lim.theory is not None and math.isfinite(lim.theory) and lim.theory > 0
 
 
 def _map_legend(ax, limits: list[StabilityLimit]) -> None:
@@ -531,8 +557,9 @@ def _map_legend(ax, limits: list[StabilityLimit]) -> None:
                 lw=2,
                 label="largest stable step: bracket\n(small markers: bisection runs)",
             ),
-            Line2D([], [], color="tab:blue", ls="--", label="theory"),
         ]
+    if any(_has_theory(lim) for lim in limits):  # an entry only for what is drawn
+        handles.append(Line2D([], [], color="tab:blue", ls="--", label="theory"))
     ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
 
 
@@ -556,6 +583,7 @@ def _plot_stability_map(
     ax.set_xlim(-0.6, len(columns) - 0.4)
     ax.set_ylabel("communication step H [s]")
     ax.grid(True, axis="y", which="both", alpha=0.3)
+    plain_log_ticks(ax)
     _map_legend(ax, limits)
     ax.set_title("stability map: runs by step and configuration", fontsize="medium")
     return _save(fig, path)
@@ -667,12 +695,31 @@ def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | 
     return best
 
 
+def _step_of(row: dict) -> str:
+    """A run's step as the command line prints it (orchestration.cosim.grid.step_text)."""
+    from orchestration.cosim.grid import step_text
+
+    exact = row.get("step_exact")
+    if exact:
+        return step_text(exact)
+    return format_value(row.get("step"), 4)
+
+
+def run_name(row: dict) -> str:
+    """A run named by what it is: step, scheme, extrapolation order and its swept parameters
+    (``H = 0.001 s, gauss-seidel, k = 0, w_delta = 5000``)."""
+    label = f"H = {_step_of(row)} s, {row.get('scheme', '?')}"
+    if _finite(row.get("extrapolation")):
+        label += f", k = {int(_num(row['extrapolation']))}"
+    params = row.get("params") or {}
+    label += "".join(f", {n.split('.')[-1]} = {_param_text(v)}" for n, v in params.items())
+    return label
+
+
 def _run_label(run_id: str, r: dict) -> str:
     if run_id == REFERENCE_KEY:
         return "monolithic reference (solve_ivp)"
-    label = f"{run_id}: {r.get('scheme', '?')}, H = {format_value(r.get('step'), 4)} s"
-    if _finite(r.get("extrapolation")):
-        label += f", k = {int(_num(r['extrapolation']))}"
+    label = run_name(r)
     if r.get("status") and r.get("status") != "stable":
         label += f" ({r['status']})"
     return label
@@ -1297,8 +1344,13 @@ def _picks(rep: _Report) -> list[tuple[str, dict]]:
         (r for r in rep.rows if _stable(r) and _finite(r.get(rep.metric))),
         key=lambda r: _num(r[rep.metric]),
     )
-    picks = [("best", r) for r in ranked[:3]]
-    return picks + [("worst", r) for r in ranked[::-1][:3] if r not in ranked[:3]]
+    n = len(ranked)
+    shown = sorted(set(range(min(3, n))) | set(range(max(n - 3, 0), n)))
+
+    def rank(i: int) -> str:  # 1 (best) .. n (worst): one best and one worst, whatever n
+        return f"{i + 1}" + (" (best)" if i == 0 else " (worst)" if i == n - 1 else "")
+
+    return [(rank(i), ranked[i]) for i in shown]
 
 
 def _ranking_columns(rep: _Report, picks) -> tuple[list[str], list[str]]:
@@ -1327,22 +1379,22 @@ def _ranking_section(rep: _Report) -> list[str]:
     picks = _picks(rep)
     cols, constant = _ranking_columns(rep, picks)
     header = (
-        ["rank", "run", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
+        ["rank", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
         + [_label_of(c) for c in cols]
-        + ["doStep calls", "wall time [s]"]
+        + ["doStep calls", "wall time [s]", "cache id"]
     )
     body = [
         [
             w,
-            r.get("run_id"),
             r.get("scheme"),
             format_value(r.get("extrapolation")),
-            r.get("step_exact") or format_value(r.get("step"), 4),
+            _step_of(r),
             _params_text(r, rep.varying),
             format_value(_shown(metric, r[metric])),
         ]
         + [format_value(_shown(c, r.get(c))) for c in cols]
         + [format_value(r.get("do_step_calls"), 9), format_value(r.get("wall_time_s"))]
+        + [r.get("run_id")]
         for w, r in picks
     ]
     md = [f"## Best and worst runs (by {_label_of(metric)})", ""] + _table(header, body) + [""]
@@ -1374,18 +1426,18 @@ def _failures_section(rep: _Report) -> list[str]:
         return md + ["None: every run finished within its bounds.", ""]
     body = [
         [
-            r.get("run_id"),
             r.get("scheme"),
             format_value(r.get("extrapolation")),
-            r.get("step_exact") or format_value(r.get("step"), 4),
+            _step_of(r),
             _params_text(r, rep.varying),
             r.get("status"),
             format_value(r.get("fail_time"), 5),
             r.get("reason") or "",
+            r.get("run_id"),
         ]
         for r in rep.bad
     ]
-    header = ["run", "scheme", "k", "step [s]", "parameters", "status", "time [s]", "reason"]
+    header = ["scheme", "k", "step [s]", "parameters", "status", "time [s]", "reason", "cache id"]
     return md + _table(header, body) + [""]
 
 
