@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -117,17 +119,34 @@ def test_step_size_study_script(tmp_path, built_fmus):
 
 
 def test_step_size_study_notebook(tmp_path, built_fmus):
+    """The notebook runs by the command README.md gives, from a repository's root, writing only
+    into examples/out/ (ignored by git)."""
     nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("nbclient")
     _fmus_in(tmp_path, built_fmus)
+    (tmp_path / "examples" / "out").mkdir(parents=True)  # a clone has it (its .gitkeep)
+    shutil.copy2(EXAMPLES / "step_size_study.ipynb", tmp_path / "examples")
     nb = nbformat.read(EXAMPLES / "step_size_study.ipynb", as_version=4)
     assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), (
         "the notebook is kept without outputs"
     )
-    client = nbclient.NotebookClient(
-        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    readme = (ROOT / "README.md").read_text()
+    command = re.search(r"`(jupyter execute examples/step_size_study\.ipynb[^`]*)`", readme)
+    assert command, "README.md gives the notebook's command"
+    argv = shlex.split(command.group(1))
+    argv[0] = str(Path(sys.executable).parent / argv[0])  # this environment's jupyter
+    r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "examples").iterdir()) == [
+        "out",
+        "step_size_study.ipynb",
+    ]
+    ignored = subprocess.run(
+        ["git", "check-ignore", "-q", "examples/out/study-notebook/runs.csv"], cwd=ROOT
     )
-    client.execute()
+    assert ignored.returncode == 0 and (EXAMPLES / "out" / ".gitkeep").is_file()
+    assert (tmp_path / "examples" / "out" / "study-notebook" / "runs.csv").is_file()
+    nb = nbformat.read(tmp_path / "examples" / "out" / "step_size_study.ipynb", as_version=4)
     text = "".join(
         o.get("text", "") + str(o.get("data", {}).get("text/plain", ""))
         for c in nb.cells
@@ -138,7 +157,7 @@ def test_step_size_study_notebook(tmp_path, built_fmus):
     assert "jacobi        H =  1.00 ms  stable" in text
     images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
     assert len(images) == 1  # the error-against-step plot
-    assert (tmp_path / "study-notebook" / "report.md").is_file()
+    assert (tmp_path / "examples" / "out" / "study-notebook" / "report.md").is_file()
 
 
 # ------------------------------------------------------------------ CoSimResult.to_pandas

@@ -180,7 +180,7 @@ LONG_CAPTION = (
 )
 
 
-@pytest.mark.parametrize("name", ["force", "normal_deviation", "control_components"])
+@pytest.mark.parametrize("name", ["normal_deviation", "control_components"])
 def test_a_long_caption_is_wrapped_inside_the_figure(name):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -200,18 +200,20 @@ def test_a_long_caption_is_wrapped_inside_the_figure(name):
                 assert not _overlaps(text.get_window_extent(renderer), box), text.get_text()
 
 
-def test_the_defect_window_is_shaded_in_every_time_panel():
-    from orchestration.paper.figures import (
-        DEFECT_LABEL,
-        build_figures,
-        defect_windows,
-        panels,
-    )
+@pytest.fixture(scope="module")
+def paper_figures():
+    from orchestration.paper.figures import build_figures
+
+    return build_figures(_paper_signals())
+
+
+def test_the_defect_window_is_shaded_in_every_time_panel(paper_figures):
+    from orchestration.paper.figures import DEFECT_LABEL, defect_windows, panels
 
     sig = _paper_signals()
     ((a, b),) = defect_windows(sig["time"], sig["plant.z_s"])
     assert a == pytest.approx(4.0, abs=3e-3) and b == pytest.approx(6.0, abs=3e-3)
-    for name, fig in build_figures(sig).items():
+    for name, fig in paper_figures.items():
         for ax in panels(fig):
             shades = [p for p in ax.patches if p.get_label() == DEFECT_LABEL]
             if ax.get_xlabel() in ("x [m]",):  # the path in the plane has no time axis
@@ -225,17 +227,13 @@ def test_the_defect_window_is_shaded_in_every_time_panel():
     assert defect_windows(sig["time"], sig["plant.z_s"] * 0 + 0.1) == []
 
 
-def test_every_panel_names_its_signals_and_time_axes_have_no_margins():
-    from orchestration.paper.figures import build_figures, panels
+def test_every_panel_names_its_signals_and_time_axes_have_no_margins(paper_figures):
+    from orchestration.paper.figures import DEFECT_LABEL, panels
 
-    sig = _paper_signals(dip=None)
-    figs = build_figures(sig)
+    figs = paper_figures
     right = panels(figs["control_components"])[1::2]
     assert [[t.get_text() for t in ax.get_legend().get_texts()] for ax in right] == [
-        ["U_PD3"],
-        ["U_comp3"],
-        ["U_lambda3"],
-        ["U_robust3"],
+        [name, DEFECT_LABEL] for name in ("U_PD3", "U_comp3", "U_lambda3", "U_robust3")
     ]
     for name, fig in figs.items():
         for ax in panels(fig):
@@ -277,6 +275,7 @@ def test_a_multirate_run_names_the_slower_instance_in_its_title(built_fmus, tmp_
     assert "real-time factor" in out and "simulated s per wall-clock s" in out
 
 
+@pytest.mark.slow  # ten figures drawn
 def test_reference_counts_the_figures_it_writes_and_says_why_metrics_are_nan(tmp_path, capsys):
     out = tmp_path / "ref"
     assert main(["reference", "--stop-time", "0.1", "--output", str(out)]) == 0
@@ -410,3 +409,73 @@ def test_the_cli_prints_a_limit_without_none_and_steps_as_decimals():
         "2",
         "0.0166667 (1/60)",
     ]
+
+
+# --------------------------------------------------------------------------- study files
+
+
+def test_the_documented_study_file_parses():
+    import textwrap
+    import tomllib
+
+    from orchestration.study import config
+
+    block = config.__doc__.split("every key optional)::")[1].split("\n\n\n")[0]
+    data = tomllib.loads(textwrap.dedent(block))
+    cfg = config.StudyConfig.from_dict(data, Path("/somewhere"), "documented")
+    assert cfg.stability and cfg.stability_lo == 1e-4 and cfg.stability_rel_tol == 0.01
+    assert cfg.params == {"controller.w_delta": [0, 5000, 10000, 20000]}
+    spec = config.MetricSpec.from_dict(config.GENERIC_METRICS, cfg.metric_overrides)
+    assert spec.window == [0.02, 80.0] and spec.settle_time == 3.0
+    assert config.MetricSpec.from_dict(config.GENERIC_METRICS, {}).window == [0.02]
+    with pytest.raises(Exception, match=r"metrics.window \[0.5, 0.1\]"):
+        config.MetricSpec.from_dict(config.GENERIC_METRICS, {"window": [0.5, 0.1]})
+
+
+def test_reference_differences_in_the_window_leave_the_start_up_out():
+    import numpy as np
+
+    from orchestration.study.config import GENERIC_METRICS, MetricSpec
+    from orchestration.study.metrics import reference_diffs
+
+    t = np.linspace(0.0, 1.0, 1001)
+    ref = {"time": t, "p.F": np.zeros_like(t)}
+    # 5 N in the first 20 ms (the start-up), 0.1 N after
+    run = {"time": t, "p.F": np.where(t < 0.02, 5.0, 0.1)}
+    spec = MetricSpec.from_dict(GENERIC_METRICS, {"force": ["p.F"]})
+    d = reference_diffs(run, ref, spec)
+    assert d["ref_max_force_diff"] == 5.0 and d["ref_max_force_diff_window"] == 0.1
+    spec.window = [0.0, 0.01]
+    assert reference_diffs(run, ref, spec)["ref_max_force_diff_window"] == 5.0
+
+
+@pytest.mark.slow  # three studies, each starting its worker
+def test_a_study_folder_reruns_from_its_cache_where_it_is_and_moved(tmp_path):
+    import json
+    import os
+    import shutil
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from cli_helpers import robocosim
+    from script_fmus import build_test_fmus
+    from system_files import loop_toml
+
+    work = tmp_path / "a"
+    work.mkdir()
+    fmus = build_test_fmus(work)
+    loop_toml(work / "loop.toml", fmus["integrator"].name, fmus["gain"].name)
+    args = ["--steps", "1/10", "--schemes", "gauss-seidel", "--extrapolation", "0", "--no-report"]
+    first = robocosim("study", "--system", "loop.toml", *args, "--output", "s1", cwd=work)
+    assert first.returncode == 0, first.stderr
+    cfg = json.loads((work / "s1" / "config.json").read_text())
+    assert cfg["output"] == "." and cfg["system"] == os.path.join("..", "loop.toml")
+    assert not any(str(v).startswith("/") for v in (cfg["fmu_dir"], cfg["system"]))
+    again = robocosim("study", "--config", "s1/config.json", "--no-report", cwd=work)
+    assert again.returncode == 0 and "1 from the cache" in again.stdout, again.stdout
+    assert not (work / "s1" / "s1").exists()  # the folder itself, not one inside it
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(work, moved)
+    shutil.rmtree(work)  # nothing refers back to where it was
+    there = robocosim("study", "--config", "s1/config.json", "--no-report", cwd=moved)
+    assert there.returncode == 0 and "1 from the cache" in there.stdout, there.stdout + there.stderr

@@ -152,7 +152,8 @@ growth = ["integ.y"]
     assert cfg.reference == "finest" and cfg.metrics.kind == "generic"
     assert cfg.verdict.growth == ["integ.y"]
     d = cfg.to_dict()
-    again = tmp_path / "config.json"
+    again = tmp_path / "o" / "config.json"  # where the study writes it: paths relative to it
+    again.parent.mkdir()
     again.write_text(json.dumps(d))
     cfg2 = prepare(load_config(again))
     assert cfg2.to_dict() == d

@@ -23,6 +23,8 @@ GOLDEN = Path(__file__).resolve().parent / "golden" / "study_loop_runs.csv"
 VARIABLE = {"run_id", "wall_time_s", "real_time_factor"}
 #: worded by the verdict (the status column is compared)
 VARIABLE |= {"reason"}
+#: columns the engine before did not have: the reference differences in the metrics window
+VARIABLE |= {"ref_max_force_diff_window", "ref_max_position_diff_window"}
 
 
 def _stable_columns(path: Path) -> list[list[str]]:

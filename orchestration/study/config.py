@@ -19,7 +19,6 @@ File format (TOML; JSON is the same structure; every key optional)::
     workers = 2                        # local worker processes (default: the local cores)
     scheduler = "tcp://host:8786"      # run on a Dask cluster instead
     output = "study"
-    stability = true                   # bisection for the largest stable step
     system = "my_system.toml"          # another system (.toml, .json, .ssp; relative to this file)
     kind = "orchestration.paper.study:KIND"  # a system with code of its own (the command line's
                                        # default without a system file: the paper's)
@@ -30,6 +29,8 @@ File format (TOML; JSON is the same structure; every key optional)::
     "controller.w_delta" = [0, 5000, 10000, 20000]
     [metrics]                          # signals of the tracking and reference metrics
     settle_time = 3.0                  # s
+    window = [0.02, 80.0]              # s: ref_max_*_diff_window cover t0 <= t <= t1 ([t0]:
+                                       # to the end; default [0.02], after the start-up)
     force = ["plant.F_n"]
     position = ["plant.x_D", "plant.y_D", "plant.z_D"]
     compare = []                       # more signals compared with the reference, one by one
@@ -41,7 +42,8 @@ File format (TOML; JSON is the same structure; every key optional)::
     growth = []                        # outputs whose amplitude must not grow (last vs first window)
     growth_window = 0.25               # fraction of the run's time in each window
     growth_tol = 0.02                  # relative growth tolerated
-    [stability]
+    [stability]                        # bisection for the largest stable step (or the key
+    enabled = true                     # stability = true alone, with the defaults below)
     lo = 1e-4                          # s (default: the smallest step of the grid)
     hi = 5e-2                          # s (default: the largest)
     rel_tol = 0.01
@@ -73,9 +75,12 @@ __all__ = [
     "parse_param",
     "GENERIC_METRICS",
     "DEFAULT_STEP_RANGE",
+    "DEFAULT_WINDOW",
 ]
 
 DEFAULT_STEP_RANGE = (1e-4, 5e-2, 10)  # s, s, count: about a factor 2 between neighbours
+#: the post-transient window of the reference differences, s: after the first contact's ~20 ms
+DEFAULT_WINDOW = (0.02,)
 
 #: a system without a kind: no tracking metrics; reference differences over the connection
 #: sources
@@ -123,6 +128,10 @@ class MetricSpec:
         integral of the flow when given.
     plot_signals : list of str or None
         Outputs kept (decimated) for the report's overlays; None: all.
+    window : list of float
+        ``[t0, t1]`` or ``[t0]`` (to the end), s: the interval of the post-transient reference
+        differences ``ref_max_force_diff_window`` and ``ref_max_position_diff_window`` (default
+        :data:`DEFAULT_WINDOW`: after the start-up transient of the first contact, ~20 ms).
     """
 
     kind: str = "generic"
@@ -133,13 +142,14 @@ class MetricSpec:
     order_metric: str = "ref_max_output_diff"
     power_bonds: list[dict] = field(default_factory=list)
     plot_signals: list[str] | None = None
+    window: list[float] = field(default_factory=lambda: list(DEFAULT_WINDOW))
 
     @classmethod
     def from_dict(
         cls, base: Mapping, overrides: Mapping | None, kinds: tuple[str, ...] = ("generic",)
     ) -> "MetricSpec":
         """``base`` with ``overrides`` (``metrics.*`` keys); ``kinds``: the allowed ``kind``."""
-        d = dict(base)
+        d = {"window": list(DEFAULT_WINDOW), **dict(base)}
         for k, v in (overrides or {}).items():
             if k not in d:
                 raise _usage(f"unknown key 'metrics.{k}' (known: {', '.join(sorted(d))})")
@@ -151,6 +161,7 @@ class MetricSpec:
             d["settle_time"] = float(d["settle_time"])
         except (TypeError, ValueError):
             raise _usage(f"metrics.settle_time {d['settle_time']!r} is not a number") from None
+        d["window"] = _window(d["window"])
         for bond in d["power_bonds"]:
             if (
                 not isinstance(bond, Mapping)
@@ -161,6 +172,18 @@ class MetricSpec:
                     f"power bond {bond!r} needs 'effort' and 'flow' (and optionally 'displacement')"
                 )
         return cls(**d)
+
+
+def _window(value) -> list[float]:
+    """``metrics.window``: [t0] or [t0, t1], s, finite, 0 <= t0 < t1."""
+    try:
+        w = [float(v) for v in value]
+    except (TypeError, ValueError):
+        w = []
+    ok = len(w) in (1, 2) and all(math.isfinite(v) for v in w) and w[0] >= 0
+    if not ok or (len(w) == 2 and w[1] <= w[0]):
+        raise _usage(f"metrics.window {value!r} must be [t0] or [t0, t1] in s, 0 <= t0 < t1")
+    return w
 
 
 def _bounds(v) -> dict[str, float]:
@@ -703,7 +726,15 @@ class StudyConfig:
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict:
-        """The resolved configuration (JSON-ready; ``load_config`` reads it back)."""
+        """The resolved configuration (JSON-ready; ``load_config`` reads it back from
+        ``config.json`` in the study folder): its paths relative to that folder (``output`` is
+        ".", the FMUs ``../fmus``), so the folder reruns from its cache where it is, moved or
+        copied with what it refers to."""
+        folder = Path(self.output).resolve()
+
+        def rel(p) -> str:
+            return os.path.relpath(Path(p).resolve(), folder)
+
         d = {
             "steps": [_fraction_str(h) for h in (self.resolved_steps or self.steps or [])],
             "schemes": list(self.schemes),
@@ -713,15 +744,15 @@ class StudyConfig:
             "reference": self.reference,
             "workers": self.workers,
             "scheduler": self.scheduler,
-            "output": str(self.output),
+            "output": ".",
             "stability": {
                 "enabled": self.stability,
                 "lo": self.stability_lo,
                 "hi": self.stability_hi,
                 "rel_tol": self.stability_rel_tol,
             },
-            "system": None if self.system is None else str(Path(self.system).resolve()),
-            "fmu_dir": str(Path(self.fmu_dir).resolve()),
+            "system": None if self.system is None else rel(self.system),
+            "fmu_dir": rel(self.fmu_dir),
             "preset": self.preset,
             "timeout": self.timeout,
             "reference_interval": self.reference_interval,

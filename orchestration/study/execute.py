@@ -106,6 +106,9 @@ class Row:
     coupling_energy_residual: float = field(default=NAN, metadata={_TAIL: 0})
     ref_max_output_diff: float = field(default=NAN, metadata={_TAIL: 1})
     ref_max_diff: dict = field(default_factory=dict, metadata={_PREFIX: "ref_max_diff."})
+    # the reference differences in the metrics window (after the start-up transient)
+    ref_max_force_diff_window: float = field(default=NAN, metadata={_TAIL: 5})
+    ref_max_position_diff_window: float = field(default=NAN, metadata={_TAIL: 6})
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

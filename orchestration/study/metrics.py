@@ -71,7 +71,9 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
         ``ref_max_force_diff``, ``ref_rms_force_diff`` (N: the largest over ``spec.force``),
         ``ref_max_position_diff``, ``ref_rms_position_diff`` (m: Euclidean distance over
         ``spec.position``), ``ref_max_output_diff`` (the largest over the compared signals) and
-        ``ref_max_diff`` (dict: signal -> max |difference|).
+        ``ref_max_diff`` (dict: signal -> max |difference|); ``ref_max_force_diff_window`` and
+        ``ref_max_position_diff_window``: the maxima for t in ``spec.window`` (NaN if no point
+        of the coarser grid lies in it).
     """
     out = {
         "ref_max_force_diff": NAN,
@@ -80,9 +82,12 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
         "ref_rms_position_diff": NAN,
         "ref_max_output_diff": NAN,
         "ref_max_diff": {},
+        "ref_max_force_diff_window": NAN,
+        "ref_max_position_diff_window": NAN,
     }
     if ref is None or len(run["time"]) < 2:
         return out
+    inside = _in_window(run, ref, getattr(spec, "window", None))
     compared = _compared(run, ref)
     per = {s: _max_difference(run, ref, s) for s in compared}
     out["ref_max_diff"] = per
@@ -93,12 +98,23 @@ def reference_diffs(run: dict[str, np.ndarray], ref: dict[str, np.ndarray] | Non
         d = np.abs(_difference(run, ref, forces))
         out["ref_max_force_diff"] = float(np.max(d))
         out["ref_rms_force_diff"] = float(np.max(np.sqrt(np.mean(d**2, axis=0))))
+        out["ref_max_force_diff_window"] = float(np.max(d[inside])) if inside.any() else NAN
     pos = [s for s in spec.position if s in compared]
     if pos:
         d = np.sqrt(np.sum(_difference(run, ref, pos) ** 2, axis=1))
         out["ref_max_position_diff"] = float(np.max(d))
         out["ref_rms_position_diff"] = float(np.sqrt(np.mean(d**2)))
+        out["ref_max_position_diff_window"] = float(np.max(d[inside])) if inside.any() else NAN
     return out
+
+
+def _in_window(run: dict, ref: dict, window) -> np.ndarray:
+    """Which points of the common grid (:func:`_on_common_grid`) lie in ``window`` ([t0] or
+    [t0, t1], s; None: none)."""
+    t, _ = _on_common_grid(run["time"], run["time"], ref["time"], ref["time"])
+    if not window:
+        return np.zeros(len(t), dtype=bool)
+    return (t >= window[0]) & (t <= (window[1] if len(window) > 1 else math.inf))
 
 
 def _compared(run: dict, ref: dict) -> list[str]:

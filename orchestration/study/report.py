@@ -99,6 +99,8 @@ METRIC_LABELS: dict[str, tuple[str, str]] = {
     "ref_rms_force_diff": ("RMS of F_n - F_n,ref", "N"),
     "ref_max_position_diff": ("max |p - p_ref|", "mm"),
     "ref_rms_position_diff": ("RMS of p - p_ref", "mm"),
+    "ref_max_force_diff_window": ("max |F_n - F_n,ref| in the metrics window", "N"),
+    "ref_max_position_diff_window": ("max |p - p_ref| in the metrics window", "mm"),
     "max_force_error": ("max |F_d - F_n|", "N"),
     "rms_force_error": ("RMS of F_d - F_n", "N"),
     "max_path_error": ("max tangential path error", "mm"),
@@ -119,6 +121,7 @@ def _shown(metric: str, value: Any) -> float:
 
 _PREFERRED_ERRORS = (
     "ref_max_force_diff",
+    "ref_max_force_diff_window",  # after the start-up transient
     "ref_rms_force_diff",
     "ref_max_position_diff",
     "ref_rms_position_diff",
