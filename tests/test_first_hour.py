@@ -479,3 +479,14 @@ def test_a_study_folder_reruns_from_its_cache_where_it_is_and_moved(tmp_path):
     shutil.rmtree(work)  # nothing refers back to where it was
     there = robocosim("study", "--config", "s1/config.json", "--no-report", cwd=moved)
     assert there.returncode == 0 and "1 from the cache" in there.stdout, there.stdout + there.stderr
+
+
+def test_the_report_writes_steps_as_the_command_line_does():
+    from orchestration.study.report import _h, _ranking_section, _Report, _summary
+
+    rows = _report_rows()
+    rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
+    table = "\n".join(_ranking_section(rep))
+    assert "| 0.00630915 (2/317) |" in table and "| 0.001 |" in table
+    assert "Steps: 0.001 .. 0.00630915 (2/317) s (3 values)" in "\n".join(_summary(rows, {}, []))
+    assert _h(2 / 317) == "0.00630915 (2/317)" and _h(float("nan")) == "n/a"

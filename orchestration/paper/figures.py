@@ -17,8 +17,10 @@ instead of one per recorded row); the path in the plane keeps a point per 1/8000
 In a run of at least twice :data:`TRANSIENT_S`, a panel whose start-up transient
 (t < :data:`TRANSIENT_S`) would set its y-range is scaled to the path after it, and the transient
 is drawn in an inset (axes label ``"transient"``). Desired curves are dashed and drawn above the
-realised ones. A caption line names the system, scheme, step, rates and every non-default
-parameter.
+realised ones. Every time panel spans the run without margins and shades the intervals in which
+the tool is over the surface's depression (:func:`defect_windows`, legend :data:`DEFECT_LABEL`).
+A caption, wrapped to the figure's width, names the system, scheme, step, rates and every
+non-default parameter.
 
 Matplotlib is imported when figures are drawn, not with this module: ``robocosim run`` looks up
 :data:`REQUIRED` here to decide whether the columns allow figures at all.

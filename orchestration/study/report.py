@@ -705,7 +705,16 @@ def _step_of(row: dict) -> str:
     exact = row.get("step_exact")
     if exact:
         return step_text(exact)
-    return format_value(row.get("step"), 4)
+    return _h(row.get("step"))
+
+
+def _h(step: Any) -> str:
+    """A step (s) as the command line prints it; the report's 4 digits where it is no step."""
+    from orchestration.cosim.grid import step_text
+
+    if not _finite(step) or _num(step) <= 0:
+        return format_value(step, 4)
+    return step_text(_num(step))
 
 
 def run_name(row: dict) -> str:
@@ -1015,7 +1024,7 @@ def _tradeoff_findings(rows: list[dict], spec: Tradeoff) -> list[str]:
         f"{format_value(y.shown(hi))} {y.unit} and the {x.text} from "
         f"{format_value(x.shown(lo))} to "
         f"{format_value(x.shown(hi))} {x.unit} "
-        f"(H = {format_value(lo['step'], 4)} s, {lo.get('scheme')})."
+        f"(H = {_h(lo['step'])} s, {lo.get('scheme')})."
     ]
     by_value: dict[float, list[dict]] = {}
     for r in rows:
@@ -1029,7 +1038,7 @@ def _tradeoff_findings(rows: list[dict], spec: Tradeoff) -> list[str]:
         steps = sorted({_num(r["step"]) for r in rows})
         out.append(
             f"- Step-size dependence of the trade-off: over H = "
-            f"{format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s the {y.short} "
+            f"{_h(steps[0])} .. {_h(steps[-1])} s the {y.short} "
             f"at one {spec.short} varies by at most "
             f"{format_value(max(a for a, _ in spread))} {y.unit} and the {x.text} by at "
             f"most {format_value(max(b for _, b in spread))} {x.unit}."
@@ -1042,7 +1051,7 @@ def _tradeoff_table(rows: list[dict], spec: Tradeoff) -> list[str]:
     body = [
         [
             format_value(spec.value(r), 5),
-            format_value(r["step"], 4),
+            _h(r["step"]),
             r.get("scheme"),
             format_value(r.get("extrapolation")),
             format_value(spec.y.shown(r), 4),
@@ -1086,7 +1095,7 @@ def _grid_line(rows: list[dict]) -> list[str]:
     schemes = list(OrderedDict.fromkeys(str(r.get("scheme")) for r in rows))
     ks = sorted({int(_num(r["extrapolation"])) for r in rows if _finite(r.get("extrapolation"))})
     return [
-        f"Steps: {format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s "
+        f"Steps: {_h(steps[0])} .. {_h(steps[-1])} s "
         f"({len(steps)} values); schemes: {', '.join(schemes)}; extrapolation "
         f"orders: {', '.join(map(str, ks)) or 'n/a'}."
     ]
@@ -1196,7 +1205,7 @@ def _order_finding(f: dict, metric: str) -> str:
     unit = f" {unit}" if unit else ""
     if not math.isfinite(f["order"]):
         return (
-            f"- {f['label']}: one stable step only (H = {format_value(f['step_min'], 4)}"
+            f"- {f['label']}: one stable step only (H = {_h(f['step_min'])}"
             f" s, {format_value(_shown(metric, f['error_at_min']))}{unit}); no order "
             f"can be fitted."
         )
@@ -1204,9 +1213,9 @@ def _order_finding(f: dict, metric: str) -> str:
         f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
         f"order p = {f['order']:.2f} ({f['points']} steps, "
         f"{format_value(_shown(metric, f['error_at_max']))}{unit} at H = "
-        f"{format_value(f['step_max'], 4)} s to "
+        f"{_h(f['step_max'])} s to "
         f"{format_value(_shown(metric, f['error_at_min']))}{unit} at H = "
-        f"{format_value(f['step_min'], 4)} s)"
+        f"{_h(f['step_min'])} s)"
     )
     if f["points"] == 2:
         text += (
@@ -1286,7 +1295,7 @@ def _fit_rows(rep: _Report) -> list[list]:
                 [
                     f["label"],
                     m,
-                    f"{format_value(f['step_min'], 4)} .. {format_value(f['step_max'], 4)}",
+                    f"{_h(f['step_min'])} .. {_h(f['step_max'])}",
                     f["points"],
                     order,
                     format_value(_shown(m, f["error_at_min"])),
@@ -1304,7 +1313,7 @@ def _observed_orders_table(rep: _Report) -> list[str]:
     body = [
         [
             _key_label(_key(r, rep.varying)),
-            format_value(r["step"], 4),
+            _h(r["step"]),
             f"{_num(r['observed_order']):.2f}",
         ]
         for r in obs
