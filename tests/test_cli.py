@@ -39,7 +39,7 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
         "controller.u1",
     ):
         assert col in names
-    assert len(data) == 301 and data["time"][-1] == 3.0
+    assert len(data) == 3001 and data["time"][-1] == 3.0  # 1 ms rows, as run's
     assert abs(data["plant.F_n"][-1] - 10.0) < 0.5
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["parameters"]["controller"]["w_delta"] == 0.0
