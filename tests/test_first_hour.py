@@ -490,3 +490,12 @@ def test_the_report_writes_steps_as_the_command_line_does():
     assert "| 0.00630915 (2/317) |" in table and "| 0.001 |" in table
     assert "Steps: 0.001 .. 0.00630915 (2/317) s (3 values)" in "\n".join(_summary(rows, {}, []))
     assert _h(2 / 317) == "0.00630915 (2/317)" and _h(float("nan")) == "n/a"
+
+
+def test_a_bad_adaptive_step_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
+    fmu_dir = next(iter(built_fmus.values())).parent
+    argv = ["adaptive", "--stop-time", "0.01", "--min-step", "0.02", "--fmu-dir", str(fmu_dir)]
+    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert "co-simulation:" not in out and len(err.strip().splitlines()) == 1, (out, err)
+    assert err.startswith("robocosim adaptive: error:") and not (tmp_path / "o").exists()

@@ -70,27 +70,28 @@ def _split_trials(meta: dict) -> list:
 
 def cmd_adaptive(args: argparse.Namespace) -> int:
     """Run the adaptive co-simulation of ``args``; the exit status."""
-    from orchestration.cosim.adaptive import cosimulate_adaptive
+    from orchestration.cosim.adaptive import check_adaptive, cosimulate_adaptive
 
     resolved, scheme, order, title = prepare(args)
+    options = dict(
+        scheme=scheme,
+        stop_time=args.stop_time,
+        record=args.record or None,
+        order=order,
+        rtol=args.rtol,
+        atol=args.atol,
+        min_step=args.min_step,
+        max_step=args.max_step,
+        initial_step=args.initial_step,
+        error_signals=args.error_signal or None,
+    )
+    check_adaptive(
+        resolved, **options
+    )  # bad steps or tolerances: one line, before the announcement
     announce(resolved, f"adaptive step, {scheme.value}")
 
     def simulate(control, progress):
-        return cosimulate_adaptive(
-            resolved,
-            scheme=scheme,
-            stop_time=args.stop_time,
-            record=args.record or None,
-            order=order,
-            progress=progress,
-            control=control,
-            rtol=args.rtol,
-            atol=args.atol,
-            min_step=args.min_step,
-            max_step=args.max_step,
-            initial_step=args.initial_step,
-            error_signals=args.error_signal or None,
-        )
+        return cosimulate_adaptive(resolved, **options, progress=progress, control=control)
 
     step_text = f"adaptive H {args.min_step} .. {args.max_step} s"
     run = CosimRun(args, f"{title}, {step_text}, {scheme.value}", split=_split_trials)

@@ -63,7 +63,7 @@ from orchestration.system.model import ResolvedSystem, System
 if TYPE_CHECKING:
     from orchestration.cosim.control import RunControl
 
-__all__ = ["cosimulate_adaptive", "StepDoubling"]
+__all__ = ["cosimulate_adaptive", "check_adaptive", "StepDoubling"]
 
 log = logging.getLogger("robocosim.adaptive")
 
@@ -264,7 +264,19 @@ def cosimulate_adaptive(
     selected = (record, error_signals, order)
     steps, times = (min_step, max_step, initial_step), (start_time, stop_time)
     plan = _plan(resolved, sch, steps, times, selected, controller)
+    if progress is _CHECK_ONLY:
+        return None
     return _run(resolved, plan, sch, order, progress, control)
+
+
+#: the ``progress`` of :func:`check_adaptive`: plan and check the run, do not start it
+_CHECK_ONLY = object()
+
+
+def check_adaptive(system: System | ResolvedSystem, **options) -> None:
+    """Raise the InputError that :func:`cosimulate_adaptive` with ``options`` would raise before
+    its first step (steps, tolerances, error signals, capabilities), running nothing."""
+    cosimulate_adaptive(system, **options, progress=_CHECK_ONLY)
 
 
 def _run(resolved, plan: AdaptivePlan, sch, order, progress, control) -> CoSimResult:
