@@ -275,7 +275,6 @@ def test_a_multirate_run_names_the_slower_instance_in_its_title(built_fmus, tmp_
     assert "real-time factor" in out and "simulated s per wall-clock s" in out
 
 
-@pytest.mark.slow  # ten figures drawn
 def test_reference_counts_the_figures_it_writes_and_says_why_metrics_are_nan(tmp_path, capsys):
     out = tmp_path / "ref"
     assert main(["reference", "--stop-time", "0.1", "--output", str(out)]) == 0
