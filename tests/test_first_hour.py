@@ -78,7 +78,8 @@ def test_a_step_that_does_not_fit_is_one_line_before_the_announcement(built_fmus
     assert main([*argv, "--output", str(tmp_path / "o")]) == 2
     out, err = capsys.readouterr()
     assert "co-simulation:" not in out, out
-    assert len(err.strip().splitlines()) == 1 and "does not fit the interval" in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "step 0.0003 s does not fit the interval" in err, err
     assert not (tmp_path / "o").exists()
 
 

@@ -76,14 +76,14 @@ def time_grid(start: float, stop: float, step: Fraction, rates: dict[str, int]) 
     n = (T - t0) / step
     if n.denominator != 1:
         raise InputError(
-            f"communication step {step} s does not fit the interval {start!r} .. "
+            f"communication step {step_text(step)} s does not fit the interval {start!r} .. "
             f"{stop!r} s: (T - t0)/H = {float(n):.6g} is not an integer"
         )
     for name, k in rates.items():
         if n.numerator % k:
             raise InputError(
                 f"rate factor {k} of instance '{name}' does not divide the "
-                f"{n.numerator} base steps of {step} s"
+                f"{n.numerator} base steps of {step_text(step)} s"
             )
     return n.numerator
 
