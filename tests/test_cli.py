@@ -6,9 +6,10 @@ import json
 import sys
 from contextlib import nullcontext
 
-import numpy as np
 import pytest
 from cli_helpers import robocosim
+
+from orchestration.output.tables import read_results
 
 
 @pytest.mark.slow
@@ -26,7 +27,7 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
         "plant.mu=0.2",
     )
     assert r.returncode == 0, r.stderr
-    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True, deletechars="")
+    data = read_results(out / "results.csv")
     names = data.dtype.names
     assert names[0] == "time"
     for col in (
@@ -39,7 +40,7 @@ def test_monolithic_run_writes_csv_metadata_and_figures(tmp_path):
         "controller.u1",
     ):
         assert col in names
-    assert len(data) == 301 and data["time"][-1] == 3.0
+    assert len(data) == 3001 and data["time"][-1] == 3.0  # 1 ms rows, as run's
     assert abs(data["plant.F_n"][-1] - 10.0) < 0.5
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["parameters"]["controller"]["w_delta"] == 0.0
@@ -74,7 +75,7 @@ def test_bad_input_is_one_line_without_traceback(tmp_path, args, needle):
 @pytest.mark.slow
 def test_build_and_inspect(tmp_path):
     out = tmp_path / "fmus"
-    r = robocosim("build", "--output-dir", str(out))
+    r = robocosim("build", "--fmu-dir", str(out))
     assert r.returncode == 0, r.stderr
     for f in (
         "RobotPlant.fmu",
@@ -232,7 +233,7 @@ def test_old_spellings_are_refused_before_anything_runs(tmp_path):
         r = robocosim("run", old, "--stop-time", "0.1", "--output", str(tmp_path / "o"))
         assert r.returncode == 2 and r.stdout == ""
         assert r.stderr.strip() == (
-            f"robocosim: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
+            f"robocosim run: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
             f"--stop-time 0.1 --output {tmp_path / 'o'}"
         )
         assert not (tmp_path / "o").exists()

@@ -152,7 +152,8 @@ growth = ["integ.y"]
     assert cfg.reference == "finest" and cfg.metrics.kind == "generic"
     assert cfg.verdict.growth == ["integ.y"]
     d = cfg.to_dict()
-    again = tmp_path / "config.json"
+    again = tmp_path / "o" / "config.json"  # where the study writes it: paths relative to it
+    again.parent.mkdir()
     again.write_text(json.dumps(d))
     cfg2 = prepare(load_config(again))
     assert cfg2.to_dict() == d
@@ -180,7 +181,7 @@ def test_bad_input_is_one_line_with_status_2(loop_files, tmp_path, args, message
     )
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("robocosim: error:"), r.stderr
+    assert len(lines) == 1 and lines[0].startswith("robocosim study: error:"), r.stderr
     assert message in lines[0], lines[0]
     assert not (tmp_path / "o" / "runs.csv").exists()  # nothing ran
 

@@ -20,6 +20,7 @@ def write_results(
     shown_as: Path | None = None,
     painters: list | None = None,
     stream=None,
+    more_figures=None,
 ) -> list[Path]:
     """Write ``results.<fmt>`` (csv, npz or parquet), ``metadata.json`` and (optionally) the
     figures (``figure_format``: png, pdf or svg) into ``out_dir``; print their sizes, naming the
@@ -27,7 +28,8 @@ def write_results(
     the output folder). ``painters`` (from :func:`orchestration.paper.figures.start_painters`,
     started before the run) draw the figures; ``stream`` (a
     :class:`orchestration.output.tables.CsvStream` fed during the run) finishes ``results.csv``.
-    Both are ended in any case; what they could not do is done here."""
+    Both are ended in any case; what they could not do is done here. ``more_figures(folder)``
+    draws figures of the run's own (the reference's weights), counted with the others."""
     from orchestration.output.tables import write_table
 
     try:
@@ -37,15 +39,19 @@ def write_results(
         meta.write_text(json.dumps(metadata, indent=2, default=float) + "\n")
         tables: list[Path] = []
 
+        units = metadata.get("units")
+
         def table() -> None:
-            done = stream.finish(signals, out_dir / "results.csv") if stream else None
-            tables.append(done or write_table(signals, out_dir, fmt))
+            done = stream.finish(signals, out_dir / "results.csv", units) if stream else None
+            tables.append(done or write_table(signals, out_dir, fmt, units))
 
         figs = (
             _figures(signals, out_dir, metadata, figure_format, table, painters) if figures else []
         )
         if not tables:
             table()
+        if figs and more_figures is not None:
+            figs += more_figures(out_dir / "figures")
     finally:
         for w in painters or ():
             w.close()
@@ -66,8 +72,12 @@ def _figures(signals, out_dir: Path, metadata: dict, fmt: str, table, painters) 
     the results file meanwhile."""
     from orchestration.paper.figures import REQUIRED, caption_from_metadata, write_figures
 
-    needed = {f for fields in REQUIRED.values() for f in fields}
-    if len(signals) < 2 or not needed <= set(signals.dtype.names):
+    needed = [f for fields in REQUIRED.values() for f in fields]
+    missing = sorted(set(needed) - set(signals.dtype.names), key=needed.index)
+    if missing:  # the figures are the paper system's: say which of their signals are absent
+        names = ", ".join(missing[:4]) + (f", ... ({len(missing)} in all)" if missing[4:] else "")
+        print(f"note: no figures: they plot signals not recorded: {names}", flush=True)
+    if len(signals) < 2 or missing:
         return []
     # the painters (or a child forked now) draw the figures while this process writes the table
     return write_figures(

@@ -55,7 +55,13 @@ from orchestration.cosim.plan import (
     selection,
 )
 from orchestration.cosim.recorder import rows_to_signals, value_types
-from orchestration.cosim.result import AdaptiveStats, CoSimResult, RunMetadata, versions
+from orchestration.cosim.result import (
+    AdaptiveStats,
+    CoSimResult,
+    RunMetadata,
+    column_units,
+    versions,
+)
 from orchestration.cosim.session import RunStop, Session, execute
 from orchestration.errors import CoSimError, InputError
 from orchestration.system.model import ResolvedSystem, System
@@ -63,7 +69,7 @@ from orchestration.system.model import ResolvedSystem, System
 if TYPE_CHECKING:
     from orchestration.cosim.control import RunControl
 
-__all__ = ["cosimulate_adaptive", "StepDoubling"]
+__all__ = ["cosimulate_adaptive", "check_adaptive", "StepDoubling"]
 
 log = logging.getLogger("robocosim.adaptive")
 
@@ -264,7 +270,19 @@ def cosimulate_adaptive(
     selected = (record, error_signals, order)
     steps, times = (min_step, max_step, initial_step), (start_time, stop_time)
     plan = _plan(resolved, sch, steps, times, selected, controller)
+    if progress is _CHECK_ONLY:
+        return None
     return _run(resolved, plan, sch, order, progress, control)
+
+
+#: the ``progress`` of :func:`check_adaptive`: plan and check the run, do not start it
+_CHECK_ONLY = object()
+
+
+def check_adaptive(system: System | ResolvedSystem, **options) -> None:
+    """Raise the InputError that :func:`cosimulate_adaptive` with ``options`` would raise before
+    its first step (steps, tolerances, error signals, capabilities), running nothing."""
+    cosimulate_adaptive(system, **options, progress=_CHECK_ONLY)
 
 
 def _run(resolved, plan: AdaptivePlan, sch, order, progress, control) -> CoSimResult:
@@ -330,6 +348,7 @@ def _metadata(resolved, plan: AdaptivePlan, sch, order) -> RunMetadata:
         versions=versions(),
         inputs_at_start_value=list(resolved.start_inputs),
         column_types=dict(zip(plan.columns, plan.col_types)),
+        units=column_units(resolved, plan.columns),
         extrapolation={},
         warnings=algebraic_loop_warnings(resolved, sch, order),
         adaptive=AdaptiveStats(

@@ -42,6 +42,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import LogFormatter
 
 from orchestration.study.execute import ROW_KEYS
 from orchestration.study.stability import StabilityLimit
@@ -98,6 +99,8 @@ METRIC_LABELS: dict[str, tuple[str, str]] = {
     "ref_rms_force_diff": ("RMS of F_n - F_n,ref", "N"),
     "ref_max_position_diff": ("max |p - p_ref|", "mm"),
     "ref_rms_position_diff": ("RMS of p - p_ref", "mm"),
+    "ref_max_force_diff_window": ("max |F_n - F_n,ref| in the metrics window", "N"),
+    "ref_max_position_diff_window": ("max |p - p_ref| in the metrics window", "mm"),
     "max_force_error": ("max |F_d - F_n|", "N"),
     "rms_force_error": ("RMS of F_d - F_n", "N"),
     "max_path_error": ("max tangential path error", "mm"),
@@ -118,6 +121,7 @@ def _shown(metric: str, value: Any) -> float:
 
 _PREFERRED_ERRORS = (
     "ref_max_force_diff",
+    "ref_max_force_diff_window",  # after the start-up transient
     "ref_rms_force_diff",
     "ref_max_position_diff",
     "ref_rms_position_diff",
@@ -373,6 +377,7 @@ def _error_panel(ax, rows: list[dict], metric: str, config: dict) -> None:
     ax.set_ylabel(_label_of(metric))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
+    plain_log_ticks(ax)
     ax.set_title(
         f"{METRIC_LABELS.get(metric, (metric, ''))[0]} against H (dashed: fit)",
         fontsize="medium",
@@ -426,8 +431,28 @@ def _plot_work_precision(path: Path, rows: list[dict], metric: str | None, confi
         ax.set_ylabel(_label_of(metric))
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize="small")
+        plain_log_ticks(ax)
     fig.suptitle("work-precision: error against cost (lower left is better)")
     return _save(fig, path)
+
+
+class _PlainLogFormatter(LogFormatter):
+    """matplotlib's choice of which log ticks to label, each label a plain number (3000, 0.25)."""
+
+    def _num_to_string(self, x, vmin, vmax):
+        return f"{x:.4g}"
+
+
+def plain_log_ticks(ax) -> None:
+    """Tick labels of the log axes of ``ax`` in plain numbers (3000, 0.25) instead of
+    3x10^3: an axis spanning less than a decade labels its minor ticks, and the long scientific
+    labels run into each other there."""
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() == "log":
+            axis.set_major_formatter(_PlainLogFormatter(labelOnlyBase=False))
+            axis.set_minor_formatter(
+                _PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4))
+            )
 
 
 def _limit_key(lim: StabilityLimit) -> tuple | None:
@@ -513,8 +538,12 @@ def _draw_limit(ax, x: int, lim: StabilityLimit) -> None:
     )
     ax.scatter([x + 0.22] * len(ev_u), ev_u, marker="x", color="tab:red", s=18, zorder=3)
     _draw_bracket(ax, x, lim)
-    if lim.theory is not None and math.isfinite(lim.theory) and lim.theory > 0:
+    if _has_theory(lim):
         ax.plot([x - 0.4, x + 0.26], [lim.theory] * 2, "--", color="tab:blue", lw=1.2)
+
+
+def _has_theory(lim: StabilityLimit) -> bool:
+    return lim.theory is not None and math.isfinite(lim.theory) and lim.theory > 0
 
 
 def _map_legend(ax, limits: list[StabilityLimit]) -> None:
@@ -531,8 +560,9 @@ def _map_legend(ax, limits: list[StabilityLimit]) -> None:
                 lw=2,
                 label="largest stable step: bracket\n(small markers: bisection runs)",
             ),
-            Line2D([], [], color="tab:blue", ls="--", label="theory"),
         ]
+    if any(_has_theory(lim) for lim in limits):  # an entry only for what is drawn
+        handles.append(Line2D([], [], color="tab:blue", ls="--", label="theory"))
     ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
 
 
@@ -556,6 +586,7 @@ def _plot_stability_map(
     ax.set_xlim(-0.6, len(columns) - 0.4)
     ax.set_ylabel("communication step H [s]")
     ax.grid(True, axis="y", which="both", alpha=0.3)
+    plain_log_ticks(ax)
     _map_legend(ax, limits)
     ax.set_title("stability map: runs by step and configuration", fontsize="medium")
     return _save(fig, path)
@@ -667,12 +698,40 @@ def largest_difference(signals: dict, rows: list[dict], config: dict) -> dict | 
     return best
 
 
+def _step_of(row: dict) -> str:
+    """A run's step as the command line prints it (orchestration.cosim.grid.step_text)."""
+    from orchestration.cosim.grid import step_text
+
+    exact = row.get("step_exact")
+    if exact:
+        return step_text(exact)
+    return _h(row.get("step"))
+
+
+def _h(step: Any) -> str:
+    """A step (s) as the command line prints it; the report's 4 digits where it is no step."""
+    from orchestration.cosim.grid import step_text
+
+    if not _finite(step) or _num(step) <= 0:
+        return format_value(step, 4)
+    return step_text(_num(step))
+
+
+def run_name(row: dict) -> str:
+    """A run named by what it is: step, scheme, extrapolation order and its swept parameters
+    (``H = 0.001 s, gauss-seidel, k = 0, w_delta = 5000``)."""
+    label = f"H = {_step_of(row)} s, {row.get('scheme', '?')}"
+    if _finite(row.get("extrapolation")):
+        label += f", k = {int(_num(row['extrapolation']))}"
+    params = row.get("params") or {}
+    label += "".join(f", {n.split('.')[-1]} = {_param_text(v)}" for n, v in params.items())
+    return label
+
+
 def _run_label(run_id: str, r: dict) -> str:
     if run_id == REFERENCE_KEY:
         return "monolithic reference (solve_ivp)"
-    label = f"{run_id}: {r.get('scheme', '?')}, H = {format_value(r.get('step'), 4)} s"
-    if _finite(r.get("extrapolation")):
-        label += f", k = {int(_num(r['extrapolation']))}"
+    label = run_name(r)
     if r.get("status") and r.get("status") != "stable":
         label += f" ({r['status']})"
     return label
@@ -965,7 +1024,7 @@ def _tradeoff_findings(rows: list[dict], spec: Tradeoff) -> list[str]:
         f"{format_value(y.shown(hi))} {y.unit} and the {x.text} from "
         f"{format_value(x.shown(lo))} to "
         f"{format_value(x.shown(hi))} {x.unit} "
-        f"(H = {format_value(lo['step'], 4)} s, {lo.get('scheme')})."
+        f"(H = {_h(lo['step'])} s, {lo.get('scheme')})."
     ]
     by_value: dict[float, list[dict]] = {}
     for r in rows:
@@ -979,7 +1038,7 @@ def _tradeoff_findings(rows: list[dict], spec: Tradeoff) -> list[str]:
         steps = sorted({_num(r["step"]) for r in rows})
         out.append(
             f"- Step-size dependence of the trade-off: over H = "
-            f"{format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s the {y.short} "
+            f"{_h(steps[0])} .. {_h(steps[-1])} s the {y.short} "
             f"at one {spec.short} varies by at most "
             f"{format_value(max(a for a, _ in spread))} {y.unit} and the {x.text} by at "
             f"most {format_value(max(b for _, b in spread))} {x.unit}."
@@ -992,7 +1051,7 @@ def _tradeoff_table(rows: list[dict], spec: Tradeoff) -> list[str]:
     body = [
         [
             format_value(spec.value(r), 5),
-            format_value(r["step"], 4),
+            _h(r["step"]),
             r.get("scheme"),
             format_value(r.get("extrapolation")),
             format_value(spec.y.shown(r), 4),
@@ -1036,7 +1095,7 @@ def _grid_line(rows: list[dict]) -> list[str]:
     schemes = list(OrderedDict.fromkeys(str(r.get("scheme")) for r in rows))
     ks = sorted({int(_num(r["extrapolation"])) for r in rows if _finite(r.get("extrapolation"))})
     return [
-        f"Steps: {format_value(steps[0], 4)} .. {format_value(steps[-1], 4)} s "
+        f"Steps: {_h(steps[0])} .. {_h(steps[-1])} s "
         f"({len(steps)} values); schemes: {', '.join(schemes)}; extrapolation "
         f"orders: {', '.join(map(str, ks)) or 'n/a'}."
     ]
@@ -1146,7 +1205,7 @@ def _order_finding(f: dict, metric: str) -> str:
     unit = f" {unit}" if unit else ""
     if not math.isfinite(f["order"]):
         return (
-            f"- {f['label']}: one stable step only (H = {format_value(f['step_min'], 4)}"
+            f"- {f['label']}: one stable step only (H = {_h(f['step_min'])}"
             f" s, {format_value(_shown(metric, f['error_at_min']))}{unit}); no order "
             f"can be fitted."
         )
@@ -1154,9 +1213,9 @@ def _order_finding(f: dict, metric: str) -> str:
         f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
         f"order p = {f['order']:.2f} ({f['points']} steps, "
         f"{format_value(_shown(metric, f['error_at_max']))}{unit} at H = "
-        f"{format_value(f['step_max'], 4)} s to "
+        f"{_h(f['step_max'])} s to "
         f"{format_value(_shown(metric, f['error_at_min']))}{unit} at H = "
-        f"{format_value(f['step_min'], 4)} s)"
+        f"{_h(f['step_min'])} s)"
     )
     if f["points"] == 2:
         text += (
@@ -1236,7 +1295,7 @@ def _fit_rows(rep: _Report) -> list[list]:
                 [
                     f["label"],
                     m,
-                    f"{format_value(f['step_min'], 4)} .. {format_value(f['step_max'], 4)}",
+                    f"{_h(f['step_min'])} .. {_h(f['step_max'])}",
                     f["points"],
                     order,
                     format_value(_shown(m, f["error_at_min"])),
@@ -1254,7 +1313,7 @@ def _observed_orders_table(rep: _Report) -> list[str]:
     body = [
         [
             _key_label(_key(r, rep.varying)),
-            format_value(r["step"], 4),
+            _h(r["step"]),
             f"{_num(r['observed_order']):.2f}",
         ]
         for r in obs
@@ -1297,8 +1356,13 @@ def _picks(rep: _Report) -> list[tuple[str, dict]]:
         (r for r in rep.rows if _stable(r) and _finite(r.get(rep.metric))),
         key=lambda r: _num(r[rep.metric]),
     )
-    picks = [("best", r) for r in ranked[:3]]
-    return picks + [("worst", r) for r in ranked[::-1][:3] if r not in ranked[:3]]
+    n = len(ranked)
+    shown = sorted(set(range(min(3, n))) | set(range(max(n - 3, 0), n)))
+
+    def rank(i: int) -> str:  # 1 (best) .. n (worst): one best and one worst, whatever n
+        return f"{i + 1}" + (" (best)" if i == 0 else " (worst)" if i == n - 1 else "")
+
+    return [(rank(i), ranked[i]) for i in shown]
 
 
 def _ranking_columns(rep: _Report, picks) -> tuple[list[str], list[str]]:
@@ -1327,22 +1391,22 @@ def _ranking_section(rep: _Report) -> list[str]:
     picks = _picks(rep)
     cols, constant = _ranking_columns(rep, picks)
     header = (
-        ["rank", "run", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
+        ["rank", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
         + [_label_of(c) for c in cols]
-        + ["doStep calls", "wall time [s]"]
+        + ["doStep calls", "wall time [s]", "cache id"]
     )
     body = [
         [
             w,
-            r.get("run_id"),
             r.get("scheme"),
             format_value(r.get("extrapolation")),
-            r.get("step_exact") or format_value(r.get("step"), 4),
+            _step_of(r),
             _params_text(r, rep.varying),
             format_value(_shown(metric, r[metric])),
         ]
         + [format_value(_shown(c, r.get(c))) for c in cols]
         + [format_value(r.get("do_step_calls"), 9), format_value(r.get("wall_time_s"))]
+        + [r.get("run_id")]
         for w, r in picks
     ]
     md = [f"## Best and worst runs (by {_label_of(metric)})", ""] + _table(header, body) + [""]
@@ -1374,18 +1438,18 @@ def _failures_section(rep: _Report) -> list[str]:
         return md + ["None: every run finished within its bounds.", ""]
     body = [
         [
-            r.get("run_id"),
             r.get("scheme"),
             format_value(r.get("extrapolation")),
-            r.get("step_exact") or format_value(r.get("step"), 4),
+            _step_of(r),
             _params_text(r, rep.varying),
             r.get("status"),
             format_value(r.get("fail_time"), 5),
             r.get("reason") or "",
+            r.get("run_id"),
         ]
         for r in rep.bad
     ]
-    header = ["run", "scheme", "k", "step [s]", "parameters", "status", "time [s]", "reason"]
+    header = ["scheme", "k", "step [s]", "parameters", "status", "time [s]", "reason", "cache id"]
     return md + _table(header, body) + [""]
 
 
