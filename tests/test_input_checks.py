@@ -43,7 +43,7 @@ def _one_line_exit_2(capsys, *argv) -> str:
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith("robocosim: error:"), err
+    assert len(lines) == 1 and lines[0].startswith(f"robocosim {argv[0]}: error:"), err
     assert "Traceback" not in err
     return lines[0]
 

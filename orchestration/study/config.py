@@ -198,6 +198,8 @@ def _check_metric_types(d: dict) -> None:
             raise _usage(f"metrics.{key} {d[key]!r} must be a name (a string)")
     if not isinstance(d["power_bonds"], (list, tuple)):
         raise _usage(f"metrics.power_bonds {d['power_bonds']!r} must be a list of tables")
+
+
 def _window(value) -> list[float]:
     """``metrics.window``: [t0] or [t0, t1], s, finite, 0 <= t0 < t1."""
     try:
