@@ -248,6 +248,11 @@ class RosenbrockIntegrator:
             if interval == 0.0:
                 return tuple(x)
             raise ValueError(f"t1 = {t1!r} precedes t0 = {t0!r}")
+        if t1 + 0.25 * self.max_step == t1:  # no sub-step would advance time: never ending
+            raise FloatingPointError(
+                f"plant integrator: max_step {self.max_step!r} s is below the resolution of time "
+                f"at t = {t1!r} s (a sub-step could not advance it)"
+            )
         y = x if type(x) is tuple else tuple(x)
         if self.tolerance <= 0.0:
             n = substep_count(interval, self.max_step)

@@ -142,7 +142,16 @@ PLANT_SPECS: tuple[Parameter, ...] = (
     _P("dq2_0", 0.0, "rad/s", "initial velocity of joint 2"),
     _P("dq3_0", 0.0, "rad/s", "initial velocity of joint 3"),
     # integrator
-    _P("max_internal_step", 1e-3, "s", "largest internal step of the plant integrator", "positive"),
+    # at least the integrator's smallest step (RosenbrockIntegrator.MIN_STEP): below it no step
+    # can be taken, and a step that time cannot resolve would never end the doStep
+    _P(
+        "max_internal_step",
+        1e-3,
+        "s",
+        "largest internal step of the plant integrator",
+        "positive",
+        minimum=1e-8,
+    ),
     _P(
         "internal_tolerance",
         1e-7,

@@ -191,4 +191,4 @@ def system_of(args: argparse.Namespace):
         return system
     fmu_dir = Path(args.fmu_dir)
     ensure_fmus(fmu_dir)
-    return paper_system(fmu_dir, args.preset, sets)
+    return paper_system(fmu_dir, args.preset, sets, stop_time=getattr(args, "stop_time", None))

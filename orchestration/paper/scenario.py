@@ -30,6 +30,23 @@ def parse_assignment(text: str) -> tuple[str, str, str]:
     return model.strip(), name.strip(), value.strip()
 
 
+#: the plant's largest internal step is at least this share of the stop time: each sub-step then
+#: advances time by at least 2^12 of its representable steps (a double resolves 2^-52 of it)
+TIME_RESOLUTION = 2.0**-40
+
+
+def _check_resolved(max_step: float, stop_time: float) -> None:
+    """Refuse a plant step that time cannot resolve over the run (ParameterError naming it)."""
+    if max_step < TIME_RESOLUTION * stop_time:
+        raise ParameterError(
+            f"plant parameter 'max_internal_step' = {max_step!r} s is below what time resolves "
+            f"over a run to {stop_time:g} s: it must be >= {TIME_RESOLUTION * stop_time:.3g} s "
+            f"(2^-40 of the stop time)",
+            "max_internal_step",
+            max_step,
+        )
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Parameters of the paper scenario.
@@ -99,6 +116,7 @@ class Scenario:
             raise ParameterError(
                 f"stop time {stop_time!r} s must be finite and > 0", "stop_time", stop_time
             )
+        _check_resolved(plant.max_internal_step, T)
         return cls(plant, controller, T, preset_name, overrides)
 
     def parameters(self) -> dict[str, dict[str, float | int]]:

@@ -20,6 +20,7 @@ def paper_system(
     overrides: Mapping[str, Any] | None = None,
     build: bool = False,
     fmi_version: int = 2,
+    stop_time: float | None = None,
 ) -> System:
     """The paper's system: instances ``plant`` and ``controller`` of the two FMUs, connected by name.
 
@@ -31,6 +32,9 @@ def paper_system(
 
     ``fmi_version`` 3: the FMI 3.0 variants of the FMUs, in ``fmu_dir/fmi3/`` (``robocosim build``
     writes them there); the results are the same bit for bit.
+
+    ``stop_time`` (s; default the path's duration) is only checked against the parameters (the
+    plant's ``max_internal_step`` must resolve time over the run); the run sets its own.
 
     Parameters come from :class:`orchestration.paper.scenario.Scenario` (preset, overrides, and the plant's
     initial pose derived from the path start), so the names and values match the monolithic run.
@@ -46,7 +50,7 @@ def paper_system(
     overrides = dict(overrides or {})
     fmus = {f.instance: f for f in PAPER_FMUS.values()}
     model_sets = _model_parameters(overrides, fmus)
-    sc = Scenario.paper(preset, model_sets)
+    sc = Scenario.paper(preset, model_sets, stop_time)
     values = {"plant": sc.plant, "controller": sc.controller}
     instances = []
     for name, fmu in fmus.items():
