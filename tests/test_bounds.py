@@ -80,3 +80,22 @@ def test_run_refuses_a_plant_step_time_cannot_resolve(
     err = _one_line_error(capsys)
     assert "max_internal_step" in err and expected in err
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------------- the reference's memory
+def test_reference_refuses_rows_that_do_not_fit_in_memory(tmp_path, capsys, monkeypatch):
+    from orchestration.cosim import recorder
+
+    monkeypatch.setattr(recorder, "available_memory", lambda: 4 * 1024**2)  # 4 MiB available
+    out = tmp_path / "ref"
+    argv = ["reference", "--stop-time", "20", "--no-figures", "--output", str(out)]
+    assert main(argv) == 2
+    err = _one_line_error(capsys)
+    assert "needs 10.3 MB (2001 rows x 103 columns)" in err and "--output-interval" in err
+    assert not out.exists()
+
+
+def test_reference_counts_the_rows_it_records():
+    from orchestration.paper.monolithic import row_count
+
+    assert row_count(1e7, 0.01) == 10**9 + 1 and row_count(1.0, 0.01) == 101

@@ -46,11 +46,13 @@ def add_parser(subparsers) -> None:
 def cmd_reference(args: argparse.Namespace) -> int:
     """Run the monolithic reference of ``args``; the exit status."""
     from orchestration.paper.figures import start_painters
+    from orchestration.paper.monolithic import check_fits
     from orchestration.paper.scenario import Scenario
 
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
     scenario = Scenario.paper(args.preset, parse_sets(args.set), args.stop_time)
+    check_fits(scenario, args.output_interval)  # in memory: refused before anything is written
     out = Path(args.output)
     # processes that warm up matplotlib while the reference runs, then draw its figures
     painters = [] if args.no_figures else start_painters()

@@ -172,13 +172,27 @@ def available_memory() -> int | None:
         return None
 
 
+#: the way out of a recording that does not fit, for a co-simulation
+RECORD_LESS = (
+    "record less: --decimation K keeps every K-th row, "
+    "--record 'instance.variable' patterns keep fewer columns"
+)
+
+
 def check_recording_fits(
-    rows: int, columns: int, all_real: bool = True, on_disk: bool = False
+    rows: int,
+    columns: int,
+    all_real: bool = True,
+    on_disk: bool = False,
+    per_value: int | None = None,
+    advice: str = RECORD_LESS,
 ) -> None:
     """Refuse, before anything runs, a recording larger than :data:`MEMORY_SHARE` of the available
     memory (or, ``on_disk``, of the free space of the temporary folder), with one line naming its
-    size and the way out."""
-    per_value = 8 if all_real else 16  # a float, or a reference and a small object
+    size and the way out (``advice``). ``per_value``: bytes a value costs (default 8 for floats,
+    16 for a reference and a small object)."""
+    if per_value is None:
+        per_value = 8 if all_real else 16
     need = rows * columns * per_value
     if on_disk:
         try:
@@ -193,9 +207,7 @@ def check_recording_fits(
     if have is not None and need > MEMORY_SHARE * have:
         raise InputError(
             f"the recording needs {_bytes(need)} ({rows} rows x {columns} columns), "
-            f"more than {MEMORY_SHARE:.0%} of the {_bytes(have)} of {where}; "
-            f"record less: --decimation K keeps every K-th row, "
-            f"--record 'instance.variable' patterns keep fewer columns"
+            f"more than {MEMORY_SHARE:.0%} of the {_bytes(have)} of {where}; {advice}"
         )
 
 

@@ -72,6 +72,31 @@ def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
     return rhs
 
 
+#: bytes a recorded row takes per value while a reference runs and is recorded (solve_ivp's
+#: states, the outputs as Python rows, the arrays): measured 5.1 kB a row of 103 values
+BYTES_PER_VALUE = 50
+
+
+def row_count(stop_time: float, output_interval: float) -> int:
+    """Rows of a reference to ``stop_time`` (s): every ``output_interval`` (s) from 0."""
+    return int(math.floor(stop_time / output_interval * (1 + 1e-12))) + 1
+
+
+def check_fits(scenario: Scenario, output_interval: float) -> None:
+    """Refuse (one line, before anything runs) a reference whose rows would not fit in memory."""
+    from orchestration.cosim.recorder import check_recording_fits
+
+    states = len(RobotPlant(scenario.plant).initial_state())
+    states += len(CooperativeController(scenario.controller).initial_state())
+    check_recording_fits(
+        row_count(scenario.stop_time, output_interval),
+        len(result_dtype()) + states,
+        all_real=False,
+        per_value=BYTES_PER_VALUE,
+        advice="record fewer rows: a larger --output-interval, or a shorter --stop-time",
+    )
+
+
 def run_monolithic(
     scenario: Scenario,
     output_interval: float = 0.01,
@@ -95,7 +120,7 @@ def run_monolithic(
     plant = RobotPlant(scenario.plant)
     controller = CooperativeController(scenario.controller)
     T = scenario.stop_time
-    n_rows = int(math.floor(T / output_interval * (1 + 1e-12))) + 1
+    n_rows = row_count(T, output_interval)
     t_eval = np.arange(n_rows) * output_interval
     if t_eval[-1] < T:
         t_eval = np.append(t_eval, T)
