@@ -35,6 +35,7 @@ def _model_description(path: str | Path):
     p = Path(path)
     if not p.is_file():
         raise FmuFileError(f"FMU file '{p}' does not exist{_build_hint(p)}")
+    check_members(p)  # before FMPy reads the model description whole
     try:
         return read_model_description(str(p))
     except Exception as exc:  # noqa: BLE001 - FMPy raises many kinds for a corrupt archive
@@ -59,37 +60,107 @@ def _unsafe_entry(name: str) -> bool:
     return n.startswith("/") or bool(re.match(r"^[A-Za-z]:", n)) or ".." in PurePosixPath(n).parts
 
 
-def _elf_problem(data: bytes) -> str | None:
-    """Why ``data`` is not a loadable ELF shared library for this machine (None if it looks
-    whole): its header, word size, machine, and program and section tables within the file."""
+#: the largest uncompressed size an FMU archive member may declare, and all of them together:
+#: an archive beyond either is refused before a member is read (a few MB of zip can declare GBs)
+MEMBER_LIMIT = 1024**3
+ARCHIVE_LIMIT = 2 * 1024**3
+
+
+def check_members(path: str | Path, label: str | None = None) -> None:
+    """Refuse (one-line :class:`FmuFileError` naming ``label``, default the path) an FMU archive
+    that is not a readable zip, or whose member list is unsafe: see :func:`_check_members`."""
+    import zipfile
+
+    name = label or str(path)
+    try:
+        with zipfile.ZipFile(path) as z:
+            _check_members(z, name)
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise FmuFileError(f"'{name}' is not a readable FMU: {exc}") from None
+
+
+def _check_members(z, name: str) -> None:
+    """The member list of the open archive ``z`` of FMU ``name``, from its directory only:
+    names (no absolute path, ``..``, ``:`` or ``\\``: FMI archives use ``/``) and declared sizes
+    (:data:`MEMBER_LIMIT` each, :data:`ARCHIVE_LIMIT` in all)."""
+    total = 0
+    for info in z.infolist():
+        n = info.filename
+        if _unsafe_entry(n):
+            raise FmuFileError(
+                f"'{name}' is not a usable FMU: archive entry '{n}' lies "
+                f"outside the FMU (an absolute path or '..')"
+            )
+        if ":" in n or "\\" in n:
+            raise FmuFileError(
+                f"'{name}' is not a usable FMU: archive entry '{n}' has a "
+                f"'{':' if ':' in n else chr(92)}' in its name (FMU archives separate with '/')"
+            )
+        if info.file_size > MEMBER_LIMIT:
+            raise FmuFileError(
+                f"'{name}' is not a usable FMU: archive entry '{n}' unpacks to "
+                f"{_size(info.file_size)}, more than the {_size(MEMBER_LIMIT)} a member may"
+            )
+        total += info.file_size
+    if total > ARCHIVE_LIMIT:
+        raise FmuFileError(
+            f"'{name}' is not a usable FMU: its {len(z.infolist())} entries unpack to "
+            f"{_size(total)}, more than the {_size(ARCHIVE_LIMIT)} an FMU may"
+        )
+
+
+def _size(n: int) -> str:
+    """Bytes in binary units: "3 GiB", "512 MiB"."""
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{n} B"
+        n /= 1024
+    return f"{n:.3g} GiB"
+
+
+def _elf_problem(f, size: int) -> str | None:
+    """Why the file ``f`` (open, binary, seekable; ``size`` bytes) is not a loadable ELF shared
+    library for this machine (None if it looks whole): its header, word size, type, machine, and
+    program and section tables within the file. Reads the header and the program table only."""
     import platform
     import struct
 
-    if len(data) < 64 or data[:4] != b"\x7fELF":
+    data = f.read(64)
+    if size < 64 or len(data) < 64 or data[:4] != b"\x7fELF":
         return "not an ELF shared library"
     if data[4] != 2 or data[5] != 1:
         return "not a 64-bit little-endian ELF library"
-    machine = struct.unpack_from("<H", data, 18)[0]
+    kind, machine = struct.unpack_from("<HH", data, 16)
+    if kind != 3:  # ET_DYN
+        what = {1: "a relocatable object", 2: "an executable", 4: "a core file"}.get(kind)
+        return f"not a shared library (ELF type {kind}{f': {what}' if what else ''})"
     want = _ELF_MACHINES.get(platform.machine().lower())
     if want is not None and machine != want:
         return f"built for another processor (ELF machine {machine})"
-    return _elf_tables_problem(data)
+    return _elf_tables_problem(f, data, size)
 
 
-def _elf_tables_problem(data: bytes) -> str | None:
-    """Why the program and section tables of the 64-bit ELF ``data``, and the segments they
-    describe, do not lie within the file (None if they do)."""
+def _elf_tables_problem(f, header: bytes, size: int) -> str | None:
+    """Why the program and section tables of the 64-bit ELF file ``f`` of ``size`` bytes
+    (``header``: its first 64), and the segments they describe, do not lie within the file (None
+    if they do)."""
     import struct
 
-    phoff, shoff = struct.unpack_from("<QQ", data, 0x20)
-    phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 0x36)
-    if phoff + phnum * phentsize > len(data) or shoff + shnum * shentsize > len(data):
+    phoff, shoff = struct.unpack_from("<QQ", header, 0x20)
+    phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", header, 0x36)
+    if phoff + phnum * phentsize > size or shoff + shnum * shentsize > size:
+        return "truncated (its headers point past the end of the file)"
+    if phnum and phentsize < 40:
+        return "damaged (its program header entries are too short)"
+    f.seek(phoff)
+    table = f.read(phnum * phentsize)
+    if len(table) < phnum * phentsize:
         return "truncated (its headers point past the end of the file)"
     for k in range(phnum):
-        base = phoff + k * phentsize
-        off = struct.unpack_from("<Q", data, base + 8)[0]
-        filesz = struct.unpack_from("<Q", data, base + 32)[0]
-        if off + filesz > len(data):
+        base = k * phentsize
+        off = struct.unpack_from("<Q", table, base + 8)[0]
+        filesz = struct.unpack_from("<Q", table, base + 32)[0]
+        if off + filesz > size:
             return "truncated (a segment extends past the end of the file)"
     return None
 
@@ -134,13 +205,8 @@ def _check_archive(z, name: str, model_identifier: str, fmi_version: str = "2.0"
 
     from fmpy import sharedLibraryExtension
 
+    _check_members(z, name)
     names = z.namelist()
-    bad = [n for n in names if _unsafe_entry(n)]
-    if bad:
-        raise FmuFileError(
-            f"'{name}' is not a usable FMU: archive entry '{bad[0]}' lies "
-            f"outside the FMU (an absolute path or '..')"
-        )
     binary = f"binaries/{_platform_folder(fmi_version)}/{model_identifier}{sharedLibraryExtension}"
     if binary not in names:
         have = sorted(
@@ -151,7 +217,8 @@ def _check_archive(z, name: str, model_identifier: str, fmi_version: str = "2.0"
             f"missing (binaries for: {', '.join(have) or 'none'})"
         )
     if sys.platform.startswith("linux"):
-        why = _elf_problem(z.read(binary))
+        with z.open(binary) as f:  # read in part: the header and the program table
+            why = _elf_problem(f, z.getinfo(binary).file_size)
         if why:
             raise FmuFileError(f"'{name}': its binary '{binary}' is damaged: {why}")
 

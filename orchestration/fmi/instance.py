@@ -1,6 +1,7 @@
 """One FMU instance on FMPy's ``FMU2Slave``, as a context manager that leaks nothing.
 
-``FmuInstance`` unzips the FMU into its own temporary folder, instantiates it with logging on and a
+``FmuInstance`` unzips the FMU into its own temporary folder (:mod:`orchestration.fmi.unzip`:
+marked as this process's, members checked by their declared sizes), instantiates it with logging on and a
 logger of its own (messages kept per instance, see fmus/README.md on FMPy's global proxy), sets up
 the experiment with start and stop time, sets parameters, and on exit terminates, frees the
 instance and removes the folder, also when a call failed. The hot path uses FMPy's raw FMI
@@ -11,11 +12,11 @@ functions with preallocated ctypes arrays; every status is checked and a failure
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
-import tempfile
 from typing import Sequence
 
-from fmpy import calloc, extract, free
+from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -33,6 +34,7 @@ from fmpy.fmi2 import (
 from orchestration.errors import STATUS_NAMES, FmuCallError, FmuFileError
 from orchestration.fmi.inspect import InstanceInfo
 from orchestration.fmi.types import CALL, CALLS, CTYPE, FROM_C, TO_C, python_value
+from orchestration.fmi.unzip import unzip_fmu
 
 # the call families, C types and conversions by variable type (one place for every layer)
 _CALL, _CALLS, _CTYPE, _FROM_C, _TO_C = CALL, CALLS, CTYPE, FROM_C, TO_C
@@ -70,15 +72,8 @@ class FmuInstance:
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "FmuInstance":
         try:
-            self._dir = tempfile.mkdtemp(prefix="robocosim_fmu_")
-            extract(str(self.info.instance.fmu), unzipdir=self._dir)
-            md = self.info
-            self.fmu = FMU2Slave(
-                guid=md.guid,
-                unzipDirectory=self._dir,
-                modelIdentifier=self._model_identifier(),
-                instanceName=self.name,
-            )
+            self._dir, unzipped = unzip_fmu(self.info.instance.fmu, str(self.info.instance.fmu))
+            self.fmu = self._load(FMU2Slave, unzipped)
             self._callbacks = self._make_callbacks()
             try:
                 self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
@@ -137,6 +132,45 @@ class FmuInstance:
         from fmpy import read_model_description
 
         return read_model_description(str(self.info.instance.fmu)).coSimulation.modelIdentifier
+
+    def _load(self, slave_class, unzipped: str):
+        """FMPy's ``slave_class`` on the FMU unpacked in ``unzipped``; a binary that cannot be
+        loaded (a library it needs is missing, not a shared library) or lacks an FMI function is
+        a one-line :class:`FmuFileError`."""
+        try:
+            cwd = os.getcwd()
+        except OSError:
+            cwd = None
+        try:
+            return slave_class(
+                guid=self.info.guid,
+                unzipDirectory=unzipped,
+                modelIdentifier=self._model_identifier(),
+                instanceName=self.name,
+            )
+        except Exception as exc:  # noqa: BLE001 - FMPy raises Exception and AttributeError
+            raise self._not_loaded(exc, unzipped) from None
+        finally:
+            if cwd is not None and os.getcwd() != cwd:  # FMPy leaves a failed library's folder
+                os.chdir(cwd)
+
+    def _not_loaded(self, exc: Exception, unzipped: str) -> FmuFileError:
+        """The one-line error of a binary FMPy could not load: the loader's reason."""
+        from fmpy import sharedLibraryExtension
+
+        from orchestration.fmi.inspect import _platform_folder
+
+        folder = _platform_folder(self.info.fmi_version)
+        binary = f"binaries/{folder}/{self._model_identifier()}{sharedLibraryExtension}"
+        cause = exc.__context__ if isinstance(exc.__context__, OSError) else exc
+        why = str(cause).replace(os.path.join(unzipped, binary) + ": ", "")
+        why = why.replace(os.path.join(unzipped, binary), binary).strip() or repr(cause)
+        if isinstance(exc, AttributeError) and "undefined symbol: " in why:
+            why = f"it lacks the FMI function {why.rpartition('undefined symbol: ')[2]}"
+        return FmuFileError(
+            f"instance '{self.name}': {self.info.instance.fmu} cannot be loaded: its binary "
+            f"'{binary}': {why.splitlines()[0]}"
+        )
 
     def _make_callbacks(self) -> fmi2CallbackFunctions:
         log = self.log

@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import ctypes
 import shutil
-import tempfile
 from typing import Sequence
 
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3FMUState
 
 from orchestration.errors import STATUS_NAMES
 from orchestration.fmi.instance import FmuInstance
+from orchestration.fmi.unzip import unzip_fmu
 
 #: the FMI 3.0 call of each type, its C type, and conversions from and to Python values
 _CTYPE3 = {
@@ -70,14 +69,8 @@ class FmuInstance3(FmuInstance):
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "FmuInstance3":
         try:
-            self._dir = tempfile.mkdtemp(prefix="robocosim_fmu_")
-            extract(str(self.info.instance.fmu), unzipdir=self._dir)
-            self.fmu = FMU3Slave(
-                guid=self.info.guid,
-                unzipDirectory=self._dir,
-                modelIdentifier=self._model_identifier(),
-                instanceName=self.name,
-            )
+            self._dir, unzipped = unzip_fmu(self.info.instance.fmu, str(self.info.instance.fmu))
+            self.fmu = self._load(FMU3Slave, unzipped)
             self._terminate_requested = False
             try:
                 self.fmu.instantiate(loggingOn=True, logMessage=self._logger())

@@ -1,0 +1,121 @@
+"""The folders FMUs are unzipped into, owned by the process that made them.
+
+Each FMU instance gets a new folder ``robocosim_fmu_*`` in the temporary folder (``mkdtemp``: mode
+0700, an unpredictable name) holding :data:`MARKER`, which records robocosim and the owning
+process (its id and start time), and the FMU unpacked into ``fmu/``. The owner removes the folder
+when the instance closes; a folder whose owner was killed (``kill -9``) is removed by the next
+instantiation, which names it in one line on stderr. Only folders that carry the marker, of this
+user, are ever removed: a folder's name alone says nothing about who made it.
+
+Members are checked by their declared sizes and names before anything is unpacked
+(:func:`orchestration.fmi.inspect.check_members`) and unpacked in streaming reads.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from orchestration.errors import FmuFileError
+from orchestration.fmi.inspect import _check_members
+
+__all__ = ["unzip_fmu", "remove_stale", "MARKER", "PREFIX"]
+
+#: the name prefix of an unzip folder, and the marker file in it
+PREFIX = "robocosim_fmu_"
+MARKER = "robocosim-unzip.json"
+_TAG = "robocosim FMU unzip folder"
+
+
+def _started(pid: int) -> int | None:
+    """The start time of process ``pid`` (clock ticks after boot; Linux), None if unknown."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rpartition(b")")[2].split()
+        return int(fields[19])  # field 22 of stat, the 20th after the command name
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _ended(pid: int, started: int | None) -> bool:
+    """Whether the process ``pid`` that started at ``started`` has ended (its id may be reused)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # a process of another user: alive
+        pass
+    now = _started(pid)
+    return started is not None and now is not None and now != started
+
+
+def unzip_fmu(fmu: str | Path, label: str) -> tuple[str, str]:
+    """A new marked folder with the FMU ``fmu`` unpacked (errors name ``label``); returns (the
+    folder, to remove when done; the FMU's unzip directory in it)."""
+    remove_stale()
+    top = tempfile.mkdtemp(prefix=PREFIX)
+    try:
+        marker = {"owner": _TAG, "pid": os.getpid(), "started": _started(os.getpid())}
+        with open(os.path.join(top, MARKER), "x") as f:
+            json.dump(marker, f)
+        inner = os.path.join(top, "fmu")
+        try:
+            with zipfile.ZipFile(fmu) as z:
+                _check_members(z, label)
+                z.extractall(inner)  # member by member, in streaming reads
+        except (zipfile.BadZipFile, EOFError) as exc:
+            raise FmuFileError(f"'{label}' is not a readable FMU: {exc}") from None
+    except BaseException:
+        shutil.rmtree(top, ignore_errors=True)
+        raise
+    return top, inner
+
+
+def _owner(folder: Path) -> dict | None:
+    """The marker of ``folder`` if it is a robocosim unzip folder of this user (None if not)."""
+    try:
+        st = folder.lstat()
+        if not folder.is_dir() or folder.is_symlink() or st.st_uid != os.getuid():
+            return None
+        m = folder / MARKER
+        if m.is_symlink() or not m.is_file() or m.stat().st_size > 4096:
+            return None
+        data = json.loads(m.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    ok = isinstance(data, dict) and data.get("owner") == _TAG
+    return data if ok and isinstance(data.get("pid"), int) else None
+
+
+def remove_stale(root: str | Path | None = None) -> list[Path]:
+    """Remove the unzip folders in ``root`` (default: the temporary folder) whose owning process
+    has ended, each named in one line on stderr; the folders removed."""
+    root = Path(root or tempfile.gettempdir())
+    removed = []
+    try:
+        entries = [e for e in os.scandir(root) if e.name.startswith(PREFIX)]
+    except OSError:
+        return removed
+    for entry in entries:
+        folder = Path(entry.path)
+        data = _owner(folder)
+        if data is None:
+            continue
+        started = data.get("started") if isinstance(data.get("started"), int) else None
+        if not _ended(data["pid"], started):
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        if not folder.exists():
+            removed.append(folder)
+            print(
+                f"robocosim: removed {folder}, the FMU folder of process {data['pid']}, "
+                f"which has ended",
+                file=sys.stderr,
+                flush=True,
+            )
+    return removed
