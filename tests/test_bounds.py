@@ -303,3 +303,68 @@ def test_an_unzip_folder_records_its_owner(passlib, tmp_path):
         assert marker["pid"] == os.getpid() and Path(inner, PASS_SO).is_file()
     finally:
         shutil.rmtree(top)
+
+
+# ---------------------------------------------------------------------- String recordings
+def _string_system(tmp_path: Path, fmu: Path, text: str, stop: float = 1.0) -> Path:
+    path = tmp_path / "strings.toml"
+    path.write_text(
+        f'stop_time = {stop}\nerror_signals = ["p.real_out"]\n'
+        f'[[instances]]\nname = "p"\nfmu = "{fmu}"\n'
+        f'[instances.parameters]\nstring_in = "{text}"\n'
+    )
+    return path
+
+
+def _run_strings(tmp_path, system: Path, *flags) -> int:
+    out = tmp_path / "out"
+    return main(["run", "--system", str(system), "--no-figures", "--output", str(out), *flags])
+
+
+def test_a_string_output_longer_than_the_bound_is_refused_before_stepping(
+    passlib, tmp_path, capsys
+):
+    fmu = _fmu(tmp_path / "p.fmu", passlib[0])
+    system = _string_system(tmp_path, fmu, "x" * 5_000_000)
+    assert _run_strings(tmp_path, system, "--step", "0.5") == 2
+    err = _one_line_error(capsys)
+    assert err.endswith(
+        "String output 'p.string_out' is 5000000 characters long at t = 0.0 s, more than the "
+        "65536 a recording takes; leave it out with --record 'instance.variable' patterns"
+    )
+    assert not (tmp_path / "out").exists()
+    # without the String output recorded the same run goes through
+    assert _run_strings(tmp_path, system, "--step", "0.5", "--record", "p.real_out") == 0
+
+
+def test_the_adaptive_run_bounds_string_outputs_too(passlib, tmp_path, capsys):
+    fmu = _fmu(tmp_path / "p.fmu", passlib[0])
+    system = _string_system(tmp_path, fmu, "x" * 70_000)
+    argv = ["adaptive", "--system", str(system), "--no-figures", "--output", str(tmp_path / "o")]
+    assert main(argv) == 2
+    assert "'p.string_out' is 70000 characters long at t = 0.0 s" in _one_line_error(capsys)
+
+
+def test_string_columns_are_sized_by_their_first_values(passlib, tmp_path, capsys, monkeypatch):
+    from orchestration.cosim import recorder
+
+    monkeypatch.setattr(recorder, "available_memory", lambda: 64 * 1024**2)
+    fmu = _fmu(tmp_path / "p.fmu", passlib[0])
+    system = _string_system(tmp_path, fmu, "y" * 60_000)
+    assert _run_strings(tmp_path, system, "--step", "0.001") == 2  # 1001 rows of 60 000 chars
+    err = _one_line_error(capsys)
+    assert "the recording needs 300 MB (1001 rows x 6 columns)" in err
+    assert "String output 'p.string_out' is 60000 characters long at t = 0.0 s" in err
+    assert _run_strings(tmp_path, system, "--step", "0.001", "--decimation", "100") == 0
+
+
+def test_a_string_that_grows_past_the_bound_stops_the_run_keeping_its_rows():
+    from orchestration.cosim.recorder import Recording
+    from orchestration.cosim.session import RunStop
+
+    rec = Recording(10, ["time", "p.s"], ["Real", "String"], False)
+    rec.put(0, [0.0, "a"])
+    rec.put(1, [0.1, "bb"])
+    with pytest.raises(RunStop, match="'p.s' is 70000 characters long at t = 0.2 s"):
+        rec.put(2, [0.2, "c" * 70_000])
+    assert rec.signals(2)["p.s"].tolist() == ["a", "bb"]

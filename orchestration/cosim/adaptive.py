@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 from orchestration.cosim.grid import interval, parse_step
 from orchestration.cosim.observers import ControlCheck, FractionProgress, observers
 from orchestration.cosim.plan import Scheme, algebraic_loop_warnings, coupling_order, selection
-from orchestration.cosim.recorder import rows_to_signals, value_types
+from orchestration.cosim.recorder import check_string_lengths, rows_to_signals, value_types
 from orchestration.cosim.result import AdaptiveStats, CoSimResult, RunMetadata, versions
 from orchestration.cosim.session import RunStop, Session, execute
 from orchestration.errors import CoSimError, InputError
@@ -352,6 +352,7 @@ class StepDoubling:
         self.err_at = [(self.index[n], plan.read_names[n].index(o)) for n, o in plan.error_refs]
         self.rec = [(self.index[n], len(plan.recorded[n])) for n in plan.recorded]
         self.recorded: list[list] = []  # the accepted rows
+        self.strings = [j for j, t in enumerate(plan.col_types) if t == "String"]
         self.counts = {n: 0 for n in plan.recorded}  # fmi2DoStep calls
         self.accepted_h: list[Fraction] = []
         self.saved: dict = {}  # the instances' states at t, while a trial may be rolled back
@@ -412,6 +413,8 @@ class StepDoubling:
         r = [t]
         for i, m in self.rec:
             r += self.vals_now[i][:m]
+        if self.strings:
+            check_string_lengths(r, self.strings, self.plan.columns, not self.recorded)
         return r
 
     def _step_size(self) -> Fraction:

@@ -10,6 +10,7 @@ import tempfile
 
 import numpy as np
 
+from orchestration.cosim.session import RunStop
 from orchestration.errors import InputError
 from orchestration.system.model import ResolvedSystem
 
@@ -69,9 +70,31 @@ STREAM_BYTES = 512 * 1024**2
 _CHUNK_ROWS = 16384
 
 
+#: the longest String value a recording takes, in characters: a String field is as wide as its
+#: longest value in every row (4 bytes a character), so one long value multiplies the result
+MAX_STRING_CHARS = 65536
+
+
+def check_string_lengths(vals: list, strings: list[int], columns: list[str], first: bool) -> None:
+    """Refuse a String value of the row ``vals`` (at the positions ``strings``) longer than
+    :data:`MAX_STRING_CHARS`: :class:`InputError` at the ``first`` row (before any step),
+    :class:`RunStop` later (the rows so far are kept)."""
+    for j in strings:
+        if len(vals[j]) > MAX_STRING_CHARS:
+            raise (InputError if first else RunStop)(
+                f"String output '{columns[j]}' is {len(vals[j])} characters long at t = "
+                f"{vals[0]!r} s, more than the {MAX_STRING_CHARS} a recording takes; leave it "
+                f"out with --record 'instance.variable' patterns"
+            )
+
+
 class Recording:
     """The recorded rows: one preallocated array, or, for a large all-Real recording, a buffer of
-    ``_CHUNK_ROWS`` rows written to an unnamed temporary file whenever it is full."""
+    ``_CHUNK_ROWS`` rows written to an unnamed temporary file whenever it is full.
+
+    String columns are sized by their values: at the first row (before the first step) and
+    whenever a value is longer than before, the whole recording at those widths is checked
+    against the memory (:meth:`_size_strings`)."""
 
     def __init__(
         self, n_rows: int, columns: list[str], col_types: list[str], all_real: bool
@@ -80,6 +103,9 @@ class Recording:
         self.width = width = len(columns)
         self.stream = all_real and n_rows * width * 8 > STREAM_BYTES
         check_recording_fits(n_rows, width, all_real, on_disk=self.stream)
+        self.n_rows = n_rows
+        self.strings = [j for j, t in enumerate(col_types) if t == "String"]
+        self.widths: list[int] | None = None  # of the String columns, from the values so far
         self.cap = _CHUNK_ROWS if self.stream else n_rows + 1  # + 1: never full in memory
         rows = _CHUNK_ROWS if self.stream else n_rows
         self.data = (
@@ -92,7 +118,37 @@ class Recording:
 
     def put(self, r: int, vals: list) -> None:
         """Row ``r`` (counted from the start of the run)."""
+        if self.strings:
+            self._size_strings(r, vals)
         self.data[r - self.off] = vals
+
+    def _size_strings(self, r: int, vals: list) -> None:
+        """Refuse a String value longer than :data:`MAX_STRING_CHARS`, or String columns as wide
+        as the longest values so far that would not fit in memory: :class:`InputError` at the
+        first row (before any step), :class:`RunStop` later (the rows so far are kept)."""
+        widths = [len(vals[j]) for j in self.strings]
+        if self.widths is not None and all(w <= o for w, o in zip(widths, self.widths)):
+            return
+        old = self.widths or widths
+        self.widths = [max(w, o) for w, o in zip(widths, old)]
+        check_string_lengths(vals, self.strings, self.columns, r == 0)
+        error = InputError if r == 0 else RunStop
+        j, w = max(zip(self.strings, widths), key=lambda jw: jw[1])
+        where = f"String output '{self.columns[j]}' is {w} characters long at t = {vals[0]!r} s"
+        # per row: a reference and a small object a value, each String field 4 bytes a
+        # character in the result and its value as a Python str while recording
+        row = 16 * self.width + sum(5 * x + 49 for x in self.widths)
+        try:
+            check_recording_fits(
+                self.n_rows,
+                self.width,
+                False,
+                per_value=-(-row // self.width),
+                advice=f"{where}: leave it out with --record 'instance.variable' patterns, or "
+                f"keep every K-th row with --decimation K",
+            )
+        except InputError as exc:
+            raise error(str(exc)) from None
         if r + 1 - self.off == self.cap:
             self.flush(r + 1)
 
