@@ -121,6 +121,8 @@ class Recording:
         if self.strings:
             self._size_strings(r, vals)
         self.data[r - self.off] = vals
+        if r + 1 - self.off == self.cap:
+            self.flush(r + 1)
 
     def _size_strings(self, r: int, vals: list) -> None:
         """Refuse a String value longer than :data:`MAX_STRING_CHARS`, or String columns as wide
@@ -149,8 +151,6 @@ class Recording:
             )
         except InputError as exc:
             raise error(str(exc)) from None
-        if r + 1 - self.off == self.cap:
-            self.flush(r + 1)
 
     def put_buffers(self, r: int, t: float, segments) -> None:
         """Row ``r`` at time ``t`` copied buffer to buffer: ``segments`` are (first column, end
