@@ -368,3 +368,16 @@ def test_a_string_that_grows_past_the_bound_stops_the_run_keeping_its_rows():
     with pytest.raises(RunStop, match="'p.s' is 70000 characters long at t = 0.2 s"):
         rec.put(2, [0.2, "c" * 70_000])
     assert rec.signals(2)["p.s"].tolist() == ["a", "bb"]
+
+
+def test_a_string_that_grows_past_the_memory_stops_the_run(monkeypatch):
+    from orchestration.cosim import recorder
+    from orchestration.cosim.session import RunStop
+
+    monkeypatch.setattr(recorder, "available_memory", lambda: 64 * 1024**2)
+    rec = recorder.Recording(1001, ["time", "p.s"], ["Real", "String"], False)
+    rec.put(0, [0.0, "a"])
+    rec.put(1, [0.001, "b" * 100])  # 1001 rows of 100 characters fit
+    with pytest.raises(RunStop, match=r"the rest of the recording needs 300 MB.*'p.s' is 60000"):
+        rec.put(2, [0.002, "c" * 60_000])
+    assert rec.signals(2)["p.s"].tolist() == ["a", "b" * 100]

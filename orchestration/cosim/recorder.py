@@ -131,26 +131,34 @@ class Recording:
         widths = [len(vals[j]) for j in self.strings]
         if self.widths is not None and all(w <= o for w, o in zip(widths, self.widths)):
             return
-        old = self.widths or widths
-        self.widths = [max(w, o) for w, o in zip(widths, old)]
         check_string_lengths(vals, self.strings, self.columns, r == 0)
-        error = InputError if r == 0 else RunStop
+        before = self._row_bytes(self.widths) if self.widths is not None else 0
+        self.widths = [max(w, o) for w, o in zip(widths, self.widths or widths)]
         j, w = max(zip(self.strings, widths), key=lambda jw: jw[1])
         where = f"String output '{self.columns[j]}' is {w} characters long at t = {vals[0]!r} s"
-        # per row: a reference and a small object a value, each String field 4 bytes a
-        # character in the result and its value as a Python str while recording
-        row = 16 * self.width + sum(5 * x + 49 for x in self.widths)
-        try:
-            check_recording_fits(
-                self.n_rows,
-                self.width,
-                False,
-                per_value=-(-row // self.width),
-                advice=f"{where}: leave it out with --record 'instance.variable' patterns, or "
-                f"keep every K-th row with --decimation K",
+        advice = (
+            f"{where}: leave it out with --record 'instance.variable' patterns, or keep every "
+            f"K-th row with --decimation K"
+        )
+        now = self._row_bytes(self.widths)
+        if r == 0:
+            per_value = -(-now // self.width)
+            check_recording_fits(self.n_rows, self.width, False, per_value=per_value, advice=advice)
+            return
+        # what is still to come: the rows not yet recorded, and every row's fields widened
+        rest = (self.n_rows - r) * before + self.n_rows * (now - before)
+        have = available_memory()
+        if have is not None and rest > MEMORY_SHARE * have:
+            raise RunStop(
+                f"the rest of the recording needs {_bytes(rest)}, more than "
+                f"{MEMORY_SHARE:.0%} of the {_bytes(have)} of memory available; {advice}"
             )
-        except InputError as exc:
-            raise error(str(exc)) from None
+
+    def _row_bytes(self, widths: list[int]) -> int:
+        """Bytes a row takes with String fields ``widths`` characters wide: a reference and a
+        small object a value, each String 4 bytes a character in the result and its value as a
+        Python str while recording."""
+        return 16 * self.width + sum(5 * x + 49 for x in widths)
 
     def put_buffers(self, r: int, t: float, segments) -> None:
         """Row ``r`` at time ``t`` copied buffer to buffer: ``segments`` are (first column, end
