@@ -260,7 +260,10 @@ def _marked(name: str, pid: int, started) -> Path:
     folder = Path(tempfile.gettempdir()) / name
     (folder / "fmu").mkdir(parents=True)
     (folder / "fmu" / "modelDescription.xml").write_text("<x/>")
+    from orchestration.fmi.unzip import _namespace
+
     marker = {"owner": "robocosim FMU unzip folder", "pid": pid, "started": started}
+    marker["ns"] = _namespace()
     (folder / "robocosim-unzip.json").write_text(json.dumps(marker))
     return folder
 

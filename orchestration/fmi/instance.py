@@ -1,10 +1,10 @@
 """One FMU instance on FMPy's ``FMU2Slave``, as a context manager that leaks nothing.
 
 ``FmuInstance`` unzips the FMU into its own temporary folder (:mod:`orchestration.fmi.unzip`:
-marked as this process's, members checked by their declared sizes), instantiates it with logging on and a
-logger of its own (messages kept per instance, see fmus/README.md on FMPy's global proxy), sets up
-the experiment with start and stop time, sets parameters, and on exit terminates, frees the
-instance and removes the folder, also when a call failed. The hot path uses FMPy's raw FMI
+marked as this process's, members checked by their declared sizes), instantiates it with logging
+on and a logger of its own (messages kept per instance, see fmus/README.md on FMPy's global
+proxy), sets up the experiment with start and stop time, sets parameters, and on exit terminates,
+frees the instance and removes the folder, also when a call failed. The hot path uses FMPy's raw FMI
 functions with preallocated ctypes arrays; every status is checked and a failure raises
 :class:`FmuCallError` naming the instance, the call, the simulation time and the FMU's log.
 """

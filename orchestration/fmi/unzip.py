@@ -2,10 +2,10 @@
 
 Each FMU instance gets a new folder ``robocosim_fmu_*`` in the temporary folder (``mkdtemp``: mode
 0700, an unpredictable name) holding :data:`MARKER`, which records robocosim and the owning
-process (its id and start time), and the FMU unpacked into ``fmu/``. The owner removes the folder
-when the instance closes; a folder whose owner was killed (``kill -9``) is removed by the next
-instantiation, which names it in one line on stderr. Only folders that carry the marker, of this
-user, are ever removed: a folder's name alone says nothing about who made it.
+process (its id, start time and PID namespace), and the FMU unpacked into ``fmu/``. The owner
+removes the folder when the instance closes; a folder whose owner was killed (``kill -9``) is
+removed by the next instantiation, which names it in one line on stderr. Only folders that carry
+the marker, of this user, are ever removed: a folder's name alone says nothing about who made it.
 
 Members are checked by their declared sizes and names before anything is unpacked
 (:func:`orchestration.fmi.inspect.check_members`) and unpacked in streaming reads.
@@ -42,6 +42,15 @@ def _started(pid: int) -> int | None:
         return None
 
 
+def _namespace() -> str | None:
+    """This process's PID namespace (Linux; None if unknown): a process id means something only
+    within it (a container sharing the temporary folder has its own)."""
+    try:
+        return os.readlink("/proc/self/ns/pid")
+    except OSError:
+        return None
+
+
 def _ended(pid: int, started: int | None) -> bool:
     """Whether the process ``pid`` that started at ``started`` has ended (its id may be reused)."""
     try:
@@ -60,7 +69,8 @@ def unzip_fmu(fmu: str | Path, label: str) -> tuple[str, str]:
     remove_stale()
     top = tempfile.mkdtemp(prefix=PREFIX)
     try:
-        marker = {"owner": _TAG, "pid": os.getpid(), "started": _started(os.getpid())}
+        pid = os.getpid()
+        marker = {"owner": _TAG, "pid": pid, "started": _started(pid), "ns": _namespace()}
         with open(os.path.join(top, MARKER), "x") as f:
             json.dump(marker, f)
         inner = os.path.join(top, "fmu")
@@ -104,7 +114,7 @@ def remove_stale(root: str | Path | None = None) -> list[Path]:
     for entry in entries:
         folder = Path(entry.path)
         data = _owner(folder)
-        if data is None:
+        if data is None or data.get("ns") != _namespace():  # not ours, or not ours to judge
             continue
         started = data.get("started") if isinstance(data.get("started"), int) else None
         if not _ended(data["pid"], started):
