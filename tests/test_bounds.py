@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -22,7 +23,7 @@ from plant_src.integrator import RosenbrockIntegrator
 def _one_line_error(capsys) -> str:
     err = capsys.readouterr().err.strip()
     assert "Traceback" not in err and len(err.splitlines()) == 1, err
-    assert err.startswith("robocosim: error: "), err
+    assert re.match(r"robocosim( [a-z-]+)?: error: ", err), err
     return err
 
 
@@ -95,7 +96,16 @@ def test_reference_refuses_rows_that_do_not_fit_in_memory(tmp_path, capsys, monk
 
     monkeypatch.setattr(recorder, "available_memory", lambda: 4 * 1024**2)  # 4 MiB available
     out = tmp_path / "ref"
-    argv = ["reference", "--stop-time", "20", "--no-figures", "--output", str(out)]
+    argv = [
+        "reference",
+        "--stop-time",
+        "20",
+        "--output-interval",
+        "0.01",
+        "--no-figures",
+        "--output",
+        str(out),
+    ]
     assert main(argv) == 2
     err = _one_line_error(capsys)
     assert "needs 10.3 MB (2001 rows x 103 columns)" in err and "--output-interval" in err
