@@ -2,8 +2,8 @@
 :mod:`orchestration.paper.fmus`).
 
 pythonfmu 0.7 writes the model description from the slave class. Its native binary is not used:
-each FMU gets this project's binary (``fmu_runtime/fmi2.c``, compiled here with the C compiler,
-``$CC`` or ``gcc``), which loads libpython by itself when the host has no Python and loads the FMU's
+each FMU gets this project's binary (``fmu_runtime/fmi2.c`` on the core ``cosim_core.c``, compiled
+here with the C compiler, ``$CC`` or ``gcc``), which loads libpython by itself when the host has no Python and loads the FMU's
 code from its own ``resources/`` under private module names (``fmu_runtime/loader.py``). The build
 records the Python it was made with (version, shared library, installation prefix): the host
 machine needs that Python version installed, nothing else. Besides, pythonfmu writes no units, no
@@ -121,8 +121,9 @@ def compile_binary(
     source: str = "fmi2.c",
 ) -> Path:
     """Compile ``fmu_runtime/<source>`` (``fmi2.c``, or ``fmi3.c`` for FMI 3.0 with ``guid`` the
-    instantiation token) for one FMU into ``dest`` (a shared library); ``python`` overrides entries
-    of :func:`python_config` (the Python the binary looks for)."""
+    instantiation token) with the core (``cosim_core.c``) for one FMU into ``dest`` (a shared
+    library); ``python`` overrides entries of :func:`python_config` (the Python the binary looks
+    for)."""
     cc = os.environ.get("CC") or "gcc"
     if shutil.which(cc) is None:
         raise BuildError(
@@ -164,7 +165,9 @@ def compile_binary(
             "-o",
             str(dest),
             str(RUNTIME / source),
+            str(RUNTIME / "cosim_core.c"),
             "-ldl",
+            "-lm",
             "-lpthread",
         ]
         r = subprocess.run(cmd, capture_output=True, text=True)
@@ -186,10 +189,10 @@ def package_fingerprint(package_dir: str | Path) -> str:
 
 
 def runtime_fingerprint(source: str = "fmi2.c") -> str:
-    """SHA-256 of what the binary is made of: its source (``fmi2.c`` or ``fmi3.c``) with the
-    Python embedding it includes, the loader and the recorded Python."""
+    """SHA-256 of what the binary is made of: its adapter (``fmi2.c`` or ``fmi3.c``), the core
+    with the Python embedding it includes, the loader and the recorded Python."""
     h = hashlib.sha256()
-    for f in (source, "python_embed.h", "loader.py"):
+    for f in (source, "core.h", "cosim_core.c", "python_embed.h", "loader.py"):
         h.update((RUNTIME / f).read_bytes())
     h.update(json.dumps(python_config(), sort_keys=True).encode())
     return h.hexdigest()

@@ -23,7 +23,7 @@ import os
 import sys
 import traceback
 import types
-from urllib.parse import unquote, urlparse
+from urllib.parse import unquote_to_bytes, urlparse
 
 _PREFIX = "_robocosim_fmu_"
 #: compiled code by the SHA-256 of its source: a module that several FMUs carry (plant_src in both
@@ -32,12 +32,15 @@ _CODE = {}
 
 
 def resource_path(uri):
-    """Local folder of an FMI ``fmuResourceLocation`` (a ``file:`` URI, or a plain path)."""
+    """Local folder of an FMI ``fmuResourceLocation`` (a ``file:`` URI, or a plain path).
+
+    A URI's escapes are bytes of the path (``%FF`` is the byte 0xFF), decoded as the file system
+    decodes names, so any folder name the host can create is found."""
     if uri.startswith("file:"):
         parsed = urlparse(uri)
         if parsed.netloc not in ("", "localhost"):
             raise ValueError(f"fmuResourceLocation {uri!r} is not on this machine")
-        return unquote(parsed.path)
+        return os.fsdecode(unquote_to_bytes(parsed.path))
     return uri
 
 

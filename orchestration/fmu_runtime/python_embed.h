@@ -1,7 +1,7 @@
-/* The Python side of robocosim's FMU binaries (fmi2.c, fmi3.c): the Python C-API looked up at
- * run time, an interpreter started if the host has none, and the loader (loader.py) executed once
- * per process. Included by each binary after its ROBOCOSIM_CONFIG header; see fmi2.c for the
- * rules (no link-time Python, never finalized, no signal handlers). */
+/* The Python side of robocosim's FMU binaries: the Python C-API looked up at run time, an
+ * interpreter started if the host has none, and the loader (loader.py) executed once per process.
+ * Included by the core (cosim_core.c) after its ROBOCOSIM_CONFIG header; see there for the rules
+ * (no link-time Python, never finalized, no signal handlers). */
 #ifndef ROBOCOSIM_PYTHON_EMBED_H
 #define ROBOCOSIM_PYTHON_EMBED_H
 
@@ -40,6 +40,7 @@ static struct {
     int (*ListSetSlice)(PyObject *, ssize_t, ssize_t, PyObject *);
     PyObject *(*SequenceList)(PyObject *);
     PyObject *(*UnicodeFromString)(const char *);
+    PyObject *(*DecodeFSDefault)(const char *);
     const char *(*UnicodeAsUTF8)(PyObject *);
     PyObject *(*BytesFromStringAndSize)(const char *, ssize_t);
     int (*BytesAsStringAndSize)(PyObject *, char **, ssize_t *);
@@ -82,6 +83,7 @@ static int resolve(void *lib, char *err, size_t n) {
     SYM(ListGetItem, "PyList_GetItem") SYM(ListSize, "PyList_Size")
     SYM(ListSetSlice, "PyList_SetSlice") SYM(SequenceList, "PySequence_List")
     SYM(UnicodeFromString, "PyUnicode_FromString") SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8")
+    SYM(DecodeFSDefault, "PyUnicode_DecodeFSDefault")
     SYM(BytesFromStringAndSize, "PyBytes_FromStringAndSize")
     SYM(BytesAsStringAndSize, "PyBytes_AsStringAndSize")
     SYM(ErrOccurred, "PyErr_Occurred") SYM(ErrFetch, "PyErr_Fetch")
