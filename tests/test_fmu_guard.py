@@ -107,32 +107,44 @@ def test_a_failed_step_leaves_the_error_state_until_a_state_is_restored(host):
     assert h.free_state(saved) == 0 and saved.value is None
 
 
-@pytest.mark.parametrize("host", [2, 3], indirect=True)
-def test_a_state_overwritten_in_place_serializes_as_the_new_state(host):
-    """GetFMUstate into s, SerializeFMUstate(s), GetFMUstate into s twice, SerializeFMUstate(s):
-    the bytes are those of the newest state (the old binary cached them by the address of the
-    state's Python object, which the second new state took over)."""
-    h = host
-    assert h.init() == 0 and h.set("u", 1.0) == 0
-    s = ctypes.c_void_p()
-    assert h.get_state(s) == 0
-    before = h.serialize(s)
-    for k in range(5):
-        assert h.step(k * 1e-3, 1e-3) == 0
-        assert h.get_state(s) == 0 and h.get_state(s) == 0  # overwritten in place
-        got = h.serialize(s)
-        fresh = ctypes.c_void_p()
-        assert h.get_state(fresh) == 0
-        assert got == h.serialize(fresh) != before, k
-        assert h.free_state(fresh) == 0
-        before = got
-    y = h.get("y")[1]
-    restored = h.deserialize(h.serialize(s))
-    assert h.step(5e-3, 1e-3) == 0 and h.get("y")[1] != y
-    assert h.set_state(restored) == 0 and h.get("y")[1] == y
-    assert h.step(5e-3, 1e-3) == 0  # the restored state carries the instance's time
-    for state in (s, restored):
-        assert h.free_state(state) == 0
+@pytest.fixture(scope="session")
+def plants(built_fmus) -> dict[int, Path]:
+    """The paper's plant FMU of both versions (its states are dicts that CPython recycles)."""
+    from orchestration.paper.fmus import build_fmus
+
+    d = built_fmus["RobotPlant"].parent
+    return {2: built_fmus["RobotPlant"], 3: build_fmus(d / "fmi3", fmi_version=3)["RobotPlant"]}
+
+
+@VERSIONS
+def test_a_state_overwritten_in_place_serializes_as_the_new_state(plants, v):
+    """GetFMUstate into s, SerializeFMUstate(s), GetFMUstate into s again n times (a step before
+    each), SerializeFMUstate(s): the bytes are those of the newest state. The old binary cached
+    them by the address of the state's Python object, which the fourth new state took over."""
+    h = RawHost(plants[v], v)
+    try:
+        assert h.init() == 0 and h.set("u2", 5.0) == 0
+        s, t = ctypes.c_void_p(), 0
+        for n in range(1, 7):
+            assert h.get_state(s) == 0
+            before = h.serialize(s)
+            for _ in range(n):
+                assert h.step(t * 1e-3, 1e-3) == 0 and h.get_state(s) == 0  # overwritten
+                t += 1
+            fresh = ctypes.c_void_p()
+            assert h.get_state(fresh) == 0
+            assert h.serialize(s) == h.serialize(fresh) != before, n
+            assert h.free_state(fresh) == 0
+        y = h.get("F_n")[1]
+        restored = h.deserialize(h.serialize(s))
+        assert h.step(t * 1e-3, 1e-3) == 0 and h.get("F_n")[1] != y
+        assert h.set_state(restored) == 0 and h.get("F_n")[1] == y
+        assert h.step(t * 1e-3, 1e-3) == 0  # the restored state carries the instance's time
+        for state in (s, restored):
+            assert h.free_state(state) == 0
+    finally:
+        h.free()
+        h.close()
 
 
 @pytest.mark.parametrize("host", [2, 3], indirect=True)
