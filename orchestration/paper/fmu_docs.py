@@ -61,8 +61,8 @@ FMU proxy), and on the machine an installation of the Python version that built 
 or newer, recorded in the FMU's `resources/robocosim_build.json`) with its shared library (`libpython3.X.so.1.0`). Nothing else: no Python packages, no `LD_PRELOAD`, no
 `PYTHONPATH`, no call of any function of this project.
 
-* The FMU's binary is robocosim's own (`orchestration/fmu_runtime/fmi2.c`, compiled by
-  `robocosim build`); the model description comes from pythonfmu 0.7.0. The binary links no
+* The FMU's binary is robocosim's own (`orchestration/fmu_runtime/fmi2.c` on the
+  version-independent core `cosim_core.c`, compiled by `robocosim build`); the model description comes from pythonfmu 0.7.0. The binary links no
   Python: in a Python host it uses the host's interpreter, otherwise it loads the libpython whose
   path was recorded at build time, else the one its soname finds, and starts an interpreter with
   the building Python's prefix as home (else the first folder above libpython that holds the
@@ -91,7 +91,9 @@ The binary turns an exception in a callback into fmi2Error with the traceback lo
 adapters never raise: every refusal
 is logged at once through the FMI logger with status fmi2Error, naming the variable and the value,
 and `fmi2DoStep`, the one call that can return a non-OK status without an exception, returns
-fmi2Discard (with fmi2Terminated) for as long as the cause stands:
+fmi2Discard (with fmi2Terminated) for as long as the cause stands. Before a call reaches the
+model, the binary checks the instance pointer, the call against the FMI state machine and a step's
+start against the instance's time, and refuses with fmi2Error and one logged line (the last rows):
 
 | case | logged at | status |
 |---|---|---|
@@ -101,6 +103,12 @@ fmi2Discard (with fmi2Terminated) for as long as the cause stands:
 | a non-finite input | `fmi2DoStep` | fmi2Discard (stepping resumes once the input is finite) |
 | a non-positive or non-finite communication step | `fmi2DoStep` | fmi2Discard |
 | a failure inside the model (traceback logged) | `fmi2DoStep` | fmi2Discard |
+| a call the instance's state does not allow (`fmi2DoStep` before `fmi2ExitInitializationMode` or after `fmi2Terminate`, values read before `fmi2EnterInitializationMode`, ...) | that call | fmi2Error, nothing changed |
+| `fmi2DoStep` from another time than where the last step ended (backwards or ahead; rounding of the time is accepted) | `fmi2DoStep` | fmi2Error, nothing changed |
+| a NULL or freed instance pointer | (nothing to log to) | fmi2Error, never dereferenced |
+| an exception out of a step (a slave script that does not catch it; these adapters do) | `fmi2DoStep` | fmi2Error; then only `fmi2SetFMUstate`, `fmi2Reset`, reads and `fmi2FreeInstance` |
+| an `fmi2Reset` that fails | `fmi2Reset` | fmi2Error; then only `fmi2FreeInstance` |
+| serialized bytes of another FMU or build | `fmi2DeSerializeFMUstate` | fmi2Error |
 
 Note for FMPy users with several FMUs in one process: `fmpy.logging.addLoggerProxy` (used by
 `simulate_fmu`) is process-global and delivers every instance's messages to the logger of the last
