@@ -113,6 +113,11 @@ def _c_string(text: str | bytes) -> str:
     )
 
 
+#: compiler flags and libraries of the FMU binary
+_CFLAGS = ("-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=gnu11", "-Wall")
+_LIBS = ("-ldl", "-lm", "-lpthread")
+
+
 def compile_binary(
     dest: Path,
     guid: str,
@@ -153,22 +158,15 @@ def compile_binary(
         config.write_text(header)
         cmd = [
             cc,
-            "-shared",
-            "-fPIC",
-            "-O2",
-            "-fvisibility=hidden",
-            "-std=gnu11",
-            "-Wall",
+            *_CFLAGS,
             "-I",
             str(include),
             f'-DROBOCOSIM_CONFIG="{config}"',
             "-o",
             str(dest),
             str(RUNTIME / source),
-            str(RUNTIME / "cosim_core.c"),
-            "-ldl",
-            "-lm",
-            "-lpthread",
+            str(RUNTIME / "cosim_core.c"),  # the core under the adapter
+            *_LIBS,
         ]
         r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
