@@ -85,7 +85,8 @@ CoreStatus core_set(Instance *S, ValueType type, const unsigned int vr[], size_t
 CoreStatus core_do_step(Instance *S, double t, double h);
 /* The end of the last successful step (the start time before the first). */
 double core_time(const Instance *S);
-/* Whether the slave asked to end the simulation (its last step returned Discard). */
+/* Whether the slave asked to end the simulation (a step returned Discard; kept until a reset,
+ * also across state restores). */
 int core_terminated(const Instance *S);
 
 /* FMU states: *state is NULL or a state of this binary, overwritten in place. */

@@ -24,7 +24,8 @@
  *    instance's state against the function's allowed states, and a step's start against the
  *    instance's time. A refused call returns Error with one logged line and changes nothing.
  *  - An FMU state carries the slave's state, the instance's state and time, and its own
- *    serialization once made: nothing is cached by address.
+ *    serialization once made: nothing is cached by address. The terminated flag (a step that
+ *    returned Discard) is the instance's, kept until a reset.
  *
  * Built by orchestration/fmi/build.py (compile_binary) with an adapter:
  *   gcc -shared -fPIC -O2 -fvisibility=hidden -I<FMI headers> -DROBOCOSIM_CONFIG=<header>
@@ -598,15 +599,14 @@ typedef struct {
     PyObject *slave_state;
     unsigned char *bytes;    /* its serialization, made on demand and kept with the state */
     size_t size;
-    unsigned mode;           /* the instance's state, time and terminated flag when saved */
-    int terminated;
+    unsigned mode;           /* the instance's state and time when saved (the terminated flag is
+                                not restored: a slave that asked to end stays so until a reset) */
     double time;
 } SavedState;
 
-/* The serialization: a header (tag, this build's GUID, mode, terminated, time), then the
- * slave's bytes. */
+/* The serialization: a header (tag, this build's GUID, mode, time), then the slave's bytes. */
 #define TAG "RCSTATE1"
-enum { TAG_SIZE = 8, GUID_SIZE = 40, HEADER_SIZE = TAG_SIZE + GUID_SIZE + 4 + 4 + 8 };
+enum { TAG_SIZE = 8, GUID_SIZE = 40, HEADER_SIZE = TAG_SIZE + GUID_SIZE + 4 + 8 };
 
 static int is_state(const void *p) { return p && ((const SavedState *)p)->magic == STATE_MAGIC; }
 
@@ -618,8 +618,7 @@ static void clear_bytes(SavedState *st) {
 
 /* *state made to hold slave_state (stolen) and the instance's mode and time: the given state
  * overwritten in place (its old serialization dropped), or a new one. GIL held; 0 if no memory. */
-static int keep_state(void **state, PyObject *slave_state, unsigned mode, double time,
-                      int terminated) {
+static int keep_state(void **state, PyObject *slave_state, unsigned mode, double time) {
     SavedState *st = *state;
     if (!st) {
         st = calloc(1, sizeof *st);
@@ -631,7 +630,6 @@ static int keep_state(void **state, PyObject *slave_state, unsigned mode, double
     st->slave_state = slave_state;
     st->mode = mode;
     st->time = time;
-    st->terminated = terminated;
     *state = st;
     return 1;
 }
@@ -649,7 +647,7 @@ CoreStatus core_get_state(Instance *S, void **state) {
     PyObject *f = py.GetAttrString(S->slave, "_get_fmu_state");
     PyObject *s = f ? py.CallObjArgs(f, NULL) : NULL;
     if (!s) status = fail_python(S);
-    else if (!keep_state(state, s, S->state, S->time, S->terminated))
+    else if (!keep_state(state, s, S->state, S->time))
         status = core_fail(S, "out of memory");
     xdecref(f);
     drain_log(S);
@@ -668,7 +666,6 @@ CoreStatus core_set_state(Instance *S, void *state) {
     if (status != CORE_OK) return broken(S, ST_ERROR, status);
     S->state = st->mode;
     S->time = st->time;
-    S->terminated = st->terminated;
     return CORE_OK;
 }
 
@@ -701,12 +698,11 @@ static int serialized(Instance *S, SavedState *st) {
         ok = 0;
     }
     if (ok) {
-        uint32_t mode = st->mode, term = (uint32_t)st->terminated;
+        uint32_t mode = st->mode;
         memcpy(st->bytes, TAG, TAG_SIZE);
         strncpy((char *)st->bytes + TAG_SIZE, ROBOCOSIM_GUID, GUID_SIZE);
         memcpy(st->bytes + TAG_SIZE + GUID_SIZE, &mode, 4);
-        memcpy(st->bytes + TAG_SIZE + GUID_SIZE + 4, &term, 4);
-        memcpy(st->bytes + TAG_SIZE + GUID_SIZE + 8, &st->time, 8);
+        memcpy(st->bytes + TAG_SIZE + GUID_SIZE + 4, &st->time, 8);
         memcpy(st->bytes + HEADER_SIZE, p, (size_t)n);
         st->size = HEADER_SIZE + (size_t)n;
     }
@@ -734,31 +730,27 @@ CoreStatus core_serialize(Instance *S, void *state, unsigned char out[], size_t 
     return CORE_OK;
 }
 
-/* The header of serialized bytes read into mode, terminated, time; 0 if they are not a
- * serialized state of this build. */
-static int read_header(const unsigned char in[], size_t size, unsigned *mode, int *terminated,
-                       double *time) {
+/* The header of serialized bytes read into mode and time; 0 if they are not a serialized state
+ * of this build. */
+static int read_header(const unsigned char in[], size_t size, unsigned *mode, double *time) {
     char guid[GUID_SIZE] = {0};
     strncpy(guid, ROBOCOSIM_GUID, GUID_SIZE);
     if (!in || size < HEADER_SIZE || memcmp(in, TAG, TAG_SIZE) != 0 ||
         memcmp(in + TAG_SIZE, guid, GUID_SIZE) != 0)
         return 0;
-    uint32_t m, t;
+    uint32_t m;
     memcpy(&m, in + TAG_SIZE + GUID_SIZE, 4);
-    memcpy(&t, in + TAG_SIZE + GUID_SIZE + 4, 4);
-    memcpy(time, in + TAG_SIZE + GUID_SIZE + 8, 8);
+    memcpy(time, in + TAG_SIZE + GUID_SIZE + 4, 8);
     if (m == 0 || (m & ~(unsigned)ST_ALIVE) || (m & (m - 1))) return 0;   /* one live state */
     *mode = m;
-    *terminated = t != 0;
     return 1;
 }
 
 CoreStatus core_deserialize(Instance *S, const unsigned char in[], size_t size, void **state) {
     if (check_state_arg(S, state) != CORE_OK) return CORE_ERROR;
     unsigned mode;
-    int terminated;
     double time;
-    if (!read_header(in, size, &mode, &terminated, &time))
+    if (!read_header(in, size, &mode, &time))
         return core_fail(S, "the bytes are not a serialized FMU state of this FMU (another FMU "
                             "or another build of it)");
     int g = py.GILEnsure();
@@ -767,7 +759,7 @@ CoreStatus core_deserialize(Instance *S, const unsigned char in[], size_t size, 
                                             (ssize_t)(size - HEADER_SIZE));
     PyObject *s = b ? py.CallMethod(S->slave, "_fmu_state_from_bytes", "(O)", b) : NULL;
     if (!s) status = fail_python(S);
-    else if (!keep_state(state, s, mode, time, terminated))
+    else if (!keep_state(state, s, mode, time))
         status = core_fail(S, "out of memory");
     xdecref(b);
     drain_log(S);
