@@ -210,12 +210,13 @@ def test_an_fmu_unzipped_into_a_non_utf8_folder_instantiates(fragile, v, tmp_pat
         h.close()
 
 
+@VERSIONS
 def test_a_run_with_a_non_utf8_temporary_folder_gives_the_same_results(
-    built_fmus, tmp_path, monkeypatch
+    plants, v, tmp_path, monkeypatch
 ):
     from orchestration import cosimulate, paper_system
 
-    system = paper_system(built_fmus["RobotPlant"].parent)
+    system = paper_system(plants[2].parent, fmi_version=v)
     expected = cosimulate(system, stop_time=0.01)
     monkeypatch.setattr(tempfile, "tempdir", str(_non_utf8_folder(tmp_path)))
     got = cosimulate(system, stop_time=0.01)

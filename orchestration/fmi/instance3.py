@@ -13,13 +13,19 @@ family the master works with), fmi3DoStep reports ``terminateSimulation`` itself
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import tempfile
 from typing import Sequence
 
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi3 import FMU3Slave, fmi3FMUState
+from fmpy.fmi3 import (
+    FMU3Slave,
+    fmi3FMUState,
+    fmi3IntermediateUpdateCallback,
+    fmi3LogMessageCallback,
+)
 
 from orchestration.errors import STATUS_NAMES
 from orchestration.fmi.instance import FmuInstance
@@ -79,10 +85,8 @@ class FmuInstance3(FmuInstance):
                 instanceName=self.name,
             )
             self._terminate_requested = False
-            try:
-                self.fmu.instantiate(loggingOn=True, logMessage=self._logger())
-            except Exception:  # FMPy: "Failed to instantiate FMU"; the reason is in the log
-                raise self._not_instantiated("fmi3InstantiateCoSimulation") from None
+            if not self._instantiate():  # the reason is in the log
+                raise self._not_instantiated("fmi3InstantiateCoSimulation")
             self._alive = True
             self._raw()
             self._set_start_values()
@@ -107,6 +111,20 @@ class FmuInstance3(FmuInstance):
         if self._dir is not None:
             shutil.rmtree(self._dir, ignore_errors=True)
             self._dir = None
+
+    def _instantiate(self) -> bool:
+        """fmi3InstantiateCoSimulation as FMPy's instantiate calls it (logging on), but with the
+        resource path's own bytes: FMPy encodes it as UTF-8, which a folder name need not be (a
+        temporary folder with the byte 0xFF)."""
+        fmu = self.fmu
+        fmu.logMessage = fmi3LogMessageCallback(self._logger())  # kept from the GC by FMPy's slot
+        fmu.intermediateUpdate = fmi3IntermediateUpdateCallback()
+        path = os.fsencode(os.path.join(fmu.unzipDirectory, "resources") + os.sep)
+        name, token = fmu.instanceName.encode("utf-8"), fmu.guid.encode("utf-8")
+        none = (ctypes.c_uint32 * 0)()
+        args = (False, True, False, False, none, 0, None, fmu.logMessage, fmu.intermediateUpdate)
+        fmu.component = fmu._functions["fmi3InstantiateCoSimulation"](name, token, path, *args)
+        return bool(fmu.component)
 
     def _logger(self):
         log = self.log
