@@ -10,7 +10,7 @@ platform); only the output weights W adapt (Eqs. 29, 30). No direct input-output
 from __future__ import annotations
 
 import random
-from math import tanh
+import math
 
 __all__ = ["input_weights", "scaled_rows", "hidden_layer", "hidden_layer4"]
 
@@ -49,11 +49,11 @@ def hidden_layer(rows, x) -> list[float]:
     """Phi(x) for pre-scaled rows (``scaled_rows``) and a 6-element input ``x``."""
     x1, x2, x3, x4, x5, x6 = x
     return [
-        tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4 + d5 * x5 + d6 * x6)
+        math.tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4 + d5 * x5 + d6 * x6)
         for d0, d1, d2, d3, d4, d5, d6 in rows
     ]
 
 
 def hidden_layer4(rows, x1: float, x2: float, x3: float, x4: float) -> list[float]:
     """Phi(x) for pre-scaled rows with four inputs."""
-    return [tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4) for d0, d1, d2, d3, d4 in rows]
+    return [math.tanh(d0 + d1 * x1 + d2 * x2 + d3 * x3 + d4 * x4) for d0, d1, d2, d3, d4 in rows]

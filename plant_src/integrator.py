@@ -373,7 +373,7 @@ class RosenbrockIntegrator:
         The same stages; only the order in which a stage's sums are added differs, so results agree
         with the generic step to rounding (tests/test_plant.py compares the two).
         """
-        evaluate = self.plant.evaluate
+        plant = self.plant
         (
             gamma,
             a21,
@@ -407,7 +407,7 @@ class RosenbrockIntegrator:
         else:
             ua = ub = uc = ud = u
         q1, q2, q3, v1, v2, v3 = y
-        (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = evaluate(t, y, ua, True)
+        (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = plant.evaluate(t, y, ua, True)
         (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = _iteration_matrix(
             m11, m22, m23, m33, D, hK, gK, gh
         )
@@ -442,7 +442,7 @@ class RosenbrockIntegrator:
         # slower to read than locals); (rq, rv) add the sum_j ct_ij/h U_j terms to f(Y_i)
         # stage 2
         Yv1, Yv2, Yv3 = v1 + a21 * B1, v2 + a21 * B2, v3 + a21 * B3
-        (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+        (n11, n22, n23, n33), (r1, r2, r3) = plant.evaluate(
             t + ct2 * h, (q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, Yv1, Yv2, Yv3), ub
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
@@ -462,7 +462,7 @@ class RosenbrockIntegrator:
         C1, C2, C3 = gh * (rq1 + E1), gh * (rq2 + E2), gh * (rq3 + E3)
         # stage 3
         Yv1, Yv2, Yv3 = v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3
-        (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+        (n11, n22, n23, n33), (r1, r2, r3) = plant.evaluate(
             t + ct3 * h,
             (
                 q1 + a31 * A1 + a32 * C1,
@@ -493,7 +493,7 @@ class RosenbrockIntegrator:
         Yv1 = v1 + a41 * B1 + a42 * E1 + a43 * G1
         Yv2 = v2 + a41 * B2 + a42 * E2 + a43 * G2
         Yv3 = v3 + a41 * B3 + a42 * E3 + a43 * G3
-        (n11, n22, n23, n33), (r1, r2, r3) = evaluate(
+        (n11, n22, n23, n33), (r1, r2, r3) = plant.evaluate(
             t + ct4 * h,
             (
                 q1 + a41 * A1 + a42 * C1 + a43 * F1,

@@ -1,0 +1,36 @@
+# Types of controller_src/law.py for the compiled build (Cython pure-Python mode; the .py is the
+# source of truth and runs unchanged without this file).
+import cython
+
+
+cdef class CooperativeController:
+    cdef dict __dict__
+
+    @cython.locals(
+        step=cython.double,
+        L1=cython.double, L2=cython.double, Ln=cython.double, z_nom=cython.double,
+        Ke_nom=cython.double, wd=cython.double, R=cython.double, vs=cython.double,
+        cx=cython.double, cy=cython.double, fs=cython.double, g1=cython.double, g2=cython.double,
+        gn=cython.double, kt1=cython.double, kt2=cython.double, kn=cython.double,
+        K_tau=cython.double, eps_tau=cython.double, K_n=cython.double, eps_n=cython.double,
+        KD1=cython.double, KD2=cython.double, KDn=cython.double, x_d=cython.double,
+        y_d=cython.double, vx_d=cython.double, vy_d=cython.double, F_d=cython.double,
+        dF_d=cython.double, x=cython.double, y=cython.double, z=cython.double, j11=cython.double,
+        j12=cython.double, j13=cython.double, j21=cython.double, j22=cython.double,
+        j23=cython.double, j31=cython.double, j32=cython.double, j33=cython.double,
+        w1=cython.double, w2=cython.double, w3=cython.double, vx=cython.double, vy=cython.double,
+        vz=cython.double, fx=cython.double, fy=cython.double, fn=cython.double, dfn=cython.double,
+        ex=cython.double, ey=cython.double, s1=cython.double, s2=cython.double, eF=cython.double,
+        deF=cython.double, delta=cython.double, ddelta=cython.double, sn=cython.double,
+        px=cython.double, py=cython.double, xdv=cython.double, ydv=cython.double,
+        st_norm=cython.double, sn_abs=cython.double, c1=cython.double, c2=cython.double,
+        e1=cython.double, e2=cython.double, cn=cython.double, en=cython.double, a1=cython.double,
+        a2=cython.double, an=cython.double, b1=cython.double, b2=cython.double, bn=cython.double,
+        f1=cython.double, f2=cython.double, f3=cython.double, kr=cython.double, rb1=cython.double,
+        rb2=cython.double, rb3=cython.double, pd1=cython.double, pd2=cython.double,
+        pd3=cython.double, lam1=cython.double, lam2=cython.double, lam3=cython.double,
+        U1=cython.double, U2=cython.double, U3=cython.double, Uz=cython.double, u1=cython.double,
+        u2=cython.double, u3=cython.double, wt_norm=cython.double, wn_norm=cython.double,
+        ph=cython.double, wj=cython.double
+    )
+    cpdef tuple evaluate(self, double t, w, m, double step=*)
