@@ -19,6 +19,11 @@ def add_parser(subparsers) -> None:
         default="all",
         help="FMI 2.0 FMUs in the output folder, FMI 3.0 ones in its fmi3/ (default all)",
     )
+    p.add_argument(
+        "--pure-python",
+        action="store_true",
+        help="plain-Python FMUs: do not compile the models with Cython (default: compile them)",
+    )
     p.set_defaults(func=cmd_build)
 
 
@@ -29,8 +34,11 @@ def cmd_build(args: argparse.Namespace) -> int:
 
     out = Path(args.output_dir)
     versions = (2, 3) if args.fmi_version == "all" else (int(args.fmi_version),)
+    options = {"pure_python": args.pure_python, "note": print}
     for version in versions:  # FMI 3.0 FMUs beside the FMI 2.0 ones, in <dir>/fmi3/
-        for path in build_fmus(fmu_folder(out, version), fmi_version=version).values():
+        built = build_fmus(fmu_folder(out, version), fmi_version=version, **options)
+        options["note"] = None  # the one line on a missing compiler, once
+        for path in built.values():
             print(f"built {path} ({path.stat().st_size // 1024} KiB)")
     (out / "README.md").write_text(fmus_readme(out))
     for path in write_examples(out):

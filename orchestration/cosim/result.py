@@ -64,12 +64,14 @@ class AdaptiveStats:
 #: the keys of metadata.json in the order they are written, per kind of run
 FIXED_KEYS = (
     "system step step_s initial_exchange extrapolation warnings scheme order start_time_s "
-    "stop_time_s base_steps decimation rates guids inputs_at_start_value column_types versions "
+    "stop_time_s base_steps decimation rates guids compiled inputs_at_start_value column_types "
+    "versions "
     "interrupted wall_time_s stepping_wall_time_s do_step_calls rows real_time_factor error "
     "recording"
 ).split()
 ADAPTIVE_KEYS = (
-    "system step scheme order start_time_s stop_time_s guids versions inputs_at_start_value "
+    "system step scheme order start_time_s stop_time_s guids compiled versions "
+    "inputs_at_start_value "
     "column_types extrapolation warnings interrupted wall_time_s stepping_wall_time_s "
     "do_step_calls rows error real_time_factor adaptive"
 ).split()
@@ -98,6 +100,9 @@ class RunMetadata:
     interrupted: dict | None = None
     stats: RunStats | None = None
     recording: str | None = None
+    #: per instance: runs compiled models (True), carries them but runs its plain Python
+    #: (False), carries none (None); set once the instances are open
+    compiled: dict[str, bool | None] | None = None
 
     def to_dict(self) -> dict:
         """The plain dict written to ``metadata.json`` (keys not yet set are left out)."""

@@ -158,6 +158,7 @@ def execute(session: Session, meta: RunMetadata, algorithm) -> str | None:
         finally:
             algorithm.release()
     finally:
+        meta.compiled = {n: inst.compiled for n, inst in session.instances.items()}
         session.close()
     end = time.perf_counter()
     wall = end - wall

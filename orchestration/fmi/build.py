@@ -39,6 +39,7 @@ import zipfile
 from pathlib import Path
 
 from orchestration.errors import BuildError
+from orchestration.fmi.compiled import guid_content
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -334,7 +335,7 @@ def write_fmu(dest: Path, entries: dict[str, bytes], md: ET.Element) -> Path:
     entries = {n: b for n, b in entries.items() if not n.startswith("binaries/")}
     h = hashlib.sha256()
     for arcname in sorted(entries):
-        h.update(arcname.encode() + b"\0" + entries[arcname])
+        h.update(arcname.encode() + b"\0" + guid_content(arcname, entries[arcname]))
     ET.indent(md)
     h.update(ET.tostring(md, encoding="UTF-8"))
     h.update(runtime_fingerprint().encode())

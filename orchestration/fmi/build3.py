@@ -41,6 +41,7 @@ from orchestration.fmi.build import (
     read_raw_fmu,
     runtime_fingerprint,
 )
+from orchestration.fmi.compiled import guid_content
 
 #: FMI 2.0 type element -> FMI 3.0 variable element
 TYPE3 = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
@@ -169,7 +170,7 @@ def write_fmu3(dest: Path, entries: dict[str, bytes], md3: ET.Element) -> Path:
     entries = {n: b for n, b in entries.items() if not n.startswith("binaries/")}
     h = hashlib.sha256(b"FMI 3.0\0")
     for arcname in sorted(entries):
-        h.update(arcname.encode() + b"\0" + entries[arcname])
+        h.update(arcname.encode() + b"\0" + guid_content(arcname, entries[arcname]))
     ET.indent(md3)
     h.update(ET.tostring(md3, encoding="UTF-8"))
     h.update(runtime_fingerprint("fmi3.c").encode())

@@ -11,6 +11,7 @@ functions with preallocated ctypes arrays; every status is checked and a failure
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import tempfile
 from typing import Sequence
@@ -33,6 +34,7 @@ from fmpy.fmi2 import (
 from orchestration.errors import STATUS_NAMES, FmuCallError, FmuFileError
 from orchestration.fmi.inspect import InstanceInfo
 from orchestration.fmi.types import CALL, CALLS, CTYPE, FROM_C, TO_C, python_value
+from orchestration.fmu_runtime.loader import MANIFEST_FILE, PLAIN_PYTHON
 
 # the call families, C types and conversions by variable type (one place for every layer)
 _CALL, _CALLS, _CTYPE, _FROM_C, _TO_C = CALL, CALLS, CTYPE, FROM_C, TO_C
@@ -125,6 +127,16 @@ class FmuInstance:
         if self._dir is not None:
             shutil.rmtree(self._dir, ignore_errors=True)
             self._dir = None
+
+    @property
+    def compiled(self) -> bool | None:
+        """Whether the instance runs compiled models: None if its FMU carries none (or it is
+        not unzipped), False if it carries them but logged that it runs its plain Python."""
+        if self._dir is None or not os.path.isfile(
+            os.path.join(self._dir, "resources", MANIFEST_FILE)
+        ):
+            return None
+        return not any(PLAIN_PYTHON in line for line in self.log)
 
     @property
     def unzip_dir(self) -> str | None:

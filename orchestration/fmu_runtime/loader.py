@@ -14,11 +14,19 @@ bundles from memory, under module names private to that content
 * after instantiation nothing is read from the unzip folder, so the host may delete it and unzip
   the FMU again for the next run.
 
+Compiled modules (``resources/robocosim_compiled.json`` lists them, see
+``orchestration/fmi/compiled.py``) are loaded from their files in the unzip folder (the dynamic
+loader needs a file) in place of their ``.py``, each checked first: built for this Python, its
+object intact and its source the ``.py`` beside it. If any check or import fails, or
+``ROBOCOSIM_PURE_PYTHON`` is set, the whole bundle runs its plain Python and the instance logs one
+line saying why.
+
 Only the standard library is used here: this runs before any of the FMU's code.
 """
 
 import hashlib
 import importlib.machinery
+import json
 import os
 import sys
 import traceback
@@ -26,6 +34,11 @@ import types
 from urllib.parse import unquote, urlparse
 
 _PREFIX = "_robocosim_fmu_"
+#: the manifest of the compiled modules, and the variable that forces the plain Python
+MANIFEST_FILE = "robocosim_compiled.json"
+PURE_PYTHON_ENV = "ROBOCOSIM_PURE_PYTHON"
+#: how every line of an instance that runs its plain Python in spite of compiled modules ends
+PLAIN_PYTHON = "running the plain Python"
 #: compiled code by the SHA-256 of its source: a module that several FMUs carry (plant_src in both
 #: paper FMUs, pythonfmu in every one) or that an FMU loaded again is compiled once per process
 _CODE = {}
@@ -65,8 +78,9 @@ def _content_key(files):
 class _BundleImporter:
     """Meta-path finder and loader of the modules in one bundle, served from memory."""
 
-    def __init__(self, files, root):
+    def __init__(self, files, root, extensions=None):
         self.files, self.root = files, root
+        self.extensions = extensions or {}  # {module name: file of its compiled module}
         self.top = {n.split("/")[0][:-3] for n in files if "/" not in n and n.endswith(".py")}
         self.top |= {
             n.split("/")[0] for n in files if n.count("/") == 1 and n.endswith("/__init__.py")
@@ -83,6 +97,10 @@ class _BundleImporter:
     def find_spec(self, fullname, path=None, target=None):
         if fullname.split(".")[0] not in self.top:
             return None
+        if fullname in self.extensions:
+            where = self.extensions[fullname]
+            loader = importlib.machinery.ExtensionFileLoader(fullname, where)
+            return importlib.machinery.ModuleSpec(fullname, loader, origin=where)
         name, package = self._source_name(fullname)
         if name is None:
             raise ModuleNotFoundError(
@@ -115,9 +133,42 @@ class _BundleImporter:
         return None if name is None else self.files[name].decode("utf-8")
 
 
-def _import_private(files, root, script, key):
-    """Import ``script`` and the bundled packages from ``files``; return the script module."""
-    importer = _BundleImporter(files, root)
+def _compiled_modules(files, root):
+    """({module name: file} of the bundle's compiled modules, None) when all pass their checks;
+    ({}, why not) when one fails or the plain Python is forced; ({}, None) for a plain bundle."""
+    if MANIFEST_FILE not in files:
+        return {}, None
+    if os.environ.get(PURE_PYTHON_ENV, "") not in ("", "0"):
+        return {}, f"{PURE_PYTHON_ENV} is set: {PLAIN_PYTHON}"
+    try:
+        manifest = json.loads(files[MANIFEST_FILE])
+        python, modules = manifest["python"], manifest["modules"]
+    except (ValueError, KeyError, TypeError):
+        return {}, f"{MANIFEST_FILE} is unreadable: {PLAIN_PYTHON}"
+    if python != importlib.machinery.EXTENSION_SUFFIXES[0]:
+        return {}, (
+            f"compiled modules built for {python}, not this Python "
+            f"({importlib.machinery.EXTENSION_SUFFIXES[0]}): {PLAIN_PYTHON}"
+        )
+    found = {}
+    for name, entry in sorted(modules.items()):
+        source = files.get(name.replace(".", "/") + ".py")
+        obj = files.get(entry.get("file", ""))
+        if obj is None or hashlib.sha256(obj).hexdigest() != entry.get("object_sha256"):
+            return {}, f"compiled module {name} is missing or damaged: {PLAIN_PYTHON}"
+        if source is None or hashlib.sha256(source).hexdigest() != entry.get("source_sha256"):
+            return (
+                {},
+                f"compiled module {name} is stale (its source differs): {PLAIN_PYTHON}",
+            )
+        found[name] = os.path.join(root, entry["file"])
+    return found, None
+
+
+def _import_private(files, root, script, key, extensions=None):
+    """Import ``script`` and the bundled packages from ``files`` (the modules of ``extensions``
+    compiled); return the script module."""
+    importer = _BundleImporter(files, root, extensions)
     if script not in importer.top:
         raise ImportError(f"the FMU's resources have no slave script {script}.py")
     private = _PREFIX + key
@@ -148,6 +199,24 @@ def _import_private(files, root, script, key):
     return module
 
 
+def _load(files, root, script, key, extensions, note):
+    """(slave module, note or None, private key): the compiled bundle (key suffix ``c``) when
+    ``extensions`` load, else the plain one (``p``); each imported once per process."""
+    if extensions:
+        holder = sys.modules.get(_PREFIX + key + "c")
+        if holder is not None:
+            return holder.slave_module, None, key + "c"
+        try:
+            return _import_private(files, root, script, key + "c", extensions), None, key + "c"
+        except Exception as exc:  # noqa: BLE001 - any failure of a compiled module: plain Python
+            note = f"compiled modules failed to load ({exc}): {PLAIN_PYTHON}"
+    holder = sys.modules.get(_PREFIX + key + "p")
+    module = holder.slave_module if holder is not None else None
+    if module is None:
+        module = _import_private(files, root, script, key + "p")
+    return module, note, key + "p"
+
+
 def _slave_class(module, model_identifier):
     """The Fmi2Slave subclass of the script: the one named like the model, else the only one."""
     cls = getattr(module, model_identifier, None)
@@ -174,16 +243,16 @@ def instantiate(resource_uri, instance_name, model_identifier, visible):
     files = _read_bundle(root)
     script_file = files.get("slavemodule.txt", b"").decode().strip() or model_identifier
     key = _content_key(files)
-    holder = sys.modules.get(_PREFIX + key)
-    module = (
-        holder.slave_module
-        if holder is not None
-        else _import_private(files, root, script_file, key)
-    )
+    extensions, note = _compiled_modules(files, root)
+    module, note, key = _load(files, root, script_file, key, extensions, note)
     cls = _slave_class(module, model_identifier)
+    status = sys.modules[f"{_PREFIX}{key}.pythonfmu.enums"].Fmi2Status.warning
 
     def make():
-        return cls(instance_name=instance_name, resources=root, visible=bool(visible))
+        slave = cls(instance_name=instance_name, resources=root, visible=bool(visible))
+        if note is not None:
+            slave.log(note, status)
+        return slave
 
     return make
 

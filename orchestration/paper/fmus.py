@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from orchestration.errors import BuildError
+from orchestration.fmi import compiled
 from orchestration.fmi.build import (
     BUILD_INFO_FILE,
     ROOT,
@@ -135,10 +136,15 @@ def _source_fingerprint(src: _FmuSource, fmi_version: int = 2) -> str:
     return h.hexdigest()
 
 
-def _finish(raw_fmu: Path, dest: Path, name: str, src: _FmuSource, fmi_version: int = 2) -> Path:
+def _finish(
+    raw_fmu: Path, dest: Path, name: str, src: _FmuSource, fmi_version: int = 2, objects=None
+) -> Path:
     entries = read_raw_fmu(raw_fmu)
     entries.update(_bundle(src.packages))
     info = {"sources": _source_fingerprint(src, fmi_version), "python": python_config()}
+    if objects:  # the compiled modules of the packages it carries, beside their .py
+        entries.update(compiled.fmu_entries(tuple(p.name for p in src.packages), objects))
+        info["compiled"] = compiled.sources_key()
     entries[f"resources/{BUILD_INFO_FILE}"] = (
         json.dumps(info, indent=1, sort_keys=True) + "\n"
     ).encode()
@@ -169,13 +175,37 @@ def stale_fmus(
         path = Path(out_dir) / f"{name}.fmu"
         try:
             with zipfile.ZipFile(path) as z:
-                info = json.loads(z.read(f"resources/{BUILD_INFO_FILE}"))["sources"]
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+                info = json.loads(z.read(f"resources/{BUILD_INFO_FILE}"))
+            sources, key = info["sources"], info.get("compiled")
+        except (OSError, KeyError, ValueError, TypeError, AttributeError, zipfile.BadZipFile):
             stale.append(name)
             continue
-        if info != _source_fingerprint(_sources()[name], fmi_version):
+        if sources != _source_fingerprint(_sources()[name], fmi_version):
             stale.append(name)
+        elif key and key != _compiled_key():
+            stale.append(name)  # compiled from other sources or with other options
     return stale
+
+
+def _compiled_key() -> str | None:
+    """The key of the compiled modules a build makes now (None: it would make plain FMUs)."""
+    if compiled.pure_python_forced() or compiled.toolchain_problem():
+        return None
+    return compiled.sources_key()
+
+
+def compiled_objects(pure_python: bool = False, note=None) -> dict | None:
+    """The compiled modules for the FMUs (compiled now or from the cache), or None for plain
+    Python FMUs: with ``pure_python``, or without Cython or a C compiler (``note`` then receives
+    one line saying so)."""
+    if pure_python:
+        return None
+    problem = compiled.toolchain_problem()
+    if problem:
+        if note is not None:
+            note(f"{problem}: building plain-Python FMUs (the models run uncompiled)")
+        return None
+    return compiled.compile_models()
 
 
 def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None, fmi_version: int = 2) -> list[str]:
@@ -189,20 +219,26 @@ def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None, fmi_version: int
                 f"building {', '.join(stale)} into {out_dir}/ (missing or built from other "
                 f"sources) ..."
             )
-        build_fmus(out_dir, stale, fmi_version)
+        build_fmus(out_dir, stale, fmi_version, compiled.pure_python_forced(), note)
     return stale
 
 
 def build_fmus(
-    out_dir: str | Path = ROOT / "fmus", names=FMU_NAMES, fmi_version: int = 2
+    out_dir: str | Path = ROOT / "fmus",
+    names=FMU_NAMES,
+    fmi_version: int = 2,
+    pure_python: bool = False,
+    note=None,
 ) -> dict[str, Path]:
-    """Build the FMUs ``names`` for FMI ``fmi_version`` (2 or 3) into ``out_dir``; return
+    """Build the FMUs ``names`` for FMI ``fmi_version`` (2 or 3) into ``out_dir``, their models
+    compiled unless ``pure_python`` or no compiler (see :func:`compiled_objects`); return
     {name: path}."""
     if fmi_version not in FMI_VERSIONS:
         raise BuildError(f"FMI version {fmi_version!r} is not one of 2, 3")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sources = _sources()
+    objects = compiled_objects(pure_python, note)
     built = {}
     for name in names:
         if name not in sources:
@@ -210,5 +246,5 @@ def build_fmus(
         src = sources[name]
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
             raw = pythonfmu_build(src.script, src.packages, Path(tmp))
-            built[name] = _finish(raw, out / f"{name}.fmu", name, src, fmi_version)
+            built[name] = _finish(raw, out / f"{name}.fmu", name, src, fmi_version, objects)
     return built

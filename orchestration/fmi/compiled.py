@@ -1,0 +1,223 @@
+"""The models compiled: ``plant_src`` and ``controller_src`` modules built as C extension modules.
+
+The ``.py`` files stay the source of truth; the ``.pxd`` files beside them give Cython the types
+(pure-Python mode). The compiled modules compute the same numbers bit for bit as the plain Python
+(``tests/test_compiled.py``), which rests on the flags here: Python's own C flags with ``-O2``,
+no floating-point contraction (no FMA), no fast math, ``sin``/``cos`` never merged into
+``sincos``, and Cython's ``cpow`` (Python's power semantics). Never ``-O3 -march=native`` or
+``-ffast-math``: they change the results from the first step.
+
+Objects are cached by the hash of their sources (``.py``, every ``.pxd``) and of the build options
+under ``$ROBOCOSIM_CACHE_DIR`` (default ``~/.cache/robocosim``), so an unchanged rebuild compiles
+nothing. Without Cython or a C compiler nothing is compiled and :func:`toolchain_problem` says why.
+
+The environment variable ``ROBOCOSIM_PURE_PYTHON=1`` makes every FMU and every in-process run use
+the plain Python (:func:`pure_python_forced`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from orchestration.errors import BuildError
+from orchestration.fmu_runtime.loader import MANIFEST_FILE, PURE_PYTHON_ENV
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: the compiled modules, by path below the project root (their packages are the bundled ones)
+COMPILED_MODULES = (
+    "plant_src/kinematics.py",
+    "plant_src/model.py",
+    "plant_src/integrator.py",
+    "controller_src/reference.py",
+    "controller_src/rvfl.py",
+    "controller_src/law.py",
+    "controller_src/sampled.py",
+)
+#: the packages whose .pxd files type the compiled modules
+PACKAGES = ("plant_src", "controller_src")
+
+#: C flags that keep IEEE semantics (added after Python's own flags, so they win)
+IEEE_CFLAGS = (
+    "-O2",
+    "-ffp-contract=off",
+    "-fno-fast-math",
+    "-fno-builtin-sin",
+    "-fno-builtin-cos",
+)
+#: Cython directives: Python 3 semantics, Python's power operator
+CYTHON_DIRECTIVES = {"language_level": 3, "cpow": True}
+
+
+def pure_python_forced() -> bool:
+    """True if ``ROBOCOSIM_PURE_PYTHON`` is set to anything but empty or 0."""
+    return os.environ.get(PURE_PYTHON_ENV, "") not in ("", "0")
+
+
+def extension_suffix() -> str:
+    """File ending of this Python's extension modules (``.cpython-311-x86_64-linux-gnu.so``)."""
+    return importlib.machinery.EXTENSION_SUFFIXES[0]
+
+
+def module_name(rel: str) -> str:
+    return rel[: -len(".py")].replace("/", ".")
+
+
+def cache_root() -> Path:
+    base = os.environ.get("ROBOCOSIM_CACHE_DIR")
+    if base:
+        return Path(base)
+    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(xdg) / "robocosim"
+
+
+def _compiler() -> list[str]:
+    return (os.environ.get("CC") or "gcc").split()
+
+
+def toolchain_problem() -> str | None:
+    """Why nothing can be compiled here (no Cython, no C compiler), or None."""
+    try:
+        import Cython  # noqa: F401
+    except ImportError:
+        return "Cython is not installed"
+    if shutil.which(_compiler()[0]) is None:
+        return f"no C compiler '{_compiler()[0]}' found (set CC)"
+    return None
+
+
+def _cflags() -> list[str]:
+    own = (sysconfig.get_config_var("CFLAGS") or "").split()
+    keep = [f for f in own if not f.startswith("-O") and f != "-g"]
+    return [*keep, "-fPIC", "-shared", *IEEE_CFLAGS]
+
+
+def build_options() -> dict:
+    """What the objects depend on besides their sources (part of the cache key and of the FMU's
+    fingerprint, never the object bytes)."""
+    import Cython
+
+    r = subprocess.run([*_compiler(), "--version"], capture_output=True, text=True)
+    return {
+        "cython": Cython.__version__,
+        "directives": CYTHON_DIRECTIVES,
+        "cc": (r.stdout.splitlines() or ["?"])[0],
+        "cflags": _cflags(),
+        "python": extension_suffix(),
+    }
+
+
+def _pxd_files() -> dict[str, bytes]:
+    return {
+        p.relative_to(ROOT).as_posix(): p.read_bytes()
+        for pkg in PACKAGES
+        for p in sorted((ROOT / pkg).glob("*.pxd"))
+    }
+
+
+def sources_key(options: dict | None = None) -> str:
+    """SHA-256 over the compiled modules' sources, every .pxd and the build options."""
+    h = hashlib.sha256(json.dumps(options or build_options(), sort_keys=True).encode())
+    for rel in COMPILED_MODULES:
+        h.update(rel.encode() + b"\0" + (ROOT / rel).read_bytes() + b"\0")
+    for rel, data in _pxd_files().items():
+        h.update(rel.encode() + b"\0" + data + b"\0")
+    return h.hexdigest()
+
+
+def _compile_one(rel: str, tmp: Path, dest: Path) -> None:
+    """Cythonize and compile ``rel`` (copied with its package into ``tmp``) to ``dest``."""
+    directives = ",".join(f"{k}={v}" for k, v in CYTHON_DIRECTIVES.items())
+    src = tmp / rel
+    c_file = src.with_suffix(".c")
+    steps = (
+        [sys.executable, "-m", "cython", "-X", directives, str(src), "-o", str(c_file)],
+        [
+            *_compiler(),
+            *_cflags(),
+            "-I",
+            sysconfig.get_paths()["include"],
+            "-o",
+            str(dest),
+            str(c_file),
+        ],
+    )
+    for cmd in steps:
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+        if r.returncode != 0:
+            last = (r.stderr.strip() or r.stdout.strip() or "no output").splitlines()[-1]
+            raise BuildError(f"compiling {rel} failed: {last}")
+
+
+def compile_models(jobs: int = 2) -> dict[str, Path]:
+    """The compiled modules, {module path below the root: extension module file}, from the cache
+    or compiled now (``jobs`` at a time). Raises BuildError when compiling fails."""
+    options = build_options()
+    folder = cache_root() / "compiled" / sources_key(options)[:32]
+    suffix = extension_suffix()
+    objects = {rel: folder / (rel[: -len(".py")] + suffix) for rel in COMPILED_MODULES}
+    missing = [rel for rel, f in objects.items() if not f.is_file()]
+    if not missing:
+        return objects
+    with tempfile.TemporaryDirectory(prefix="robocosim_cython_") as tmp_dir:
+        tmp = Path(tmp_dir)
+        for pkg in PACKAGES:
+            shutil.copytree(ROOT / pkg, tmp / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        built = tmp / "objects"
+        built.mkdir()
+        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+            futures = [
+                pool.submit(_compile_one, rel, tmp, built / objects[rel].name) for rel in missing
+            ]
+            for f in futures:
+                f.result()
+        for rel in missing:
+            objects[rel].parent.mkdir(parents=True, exist_ok=True)
+            part = objects[rel].with_name(objects[rel].name + f".{os.getpid()}.tmp")
+            shutil.copyfile(built / objects[rel].name, part)
+            part.replace(objects[rel])
+    return objects
+
+
+def fmu_entries(packages: tuple[str, ...], objects: dict[str, Path]) -> dict[str, bytes]:
+    """resources/ entries for an FMU that carries ``packages``: each compiled module beside its
+    ``.py`` and the manifest the FMU's loader checks (source hash, object hash, Python)."""
+    entries, modules = {}, {}
+    for rel, obj in objects.items():
+        if rel.split("/")[0] not in packages:
+            continue
+        data = obj.read_bytes()
+        name = rel[: -len(".py")] + extension_suffix()
+        entries[f"resources/{name}"] = data
+        modules[module_name(rel)] = {
+            "file": name,
+            "source_sha256": hashlib.sha256((ROOT / rel).read_bytes()).hexdigest(),
+            "object_sha256": hashlib.sha256(data).hexdigest(),
+        }
+    manifest = {"python": extension_suffix(), "modules": modules}
+    entries[f"resources/{MANIFEST_FILE}"] = (json.dumps(manifest, indent=1) + "\n").encode()
+    return entries
+
+
+def guid_content(arcname: str, data: bytes) -> bytes:
+    """What of an FMU entry its GUID / instantiation token hashes: compiled objects not at all
+    (their bytes differ from build to build), the manifest without the object hashes; the
+    sources and build options stand for them."""
+    if arcname.startswith("resources/") and arcname.endswith(extension_suffix()):
+        return b""
+    if arcname == f"resources/{MANIFEST_FILE}":
+        manifest = json.loads(data)
+        for entry in manifest["modules"].values():
+            entry.pop("object_sha256", None)
+        return json.dumps(manifest, sort_keys=True).encode()
+    return data
