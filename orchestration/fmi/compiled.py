@@ -221,3 +221,62 @@ def guid_content(arcname: str, data: bytes) -> bytes:
             entry.pop("object_sha256", None)
         return json.dumps(manifest, sort_keys=True).encode()
     return data
+
+
+class Models:
+    """The model classes an in-process run uses: from the compiled modules when they are built
+    for the current sources (``robocosim build`` puts them in the cache), else the plain Python.
+    ``compiled`` says which; ``note`` why not, when compiled modules exist but cannot run."""
+
+    def __init__(self, modules: dict, compiled: bool, note: str | None = None) -> None:
+        self.compiled, self.note = compiled, note
+        self.RobotPlant = modules["plant_src.model"].RobotPlant
+        self.RosenbrockIntegrator = modules["plant_src.integrator"].RosenbrockIntegrator
+        self.CooperativeController = modules["controller_src.law"].CooperativeController
+        self.SampledController = modules["controller_src.sampled"].SampledController
+
+
+_MODELS: dict[str, Models] = {}
+_NAMES = ("plant_src.model", "plant_src.integrator", "controller_src.law", "controller_src.sampled")
+
+
+def _plain_models(note: str | None = None) -> Models:
+    import importlib
+
+    return Models({n: importlib.import_module(n) for n in _NAMES}, False, note)
+
+
+def _cached_objects() -> dict[str, Path] | None:
+    """The compiled modules of the current sources in the cache, or None if not all are there."""
+    if toolchain_problem():
+        return None
+    folder = cache_root() / "compiled" / sources_key()[:32]
+    objects = {rel: folder / (rel[: -len(".py")] + extension_suffix()) for rel in COMPILED_MODULES}
+    return objects if all(f.is_file() for f in objects.values()) else None
+
+
+def models() -> Models:
+    """The model classes for in-process runs (see :class:`Models`); ``ROBOCOSIM_PURE_PYTHON``
+    forces the plain Python. The compiled modules are imported once per process, under private
+    names (the host's ``plant_src`` and ``controller_src`` stay the plain Python)."""
+    if pure_python_forced():
+        return _plain_models()
+    objects = _cached_objects()
+    if objects is None:
+        return _plain_models()
+    key = "inprocess_" + sources_key()[:24]
+    if key not in _MODELS:
+        from orchestration.fmu_runtime import loader
+
+        files = {
+            p.relative_to(ROOT).as_posix(): p.read_bytes()
+            for pkg in PACKAGES
+            for p in sorted((ROOT / pkg).glob("*.py"))
+        }
+        extensions = {module_name(rel): str(obj) for rel, obj in objects.items()}
+        try:
+            holder = loader.import_private(files, str(ROOT), _NAMES, key, extensions)
+            _MODELS[key] = Models(holder.modules, True)
+        except Exception as exc:  # noqa: BLE001 - any failure of a compiled module: plain Python
+            return _plain_models(f"compiled models failed to load ({exc}): {loader.PLAIN_PYTHON}")
+    return _MODELS[key]

@@ -168,9 +168,19 @@ def _compiled_modules(files, root):
 def _import_private(files, root, script, key, extensions=None):
     """Import ``script`` and the bundled packages from ``files`` (the modules of ``extensions``
     compiled); return the script module."""
-    importer = _BundleImporter(files, root, extensions)
-    if script not in importer.top:
+    if script not in _BundleImporter(files, root).top:
         raise ImportError(f"the FMU's resources have no slave script {script}.py")
+    holder = import_private(files, root, [script], key, extensions)
+    holder.slave_module = holder.modules[script]
+    return holder.slave_module
+
+
+def import_private(files, root, names, key, extensions=None):
+    """Import the modules ``names`` of the bundle ``files`` (sources below ``root``; the modules of
+    ``extensions`` from their compiled files) under names private to ``key``; the host's modules of
+    the same names are untouched. Returns the holder module ``_robocosim_fmu_<key>``, whose
+    ``modules`` maps each bundled module's plain name to the module."""
+    importer = _BundleImporter(files, root, extensions)
     private = _PREFIX + key
 
     def bundled(name):
@@ -183,8 +193,8 @@ def _import_private(files, root, script, key, extensions=None):
         saved = {n: sys.modules.pop(n) for n in list(sys.modules) if bundled(n)}
         sys.meta_path.insert(0, importer)
         try:
-            __import__(script)
-            module = sys.modules[script]
+            for name in names:
+                __import__(name)
         finally:
             sys.meta_path.remove(importer)
             loaded = {n: sys.modules.pop(n) for n in list(sys.modules) if bundled(n)}
@@ -192,11 +202,11 @@ def _import_private(files, root, script, key, extensions=None):
         for n, m in loaded.items():
             sys.modules[f"{private}.{n}"] = m
         holder = types.ModuleType(private, "modules of one FMU content, loaded from memory")
-        holder.slave_module = module
+        holder.modules = loaded
         sys.modules[private] = holder
     finally:
         _imp.release_lock()
-    return module
+    return holder
 
 
 def _load(files, root, script, key, extensions, note):

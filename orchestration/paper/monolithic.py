@@ -2,7 +2,8 @@
 
 The controller is continuous (no sampling); the coupled state (q, q', W) is integrated by
 ``scipy.integrate.solve_ivp`` with a stiff method at tight tolerances. Co-simulations converge to this
-solution as the communication step shrinks.
+solution as the communication step shrinks. The models run compiled when ``robocosim build`` has
+compiled them (the same numbers, faster; ``ROBOCOSIM_PURE_PYTHON=1`` forces the plain Python).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from scipy.integrate import solve_ivp
 
 from controller_src import OUTPUT_NAMES as CONTROLLER_OUTPUTS
 from controller_src import CooperativeController
+from orchestration.fmi.compiled import models
 from orchestration.paper.connections import measurements, moments
 from orchestration.paper.scenario import Scenario
 from plant_src import OUTPUT_NAMES as PLANT_OUTPUTS
@@ -92,8 +94,9 @@ def run_monolithic(
     method : str
         A stiff ``solve_ivp`` method ("LSODA", "Radau" or "BDF").
     """
-    plant = RobotPlant(scenario.plant)
-    controller = CooperativeController(scenario.controller)
+    m = models()
+    plant = m.RobotPlant(scenario.plant)
+    controller = m.CooperativeController(scenario.controller)
     T = scenario.stop_time
     n_rows = int(math.floor(T / output_interval * (1 + 1e-12))) + 1
     t_eval = np.arange(n_rows) * output_interval
@@ -125,6 +128,7 @@ def run_monolithic(
         "wall_time_s": wall,
         "stop_time_s": T,
         "output_interval_s": output_interval,
+        "compiled": m.compiled,
     }
     return MonolithicResult(signals, states, info)
 

@@ -3,7 +3,8 @@
 This is the computation the FMU adapters are to reproduce bit for bit, without the FMI
 layer: the plant integrates over each communication step [t_n, t_n+1] under the held moments u_n;
 the controller then samples the plant's outputs at t_n+1 and steps (``controller_src.sampled``). It serves as the reference for bit-identity
-tests of the FMUs and as the "no FMI" side of the overhead benchmarks.
+tests of the FMUs and as the "no FMI" side of the overhead benchmarks. The models run compiled
+when built (``orchestration.fmi.compiled.models``), as in the FMUs.
 """
 
 from __future__ import annotations
@@ -12,12 +13,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from controller_src import CooperativeController
-from controller_src.sampled import SampledController
+from orchestration.fmi.compiled import models
 from orchestration.paper.connections import measurements, moments
 from orchestration.paper.monolithic import signals_from_rows
 from orchestration.paper.scenario import Scenario
-from plant_src import RobotPlant, RosenbrockIntegrator
 
 __all__ = ["run_sampled"]
 
@@ -32,13 +31,14 @@ def run_sampled(
     T = scenario.stop_time if stop_time is None else stop_time
     H = Fraction(step).limit_denominator(10**12) if not isinstance(step, Fraction) else step
     n_steps = round(Fraction(T).limit_denominator(10**12) / H)
-    plant = RobotPlant(scenario.plant)
+    m = models()
+    plant = m.RobotPlant(scenario.plant)
     if advance is None:
-        advance = RosenbrockIntegrator(plant).advance
-    controller = CooperativeController(scenario.controller)
+        advance = m.RosenbrockIntegrator(plant).advance
+    controller = m.CooperativeController(scenario.controller)
     x = plant.initial_state()
     po = plant.outputs(0.0, x)
-    sc = SampledController(controller, measurements(po))
+    sc = m.SampledController(controller, measurements(po))
     rows = [(0.0, *po, *sc.outputs())]
     for n in range(n_steps):
         t = float(n * H)

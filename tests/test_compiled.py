@@ -1,0 +1,219 @@
+"""The compiled models against the plain Python: bit for bit on every recorded signal, in-process
+and through the FMI 2.0 and FMI 3.0 FMUs; the FMUs' fallbacks to the plain Python."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy_helpers import Opened
+
+from orchestration import cosimulate, cosimulate_adaptive, paper_system
+from orchestration.fmi import compiled
+from orchestration.fmu_runtime.loader import MANIFEST_FILE, PLAIN_PYTHON, PURE_PYTHON_ENV
+from orchestration.paper.fmus import build_fmus, fmu_folder
+from orchestration.paper.monolithic import run_monolithic
+from orchestration.paper.sampled import run_sampled
+from orchestration.paper.scenario import Scenario
+
+pytestmark = pytest.mark.skipif(
+    compiled.toolchain_problem() is not None, reason="no Cython or C compiler"
+)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> list[str]:
+    """Names of the signals that differ (``==`` on every value, NaN never equal)."""
+    assert a.dtype.names == b.dtype.names and len(a) == len(b)
+    return [n for n in a.dtype.names if not np.array_equal(a[n], b[n])]
+
+
+@pytest.fixture(scope="module")
+def fmus3(tmp_path_factory, built_fmus):
+    """The FMI 3.0 paper FMUs (compiled), beside the session's FMI 2.0 ones."""
+    out = fmu_folder(tmp_path_factory.mktemp("fmus_c"), 3)
+    build_fmus(out, fmi_version=3)
+    return out
+
+
+def test_the_session_fmus_carry_compiled_models(built_fmus):
+    with zipfile.ZipFile(built_fmus["RobotPlant"]) as z:
+        names = z.namelist()
+        manifest = json.loads(z.read(f"resources/{MANIFEST_FILE}"))
+    suffix = compiled.extension_suffix()
+    assert f"resources/plant_src/model{suffix}" in names
+    assert set(manifest["modules"]) == {
+        "plant_src.kinematics",
+        "plant_src.model",
+        "plant_src.integrator",
+    }
+
+
+def test_in_process_compiled_equals_plain(built_fmus, monkeypatch):
+    """10 s of the sampled loop (80 s: see docs/fmus.md); run_sampled uses the compiled models."""
+    assert compiled.models().compiled
+    fast = run_sampled(Scenario.paper(), 0.001, stop_time=10.0)
+    monkeypatch.setenv(PURE_PYTHON_ENV, "1")
+    assert not compiled.models().compiled
+    plain = run_sampled(Scenario.paper(), 0.001, stop_time=10.0)
+    assert _same(fast, plain) == []
+
+
+def test_monolithic_reference_compiled_equals_plain(built_fmus, monkeypatch):
+    scenario = Scenario.paper(stop_time=0.5)
+    fast = run_monolithic(scenario)
+    monkeypatch.setenv(PURE_PYTHON_ENV, "1")
+    plain = run_monolithic(scenario)
+    assert fast.info["compiled"] and not plain.info["compiled"]
+    assert _same(fast.signals, plain.signals) == []
+    assert np.array_equal(fast.states, plain.states)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_fmus_compiled_equal_plain(built_fmus, fmus3, monkeypatch, version, scheme):
+    folder = built_fmus["RobotPlant"].parent if version == 2 else fmus3
+    fast = cosimulate(paper_system(folder), "0.001", scheme, stop_time=1.0)
+    monkeypatch.setenv(PURE_PYTHON_ENV, "1")
+    plain = cosimulate(paper_system(folder), "0.001", scheme, stop_time=1.0)
+    assert fast.metadata["compiled"] == {"plant": True, "controller": True}
+    assert plain.metadata["compiled"] == {"plant": False, "controller": False}
+    assert _same(fast.signals, plain.signals) == []
+
+
+def test_adaptive_steps_with_rollback_compiled_equal_plain(built_fmus, monkeypatch):
+    """Step doubling saves and restores the FMUs' states (through the compiled code)."""
+    system = paper_system(built_fmus["RobotPlant"].parent)
+    fast = cosimulate_adaptive(system, rtol=1e-4, atol=1e-6, stop_time=0.3)
+    monkeypatch.setenv(PURE_PYTHON_ENV, "1")
+    plain = cosimulate_adaptive(system, rtol=1e-4, atol=1e-6, stop_time=0.3)
+    assert fast.metadata["adaptive"]["rollbacks"] > 0  # rollbacks happened
+    assert fast.metadata["compiled"]["plant"] and not plain.metadata["compiled"]["plant"]
+    assert _same(fast.signals, plain.signals) == []
+
+
+# ---------------------------------------------------------------------- fallbacks
+def _rewrite(src: Path, dest: Path, change) -> Path:
+    """A copy of the FMU ``src`` with its entries {name: bytes} passed through ``change``."""
+    with zipfile.ZipFile(src) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    change(entries)
+    with zipfile.ZipFile(dest, "w") as z:
+        for n, data in entries.items():
+            z.writestr(n, data)
+    return dest
+
+
+def _steps(path: Path) -> tuple[list[float], list[str]]:
+    """Outputs of the plant FMU after 20 steps of 1 ms under fixed moments; its log lines."""
+    o = Opened(path, "plant")
+    try:
+        o.fmu.setupExperiment(startTime=0.0, stopTime=1.0)
+        o.fmu.enterInitializationMode()
+        o.fmu.exitInitializationMode()
+        o.set(["u1", "u2", "u3"], [0.1, 5.0, 1.0])
+        for n in range(20):
+            o.fmu.doStep(n * 1e-3, 1e-3)
+        return o.get(o.outputs), [m for _, m in o.messages]
+    finally:
+        o.close()
+
+
+SO = "resources/plant_src/model" + compiled.extension_suffix()
+
+
+def _damage(e):
+    e[SO] = e[SO][:1000] + bytes(100) + e[SO][1100:]
+
+
+def _stale(e):
+    e["resources/plant_src/model.py"] += b"\n# edited after the build\n"
+
+
+def _other_python(e):
+    manifest = json.loads(e[f"resources/{MANIFEST_FILE}"])
+    manifest["python"] = ".cpython-399-x86_64-linux-gnu.so"
+    e[f"resources/{MANIFEST_FILE}"] = json.dumps(manifest).encode()
+
+
+def _unloadable(e):
+    """An object that passes the checks but does not load (its recorded hash made to match)."""
+    e[SO] = b"not an ELF file"
+    manifest = json.loads(e[f"resources/{MANIFEST_FILE}"])
+    manifest["modules"]["plant_src.model"]["object_sha256"] = hashlib.sha256(e[SO]).hexdigest()
+    e[f"resources/{MANIFEST_FILE}"] = json.dumps(manifest).encode()
+
+
+FAULTS = {
+    "missing": (lambda e: e.pop(SO), "compiled module plant_src.model is missing or damaged"),
+    "damaged": (_damage, "compiled module plant_src.model is missing or damaged"),
+    "stale": (_stale, "compiled module plant_src.model is stale (its source differs)"),
+    "other python": (_other_python, "compiled modules built for .cpython-399"),
+    "unloadable": (_unloadable, "compiled modules failed to load ("),
+}
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_a_bad_compiled_module_runs_the_plain_python_with_one_line(built_fmus, tmp_path, fault):
+    change, line = FAULTS[fault]
+    good, good_log = _steps(built_fmus["RobotPlant"])
+    assert not any(PLAIN_PYTHON in m for m in good_log)
+    bad = _rewrite(built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", change)
+    values, log = _steps(bad)
+    notes = [m for m in log if PLAIN_PYTHON in m]
+    assert len(notes) == 1 and line in notes[0], log
+    if fault != "stale":  # the same numbers from the plain Python
+        assert values == good
+
+
+def test_the_environment_variable_forces_the_plain_python(built_fmus, monkeypatch):
+    good, _ = _steps(built_fmus["RobotPlant"])
+    monkeypatch.setenv(PURE_PYTHON_ENV, "1")
+    values, log = _steps(built_fmus["RobotPlant"])
+    assert [m for m in log if PLAIN_PYTHON in m] == [f"{PURE_PYTHON_ENV} is set: {PLAIN_PYTHON}"]
+    assert values == good
+
+
+# ---------------------------------------------------------------------- build
+def test_guid_comes_from_sources_and_options_not_object_bytes(built_fmus, tmp_path):
+    """Another compilation (other object bytes) of the same sources keeps the GUID."""
+    from fmpy import read_model_description
+
+    entries = {}
+    with zipfile.ZipFile(built_fmus["RobotPlant"]) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    from orchestration.fmi.compiled import guid_content
+
+    changed = dict(entries)
+    changed[SO] = entries[SO] + b"\0"
+    assert guid_content(SO, changed[SO]) == guid_content(SO, entries[SO]) == b""
+    manifest = f"resources/{MANIFEST_FILE}"
+    other = json.loads(entries[manifest])
+    other["modules"]["plant_src.model"]["object_sha256"] = "0" * 64
+    assert guid_content(manifest, json.dumps(other).encode()) == guid_content(
+        manifest, entries[manifest]
+    )
+    assert read_model_description(str(built_fmus["RobotPlant"])).guid
+
+
+def test_pure_python_build_and_no_cython(tmp_path, monkeypatch):
+    """--pure-python builds plain FMUs; without Cython the build says so in one line."""
+    from cli_helpers import robocosim
+
+    out = tmp_path / "p"
+    r = robocosim("build", "--pure-python", "--fmi-version", "2", "--output-dir", str(out))
+    assert r.returncode == 0, r.stderr
+    with zipfile.ZipFile(out / "RobotPlant.fmu") as z:
+        assert not any(n.endswith(compiled.extension_suffix()) for n in z.namelist())
+    notes = []
+    monkeypatch.setitem(sys.modules, "Cython", None)  # import Cython fails
+    built = build_fmus(tmp_path / "n", ["RobotPlant"], note=notes.append)
+    with zipfile.ZipFile(built["RobotPlant"]) as z:
+        assert f"resources/{MANIFEST_FILE}" not in z.namelist()
+    assert notes == [
+        "Cython is not installed: building plain-Python FMUs (the models run uncompiled)"
+    ]
