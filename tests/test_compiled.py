@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -15,8 +16,9 @@ from fmpy_helpers import Opened
 
 from orchestration import cosimulate, cosimulate_adaptive, paper_system
 from orchestration.fmi import compiled
+from orchestration.fmu_runtime import loader
 from orchestration.fmu_runtime.loader import MANIFEST_FILE, PLAIN_PYTHON, PURE_PYTHON_ENV
-from orchestration.paper.fmus import build_fmus, fmu_folder
+from orchestration.paper.fmus import build_fmus, compiled_objects, fmu_folder
 from orchestration.paper.monolithic import run_monolithic
 from orchestration.paper.sampled import run_sampled
 from orchestration.paper.scenario import Scenario
@@ -47,10 +49,13 @@ def test_the_session_fmus_carry_compiled_models(built_fmus):
     suffix = compiled.extension_suffix()
     assert f"resources/plant_src/model{suffix}" in names
     assert set(manifest["modules"]) == {
+        "RobotPlant",  # the adapter script and the slave base class: the hot path's glue
+        "orchestration.fmu_runtime.slave",
         "plant_src.kinematics",
         "plant_src.model",
         "plant_src.integrator",
     }
+    assert f"resources/{loader.code_file()}" in names  # the marshalled code
 
 
 def test_in_process_compiled_equals_plain(built_fmus, monkeypatch):
@@ -211,9 +216,39 @@ def test_pure_python_build_and_no_cython(tmp_path, monkeypatch):
         assert not any(n.endswith(compiled.extension_suffix()) for n in z.namelist())
     notes = []
     monkeypatch.setitem(sys.modules, "Cython", None)  # import Cython fails
-    built = build_fmus(tmp_path / "n", ["RobotPlant"], note=notes.append)
-    with zipfile.ZipFile(built["RobotPlant"]) as z:
-        assert f"resources/{MANIFEST_FILE}" not in z.namelist()
+    assert compiled_objects(note=notes.append) is None  # what build_fmus then bundles: nothing
     assert notes == [
         "Cython is not installed: building plain-Python FMUs (the models run uncompiled)"
     ]
+
+
+# ---------------------------------------------------------------------- start-up
+COUNT_COMPILES = """
+import builtins, sys
+from fmpy import simulate_fmu
+compiled = []
+real = builtins.compile
+def counting(source, filename, *args, **kwargs):
+    if str(filename).startswith("<FMU resources>"):
+        compiled.append(filename)
+    return real(source, filename, *args, **kwargs)
+builtins.compile = counting
+simulate_fmu(sys.argv[1], stop_time=0.002, output_interval=0.001)
+print(len(compiled))
+"""
+
+
+def _compiles(fmu: Path) -> int:
+    """Python sources the FMU compiles when a fresh process instantiates and steps it."""
+    r = subprocess.run(
+        [sys.executable, "-c", COUNT_COMPILES, str(fmu)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    return int(r.stdout.split()[-1])
+
+
+def test_instantiation_compiles_no_python_source(built_fmus, tmp_path):
+    assert _compiles(built_fmus["RobotPlant"]) == 0
+    code = f"resources/{loader.code_file()}"
+    bare = _rewrite(built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", lambda e: e.pop(code))
+    assert _compiles(bare) > 0  # without the marshalled code, from the sources

@@ -30,20 +30,25 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from orchestration.errors import BuildError
+from orchestration.fmu_runtime import loader
 from orchestration.fmu_runtime.loader import MANIFEST_FILE, PURE_PYTHON_ENV
 
 ROOT = Path(__file__).resolve().parents[2]
 
-#: the compiled modules, by path below the project root (their packages are the bundled ones)
-COMPILED_MODULES = (
-    "plant_src/kinematics.py",
-    "plant_src/model.py",
-    "plant_src/integrator.py",
-    "controller_src/reference.py",
-    "controller_src/rvfl.py",
-    "controller_src/law.py",
-    "controller_src/sampled.py",
-)
+#: the compiled modules: {name inside an FMU: source below the project root}. The models' modules,
+#: and the FMU glue on the hot path (the slave base class, the two adapter scripts)
+COMPILED: dict[str, str] = {
+    "plant_src.kinematics": "plant_src/kinematics.py",
+    "plant_src.model": "plant_src/model.py",
+    "plant_src.integrator": "plant_src/integrator.py",
+    "controller_src.reference": "controller_src/reference.py",
+    "controller_src.rvfl": "controller_src/rvfl.py",
+    "controller_src.law": "controller_src/law.py",
+    "controller_src.sampled": "controller_src/sampled.py",
+    "orchestration.fmu_runtime.slave": "orchestration/fmu_runtime/slave.py",
+    "RobotPlant": "orchestration/paper/adapters/RobotPlant.py",
+    "CooperativeController": "orchestration/paper/adapters/CooperativeController.py",
+}
 #: the packages whose .pxd files type the compiled modules
 PACKAGES = ("plant_src", "controller_src")
 
@@ -69,8 +74,9 @@ def extension_suffix() -> str:
     return importlib.machinery.EXTENSION_SUFFIXES[0]
 
 
-def module_name(rel: str) -> str:
-    return rel[: -len(".py")].replace("/", ".")
+def module_file(name: str) -> str:
+    """The compiled module ``name``'s file below an FMU's resources/ (beside its .py)."""
+    return name.replace(".", "/") + extension_suffix()
 
 
 def cache_root() -> Path:
@@ -128,20 +134,20 @@ def _pxd_files() -> dict[str, bytes]:
 def sources_key(options: dict | None = None) -> str:
     """SHA-256 over the compiled modules' sources, every .pxd and the build options."""
     h = hashlib.sha256(json.dumps(options or build_options(), sort_keys=True).encode())
-    for rel in COMPILED_MODULES:
-        h.update(rel.encode() + b"\0" + (ROOT / rel).read_bytes() + b"\0")
+    for name, rel in COMPILED.items():
+        h.update(name.encode() + b"\0" + (ROOT / rel).read_bytes() + b"\0")
     for rel, data in _pxd_files().items():
         h.update(rel.encode() + b"\0" + data + b"\0")
     return h.hexdigest()
 
 
-def _compile_one(rel: str, tmp: Path, dest: Path) -> None:
-    """Cythonize and compile ``rel`` (copied with its package into ``tmp``) to ``dest``."""
+def _compile_one(name: str, tmp: Path, dest: Path) -> None:
+    """Cythonize and compile module ``name`` (laid out in ``tmp`` as in an FMU) to ``dest``."""
     directives = ",".join(f"{k}={v}" for k, v in CYTHON_DIRECTIVES.items())
-    src = tmp / rel
-    c_file = src.with_suffix(".c")
+    src = name.replace(".", "/") + ".py"  # relative: the object records no temporary folder
+    c_file = src[: -len(".py")] + ".c"
     steps = (
-        [sys.executable, "-m", "cython", "-X", directives, str(src), "-o", str(c_file)],
+        [sys.executable, "-m", "cython", "-X", directives, src, "-o", c_file],
         [
             *_compiler(),
             *_cflags(),
@@ -149,59 +155,80 @@ def _compile_one(rel: str, tmp: Path, dest: Path) -> None:
             sysconfig.get_paths()["include"],
             "-o",
             str(dest),
-            str(c_file),
+            c_file,
         ],
     )
     for cmd in steps:
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
         if r.returncode != 0:
             last = (r.stderr.strip() or r.stdout.strip() or "no output").splitlines()[-1]
-            raise BuildError(f"compiling {rel} failed: {last}")
+            raise BuildError(f"compiling {COMPILED[name]} failed: {last}")
+
+
+def _layout(tmp: Path) -> None:
+    """The compiled modules' sources in ``tmp`` under their names inside an FMU (packages with
+    their ``__init__.py`` and ``.pxd`` files: Cython names a module after its packages)."""
+    for pkg in PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    for name, rel in COMPILED.items():
+        dest = tmp / (name.replace(".", "/") + ".py")
+        if not dest.exists():
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(ROOT / rel, dest)
+            for parent in dest.relative_to(tmp).parents:
+                if parent != Path("."):
+                    (tmp / parent / "__init__.py").touch()
+
+
+def _cached_file(name: str, options: dict) -> Path:
+    """Where the cache keeps module ``name`` compiled: under the hash of its source, every .pxd
+    (they cimport each other) and the build options."""
+    h = hashlib.sha256(json.dumps(options, sort_keys=True).encode())
+    h.update(name.encode() + b"\0" + (ROOT / COMPILED[name]).read_bytes() + b"\0")
+    for rel, data in _pxd_files().items():
+        h.update(rel.encode() + b"\0" + data + b"\0")
+    return cache_root() / "compiled" / h.hexdigest()[:32] / module_file(name)
+
+
+def _cache(options: dict | None = None) -> dict[str, Path]:
+    options = options or build_options()
+    return {name: _cached_file(name, options) for name in COMPILED}
 
 
 def compile_models(jobs: int = 2) -> dict[str, Path]:
-    """The compiled modules, {module path below the root: extension module file}, from the cache
-    or compiled now (``jobs`` at a time). Raises BuildError when compiling fails."""
-    options = build_options()
-    folder = cache_root() / "compiled" / sources_key(options)[:32]
-    suffix = extension_suffix()
-    objects = {rel: folder / (rel[: -len(".py")] + suffix) for rel in COMPILED_MODULES}
-    missing = [rel for rel, f in objects.items() if not f.is_file()]
+    """The compiled modules, {module name: extension module file}, from the cache or compiled now
+    (``jobs`` at a time). Raises BuildError when compiling fails."""
+    objects = _cache()
+    missing = [name for name, f in objects.items() if not f.is_file()]
     if not missing:
         return objects
     with tempfile.TemporaryDirectory(prefix="robocosim_cython_") as tmp_dir:
         tmp = Path(tmp_dir)
-        for pkg in PACKAGES:
-            shutil.copytree(ROOT / pkg, tmp / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        _layout(tmp)
         built = tmp / "objects"
         built.mkdir()
         with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-            futures = [
-                pool.submit(_compile_one, rel, tmp, built / objects[rel].name) for rel in missing
-            ]
+            futures = [pool.submit(_compile_one, n, tmp, built / f"{n}.so") for n in missing]
             for f in futures:
                 f.result()
-        for rel in missing:
-            objects[rel].parent.mkdir(parents=True, exist_ok=True)
-            part = objects[rel].with_name(objects[rel].name + f".{os.getpid()}.tmp")
-            shutil.copyfile(built / objects[rel].name, part)
-            part.replace(objects[rel])
+        for name in missing:
+            objects[name].parent.mkdir(parents=True, exist_ok=True)
+            part = objects[name].with_name(objects[name].name + f".{os.getpid()}.tmp")
+            shutil.copyfile(built / f"{name}.so", part)
+            part.replace(objects[name])
     return objects
 
 
-def fmu_entries(packages: tuple[str, ...], objects: dict[str, Path]) -> dict[str, bytes]:
-    """resources/ entries for an FMU that carries ``packages``: each compiled module beside its
+def fmu_entries(names, objects: dict[str, Path]) -> dict[str, bytes]:
+    """resources/ entries for an FMU with the modules ``names``: each compiled module beside its
     ``.py`` and the manifest the FMU's loader checks (source hash, object hash, Python)."""
     entries, modules = {}, {}
-    for rel, obj in objects.items():
-        if rel.split("/")[0] not in packages:
-            continue
-        data = obj.read_bytes()
-        name = rel[: -len(".py")] + extension_suffix()
-        entries[f"resources/{name}"] = data
-        modules[module_name(rel)] = {
-            "file": name,
-            "source_sha256": hashlib.sha256((ROOT / rel).read_bytes()).hexdigest(),
+    for name in sorted(names):
+        data = objects[name].read_bytes()
+        entries[f"resources/{module_file(name)}"] = data
+        modules[name] = {
+            "file": module_file(name),
+            "source_sha256": hashlib.sha256((ROOT / COMPILED[name]).read_bytes()).hexdigest(),
             "object_sha256": hashlib.sha256(data).hexdigest(),
         }
     manifest = {"python": extension_suffix(), "modules": modules}
@@ -215,6 +242,8 @@ def guid_content(arcname: str, data: bytes) -> bytes:
     sources and build options stand for them."""
     if arcname.startswith("resources/") and arcname.endswith(extension_suffix()):
         return b""
+    if arcname == f"resources/{loader.code_file()}":
+        return b""  # derived from the sources (and the Python, part of the build's fingerprint)
     if arcname == f"resources/{MANIFEST_FILE}":
         manifest = json.loads(data)
         for entry in manifest["modules"].values():
@@ -250,8 +279,7 @@ def _cached_objects() -> dict[str, Path] | None:
     """The compiled modules of the current sources in the cache, or None if not all are there."""
     if toolchain_problem():
         return None
-    folder = cache_root() / "compiled" / sources_key()[:32]
-    objects = {rel: folder / (rel[: -len(".py")] + extension_suffix()) for rel in COMPILED_MODULES}
+    objects = _cache()
     return objects if all(f.is_file() for f in objects.values()) else None
 
 
@@ -266,17 +294,23 @@ def models() -> Models:
         return _plain_models()
     key = "inprocess_" + sources_key()[:24]
     if key not in _MODELS:
-        from orchestration.fmu_runtime import loader
-
         files = {
             p.relative_to(ROOT).as_posix(): p.read_bytes()
             for pkg in PACKAGES
             for p in sorted((ROOT / pkg).glob("*.py"))
         }
-        extensions = {module_name(rel): str(obj) for rel, obj in objects.items()}
+        extensions = {n: str(objects[n]) for n in COMPILED if n.split(".")[0] in PACKAGES}
         try:
             holder = loader.import_private(files, str(ROOT), _NAMES, key, extensions)
             _MODELS[key] = Models(holder.modules, True)
         except Exception as exc:  # noqa: BLE001 - any failure of a compiled module: plain Python
             return _plain_models(f"compiled models failed to load ({exc}): {loader.PLAIN_PYTHON}")
     return _MODELS[key]
+
+
+def code_entry(entries: dict[str, bytes]) -> dict[str, bytes]:
+    """The resources/ entry with the code of every ``.py`` of ``entries`` marshalled for the
+    building Python, so that instantiating the FMU compiles no Python source (the loader compiles
+    the sources instead for another Python or a source that differs)."""
+    files = {n[len("resources/") :]: b for n, b in entries.items() if n.startswith("resources/")}
+    return {f"resources/{loader.code_file()}": loader.marshal_code(files)}

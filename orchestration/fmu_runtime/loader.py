@@ -26,7 +26,9 @@ Only the standard library is used here: this runs before any of the FMU's code.
 
 import hashlib
 import importlib.machinery
+import importlib.util
 import json
+import marshal
 import os
 import sys
 import traceback
@@ -52,6 +54,40 @@ def resource_path(uri):
             raise ValueError(f"fmuResourceLocation {uri!r} is not on this machine")
         return unquote(parsed.path)
     return uri
+
+
+def code_file():
+    """The resources/ file of the bundle's code marshalled for this Python version."""
+    return f"robocosim_code.{sys.implementation.cache_tag}.marshal"
+
+
+def code_filename(name):
+    """The file name a bundled module's code carries (its tracebacks' lines come from
+    get_source)."""
+    return f"<FMU resources>/{name}"
+
+
+def marshal_code(files):
+    """The content of :func:`code_file` for the bundle ``files`` {relative name: bytes}: every
+    module's code with the SHA-256 of its source, behind this Python's magic number."""
+    code = {
+        n: (hashlib.sha256(b).digest(), compile(b, code_filename(n), "exec", dont_inherit=True))
+        for n, b in sorted(files.items())
+        if n.endswith(".py")
+    }
+    return importlib.util.MAGIC_NUMBER + marshal.dumps(code)
+
+
+def _marshalled(files):
+    """{relative name: (source SHA-256, code)} of the bundle's marshalled code; empty if it has
+    none for this Python (the modules are then compiled from their sources)."""
+    data = files.get(code_file())
+    if not data or data[:4] != importlib.util.MAGIC_NUMBER:
+        return {}
+    try:
+        return marshal.loads(data[4:])
+    except (ValueError, EOFError, TypeError):
+        return {}
 
 
 def _read_bundle(root):
@@ -81,6 +117,7 @@ class _BundleImporter:
     def __init__(self, files, root, extensions=None):
         self.files, self.root = files, root
         self.extensions = extensions or {}  # {module name: file of its compiled module}
+        self.code = _marshalled(files)
         self.top = {n.split("/")[0][:-3] for n in files if "/" not in n and n.endswith(".py")}
         self.top |= {
             n.split("/")[0] for n in files if n.count("/") == 1 and n.endswith("/__init__.py")
@@ -122,9 +159,12 @@ class _BundleImporter:
         source = self.files[name]
         key = hashlib.sha256(source).digest()
         code = _CODE.get(key)
-        if code is None:  # named for tracebacks; their lines come from get_source
-            code = _CODE[key] = compile(
-                source, f"<FMU resources>/{name}", "exec", dont_inherit=True
+        if code is None:  # marshalled at build time for this source, else compiled now
+            built = self.code.get(name)
+            code = _CODE[key] = (
+                built[1]
+                if built is not None and built[0] == key
+                else compile(source, code_filename(name), "exec", dont_inherit=True)
             )
         exec(code, module.__dict__)
 

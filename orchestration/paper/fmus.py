@@ -143,11 +143,14 @@ def _finish(
     entries.update(_bundle(src.packages))
     info = {"sources": _source_fingerprint(src, fmi_version), "python": python_config()}
     if objects:  # the compiled modules of the packages it carries, beside their .py
-        entries.update(compiled.fmu_entries(tuple(p.name for p in src.packages), objects))
+        packages = {p.name for p in src.packages}
+        names = [n for n in objects if n.split(".")[0] in packages | {"orchestration", name}]
+        entries.update(compiled.fmu_entries(names, objects))
         info["compiled"] = compiled.sources_key()
     entries[f"resources/{BUILD_INFO_FILE}"] = (
         json.dumps(info, indent=1, sort_keys=True) + "\n"
     ).encode()
+    entries.update(compiled.code_entry(entries))
     md = _complete_description(entries.pop("modelDescription.xml"), name, src.feedthrough)
     if fmi_version == 3:
         from orchestration.fmi.build3 import fmi3_description, write_fmu3
