@@ -30,7 +30,7 @@ import record
 
 HERE = Path(__file__).resolve().parent
 #: modules of this folder that are not benchmarks
-HELPERS = {"record", "run_all", "libcosim_one_step"}
+HELPERS = {"record", "run_all", "libcosim_one_step", "fmpy_one_step"}
 
 
 def benchmarks() -> list[str]:

@@ -1,16 +1,17 @@
-"""Start-up: a 1-step co-simulation with robocosim against libcosim's 1-step run of the same FMUs.
+"""Start-up: a 1-step co-simulation with robocosim against libcosim and FMPy runs of the same FMUs.
 
-Both are whole processes, timed from start to exit:
+All are whole processes, timed from start to exit:
 
 * ``robocosim``: ``robocosim run --stop-time 0.001 --step 0.001 --no-figures`` on the paper system
   (the FMUs already built; it writes results.csv and metadata.json);
 * ``libcosim``: ``benchmarks/libcosim_one_step.py``, libcosimpy loading the same two FMUs, wiring
-  them as the paper system and taking one 1 ms step.
+  them as the paper system and taking one 1 ms step;
+* ``fmpy``: ``benchmarks/fmpy_one_step.py``, a minimal FMPy script doing the same with FMPy alone.
 
-Target (issue 10): robocosim / libcosim <= 1.5. The two run in interleaved rounds (the order
-alternates); the ratio is the median of the ratios within a round (robust to the machine's speed
-changing between rounds), beside the ratio of the best times. Both run with Python's bytecode cache
-on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
+Targets: robocosim / libcosim <= 1.5 (issue 10), robocosim / FMPy script <= 1.15 (issue 21). They
+run in interleaved rounds (the order alternates); each ratio is the median of the ratios within
+a round (robust to the machine's speed changing between rounds), beside the ratio of the best
+times. All run with Python's bytecode cache on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
 
     python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR] [--quick] [--measurements-dir DIR]
 
@@ -36,6 +37,8 @@ from record import cpu_model  # noqa: F401 (output_speed imports it from here)
 
 HERE = Path(__file__).resolve().parent
 TARGET = 1.5
+#: issue 21: against a minimal FMPy script that steps the same FMUs once (fmpy_one_step.py)
+TARGET_FMPY = 1.15
 
 
 # Python's ordinary behaviour, cached bytecode: without it (PYTHONDONTWRITEBYTECODE set, as on some
@@ -108,6 +111,7 @@ def main() -> None:
                 str(Path(tmp) / "results"),
             ],
             "libcosim": [sys.executable, str(HERE / "libcosim_one_step.py"), str(fmu_dir)],
+            "fmpy": [sys.executable, str(HERE / "fmpy_one_step.py"), str(fmu_dir)],
         }
         python_only = [sys.executable, "-c", "pass"]
         names = list(commands)
@@ -124,6 +128,8 @@ def main() -> None:
     ratios = [a / b for a, b in zip(walls["robocosim"], walls["libcosim"])]
     median = statistics.median(ratios)
     best = min(walls["robocosim"]) / min(walls["libcosim"])
+    to_fmpy = [a / b for a, b in zip(walls["robocosim"], walls["fmpy"])]
+    fmpy_median = statistics.median(to_fmpy)
     print(
         f"start-up, 1 step of 1 ms of the paper system, whole processes "
         f"({args.rounds} interleaved rounds)"
@@ -139,6 +145,7 @@ def main() -> None:
         f"  robocosim / libcosim = {median:.2f} (median over rounds; of the bests {best:.2f}, "
         f"rounds {min(ratios):.2f} .. {max(ratios):.2f})   target <= {TARGET}"
     )
+    print(f"  robocosim / minimal FMPy script = {fmpy_median:.2f}   target <= {TARGET_FMPY}")
     record.write(
         "startup",
         "Start-up: robocosim against libcosim, 1 step of 1 ms of the paper system",
@@ -150,14 +157,21 @@ def main() -> None:
                 median,
                 TARGET,
                 note=f"of the bests {best:.2f}, rounds {min(ratios):.2f} .. {max(ratios):.2f}",
-            )
+            ),
+            record.Ratio(
+                "robocosim / minimal FMPy script, median of the per-round ratios",
+                fmpy_median,
+                TARGET_FMPY,
+                note=f"rounds {min(to_fmpy):.2f} .. {max(to_fmpy):.2f}",
+            ),
         ],
         args=args,
         notes=f"Whole processes from start to exit, {args.rounds} interleaved rounds (the order "
         "alternates), bytecode cache on, after uncounted warm-up runs. `robocosim run --stop-time "
         "0.001 --step 0.001 --no-figures` against `benchmarks/libcosim_one_step.py` (libcosimpy "
         "loading the same two FMUs, wired as the paper system, one 1 ms step). `python -c pass` "
-        "is the interpreter alone.",
+        "is the interpreter alone; `fmpy`: `benchmarks/fmpy_one_step.py`, a minimal FMPy script "
+        "(both model descriptions read, extracted, instantiated, initialized, one step, freed).",
     )
 
 
