@@ -159,6 +159,10 @@ FAULTS = {
     "stale": (_stale, "compiled module plant_src.model is stale (its source differs)"),
     "other python": (_other_python, "compiled modules built for .cpython-399"),
     "unloadable": (_unloadable, "compiled modules failed to load ("),
+    "unreadable manifest": (
+        lambda e: e.update({f"resources/{MANIFEST_FILE}": b'{"python": 1}'}),
+        f"{MANIFEST_FILE} is unreadable",
+    ),
 }
 
 

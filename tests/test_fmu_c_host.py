@@ -59,6 +59,9 @@ def test_c_host_runs_both_fmus_matches_fmpy_and_exits_cleanly(built_fmus, tmp_pa
         args, capture_output=True, text=True, env=host_environment(), timeout=300, cwd=tmp_path
     )
     assert r.returncode == 0, r.stderr[-2000:]
+    assert (
+        "running the plain Python" not in r.stderr
+    )  # the compiled models load without Python's libs
     rows = np.array([[float(v) for v in line.split(",")] for line in r.stdout.splitlines()])
     ref = run_sampled(Scenario.paper(), STEP, stop_time=float(N_STEPS * STEP))
     expected = np.column_stack([ref[f"plant.{n}"] for n in pout])[1:]

@@ -17,6 +17,7 @@ the plain Python (:func:`pure_python_forced`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.machinery
 import json
@@ -108,16 +109,21 @@ def _cflags() -> list[str]:
     return [*keep, "-fPIC", "-shared", *IEEE_CFLAGS]
 
 
+@functools.cache
+def _compiler_version(cc: tuple[str, ...]) -> str:
+    r = subprocess.run([*cc, "--version"], capture_output=True, text=True)
+    return (r.stdout.splitlines() or ["?"])[0]
+
+
 def build_options() -> dict:
     """What the objects depend on besides their sources (part of the cache key and of the FMU's
     fingerprint, never the object bytes)."""
     import Cython
 
-    r = subprocess.run([*_compiler(), "--version"], capture_output=True, text=True)
     return {
         "cython": Cython.__version__,
         "directives": CYTHON_DIRECTIVES,
-        "cc": (r.stdout.splitlines() or ["?"])[0],
+        "cc": _compiler_version(tuple(_compiler())),
         "cflags": _cflags(),
         "python": extension_suffix(),
     }

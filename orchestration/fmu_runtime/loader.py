@@ -183,7 +183,10 @@ def _compiled_modules(files, root):
     try:
         manifest = json.loads(files[MANIFEST_FILE])
         python, modules = manifest["python"], manifest["modules"]
-    except (ValueError, KeyError, TypeError):
+        entries = {
+            n: (e["file"], e["object_sha256"], e["source_sha256"]) for n, e in modules.items()
+        }
+    except (ValueError, KeyError, TypeError, AttributeError):
         return {}, f"{MANIFEST_FILE} is unreadable: {PLAIN_PYTHON}"
     if python != importlib.machinery.EXTENSION_SUFFIXES[0]:
         return {}, (
@@ -191,17 +194,14 @@ def _compiled_modules(files, root):
             f"({importlib.machinery.EXTENSION_SUFFIXES[0]}): {PLAIN_PYTHON}"
         )
     found = {}
-    for name, entry in sorted(modules.items()):
+    for name, (file, object_sha256, source_sha256) in sorted(entries.items()):
         source = files.get(name.replace(".", "/") + ".py")
-        obj = files.get(entry.get("file", ""))
-        if obj is None or hashlib.sha256(obj).hexdigest() != entry.get("object_sha256"):
+        obj = files.get(file)
+        if obj is None or hashlib.sha256(obj).hexdigest() != object_sha256:
             return {}, f"compiled module {name} is missing or damaged: {PLAIN_PYTHON}"
-        if source is None or hashlib.sha256(source).hexdigest() != entry.get("source_sha256"):
-            return (
-                {},
-                f"compiled module {name} is stale (its source differs): {PLAIN_PYTHON}",
-            )
-        found[name] = os.path.join(root, entry["file"])
+        if source is None or hashlib.sha256(source).hexdigest() != source_sha256:
+            return {}, f"compiled module {name} is stale (its source differs): {PLAIN_PYTHON}"
+        found[name] = os.path.join(root, file)
     return found, None
 
 
@@ -296,12 +296,13 @@ def instantiate(resource_uri, instance_name, model_identifier, visible):
     extensions, note = _compiled_modules(files, root)
     module, note, key = _load(files, root, script_file, key, extensions, note)
     cls = _slave_class(module, model_identifier)
-    status = sys.modules[f"{_PREFIX}{key}.pythonfmu.enums"].Fmi2Status.warning
+    if note is not None:
+        warning = sys.modules[f"{_PREFIX}{key}.pythonfmu.enums"].Fmi2Status.warning
 
     def make():
         slave = cls(instance_name=instance_name, resources=root, visible=bool(visible))
         if note is not None:
-            slave.log(note, status)
+            slave.log(note, warning)
         return slave
 
     return make
