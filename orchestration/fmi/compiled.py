@@ -137,9 +137,9 @@ def _pxd_files() -> dict[str, bytes]:
     }
 
 
-def sources_key(options: dict | None = None) -> str:
-    """SHA-256 over the compiled modules' sources, every .pxd and the build options."""
-    h = hashlib.sha256(json.dumps(options or build_options(), sort_keys=True).encode())
+def sources_key() -> str:
+    """SHA-256 over the compiled modules' sources and every .pxd (cheap: no toolchain asked)."""
+    h = hashlib.sha256()
     for name, rel in COMPILED.items():
         h.update(name.encode() + b"\0" + (ROOT / rel).read_bytes() + b"\0")
     for rel, data in _pxd_files().items():

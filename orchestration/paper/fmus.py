@@ -147,6 +147,7 @@ def _finish(
         names = [n for n in objects if n.split(".")[0] in packages | {"orchestration", name}]
         entries.update(compiled.fmu_entries(names, objects))
         info["compiled"] = compiled.sources_key()
+        info["compiled_options"] = compiled.build_options()  # in the GUID, as the sources
     entries[f"resources/{BUILD_INFO_FILE}"] = (
         json.dumps(info, indent=1, sort_keys=True) + "\n"
     ).encode()
@@ -185,16 +186,9 @@ def stale_fmus(
             continue
         if sources != _source_fingerprint(_sources()[name], fmi_version):
             stale.append(name)
-        elif key and key != _compiled_key():
-            stale.append(name)  # compiled from other sources or with other options
+        elif key and key != compiled.sources_key():
+            stale.append(name)  # compiled from other sources (a .pxd changed)
     return stale
-
-
-def _compiled_key() -> str | None:
-    """The key of the compiled modules a build makes now (None: it would make plain FMUs)."""
-    if compiled.pure_python_forced() or compiled.toolchain_problem():
-        return None
-    return compiled.sources_key()
 
 
 def compiled_objects(pure_python: bool = False, note=None) -> dict | None:
