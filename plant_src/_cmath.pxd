@@ -32,3 +32,22 @@ cdef inline double tanh(double x) except? -1.0:
 
 cdef inline double sqrt(double x) except? -1.0:
     return _checked(_c.sqrt(x), x)
+
+
+cdef inline double acos(double x) except? -1.0:
+    return _checked(_c.acos(x), x)
+
+
+cdef inline double atan2(double y, double x) except? -1.0:
+    # CPython's m_atan2 treats NaN, infinities and signed zeros as C99 Annex F, which glibc follows
+    return _c.atan2(y, x)
+
+
+cdef inline bint isfinite(double x) noexcept:
+    return _c.isfinite(x)
+
+
+cdef inline double hypot(double x, double y) except? -1.0:
+    # CPython's own algorithm, not the C library's: call Python's math.hypot
+    import math as _python_math
+    return _python_math.hypot(x, y)

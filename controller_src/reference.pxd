@@ -1,0 +1,20 @@
+# Types of controller_src/reference.py for the compiled build (Cython pure-Python mode; the .py is
+# the source of truth and runs unchanged without this file).
+import cython
+
+from plant_src cimport _cmath as math
+
+
+cdef class ReferenceGenerator:
+    cdef dict __dict__
+
+    @cython.locals(T=cython.double, ta=cython.double, v=cython.double, a=cython.double,
+                   tr=cython.double)
+    cpdef tuple time_law(self, double t)
+
+    @cython.locals(tf=cython.double, a=cython.double)
+    cpdef tuple force(self, double t)
+
+    @cython.locals(R=cython.double, s=cython.double, ds=cython.double, th=cython.double,
+                   st=cython.double, ct=cython.double, fd=cython.double, dfd=cython.double)
+    cpdef tuple law_values(self, double t)
