@@ -9,8 +9,8 @@ platform); only the output weights W adapt (Eqs. 29, 30). No direct input-output
 
 from __future__ import annotations
 
-import random
 import math
+import random
 
 __all__ = ["input_weights", "scaled_rows", "hidden_layer", "hidden_layer4"]
 
