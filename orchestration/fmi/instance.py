@@ -35,6 +35,7 @@ from orchestration.errors import STATUS_NAMES, FmuCallError, FmuFileError
 from orchestration.fmi.inspect import InstanceInfo
 from orchestration.fmi.types import CALL, CALLS, CTYPE, FROM_C, TO_C, python_value
 from orchestration.fmi.unzip import unzip_fmu
+from orchestration.fmu_runtime.loader import MANIFEST_FILE, PLAIN_PYTHON
 
 # the call families, C types and conversions by variable type (one place for every layer)
 _CALL, _CALLS, _CTYPE, _FROM_C, _TO_C = CALL, CALLS, CTYPE, FROM_C, TO_C
@@ -64,7 +65,8 @@ class FmuInstance:
         self.stop_time = stop_time
         self.tolerance = tolerance
         self.log: list[str] = []
-        self._dir: str | None = None
+        self._dir: str | None = None  # the marked folder made for the FMU, removed at close
+        self._unzipped: str | None = None  # the FMU's files, in it
         self.fmu: FMU2Slave | None = None
         self._alive = False
         self._fatal = False
@@ -72,8 +74,10 @@ class FmuInstance:
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "FmuInstance":
         try:
-            self._dir, unzipped = unzip_fmu(self.info.instance.fmu, str(self.info.instance.fmu))
-            self.fmu = self._load(FMU2Slave, unzipped)
+            self._dir, self._unzipped = unzip_fmu(
+                self.info.instance.fmu, str(self.info.instance.fmu)
+            )
+            self.fmu = self._load(FMU2Slave, self._unzipped)
             self._callbacks = self._make_callbacks()
             try:
                 self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
@@ -120,6 +124,16 @@ class FmuInstance:
         if self._dir is not None:
             shutil.rmtree(self._dir, ignore_errors=True)
             self._dir = None
+
+    @property
+    def compiled(self) -> bool | None:
+        """Whether the instance runs compiled models: None if its FMU carries none (or it is
+        not unzipped), False if it carries them but logged that it runs its plain Python."""
+        if self._dir is None or not os.path.isfile(
+            os.path.join(self._unzipped, "resources", MANIFEST_FILE)
+        ):
+            return None
+        return not any(PLAIN_PYTHON in line for line in self.log)
 
     @property
     def unzip_dir(self) -> str | None:

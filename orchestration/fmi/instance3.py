@@ -75,8 +75,10 @@ class FmuInstance3(FmuInstance):
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "FmuInstance3":
         try:
-            self._dir, unzipped = unzip_fmu(self.info.instance.fmu, str(self.info.instance.fmu))
-            self.fmu = self._load(FMU3Slave, unzipped)
+            self._dir, self._unzipped = unzip_fmu(
+                self.info.instance.fmu, str(self.info.instance.fmu)
+            )
+            self.fmu = self._load(FMU3Slave, self._unzipped)
             self._terminate_requested = False
             if not self._instantiate():  # the reason is in the log
                 raise self._not_instantiated("fmi3InstantiateCoSimulation")
