@@ -5,6 +5,7 @@
         ``UsageError``: a command-line flag or study setting
         ``FmuFileError``: a missing, unreadable or unloadable FMU file
         ``OutputError``: an output folder that cannot be used
+            ``NoRoom``: less free space than an output needs
         ``FormatUnavailable``: an output format whose package is not installed
     ``BuildError`` (also a ``RuntimeError``): an FMU could not be built
     ``CoSimError`` (also a ``RuntimeError``): a run that stopped early, with what it recorded
@@ -29,6 +30,8 @@ __all__ = [
     "UsageError",
     "FmuFileError",
     "OutputError",
+    "NoRoom",
+    "OutputMoved",
     "FormatUnavailable",
     "BuildError",
     "CoSimError",
@@ -62,6 +65,19 @@ class FmuFileError(InputError):
 
 class OutputError(InputError):
     """The output folder cannot be used (the message says why)."""
+
+
+class NoRoom(OutputError):
+    """Less free space than an output needs (the message names the path and both sizes)."""
+
+
+class OutputMoved(RobocosimError, RuntimeError):
+    """Complete results that could not be put in place (something foreign appeared at the target
+    while they were computed): ``kept`` is the folder they are in."""
+
+    def __init__(self, message: str, kept) -> None:
+        super().__init__(message)
+        self.kept = kept
 
 
 class FormatUnavailable(InputError):

@@ -18,7 +18,7 @@ from script_fmus import build_test_fmus
 from system_files import loop_toml
 
 from orchestration.fmi.build import build_script_fmu
-from orchestration.output.folder import MARKER
+from orchestration.output.ownership import MARKER
 
 HERE = Path(__file__).resolve().parent
 linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="signals as on Linux")
@@ -137,7 +137,7 @@ def test_an_earlier_runs_files_do_not_survive_a_new_run(fmus, tmp_path):
         (lambda d: (d / "f").write_text("x") or None, "cannot be created"),
         (
             lambda d: ((d / "o").mkdir(), (d / "o" / "thesis.tex").write_text("x")),
-            "holds files of something else",
+            "holds thesis.tex, which robocosim did not write",
         ),
     ],
 )
@@ -160,7 +160,7 @@ def test_an_unusable_output_is_refused_before_the_first_step(built_fmus, tmp_pat
     assert r.returncode == 2, r.stderr
     assert r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
     assert time.perf_counter() - t < 20  # not after a 60 s simulation
-    if "something else" in needle:
+    if "did not write" in needle:
         assert (tmp_path / "o" / "thesis.tex").read_text() == "x"  # untouched
 
 

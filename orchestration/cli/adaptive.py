@@ -11,6 +11,9 @@ from orchestration.cli.results import write_trials
 
 __all__ = ["add_parser", "cmd_adaptive"]
 
+#: the adaptive run's own folder (a fixed-step run's is results/)
+DEFAULT_OUTPUT = "results-adaptive"
+
 #: the bar of an adaptive run: the share of the run's time done (the steps are not known before)
 PROGRESS_FORMAT = "{l_bar}{bar}| {elapsed} elapsed, {remaining} left"
 
@@ -19,7 +22,7 @@ def add_parser(subparsers) -> None:
     """Register ``adaptive`` on ``subparsers`` (an argparse sub-parsers action)."""
     p = subparsers.add_parser(
         "adaptive",
-        parents=[flags(*COSIM), flags(*OUTPUT)],
+        parents=[flags(*COSIM), flags(*OUTPUT, output=DEFAULT_OUTPUT)],
         help="co-simulate with error-controlled communication steps: step doubling with "
         "rollback (needs FMU state support in every FMU)",
     )
@@ -72,7 +75,7 @@ def cmd_adaptive(args: argparse.Namespace) -> int:
     """Run the adaptive co-simulation of ``args``; the exit status."""
     from orchestration.cosim.adaptive import cosimulate_adaptive
 
-    resolved, scheme, order, title = prepare(args)
+    resolved, scheme, order, title = prepare(args, kind="adaptive")
     announce(resolved, f"adaptive step, {scheme.value}")
 
     def simulate(control, progress):
@@ -93,7 +96,9 @@ def cmd_adaptive(args: argparse.Namespace) -> int:
         )
 
     step_text = f"adaptive H {args.min_step} .. {args.max_step} s"
-    run = CosimRun(args, f"{title}, {step_text}, {scheme.value}", split=_split_trials)
+    run = CosimRun(
+        args, f"{title}, {step_text}, {scheme.value}", split=_split_trials, kind="adaptive"
+    )
     result, written, *ends = run.run(simulate, PROGRESS_FORMAT)
     status = report(run.out, result, *ends)
     if status is not None:

@@ -120,12 +120,15 @@ COSIM = (
 )
 
 
-def flags(*names: str, configured: bool = False) -> Parser:
+def flags(*names: str, configured: bool = False, output: str | None = None) -> Parser:
     """A parent parser with the flags ``names`` (keys of the table above). ``configured``: every
-    default is None, for a subcommand whose defaults come from a configuration file."""
+    default is None, for a subcommand whose defaults come from a configuration file; ``output``:
+    the subcommand's own default output folder."""
     parent = Parser(add_help=False)
     for name in names:
         spec = dict(_FLAGS[name])
+        if name == "--output" and output is not None:
+            spec.update(default=output, help=f"output folder (default {output}/)")
         if configured and spec.get("action") != "append":
             spec["default"] = None
         parent.add_argument(name, **spec)

@@ -15,14 +15,15 @@ from typing import Callable
 from orchestration.cli.common import check_positive, system_of
 from orchestration.cli.results import write_results
 from orchestration.cosim.control import RunControl
-from orchestration.output.folder import RunFolder
+from orchestration.output.ownership import OutputFolder, precheck
 from orchestration.output.progress import Progress
 
 __all__ = ["prepare", "announce", "CosimRun", "report"]
 
 
-def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
-    """Check the run's flags, build the system (``rates``: instance steps) and print what runs.
+def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None, kind: str = "run"):
+    """Check the run's flags and its output folder (of ``kind``), build the system (``rates``:
+    instance steps) and print what runs.
 
     Returns ``(resolved, scheme, order, title)``; bad input raises before anything is written.
     """
@@ -30,6 +31,7 @@ def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None):
 
     check_positive("--stop-time", args.stop_time)
     check_positive("--timeout", args.timeout)
+    precheck(args.output, kind)
     system = system_of(args)
     for name, k in (rates or {}).items():
         system.instance(name).rate = k
@@ -74,14 +76,21 @@ class CosimRun:
         The rows the run is expected to record (None: unknown, many). With ``--format csv``
         and rows enough for the file to be written while the run steps (two blocks or more),
         a :class:`orchestration.output.tables.CsvStream` is started; 0 never starts one.
+    kind : str
+        The output folder's kind in its marker (``run`` or ``adaptive``).
     """
 
     def __init__(
-        self, args: argparse.Namespace, title: str, split=None, rows: int | None = 0
+        self,
+        args: argparse.Namespace,
+        title: str,
+        split=None,
+        rows: int | None = 0,
+        kind: str = "run",
     ) -> None:
-        self.args, self.title, self.split, self.rows = args, title, split, rows
+        self.args, self.title, self.split, self.rows, self.kind = args, title, split, rows, kind
         self.out = Path(args.output)
-        self.folder: RunFolder | None = None
+        self.folder: OutputFolder | None = None
         self.painters: list = []  # processes that draw the figures, forked before the run
         self.stream = None  # the CsvStream that writes results.csv while the run steps
         self.workers: list = []  # every helper process started (the stream's and the painters)
@@ -95,7 +104,7 @@ class CosimRun:
         """
         self._start_helpers()
         try:
-            with RunFolder(self.out) as folder:  # checked and locked before the first step
+            with OutputFolder(self.out, self.kind) as folder:  # checked and locked before any step
                 self.folder = folder
                 try:
                     return self._run_in(folder, simulate, progress_format)
@@ -104,12 +113,13 @@ class CosimRun:
         finally:  # the folder could not be taken
             self._end_helpers()
 
-    def _run_in(self, folder: RunFolder, simulate: Simulate, progress_format: str | None):
+    def _run_in(self, folder: OutputFolder, simulate: Simulate, progress_format: str | None):
         from orchestration.errors import CoSimError
 
         if self.stream is not None:
             self.stream.start(folder.path / "results.csv")
         control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
+        control.check_output = self._check_room
         try:
             with warnings.catch_warnings(record=True) as caught, control:
                 warnings.simplefilter("always")
@@ -124,6 +134,13 @@ class CosimRun:
         with RunControl(grace=math.inf, on_hang=self._abandon) as writing:
             written = self.finish(result, figures=True)
         return result, written, failed, control, writing
+
+    def _check_room(self, rows: int, columns: int) -> None:
+        """Refuse a run whose results file would not fit where it goes (before its first step)."""
+        from orchestration.durable import check_free_space
+
+        per_value = 25 if self.args.format == "csv" else 8  # a float as text and a comma
+        check_free_space(self.out, rows * columns * per_value, f"the results ({rows} rows)")
 
     def _end_helpers(self) -> None:
         """End the helpers not handed to :func:`write_results` (the run raised, or hangs)."""
@@ -175,6 +192,15 @@ class CosimRun:
     def finish(self, result, figures: bool) -> list[Path]:
         """Write ``result`` into the new folder and make it the output folder; the files as
         they are named there."""
+        try:
+            return self._finish(result, figures)
+        except OSError as exc:  # a full disk, say: the message names the folder
+            raise RuntimeError(
+                f"the results could not be written to {self.out}/: {exc.strerror or exc} "
+                f"({exc.filename or 'a file'}); nothing was kept"
+            ) from None
+
+    def _finish(self, result, figures: bool) -> list[Path]:
         args, folder = self.args, self.folder
         meta = dict(result.metadata, title=self.title)
         extra = self.split(meta) if self.split is not None else []
@@ -206,7 +232,10 @@ class CosimRun:
                 "hung": True,
             }
             partial.metadata["error"] = f"{ctl.reason}; an FMU call did not return"
-            self.finish(partial, figures=False)  # no plotting outside the main thread
+            try:
+                self.finish(partial, figures=False)  # no plotting outside the main thread
+            except RuntimeError as exc:  # the results kept elsewhere, or a full disk
+                print(f"robocosim: {exc}", file=sys.stderr, flush=True)
         for d in ctl.unzip_dirs():
             shutil.rmtree(d, ignore_errors=True)
         self.folder.release()

@@ -16,7 +16,13 @@ import sys
 from orchestration.cli import adaptive, build, inspect, reference, run, ssp
 from orchestration.cli.common import Parser
 from orchestration.cli.study import add_study_parser
-from orchestration.errors import FmuFileError, FormatUnavailable, InputError, UsageError
+from orchestration.errors import (
+    FmuFileError,
+    FormatUnavailable,
+    InputError,
+    OutputMoved,
+    UsageError,
+)
 from plant_src.parameters import ParameterError
 
 __all__ = ["build_parser", "main"]
@@ -95,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, UsageError, FmuFileError, InputError, FormatUnavailable) as exc:
         print(f"robocosim: error: {exc}", file=sys.stderr)
         return 2
+    except OutputMoved as exc:  # complete results, beside the target
+        print(f"robocosim: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("robocosim: interrupted", file=sys.stderr)
         return 130

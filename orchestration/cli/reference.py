@@ -5,24 +5,32 @@ a co-simulation never needs it."""
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from orchestration.cli.common import OUTPUT, flags, parse_sets
+from orchestration.cli.common import OUTPUT, check_positive, flags, parse_sets
 from orchestration.cli.results import write_results
+from orchestration.cosim.control import RunControl
 from orchestration.errors import UsageError
-from orchestration.output.folder import RunFolder
+from orchestration.output.ownership import OutputFolder, precheck
 
 __all__ = ["add_parser", "cmd_reference"]
+
+#: the reference's own folder: it never replaces a co-simulation's results
+DEFAULT_OUTPUT = "reference"
 
 
 def add_parser(subparsers) -> None:
     """Register ``reference`` on ``subparsers`` (an argparse sub-parsers action)."""
     p = subparsers.add_parser(
         "reference",
-        parents=[flags("--preset", "--set", "--stop-time"), flags(*OUTPUT)],
+        parents=[
+            flags("--preset", "--set", "--stop-time", "--timeout"),
+            flags(*OUTPUT, output=DEFAULT_OUTPUT),
+        ],
         help="the monolithic reference: plant and controller as one ODE (solve_ivp)",
     )
     p.add_argument(
@@ -50,20 +58,69 @@ def cmd_reference(args: argparse.Namespace) -> int:
 
     if args.output_interval <= 0 or not np.isfinite(args.output_interval):
         raise UsageError(f"--output-interval {args.output_interval!r} must be finite and > 0")
+    check_positive("--timeout", args.timeout)
+    precheck(args.output, "reference")
     scenario = Scenario.paper(args.preset, parse_sets(args.set), args.stop_time)
     out = Path(args.output)
-    # processes that warm up matplotlib while the reference runs, then draw its figures
-    painters = [] if args.no_figures else start_painters()
+    painters = []
     try:
-        with RunFolder(out) as folder:  # checked and locked before the run
-            return _monolithic(args, scenario, folder, out, painters)
+        with OutputFolder(out, "reference") as folder:  # checked and locked before the run
+            _check_size(args, scenario, out)
+            # processes that warm up matplotlib while the reference runs, then draw its figures
+            painters = [] if args.no_figures else start_painters()
+            return _controlled(args, scenario, folder, out, painters)
     finally:
         for w in painters:  # not used: the run raised
             w.close()
 
 
+def _check_size(args: argparse.Namespace, scenario, out: Path) -> None:
+    """Refuse, before the run, a reference whose rows do not fit in memory or on disk."""
+    from orchestration.cosim.recorder import MEMORY_SHARE, _bytes, available_memory
+    from orchestration.durable import check_free_space
+    from orchestration.errors import InputError
+    from orchestration.paper.monolithic import reference_rows, result_dtype
+
+    rows = reference_rows(scenario.stop_time, args.output_interval)
+    columns = len(result_dtype())
+    # solve_ivp's states and the rows as Python floats before the array (about 40 B a value)
+    need, have = rows * columns * 48, available_memory()
+    if have is not None and need > MEMORY_SHARE * have:
+        raise InputError(
+            f"the reference needs about {_bytes(need)} of memory ({rows} rows x {columns} "
+            f"columns), more than {MEMORY_SHARE:.0%} of the {_bytes(have)} available; "
+            f"record less: a larger --output-interval or a shorter --stop-time"
+        )
+    per_value = 25 if args.format == "csv" else 8
+    check_free_space(out, rows * columns * per_value, f"the results ({rows} rows)")
+
+
+def _controlled(
+    args: argparse.Namespace, scenario, folder: OutputFolder, out: Path, painters: list
+) -> int:
+    """The reference under signals and ``--timeout``: stopped, nothing is written and the
+    output folder stays as it was."""
+    from orchestration.paper.monolithic import Stopped
+
+    def abandon(ctl: RunControl) -> None:  # the watchdog: the run does not stop
+        folder.release()
+        print(f"robocosim: {ctl.reason}; {out}/ was left as it was", file=sys.stderr, flush=True)
+
+    control = RunControl(timeout=args.timeout, on_hang=abandon)
+    try:
+        with control:
+            return _monolithic(args, scenario, folder, out, painters, lambda: control.reason)
+    except Stopped as stop:
+        print(
+            f"robocosim: {stop.reason} at t = {stop.t:g} s; the reference was not written, "
+            f"{out}/ was left as it was",
+            file=sys.stderr,
+        )
+        return control.exit_status
+
+
 def _monolithic(
-    args: argparse.Namespace, scenario, folder: RunFolder, out: Path, painters: list
+    args: argparse.Namespace, scenario, folder: OutputFolder, out: Path, painters: list, stop
 ) -> int:
     from orchestration.paper.metrics import format_metrics, scenario_metrics
     from orchestration.paper.monolithic import run_monolithic
@@ -75,7 +132,11 @@ def _monolithic(
     )
     wall = time.perf_counter()
     result = run_monolithic(
-        scenario, output_interval=args.output_interval, rtol=args.rtol, method=args.method
+        scenario,
+        output_interval=args.output_interval,
+        rtol=args.rtol,
+        method=args.method,
+        stop=stop,
     )
     wall = time.perf_counter() - wall
     metrics = scenario_metrics(result.signals)

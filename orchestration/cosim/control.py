@@ -59,6 +59,9 @@ class RunControl:
         # the structured array of them, for writing them out while the run goes on
         self.rows: Callable[[], object] | None = None
         self.unzip_dirs: Callable[[], list[str]] = list  # set by the master: its FMU folders
+        # set by the caller: ``check_output(rows, columns)`` raises if the results of that size
+        # cannot be written (called by the master before the first step)
+        self.check_output: Callable[[int, int], None] | None = None
         self._old: dict = {}
         self._pipe: tuple[int, int] | None = None
         self._old_fd = -1

@@ -150,6 +150,8 @@ def _run(resolved, plan: FixedStepPlan, sch, order, progress, control) -> CoSimR
     steps, dec = plan.grid.steps, plan.decimation
     n_rows = steps // dec + 1 + (1 if steps % dec else 0)
     recording = Recording(n_rows, columns, col_types, plan.all_real)
+    if control is not None and control.check_output is not None:
+        control.check_output(n_rows, len(columns))
     meta = _metadata(resolved, plan, sch, order, dict(zip(columns, col_types)))
     session = Session(
         resolved, plan.read_names, meta.start_time_s, meta.stop_time_s, typed=not plan.all_real

@@ -28,6 +28,8 @@ __all__ = [
     "result_dtype",
     "measurements",
     "signals_from_rows",
+    "Stopped",
+    "reference_rows",
 ]
 
 
@@ -72,12 +74,38 @@ def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
     return rhs
 
 
+class Stopped(Exception):
+    """The run was asked to stop (``stop()`` returned a reason); ``t`` is where it was, s."""
+
+    def __init__(self, reason: str, t: float) -> None:
+        super().__init__(reason)
+        self.reason, self.t = reason, t
+
+
+def reference_rows(stop_time: float, output_interval: float) -> int:
+    """The rows of a reference run: k * output_interval (k integer) and the stop time."""
+    return int(math.floor(stop_time / output_interval * (1 + 1e-12))) + 2
+
+
+def _stoppable(rhs, stop):
+    """``rhs`` that raises :class:`Stopped` once ``stop()`` gives a reason (None: go on)."""
+
+    def checked(t, y):
+        reason = stop()
+        if reason is not None:
+            raise Stopped(reason, float(t))
+        return rhs(t, y)
+
+    return checked
+
+
 def run_monolithic(
     scenario: Scenario,
     output_interval: float = 0.01,
     rtol: float = 1e-8,
     atol: float | None = None,
     method: str = "LSODA",
+    stop=None,
 ) -> MonolithicResult:
     """Integrate the closed loop of ``scenario`` from 0 to its stop time.
 
@@ -91,6 +119,10 @@ def run_monolithic(
         Tolerances of ``solve_ivp`` (default atol: 1e-10 rad, 1e-8 rad/s, 1e-8 for the weights).
     method : str
         A stiff ``solve_ivp`` method ("LSODA", "Radau" or "BDF").
+    stop : callable, optional
+        Asked before every evaluation of the right-hand side: a reason (str) ends the run with
+        :class:`Stopped`, None goes on (a signal or a timeout, see
+        :class:`orchestration.cosim.control.RunControl`).
     """
     plant = RobotPlant(scenario.plant)
     controller = CooperativeController(scenario.controller)
@@ -107,6 +139,8 @@ def run_monolithic(
     else:
         atol_v = atol
     rhs = closed_loop_rhs(plant, controller)
+    if stop is not None:
+        rhs = _stoppable(rhs, stop)
     wall = time.perf_counter()
     sol = solve_ivp(rhs, (0.0, T), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol_v)
     wall = time.perf_counter() - wall
