@@ -183,7 +183,7 @@ def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
             ["reference", "--decimation", "5", "--min-step", "1", "--method", "Radau"],
             "'robocosim reference' takes no --decimation, --min-step (flags of: run, adaptive)",
         ),
-        (["reference", "--timeout", "5"], "takes no --timeout (flags of: run, adaptive, study)"),
+        (["reference", "--scheme", "jacobi"], "takes no --scheme (flags of: run, adaptive, study)"),
         (["reference", "--fmu-dir", "f"], "takes no --fmu-dir (flags of: run, adaptive, "),
         (["run", "--rtol", "1e-3"], "'robocosim run' takes no --rtol (flags of: adaptive, ref"),
         (["run", "--output-interval=0.1"], "takes no --output-interval (flags of: reference)"),

@@ -414,7 +414,7 @@ def test_dask_cluster_on_loopback_gives_the_local_results(loop_files, tmp_path):
     import dask
 
     with (
-        dask.config.set({"temporary-directory": str(tmp_path / "dask")}),
+        dask.config.set({"temporary-directory": str(tmp_path / "dask-scratch")}),
         distributed.LocalCluster(
             n_workers=2,
             threads_per_worker=1,

@@ -1,17 +1,32 @@
-"""``robocosim build``: the paper's FMUs, their README and example input files."""
+"""``robocosim build``: the paper's FMUs, their README and example input files.
+
+Only files robocosim built into the folder (listed in its marker) are replaced; each is written
+whole under a temporary name and renamed, so a failure or a signal keeps the old file."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+import tempfile
 from pathlib import Path
 
+from orchestration.cli.common import check_positive, flags
+from orchestration.cosim.control import RunControl
+
 __all__ = ["add_parser", "cmd_build"]
+
+#: how long a build may take to stop after a signal (it stops between FMUs), s
+GRACE_S = 60.0
 
 
 def add_parser(subparsers) -> None:
     """Register ``build`` on ``subparsers`` (an argparse sub-parsers action)."""
     # the FMUs' names are in their registry (orchestration.paper.fmus), not imported for --help
-    p = subparsers.add_parser("build", help="build the paper's FMUs (robot plant and controller)")
+    p = subparsers.add_parser(
+        "build",
+        parents=[flags("--timeout")],
+        help="build the paper's FMUs (robot plant and controller)",
+    )
     p.add_argument("--output-dir", default="fmus", help="where to write the FMUs (default fmus/)")
     p.add_argument(
         "--fmi-version",
@@ -24,16 +39,72 @@ def add_parser(subparsers) -> None:
 
 def cmd_build(args: argparse.Namespace) -> int:
     """Build the FMUs into ``args.output_dir``; the exit status."""
-    from orchestration.paper.fmu_docs import fmus_readme, write_examples
-    from orchestration.paper.fmus import build_fmus, fmu_folder
+    from orchestration.output.ownership import check_output_path
+    from orchestration.paper.fmus import FMU_NAMES, check_rebuildable, fmu_folder
 
+    check_positive("--timeout", args.timeout)
     out = Path(args.output_dir)
+    check_output_path(out, "--output-dir")
     versions = (2, 3) if args.fmi_version == "all" else (int(args.fmi_version),)
-    for version in versions:  # FMI 3.0 FMUs beside the FMI 2.0 ones, in <dir>/fmi3/
-        for path in build_fmus(fmu_folder(out, version), fmi_version=version).values():
-            print(f"built {path} ({path.stat().st_size // 1024} KiB)")
-    (out / "README.md").write_text(fmus_readme(out))
-    for path in write_examples(out):
-        print(f"wrote {path}")
-    print(f"wrote {out / 'README.md'}")
+    for version in versions:  # refused before anything is built
+        check_rebuildable(fmu_folder(out, version), FMU_NAMES, version)
+    built: list[Path] = []
+
+    def abandon(ctl: RunControl) -> None:  # the watchdog: the build does not stop
+        print(f"robocosim: {_stopped(ctl, built)}", file=sys.stderr, flush=True)
+
+    control = RunControl(timeout=args.timeout, grace=GRACE_S, on_hang=abandon)
+    with control:
+        _build(out, versions, control, built)
+    if control.reason is not None:
+        print(f"robocosim: {_stopped(control, built)}", file=sys.stderr)
+        return control.exit_status
     return 0
+
+
+def _stopped(ctl: RunControl, built: list[Path]) -> str:
+    return (
+        f"{ctl.reason}; built {len(built)} FMU(s) ({', '.join(map(str, built)) or 'none'}), "
+        f"every other file is as it was"
+    )
+
+
+def _build(out: Path, versions, control: RunControl, built: list[Path]) -> None:
+    """The FMUs, one at a time (a stop request is answered between them), then the docs."""
+    from orchestration.paper.fmus import FMU_NAMES, build_fmus, fmu_folder
+
+    for version in versions:  # FMI 3.0 FMUs beside the FMI 2.0 ones, in <dir>/fmi3/
+        for name in FMU_NAMES:
+            if control.reason is not None:
+                return
+            path = build_fmus(fmu_folder(out, version), [name], fmi_version=version)[name]
+            built.append(path)
+            print(f"built {path} ({path.stat().st_size // 1024} KiB)", flush=True)
+    if control.reason is None:
+        _write_docs(out)
+
+
+def _write_docs(out: Path) -> None:
+    """The README and the example inputs, each replacing only a file robocosim wrote (listed in
+    the folder's marker, or with the same content); any other is left as it is, with a note."""
+    from orchestration.durable import write_bytes
+    from orchestration.paper.fmu_docs import fmus_readme, write_examples
+    from orchestration.paper.fmus import fmu_manifest, record_files
+
+    owned = set(fmu_manifest(out)["files"])
+    with tempfile.TemporaryDirectory(prefix="robocosim_docs_") as tmp:
+        new = {p.name: p.read_bytes() for p in write_examples(Path(tmp))}
+    new["README.md"] = fmus_readme(out).encode()
+    written = []
+    for name, data in new.items():
+        path = out / name
+        if path.exists() and name not in owned and path.read_bytes() != data:
+            print(
+                f"robocosim: note: {path} was not written by robocosim: left as it is",
+                file=sys.stderr,
+            )
+            continue
+        write_bytes(path, data)
+        written.append(name)
+        print(f"wrote {path}")
+    record_files(out, written)

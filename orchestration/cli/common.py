@@ -58,6 +58,12 @@ _FLAGS: dict[str, dict] = {
         default="fmus",
         help="where the paper FMUs are, built if missing or stale (default fmus/)",
     ),
+    "--fmi-version": dict(
+        default=None,
+        choices=["2", "3"],
+        help="the paper FMUs' FMI version: 2 (in --fmu-dir) or 3 (in its fmi3/, as "
+        "'robocosim build' writes them; default 2)",
+    ),
     "--preset": dict(default="default", help="controller gains: default | paper-table1"),
     "--set": dict(
         action="append",
@@ -109,6 +115,7 @@ OUTPUT = ("--output", "--format", "--figure-format", "--no-figures")
 COSIM = (
     "--system",
     "--fmu-dir",
+    "--fmi-version",
     "--preset",
     "--set",
     "--stop-time",
@@ -174,11 +181,13 @@ def load_any_system(path: str):
     return load_system_file(path)
 
 
-def ensure_fmus(fmu_dir: Path) -> None:
-    """Build the paper's FMUs into ``fmu_dir`` if they are missing or older than the sources."""
-    from orchestration.paper.fmus import ensure_fmus
+def ensure_fmus(fmu_dir: Path, fmi_version: int = 2) -> None:
+    """Build the paper's FMUs (of ``fmi_version``, 3: in ``fmu_dir/fmi3/``) if they are missing
+    or older than the sources (only those robocosim built there)."""
+    from orchestration.paper.fmus import ensure_fmus, fmu_folder
 
-    ensure_fmus(fmu_dir, lambda text: print(text, flush=True))
+    folder = fmu_folder(fmu_dir, fmi_version)
+    ensure_fmus(folder, lambda text: print(text, flush=True), fmi_version=fmi_version)
 
 
 def system_of(args: argparse.Namespace):
@@ -187,11 +196,14 @@ def system_of(args: argparse.Namespace):
     from orchestration.paper.wiring import paper_system
 
     sets = parse_sets(args.set)
+    version = getattr(args, "fmi_version", None)
     if args.system:
+        if version is not None:
+            raise UsageError("--fmi-version chooses the paper FMUs; a --system file names its own")
         system = load_any_system(args.system)
         for k, v in sets.items():
             system.set(k, v)
         return system
-    fmu_dir = Path(args.fmu_dir)
-    ensure_fmus(fmu_dir)
-    return paper_system(fmu_dir, args.preset, sets)
+    fmu_dir, version = Path(args.fmu_dir), int(version or 2)
+    ensure_fmus(fmu_dir, version)
+    return paper_system(fmu_dir, args.preset, sets, fmi_version=version)

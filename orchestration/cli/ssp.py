@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from orchestration.cli.common import flags, system_of
+from orchestration.cli.common import check_positive, flags, system_of
+from orchestration.cosim.control import RunControl
+from orchestration.errors import UsageError
 
 __all__ = ["add_parser", "cmd_export_ssp"]
 
@@ -14,7 +17,7 @@ def add_parser(subparsers) -> None:
     """Register ``export-ssp`` on ``subparsers`` (an argparse sub-parsers action)."""
     p = subparsers.add_parser(
         "export-ssp",
-        parents=[flags("--system", "--fmu-dir", "--preset", "--set")],
+        parents=[flags("--system", "--fmu-dir", "--preset", "--set", "--timeout")],
         help="write the paper system (or --system FILE) as an SSP 1.0 archive",
     )
     p.add_argument("file", metavar="FILE.ssp")
@@ -25,10 +28,25 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     """Write the archive ``args.file``; the exit status."""
     from orchestration.system.ssp import export_ssp
 
-    system = system_of(args)
-    out = export_ssp(system, args.file, Path(args.file).stem)
+    check_positive("--timeout", args.timeout)
+    path = Path(args.file)
+    if path.is_dir():
+        raise UsageError(f"'{path}' is a folder, not an .ssp file")
+    control = RunControl(timeout=args.timeout, on_hang=lambda ctl: _stopped(ctl, path))
+    with control:  # the archive is written whole or not at all: a stop keeps any old file
+        system = system_of(args)
+        out = None if control.reason else export_ssp(system, path, path.stem)
+    if control.reason is not None:
+        _stopped(control, path if out is None else None)
+        return control.exit_status
     print(
         f"wrote {out} ({out.stat().st_size // 1024} KiB, {len(system.instances)} components, "
         f"{len(system.connections)} connections)"
     )
     return 0
+
+
+def _stopped(ctl: RunControl, path: Path | None) -> None:
+    """The line of a stopped export (``path``: the archive it did not write)."""
+    what = f"{path} was not written" if path is not None else "the archive was written whole"
+    print(f"robocosim: {ctl.reason}; {what}", file=sys.stderr, flush=True)

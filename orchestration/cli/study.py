@@ -150,9 +150,12 @@ def run_study(args: argparse.Namespace) -> int:
     """Run the study of ``args``: 0 when the study is complete (diverged and failed runs are
     results, listed on stderr); bad input raises a usage error (one line, status 2), a failing
     reference run a RuntimeError (one line, status 1)."""
+    from orchestration.output.ownership import precheck
     from orchestration.study import runner
 
-    cfg = runner.prepare(config_from_args(args))
+    cfg = config_from_args(args)
+    precheck(cfg.output, "study")  # a folder that is not a study's: refused before any work
+    cfg = runner.prepare(cfg)
     n = len(cfg.resolved_steps) * len(cfg.schemes) * len(cfg.extrapolations) * len(cfg.param_sets())
     where = cfg.scheduler or f"{cfg.workers} local worker process(es)"
     print(

@@ -38,6 +38,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
+from orchestration.durable import write_bytes
 from orchestration.errors import BuildError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -345,10 +346,7 @@ def write_fmu(dest: Path, entries: dict[str, bytes], md: ET.Element) -> Path:
         lib = compile_binary(Path(tmp) / f"{identifier}.so", guid, identifier)
         entries[f"binaries/linux64/{identifier}.so"] = lib.read_bytes()
     entries["modelDescription.xml"] = ET.tostring(md, encoding="UTF-8", xml_declaration=True)
-    tmp = dest.with_name(dest.name + ".tmp")
-    tmp.write_bytes(_deterministic_zip(entries))
-    tmp.replace(dest)
-    return dest
+    return write_bytes(dest, _deterministic_zip(entries))  # whole, or the old file kept
 
 
 def _deterministic_zip(entries: dict[str, bytes]) -> bytes:

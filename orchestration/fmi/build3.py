@@ -33,6 +33,7 @@ import uuid
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from orchestration.durable import write_bytes
 from orchestration.errors import BuildError
 from orchestration.fmi.build import (
     _deterministic_zip,
@@ -181,10 +182,7 @@ def write_fmu3(dest: Path, entries: dict[str, bytes], md3: ET.Element) -> Path:
         entries[f"binaries/{PLATFORM3}/{identifier}.so"] = lib.read_bytes()
     entries["modelDescription.xml"] = ET.tostring(md3, encoding="UTF-8", xml_declaration=True)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(dest.name + ".tmp")
-    tmp.write_bytes(_deterministic_zip(entries))
-    tmp.replace(dest)
-    return dest
+    return write_bytes(dest, _deterministic_zip(entries))  # whole, or the old file kept
 
 
 def build_script_fmu3(script: Path, packages=(), dest_dir: Path = Path(".")) -> Path:

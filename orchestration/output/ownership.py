@@ -124,16 +124,18 @@ def foreign_entries(folder: Path, kind: str, shown: Path | None = None) -> list[
             f"'{shown or folder}' is robocosim's {marker['kind']} output, not {kind} output; "
             f"choose another folder"
         )
+    return _unlisted(marker, files, folders)
+
+
+def _unlisted(marker: dict, files: list[str], folders: list[str]) -> list[str]:
+    """The ``files`` and ``folders`` that ``marker`` does not list, for a message."""
     trees = tuple(marker.get("trees") or ())
     inside = tuple(f"{t}/" for t in trees)
     owned_files, owned_folders = set(marker.get("files") or ()), set(marker.get("folders") or ())
+    kept_folders = [d for d in folders if d not in trees and not d.startswith(inside)]
     return _shown_entries(
         [f for f in files if f not in owned_files and not f.startswith(inside)],
-        [
-            d
-            for d in folders
-            if d not in owned_folders and d not in trees and not d.startswith(inside)
-        ],
+        [d for d in kept_folders if d not in owned_folders],
     )
 
 

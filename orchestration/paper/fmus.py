@@ -1,18 +1,24 @@
 """The paper's two FMUs: where their adapters and models are, their units and dependencies, and
-building them (``robocosim build``) when missing or stale."""
+building them (``robocosim build``) when missing or stale.
+
+A folder of built FMUs carries robocosim's marker (kind ``fmus``,
+:mod:`orchestration.output.ownership`) listing each FMU it built there, with its FMI version and
+the fingerprint of its sources. Only those are rebuilt: an FMU of another FMI version, or one
+robocosim did not build there, is refused in one line and never overwritten."""
 
 from __future__ import annotations
 
 import hashlib
 import importlib
 import json
+import os
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from orchestration.errors import BuildError
+from orchestration.errors import BuildError, FmuFileError
 from orchestration.fmi.build import (
     BUILD_INFO_FILE,
     ROOT,
@@ -178,12 +184,79 @@ def stale_fmus(
     return stale
 
 
+def fmu_manifest(folder: str | Path) -> dict:
+    """The marker of a folder of built FMUs (an empty one if it has none):
+    ``{"kind": "fmus", "files": [...], "fmus": {file name: {"fmi_version", "sources"}}}``."""
+    from orchestration.output.ownership import read_marker
+
+    marker = read_marker(Path(folder))
+    if marker is None or marker["kind"] != "fmus":
+        return {"kind": "fmus", "files": [], "fmus": {}}
+    return dict(marker, fmus=dict(marker.get("fmus") or {}), files=list(marker.get("files") or ()))
+
+
+def record_files(folder: str | Path, names, fmus: dict | None = None) -> None:
+    """List the files ``names`` (and the FMU entries ``fmus``) in ``folder``'s marker."""
+    from orchestration.durable import write_bytes
+    from orchestration.output.ownership import MARKER
+
+    m = fmu_manifest(folder)
+    m["files"] = sorted(set(m["files"]) | set(names))
+    m["fmus"].update(fmus or {})
+    write_bytes(Path(folder) / MARKER, (json.dumps(m, indent=1, sort_keys=True) + "\n").encode())
+
+
+def _declared_version(path: Path) -> str | None:
+    """The ``fmiVersion`` an FMU file declares, None if it cannot be read."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            with z.open("modelDescription.xml") as f:
+                for _, el in ET.iterparse(f, events=("start",)):
+                    return el.get("fmiVersion")
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile, ET.ParseError):
+        return None
+    return None
+
+
+def check_rebuildable(out_dir: str | Path, names, fmi_version: int) -> None:
+    """Refuse (:class:`FmuFileError`, one line) to build over an FMU of ``names`` in ``out_dir``
+    that robocosim did not build there for ``fmi_version`` (by the folder's marker)."""
+    folder = Path(out_dir)
+    built = fmu_manifest(folder)["fmus"]
+    for name in names:
+        path = folder / f"{name}.fmu"
+        if not os.path.lexists(path):
+            continue
+        entry = built.get(path.name)
+        if entry is not None and entry.get("fmi_version") == fmi_version:
+            continue
+        raise FmuFileError(_not_rebuilt(path, fmi_version, entry))
+
+
+def _not_rebuilt(path: Path, fmi_version: int, entry: dict | None) -> str:
+    """Why the FMU ``path`` is not rebuilt for ``fmi_version`` (``entry``: its marker's)."""
+    declared = _declared_version(path)
+    version = f"{entry['fmi_version']}.0" if entry and entry.get("fmi_version") else declared
+    if version is None or version.startswith(f"{fmi_version}."):
+        return (
+            f"{path} was not built there by robocosim (the folder's marker does not list it) "
+            f"and is not rebuilt; remove it or choose another folder"
+        )
+    way = (
+        f"; for the FMI 3.0 pair give --fmi-version 3 --fmu-dir {path.parent.parent}"
+        if version.startswith("3") and path.parent.name == "fmi3"
+        else "; remove it or choose another folder"
+    )
+    return f"{path} is an FMI {version} FMU, not rebuilt as FMI {fmi_version}.0{way}"
+
+
 def ensure_fmus(out_dir: str | Path = ROOT / "fmus", note=None, fmi_version: int = 2) -> list[str]:
     """Build the FMUs (of ``fmi_version``) in ``out_dir`` that are missing or stale
-    (:func:`stale_fmus`); ``note`` (optional) receives one line before anything is built. Returns
-    the names built."""
+    (:func:`stale_fmus`) and that robocosim built there (:func:`check_rebuildable`); ``note``
+    (optional) receives one line before anything is built. Returns the names built."""
     stale = stale_fmus(out_dir, fmi_version=fmi_version)
     if stale:
+        check_rebuildable(out_dir, stale, fmi_version)
         if note is not None:
             note(
                 f"building {', '.join(stale)} into {out_dir}/ (missing or built from other "
@@ -201,14 +274,18 @@ def build_fmus(
     if fmi_version not in FMI_VERSIONS:
         raise BuildError(f"FMI version {fmi_version!r} is not one of 2, 3")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     sources = _sources()
-    built = {}
     for name in names:
         if name not in sources:
             raise BuildError(f"unknown FMU '{name}' (known: {', '.join(FMU_NAMES)})")
+    check_rebuildable(out, names, fmi_version)
+    out.mkdir(parents=True, exist_ok=True)
+    built = {}
+    for name in names:
         src = sources[name]
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
             raw = pythonfmu_build(src.script, src.packages, Path(tmp))
             built[name] = _finish(raw, out / f"{name}.fmu", name, src, fmi_version)
+        entry = {"fmi_version": fmi_version, "sources": _source_fingerprint(src, fmi_version)}
+        record_files(out, [f"{name}.fmu"], {f"{name}.fmu": entry})
     return built

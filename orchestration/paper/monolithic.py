@@ -99,6 +99,13 @@ def _stoppable(rhs, stop):
     return checked
 
 
+def _default_atol(n: int) -> np.ndarray:
+    """1e-10 rad for the joint angles, 1e-8 for the rest (rad/s, the weights)."""
+    atol = np.full(n, 1e-8)
+    atol[:3] = 1e-10
+    return atol
+
+
 def run_monolithic(
     scenario: Scenario,
     output_interval: float = 0.01,
@@ -133,11 +140,7 @@ def run_monolithic(
         t_eval = np.append(t_eval, T)
     t_eval[-1] = min(t_eval[-1], T)
     y0 = np.array(list(plant.initial_state()) + list(controller.initial_state()))
-    if atol is None:
-        atol_v = np.full(y0.size, 1e-8)
-        atol_v[:3] = 1e-10
-    else:
-        atol_v = atol
+    atol_v = _default_atol(y0.size) if atol is None else atol
     rhs = closed_loop_rhs(plant, controller)
     if stop is not None:
         rhs = _stoppable(rhs, stop)

@@ -752,10 +752,19 @@ def run_study(
     -------
     StudyResult
     """
+    from orchestration.output.ownership import OutputFolder
+
+    # the study's folder, locked (one study at a time) and robocosim's own (never a user's)
+    with OutputFolder(cfg.output, "study", in_place=True, trees=("cache",)) as folder:
+        result = _run_study_in(cfg, Path(cfg.output), stream, limit, report, show_progress)
+        folder.commit()  # its marker lists what the study wrote
+    return result
+
+
+def _run_study_in(cfg, out: Path, stream, limit, report, show_progress) -> StudyResult:
+    """:func:`run_study` in its locked folder ``out``."""
     stream = sys.stderr if stream is None else stream
     wall = time.perf_counter()
-    out = Path(cfg.output)
-    out.mkdir(parents=True, exist_ok=True)
     cache = Cache(out / "cache", lambda text: print(text, file=stream, flush=True))
     # the resolved configuration first: an interrupted study can be continued from it
     (out / "config.json").write_text(json.dumps(_jsonable(cfg.to_dict()), indent=2) + "\n")

@@ -23,6 +23,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path, PurePosixPath
 
+from orchestration.durable import check_free_space, replaced
 from orchestration.errors import InputError
 from orchestration.fmi.types import python_value, ssp_text
 from orchestration.system.model import Connection, Instance, System
@@ -72,10 +73,14 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
     ET.indent(root)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", ET.tostring(root, encoding="UTF-8", xml_declaration=True))
-        for arc, src in sorted(sources.items()):
-            z.write(src, arcname=arc)
+    need = sum(Path(src).stat().st_size for src in sources.values())
+    check_free_space(out, need, f"the archive ({len(sources)} FMUs)")
+    with replaced(out) as f:  # whole, or the old file kept (a full disk, a signal)
+        with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
+            xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+            z.writestr("SystemStructure.ssd", xml)
+            for arc, src in sorted(sources.items()):
+                z.write(src, arcname=arc)
     return out
 
 
