@@ -8,9 +8,13 @@ with its cache, returns at once).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 
 from orchestration.cli.common import flags
+from orchestration.cosim.control import SIGNALS
 
 __all__ = ["add_study_parser", "run_study", "config_from_args"]
 
@@ -146,6 +150,35 @@ def config_from_args(args: argparse.Namespace):
     return cfg
 
 
+class _Interrupted(KeyboardInterrupt):
+    """SIGINT, SIGTERM or SIGHUP during a study (``signum``)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_interrupt():
+    """SIGINT, SIGTERM and SIGHUP end the study as Ctrl-C does (its workers stopped, its folder
+    unlocked, its cache kept); a further signal while it ends is ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        for s in SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+        raise _Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def run_study(args: argparse.Namespace) -> int:
     """Run the study of ``args``: 0 when the study is complete (diverged and failed runs are
     results, listed on stderr); bad input raises a usage error (one line, status 2), a failing
@@ -164,7 +197,16 @@ def run_study(args: argparse.Namespace) -> int:
         f"sets), 0 .. {cfg.stop_time:g} s, reference {cfg.reference}, on {where}",
         flush=True,
     )
-    result = runner.run_study(cfg, report=not args.no_report, show_progress=args.progress)
+    try:
+        with _signals_interrupt():
+            result = runner.run_study(cfg, report=not args.no_report, show_progress=args.progress)
+    except _Interrupted as stop:  # the workers are ended, the folder unlocked
+        print(
+            f"robocosim: interrupted by {signal.Signals(stop.signum).name}; the runs finished "
+            f"so far are in {cfg.output}/cache, the same command resumes from them",
+            file=sys.stderr,
+        )
+        return 128 + stop.signum
     counts = {
         s: sum(r["status"] == s for r in result.rows) for s in ("stable", "diverged", "failed")
     }
