@@ -33,4 +33,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
 clean:
-	rm -rf results fmus/*.fmu .pytest_cache
+	rm -rf results results-adaptive reference fmus/*.fmu fmus/fmi3/*.fmu .pytest_cache

@@ -219,6 +219,34 @@ def test_cli_refuses_a_model_exchange_fmu3_system_with_exit_2(fmu_dir, tmp_path)
     assert len(r.stderr.strip().splitlines()) == 1 and "model exchange only" in r.stderr
 
 
+def test_the_cli_runs_the_fmi3_pair_and_never_rebuilds_it_as_fmi2(fmu_dir, tmp_path):
+    """``run --fmu-dir fmus/fmi3`` rebuilt the FMI 3.0 FMUs there as FMI 2.0 (overwriting them),
+    and the command line had no way to run the FMI 3.0 pair."""
+    before = {p.name: p.read_bytes() for p in (fmu_dir / "fmi3").glob("*.fmu")}
+    args = ["--stop-time", "0.002", "--no-figures"]
+    r = robocosim("run", "--fmu-dir", str(fmu_dir / "fmi3"), *args, "--output", "o2", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == (
+        f"robocosim: error: {fmu_dir / 'fmi3' / 'RobotPlant.fmu'} is an FMI 3.0 FMU, not rebuilt "
+        f"as FMI 2.0; for the FMI 3.0 pair give --fmi-version 3 --fmu-dir {fmu_dir}\n"
+    )
+    r = robocosim(
+        "run",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--fmi-version",
+        "3",
+        *args,
+        "--output",
+        "o3",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    assert {p.name: p.read_bytes() for p in (fmu_dir / "fmi3").glob("*.fmu")} == before
+    meta = (tmp_path / "o3" / "metadata.json").read_text()
+    assert str(fmu_dir / "fmi3" / "RobotPlant.fmu") in meta
+
+
 def test_refused_parameter_is_logged_and_the_step_discarded(fmu_dir):
     """As in FMI 2.0: no exception into the host, an error logged, every step refused."""
     from fmpy.fmi3 import FMU3Slave

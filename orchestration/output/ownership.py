@@ -119,12 +119,17 @@ def foreign_entries(folder: Path, kind: str, shown: Path | None = None) -> list[
     if marker is None:
         files += [MARKER] if os.path.lexists(folder / MARKER) else []
         return _shown_entries(files, folders)
-    if marker["kind"] != kind and not {marker["kind"], kind} <= RESULTS:
+    if not _same_kind(marker["kind"], kind):
         raise OutputError(
             f"'{shown or folder}' is robocosim's {marker['kind']} output, not {kind} output; "
             f"choose another folder"
         )
     return _unlisted(marker, files, folders)
+
+
+def _same_kind(a: str, b: str) -> bool:
+    """Output of kind ``a`` may take the place of output of kind ``b`` (one run's results)."""
+    return a == b or {a, b} <= RESULTS
 
 
 def _unlisted(marker: dict, files: list[str], folders: list[str]) -> list[str]:
@@ -467,7 +472,7 @@ class OutputFolder:
             if not p.name.startswith(prefix) or p.is_symlink() or not p.is_dir():
                 continue
             marker = read_marker(p)
-            if marker is not None and marker["kind"] == self.kind and not _alive(marker):
+            if marker is not None and _same_kind(marker["kind"], self.kind) and not _alive(marker):
                 found.append((p, marker))
         return found
 
