@@ -131,6 +131,8 @@ def doc_folders(tmp_path_factory, built_fmus):
                     shutil.copy2(ROOT / name.decode(), dest)
             for path in built_fmus.values():
                 shutil.copy2(path, d / "fmus" / path.name)
+            # with the marker of the folder they were built in: robocosim's to rebuild there
+            shutil.copy2(path.parent / ".robocosim.json", d / "fmus" / ".robocosim.json")
             made[doc] = d
         return made[doc]
 

@@ -484,3 +484,26 @@ def test_export_ssp_timeout_writes_nothing(built_fmus, tmp_path, monkeypatch, ca
         capsys.readouterr().err == f"robocosim: stopped by --timeout 0.1 s; {out} was not written\n"
     )
     assert os.listdir(tmp_path) == []
+
+
+def test_a_failure_to_write_the_results_names_the_folder(built_fmus, tmp_path, capsys, monkeypatch):
+    """A full disk at the end: one line naming the folder, nothing half written kept."""
+    from orchestration.cli import cosim
+    from orchestration.cli.main import main
+
+    def full(signals, folder, *args, **kwargs):
+        (Path(folder) / "results.csv").write_text("part")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(Path(folder) / "results.csv"))
+
+    monkeypatch.setattr(cosim, "write_results", full)
+    out = tmp_path / "o"
+    status = main(
+        ["run", "--fmu-dir", _fmu_dir(built_fmus), "--stop-time", "0.002", "--output", str(out)]
+    )
+    err = capsys.readouterr().err.splitlines()
+    assert status == 1
+    assert err[-1] == (
+        f"robocosim: run failed: the results could not be written to {out}/: No space left on "
+        f"device ({out / 'results.csv'}); nothing was kept"
+    )
+    assert os.listdir(tmp_path) == []

@@ -39,12 +39,10 @@ def add_parser(subparsers) -> None:
 
 def cmd_build(args: argparse.Namespace) -> int:
     """Build the FMUs into ``args.output_dir``; the exit status."""
-    from orchestration.output.ownership import check_output_path
     from orchestration.paper.fmus import FMU_NAMES, check_rebuildable, fmu_folder
 
     check_positive("--timeout", args.timeout)
     out = Path(args.output_dir)
-    check_output_path(out, "--output-dir")
     versions = (2, 3) if args.fmi_version == "all" else (int(args.fmi_version),)
     for version in versions:  # refused before anything is built
         check_rebuildable(fmu_folder(out, version), FMU_NAMES, version)

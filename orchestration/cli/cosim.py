@@ -194,11 +194,20 @@ class CosimRun:
         they are named there."""
         try:
             return self._finish(result, figures)
-        except OSError as exc:  # a full disk, say: the message names the folder
+        except OSError as exc:  # a full disk, say: the message names the folder and the file
             raise RuntimeError(
                 f"the results could not be written to {self.out}/: {exc.strerror or exc} "
-                f"({exc.filename or 'a file'}); nothing was kept"
+                f"({self._shown(exc.filename)}); nothing was kept"
             ) from None
+
+    def _shown(self, filename) -> str:
+        """A file of the private folder as it is named in the output folder."""
+        if not filename or self.folder is None or self.folder.path is None:
+            return str(filename or "a file")
+        try:
+            return str(self.out / Path(filename).relative_to(self.folder.path))
+        except ValueError:
+            return str(filename)
 
     def _finish(self, result, figures: bool) -> list[Path]:
         args, folder = self.args, self.folder
