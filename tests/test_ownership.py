@@ -398,8 +398,11 @@ def test_export_ssp_on_a_full_disk_keeps_the_old_archive(built_fmus, tmp_path, m
     assert path.read_bytes() == before and os.listdir(tmp_path) == ["paper.ssp"]
 
 
+@pytest.mark.parametrize(
+    "command, rows, size", [("run", 1001, "1.3 MB"), ("adaptive", 101, "131 KB")]
+)
 def test_no_room_for_the_results_is_refused_before_the_first_step(
-    built_fmus, tmp_path, capsys, monkeypatch
+    built_fmus, tmp_path, capsys, monkeypatch, command, rows, size
 ):
     """A full disk was found after 11.5 s of stepping, with no path; now before the first step."""
     import shutil
@@ -410,11 +413,11 @@ def test_no_room_for_the_results_is_refused_before_the_first_step(
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 20000, 20000))
     args = ["--fmu-dir", _fmu_dir(built_fmus), "--no-figures", "--output", str(tmp_path / "o")]
-    status = main(["run", *args, "--stop-time", "1"])
+    status = main([command, *args, "--stop-time", "1"])
     err = capsys.readouterr().err
     assert status == 2, err
     assert err == (
-        f"robocosim: error: the results (1001 rows) need about 1.3 MB in '{tmp_path / 'o'}', "
+        f"robocosim: error: the results ({rows} rows) need about {size} in '{tmp_path / 'o'}', "
         f"but its file system has 20 KB free; free some space or choose another place\n"
     )
     assert _hidden(tmp_path) == [] and not (tmp_path / "o").exists()

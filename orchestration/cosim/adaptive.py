@@ -264,6 +264,9 @@ def cosimulate_adaptive(
 def _run(resolved, plan: AdaptivePlan, sch, order, progress, control) -> CoSimResult:
     """Open a session, run :class:`StepDoubling`; the result or CoSimError."""
     meta = _metadata(resolved, plan, sch, order)
+    if control is not None and control.check_output is not None:  # at least one row a max step
+        fewest = math.ceil((plan.stop - plan.start) / plan.max_step) + 1
+        control.check_output(fewest, len(plan.columns))
     session = Session(
         resolved, plan.read_names, float(plan.start), plan.stop_time, not plan.all_real
     )
