@@ -7,6 +7,7 @@
         ``OutputError``: an output folder that cannot be used
             ``NoRoom``: less free space than an output needs
         ``FormatUnavailable``: an output format whose package is not installed
+    ``OutputMoved`` (also a ``RuntimeError``): complete results kept beside their target
     ``BuildError`` (also a ``RuntimeError``): an FMU could not be built
     ``CoSimError`` (also a ``RuntimeError``): a run that stopped early, with what it recorded
     ``FmuCallError`` (also a ``RuntimeError``): an FMI call returned Discard, Error or Fatal

@@ -369,6 +369,25 @@ def test_build_never_rebuilds_a_foreign_fmu_or_one_of_another_version(tmp_path):
     assert os.listdir(d) == ["CooperativeController.fmu"] and plant
 
 
+def test_build_never_rebuilds_an_fmu_changed_since_it_built_it(tmp_path):
+    """Listed in the folder's marker, but its bytes are no longer those robocosim wrote."""
+    import hashlib
+
+    from orchestration.paper.fmus import ensure_fmus, record_files
+
+    (tmp_path / "RobotPlant.fmu").write_bytes(b"as built")
+    entry = {"fmi_version": 2, "sources": "x", "sha256": hashlib.sha256(b"as built").hexdigest()}
+    record_files(tmp_path, ["RobotPlant.fmu"], {"RobotPlant.fmu": entry})
+    (tmp_path / "RobotPlant.fmu").write_bytes(b"the user's own")
+    with pytest.raises(FmuFileError) as refused:
+        ensure_fmus(tmp_path)
+    assert str(refused.value) == (
+        f"{tmp_path / 'RobotPlant.fmu'} was changed since robocosim built it there and is not "
+        f"rebuilt; remove it or choose another folder"
+    )
+    assert (tmp_path / "RobotPlant.fmu").read_bytes() == b"the user's own"
+
+
 def test_a_failed_fmu_write_keeps_the_old_fmu(tmp_path, monkeypatch):
     from orchestration import durable
 
@@ -510,3 +529,14 @@ def test_a_failure_to_write_the_results_names_the_folder(built_fmus, tmp_path, c
         f"device ({out / 'results.csv'}); nothing was kept"
     )
     assert os.listdir(tmp_path) == []
+
+
+def test_a_marker_naming_files_outside_its_folder_removes_nothing_there(tmp_path):
+    (tmp_path / "victim.txt").write_text("keep")
+    target = _write_run(tmp_path / "o", text="old")
+    marker = json.loads((target / MARKER).read_text())
+    marker["files"] += ["../victim.txt", str(tmp_path / "victim.txt")]
+    (target / MARKER).write_text(json.dumps(marker))
+    _write_run(target)
+    assert (tmp_path / "victim.txt").read_text() == "keep"
+    assert (target / "results.csv").read_text() == "new"

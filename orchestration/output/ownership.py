@@ -267,17 +267,26 @@ def _free_name(path: Path, tag: str) -> Path:
     return candidate
 
 
+def _inside(names) -> list[str]:
+    """The relative names of a marker's list that stay inside its folder (no '..', not absolute)."""
+    return [
+        n
+        for n in names or ()
+        if isinstance(n, str) and n and not Path(n).is_absolute() and ".." not in Path(n).parts
+    ]
+
+
 def remove_owned(folder: Path, shown: Path) -> None:
     """Remove what ``folder``'s marker lists, the marker, and the folder if then empty. If
     something else is left (written by someone else), the folder is renamed to a visible
     sibling of ``shown`` and a note names it."""
     marker = read_marker(folder) or {}
-    for name in marker.get("files") or ():
+    for name in _inside(marker.get("files")):
         with contextlib.suppress(OSError):
             (folder / name).unlink()
-    for name in marker.get("trees") or ():
+    for name in _inside(marker.get("trees")):
         shutil.rmtree(folder / name, ignore_errors=True)
-    for name in sorted(marker.get("folders") or (), key=lambda d: -d.count("/")):
+    for name in sorted(_inside(marker.get("folders")), key=lambda d: -d.count("/")):
         with contextlib.suppress(OSError):
             (folder / name).rmdir()
     with contextlib.suppress(OSError):

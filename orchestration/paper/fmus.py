@@ -229,8 +229,21 @@ def check_rebuildable(out_dir: str | Path, names, fmi_version: int) -> None:
             continue
         entry = built.get(path.name)
         if entry is not None and entry.get("fmi_version") == fmi_version:
-            continue
+            if entry.get("sha256") in (None, _sha256(path)):
+                continue
+            raise FmuFileError(
+                f"{path} was changed since robocosim built it there and is not rebuilt; "
+                f"remove it or choose another folder"
+            )
         raise FmuFileError(_not_rebuilt(path, fmi_version, entry))
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def _not_rebuilt(path: Path, fmi_version: int, entry: dict | None) -> str:
@@ -286,6 +299,10 @@ def build_fmus(
         with tempfile.TemporaryDirectory(prefix="robocosim_build_") as tmp:
             raw = pythonfmu_build(src.script, src.packages, Path(tmp))
             built[name] = _finish(raw, out / f"{name}.fmu", name, src, fmi_version)
-        entry = {"fmi_version": fmi_version, "sources": _source_fingerprint(src, fmi_version)}
+        entry = {
+            "fmi_version": fmi_version,
+            "sources": _source_fingerprint(src, fmi_version),
+            "sha256": _sha256(built[name]),
+        }
         record_files(out, [f"{name}.fmu"], {f"{name}.fmu": entry})
     return built
