@@ -540,3 +540,17 @@ def test_a_marker_naming_files_outside_its_folder_removes_nothing_there(tmp_path
     _write_run(target)
     assert (tmp_path / "victim.txt").read_text() == "keep"
     assert (target / "results.csv").read_text() == "new"
+
+
+def test_export_ssp_on_a_full_disk_says_which_file(built_fmus, tmp_path, monkeypatch, capsys):
+    from orchestration.cli.main import main
+
+    out = tmp_path / "paper.ssp"
+    out.write_bytes(b"old archive")
+    monkeypatch.setattr(zipfile.ZipFile, "write", _full_disk)
+    assert main(["export-ssp", str(out), "--fmu-dir", _fmu_dir(built_fmus)]) == 1
+    assert capsys.readouterr().err == (
+        f"robocosim: run failed: {out} could not be written (No space left on device); an "
+        f"existing paper.ssp is as it was\n"
+    )
+    assert out.read_bytes() == b"old archive" and os.listdir(tmp_path) == ["paper.ssp"]

@@ -53,7 +53,13 @@ def cmd_build(args: argparse.Namespace) -> int:
 
     control = RunControl(timeout=args.timeout, grace=GRACE_S, on_hang=abandon)
     with control:
-        _build(out, versions, control, built)
+        try:
+            _build(out, versions, control, built)
+        except OSError as exc:  # a full disk, say: every file written is whole
+            raise RuntimeError(
+                f"{exc.filename or out} could not be written ({exc.strerror or exc}); built "
+                f"{len(built)} FMU(s), every other file is as it was"
+            ) from None
     if control.reason is not None:
         print(f"robocosim: {_stopped(control, built)}", file=sys.stderr)
         return control.exit_status

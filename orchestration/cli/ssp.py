@@ -35,7 +35,13 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     control = RunControl(timeout=args.timeout, on_hang=lambda ctl: _stopped(ctl, path))
     with control:  # the archive is written whole or not at all: a stop keeps any old file
         system = system_of(args)
-        out = None if control.reason else export_ssp(system, path, path.stem)
+        try:
+            out = None if control.reason else export_ssp(system, path, path.stem)
+        except OSError as exc:  # a full disk, say
+            raise RuntimeError(
+                f"{path} could not be written ({exc.strerror or exc}); an existing {path.name} "
+                f"is as it was"
+            ) from None
     if control.reason is not None:
         _stopped(control, path if out is None else None)
         return control.exit_status
