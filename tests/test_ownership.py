@@ -375,17 +375,18 @@ def test_build_never_rebuilds_an_fmu_changed_since_it_built_it(tmp_path):
 
     from orchestration.paper.fmus import ensure_fmus, record_files
 
-    (tmp_path / "RobotPlant.fmu").write_bytes(b"as built")
-    entry = {"fmi_version": 2, "sources": "x", "sha256": hashlib.sha256(b"as built").hexdigest()}
+    built = _fake_fmu(tmp_path / "RobotPlant.fmu", "2.0")
+    entry = {"fmi_version": 2, "sources": "x", "sha256": hashlib.sha256(built).hexdigest()}
     record_files(tmp_path, ["RobotPlant.fmu"], {"RobotPlant.fmu": entry})
-    (tmp_path / "RobotPlant.fmu").write_bytes(b"the user's own")
+    (tmp_path / "RobotPlant.fmu").unlink()
+    mine = _fake_fmu(tmp_path / "RobotPlant.fmu", "2.0 ")  # the user's own FMU
     with pytest.raises(FmuFileError) as refused:
         ensure_fmus(tmp_path)
     assert str(refused.value) == (
         f"{tmp_path / 'RobotPlant.fmu'} was changed since robocosim built it there and is not "
         f"rebuilt; remove it or choose another folder"
     )
-    assert (tmp_path / "RobotPlant.fmu").read_bytes() == b"the user's own"
+    assert (tmp_path / "RobotPlant.fmu").read_bytes() == mine
 
 
 def test_a_failed_fmu_write_keeps_the_old_fmu(tmp_path, monkeypatch):

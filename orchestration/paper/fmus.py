@@ -229,7 +229,8 @@ def check_rebuildable(out_dir: str | Path, names, fmi_version: int) -> None:
             continue
         entry = built.get(path.name)
         if entry is not None and entry.get("fmi_version") == fmi_version:
-            if entry.get("sha256") in (None, _sha256(path)):
+            # its own bytes, or damaged (no model description): robocosim's to rebuild
+            if entry.get("sha256") in (None, _sha256(path)) or _declared_version(path) is None:
                 continue
             raise FmuFileError(
                 f"{path} was changed since robocosim built it there and is not rebuilt; "
