@@ -555,3 +555,26 @@ def test_export_ssp_on_a_full_disk_says_which_file(built_fmus, tmp_path, monkeyp
         f"existing paper.ssp is as it was\n"
     )
     assert out.read_bytes() == b"old archive" and os.listdir(tmp_path) == ["paper.ssp"]
+
+
+def test_a_study_without_room_for_its_cache_is_refused_before_its_runs(
+    built_fmus, tmp_path, capsys, monkeypatch
+):
+    import shutil
+    from collections import namedtuple
+
+    from orchestration.cli.main import main
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 20000, 20000))
+    out = tmp_path / "s"
+    argv = ["study", "--fmu-dir", _fmu_dir(built_fmus), "--output", str(out), "--steps", "0.001"]
+    status = main([*argv, "--stop-time", "0.01", "--reference", "finest", "--no-report"])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert err.startswith("robocosim: error: the cache files of the study's 4 runs need about ")
+    assert err.endswith(
+        f" in '{out}', but its file system has 20 KB free; free some space or choose another "
+        f"place\n"
+    )
+    assert not (out / "cache").exists()

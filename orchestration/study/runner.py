@@ -761,10 +761,28 @@ def run_study(
     return result
 
 
+def _check_room(cfg: StudyConfig, out: Path) -> None:
+    """Refuse a study whose cache (each run's signals at PLOT_ROWS rows, the least it keeps)
+    would not fit in the free space of its folder, before the first run."""
+    from orchestration.durable import check_free_space
+
+    runs = len(cfg.resolved_steps) * len(cfg.schemes) * len(cfg.extrapolations)
+    runs *= len(cfg.param_sets())
+    names = cfg.metrics.plot_signals
+    if names is None:
+        r0 = cfg.build_system(cfg.param_sets()[0]).resolve()
+        columns = sum(len(info.outputs()) for info in r0.infos.values())
+    else:
+        columns = len(names)
+    need = runs * (PLOT_ROWS + 1) * (columns + 1) * 8
+    check_free_space(out, need, f"the cache files of the study's {runs} runs")
+
+
 def _run_study_in(cfg, out: Path, stream, limit, report, show_progress) -> StudyResult:
     """:func:`run_study` in its locked folder ``out``."""
     stream = sys.stderr if stream is None else stream
     wall = time.perf_counter()
+    _check_room(cfg, out)
     cache = Cache(out / "cache", lambda text: print(text, file=stream, flush=True))
     # the resolved configuration first: an interrupted study can be continued from it
     (out / "config.json").write_text(json.dumps(_jsonable(cfg.to_dict()), indent=2) + "\n")
