@@ -31,6 +31,7 @@ __all__ = [
     "result_units",
     "measurements",
     "signals_from_rows",
+    "Stopped",
 ]
 
 
@@ -111,12 +112,40 @@ def check_fits(scenario: Scenario, output_interval: float) -> None:
     )
 
 
+class Stopped(Exception):
+    """The run was asked to stop (``stop()`` returned a reason); ``t`` is where it was, s."""
+
+    def __init__(self, reason: str, t: float) -> None:
+        super().__init__(reason)
+        self.reason, self.t = reason, t
+
+
+def _stoppable(rhs, stop):
+    """``rhs`` that raises :class:`Stopped` once ``stop()`` gives a reason (None: go on)."""
+
+    def checked(t, y):
+        reason = stop()
+        if reason is not None:
+            raise Stopped(reason, float(t))
+        return rhs(t, y)
+
+    return checked
+
+
+def _default_atol(n: int) -> np.ndarray:
+    """1e-10 rad for the joint angles, 1e-8 for the rest (rad/s, the weights)."""
+    atol = np.full(n, 1e-8)
+    atol[:3] = 1e-10
+    return atol
+
+
 def run_monolithic(
     scenario: Scenario,
     output_interval: float = 0.01,
     rtol: float = 1e-8,
     atol: float | None = None,
     method: str = "LSODA",
+    stop=None,
 ) -> MonolithicResult:
     """Integrate the closed loop of ``scenario`` from 0 to its stop time.
 
@@ -130,6 +159,10 @@ def run_monolithic(
         Tolerances of ``solve_ivp`` (default atol: 1e-10 rad, 1e-8 rad/s, 1e-8 for the weights).
     method : str
         A stiff ``solve_ivp`` method ("LSODA", "Radau" or "BDF").
+    stop : callable, optional
+        Asked before every evaluation of the right-hand side: a reason (str) ends the run with
+        :class:`Stopped`, None goes on (a signal or a timeout, see
+        :class:`orchestration.cosim.control.RunControl`).
     """
     m = models()
     plant = m.RobotPlant(scenario.plant)
@@ -141,12 +174,10 @@ def run_monolithic(
         t_eval = np.append(t_eval, T)
     t_eval[-1] = min(t_eval[-1], T)
     y0 = np.array(list(plant.initial_state()) + list(controller.initial_state()))
-    if atol is None:
-        atol_v = np.full(y0.size, 1e-8)
-        atol_v[:3] = 1e-10
-    else:
-        atol_v = atol
+    atol_v = _default_atol(y0.size) if atol is None else atol
     rhs = closed_loop_rhs(plant, controller)
+    if stop is not None:
+        rhs = _stoppable(rhs, stop)
     wall = time.perf_counter()
     sol = solve_ivp(rhs, (0.0, T), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol_v)
     wall = time.perf_counter() - wall
