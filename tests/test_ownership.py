@@ -78,7 +78,7 @@ def test_a_users_folder_is_refused_before_any_work_and_kept(built_fmus, tmp_path
     )
     assert r.returncode == 2, r.stderr
     assert r.stderr == (
-        f"robocosim: error: --output 'out/thesis' holds {named}, which robocosim did not write; "
+        f"robocosim run: error: --output 'out/thesis' holds {named}, which robocosim did not write; "
         f"choose another --output (or empty it)\n"
     )
     assert "co-simulation" not in r.stdout  # before the system is loaded
@@ -296,7 +296,7 @@ def test_a_study_into_a_users_folder_is_refused(built_fmus, tmp_path, planted):
     r = _study(_fmu_dir(built_fmus), "s", tmp_path)
     assert r.returncode == 2, r.stderr
     assert r.stderr == (
-        f"robocosim: error: --output 's' holds {planted}, which robocosim did not write; "
+        f"robocosim study: error: --output 's' holds {planted}, which robocosim did not write; "
         f"choose another --output (or empty it)\n"
     )
     assert f.read_text() == "mine" and r.stdout == ""
@@ -307,7 +307,7 @@ def test_a_study_into_a_run_folder_is_refused(built_fmus, tmp_path):
     r = _study(_fmu_dir(built_fmus), "s", tmp_path)
     assert r.returncode == 2
     assert r.stderr == (
-        "robocosim: error: 's' is robocosim's run output, not study output; choose another folder\n"
+        "robocosim study: error: 's' is robocosim's run output, not study output; choose another folder\n"
     )
 
 
@@ -319,7 +319,7 @@ def test_two_studies_into_one_folder_cannot_both_write(built_fmus, tmp_path):
         r = _study(fmu_dir, "s", tmp_path)
     assert r.returncode == 2, r.stderr
     assert r.stderr == (
-        f"robocosim: error: --output 's' is being written by process {os.getpid()}; wait for "
+        f"robocosim study: error: --output 's' is being written by process {os.getpid()}; wait for "
         f"it or choose another --output\n"
     )
     first = _study(fmu_dir, "s", tmp_path)
@@ -437,7 +437,7 @@ def test_no_room_for_the_results_is_refused_before_the_first_step(
     err = capsys.readouterr().err
     assert status == 2, err
     assert err == (
-        f"robocosim: error: the results ({rows} rows) need about {size} in '{tmp_path / 'o'}', "
+        f"robocosim {command}: error: the results ({rows} rows) need about {size} in '{tmp_path / 'o'}', "
         f"but its file system has 20 KB free; free some space or choose another place\n"
     )
     assert _hidden(tmp_path) == [] and not (tmp_path / "o").exists()
@@ -476,7 +476,7 @@ def test_build_timeout_stops_between_fmus(tmp_path, monkeypatch, capsys):
     from orchestration.cli.main import main
     from orchestration.paper import fmus
 
-    def slow_build(out_dir, names, fmi_version=2):
+    def slow_build(out_dir, names, fmi_version=2, pure_python=False, note=None):
         time.sleep(0.3)
         Path(out_dir).mkdir(exist_ok=True)
         (Path(out_dir) / f"{names[0]}.fmu").write_bytes(b"built")
@@ -572,7 +572,9 @@ def test_a_study_without_room_for_its_cache_is_refused_before_its_runs(
     status = main([*argv, "--stop-time", "0.01", "--reference", "finest", "--no-report"])
     err = capsys.readouterr().err
     assert status == 2, err
-    assert err.startswith("robocosim: error: the cache files of the study's 4 runs need about ")
+    assert err.startswith(
+        "robocosim study: error: the cache files of the study's 4 runs need about "
+    )
     assert err.endswith(
         f" in '{out}', but its file system has 20 KB free; free some space or choose another "
         f"place\n"
