@@ -227,7 +227,8 @@ def test_a_signal_during_a_run_with_figures_keeps_every_output_and_no_helper(bui
     meta = _meta(out)
     rows = _rows(out)
     assert 1 < rows == meta["rows"] < 60001
-    write_csv(read_results(out), tmp_path / "again.csv")  # what the parent would have written
+    # what the parent would have written
+    write_csv(read_results(out), tmp_path / "again.csv", units=meta["units"])
     assert (tmp_path / "again.csv").read_bytes() == (out / "results.csv").read_bytes()
     assert len(list((out / "figures").glob("*.png"))) == 9
     assert _processes_with(str(out)) == []
