@@ -164,6 +164,45 @@ class ControllerParameters(ParameterSet):
     SPECS = CONTROLLER_SPECS
     OWNER = "controller"
 
+    # the values, for type checkers: one attribute per declaration in SPECS, of its kind (tested)
+    d1: float
+    l1: float
+    l2: float
+    l3: float
+    d5: float
+    z_nom: float
+    Ke_nom: float
+    path_cx: float
+    path_cy: float
+    path_radius: float
+    path_theta0: float
+    path_duration: float
+    path_v_max: float
+    F_max: float
+    force_ramp_time: float
+    K_Dtau1: float
+    K_Dtau2: float
+    K_Dn: float
+    Lambda_tau1: float
+    Lambda_tau2: float
+    Lambda_n: float
+    k_tau1: float
+    k_tau2: float
+    k_n: float
+    K_tau: float
+    K_n: float
+    eps_robust_tau: float
+    eps_robust_n: float
+    Gamma_tau1: float
+    Gamma_tau2: float
+    Gamma_n: float
+    w_delta: float
+    n_hidden: int
+    network_seed: int
+    input_weight_range: float
+    sigmoid_slope: float
+    velocity_inputs: int
+
     def _check_consistency(self) -> None:
         ta = self.ramp_time
         if not 0.0 < ta <= 0.5 * self.path_duration:

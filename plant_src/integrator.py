@@ -198,7 +198,9 @@ class RosenbrockIntegrator:
         self.tolerance = tol if self.method.e is not None else 0.0
         # weights of the scaled error norm max(|e_q|, |e_v|/100)/tol, folded into the error weights
         self._err_weights = (
-            None if not self.tolerance else tuple(w / self.tolerance for w in self.method.e)
+            None
+            if not self.tolerance or self.method.e is None
+            else tuple(w / self.tolerance for w in self.method.e)
         )
         if self.method.stages == 4:
             m = self.method

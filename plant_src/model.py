@@ -177,6 +177,47 @@ class PlantParameters(ParameterSet):
     SPECS = PLANT_SPECS
     OWNER = "plant"
 
+    # the values, for type checkers: one attribute per declaration in SPECS, of its kind (tested)
+    d1: float
+    l1: float
+    l2: float
+    l3: float
+    d5: float
+    I1: float
+    m2: float
+    lc2: float
+    I2: float
+    m3: float
+    lc3: float
+    I3: float
+    g: float
+    b1: float
+    b2: float
+    b3: float
+    fc1: float
+    fc2: float
+    fc3: float
+    eps_q: float
+    z0: float
+    Ke: float
+    mu: float
+    eps_v: float
+    defect_depth: float
+    defect_x: float
+    defect_edge_width: float
+    defect_edge_shape: int
+    disturbance_amplitude: float
+    disturbance_frequency: float
+    q1_0: float
+    q2_0: float
+    q3_0: float
+    dq1_0: float
+    dq2_0: float
+    dq3_0: float
+    max_internal_step: float
+    internal_tolerance: float
+    integrator_method: int
+
     def _check_consistency(self) -> None:
         if self.lc2 > self.l2:
             raise ParameterError(
@@ -248,7 +289,8 @@ OUTPUT_PORTS = (
 _new_outputs = tuple.__new__  # builds a PlantOutputs from a tuple without argument parsing
 
 #: Plant outputs (what sensors measure), SI units: one field per port of OUTPUT_PORTS, in order
-PlantOutputs = NamedTuple("PlantOutputs", [(p.name, float) for p in OUTPUT_PORTS])
+# the fields come from OUTPUT_PORTS (declared once), which mypy cannot follow
+PlantOutputs = NamedTuple("PlantOutputs", [(p.name, float) for p in OUTPUT_PORTS])  # type: ignore[misc]
 PlantOutputs.__doc__ = "Plant outputs (what sensors measure), SI units: the fields of OUTPUT_PORTS."
 
 OUTPUT_NAMES = PlantOutputs._fields
@@ -434,7 +476,6 @@ class RobotPlant:
         jy1, jy2, jy3 = r * c1, -A * s1, -B * s1
         vx = jx1 * w1 + jx2 * w2 + jx3 * w3
         vy = jy1 * w1 + jy2 * w2 + jy3 * w3
-        Cz * w2 + Dz * w3
         # inertia
         m11 = a1 + a2 * c2 * c2 + a3 * c23 * c23 + 2.0 * (a4 * c2 * c23 + a5 * c2 + a6 * c23)
         a4c3 = a4 * c3

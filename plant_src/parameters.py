@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Self
 
 __all__ = ["Parameter", "ParameterSet", "ParameterError", "Port"]
 
@@ -161,7 +161,7 @@ class ParameterSet:
     def as_dict(self) -> dict[str, float | int]:
         return {p.name: getattr(self, p.name) for p in self.SPECS}
 
-    def replace(self, **changes: Any) -> "ParameterSet":
+    def replace(self, **changes: Any) -> Self:
         values = self.as_dict()
         values.update(changes)
         return type(self)(values)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from controller_src.parameters import ControllerParameters
 from plant_src import (
     ROS2,
     ROS34PW2,
@@ -326,3 +327,13 @@ def test_unrolled_four_stage_step_equals_the_generic_one():
             yb = b.advance(x, 2.0, 2.01, u, du, (30.0, -20.0, 5.0))
             np.testing.assert_allclose(ya, yb, rtol=1e-10, atol=1e-12)  # sums associate differently
             assert a.steps_taken == b.steps_taken
+
+
+@pytest.mark.parametrize("cls", [PlantParameters, ControllerParameters])
+def test_parameter_annotations_are_the_declarations(cls):
+    # the class annotations tell mypy the attributes ParameterSet sets from SPECS: the same names,
+    # in the same order, each of its declared kind (an added parameter without one fails here)
+    declared = [(p.name, p.kind.__name__) for p in cls.SPECS]
+    assert list(cls.__annotations__.items()) == declared
+    values = cls()
+    assert all(type(getattr(values, name)).__name__ == kind for name, kind in declared)
