@@ -9,6 +9,7 @@ import argparse
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from orchestration.cli.common import check_positive, flags
 from orchestration.cosim.control import RunControl
@@ -85,13 +86,14 @@ def _build(out: Path, versions, control: RunControl, built: list[Path], pure_pyt
     ``pure_python``: their models uncompiled."""
     from orchestration.paper.fmus import FMU_NAMES, build_fmus, fmu_folder
 
-    options = {"pure_python": pure_python, "note": print}
+    options: dict[str, Any] = {"pure_python": pure_python, "note": print}
     for version in versions:  # FMI 3.0 FMUs beside the FMI 2.0 ones, in <dir>/fmi3/
         for name in FMU_NAMES:
             if control.reason is not None:
                 return
-            path = build_fmus(fmu_folder(out, version), [name], fmi_version=version, **options)
-            path = path[name]
+            path = build_fmus(fmu_folder(out, version), [name], fmi_version=version, **options)[
+                name
+            ]
             options["note"] = None  # the one line on a missing compiler, once
             built.append(path)
             print(f"built {path} ({path.stat().st_size // 1024} KiB)", flush=True)

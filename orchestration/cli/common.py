@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
@@ -27,6 +28,9 @@ __all__ = [
 
 class Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (``robocosim run: error: ...``), status 2."""
+
+    #: the top-level parser's subcommands, by name (set by cli.main)
+    subcommands: Mapping[str, Parser]
 
     def error(self, message: str):
         print(f"{self.prog}: error: {message}", file=sys.stderr)
@@ -158,7 +162,7 @@ def parse_sets(items: list[str]) -> dict[str, str]:
 
 def parse_rates(items: list[str]) -> dict[str, int]:
     """``--rate`` items as {"instance": k}."""
-    out = {}
+    out: dict[str, int] = {}
     for item in items:
         name, sep, value = item.partition("=")
         try:

@@ -85,7 +85,9 @@ def _check_size(args: argparse.Namespace, scenario, out: Path) -> None:
 
     rows = row_count(scenario.stop_time, args.output_interval) + 1  # and the stop time
     per_value = 25 if args.format == "csv" else 8
-    check_free_space(out, rows * len(result_dtype()) * per_value, f"the results ({rows} rows)")
+    check_free_space(
+        out, rows * len(result_dtype().names or ()) * per_value, f"the results ({rows} rows)"
+    )
 
 
 def _controlled(

@@ -92,7 +92,7 @@ def _figures(signals, out_dir: Path, metadata: dict, fmt: str, table, painters) 
     )
 
 
-def _size(n: int) -> str:
+def _size(n: float) -> str:
     """Bytes in B, kB, MB or GB (powers of 1000)."""
     if n < 1000:
         return f"{n} B"

@@ -86,7 +86,7 @@ def extrapolation_plan(resolved: ResolvedSystem, default) -> ExtrapolationPlan:
     edges: dict[str, set[str]] = {}
     for si, _, ti, _ in resolved.connections:
         edges.setdefault(si, set()).add(ti)
-    plan, held = ExtrapolationPlan(), []
+    plan, held = ExtrapolationPlan(), list[str]()
     for si, sv, ti, tv in resolved.connections:
         if resolved.infos[ti].variables[tv].type != "Real":
             plan.orders[(ti, tv)] = 0  # the run's default extrapolates Real connections only

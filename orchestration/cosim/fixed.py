@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 from operator import itemgetter
-from typing import Sequence
+from typing import Any, Sequence
 
 from orchestration.cosim.extrapolation import ExtrapolationPlan
 from orchestration.cosim.grid import TimeGrid
@@ -141,6 +141,10 @@ def _picker(index: dict[str, int], refs):
 class SingleRate(FixedStep):
     """Every instance steps every base step; all Real (the fast path: the loop keeps everything
     in local variables, rows are copied from the readers' buffers)."""
+
+    recorder: BufferRecorder
+    #: per instance: name, column, step, read, and writer and pick (both None: no inputs)
+    steps_plan: list[tuple[str, int, Any, Any, Any, Any]]
 
     def make_recorder(self) -> BufferRecorder:
         return BufferRecorder(self.recording, [], self.plan.decimation, self.plan.grid.steps)

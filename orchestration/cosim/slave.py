@@ -65,6 +65,10 @@ class Slave(Protocol):
     def unzip_dir(self) -> str | None:
         """A folder of the instance's own (the unzipped FMU) a watchdog must remove, or None."""
 
+    @property
+    def compiled(self) -> bool | None:
+        """Whether it runs compiled models: None if its FMU carries none (the run's metadata)."""
+
     def __enter__(self) -> Slave:
         """Instantiate, set up the experiment, set the parameters' values; returns itself."""
 

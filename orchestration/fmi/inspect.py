@@ -105,7 +105,7 @@ def _check_members(z, name: str) -> None:
         )
 
 
-def _size(n: int) -> str:
+def _size(n: float) -> str:
     """Bytes in binary units: "3 GiB", "512 MiB"."""
     for unit in ("B", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":

@@ -73,7 +73,7 @@ PYTHON: dict[str, Callable[[Any], Any]] = {
 def python_value(typ: str | None, value: Any) -> Any:
     """A value (already checked, see :func:`check_value`) as the FMU is given it (see
     :data:`PYTHON`); a value of an unknown type (None) stays as it is."""
-    convert = PYTHON.get(typ)
+    convert = None if typ is None else PYTHON.get(typ)
     return value if convert is None else convert(value)
 
 

@@ -106,7 +106,7 @@ def remove_stale(root: str | Path | None = None) -> list[Path]:
     """Remove the unzip folders in ``root`` (default: the temporary folder) whose owning process
     has ended, each named in one line on stderr; the folders removed."""
     root = Path(root or tempfile.gettempdir())
-    removed = []
+    removed: list[Path] = []
     try:
         entries = [e for e in os.scandir(root) if e.name.startswith(PREFIX)]
     except OSError:

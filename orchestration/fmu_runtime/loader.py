@@ -43,7 +43,7 @@ PURE_PYTHON_ENV = "ROBOCOSIM_PURE_PYTHON"
 PLAIN_PYTHON = "running the plain Python"
 #: compiled code by the SHA-256 of its source: a module that several FMUs carry (plant_src in both
 #: paper FMUs, pythonfmu in every one) or that an FMU loaded again is compiled once per process
-_CODE = {}
+_CODE: dict[bytes, types.CodeType] = {}
 
 
 def resource_path(uri):

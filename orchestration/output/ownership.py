@@ -414,6 +414,8 @@ class OutputFolder:
             self.record()
             return self.target
         new, self.path = self.path, None
+        if new is None:
+            raise RuntimeError(f"the output folder {self.target} was committed already")
         _write_marker(new, dict(self._owner("complete"), **_manifest(new, self.trees)))
         while True:
             self._check_again(new)

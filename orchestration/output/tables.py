@@ -33,7 +33,7 @@ def _write_float_rows(f, data: np.ndarray) -> None:
     try:
         import orjson
     except ImportError:
-        orjson = None
+        orjson = None  # type: ignore[assignment]  # optional: the repr path below
     for i in range(0, len(data), _CHUNK):
         block = np.ascontiguousarray(data[i : i + _CHUNK])
         if orjson is None or not np.isfinite(block).all():
@@ -58,6 +58,14 @@ def _strip_unit(column: str) -> str:
     return name if sep and unit.endswith("]") and name else column
 
 
+def _names(signals: np.ndarray) -> tuple[str, ...]:
+    """The field names of the structured array ``signals``."""
+    names = signals.dtype.names
+    if names is None:
+        raise TypeError("signals must be a structured array (one field per column)")
+    return names
+
+
 def write_csv(signals: np.ndarray, path: Path, units: dict[str, str] | None = None) -> Path:
     """``signals`` as CSV, each column in its field's type: floats in their shortest round-trip
     digits (``repr``'s), integers as integers, booleans as 0/1, strings quoted (the csv module's
@@ -65,7 +73,7 @@ def write_csv(signals: np.ndarray, path: Path, units: dict[str, str] | None = No
     its unit from ``units`` (:func:`header`)."""
     import csv
 
-    names = signals.dtype.names
+    names = _names(signals)
     if all(signals.dtype[n].kind == "f" for n in names):
         data = (
             np.column_stack([signals[n].astype(np.float64) for n in names])
@@ -139,7 +147,7 @@ class CsvStream:
         data = block.tobytes()
         self.sums.append(zlib.crc32(data))
         self.sent += len(block)
-        return self.worker.send(data)
+        return self.worker is not None and self.worker.send(data)
 
     def finish(
         self, signals: np.ndarray, path: Path, units: dict[str, str] | None = None
@@ -148,17 +156,20 @@ class CsvStream:
         is complete, else None (nothing streamed, or it, or its header of ``units``, does not
         match)."""
         if self.worker is None or self.sent == 0 or path != self.path:
-            return self.close()
-        names = signals.dtype.names
+            self.close()
+            return None
+        names = _names(signals)
         if header(names, units) != header(names, self.units):
-            return self.close()
+            self.close()
+            return None
         ok = signals.dtype.names == self.names and _all_f8(signals) and len(signals) >= self.sent
         ok = ok and all(
             zlib.crc32(signals[i * _CHUNK : (i + 1) * _CHUNK].tobytes()) == crc
             for i, crc in enumerate(self.sums)
         )
         if not ok:
-            return self.close()
+            self.close()
+            return None
         rest = signals[self.sent :]
         sent = not len(rest) or self.worker.send(rest.tobytes())
         report = self.worker.wait()
@@ -177,6 +188,7 @@ def _all_f8(rows: np.ndarray) -> bool:
     dt = rows.dtype
     return (
         dt.names is not None
+        and dt.fields is not None
         and rows.flags.c_contiguous
         and [(dt.fields[n][0], dt.fields[n][1]) for n in dt.names]
         == [(np.dtype(np.float64), 8 * i) for i in range(len(dt.names))]
@@ -219,13 +231,13 @@ def write_table(
         return write_csv(signals, path, units)
     if fmt == "npz":
         with open(path, "wb") as f:  # np.savez would append .npz to a str name
-            np.savez(f, **{n: signals[n] for n in signals.dtype.names})
+            np.savez(f, **{n: signals[n] for n in _names(signals)})  # type: ignore[arg-type]
         return path
     pa = _require_pyarrow()
     table = pa.table(
         {
             n: signals[n] if signals.dtype[n].kind != "O" else signals[n].tolist()
-            for n in signals.dtype.names
+            for n in _names(signals)
         }
     )
     import pyarrow.parquet as pq

@@ -25,7 +25,7 @@ from typing import Callable
 try:
     import fcntl
 except ImportError:  # not on Windows, where no worker is forked
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]  # absent module, tested before each use
 
 __all__ = ["Worker", "forking"]
 
@@ -88,9 +88,12 @@ def _serve(jobs: int, done: int, warm: Callable[[], object] | None, job) -> int:
     try:
         if job is not None:
             job()
-        else:
+        elif payload is not None:
             fn, args, stream = pickle.loads(payload)
-            fn(*args, _messages(jobs)) if stream else fn(*args)
+            if stream:
+                fn(*args, _messages(jobs))
+            else:
+                fn(*args)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
         os.write(done, f"{type(exc).__name__}: {exc}".encode()[:4000] or b"failed")
         return 1

@@ -68,7 +68,7 @@ def signals_from_rows(rows: list[tuple[float, ...]]) -> np.ndarray:
     """Structured result array from rows (time, plant outputs..., controller outputs...)."""
     return (
         np.array(rows, dtype=float)
-        .reshape(-1, len(result_dtype()))
+        .reshape(-1, len(result_dtype().names or ()))
         .view(result_dtype())
         .reshape(-1)
     )
@@ -105,7 +105,7 @@ def check_fits(scenario: Scenario, output_interval: float) -> None:
     states += len(CooperativeController(scenario.controller).initial_state())
     check_recording_fits(
         row_count(scenario.stop_time, output_interval),
-        len(result_dtype()) + states,
+        len(result_dtype().names or ()) + states,
         all_real=False,
         per_value=BYTES_PER_VALUE,
         advice="record fewer rows: a larger --output-interval, or a shorter --stop-time",

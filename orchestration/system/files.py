@@ -69,7 +69,7 @@ def _check(test: Callable[[Any], Any], message: str) -> Callable[[Any, str], Any
     return check
 
 
-def _rule(check: Callable[[Any, str], Any], key: str | None = None) -> dict:
+def _rule(check: Callable[[Any, str], Any] | None, key: str | None = None) -> dict:
     return {"check": check, "key": key}
 
 
@@ -154,7 +154,7 @@ class _SystemEntry:
         return ""
 
 
-def _entry(schema: type, data: Any, origin: str, k: int = 0):
+def _entry(schema: Any, data: Any, origin: str, k: int = 0):
     """``data`` checked against ``schema`` (a dataclass above) and made one of it: a table with
     every required key, no unknown one, and every value passing its field's check."""
     keys = {(f.metadata.get("key") or f.name): f for f in fields(schema)}

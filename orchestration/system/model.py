@@ -75,7 +75,8 @@ class ResolvedSystem:
     def rate_ports(self, instance: str, variable: str) -> list[str]:
         """The input-rate ports of ``instance.variable``: [first derivative, second, ...]."""
         variables = self.infos[instance].variables
-        chain, cur = [], variable
+        chain: list[str] = []
+        cur = variable
         while True:
             nxt = [
                 n for n, v in variables.items() if v.causality == "input" and v.derivative_of == cur

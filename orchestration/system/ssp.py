@@ -80,8 +80,8 @@ def export_ssp(system: System, path: str | Path, name: str = "system") -> Path:
         with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
             xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
             z.writestr("SystemStructure.ssd", xml)
-            for arc, src in sorted(sources.items()):
-                z.write(src, arcname=arc)
+            for arc, fmu in sorted(sources.items()):
+                z.write(fmu, arcname=arc)
     return out
 
 
