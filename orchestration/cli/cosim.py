@@ -10,13 +10,16 @@ import shutil
 import sys
 import warnings
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from orchestration.cli.common import check_positive, system_of
 from orchestration.cli.results import write_results
 from orchestration.cosim.control import RunControl
 from orchestration.output.ownership import OutputFolder, precheck
 from orchestration.output.progress import Progress
+
+if TYPE_CHECKING:
+    from orchestration.output.tables import CsvStream
 
 __all__ = ["prepare", "announce", "all_units", "CosimRun", "report"]
 
@@ -102,7 +105,9 @@ class CosimRun:
         self.out = Path(args.output)
         self.folder: OutputFolder | None = None
         self.painters: list = []  # processes that draw the figures, forked before the run
-        self.stream = None  # the CsvStream that writes results.csv while the run steps
+        self.stream: CsvStream | None = (
+            None  # the CsvStream that writes results.csv while the run steps
+        )
         self.workers: list = []  # every helper process started (the stream's and the painters)
         self.units: dict[str, str] | None = None  # the columns' units, for the streamed header
 
@@ -127,7 +132,7 @@ class CosimRun:
     def _run_in(self, folder: OutputFolder, simulate: Simulate, progress_format: str | None):
         from orchestration.errors import CoSimError
 
-        if self.stream is not None:
+        if self.stream is not None and folder.path is not None:
             self.stream.start(folder.path / "results.csv", self.units)
         control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
         control.check_output = self._check_room
@@ -222,6 +227,8 @@ class CosimRun:
 
     def _finish(self, result, figures: bool) -> list[Path]:
         args, folder = self.args, self.folder
+        if folder is None or folder.path is None:
+            raise RuntimeError(f"{self.out}: the run's output folder is not open")
         meta = dict(result.metadata, title=self.title)
         extra = self.split(meta) if self.split is not None else []
         written = write_results(
@@ -235,8 +242,8 @@ class CosimRun:
             painters=self._take_painters(),
             stream=self._take_stream(),
         )
-        written += [write(folder.path) for write in extra]
         new = folder.path
+        written += [write(new) for write in extra]
         folder.commit()
         return [self.out / p.relative_to(new) for p in written]
 
@@ -258,7 +265,8 @@ class CosimRun:
                 print(f"robocosim: {exc}", file=sys.stderr, flush=True)
         for d in ctl.unzip_dirs():
             shutil.rmtree(d, ignore_errors=True)
-        self.folder.release()
+        if self.folder is not None:
+            self.folder.release()
         print(
             f"robocosim: {ctl.reason}, but an FMU call did not return within "
             f"{ctl.grace:g} s: ended; kept {len(partial.signals) if partial else 0} rows "
@@ -270,7 +278,8 @@ class CosimRun:
     def _abandon(self, ctl: RunControl) -> None:  # a second signal while the results are written
         for w in self.workers:  # nothing writes into the folder once it is removed
             w.kill()
-        self.folder.release()
+        if self.folder is not None:
+            self.folder.release()
 
 
 def report(out: Path, result, failed, control: RunControl, writing: RunControl) -> int | None:

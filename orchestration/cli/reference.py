@@ -147,6 +147,7 @@ def _monolithic(
         "metrics": metrics,
         "units": result_units(),
     }
+    assert folder.path is not None, "the folder is open until its commit()"
     written = write_results(
         result.signals,
         folder.path,

@@ -42,7 +42,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
                 f"{path} could not be written ({exc.strerror or exc}); an existing {path.name} "
                 f"is as it was"
             ) from None
-    if control.reason is not None:
+    if control.reason is not None or out is None:
         _stopped(control, path if out is None else None)
         return control.exit_status
     print(

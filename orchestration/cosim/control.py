@@ -21,7 +21,12 @@ import select
 import signal
 import threading
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from orchestration.cosim.result import CoSimResult
 
 __all__ = ["RunControl"]
 
@@ -54,10 +59,12 @@ class RunControl:
         self.reason: str | None = None  # why the run is to stop (None: go on)
         self.signum: int | None = None
         self.stopped = threading.Event()  # the run has stopped (set by __exit__)
-        self.partial: Callable[[], object] | None = None  # set by the master: rows so far
+        self.partial: Callable[[], CoSimResult | None] | None = (
+            None  # set by the master: rows so far
+        )
         # set by a master whose rows so far are a view in memory (cheap to take at any step):
         # the structured array of them, for writing them out while the run goes on
-        self.rows: Callable[[], object] | None = None
+        self.rows: Callable[[], np.ndarray] | None = None
         self.unzip_dirs: Callable[[], list[str]] = list  # set by the master: its FMU folders
         # set by the caller: ``check_output(rows, columns)`` raises if the results of that size
         # cannot be written (called by the master before the first step)

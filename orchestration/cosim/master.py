@@ -173,6 +173,7 @@ def _run(resolved, plan: FixedStepPlan, sch, order, progress, control) -> CoSimR
         plan, session, recording, progress, control
     )
     error = execute(session, meta, algorithm)
+    assert meta.stats is not None, "execute() sets the run's stats"
     signals = recording.signals(meta.stats.rows)
     meta.recording = "streamed to disk" if recording.stream else "in memory"
     result = CoSimResult(signals, meta.to_dict(), error, meta)

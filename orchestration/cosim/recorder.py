@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from typing import IO, Any
 
 import numpy as np
 
@@ -113,8 +114,12 @@ class Recording:
         )
         self.file = tempfile.TemporaryFile(prefix="robocosim_rec_") if self.stream else None
         self.off = 0  # rows already in the file
-        # the buffer as doubles, for rows copied from ctypes buffers (all Real)
-        self.flat = memoryview(self.data).cast("B").cast("d") if all_real else None
+        # the buffer as doubles, for rows copied from ctypes buffers (all Real; else None)
+        self.flat: Any = (
+            memoryview(self.data).cast("B").cast("d")  # type: ignore[arg-type]  # ndarray: a buffer
+            if all_real
+            else None
+        )
 
     def put(self, r: int, vals: list) -> None:
         """Row ``r`` (counted from the start of the run)."""
@@ -174,11 +179,18 @@ class Recording:
     def flush(self, rows: int) -> int:
         """Write the buffer's first ``rows - off`` rows to the file; return the new offset."""
         n = rows - self.off
-        self.file.write(memoryview(self.data[:n]).cast("B"))
-        self.file.flush()  # on disk before the offset moves: partial() reads the file directly
+        file = self._file()
+        file.write(memoryview(self.data[:n]).cast("B"))  # type: ignore[arg-type]  # a buffer
+        file.flush()  # on disk before the offset moves: partial() reads the file directly
         self.data[:n] = np.nan
         self.off = rows
         return rows
+
+    def _file(self) -> IO[bytes]:
+        """The file of a streamed recording."""
+        if self.file is None:
+            raise RuntimeError("the recording is in memory: it has no file")
+        return self.file
 
     def _dtype(self) -> np.dtype:
         return np.dtype([(c, "f8") for c in self.columns])
@@ -190,10 +202,11 @@ class Recording:
             return structured(self.data[:rows], self.columns, self.col_types)
         if rows > self.off:
             self.flush(rows)
-        self.file.flush()
+        file = self._file()
+        file.flush()
         if rows == 0:
             return np.empty(0, dtype=self._dtype())
-        return np.memmap(self.file, dtype=self._dtype(), mode="r", shape=(rows,))
+        return np.memmap(file, dtype=self._dtype(), mode="r", shape=(rows,))
 
     def partial(self) -> np.ndarray:
         """The rows recorded so far (those with a time), while the run may still be going on."""
@@ -206,10 +219,9 @@ class Recording:
         in_buffer = int(np.argmin(done)) if not done.all() else len(done)
         if not self.stream:
             return self.signals(in_buffer)
+        file = self._file()
         head = np.fromfile(
-            self.file.name
-            if isinstance(self.file.name, str)
-            else f"/proc/self/fd/{self.file.fileno()}",
+            file.name if isinstance(file.name, str) else f"/proc/self/fd/{file.fileno()}",
             dtype=self._dtype(),
             count=self.off,
         )
@@ -259,6 +271,7 @@ def check_recording_fits(
         per_value = 8 if all_real else 16
     need = rows * columns * per_value
     if on_disk:
+        have: int | None
         try:
             have, where = (
                 shutil.disk_usage(tempfile.gettempdir()).free,
