@@ -43,7 +43,7 @@ import logging
 import math
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from orchestration.cosim.grid import interval, parse_step
 from orchestration.cosim.observers import ControlCheck, FractionProgress, observers
@@ -186,7 +186,11 @@ class AdaptivePlan:
     col_types: list[str]
 
 
-def _controller(rtol, atol, safety, min_factor, max_factor) -> tuple:
+#: rtol, atol, safety, min_factor, max_factor
+_Controller = tuple[float, float, float, float, float]
+
+
+def _controller(rtol, atol, safety, min_factor, max_factor) -> _Controller:
     """(rtol, atol, safety, min_factor, max_factor), checked; the tolerances as floats."""
     rtol = _positive("rtol", rtol)
     atol = _positive("atol", atol)
@@ -207,7 +211,16 @@ def _units(hmin: Fraction, hmax: Fraction, initial_step) -> tuple[int, int]:
     return min(units_max, max(1, round(parse_step(initial_step) / hmin))), units_max
 
 
-def _reads(resolved: ResolvedSystem, record, err_refs) -> tuple:
+def _reads(
+    resolved: ResolvedSystem, record, err_refs
+) -> tuple[
+    dict[str, list[str]],
+    dict[str, list[str]],
+    dict[str, list[int] | None],
+    bool,
+    list[str],
+    list[str],
+]:
     """recorded, read_names (the error signals added), real_pos, all_real, columns, col_types."""
     recorded, read_names, columns = selection(resolved, record)
     for n, o in err_refs:
@@ -270,19 +283,26 @@ def cosimulate_adaptive(
     selected = (record, error_signals, order)
     steps, times = (min_step, max_step, initial_step), (start_time, stop_time)
     plan = _plan(resolved, sch, steps, times, selected, controller)
-    if progress is _CHECK_ONLY:
-        return None
+    if progress is _check_only:
+        raise _Checked
     return _run(resolved, plan, sch, order, progress, control)
 
 
-#: the ``progress`` of :func:`check_adaptive`: plan and check the run, do not start it
-_CHECK_ONLY = object()
+def _check_only(done: int, total: int) -> None:
+    """The ``progress`` of :func:`check_adaptive`: plan and check the run, do not start it."""
+
+
+class _Checked(Exception):
+    """Raised by :func:`cosimulate_adaptive` given :func:`_check_only`: the run checked."""
 
 
 def check_adaptive(system: System | ResolvedSystem, **options) -> None:
     """Raise the InputError that :func:`cosimulate_adaptive` with ``options`` would raise before
     its first step (steps, tolerances, error signals, capabilities), running nothing."""
-    cosimulate_adaptive(system, **options, progress=_CHECK_ONLY)
+    try:
+        cosimulate_adaptive(system, **options, progress=_check_only)
+    except _Checked:
+        pass
 
 
 def _run(resolved, plan: AdaptivePlan, sch, order, progress, control) -> CoSimResult:
@@ -294,6 +314,7 @@ def _run(resolved, plan: AdaptivePlan, sch, order, progress, control) -> CoSimRe
     session = Session(
         resolved, plan.read_names, float(plan.start), plan.stop_time, not plan.all_real
     )
+    assert meta.adaptive is not None, "_metadata() sets the adaptive stats"
     algorithm = StepDoubling(plan, session, meta.adaptive, progress, control)
     if control is not None:  # the accepted rows so far and the FMU folders, for a watchdog
         control.partial = lambda: CoSimResult(
@@ -311,7 +332,7 @@ def _run(resolved, plan: AdaptivePlan, sch, order, progress, control) -> CoSimRe
     return result
 
 
-def _plan(resolved, sch, steps: tuple, times: tuple, selected: tuple, controller: tuple):
+def _plan(resolved, sch, steps: tuple, times: tuple, selected: tuple, controller: _Controller):
     """The checked grid, order and selection of an adaptive run: ``steps`` (min_step,
     max_step, initial_step), ``times`` (start_time, stop_time), ``selected`` (record,
     error_signals, order), ``controller`` (rtol, atol, safety, min_factor, max_factor)."""
@@ -333,10 +354,8 @@ def _plan(resolved, sch, steps: tuple, times: tuple, selected: tuple, controller
     seq = coupling_order(resolved, order) if gs else list(resolved.infos)
     if order and not gs:
         check_order(resolved, order)  # a wrong order is refused under Jacobi too
-    reads = _reads(resolved, record, err_refs)
-    return AdaptivePlan(
-        gs, seq, t0, Tf, T, hmin, hmax, units, units_max, *controller, err_refs, *reads
-    )
+    settings = (*controller, err_refs, *_reads(resolved, record, err_refs))
+    return AdaptivePlan(gs, seq, t0, Tf, T, hmin, hmax, units, units_max, *settings)
 
 
 def _metadata(resolved, plan: AdaptivePlan, sch, order) -> RunMetadata:
@@ -370,6 +389,9 @@ def _metadata(resolved, plan: AdaptivePlan, sch, order) -> RunMetadata:
 class StepDoubling:
     """Step doubling with rollback (the module docstring): trials from the accepted point ``t``
     until the stop time; ``stats`` (the metadata's) counts them and logs every trial."""
+
+    #: per instance: name, step, read, and writer and refs (both None: no inputs)
+    steps_plan: list[tuple[str, Any, Any, Any, Any]]
 
     def __init__(
         self,
@@ -480,6 +502,7 @@ class StepDoubling:
         ok = err <= 1.0
         self._log(t, H, err, ok, reason)
         if ok:
+            assert mid is not None, "an accepted step has no failure: its half step ran"
             fac = self._accept(t1, H, mid, err)
         else:
             fac = self._reject(t, H, start_vals, moved, failed, err, reason)

@@ -150,7 +150,7 @@ class PaperKind:
         from orchestration.fmi.build import package_fingerprint
 
         return {
-            m.__name__: package_fingerprint(Path(m.__file__).parent)
+            m.__name__: package_fingerprint(Path(m.__path__[0]))
             for m in (plant_src, controller_src)
         }
 
