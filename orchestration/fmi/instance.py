@@ -14,7 +14,7 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
-from typing import Sequence
+from typing import Any, Sequence
 
 from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException
@@ -129,8 +129,10 @@ class FmuInstance:
     def compiled(self) -> bool | None:
         """Whether the instance runs compiled models: None if its FMU carries none (or it is
         not unzipped), False if it carries them but logged that it runs its plain Python."""
-        if self._dir is None or not os.path.isfile(
-            os.path.join(self._unzipped, "resources", MANIFEST_FILE)
+        if (
+            self._dir is None
+            or self._unzipped is None
+            or not os.path.isfile(os.path.join(self._unzipped, "resources", MANIFEST_FILE))
         ):
             return None
         return not any(PLAIN_PYTHON in line for line in self.log)
@@ -209,22 +211,31 @@ class FmuInstance:
     def _raw(self) -> None:
         # FMPy's fmi2* methods raise on any non-OK status and log; the ctypes functions behind
         # them (argument types already declared by FMPy) return the status for us to check
-        raw = self.fmu._functions
+        fmu = self._loaded()
+        raw = fmu._functions
         self._enter = raw["fmi2EnterInitializationMode"]
         self._exit = raw["fmi2ExitInitializationMode"]
         self._setup = raw["fmi2SetupExperiment"]
-        self._component = self.fmu.component
+        self._component = fmu.component
         # The calls of every step go through fresh function pointers of the same library without
         # declared argument types, and get arguments that are already ctypes objects of the exact
         # C types (fmi2Component, arrays, size_t, fmi2Real, fmi2Boolean): ctypes then converts
         # nothing, which saves about 0.7-1 us a call (benchmarks/fmu_overhead.py)
-        self._component_ptr = ctypes.c_void_p(self.fmu.component)
+        self._component_ptr = ctypes.c_void_p(fmu.component)
         self._get_real = self._bare("fmi2GetReal")
         self._set_real = self._bare("fmi2SetReal")
         self._do_step = self._bare("fmi2DoStep")
 
+    def _loaded(self) -> Any:
+        """The FMU's FMPy object, while it is loaded (from open to close)."""
+        if self.fmu is None:
+            raise RuntimeError(f"instance '{self.name}': its FMU is not loaded")
+        return self.fmu
+
     def _bare(self, name: str):
-        function = self.fmu.dll[name]  # item access makes a new pointer (attributes are cached)
+        function = self._loaded().dll[
+            name
+        ]  # item access makes a new pointer (attributes are cached)
         function.restype = ctypes.c_int
         return function
 
@@ -404,13 +415,15 @@ class FmuInstance:
         :meth:`free_state`)."""
         state = self._STATE_TYPE()
         call = self._STATE_CALLS[0]
-        self._check(self.fmu._functions[call](self._component, ctypes.byref(state)), call, time)
+        self._check(
+            self._loaded()._functions[call](self._component, ctypes.byref(state)), call, time
+        )
         return state
 
     def set_state(self, state, time: float | None = None) -> None:
         """fmi2SetFMUstate (fmi3SetFMUState): restore a saved state."""
         call = self._STATE_CALLS[1]
-        self._check(self.fmu._functions[call](self._component, state), call, time)
+        self._check(self._loaded()._functions[call](self._component, state), call, time)
 
     def free_state(self, state) -> None:
         """fmi2FreeFMUstate (fmi3FreeFMUState); status ignored: nothing is left to do about a
@@ -422,6 +435,8 @@ class FmuInstance:
         """fmi2GetBooleanStatus(fmi2Terminated), after a step returned fmi2Discard (False if the FMU
         cannot say)."""
         value = fmi2Boolean(fmi2False)
+        if self.fmu is None:
+            return False
         try:
             status = self.fmu._functions["fmi2GetBooleanStatus"](
                 self._component, fmi2Terminated, ctypes.byref(value)

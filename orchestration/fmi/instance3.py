@@ -15,7 +15,7 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
-from typing import Sequence
+from typing import Any, Sequence
 
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import (
@@ -30,7 +30,7 @@ from orchestration.fmi.instance import FmuInstance
 from orchestration.fmi.unzip import unzip_fmu
 
 #: the FMI 3.0 call of each type, its C type, and conversions from and to Python values
-_CTYPE3 = {
+_CTYPE3: dict[str, type[ctypes._SimpleCData[Any]]] = {
     "Float64": ctypes.c_double,
     "Float32": ctypes.c_float,
     "Int8": ctypes.c_int8,
@@ -111,7 +111,7 @@ class FmuInstance3(FmuInstance):
         """fmi3InstantiateCoSimulation as FMPy's instantiate calls it (logging on), but with the
         resource path's own bytes: FMPy encodes it as UTF-8, which a folder name need not be (a
         temporary folder with the byte 0xFF)."""
-        fmu = self.fmu
+        fmu = self._loaded()
         fmu.logMessage = fmi3LogMessageCallback(self._logger())  # kept from the GC by FMPy's slot
         fmu.intermediateUpdate = fmi3IntermediateUpdateCallback()
         path = os.fsencode(os.path.join(fmu.unzipDirectory, "resources") + os.sep)
@@ -131,11 +131,12 @@ class FmuInstance3(FmuInstance):
         return logger
 
     def _raw(self) -> None:
-        raw = self.fmu._functions
+        fmu = self._loaded()
+        raw = fmu._functions
         self._enter = raw["fmi3EnterInitializationMode"]
         self._exit = raw["fmi3ExitInitializationMode"]
-        self._component = self.fmu.component
-        self._component_ptr = ctypes.c_void_p(self.fmu.component)
+        self._component = fmu.component
+        self._component_ptr = ctypes.c_void_p(fmu.component)
         self._get_real = self._bare("fmi3GetFloat64")
         self._set_real = self._bare("fmi3SetFloat64")
         self._do_step = self._bare("fmi3DoStep")

@@ -28,7 +28,7 @@ CALL = {
 CALLS = ("Real", "Integer", "Boolean", "String")
 
 #: the C type of each call family's values
-CTYPE = {
+CTYPE: dict[str, type[ctypes._SimpleCData[Any]]] = {
     "Real": ctypes.c_double,
     "Integer": ctypes.c_int,
     "Boolean": ctypes.c_int,
@@ -36,7 +36,7 @@ CTYPE = {
 }
 
 #: C values (a ctypes array) to Python values, per call family
-FROM_C = {
+FROM_C: dict[str, Callable[[Any], list]] = {
     "Real": lambda a: a[:],
     "Integer": lambda a: a[:],
     "Boolean": lambda a: [v != 0 for v in a],
@@ -44,7 +44,7 @@ FROM_C = {
 }
 
 #: a Python value to its C value, per call family (fmi2True is 1, fmi2False 0)
-TO_C = {
+TO_C: dict[str, Callable[[Any], Any]] = {
     "Real": float,
     "Integer": int,
     "Boolean": lambda v: 1 if v else 0,
