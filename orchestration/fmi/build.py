@@ -198,6 +198,22 @@ def runtime_fingerprint(source: str = "fmi2.c") -> str:
     return h.hexdigest()
 
 
+def child(el: ET.Element, path: str) -> ET.Element:
+    """The element at ``path`` under ``el``; a BuildError names it if the description lacks it."""
+    found = el.find(path)
+    if found is None:
+        raise BuildError(f"the model description has no {path} in <{el.tag}>")
+    return found
+
+
+def attr(el: ET.Element, key: str) -> str:
+    """The attribute ``key`` of ``el``; a BuildError names it if the description lacks it."""
+    value = el.get(key)
+    if value is None:
+        raise BuildError(f"<{el.tag}> of the model description has no attribute '{key}'")
+    return value
+
+
 def complete_description(
     xml: bytes,
     name: str,
@@ -217,8 +233,8 @@ def complete_description(
     """
     root = ET.fromstring(xml)
     root.attrib.pop("generationDateAndTime", None)
-    svs = root.find("ModelVariables").findall("ScalarVariable")
-    index_of = {sv.get("name"): k for k, sv in enumerate(svs, start=1)}
+    svs = child(root, "ModelVariables").findall("ScalarVariable")
+    index_of = {attr(sv, "name"): k for k, sv in enumerate(svs, start=1)}
     used = set()
     for sv in svs:
         used |= _complete_variable(
@@ -229,7 +245,7 @@ def complete_description(
     for unit in sorted(used):
         u = ET.SubElement(defs, "Unit", name=unit)
         ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in unit_base[unit].items()})
-    root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
+    root.insert(list(root).index(child(root, "CoSimulation")) + 1, defs)
     _model_structure(root, svs, feedthrough)
     return root
 
@@ -240,9 +256,9 @@ def _model_structure(root: ET.Element, svs: list[ET.Element], feedthrough: bool)
     causality = [sv.get("causality") for sv in svs]
     inputs = [k for k, c in enumerate(causality, start=1) if c == "input"]
     outputs = [k for k, c in enumerate(causality, start=1) if c == "output"]
-    structure = root.find("ModelStructure")
-    for child in list(structure):
-        structure.remove(child)
+    structure = child(root, "ModelStructure")
+    for old in list(structure):
+        structure.remove(old)
     deps = " ".join(map(str, inputs)) if feedthrough else ""
     out_node = ET.SubElement(structure, "Outputs")
     init_node = ET.SubElement(structure, "InitialUnknowns")
@@ -262,7 +278,7 @@ def _complete_variable(
 ) -> set[str]:
     """One ScalarVariable of FMU ``name`` given its unit, full-precision start and ``derivative``
     (see :func:`complete_description`); returns the units it uses (none or one)."""
-    vname = sv.get("name")
+    vname = attr(sv, "name")
     unit = units.get(vname)
     if unit is None:
         raise BuildError(f"{name}: variable '{vname}' has no declared unit")
@@ -343,7 +359,7 @@ def write_fmu(dest: Path, entries: dict[str, bytes], md: ET.Element) -> Path:
     h.update(runtime_fingerprint().encode())
     guid = "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
     md.set("guid", guid)
-    identifier = md.find("CoSimulation").get("modelIdentifier")
+    identifier = attr(child(md, "CoSimulation"), "modelIdentifier")
     with tempfile.TemporaryDirectory(prefix="robocosim_bin_") as tmp:
         lib = compile_binary(Path(tmp) / f"{identifier}.so", guid, identifier)
         entries[f"binaries/linux64/{identifier}.so"] = lib.read_bytes()

@@ -37,6 +37,8 @@ from orchestration.durable import write_bytes
 from orchestration.errors import BuildError
 from orchestration.fmi.build import (
     _deterministic_zip,
+    attr,
+    child,
     compile_binary,
     pythonfmu_build,
     read_raw_fmu,
@@ -58,10 +60,11 @@ _CS_FLAGS = (
 
 
 def _cosimulation(cs2: ET.Element) -> ET.Element:
-    attrs = {"modelIdentifier": cs2.get("modelIdentifier")}
+    attrs = {"modelIdentifier": attr(cs2, "modelIdentifier")}
     for flag in _CS_FLAGS:
-        if cs2.get(flag) is not None:
-            attrs[flag] = cs2.get(flag)
+        value = cs2.get(flag)
+        if value is not None:
+            attrs[flag] = value
     attrs["canGetAndSetFMUState"] = cs2.get("canGetAndSetFMUstate", "false")
     attrs["canSerializeFMUState"] = cs2.get("canSerializeFMUstate", "false")
     attrs["hasEventMode"] = "false"
@@ -77,17 +80,18 @@ def _type_element(sv: ET.Element) -> ET.Element:
 
 
 def _present(el: ET.Element, keys) -> dict[str, str]:
-    return {k: el.get(k) for k in keys if el.get(k) is not None}
+    return {k: v for k in keys if (v := el.get(k)) is not None}
 
 
 def _variable(sv: ET.Element, vr_of_index: dict[int, str]) -> ET.Element:
     """One FMI 2.0 ScalarVariable as an FMI 3.0 variable element."""
     t2 = _type_element(sv)
-    attrs = {"name": sv.get("name"), "valueReference": sv.get("valueReference")}
+    attrs = {"name": attr(sv, "name"), "valueReference": attr(sv, "valueReference")}
     attrs.update(_present(sv, ("description", "causality", "variability", "initial")))
     attrs.update(_present(t2, ("unit", "displayUnit", "min", "max", "nominal")))
-    if t2.get("derivative") is not None:
-        attrs["derivative"] = vr_of_index[int(t2.get("derivative"))]
+    derivative = t2.get("derivative")
+    if derivative is not None:
+        attrs["derivative"] = vr_of_index[int(derivative)]
     start = t2.get("start")
     string = t2.tag == "String"
     if start is not None and not string:
@@ -116,16 +120,17 @@ def _copy_sections(md2: ET.Element, root: ET.Element) -> None:
 
 def _time_variable(root: ET.Element, svs) -> ET.Element:
     """FMI 3.0 requires the independent variable; its value reference follows the slave's own."""
-    time_vr = str(1 + max((int(sv.get("valueReference")) for sv in svs), default=-1))
-    return ET.Element(
-        "Float64",
-        name="time",
-        valueReference=time_vr,
-        causality="independent",
-        variability="continuous",
-        description="simulation time",
-        **({"unit": "s"} if _has_unit(root, "s") else {}),
-    )
+    time_vr = str(1 + max((int(attr(sv, "valueReference")) for sv in svs), default=-1))
+    attrs = {
+        "name": "time",
+        "valueReference": time_vr,
+        "causality": "independent",
+        "variability": "continuous",
+        "description": "simulation time",
+    }
+    if _has_unit(root, "s"):
+        attrs["unit"] = "s"
+    return ET.Element("Float64", attrs)
 
 
 def _structure(md2: ET.Element, vr_of_index: dict[int, str]) -> ET.Element:
@@ -134,13 +139,15 @@ def _structure(md2: ET.Element, vr_of_index: dict[int, str]) -> ET.Element:
     outputs = md2.find("ModelStructure/Outputs")
     unknowns = [] if outputs is None else outputs.findall("Unknown")
     for u in unknowns:
-        a = {"valueReference": vr_of_index[int(u.get("index"))]}
+        a = {"valueReference": vr_of_index[int(attr(u, "index"))]}
         deps = u.get("dependencies")
         if deps is not None:
             a["dependencies"] = " ".join(vr_of_index[int(i)] for i in deps.split())
         ET.SubElement(structure, "Output", a)
     for u in unknowns:
-        ET.SubElement(structure, "InitialUnknown", valueReference=vr_of_index[int(u.get("index"))])
+        ET.SubElement(
+            structure, "InitialUnknown", valueReference=vr_of_index[int(attr(u, "index"))]
+        )
     return structure
 
 
@@ -151,10 +158,10 @@ def fmi3_description(md2: ET.Element) -> ET.Element:
     attrs = {k: v for k, v in md2.attrib.items() if k not in dropped}
     root = ET.Element("fmiModelDescription", {"fmiVersion": "3.0", **attrs})
     root.set("instantiationToken", "")
-    root.append(_cosimulation(md2.find("CoSimulation")))
+    root.append(_cosimulation(child(md2, "CoSimulation")))
     _copy_sections(md2, root)
-    svs = md2.find("ModelVariables").findall("ScalarVariable")
-    vr_of_index = {k: sv.get("valueReference") for k, sv in enumerate(svs, start=1)}
+    svs = child(md2, "ModelVariables").findall("ScalarVariable")
+    vr_of_index = {k: attr(sv, "valueReference") for k, sv in enumerate(svs, start=1)}
     variables = ET.SubElement(root, "ModelVariables")
     variables.append(_time_variable(root, svs))
     for sv in svs:
@@ -177,7 +184,7 @@ def write_fmu3(dest: Path, entries: dict[str, bytes], md3: ET.Element) -> Path:
     h.update(runtime_fingerprint("fmi3.c").encode())
     token = "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
     md3.set("instantiationToken", token)
-    identifier = md3.find("CoSimulation").get("modelIdentifier")
+    identifier = attr(child(md3, "CoSimulation"), "modelIdentifier")
     with tempfile.TemporaryDirectory(prefix="robocosim_bin_") as tmp:
         lib = compile_binary(Path(tmp) / f"{identifier}.so", token, identifier, source="fmi3.c")
         entries[f"binaries/{PLATFORM3}/{identifier}.so"] = lib.read_bytes()
