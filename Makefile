@@ -22,6 +22,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+	$(VENV)/bin/pylint --score=n --disable=all --enable=pointless-statement,expression-not-assigned \
+		orchestration plant_src controller_src
 	$(PY) -m pytest -q
 
 # the core of the suite in under a minute: no FMU build, no gcc, no figures, nothing slow
