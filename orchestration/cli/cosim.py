@@ -105,9 +105,8 @@ class CosimRun:
         self.out = Path(args.output)
         self.folder: OutputFolder | None = None
         self.painters: list = []  # processes that draw the figures, forked before the run
-        self.stream: CsvStream | None = (
-            None  # the CsvStream that writes results.csv while the run steps
-        )
+        # the CsvStream that writes results.csv while the run steps
+        self.stream: CsvStream | None = None
         self.workers: list = []  # every helper process started (the stream's and the painters)
         self.units: dict[str, str] | None = None  # the columns' units, for the streamed header
 
