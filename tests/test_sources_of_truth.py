@@ -109,10 +109,20 @@ def test_one_check_of_start_values_by_type(typ, value, message):
         check_value("a.x", _var(typ, {1: "on", 2: "off"} if typ == "Enumeration" else None), value)
 
 
+def _modules(*packages: str) -> list[Path]:
+    """Every Python module of ``packages`` (folders under the repository root), found, not listed."""
+    found = [f for p in packages for f in sorted((ROOT / p).rglob("*.py"))]
+    return [f for f in found if "__pycache__" not in f.parts]
+
+
 def test_the_other_modules_convert_through_fmi_types():
-    for rel in ("system/model.py", "system/ssp.py", "fmi/instance.py", "system/files.py"):
-        text = (ROOT / "orchestration" / rel).read_text()
-        assert 'in ("true", "1")' not in text and "int(float(" not in text, rel
+    types = ROOT / "orchestration" / "fmi" / "types.py"
+    modules = _modules("orchestration", "plant_src", "controller_src")
+    assert types in modules and ROOT / "orchestration" / "fmi" / "instance3.py" in modules
+    for f in modules:
+        if f != types:
+            text = f.read_text()
+            assert 'in ("true", "1")' not in text and "int(float(" not in text, f
 
 
 @pytest.mark.parametrize(

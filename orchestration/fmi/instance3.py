@@ -23,6 +23,7 @@ from fmpy.fmi3 import FMU3Slave, fmi3FMUState
 
 from orchestration.errors import STATUS_NAMES
 from orchestration.fmi.instance import FmuInstance
+from orchestration.fmi.types import python_value
 
 #: the FMI 3.0 call of each type, its C type, and conversions from and to Python values
 _CTYPE3 = {
@@ -138,16 +139,8 @@ class FmuInstance3(FmuInstance):
             call = _call3(self._fmi_type(name))
             vrs, vals = by_call.setdefault(call, ([], []))
             vrs.append(self.vr(name))
-            vals.append(value)
+            vals.append(python_value(self.info.variables[name].type, value))
         for call, (vrs, vals) in by_call.items():
-            if call in ("Float64", "Float32"):
-                vals = [float(x) for x in vals]
-            elif call == "Boolean":
-                vals = [str(x).lower() in ("true", "1") for x in vals]
-            elif call == "String":
-                vals = [str(x) for x in vals]
-            else:
-                vals = [int(float(x)) for x in vals]
             try:
                 getattr(self.fmu, f"set{call}")(vrs, vals)
             except FMICallException as exc:
