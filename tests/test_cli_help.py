@@ -1,0 +1,52 @@
+"""The command line's help: a description and the version, the commands of a bare robocosim, every
+flag's default and unit, old flag names kept."""
+
+from __future__ import annotations
+
+import pytest
+
+from orchestration.cli.main import build_parser, main
+
+
+def test_help_is_a_description_with_version_and_commands(capsys):
+    parser = build_parser()
+    text = parser.format_help()
+    assert "``" not in text and "robocosim COMMAND --help" in text
+    for name, sub in parser.subcommands.items():
+        assert sub.description, name  # every command says what it does above its flags
+        assert sub.description in " ".join(sub.format_help().split())
+    with pytest.raises(SystemExit) as ended:
+        main(["--version"])
+    assert ended.value.code == 0
+    from orchestration import __version__
+
+    assert capsys.readouterr().out.strip() == f"robocosim {__version__}"
+
+
+def test_a_bare_robocosim_prints_usage_and_commands_status_2(capsys):
+    assert main([]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: robocosim")
+    for name in ("run", "adaptive", "reference", "build", "inspect", "export-ssp", "study"):
+        assert f"    {name}" in err
+
+
+def test_flags_state_their_defaults_and_units():
+    subs = build_parser().subcommands
+    helps = {
+        (name, s): a.help
+        for name, p in subs.items()
+        for a in p._actions
+        for s in a.option_strings + ([a.dest] if not a.option_strings else [])
+    }
+    assert "(default: default)" in helps["run", "--preset"]
+    assert "s," in helps["run", "--timeout"] and "default: no limit" in helps["run", "--timeout"]
+    assert "default 1" in helps["run", "--rate"]
+    assert helps["inspect", "files"]  # the positional says what it takes
+    assert ("build", "--fmu-dir") in helps  # like run, adaptive and study
+    assert "--output-dir" not in subs["build"].format_help()  # the old name: hidden
+
+
+def test_build_keeps_its_old_flag_name():
+    args = build_parser().parse_args(["build", "--output-dir", "x"])
+    assert args.fmu_dir == "x"
