@@ -10,35 +10,6 @@ import pytest
 from orchestration.cli.main import main
 
 
-@pytest.mark.parametrize(
-    "argv, prefix",
-    [
-        (["run", "--stop-time", "-1"], "robocosim run: error: --stop-time"),  # raised by us
-        (["run", "--scheme", "euler"], "robocosim run: error: argument --scheme"),  # argparse
-        (["reference", "--output-interval", "0"], "robocosim reference: error: --output-int"),
-        (["nope"], "robocosim: error: argument COMMAND: invalid choice"),
-    ],
-)
-def test_one_error_prefix_the_command_s(tmp_path, capsys, argv, prefix):
-    try:
-        status = main([*argv, "--output", str(tmp_path / "o")])
-    except SystemExit as ended:
-        status = ended.code
-    err = capsys.readouterr().err.strip().splitlines()
-    assert status == 2 and len(err) == 1 and err[0].startswith(prefix), err
-
-
-def test_a_step_that_does_not_fit_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
-    fmu_dir = next(iter(built_fmus.values())).parent
-    argv = ["run", "--step", "0.0003", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)]
-    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
-    out, err = capsys.readouterr()
-    assert "co-simulation:" not in out, out
-    assert len(err.strip().splitlines()) == 1, err
-    assert "step 0.0003 s does not fit the interval" in err, err
-    assert not (tmp_path / "o").exists()
-
-
 def _run(fmu_dir, out, *extra) -> None:
     argv = ["run", "--stop-time", "0.02", "--fmu-dir", str(fmu_dir), "--output", str(out)]
     assert main([*argv, "--no-figures", *extra]) == 0
@@ -446,12 +417,3 @@ def test_the_report_writes_steps_as_the_command_line_does():
     assert "| 0.00630915 (2/317) |" in table and "| 0.001 |" in table
     assert "Steps: 0.001 .. 0.00630915 (2/317) s (3 values)" in "\n".join(_summary(rows, {}, []))
     assert _h(2 / 317) == "0.00630915 (2/317)" and _h(float("nan")) == "n/a"
-
-
-def test_a_bad_adaptive_step_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
-    fmu_dir = next(iter(built_fmus.values())).parent
-    argv = ["adaptive", "--stop-time", "0.01", "--min-step", "0.02", "--fmu-dir", str(fmu_dir)]
-    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
-    out, err = capsys.readouterr()
-    assert "co-simulation:" not in out and len(err.strip().splitlines()) == 1, (out, err)
-    assert err.startswith("robocosim adaptive: error:") and not (tmp_path / "o").exists()

@@ -316,3 +316,42 @@ def test_a_study_validates_each_parameter_value_once(loop, tmp_path, capsys, mon
     first = capsys.readouterr().out.splitlines()[0]
     assert first.startswith("study: 10000 runs (1 steps x 1 schemes x 1 extrapolation orders")
     assert sorted(reads) == ["gain", "integ"]  # each instance's FMU read once
+
+
+# ---------------------------------------------------------------------- the error line, before any work
+@pytest.mark.parametrize(
+    "argv, prefix",
+    [
+        (["run", "--stop-time", "-1"], "robocosim run: error: --stop-time"),  # raised by us
+        (["run", "--scheme", "euler"], "robocosim run: error: argument --scheme"),  # argparse
+        (["reference", "--output-interval", "0"], "robocosim reference: error: --output-int"),
+        (["nope"], "robocosim: error: argument COMMAND: invalid choice"),
+    ],
+)
+def test_one_error_prefix_the_command_s(tmp_path, capsys, argv, prefix):
+    try:
+        status = main([*argv, "--output", str(tmp_path / "o")])
+    except SystemExit as ended:
+        status = ended.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and err[0].startswith(prefix), err
+
+
+def test_a_step_that_does_not_fit_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
+    fmu_dir = next(iter(built_fmus.values())).parent
+    argv = ["run", "--step", "0.0003", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)]
+    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert "co-simulation:" not in out, out
+    assert len(err.strip().splitlines()) == 1, err
+    assert "step 0.0003 s does not fit the interval" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_adaptive_step_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
+    fmu_dir = next(iter(built_fmus.values())).parent
+    argv = ["adaptive", "--stop-time", "0.01", "--min-step", "0.02", "--fmu-dir", str(fmu_dir)]
+    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert "co-simulation:" not in out and len(err.strip().splitlines()) == 1, (out, err)
+    assert err.startswith("robocosim adaptive: error:") and not (tmp_path / "o").exists()
