@@ -6,170 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from orchestration.cli.main import main
-
-
-def test_a_run_without_the_figures_signals_says_why_in_one_line(built_fmus, tmp_path, capsys):
-    fmu_dir = next(iter(built_fmus.values())).parent
-    argv = ["run", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir), "--record", "plant.*"]
-    assert main([*argv, "--output", str(tmp_path / "o")]) == 0
-    notes = [ln for ln in capsys.readouterr().out.splitlines() if "no figures" in ln]
-    assert notes == [
-        "note: no figures: they plot signals not recorded: controller.x_d, controller.y_d, "
-        "controller.F_d, controller.e_F, ... (27 in all)"
-    ]
-    assert not (tmp_path / "o" / "figures").exists()
-
-
-# --------------------------------------------------------------------------- figures
-
-
-def _paper_signals(n: int = 4001, stop: float = 10.0, dip=(4.0, 6.0)):
-    """Synthetic paper-system signals; z_s 1 mm below the nominal plane for t in ``dip``."""
-    import numpy as np
-
-    from orchestration.paper.figures import REQUIRED
-
-    names = ["time"] + sorted({f for fields in REQUIRED.values() for f in fields})
-    sig = np.zeros(n, dtype=[(f, "f8") for f in names])
-    t = np.linspace(0.0, stop, n)
-    sig["time"] = t
-    for k, f in enumerate(names[1:], start=1):
-        sig[f] = 0.01 * k * np.sin(0.3 * k * t) + np.where(t < 1.0, 2.0, 0.0)
-    sig["plant.z_s"] = 0.1 - np.where((t >= dip[0]) & (t <= dip[1]), 0.001, 0.0) if dip else 0.1
-    return sig
-
-
-def _rendered(fig):
-    fig.canvas.draw() if hasattr(fig.canvas, "draw") else None
-    return fig.canvas.get_renderer()
-
-
-def _overlaps(a, b) -> bool:
-    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
-
-
-LONG_CAPTION = (
-    "system plant = RobotPlant.fmu, controller = CooperativeController.fmu; gauss-seidel, "
-    "H = 0.001 s; rates controller = 2; non-default parameters: plant.Ke = 20000, plant.mu = 0.2, "
-    "controller.F_max = 12, controller.K_Dtau1 = 120, controller.Lambda_n = 3, "
-    "controller.w_delta = 5000"
-)
-
-
-@pytest.mark.parametrize("name", ["normal_deviation", "control_components"])
-def test_a_long_caption_is_wrapped_inside_the_figure(name):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    from orchestration.paper.figures import build_figure
-
-    fig = build_figure(name, _paper_signals(), "title", LONG_CAPTION)
-    FigureCanvasAgg(fig)
-    renderer = _rendered(fig)
-    caption = fig._supxlabel
-    assert " ".join(caption.get_text().split()) == LONG_CAPTION
-    assert caption.get_text().count("\n") >= 1  # wrapped
-    box, page = caption.get_window_extent(renderer), fig.bbox
-    assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0, (box, page)
-    for ax in fig.axes:  # no tick label or axis label runs into it
-        for text in ax.get_xticklabels() + [ax.xaxis.label]:
-            if text.get_text() and text.get_visible():
-                assert not _overlaps(text.get_window_extent(renderer), box), text.get_text()
-
-
-@pytest.fixture(scope="module")
-def paper_figures():
-    from orchestration.paper.figures import build_figures
-
-    return build_figures(_paper_signals())
-
-
-def test_the_defect_window_is_shaded_in_every_time_panel(paper_figures):
-    from orchestration.paper.figures import DEFECT_LABEL, defect_windows, panels
-
-    sig = _paper_signals()
-    ((a, b),) = defect_windows(sig["time"], sig["plant.z_s"])
-    assert a == pytest.approx(4.0, abs=3e-3) and b == pytest.approx(6.0, abs=3e-3)
-    for name, fig in paper_figures.items():
-        for ax in panels(fig):
-            shades = [p for p in ax.patches if p.get_label() == DEFECT_LABEL]
-            if ax.get_xlabel() in ("x [m]",):  # the path in the plane has no time axis
-                assert not shades
-                continue
-            assert len(shades) == 1, (name, ax.get_ylabel())
-            x0 = shades[0].get_x()
-            assert x0 == pytest.approx(a) and x0 + shades[0].get_width() == pytest.approx(b)
-            legend = [t.get_text() for t in ax.get_legend().get_texts()]
-            assert DEFECT_LABEL in legend, (name, ax.get_ylabel())
-    assert defect_windows(sig["time"], sig["plant.z_s"] * 0 + 0.1) == []
-
-
-def test_every_panel_names_its_signals_and_time_axes_have_no_margins(paper_figures):
-    from orchestration.paper.figures import DEFECT_LABEL, panels
-
-    figs = paper_figures
-    right = panels(figs["control_components"])[1::2]
-    assert [[t.get_text() for t in ax.get_legend().get_texts()] for ax in right] == [
-        [name, DEFECT_LABEL] for name in ("U_PD3", "U_comp3", "U_lambda3", "U_robust3")
-    ]
-    for name, fig in figs.items():
-        for ax in panels(fig):
-            if ax.get_xlabel() != "x [m]":
-                assert ax.get_xlim() == (0.0, 10.0), (name, ax.get_ylabel())
-
-
-def test_inset_titles_clear_their_frames_and_the_panel():
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    from orchestration.paper.figures import build_figure, panels
-
-    fig = build_figure("control_components", _paper_signals(), "title", "caption")
-    FigureCanvasAgg(fig)
-    renderer = _rendered(fig)
-    insets = [(ax, inset) for ax in panels(fig) for inset in ax.child_axes]
-    assert len(insets) == 8
-    for ax, inset in insets:
-        title = inset.title if inset.title.get_text() else inset._right_title
-        box = title.get_window_extent(renderer)
-        frame = inset.get_window_extent(renderer)
-        assert box.y0 >= frame.y1 - 0.5, (box, frame)  # above the inset's frame
-        assert box.y1 <= ax.get_window_extent(renderer).y1  # inside the panel
-        for label in inset.get_yticklabels() + [inset.yaxis.get_offset_text()]:
-            if label.get_text():
-                assert not _overlaps(label.get_window_extent(renderer), box)
-
-
-def _run(fmu_dir, out, *extra) -> None:
-    argv = ["run", "--stop-time", "0.02", "--fmu-dir", str(fmu_dir), "--output", str(out)]
-    assert main([*argv, "--no-figures", *extra]) == 0
-
-
-def test_a_multirate_run_names_the_slower_instance_in_its_title(built_fmus, tmp_path, capsys):
-    import json
-
-    fmu_dir = next(iter(built_fmus.values())).parent
-    _run(fmu_dir, tmp_path / "o", "--rate", "controller=2")
-    meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
-    assert meta["title"] == (
-        "co-simulation, preset default, H = 0.001 s, controller at 0.002 s, gauss-seidel"
-    )
-    out = capsys.readouterr().out
-    assert "real-time factor" in out and "simulated s per wall-clock s" in out
-
-
-def test_reference_counts_the_figures_it_writes_and_says_why_metrics_are_nan(tmp_path, capsys):
-    out = tmp_path / "ref"
-    assert main(["reference", "--stop-time", "0.1", "--output", str(out)]) == 0
-    text = capsys.readouterr().out
-    figures = sorted((out / "figures").iterdir())
-    assert len(figures) == 10 and f"{len(figures)} figures (png)" in text
-    assert "note: the metrics after settling cover t >= 3 s and this run ends at 0.1 s" in text
-    from orchestration.output.tables import read_results
-
-    t = read_results(out)["time"]
-    assert len(t) == 101 and t[1] == 0.001  # 1 ms rows, as run's
-
+from figure_helpers import overlaps, rendered
 
 # --------------------------------------------------------------------------- study report
 
@@ -230,7 +67,7 @@ def test_work_precision_tick_labels_do_not_collide(tmp_path):
     assert _work_panel(ax, _report_rows()[:2], "ref_max_force_diff", "wall_time_s", [])
     plain_log_ticks(ax)
     FigureCanvasAgg(fig)
-    renderer = _rendered(fig)
+    renderer = rendered(fig)
     for axis in (ax.xaxis, ax.yaxis):
         ticks = [t for t in axis.get_ticklabels(which="both") if t.get_text() and t.get_visible()]
         ticks = [t for t in ticks if ax.bbox.x0 - 30 <= t.get_window_extent(renderer).x0]
@@ -238,7 +75,7 @@ def test_work_precision_tick_labels_do_not_collide(tmp_path):
         assert len(boxes) >= 2 and all("10^" not in t.get_text() for t in ticks)
         for i, a in enumerate(boxes):
             for b in boxes[i + 1 :]:
-                assert not _overlaps(a, b), [t.get_text() for t in ticks]
+                assert not overlaps(a, b), [t.get_text() for t in ticks]
 
 
 @pytest.mark.parametrize("theory", [None, 0.002])
