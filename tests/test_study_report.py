@@ -7,9 +7,11 @@ from __future__ import annotations
 import json
 import math
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 import pytest
+from figure_helpers import overlaps, rendered
 from matplotlib.image import imread
 
 from orchestration.paper.study_report import REPORT_EXTRAS
@@ -389,3 +391,134 @@ def test_two_point_fits_are_flagged_positions_are_in_mm_constant_columns_explain
     assert "max |F_d - F_n| [N] is 9.74 in every stable run" in md
     best = md.split("## Best and worst runs")[1].split("## Stability limits")[0]
     assert "| max |F_d - F_n| [N] |" not in best.splitlines()[2]
+
+
+# ---------------------------------------------------------------------- run names, picks, ticks, legends and steps as printed
+def _report_rows():
+    from fractions import Fraction
+
+    rows = []
+    for i, (h, e, wall) in enumerate(
+        [(Fraction(1, 1000), 0.16, 0.3), (Fraction(1, 500), 0.3, 0.23)]
+    ):
+        rows.append(
+            dict(
+                run_id=f"{i:016x}",
+                scheme="gauss-seidel",
+                step=float(h),
+                step_exact=str(h),
+                extrapolation=0,
+                params={"controller.w_delta": 5000.0},
+                status="stable",
+                reason="finished",
+                fail_time=None,
+                ref_max_force_diff=e,
+                do_step_calls=int(2 / h),
+                wall_time_s=wall,
+                real_time_factor=1 / wall,
+            )
+        )
+    rows.append(dict(rows[0], run_id="f" * 16, step=1 / 317 * 2, step_exact="2/317"))
+    return rows
+
+
+def test_a_two_run_study_has_one_best_and_one_worst():
+    from orchestration.study.report import _picks, _Report
+
+    rows = _report_rows()[:2]
+    rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
+    assert [w for w, _ in _picks(rep)] == ["1 (best)", "2 (worst)"]
+
+
+def test_runs_are_named_by_step_scheme_and_parameters_not_hashes():
+    from orchestration.study.report import _run_label, run_name
+
+    rows = _report_rows()
+    assert run_name(rows[0]) == "H = 0.001 s, gauss-seidel, k = 0, w_delta = 5000"
+    assert run_name(rows[2]).startswith("H = 0.00630915 (2/317) s, gauss-seidel")
+    assert rows[0]["run_id"] not in _run_label(rows[0]["run_id"], rows[0])
+
+
+def test_work_precision_tick_labels_do_not_collide(tmp_path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from orchestration.study.report import _work_panel, plain_log_ticks
+
+    fig = Figure(figsize=(6.4, 4.8))
+    ax = fig.add_subplot()
+    assert _work_panel(ax, _report_rows()[:2], "ref_max_force_diff", "wall_time_s", [])
+    plain_log_ticks(ax)
+    FigureCanvasAgg(fig)
+    renderer = rendered(fig)
+    for axis in (ax.xaxis, ax.yaxis):
+        ticks = [t for t in axis.get_ticklabels(which="both") if t.get_text() and t.get_visible()]
+        ticks = [t for t in ticks if ax.bbox.x0 - 30 <= t.get_window_extent(renderer).x0]
+        boxes = [t.get_window_extent(renderer) for t in ticks]
+        assert len(boxes) >= 2 and all("10^" not in t.get_text() for t in ticks)
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1 :]:
+                assert not overlaps(a, b), [t.get_text() for t in ticks]
+
+
+@pytest.mark.parametrize("theory", [None, 0.002])
+def test_the_stability_map_legend_lists_theory_only_when_drawn(tmp_path, theory):
+    from fractions import Fraction
+
+    from matplotlib.figure import Figure
+
+    from orchestration.study.report import _draw_limit, _map_legend
+    from orchestration.study.stability import StabilityLimit
+
+    lim = StabilityLimit(
+        "gauss-seidel k=0",
+        Fraction(1, 500),
+        None,
+        [(Fraction(1, 500), True, "ok")],
+        scheme="gauss-seidel",
+        extrapolation=0,
+        theory=theory,
+    )
+    ax = Figure().add_subplot()
+    _draw_limit(ax, 0, lim)
+    _map_legend(ax, [lim])
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ("theory" in texts) == (theory is not None)
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(dashed) == (theory is not None)
+
+
+def test_the_cli_prints_a_limit_without_none_and_steps_as_decimals():
+    from fractions import Fraction
+
+    from orchestration.cli.study import _limit_text
+    from orchestration.cosim.grid import step_text
+    from orchestration.study.stability import StabilityLimit
+
+    def lim(a, b):
+        return StabilityLimit("gs", a, b, [])
+
+    assert _limit_text(lim(Fraction(1, 500), None)) == (
+        "0.002 s, the largest step tried (no step tried was unstable)"
+    )
+    assert _limit_text(lim(Fraction(2, 317), Fraction(1, 150))) == (
+        "0.00630915 (2/317) s (first unstable 0.00666667 (1/150) s)"
+    )
+    assert "None" not in _limit_text(lim(None, Fraction(1, 1000)))
+    assert [step_text(s) for s in ("1/1000", "1/8", "2", "1/60")] == [
+        "0.001",
+        "0.125",
+        "2",
+        "0.0166667 (1/60)",
+    ]
+
+
+def test_the_report_writes_steps_as_the_command_line_does():
+    from orchestration.study.report import _h, _ranking_section, _Report, _summary
+
+    rows = _report_rows()
+    rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
+    table = "\n".join(_ranking_section(rep))
+    assert "| 0.00630915 (2/317) |" in table and "| 0.001 |" in table
+    assert "Steps: 0.001 .. 0.00630915 (2/317) s (3 values)" in "\n".join(_summary(rows, {}, []))
+    assert _h(2 / 317) == "0.00630915 (2/317)" and _h(float("nan")) == "n/a"
