@@ -408,7 +408,7 @@ def test_reference_writes_the_weights_figure(tmp_path):
     assert (tmp_path / "ref" / "figures" / "weights_individual.png").is_file()
 
 
-# ---------------------------------------------------------------------- what a first run meets: captions, defect window, legends, insets, titles
+# ---------------------------------------------------------------------- captions, defect, legends
 def _paper_signals(n: int = 4001, stop: float = 10.0, dip=(4.0, 6.0)):
     """Synthetic paper-system signals; z_s 1 mm below the nominal plane for t in ``dip``."""
     import numpy as np

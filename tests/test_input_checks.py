@@ -318,7 +318,7 @@ def test_a_study_validates_each_parameter_value_once(loop, tmp_path, capsys, mon
     assert sorted(reads) == ["gain", "integ"]  # each instance's FMU read once
 
 
-# ---------------------------------------------------------------------- the error line, before any work
+# ---------------------------------------------------------------------- one line, no work done
 @pytest.mark.parametrize(
     "argv, prefix",
     [

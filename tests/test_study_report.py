@@ -393,7 +393,7 @@ def test_two_point_fits_are_flagged_positions_are_in_mm_constant_columns_explain
     assert "| max |F_d - F_n| [N] |" not in best.splitlines()[2]
 
 
-# ---------------------------------------------------------------------- run names, picks, ticks, legends and steps as printed
+# ---------------------------------------------------------------------- names and steps as printed
 def _report_rows():
     from fractions import Fraction
 
