@@ -110,7 +110,7 @@ def test_one_check_of_start_values_by_type(typ, value, message):
 
 
 def _modules(*packages: str) -> list[Path]:
-    """Every Python module of ``packages`` (folders under the repository root), found, not listed."""
+    """Every Python module under the folders ``packages`` of the repository, found, not listed."""
     found = [f for p in packages for f in sorted((ROOT / p).rglob("*.py"))]
     return [f for f in found if "__pycache__" not in f.parts]
 
