@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
 import shutil
 import signal
 import subprocess
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from cli_helpers import robocosim
 
 markdown_it = pytest.importorskip("markdown_it")
 
@@ -252,3 +254,18 @@ def test_blocks_and_markers(tmp_path):
     ]
     script = shell_script(Block("x.md", 1, "console", "$ robocosim run\noutput\n", None))
     assert script == PROLOGUE + "robocosim run --stop-time 0.2\n"
+
+
+# ---------------------------------------------------------------------- the README's quick-start commands
+def test_readme_jacobi_quick_start_command_runs(tmp_path, built_fmus):
+    (line,) = [
+        ln.strip()
+        for ln in (ROOT / "README.md").read_text().splitlines()
+        if ln.strip().startswith("robocosim run --step") and "--scheme jacobi" in ln
+    ]
+    args = shlex.split(line.split("#")[0])[1:]
+    args[args.index("--output") + 1] = str(tmp_path / "run2")
+    fmu_dir = next(iter(built_fmus.values())).parent
+    r = robocosim(*args, "--fmu-dir", str(fmu_dir))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "run2" / "results.csv").is_file()

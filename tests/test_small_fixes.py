@@ -16,20 +16,6 @@ from cli_helpers import robocosim
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_readme_jacobi_quick_start_command_runs(tmp_path, built_fmus):
-    (line,) = [
-        ln.strip()
-        for ln in (ROOT / "README.md").read_text().splitlines()
-        if ln.strip().startswith("robocosim run --step") and "--scheme jacobi" in ln
-    ]
-    args = shlex.split(line.split("#")[0])[1:]
-    args[args.index("--output") + 1] = str(tmp_path / "run2")
-    fmu_dir = next(iter(built_fmus.values())).parent
-    r = robocosim(*args, "--fmu-dir", str(fmu_dir))
-    assert r.returncode == 0, r.stderr
-    assert (tmp_path / "run2" / "results.csv").is_file()
-
-
 def test_paper_system_from_another_folder_says_how_to_build(tmp_path, monkeypatch):
     from orchestration import cosimulate
     from orchestration.errors import InputError
