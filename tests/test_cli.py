@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from contextlib import nullcontext
 
@@ -275,3 +276,17 @@ def test_progress_bar_on_stderr_only_on_a_terminal_or_when_asked(
     drawn = "100%|" in r.stderr
     assert drawn == (progress == "--progress"), r.stderr  # not a terminal: only when asked
     assert "100%" not in r.stdout and (tmp_path / "o" / "results.csv").is_file()
+
+
+# ---------------------------------------------------------------------- inspect into a closed pipe
+def test_inspect_into_a_closed_pipe_is_quiet(built_fmus):
+    fmu = str(built_fmus["RobotPlant"])
+    # far more than a pipe buffer, so the writer meets the closed pipe
+    cmd = [sys.executable, "-m", "orchestration", "inspect"] + [fmu] * 60
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    code = proc.wait(timeout=120)
+    assert first.startswith(b"RobotPlant")
+    assert err == "" and code == 141
