@@ -4,6 +4,7 @@ behaviour, and the CLI's handling of bad input."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -231,3 +232,52 @@ def test_paper_system_with_linear_extrapolation_of_the_moments(fmu_dir, tmp_path
     data = read_results(tmp_path / "e" / "results.csv")
     d = np.max(np.abs(data["plant.F_n"] - hold["plant.F_n"]))
     assert 1e-6 < d < 0.5  # the moments now ramp inside each step
+
+
+# ---------------------------------------------------------------------- paper_system from another folder, the printed metrics
+def test_paper_system_from_another_folder_says_how_to_build(tmp_path, monkeypatch):
+    from orchestration import cosimulate
+    from orchestration.errors import InputError
+    from orchestration.paper.wiring import paper_system
+
+    monkeypatch.chdir(tmp_path)
+    system = paper_system("fmus")  # a description: nothing read yet (studies use this)
+    with pytest.raises(InputError) as info:
+        cosimulate(system, "1/1000", stop_time=0.01)
+    msg = str(info.value)
+    assert "FMU file 'fmus/RobotPlant.fmu' does not exist" in msg
+    assert f"seen from {tmp_path}" in msg
+    assert "paper_system('fmus', build=True)" in msg and "robocosim build --fmu-dir fmus" in msg
+    assert "\n" not in msg
+
+
+def test_paper_system_builds_what_is_missing(tmp_path, monkeypatch, built_fmus):
+    from orchestration.paper.wiring import paper_system
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "fmus").mkdir()
+    shutil.copy(built_fmus["RobotPlant"], tmp_path / "fmus")
+    system = paper_system("fmus", build=True)
+    assert (tmp_path / "fmus" / "CooperativeController.fmu").is_file()
+    assert [i.name for i in system.instances] == ["plant", "controller"]
+    system.resolve()  # both FMUs readable
+
+
+def test_printed_metrics_name_their_window_and_units():
+    from orchestration.paper.metrics import format_metrics
+
+    text = format_metrics(
+        {
+            "max_abs_force_error": 9.74,
+            "mean_delta_in_defect": 5.01e-4,
+            "max_tangential_error": 8.4e-4,
+            "defect_time_s": 12.39,
+        }
+    )
+    lines = {ln.split()[0]: ln for ln in text.splitlines()}
+    assert (
+        "t >= 3 s" in lines["max_abs_force_error"] and "transient" in lines["max_abs_force_error"]
+    )
+    assert lines["mean_delta_in_defect"].split()[1:3] == ["0.501", "mm"]
+    assert lines["max_tangential_error"].split()[1:3] == ["0.84", "mm"]
+    assert "shorter than the tool's whole passage" in lines["defect_time_s"]
