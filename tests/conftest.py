@@ -56,6 +56,30 @@ def built_fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def built_fmus3(built_fmus):
+    """The FMI 3.0 paper FMUs, built once per session into the fmi3/ folder of built_fmus'."""
+    from orchestration.paper.fmus import build_fmus
+
+    return build_fmus(built_fmus["RobotPlant"].parent / "fmi3", fmi_version=3)
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory):
+    """tests/c_host/host.c compiled: a C host of the FMI 2.0 pair, no libpython linked."""
+    from c_hosts import compile_host
+
+    return compile_host(2, tmp_path_factory.mktemp("host") / "host")
+
+
+@pytest.fixture(scope="session")
+def host3(tmp_path_factory):
+    """tests/c_host/host3.c compiled: a C host of the FMI 3.0 pair, no libpython linked."""
+    from c_hosts import compile_host
+
+    return compile_host(3, tmp_path_factory.mktemp("host3") / "host3")
+
+
+@pytest.fixture(scope="session")
 def analytic_fmus(tmp_path_factory):
     """The analytical test FMUs: an integrator (no feedthrough) and a gain."""
     from script_fmus import build_test_fmus
@@ -64,7 +88,7 @@ def analytic_fmus(tmp_path_factory):
 
 
 #: fixtures that compile C code of the tests (test FMUs, hosts) with gcc
-GCC_FIXTURES = {"leaky", "cf", "c_host", "host3"}
+GCC_FIXTURES = {"leaky", "cf", "c_host", "host3", "host"}
 
 
 #: fixtures that build FMUs (the paper's, the analytical test FMUs, the oscillator, a benchmark

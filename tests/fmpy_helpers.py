@@ -1,4 +1,5 @@
-"""Small FMPy harness for the FMU tests: open an FMU with a capturing logger, run the GS loop."""
+"""Small FMPy harness for the FMU tests: open an FMU (FMI 2.0 with a capturing logger, or FMI 3.0),
+run the GS loop."""
 
 from __future__ import annotations
 
@@ -60,6 +61,34 @@ class Opened:
 
     def set(self, names, values):
         self.fmu.setReal([self.vr[n] for n in names], list(values))
+
+
+class Opened3:
+    """An instantiated FMI 3.0 FMU (FMPy) with name -> value reference map."""
+
+    def __init__(self, path, instance_name: str) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        md = read_model_description(str(path))
+        self.dir = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.fmu = FMU3Slave(
+            guid=md.instantiationToken,
+            unzipDirectory=self.dir,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        self.fmu.instantiate()
+
+    def get(self, names):
+        return self.fmu.getFloat64([self.vr[n] for n in names])
+
+    def close(self) -> None:
+        if self.fmu is not None:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+            self.fmu = None
+        shutil.rmtree(self.dir, ignore_errors=True)
 
 
 def closed_loop(

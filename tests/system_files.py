@@ -1,4 +1,5 @@
-"""System files of the tests: an instance 'integ' closed through a gain instance 'gain'."""
+"""System files of the tests: an instance 'integ' closed through a gain instance 'gain'; the paper's
+system."""
 
 from __future__ import annotations
 
@@ -34,4 +35,23 @@ to = "gain.u"
 from = "gain.y"
 to = "integ.u"
 ''')
+    return path
+
+
+def paper_toml(path: Path, fmu_dir: Path, fmi_version: int) -> Path:
+    """A system file of the paper's system: its FMUs of ``fmi_version``, the parameters
+    paper_system sets (none: the scenario's are the FMUs' defaults), wired by CONNECTIONS."""
+    from orchestration.paper.connections import CONNECTIONS
+    from orchestration.paper.wiring import paper_system
+
+    system = paper_system(fmu_dir, fmi_version=fmi_version)
+    lines = []
+    for inst in system.instances:
+        lines += ["[[instances]]", f'name = "{inst.name}"', f'fmu = "{inst.fmu}"']
+        if inst.parameters:
+            lines.append("[instances.parameters]")
+            lines += [f"{k} = {v!r}" for k, v in inst.parameters.items()]
+    for source, target in CONNECTIONS:
+        lines += ["[[connections]]", f'from = "{source}"', f'to = "{target}"']
+    path.write_text("\n".join(lines) + "\n")
     return path

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import re
 import shutil
 import subprocess
 import sys
@@ -14,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from c_hosts import host_args
 from cli_helpers import robocosim
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
-from shadow_hosts import check_shadowed_run, run_shadowed
+from system_files import paper_toml
 
 from orchestration import cosimulate, cosimulate_adaptive, paper_system
 from orchestration.errors import FmuFileError, InputError
@@ -30,13 +30,9 @@ linux_gcc = pytest.mark.skipif(
 
 
 @pytest.fixture(scope="session")
-def fmu_dir(built_fmus):
+def fmu_dir(built_fmus, built_fmus3):
     """The folder of the FMI 2.0 paper FMUs, with the FMI 3.0 ones in its fmi3/."""
-    from orchestration.paper.fmus import build_fmus
-
-    d = built_fmus["RobotPlant"].parent
-    build_fmus(d / "fmi3", fmi_version=3)
-    return d
+    return built_fmus["RobotPlant"].parent
 
 
 def _same(a, b) -> bool:
@@ -277,78 +273,6 @@ def test_fmpy_simulate_fmu_runs_the_fmi3_fmus_twice_in_one_process(fmu_dir, tmp_
     assert r.returncode == 0 and r.stdout.strip() == "done", r.stderr[-2000:]
 
 
-def test_fmi3_fmus_run_their_own_code_not_the_host_modules_of_the_same_names(fmu_dir, tmp_path):
-    """A host whose sys.path has packages plant_src, controller_src, orchestration and pythonfmu
-    that raise on import runs the FMI 3.0 pair as this process (the checkout's packages loaded)
-    runs it, and as the FMI 2.0 pair runs."""
-    from fmpy import simulate_fmu
-
-    names = ("RobotPlant", "CooperativeController")
-    paths = [str(fmu_dir / "fmi3" / f"{n}.fmu") for n in names]
-    out = run_shadowed(paths, tmp_path)
-    check_shadowed_run(out)
-    for name, p in zip(names, paths):
-        column = "F_n" if name == "RobotPlant" else "u1"
-        kw = dict(stop_time=0.05, step_size=1e-3, output_interval=1e-3)
-        expected = simulate_fmu(p, **kw)[column].tolist()
-        assert len(expected) == 51 and any(expected)
-        assert out["rows"][p] == [expected, expected]
-        assert simulate_fmu(str(fmu_dir / f"{name}.fmu"), **kw)[column].tolist() == expected
-
-
-@pytest.fixture(scope="module")
-def host3(tmp_path_factory) -> Path:
-    """tests/c_host/host3.c compiled: a C host of the FMI 3.0 pair, no libpython linked."""
-    import fmpy
-
-    exe = tmp_path_factory.mktemp("host3") / "host3"
-    include = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(
-        [
-            "gcc",
-            "-O1",
-            "-I",
-            str(include),
-            "-o",
-            str(exe),
-            str(HERE / "c_host" / "host3.c"),
-            "-ldl",
-        ],
-        check=True,
-    )
-    return exe
-
-
-def _host3_args(
-    exe: Path, fmus: dict, tmp_path: Path, n_steps: int, plant_token: str | None = None
-) -> list[str]:
-    """host3's command line for the plant and controller at ``fmus`` (name -> path), unzipped in
-    ``tmp_path``; ``plant_token`` replaces the plant's instantiation token."""
-    dirs, tokens, vr, outs, ins = {}, {}, {}, {}, {}
-    for name, path in fmus.items():
-        md = read_model_description(str(path))
-        dirs[name] = extract(str(path), unzipdir=str(tmp_path / name))
-        tokens[name] = md.instantiationToken
-        vr[name] = {v.name: v.valueReference for v in md.modelVariables}
-        outs[name] = [v.name for v in md.modelVariables if v.causality == "output"]
-        ins[name] = [v.name for v in md.modelVariables if v.causality == "input"]
-    pout, cin = outs["RobotPlant"], ins["CooperativeController"]
-    return [
-        str(exe),
-        dirs["RobotPlant"],
-        plant_token or tokens["RobotPlant"],
-        dirs["CooperativeController"],
-        tokens["CooperativeController"],
-        str(n_steps),
-        "1000",
-        ",".join(str(vr["RobotPlant"][x]) for x in pout),
-        ",".join(str(pout.index(x)) for x in cin),
-        ",".join(str(vr["CooperativeController"][x]) for x in cin),
-        ",".join(str(vr["CooperativeController"][f"u{i}"]) for i in (1, 2, 3)),
-        ",".join(str(vr["RobotPlant"][f"u{i}"]) for i in (1, 2, 3)),
-    ]
-
-
 def _fmi3_pair(fmu_dir: Path) -> dict[str, Path]:
     return {n: fmu_dir / "fmi3" / f"{n}.fmu" for n in ("RobotPlant", "CooperativeController")}
 
@@ -367,7 +291,7 @@ def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(
 
     n_steps = 200
     run = dict(capture_output=True, text=True, env=host_environment(), timeout=300, cwd=tmp_path)
-    args = _host3_args(host3, _fmi3_pair(fmu_dir), tmp_path, n_steps)
+    args = host_args(host3, _fmi3_pair(fmu_dir), tmp_path, n_steps)
     r = subprocess.run(args, **run)
     assert r.returncode == 0, r.stderr[-2000:]
     rows = np.array([[float(v) for v in line.split(",")] for line in r.stdout.splitlines()])
@@ -379,231 +303,9 @@ def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(
     ref = run_sampled(Scenario.paper(), Fraction(1, 1000), stop_time=n_steps / 1000)
     expected = np.column_stack([ref[f"plant.{n}"] for n in pout])[1:]
     assert np.array_equal(rows, expected)
-    args = _host3_args(host3, _fmi3_pair(fmu_dir), tmp_path / "t", 0, "{not-this-build}")
+    args = host_args(host3, _fmi3_pair(fmu_dir), tmp_path / "t", 0, "{not-this-build}")
     r = subprocess.run(args, **run)
     assert r.returncode == 5 and "instantiationToken {not-this-build} does not match" in r.stderr
-
-
-@linux_gcc
-@pytest.mark.gcc
-def test_host3_has_no_python_until_the_fmu_loads_it(host3):
-    r = subprocess.run(["ldd", str(host3)], capture_output=True, text=True, check=True)
-    assert "python" not in r.stdout
-
-
-@linux_gcc
-@pytest.mark.gcc
-@pytest.mark.valgrind
-@pytest.mark.slow
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
-def test_host3_under_valgrind_no_invalid_access_in_the_fmi3_fmu_libraries(fmu_dir, host3, tmp_path):
-    from c_fmus import host_environment
-
-    args = _host3_args(host3, _fmi3_pair(fmu_dir), tmp_path, n_steps=20)
-    # PYTHONMALLOC=malloc: valgrind cannot follow CPython's own allocator
-    env = {**host_environment(), "PYTHONMALLOC": "malloc"}
-    r = subprocess.run(
-        ["valgrind", "--error-exitcode=0", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=900,
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "ERROR SUMMARY" in r.stderr and len(r.stdout.splitlines()) == 20
-    blocks = re.split(r"==\d+== \n", r.stderr)
-    bad = [
-        b
-        for b in blocks
-        if re.search(r"Invalid (read|write|free)", b) and "binaries/x86_64-linux" in b
-    ]
-    assert bad == [], "\n".join(bad)[:3000]
-
-
-def _rebinarized3(src: Path, dest: Path, tmp_path: Path, **python) -> Path:
-    """A copy of the FMI 3.0 FMU whose binary looks for another Python (``python_config``
-    entries), with the same instantiation token."""
-    from orchestration.fmi.build import compile_binary
-
-    md = read_model_description(str(src))
-    ident = md.coSimulation.modelIdentifier
-    lib = compile_binary(
-        tmp_path / f"{ident}.so", md.instantiationToken, ident, python=python, source="fmi3.c"
-    )
-    member = f"binaries/x86_64-linux/{ident}.so"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
-        assert member in zin.namelist()
-        for item in zin.infolist():
-            data = lib.read_bytes() if item.filename == member else zin.read(item.filename)
-            zout.writestr(item, data)
-    return dest
-
-
-@linux_gcc
-@pytest.mark.gcc
-def test_host3_without_the_python_library_gets_a_clear_message(fmu_dir, host3, tmp_path):
-    from c_fmus import host_environment
-
-    plant = _rebinarized3(
-        fmu_dir / "fmi3" / "RobotPlant.fmu",
-        tmp_path / "RobotPlant.fmu",
-        tmp_path,
-        libpython="/nonexistent/libpython3.11.so.1.0",
-        soname="libpython3.11-missing.so.1.0",
-    )
-    fmus = {**_fmi3_pair(fmu_dir), "RobotPlant": plant}
-    r = subprocess.run(
-        _host3_args(host3, fmus, tmp_path / "u", 5),
-        capture_output=True,
-        text=True,
-        env=host_environment(),
-        timeout=120,
-    )
-    assert r.returncode == 5, r.stderr  # host3's "plant refused" with a message, not a crash
-    assert "this FMU needs the shared library of Python 3.11 and found none" in r.stderr
-    assert "/nonexistent/libpython3.11.so.1.0" in r.stderr and "libpython3.11-missing" in r.stderr
-
-
-@linux_gcc
-def test_fmi3_fmu_for_another_python_is_refused_in_one_line(fmu_dir, tmp_path):
-    plant = fmu_dir / "fmi3" / "RobotPlant.fmu"
-    bad = _rebinarized3(plant, tmp_path / "RobotPlant.fmu", tmp_path, version="3.10")
-    system_file = _paper_system_toml(tmp_path / "p3.toml", fmu_dir, 3)
-    text = system_file.read_text()
-    assert f'fmu = "{plant}"' in text
-    system_file.write_text(text.replace(f'fmu = "{plant}"', f'fmu = "{bad}"'))
-    r = robocosim(
-        "run",
-        "--system",
-        str(system_file),
-        "--stop-time",
-        "0.01",
-        "--no-figures",
-        "--output",
-        str(tmp_path / "out"),
-        cwd=tmp_path,
-    )
-    assert r.returncode == 2, r.stderr
-    line = r.stderr.strip()
-    assert "\n" not in line and "instance 'plant'" in line
-    assert "this FMU was built for Python 3.10, the host process runs Python 3.11" in line
-
-
-def _patched(src: Path, dest: Path, member: str, old: bytes, new: bytes) -> Path:
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == member:
-                assert old in data
-                data = data.replace(old, new)
-            zout.writestr(item, data)
-    return dest
-
-
-class _Opened3:
-    """An instantiated FMI 3.0 FMU (FMPy) with name -> value reference map."""
-
-    def __init__(self, path: Path, instance_name: str) -> None:
-        from fmpy.fmi3 import FMU3Slave
-
-        md = read_model_description(str(path))
-        self.dir = extract(str(path))
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU3Slave(
-            guid=md.instantiationToken,
-            unzipDirectory=self.dir,
-            modelIdentifier=md.coSimulation.modelIdentifier,
-            instanceName=instance_name,
-        )
-        self.fmu.instantiate()
-
-    def get(self, names):
-        return self.fmu.getFloat64([self.vr[n] for n in names])
-
-    def close(self) -> None:
-        if self.fmu is not None:
-            self.fmu.terminate()
-            self.fmu.freeInstance()
-            self.fmu = None
-        shutil.rmtree(self.dir, ignore_errors=True)
-
-
-def test_each_fmi3_fmu_runs_the_code_it_carries_side_by_side(fmu_dir, tmp_path):
-    """A changed module inside a copy of the FMI 3.0 plant (the default Ke doubled) takes effect
-    in this process, where the checkout's plant_src is imported, and the original FMU,
-    instantiated at the same time, keeps its own code."""
-    import plant_src.model
-
-    src = fmu_dir / "fmi3" / "RobotPlant.fmu"
-    changed = _patched(
-        src,
-        tmp_path / "RobotPlant.fmu",
-        "resources/plant_src/model.py",
-        b'"Ke",\n        1.0e4,',
-        b'"Ke",\n        2.0e4,',
-    )
-    a = _Opened3(src, "original")
-    b = None
-    try:
-        b = _Opened3(changed, "changed")
-        for o in (a, b):
-            o.fmu.enterInitializationMode(startTime=0.0, stopTime=0.01)
-            o.fmu.exitInitializationMode()
-        assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
-        for k in range(5):  # interleaved steps of both
-            for o in (a, b):
-                o.fmu.doStep(k * 1e-3, 1e-3)
-        assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
-        fa, fb = a.get(["F_n"]), b.get(["F_n"])
-        assert fa != fb  # the stiffer surface pushes back differently
-    finally:
-        a.close()
-        if b is not None:
-            b.close()
-    assert (
-        "site-packages" not in plant_src.model.__file__
-        and "resources" not in plant_src.model.__file__
-    )
-
-
-#: the FMI 3.0 co-simulation functions a host calls (all of them must be exported)
-FMI3_CS_FUNCTIONS = """fmi3GetVersion fmi3SetDebugLogging fmi3InstantiateCoSimulation
-fmi3FreeInstance fmi3EnterInitializationMode fmi3ExitInitializationMode fmi3Terminate fmi3Reset
-fmi3GetFloat64 fmi3SetFloat64 fmi3GetInt32 fmi3SetInt32 fmi3GetBoolean fmi3SetBoolean
-fmi3GetString fmi3SetString fmi3GetFMUState fmi3SetFMUState fmi3FreeFMUState
-fmi3SerializedFMUStateSize fmi3SerializeFMUState fmi3DeserializeFMUState fmi3EnterStepMode
-fmi3DoStep fmi3GetOutputDerivatives fmi3EnterEventMode fmi3EnterConfigurationMode
-fmi3ExitConfigurationMode fmi3GetDirectionalDerivative""".split()
-
-
-def _fmi3_header_functions() -> set[str]:
-    """Every function of the FMI 3.0 standard, from FMPy's copy of fmi3Functions.h."""
-    import fmpy
-
-    header = (Path(fmpy.__file__).parent / "c-code" / "fmi3Functions.h").read_text()
-    return set(re.findall(r"#define (fmi3\w+)\s+fmi3FullName\(\1\)", header))
-
-
-@pytest.mark.skipif(shutil.which("nm") is None, reason="needs nm")
-@pytest.mark.parametrize("name", ["RobotPlant", "CooperativeController"])
-def test_the_fmi3_binary_exports_the_fmi3_functions_and_nothing_of_python(fmu_dir, tmp_path, name):
-    with zipfile.ZipFile(fmu_dir / "fmi3" / f"{name}.fmu") as z:
-        lib = tmp_path / f"{name}.so"
-        lib.write_bytes(z.read(f"binaries/x86_64-linux/{name}.so"))
-    defined = subprocess.run(
-        ["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True, check=True
-    ).stdout.split()
-    exported = {n for n in defined if n.startswith("fmi3")}
-    assert set(FMI3_CS_FUNCTIONS) <= exported, sorted(set(FMI3_CS_FUNCTIONS) - exported)
-    standard = _fmi3_header_functions()
-    assert len(standard) > 70 and set(FMI3_CS_FUNCTIONS) <= standard
-    assert exported == standard  # the whole API (model exchange ones refuse), nothing else
-    assert not [n for n in defined if n.startswith(("Py", "_Py"))]  # no Python defined
-    undefined = subprocess.run(
-        ["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True, check=True
-    ).stdout
-    assert "Py" not in undefined  # Python is looked up at run time, not linked
 
 
 # ------------------------------------------------------------------ SSP, inspect, build options
@@ -640,24 +342,6 @@ def test_build_refuses_an_unknown_fmi_version(tmp_path):
 
 
 # ------------------------------------------------------------------ studies
-def _paper_system_toml(path: Path, fmu_dir: Path, fmi_version: int) -> Path:
-    """A system file of the paper's system: its FMUs of ``fmi_version``, the parameters
-    paper_system sets (none: the scenario's are the FMUs' defaults), wired by CONNECTIONS."""
-    from orchestration.paper.connections import CONNECTIONS
-
-    system = paper_system(fmu_dir, fmi_version=fmi_version)
-    lines = []
-    for inst in system.instances:
-        lines += ["[[instances]]", f'name = "{inst.name}"', f'fmu = "{inst.fmu}"']
-        if inst.parameters:
-            lines.append("[instances.parameters]")
-            lines += [f"{k} = {v!r}" for k, v in inst.parameters.items()]
-    for source, target in CONNECTIONS:
-        lines += ["[[connections]]", f'from = "{source}"', f'to = "{target}"']
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
 def _study(system_file: Path, out: Path) -> list[dict]:
     r = robocosim(
         "study",
@@ -680,10 +364,10 @@ def _study(system_file: Path, out: Path) -> list[dict]:
 
 @pytest.mark.slow
 def test_step_size_study_over_an_fmi3_system_file_equals_the_fmi2_one(fmu_dir, tmp_path):
-    rows3 = _study(_paper_system_toml(tmp_path / "p3.toml", fmu_dir, 3), tmp_path / "s3")
+    rows3 = _study(paper_toml(tmp_path / "p3.toml", fmu_dir, 3), tmp_path / "s3")
     assert [r["step_exact"] for r in rows3] == ["1/1000", "1/500"]
     assert all(r["status"] == "stable" for r in rows3), [r["reason"] for r in rows3]
-    rows2 = _study(_paper_system_toml(tmp_path / "p2.toml", fmu_dir, 2), tmp_path / "s2")
+    rows2 = _study(paper_toml(tmp_path / "p2.toml", fmu_dir, 2), tmp_path / "s2")
     # the finest step is the reference; 1/500 differs from it
     assert float(rows3[1]["ref_max_output_diff"]) > 0 and rows3[0]["ref_max_output_diff"] == "nan"
     assert "ref_max_diff.plant.F_n" in rows3[0] and "defect.plant.F_n -> controller.F_n" in rows3[0]

@@ -1,24 +1,28 @@
 """The FMUs as other tools use them: any host, any number of runs, each FMU on its own code.
 
 Every check runs in a process of its own, as a user's script or program would, so that nothing of
-this test session (which imports the packages from the checkout) helps the FMUs.
+this test session (which imports the packages from the checkout) helps the FMUs. A check that holds
+for both FMI versions runs on the FMI 2.0 and the FMI 3.0 build of the pair (``[fmi2]``,
+``[fmi3]``: the ``fmi`` fixture).
 """
 
 from __future__ import annotations
 
 import importlib.metadata as md
 import json
-import os
 import re
 import shutil
 import subprocess
 import sys
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from c_fmus import host_environment
+from c_hosts import host_args
 from fmpy import read_model_description
-from fmpy_helpers import Opened
+from fmpy_helpers import Opened, Opened3
 from shadow_hosts import check_shadowed_run, run_shadowed
 
 from orchestration.fmi.build import compile_binary
@@ -27,6 +31,33 @@ HERE = Path(__file__).resolve().parent
 linux_gcc = pytest.mark.skipif(
     shutil.which("gcc") is None or not sys.platform.startswith("linux"), reason="needs gcc on Linux"
 )
+
+
+@dataclass(frozen=True)
+class Fmi:
+    """The paper's pair of one FMI version, and what a host meets differently in it."""
+
+    version: int
+    fmus: dict[str, Path]  # name -> FMU file
+    platform: str  # the folder of this platform's binary: binaries/<platform>/<id>.so
+    runtime: str  # the C source of the binary (orchestration/fmu_runtime/)
+    host: str  # the fixture of the C host of this version (tests/c_host/)
+    refused: int  # that host's exit status when the plant cannot be instantiated
+    opened: type  # the FMPy harness of this version (tests/fmpy_helpers.py)
+
+
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def fmi(request, built_fmus) -> Fmi:
+    if request.param == 2:
+        return Fmi(2, built_fmus, "linux64", "fmi2.c", "c_host", 3, Opened)
+    fmus = request.getfixturevalue("built_fmus3")
+    return Fmi(3, fmus, "x86_64-linux", "fmi3.c", "host3", 5, Opened3)
+
+
+@pytest.fixture
+def host(request, fmi) -> Path:
+    """The C host of ``fmi``'s version, compiled once per session (tests/conftest.py)."""
+    return request.getfixturevalue(fmi.host)
 
 
 def _run(
@@ -125,17 +156,24 @@ def test_simulate_fmu_three_times_in_a_venv_with_only_fmpy_and_pythonfmu(
 
 
 # ------------------------------------------------------------------ host modules are never used
-def test_host_modules_of_the_same_names_are_neither_used_nor_touched(built_fmus, tmp_path):
-    """A host whose sys.path has packages of the FMUs' names that fail on import."""
-    paths = [str(built_fmus[n]) for n in ("RobotPlant", "CooperativeController")]
-    out = run_shadowed(paths, tmp_path)
+def test_host_modules_of_the_same_names_are_neither_used_nor_touched(fmi, built_fmus, tmp_path):
+    """A host whose sys.path has packages plant_src, controller_src, orchestration and pythonfmu
+    that raise on import runs the pair as this process (the checkout's packages loaded) runs it,
+    and the FMI 3.0 pair as the FMI 2.0 pair runs."""
     from fmpy import simulate_fmu
 
-    for p in paths:  # the same values as in this process, where the checkout's packages are loaded
-        r = simulate_fmu(p, stop_time=0.05, step_size=1e-3, output_interval=1e-3)
-        expected = r["F_n" if "Plant" in p else "u1"].tolist()
-        assert out["rows"][p] == [expected, expected]
+    names = ("RobotPlant", "CooperativeController")
+    paths = [str(fmi.fmus[n]) for n in names]
+    out = run_shadowed(paths, tmp_path)
     check_shadowed_run(out)
+    for name, p in zip(names, paths):
+        column = "F_n" if name == "RobotPlant" else "u1"
+        kw = dict(stop_time=0.05, step_size=1e-3, output_interval=1e-3)
+        expected = simulate_fmu(p, **kw)[column].tolist()
+        assert len(expected) == 51 and any(expected)
+        assert out["rows"][p] == [expected, expected]
+        if fmi.version != 2:
+            assert simulate_fmu(str(built_fmus[name]), **kw)[column].tolist() == expected
 
 
 def _patched(src: Path, dest: Path, member: str, old: bytes, new: bytes) -> Path:
@@ -149,13 +187,23 @@ def _patched(src: Path, dest: Path, member: str, old: bytes, new: bytes) -> Path
     return dest
 
 
-def test_each_fmu_runs_the_code_it_carries_side_by_side(built_fmus, tmp_path):
+def _initialize(o, stop_time: float) -> None:
+    """Take ``o`` (an Opened or Opened3) through initialization for 0 .. ``stop_time``."""
+    if isinstance(o, Opened3):
+        o.fmu.enterInitializationMode(startTime=0.0, stopTime=stop_time)
+    else:
+        o.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
+        o.fmu.enterInitializationMode()
+    o.fmu.exitInitializationMode()
+
+
+def test_each_fmu_runs_the_code_it_carries_side_by_side(fmi, tmp_path):
     """A changed module inside a copy of the plant FMU (the default Ke doubled) takes effect in
     this process, where the checkout's plant_src is imported, and the original FMU, instantiated
     at the same time, keeps its own code."""
     import plant_src.model
 
-    src = built_fmus["RobotPlant"]
+    src = fmi.fmus["RobotPlant"]
     changed = _patched(
         src,
         tmp_path / "RobotPlant.fmu",
@@ -163,20 +211,23 @@ def test_each_fmu_runs_the_code_it_carries_side_by_side(built_fmus, tmp_path):
         b'"Ke",\n        1.0e4,',
         b'"Ke",\n        2.0e4,',
     )
-    a, b = Opened(src, "original"), Opened(changed, "changed")
+    a = fmi.opened(src, "original")
+    b = None
     try:
+        b = fmi.opened(changed, "changed")
         for o in (a, b):
-            o.fmu.setupExperiment(startTime=0.0, stopTime=0.01)
-            o.fmu.enterInitializationMode()
-            o.fmu.exitInitializationMode()
+            _initialize(o, 0.01)
         assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
         for k in range(5):  # interleaved steps of both
             for o in (a, b):
                 o.fmu.doStep(k * 1e-3, 1e-3)
         assert a.get(["Ke"]) == [1.0e4] and b.get(["Ke"]) == [2.0e4]
+        fa, fb = a.get(["F_n"]), b.get(["F_n"])
+        assert fa != fb  # the stiffer surface pushes back differently
     finally:
         a.close()
-        b.close()
+        if b is not None:
+            b.close()
     assert (
         "site-packages" not in plant_src.model.__file__
         and "resources" not in plant_src.model.__file__
@@ -231,55 +282,10 @@ def test_cosimulate_simulate_ssp_and_simulate_fmu_many_times_in_one_process(buil
 
 
 # ------------------------------------------------------------------ hosts without Python
-def _c_host_args(exe: Path, fmus: dict, tmp_path: Path, n_steps: int) -> list[str]:
-    from fmpy import extract
-
-    dirs, guids, vr, outs, ins = {}, {}, {}, {}, {}
-    for name, path in fmus.items():
-        m = read_model_description(str(path))
-        dirs[name] = extract(str(path), unzipdir=str(tmp_path / name))
-        guids[name] = m.guid
-        vr[name] = {v.name: v.valueReference for v in m.modelVariables}
-        outs[name] = [v.name for v in m.modelVariables if v.causality == "output"]
-        ins[name] = [v.name for v in m.modelVariables if v.causality == "input"]
-    pout, cin = outs["RobotPlant"], ins["CooperativeController"]
-    return [
-        str(exe),
-        dirs["RobotPlant"],
-        guids["RobotPlant"],
-        dirs["CooperativeController"],
-        guids["CooperativeController"],
-        str(n_steps),
-        "1000",
-        ",".join(str(vr["RobotPlant"][n]) for n in pout),
-        ",".join(str(pout.index(n)) for n in cin),
-        ",".join(str(vr["CooperativeController"][n]) for n in cin),
-        ",".join(str(vr["CooperativeController"][f"u{i}"]) for i in (1, 2, 3)),
-        ",".join(str(vr["RobotPlant"][f"u{i}"]) for i in (1, 2, 3)),
-    ]
-
-
-def _plain_environment() -> dict[str, str]:
-    return {
-        k: v
-        for k, v in os.environ.items()
-        if not k.startswith("PYTHON") and k not in ("LD_PRELOAD", "LD_LIBRARY_PATH")
-    }
-
-
-@pytest.fixture(scope="module")
-def c_host(tmp_path_factory) -> Path:
-    exe = tmp_path_factory.mktemp("host") / "host"
-    subprocess.run(
-        ["gcc", "-O1", "-o", str(exe), str(HERE / "c_host" / "host.c"), "-ldl"], check=True
-    )
-    return exe
-
-
 @linux_gcc
-def test_c_host_has_no_python_until_the_fmu_loads_it(c_host):
+def test_c_host_has_no_python_until_the_fmu_loads_it(host):
     """The host links no libpython (the FMU binary loads it: tests/test_fmu_c_host.py runs it)."""
-    r = subprocess.run(["ldd", str(c_host)], capture_output=True, text=True, check=True)
+    r = subprocess.run(["ldd", str(host)], capture_output=True, text=True, check=True)
     assert "python" not in r.stdout
 
 
@@ -287,10 +293,10 @@ def test_c_host_has_no_python_until_the_fmu_loads_it(c_host):
 @pytest.mark.valgrind
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
-def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(built_fmus, c_host, tmp_path):
-    args = _c_host_args(c_host, built_fmus, tmp_path, n_steps=20)
+def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(fmi, host, tmp_path):
+    args = host_args(host, fmi.fmus, tmp_path, n_steps=20)
     # PYTHONMALLOC=malloc: valgrind cannot follow CPython's own allocator
-    env = {**_plain_environment(), "PYTHONMALLOC": "malloc"}
+    env = {**host_environment(), "PYTHONMALLOC": "malloc"}
     r = subprocess.run(
         ["valgrind", "--error-exitcode=0", *args],
         capture_output=True,
@@ -302,62 +308,72 @@ def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(built_fmus
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ERROR SUMMARY" in r.stderr and len(r.stdout.splitlines()) == 20
     blocks = re.split(r"==\d+== \n", r.stderr)
-    bad = [
-        b for b in blocks if re.search(r"Invalid (read|write|free)", b) and "binaries/linux64" in b
-    ]
+    binaries = f"binaries/{fmi.platform}"
+    bad = [b for b in blocks if re.search(r"Invalid (read|write|free)", b) and binaries in b]
     assert bad == [], "\n".join(bad)[:3000]
 
 
-def _rebinarized(src: Path, dest: Path, tmp_path: Path, **python) -> Path:
-    """A copy of the FMU whose binary looks for another Python (``python_config`` entries)."""
+def _rebinarized(fmi: Fmi, dest: Path, tmp_path: Path, **python) -> Path:
+    """A copy of ``fmi``'s plant whose binary looks for another Python (``python_config``
+    entries), with the same GUID or instantiation token."""
+    src = fmi.fmus["RobotPlant"]
     m = read_model_description(str(src))
     ident = m.coSimulation.modelIdentifier
-    lib = compile_binary(tmp_path / f"{ident}.so", m.guid, ident, python=python)
+    token = m.guid if fmi.version == 2 else m.instantiationToken
+    lib = compile_binary(tmp_path / f"{ident}.so", token, ident, python=python, source=fmi.runtime)
+    member = f"binaries/{fmi.platform}/{ident}.so"
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        assert member in zin.namelist()
         for item in zin.infolist():
-            data = (
-                lib.read_bytes()
-                if item.filename == f"binaries/linux64/{ident}.so"
-                else zin.read(item.filename)
-            )
+            data = lib.read_bytes() if item.filename == member else zin.read(item.filename)
             zout.writestr(item, data)
     return dest
 
 
 @linux_gcc
-def test_c_host_without_the_python_library_gets_a_clear_message(built_fmus, c_host, tmp_path):
+def test_c_host_without_the_python_library_gets_a_clear_message(fmi, host, tmp_path):
     plant = _rebinarized(
-        built_fmus["RobotPlant"],
+        fmi,
         tmp_path / "RobotPlant.fmu",
         tmp_path,
         libpython="/nonexistent/libpython3.11.so.1.0",
         soname="libpython3.11-missing.so.1.0",
     )
-    fmus = {"RobotPlant": plant, "CooperativeController": built_fmus["CooperativeController"]}
+    fmus = {**fmi.fmus, "RobotPlant": plant}
     r = subprocess.run(
-        _c_host_args(c_host, fmus, tmp_path / "u", 5),
+        host_args(host, fmus, tmp_path / "u", 5),
         capture_output=True,
         text=True,
-        env=_plain_environment(),
+        env=host_environment(),
         timeout=120,
     )
-    assert r.returncode == 3  # the host's "fmi2Instantiate failed", not a crash
+    # the host's "fmi2Instantiate failed" or host3's "plant refused", with a message: not a crash
+    assert r.returncode == fmi.refused, r.stderr
     assert "this FMU needs the shared library of Python 3.11 and found none" in r.stderr
     assert "/nonexistent/libpython3.11.so.1.0" in r.stderr and "libpython3.11-missing" in r.stderr
 
 
-def test_fmu_for_another_python_is_refused_in_one_line(built_fmus, tmp_path):
+@linux_gcc
+def test_fmu_for_another_python_is_refused_in_one_line(fmi, tmp_path):
+    """The FMI 2.0 pair from a folder (``--fmu-dir``), the FMI 3.0 pair from a system file."""
     from cli_helpers import robocosim
+    from system_files import paper_toml
 
     (tmp_path / "fmus").mkdir()
-    _rebinarized(
-        built_fmus["RobotPlant"], tmp_path / "fmus" / "RobotPlant.fmu", tmp_path, version="3.10"
-    )
-    shutil.copy(built_fmus["CooperativeController"], tmp_path / "fmus")
+    plant = _rebinarized(fmi, tmp_path / "fmus" / "RobotPlant.fmu", tmp_path, version="3.10")
+    shutil.copy(fmi.fmus["CooperativeController"], tmp_path / "fmus")
+    if fmi.version == 2:
+        where = ["--fmu-dir", str(tmp_path / "fmus")]
+    else:
+        ours = fmi.fmus["RobotPlant"]
+        system_file = paper_toml(tmp_path / "p3.toml", ours.parent.parent, fmi.version)
+        text = system_file.read_text()
+        assert f'fmu = "{ours}"' in text
+        system_file.write_text(text.replace(f'fmu = "{ours}"', f'fmu = "{plant}"'))
+        where = ["--system", str(system_file)]
     r = robocosim(
         "run",
-        "--fmu-dir",
-        str(tmp_path / "fmus"),
+        *where,
         "--stop-time",
         "0.01",
         "--no-figures",
@@ -382,16 +398,46 @@ fmi2DoStep fmi2CancelStep fmi2GetStatus fmi2GetRealStatus fmi2GetIntegerStatus
 fmi2GetBooleanStatus fmi2GetStringStatus""".split()
 
 
+#: the FMI 3.0 co-simulation functions a host calls (all of them must be exported)
+FMI3_CS_FUNCTIONS = """fmi3GetVersion fmi3SetDebugLogging fmi3InstantiateCoSimulation
+fmi3FreeInstance fmi3EnterInitializationMode fmi3ExitInitializationMode fmi3Terminate fmi3Reset
+fmi3GetFloat64 fmi3SetFloat64 fmi3GetInt32 fmi3SetInt32 fmi3GetBoolean fmi3SetBoolean
+fmi3GetString fmi3SetString fmi3GetFMUState fmi3SetFMUState fmi3FreeFMUState
+fmi3SerializedFMUStateSize fmi3SerializeFMUState fmi3DeserializeFMUState fmi3EnterStepMode
+fmi3DoStep fmi3GetOutputDerivatives fmi3EnterEventMode fmi3EnterConfigurationMode
+fmi3ExitConfigurationMode fmi3GetDirectionalDerivative""".split()
+
+
+def _fmi3_header_functions() -> set[str]:
+    """Every function of the FMI 3.0 standard, from FMPy's copy of fmi3Functions.h."""
+    import fmpy
+
+    header = (Path(fmpy.__file__).parent / "c-code" / "fmi3Functions.h").read_text()
+    return set(re.findall(r"#define (fmi3\w+)\s+fmi3FullName\(\1\)", header))
+
+
 @pytest.mark.skipif(shutil.which("nm") is None, reason="needs nm")
 @pytest.mark.parametrize("name", ["RobotPlant", "CooperativeController"])
-def test_the_binary_exports_the_fmi2_functions_and_nothing_of_python(built_fmus, tmp_path, name):
-    with zipfile.ZipFile(built_fmus[name]) as z:
+def test_the_binary_exports_the_fmi_functions_and_nothing_of_python(fmi, tmp_path, name):
+    """FMI 2.0: the common and co-simulation functions; FMI 3.0: the whole API (the model exchange
+    ones refuse), nothing else."""
+    with zipfile.ZipFile(fmi.fmus[name]) as z:
         lib = tmp_path / f"{name}.so"
-        lib.write_bytes(z.read(f"binaries/linux64/{name}.so"))
+        lib.write_bytes(z.read(f"binaries/{fmi.platform}/{name}.so"))
     defined = subprocess.run(
         ["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True, check=True
     ).stdout.split()
-    assert sorted(n for n in defined if n.startswith("fmi2")) == sorted(FMI2_CS_FUNCTIONS)
+    exported = sorted(n for n in defined if n.startswith(f"fmi{fmi.version}"))
+    if fmi.version == 2:
+        assert exported == sorted(FMI2_CS_FUNCTIONS)
+    else:
+        assert set(FMI3_CS_FUNCTIONS) <= set(exported), sorted(
+            set(FMI3_CS_FUNCTIONS) - set(exported)
+        )
+        standard = _fmi3_header_functions()
+        assert len(standard) > 70 and set(FMI3_CS_FUNCTIONS) <= standard
+        assert exported == sorted(standard)
+    assert not [n for n in defined if n.startswith(("Py", "_Py"))]  # no Python defined
     undefined = subprocess.run(
         ["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True, check=True
     ).stdout
