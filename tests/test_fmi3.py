@@ -151,6 +151,25 @@ def test_adaptive_with_rollback_through_fmi3_equals_fmi2(fmu_dir):
     assert cosimulate_adaptive(_mixed(fmu_dir), **kw).signals.shape == ref.signals.shape
 
 
+def test_start_values_through_fmi3_equal_fmi2(fmu_dir):
+    """Start values as text (as ``--set`` and system files give them), a Real and an Integer
+    written as a decimal, become the same values in both versions (through fmi/types.py)."""
+
+    def with_parameters(system):
+        plant, ctrl = system.instances
+        values = {**plant.parameters, "Ke": "20000", "defect_edge_shape": "1.0"}
+        return dataclasses.replace(
+            system, instances=[dataclasses.replace(plant, parameters=values), ctrl]
+        )
+
+    ref = cosimulate(with_parameters(paper_system(fmu_dir)), "0.001", stop_time=0.05)
+    assert ref.error is None
+    plain = cosimulate(paper_system(fmu_dir), "0.001", stop_time=0.05)
+    assert not np.array_equal(ref.signals["plant.F_n"], plain.signals["plant.F_n"])  # Ke is set
+    fmi3 = with_parameters(paper_system(fmu_dir, fmi_version=3))
+    assert _same(ref, cosimulate(fmi3, "0.001", stop_time=0.05))
+
+
 # ------------------------------------------------------------------ bad input
 def _rewrite(src: Path, dest: Path, edit) -> Path:
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
