@@ -182,9 +182,19 @@ def test_a_valid_system_file_makes_its_system():
 _ALLOWED_ADAPTER_IMPORTS = ("pythonfmu", "orchestration.fmu_runtime", "plant_src", "controller_src")
 
 
-@pytest.mark.parametrize("adapter", ["RobotPlant", "CooperativeController"])
-def test_adapters_declare_ports_and_call_the_model_without_physics(adapter):
-    tree = ast.parse((ROOT / "orchestration" / "paper" / "adapters" / f"{adapter}.py").read_text())
+#: every adapter script of orchestration/paper/adapters/, found there
+_ADAPTERS = [f for f in _modules("orchestration/paper/adapters") if f.name != "__init__.py"]
+
+
+def test_every_paper_fmu_has_its_adapter_found_here():
+    from orchestration.paper.fmus import PAPER_FMUS
+
+    assert sorted(f.stem for f in _ADAPTERS) == sorted(PAPER_FMUS)
+
+
+@pytest.mark.parametrize("path", _ADAPTERS, ids=lambda f: f.stem)
+def test_adapters_declare_ports_and_call_the_model_without_physics(path):
+    tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             assert node.module.startswith(_ALLOWED_ADAPTER_IMPORTS), node.module
