@@ -12,6 +12,7 @@ import os
 import shutil
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -77,6 +78,36 @@ def host3(tmp_path_factory):
     from c_hosts import compile_host
 
     return compile_host(3, tmp_path_factory.mktemp("host3") / "host3")
+
+
+@dataclass(frozen=True)
+class Fmi:
+    """The paper's pair of one FMI version, and what a host meets differently in it."""
+
+    version: int
+    fmus: dict[str, Path]  # name -> FMU file
+    platform: str  # the folder of this platform's binary: binaries/<platform>/<id>.so
+    runtime: str  # the C source of the binary (orchestration/fmu_runtime/)
+    host: str  # the fixture of the C host of this version (tests/c_host/)
+    refused: int  # that host's exit status when the plant cannot be instantiated
+    opened: type  # the FMPy harness of this version (tests/fmpy_helpers.py)
+
+
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def fmi(request, built_fmus) -> Fmi:
+    """The paper's pair of FMI 2.0, then of FMI 3.0 (test ids ``[fmi2]``, ``[fmi3]``)."""
+    from fmpy_helpers import Opened, Opened3
+
+    if request.param == 2:
+        return Fmi(2, built_fmus, "linux64", "fmi2.c", "c_host", 3, Opened)
+    fmus = request.getfixturevalue("built_fmus3")
+    return Fmi(3, fmus, "x86_64-linux", "fmi3.c", "host3", 5, Opened3)
+
+
+@pytest.fixture
+def host(request, fmi) -> Path:
+    """The C host of ``fmi``'s version (``c_host`` or ``host3``), compiled once per session."""
+    return request.getfixturevalue(fmi.host)
 
 
 @pytest.fixture(scope="session")

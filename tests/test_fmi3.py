@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from c_hosts import host_args
 from cli_helpers import robocosim
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
@@ -290,41 +289,6 @@ def test_fmpy_simulate_fmu_runs_the_fmi3_fmus_twice_in_one_process(fmu_dir, tmp_
         timeout=300,
     )
     assert r.returncode == 0 and r.stdout.strip() == "done", r.stderr[-2000:]
-
-
-def _fmi3_pair(fmu_dir: Path) -> dict[str, Path]:
-    return {n: fmu_dir / "fmi3" / f"{n}.fmu" for n in ("RobotPlant", "CooperativeController")}
-
-
-@linux_gcc
-@pytest.mark.gcc
-def test_c_host_runs_the_fmi3_pair_bit_for_bit_and_refuses_a_foreign_token(
-    fmu_dir, host3, tmp_path
-):
-    from fractions import Fraction
-
-    from c_fmus import host_environment
-
-    from orchestration.paper.sampled import run_sampled
-    from orchestration.paper.scenario import Scenario
-
-    n_steps = 200
-    run = dict(capture_output=True, text=True, env=host_environment(), timeout=300, cwd=tmp_path)
-    args = host_args(host3, _fmi3_pair(fmu_dir), tmp_path, n_steps)
-    r = subprocess.run(args, **run)
-    assert r.returncode == 0, r.stderr[-2000:]
-    rows = np.array([[float(v) for v in line.split(",")] for line in r.stdout.splitlines()])
-    pout = [
-        v.name
-        for v in read_model_description(str(_fmi3_pair(fmu_dir)["RobotPlant"])).modelVariables
-        if v.causality == "output"
-    ]
-    ref = run_sampled(Scenario.paper(), Fraction(1, 1000), stop_time=n_steps / 1000)
-    expected = np.column_stack([ref[f"plant.{n}"] for n in pout])[1:]
-    assert np.array_equal(rows, expected)
-    args = host_args(host3, _fmi3_pair(fmu_dir), tmp_path / "t", 0, "{not-this-build}")
-    r = subprocess.run(args, **run)
-    assert r.returncode == 5 and "instantiationToken {not-this-build} does not match" in r.stderr
 
 
 # ------------------------------------------------------------------ SSP, inspect, build options

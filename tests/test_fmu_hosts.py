@@ -15,7 +15,6 @@ import shutil
 import subprocess
 import sys
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -31,33 +30,6 @@ HERE = Path(__file__).resolve().parent
 linux_gcc = pytest.mark.skipif(
     shutil.which("gcc") is None or not sys.platform.startswith("linux"), reason="needs gcc on Linux"
 )
-
-
-@dataclass(frozen=True)
-class Fmi:
-    """The paper's pair of one FMI version, and what a host meets differently in it."""
-
-    version: int
-    fmus: dict[str, Path]  # name -> FMU file
-    platform: str  # the folder of this platform's binary: binaries/<platform>/<id>.so
-    runtime: str  # the C source of the binary (orchestration/fmu_runtime/)
-    host: str  # the fixture of the C host of this version (tests/c_host/)
-    refused: int  # that host's exit status when the plant cannot be instantiated
-    opened: type  # the FMPy harness of this version (tests/fmpy_helpers.py)
-
-
-@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
-def fmi(request, built_fmus) -> Fmi:
-    if request.param == 2:
-        return Fmi(2, built_fmus, "linux64", "fmi2.c", "c_host", 3, Opened)
-    fmus = request.getfixturevalue("built_fmus3")
-    return Fmi(3, fmus, "x86_64-linux", "fmi3.c", "host3", 5, Opened3)
-
-
-@pytest.fixture
-def host(request, fmi) -> Path:
-    """The C host of ``fmi``'s version, compiled once per session (tests/conftest.py)."""
-    return request.getfixturevalue(fmi.host)
 
 
 def _run(
@@ -313,7 +285,7 @@ def test_c_host_under_valgrind_no_invalid_access_in_the_fmu_libraries(fmi, host,
     assert bad == [], "\n".join(bad)[:3000]
 
 
-def _rebinarized(fmi: Fmi, dest: Path, tmp_path: Path, **python) -> Path:
+def _rebinarized(fmi, dest: Path, tmp_path: Path, **python) -> Path:
     """A copy of ``fmi``'s plant whose binary looks for another Python (``python_config``
     entries), with the same GUID or instantiation token."""
     src = fmi.fmus["RobotPlant"]
