@@ -12,6 +12,7 @@ import os
 import shutil
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -56,6 +57,60 @@ def built_fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def built_fmus3(built_fmus):
+    """The FMI 3.0 paper FMUs, built once per session into the fmi3/ folder of built_fmus'."""
+    from orchestration.paper.fmus import build_fmus
+
+    return build_fmus(built_fmus["RobotPlant"].parent / "fmi3", fmi_version=3)
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory):
+    """tests/c_host/host.c compiled: a C host of the FMI 2.0 pair, no libpython linked."""
+    from c_hosts import compile_host
+
+    return compile_host(2, tmp_path_factory.mktemp("host") / "host")
+
+
+@pytest.fixture(scope="session")
+def host3(tmp_path_factory):
+    """tests/c_host/host3.c compiled: a C host of the FMI 3.0 pair, no libpython linked."""
+    from c_hosts import compile_host
+
+    return compile_host(3, tmp_path_factory.mktemp("host3") / "host3")
+
+
+@dataclass(frozen=True)
+class Fmi:
+    """The paper's pair of one FMI version, and what a host meets differently in it."""
+
+    version: int
+    fmus: dict[str, Path]  # name -> FMU file
+    platform: str  # the folder of this platform's binary: binaries/<platform>/<id>.so
+    runtime: str  # the C source of the binary (orchestration/fmu_runtime/)
+    host: str  # the fixture of the C host of this version (tests/c_host/)
+    refused: int  # that host's exit status when the plant cannot be instantiated
+    opened: type  # the FMPy harness of this version (tests/fmpy_helpers.py)
+
+
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def fmi(request, built_fmus) -> Fmi:
+    """The paper's pair of FMI 2.0, then of FMI 3.0 (test ids ``[fmi2]``, ``[fmi3]``)."""
+    from fmpy_helpers import Opened, Opened3
+
+    if request.param == 2:
+        return Fmi(2, built_fmus, "linux64", "fmi2.c", "c_host", 3, Opened)
+    fmus = request.getfixturevalue("built_fmus3")
+    return Fmi(3, fmus, "x86_64-linux", "fmi3.c", "host3", 5, Opened3)
+
+
+@pytest.fixture
+def host(request, fmi) -> Path:
+    """The C host of ``fmi``'s version (``c_host`` or ``host3``), compiled once per session."""
+    return request.getfixturevalue(fmi.host)
+
+
+@pytest.fixture(scope="session")
 def analytic_fmus(tmp_path_factory):
     """The analytical test FMUs: an integrator (no feedthrough) and a gain."""
     from script_fmus import build_test_fmus
@@ -64,7 +119,7 @@ def analytic_fmus(tmp_path_factory):
 
 
 #: fixtures that compile C code of the tests (test FMUs, hosts) with gcc
-GCC_FIXTURES = {"leaky", "cf", "c_host", "host3"}
+GCC_FIXTURES = {"leaky", "cf", "c_host", "host3", "host"}
 
 
 #: fixtures that build FMUs (the paper's, the analytical test FMUs, the oscillator, a benchmark
