@@ -44,9 +44,11 @@ def test_flags_state_their_defaults_and_units():
     assert "default 1" in helps["run", "--rate"]
     assert helps["inspect", "files"]  # the positional says what it takes
     assert ("build", "--fmu-dir") in helps  # like run, adaptive and study
-    assert "--output-dir" not in subs["build"].format_help()  # the old name: hidden
+    assert "--output-dir" not in subs["build"].format_help()
 
 
-def test_build_keeps_its_old_flag_name():
-    args = build_parser().parse_args(["build", "--output-dir", "x"])
-    assert args.fmu_dir == "x"
+def test_build_has_one_name_for_its_folder(capsys):
+    from orchestration.cli.main import main
+
+    assert main(["build", "--output-dir", "x"]) == 2  # the old name is gone, not hidden
+    assert "--output-dir" in capsys.readouterr().err

@@ -214,7 +214,7 @@ def test_pure_python_build_and_no_cython(tmp_path, monkeypatch):
     from cli_helpers import robocosim
 
     out = tmp_path / "p"
-    r = robocosim("build", "--pure-python", "--fmi-version", "2", "--output-dir", str(out))
+    r = robocosim("build", "--pure-python", "--fmi-version", "2", "--fmu-dir", str(out))
     assert r.returncode == 0, r.stderr
     with zipfile.ZipFile(out / "RobotPlant.fmu") as z:
         assert not any(n.endswith(compiled.extension_suffix()) for n in z.namelist())

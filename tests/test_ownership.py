@@ -484,7 +484,7 @@ def test_build_timeout_stops_between_fmus(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(fmus, "build_fmus", slow_build)
     d = tmp_path / "f"
-    status = main(["build", "--output-dir", str(d), "--fmi-version", "2", "--timeout", "0.1"])
+    status = main(["build", "--fmu-dir", str(d), "--fmi-version", "2", "--timeout", "0.1"])
     err = capsys.readouterr().err
     assert status == 1
     assert err == (

@@ -28,8 +28,6 @@ def add_parser(subparsers) -> None:
         help="build the paper's FMUs (robot plant and controller)",
     )
     p.add_argument("--fmu-dir", default="fmus", help="where to write the FMUs (default fmus/)")
-    # the flag's old name, kept for scripts that use it
-    p.add_argument("--output-dir", dest="fmu_dir", help=argparse.SUPPRESS)
     p.add_argument(
         "--fmi-version",
         choices=("2", "3", "all"),
