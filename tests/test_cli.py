@@ -200,19 +200,8 @@ def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
         (["run", "stray"], "'robocosim run' takes no arguments stray"),
         (["run", "--scheme", "euler"], "robocosim run: error: argument --scheme: invalid choice"),
         (["adaptive", "--rtol", "x"], "argument --rtol: invalid float value: 'x'"),
-        # the old spellings: the new command line, to copy
-        (
-            ["run", "--monolithic", "--decimation", "5", "--min-step", "1", "--method", "Radau"],
-            "'run --monolithic' is now 'robocosim reference': robocosim reference --decimation 5 "
-            "--min-step 1 --method Radau",
-        ),
-        (
-            ["run", "--rtol", "1e-5", "--adaptive", "--output", "my dir"],
-            "'run --adaptive' is now 'robocosim adaptive': robocosim adaptive --rtol 1e-5 "
-            "--output 'my dir'",
-        ),
-        (["run", "--mono"], "'run --mono' is now 'robocosim reference': robocosim reference"),
-        (["run", "--adaptive", "--monolithic"], "'robocosim adaptive' and 'robocosim reference'"),
+        (["run", "--monolithic"], "'robocosim run' takes no --monolithic"),
+        (["run", "--adaptive"], "'robocosim run' takes no --adaptive"),
     ],
 )
 def test_a_flag_of_another_subcommand_is_refused_in_one_line(tmp_path, capsys, argv, needle):
@@ -226,17 +215,6 @@ def test_a_flag_of_another_subcommand_is_refused_in_one_line(tmp_path, capsys, a
     assert status == 2
     assert needle in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
-
-
-def test_old_spellings_are_refused_before_anything_runs(tmp_path):
-    for old, new in (("--monolithic", "reference"), ("--adaptive", "adaptive")):
-        r = robocosim("run", old, "--stop-time", "0.1", "--output", str(tmp_path / "o"))
-        assert r.returncode == 2 and r.stdout == ""
-        assert r.stderr.strip() == (
-            f"robocosim run: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
-            f"--stop-time 0.1 --output {tmp_path / 'o'}"
-        )
-        assert not (tmp_path / "o").exists()
 
 
 def test_every_subcommand_has_its_help():

@@ -22,9 +22,6 @@ from plant_src.parameters import ParameterError
 __all__ = ["build_parser", "main"]
 
 #: the flags of ``run`` that were modes before they were subcommands
-_OLD_MODES = {"--adaptive": "adaptive", "--monolithic": "reference"}
-
-
 _COMMANDS = ("run", "adaptive", "reference", "build", "inspect", "export-ssp", "study")
 
 #: what ``robocosim --help`` says above the subcommands
@@ -62,30 +59,6 @@ def _prog(argv: list[str]) -> str:
     return f"robocosim {argv[0]}" if argv and argv[0] in _COMMANDS else "robocosim"
 
 
-def _old_spelling(argv: list[str]) -> None:
-    """``run --adaptive ...`` and ``run --monolithic ...`` (also abbreviated): a usage error
-    that gives the new spelling."""
-    if not argv or argv[0] != "run":
-        return
-    rest = argv[1 : argv.index("--")] if "--" in argv else argv[1:]
-    found = [
-        (token, mode)
-        for token in rest
-        for flag, mode in _OLD_MODES.items()
-        if len(token) >= 4 and flag.startswith(token)
-    ]
-    if not found:
-        return
-    if len({mode for _, mode in found}) > 1:
-        raise UsageError(
-            "--adaptive and --monolithic are the subcommands 'robocosim adaptive' and "
-            "'robocosim reference' now: give one"
-        )
-    token, mode = found[0]
-    new = [mode] + [a for a in argv[1:] if a != token]
-    raise UsageError(f"'run {token}' is now 'robocosim {mode}': robocosim {shlex.join(new)}")
-
-
 def _refuse_unknown(parser: Parser, command: str, unknown: list[str]) -> None:
     """Arguments the subcommand ``command`` does not take: a usage error naming them and the
     subcommands whose flags they are."""
@@ -108,7 +81,6 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default sys.argv[1:]); the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        _old_spelling(argv)
         parser = build_parser()
         args, unknown = parser.parse_known_args(argv)
         if args.command is None:  # a bare ``robocosim``: the usage and the commands
