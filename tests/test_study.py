@@ -26,7 +26,7 @@ from orchestration.fmi.build import build_script_fmu
 from orchestration.study import StudyConfig, load_config, prepare, run_study
 from orchestration.study.config import geometric_steps
 from orchestration.study.metrics import bond_energy, coupling_defects, received_values
-from orchestration.study.runner import Progress
+from orchestration.study.runner import StudyProgress
 from orchestration.system.files import load_system
 
 HERE = Path(__file__).resolve().parent
@@ -235,7 +235,7 @@ def test_a_reference_that_never_finishes_leaves_failed_rows(loop_files, tmp_path
 def test_progress_counts_and_eta_without_a_terminal():
     now = [0.0]
     out = io.StringIO()
-    p = Progress(10, out, clock=lambda: now[0])
+    p = StudyProgress(10, out, clock=lambda: now[0])
     assert not p.enabled and p.eta() is None
     p.update("stable", cached=True)
     assert p.eta() is None  # a cached run says nothing about the cost
@@ -253,7 +253,7 @@ def test_progress_counts_and_eta_without_a_terminal():
             return True
 
     tty = Terminal()
-    p = Progress(2, tty, clock=lambda: 0.0)
+    p = StudyProgress(2, tty, clock=lambda: 0.0)
     p.update("stable")
     p.update("failed")
     drawn = tty.getvalue()
@@ -263,11 +263,11 @@ def test_progress_counts_and_eta_without_a_terminal():
     p.close()
     assert tty.getvalue().endswith("\n")  # the line ends with the study
     asked = io.StringIO()  # not a terminal, but asked for
-    p = Progress(1, asked, show=True)
+    p = StudyProgress(1, asked, show=True)
     p.update("diverged")
     p.close()
     assert "1/1 runs, 0 failed, 1 diverged" in asked.getvalue()
-    assert Progress(1, Terminal(), show=False).enabled is False
+    assert StudyProgress(1, Terminal(), show=False).enabled is False
 
 
 # ---------------------------------------------------------------------- metrics, exact

@@ -16,7 +16,7 @@ from orchestration.cli.common import check_positive, system_of
 from orchestration.cli.results import write_results
 from orchestration.cosim.control import RunControl
 from orchestration.output.folder import RunFolder
-from orchestration.output.progress import Progress
+from orchestration.output.progress import ProgressBar
 
 __all__ = ["prepare", "announce", "all_units", "CosimRun", "report"]
 
@@ -124,7 +124,7 @@ class CosimRun:
         try:
             with warnings.catch_warnings(record=True) as caught, control:
                 warnings.simplefilter("always")
-                with Progress(show=self.args.progress, bar_format=progress_format) as bar:
+                with ProgressBar(show=self.args.progress, bar_format=progress_format) as bar:
                     result = simulate(control, self._progress(control, bar.callback))
             for w in caught:
                 print(f"robocosim: warning: {w.message}", file=sys.stderr)

@@ -24,8 +24,8 @@ from orchestration.cosim.observers import (
     BufferRecorder,
     ControlCheck,
     NonFinite,
-    Progress,
     RowRecorder,
+    StepProgress,
     observers,
 )
 from orchestration.cosim.recorder import Recording
@@ -78,7 +78,7 @@ class FixedStep:
         self.recorder = self.make_recorder()
         self.observers = observers(
             self.recorder,
-            Progress(progress, steps) if progress is not None else None,
+            StepProgress(progress, steps) if progress is not None else None,
             ControlCheck(control) if control is not None else None,
         )
         self.rec_len = {n: len(plan.recorded[n]) for n in plan.read_names}

@@ -72,7 +72,7 @@ class BufferRecorder(RowRecorder):
                 rec.flush(r + 1)
 
 
-class Progress:
+class StepProgress:
     """``progress(done, total)`` about a hundred times per run of ``total`` base steps."""
 
     def __init__(self, progress: Callable[[int, int], None], total: int) -> None:

@@ -2,7 +2,7 @@
 
 It draws on ``stream`` (default sys.stderr), and only when that is a terminal unless asked
 (``show=True``; the command line's ``--progress``); ``show=False`` never draws. A bar that does not
-draw costs nothing: tqdm is not even imported, and :attr:`Progress.callback` is None, so that the
+draw costs nothing: tqdm is not even imported, and :attr:`ProgressBar.callback` is None, so that the
 master skips its calls.
 """
 
@@ -12,7 +12,7 @@ import sys
 from functools import cache
 from typing import Callable, TextIO
 
-__all__ = ["Progress", "draws"]
+__all__ = ["ProgressBar", "draws"]
 
 
 @cache
@@ -37,7 +37,7 @@ def draws(stream: TextIO | None = None, show: bool | None = None) -> bool:
     return bool(isatty is not None and isatty())
 
 
-class Progress:
+class ProgressBar:
     """A progress bar (use ``with``, or call :meth:`close`).
 
     Parameters
@@ -112,7 +112,7 @@ class Progress:
         if self.bar is not None:
             self.bar.close()
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> "ProgressBar":
         return self
 
     def __exit__(self, *exc) -> None:

@@ -52,7 +52,7 @@ from typing import Callable, TextIO
 import numpy as np
 
 from orchestration.errors import WorkerDied
-from orchestration.output.progress import Progress as BarProgress
+from orchestration.output.progress import ProgressBar
 from orchestration.study.config import StudyConfig
 from orchestration.study.execute import (
     Task,
@@ -71,7 +71,7 @@ __all__ = [
     "run_study",
     "prepare",
     "StudyResult",
-    "Progress",
+    "StudyProgress",
     "LocalExecutor",
     "DaskExecutor",
     "Cache",
@@ -89,9 +89,9 @@ PLOT_ROWS = 2000  # rows of each run's signals kept for the report's overlays
 
 
 # ---------------------------------------------------------------------- progress
-class Progress:
+class StudyProgress:
     """Counts of a study's runs, drawn as the project's progress bar
-    (:class:`orchestration.output.progress.Progress`) on ``stream``.
+    (:class:`orchestration.output.progress.ProgressBar`) on ``stream``.
 
     Parameters
     ----------
@@ -117,7 +117,7 @@ class Progress:
         self.clock = clock
         self.start = clock()
         # the bar shows the counts and this ETA (from executed runs only: a cached run is free)
-        self.bar = BarProgress(
+        self.bar = ProgressBar(
             total, "runs", stream, show, "{l_bar}{bar}| {n_fmt}/{total_fmt} runs{postfix}"
         )
         self.stream, self.enabled = self.bar.stream, self.bar.enabled
@@ -143,7 +143,7 @@ class Progress:
         with self._lock:
             self.bar.close()
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> "StudyProgress":
         return self
 
     def __exit__(self, *exc) -> None:
@@ -671,7 +671,7 @@ class _Runs:
     """Results of tasks, in order: from the cache or executed (and then cached), counted on the
     progress bar; ``cached`` counts the cached ones that are rows of the study."""
 
-    def __init__(self, cache: Cache, executor, progress: Progress) -> None:
+    def __init__(self, cache: Cache, executor, progress: StudyProgress) -> None:
         self.cache, self.executor, self.progress = cache, executor, progress
         self.cached = 0
 
@@ -868,7 +868,7 @@ def _run_all(
     groups = [(p, s, k) for p in param_sets for s in cfg.schemes for k in cfg.extrapolations]
     n_sweep = len(groups) * len(cfg.resolved_steps)
     n_refs = len(param_sets) if cfg.reference == "monolithic" else 0
-    with Progress(n_sweep + n_refs, stream, show=show) as progress:  # the bar's line ends
+    with StudyProgress(n_sweep + n_refs, stream, show=show) as progress:  # the bar's line ends
         run = _Runs(cache, executor, progress)
         results: dict[str, dict] = {}
         if cfg.reference == "monolithic":
