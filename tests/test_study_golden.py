@@ -110,5 +110,5 @@ def test_rows_have_one_list_of_fixed_columns():
     from orchestration.study.execute import ROW_KEYS, Row
     from orchestration.study.report import REQUIRED_KEYS
 
-    assert tuple(REQUIRED_KEYS) == ROW_KEYS
+    assert REQUIRED_KEYS is ROW_KEYS  # one list, not a copy that could drift
     assert set(TRACKING_KEYS) <= set(Row.__dataclass_fields__)  # the paper's metrics have columns

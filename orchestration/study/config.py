@@ -578,10 +578,6 @@ def parse_param(text: str) -> tuple[str, list]:
     return key, out
 
 
-def _fraction_str(h: Fraction) -> str:
-    return f"{h.numerator}/{h.denominator}" if h.denominator != 1 else str(h.numerator)
-
-
 @dataclass
 class StudyConfig:
     """A step-size study (see the module docstring for the meaning of each field).
@@ -870,7 +866,7 @@ class StudyConfig:
             return os.path.relpath(Path(p).resolve(), folder)
 
         d = {
-            "steps": [_fraction_str(h) for h in (self.resolved_steps or self.steps or [])],
+            "steps": [str(h) for h in (self.resolved_steps or self.steps or [])],
             "schemes": list(self.schemes),
             "extrapolation": list(self.extrapolations),
             "params": {k: list(v) for k, v in self.params.items()},

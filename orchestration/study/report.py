@@ -65,33 +65,6 @@ __all__ = [
 
 #: keys every row has (NaN or None where they do not apply): the study row's fields
 REQUIRED_KEYS = ROW_KEYS
-REQUIRED_KEYS = (
-    "run_id",
-    "scheme",
-    "step",
-    "step_exact",
-    "extrapolation",
-    "params",
-    "status",
-    "reason",
-    "fail_time",
-    "max_force_error",
-    "rms_force_error",
-    "max_path_error",
-    "max_delta",
-    "ref_max_force_diff",
-    "ref_rms_force_diff",
-    "ref_max_position_diff",
-    "ref_rms_position_diff",
-    "final_W_tau_norm",
-    "final_W_n_norm",
-    "observed_order",
-    "coupling_defect_max",
-    "coupling_energy",
-    "do_step_calls",
-    "wall_time_s",
-    "real_time_factor",
-)
 
 #: metric -> (what, unit shown); the rows hold SI values, shown times :data:`METRIC_SCALE`
 METRIC_LABELS: dict[str, tuple[str, str]] = {

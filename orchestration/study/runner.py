@@ -568,13 +568,12 @@ class _Study:
         reference_id: str | None,
     ) -> Task:
         cfg = self.cfg
-        step_s = f"{step.numerator}/{step.denominator}" if step.denominator != 1 else str(step)
         return _with_id(
             Task(
                 kind="cosim",
                 system=self.system_spec,
                 params=params,
-                step=step_s,
+                step=str(step),  # the exact fraction, "1/40" (an integer step: "2")
                 scheme=scheme,
                 extrapolation=extrapolation,
                 stop_time=cfg.stop_time,
@@ -761,7 +760,7 @@ def _finest_references(cfg, study: _Study, groups, run: _Runs, results: dict, st
 
 def _note_failed_reference(t: Task, row: dict, next_step: Fraction | None, stream) -> None:
     nxt = (
-        f"the reference is the next step, {_fraction_label(next_step)} s"
+        f"the reference is the next step, {next_step} s"
         if next_step is not None
         else "no step finished: these runs have no reference"
     )
@@ -884,10 +883,6 @@ def _run_all(
         if cfg.stability and limit is None:
             limits = _stability(cfg, study, groups, run, progress)
     return run, refs, results, limits
-
-
-def _fraction_label(h: Fraction) -> str:
-    return f"{h.numerator}/{h.denominator}" if h.denominator != 1 else str(h.numerator)
 
 
 def _cost(task: Task) -> float:
