@@ -321,7 +321,7 @@ def _report_rows():
 
 
 def test_a_two_run_study_has_one_best_and_one_worst():
-    from orchestration.study.report import _picks, _Report
+    from orchestration.study.report.markdown import _picks, _Report
 
     rows = _report_rows()[:2]
     rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
@@ -329,7 +329,8 @@ def test_a_two_run_study_has_one_best_and_one_worst():
 
 
 def test_runs_are_named_by_step_scheme_and_parameters_not_hashes():
-    from orchestration.study.report import _run_label, run_name
+    from orchestration.study.report.common import run_name
+    from orchestration.study.report.signals import _run_label
 
     rows = _report_rows()
     assert run_name(rows[0]) == "H = 0.001 s, gauss-seidel, k = 0, w_delta = 5000"
@@ -341,7 +342,7 @@ def test_work_precision_tick_labels_do_not_collide(tmp_path):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from orchestration.study.report import _work_panel, plain_log_ticks
+    from orchestration.study.report.plots import _work_panel, plain_log_ticks
 
     fig = Figure(figsize=(6.4, 4.8))
     ax = fig.add_subplot()
@@ -365,7 +366,7 @@ def test_the_stability_map_legend_lists_theory_only_when_drawn(tmp_path, theory)
 
     from matplotlib.figure import Figure
 
-    from orchestration.study.report import _draw_limit, _map_legend
+    from orchestration.study.report.plots import _draw_limit, _map_legend
     from orchestration.study.stability import StabilityLimit
 
     lim = StabilityLimit(
@@ -482,7 +483,8 @@ def test_a_study_folder_reruns_from_its_cache_where_it_is_and_moved(tmp_path):
 
 
 def test_the_report_writes_steps_as_the_command_line_does():
-    from orchestration.study.report import _h, _ranking_section, _Report, _summary
+    from orchestration.study.report.common import _h
+    from orchestration.study.report.markdown import _ranking_section, _Report, _summary
 
     rows = _report_rows()
     rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
