@@ -26,7 +26,7 @@ from system_files import loop_toml
 
 from orchestration.cli.main import main
 from orchestration.fmi.build import build_script_fmu
-from orchestration.study import StudyConfig, prepare, run_study, runner
+from orchestration.study import StudyConfig, executors, prepare, run_study, runner
 from orchestration.system.files import load_system
 from orchestration.system.ssp import export_ssp
 
@@ -453,7 +453,7 @@ def test_a_hung_run_without_timeout_fails_with_timeout(study_files, tmp_path, mo
     """Point 5: a study without --timeout waited for ever on an FMU whose do_step never returns.
     The derived limit (10 x the projected wall time, at least AUTO_TIMEOUT_MIN) ends it; the
     floor is lowered here from 60 s to keep the test short."""
-    monkeypatch.setattr(runner, "AUTO_TIMEOUT_MIN", 3.0, raising=False)
+    monkeypatch.setattr(executors, "AUTO_TIMEOUT_MIN", 3.0)
     system = _sleep_system(study_files, tmp_path / "s.toml", hang_above=0.15, sleep_s=600.0)
     cfg = _cfg(system, tmp_path / "o", steps="1/40,1/20,1/5")
     assert cfg.timeout is None

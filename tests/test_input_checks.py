@@ -22,7 +22,7 @@ from orchestration.cli.main import main
 from orchestration.cosim.adaptive import cosimulate_adaptive
 from orchestration.cosim.master import cosimulate
 from orchestration.errors import InputError, UsageError
-from orchestration.study import StudyConfig, prepare, run_study, runner
+from orchestration.study import StudyConfig, executors, prepare, run_study, runner
 from orchestration.study.config import MAX_RUNS, parse_step_range
 from orchestration.system import model
 from orchestration.system.files import load_system
@@ -264,12 +264,12 @@ def test_workers_are_capped_at_the_number_of_runs(loop, tmp_path, capsys, monkey
     """`study --workers 60` for one run started 60 interpreters."""
     started = []
 
-    class Counted(runner.WorkerProcess):
+    class Counted(executors.WorkerProcess):
         def __init__(self, *a, **kw):
             started.append(self)
             super().__init__(*a, **kw)
 
-    monkeypatch.setattr(runner, "WorkerProcess", Counted)
+    monkeypatch.setattr(executors, "WorkerProcess", Counted)
     args = ["--steps", "1/10", "--schemes", "jacobi", "--extrapolation", "0", "--workers", "60"]
     assert main(_study_args(loop, tmp_path / "s", *args)) == 0
     assert "on 1 local worker process(es)" in capsys.readouterr().out.splitlines()[0]

@@ -26,24 +26,18 @@ removed with a one-line note naming the run, and the run is done again; entries 
 format (without the checksum) are run again after one note.
 
 Runs without a ``timeout`` get one derived from the study's own runs (:class:`AutoTimeout`), so a
-hung FMU never holds a study for ever.
-"""
+hung FMU never holds a study for ever."""
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
 import hashlib
-import io
 import json
 import math
-import os
-import queue
-import select
 import sys
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -51,19 +45,16 @@ from typing import Callable, TextIO
 
 import numpy as np
 
-from orchestration.errors import WorkerDied
 from orchestration.output.progress import ProgressBar
+from orchestration.study.cache import Cache, _jsonable, _no_nan, _params_label, _status
 from orchestration.study.config import StudyConfig
 from orchestration.study.execute import (
     Task,
-    WorkerProcess,
     csv_columns,
-    died_result,
-    failed_result,
     flat_row,
     fmu_sha256,
-    timeout_reason,
 )
+from orchestration.study.executors import AutoTimeout, DaskExecutor, LocalExecutor
 from orchestration.study.kinds import kind_ref
 from orchestration.study.metrics import observed_orders
 
@@ -79,16 +70,13 @@ __all__ = [
     "ENGINE_VERSION",
 ]
 
+
 #: part of every run id: bump when the meaning of a row changes
 ENGINE_VERSION = 1
-#: the layout of a cache entry: 2 carries a checksum of its content (entries without one are
-#: run again)
-CACHE_FORMAT = 2
 NAN = float("nan")
 PLOT_ROWS = 2000  # rows of each run's signals kept for the report's overlays
 
 
-# ---------------------------------------------------------------------- progress
 class StudyProgress:
     """Counts of a study's runs, drawn as the project's progress bar
     (:class:`orchestration.output.progress.ProgressBar`) on ``stream``.
@@ -178,370 +166,6 @@ def _duration(s: float) -> str:
     )
 
 
-# ---------------------------------------------------------------------- timeouts
-#: without a configured timeout: the limit of a run before any run of its kind has finished (s),
-#: the factor on the projected wall time, and the smallest limit (s); see :class:`AutoTimeout`
-AUTO_TIMEOUT_FIRST = 3600.0
-AUTO_TIMEOUT_FACTOR = 10.0
-AUTO_TIMEOUT_MIN = 60.0
-
-
-class AutoTimeout:
-    """The per-run wall-time limit of a study without ``timeout``: AUTO_TIMEOUT_FACTOR (10) times
-    the projected wall time of the run, at least AUTO_TIMEOUT_MIN (60 s); before any run of the
-    same kind (co-simulation or monolithic) has finished, AUTO_TIMEOUT_FIRST (1 h).
-
-    The projection is the longest wall time of a finished run, scaled up by the ratio of
-    communication steps when the run has more of them (a coarser step is assumed to cost no
-    more). Limits are evaluated while a run is going, so a run that hangs from the start is ended
-    as soon as other runs have shown what a run costs.
-    """
-
-    def __init__(self, fixed: float | None = None) -> None:
-        self.fixed = fixed
-        self._seen: dict[str, list[tuple[float, float]]] = {}
-        self._lock = threading.Lock()
-
-    def record(self, task: Task, result: dict) -> None:
-        """Learn from a finished (not failed by its process) run's own wall time."""
-        if result.get("transient"):
-            return
-        row = result.get("row") or {}
-        wall = row.get("wall_time_s") if row else (result.get("info") or {}).get("wall_time_s")
-        if wall is None or not (isinstance(wall, (int, float)) and math.isfinite(wall)):
-            return
-        with self._lock:
-            self._seen.setdefault(task.kind, []).append((task.steps(), float(wall)))
-
-    def limit(self, task: Task) -> float:
-        if self.fixed is not None:
-            return self.fixed
-        with self._lock:
-            seen = list(self._seen.get(task.kind, ()))
-        if not seen:
-            return AUTO_TIMEOUT_FIRST
-        n = task.steps()
-        projected = max(wall * max(1.0, n / m) for m, wall in seen)
-        return max(AUTO_TIMEOUT_MIN, AUTO_TIMEOUT_FACTOR * projected)
-
-
-# ---------------------------------------------------------------------- executors
-class LocalExecutor:
-    """Runs tasks in ``workers`` worker processes on this machine.
-
-    A worker that crashes or exceeds ``timeout`` (s; None: an :class:`AutoTimeout`) fails only
-    its task and is replaced; one that reports stale FMU content is replaced and the task is given
-    to the new one. ``submit`` returns a :class:`concurrent.futures.Future` of the task's result
-    (never an exception).
-    """
-
-    def __init__(
-        self, workers: int, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
-    ) -> None:
-        self.n, self.fmus, self.timeout = workers, fmus, timeout
-        self.limits = AutoTimeout(timeout)
-        self._inbox: queue.Queue = queue.Queue()
-        self._closed = False
-        self._all: list[WorkerProcess] = []
-        self._thread = threading.Thread(target=self._loop, daemon=True, name="study-executor")
-        self._thread.start()
-
-    def submit(self, task: Task) -> cf.Future:
-        fut: cf.Future = cf.Future()
-        self._inbox.put((task, fut))
-        return fut
-
-    def _loop(self) -> None:
-        pending: deque = deque()
-        idle: list[WorkerProcess] = [self._new() for _ in range(self.n)]  # start-up in parallel
-        busy: dict[WorkerProcess, tuple[Task, cf.Future]] = {}
-        while True:
-            self._take(pending, busy)
-            if self._closed and not pending and not busy:
-                break
-            while pending and len(busy) < self.n:
-                task, fut = pending.popleft()
-                w = idle.pop() if idle else self._new()
-                w.send(task, self.fmus)
-                busy[w] = (task, fut)
-            if busy:
-                self._collect(pending, idle, busy)
-                self._end_overdue(busy)
-        for w in idle:
-            w.close()
-
-    def _take(self, pending: deque, busy: dict) -> None:
-        """Move what was submitted into ``pending`` (waiting for it while nothing runs)."""
-        try:
-            while True:
-                item = self._inbox.get(block=not (pending or busy), timeout=None)
-                if item is None:
-                    self._closed = True
-                else:
-                    pending.append(item)
-                if self._inbox.empty():
-                    break
-        except queue.Empty:
-            pass
-
-    def _collect(self, pending: deque, idle: list, busy: dict) -> None:
-        """Answers of the busy workers ready within 0.2 s."""
-        for w in select.select(list(busy), [], [], 0.2)[0]:
-            task, fut = busy.pop(w)
-            try:
-                kind, payload = w.receive()
-            except WorkerDied as exc:
-                fut.set_result(died_result(task, exc))
-                continue
-            if kind == "done":
-                self.limits.record(task, payload)
-                fut.set_result(payload)
-                idle.append(w)
-            elif kind == "stale":
-                pending.appendleft((task, fut))  # again, in a fresh process
-            else:
-                fut.set_result(failed_result(task, payload.splitlines()[0], transient=True))
-                idle.append(w)
-
-    def _end_overdue(self, busy: dict) -> None:
-        """Kill the workers whose run exceeds its limit; their tasks fail with "timeout"."""
-        now = time.perf_counter()
-        for w in list(busy):
-            limit = self.limits.limit(busy[w][0])
-            if now - w.task_started > limit:
-                task, fut = busy.pop(w)
-                w.kill()
-                fut.set_result(failed_result(task, timeout_reason(limit), transient=True))
-
-    def _new(self) -> WorkerProcess:
-        w = WorkerProcess()
-        self._all.append(w)
-        return w
-
-    def shutdown(self, kill: bool = False) -> None:
-        """Finish (or, with ``kill``, kill the workers at once) and wait."""
-        if kill:
-            for w in self._all:
-                w.kill()
-        self._inbox.put(None)
-        self._thread.join(timeout=None if not kill else 10)
-
-
-class DaskExecutor:
-    """Runs tasks on a Dask cluster (``scheduler`` address): the FMU bytes are scattered to every
-    worker once and each task runs in a worker process of that Dask worker
-    (:func:`orchestration.study.execute.run_on_dask_worker`)."""
-
-    def __init__(
-        self, scheduler: str, fmus: dict[str, tuple[str, bytes]], timeout: float | None = None
-    ) -> None:
-        try:
-            from distributed import Client
-        except ImportError:
-            from orchestration.errors import UsageError
-
-            raise UsageError(
-                "--scheduler needs the optional Dask extra: pip install 'robocosim[dask]'"
-            ) from None
-        try:
-            self.client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise OSError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
-        self.timeout = timeout
-        self.limits = AutoTimeout(timeout)
-        self._fmus = self.client.scatter([fmus], broadcast=True)[0]
-        self._keep: list = []
-
-    def submit(self, task: Task) -> cf.Future:
-        from orchestration.study.execute import run_on_dask_worker
-
-        out: cf.Future = cf.Future()
-        dfut = self.client.submit(
-            run_on_dask_worker, task, self._fmus, self.limits.limit(task), pure=False
-        )
-        self._keep.append(dfut)
-
-        def done(f) -> None:
-            try:
-                result = f.result()
-                self.limits.record(task, result)
-                out.set_result(result)
-            except Exception as exc:  # KilledWorker, cancelled, lost connection
-                out.set_result(
-                    failed_result(
-                        task, f"dask: {type(exc).__name__}: {exc}".splitlines()[0], transient=True
-                    )
-                )
-
-        dfut.add_done_callback(done)
-        return out
-
-    def shutdown(self, kill: bool = False) -> None:
-        if kill:
-            self.client.cancel(self._keep)
-        self.client.close()
-
-
-# ---------------------------------------------------------------------- cache
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, Fraction):
-        return str(x)
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
-def _no_nan(x):
-    """NaN and inf -> None, for standard JSON."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _no_nan(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_no_nan(v) for v in x]
-    return x
-
-
-class _OldEntry(Exception):
-    """A cache entry of an earlier format (without a checksum)."""
-
-
-class _Mismatch(Exception):
-    """A cache entry whose content does not match its checksum (edited or damaged)."""
-
-
-def _checksum(body: dict) -> str:
-    """SHA-256 of a cache entry's content (everything but the checksum), as canonical JSON."""
-    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _read_entry(j: Path, z: Path) -> tuple[dict, dict]:
-    """(result, arrays) of a cache entry; raises _OldEntry for an entry of an earlier format,
-    _Mismatch (with the entry's task) if its JSON or ``.npz`` does not match its checksum, and
-    another exception if it is unreadable."""
-    data = json.loads(j.read_text())
-    if not isinstance(data, dict) or data.get("format") != CACHE_FORMAT:
-        raise _OldEntry()
-    body = {k: v for k, v in data.items() if k != "checksum"}
-    raw = z.read_bytes() if data["npz"] else b""
-    if data.get("checksum") != _checksum(body) or (
-        data["npz"] and hashlib.sha256(raw).hexdigest() != data.get("npz_sha256")
-    ):
-        raise _Mismatch(data.get("task"))
-    result = data["result"]
-    if not isinstance(result, dict) or not isinstance(result.get("row", {}), (dict, type(None))):
-        raise ValueError("no result object")
-    arrays = {}
-    if data["npz"]:
-        with np.load(io.BytesIO(raw), allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    return result, arrays
-
-
-def _task_label(task) -> str:
-    """The run a cache entry's task describes, for a note."""
-    if not isinstance(task, dict):
-        return "an unknown run"
-    params = task.get("params") or {}
-    tail = f", {_params_label(params)}" if isinstance(params, dict) and params else ""
-    if task.get("kind") == "monolithic":
-        return f"the monolithic reference{tail}"
-    return f"{task.get('scheme')}, k = {task.get('extrapolation')}, H = {task.get('step')} s{tail}"
-
-
-class Cache:
-    """Finished runs in ``folder``: ``<run_id>.json`` (row) and ``<run_id>.npz`` (signals).
-
-    ``note`` receives a one-line message when an entry is damaged or does not match its checksum
-    (the entry is then removed and the run counts as not cached), and one for all entries of an
-    earlier format (run again)."""
-
-    def __init__(self, folder: Path, note: Callable[[str], None] | None = None) -> None:
-        self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.note = note or (lambda text: print(text, file=sys.stderr, flush=True))
-        self._old_noted = False
-
-    def get(self, run_id: str, need_compare: bool = False) -> dict | None:
-        """The cached result of ``run_id`` with its ``plot`` and ``compare`` signals, or None
-        (not cached, damaged, edited, of an earlier format, or without the compared signals
-        ``need_compare`` asks for)."""
-        entry = self._load(run_id)
-        if entry is None:
-            return None
-        result, arrays = entry
-        plot = {k[5:]: v for k, v in arrays.items() if k.startswith("plot:")}
-        compare = {k[8:]: v for k, v in arrays.items() if k.startswith("compare:")} or None
-        if need_compare and compare is None and _status(result) == "stable":
-            return None
-        return dict(result, plot=plot, compare=compare)
-
-    def _load(self, run_id: str) -> tuple[dict, dict] | None:
-        """(result, arrays) of the entry ``run_id``, or None: missing, or after the note of an
-        entry of an earlier format, or of a damaged or edited one (then removed)."""
-        j, z = self.folder / f"{run_id}.json", self.folder / f"{run_id}.npz"
-        if not j.exists():
-            return None
-        try:
-            return _read_entry(j, z)
-        except _OldEntry:
-            if not self._old_noted:
-                self._old_noted = True
-                self.note(
-                    f"robocosim: note: the cache {self.folder} holds entries of an earlier "
-                    f"robocosim (without checksums): running them again"
-                )
-            return None
-        except _Mismatch as exc:
-            self.note(
-                f"robocosim: note: cache entry {self.folder / run_id}.* "
-                f"({_task_label(exc.args[0])}) is damaged or edited (its content does not "
-                f"match its checksum): running it again"
-            )
-        except Exception as exc:  # noqa: BLE001 - truncated zip, bad JSON, missing keys, ...
-            what = str(exc).strip().splitlines()
-            self.note(
-                f"robocosim: note: cache entry {self.folder / run_id}.* is damaged "
-                f"({type(exc).__name__}{': ' + what[0] if what else ''}): running it again"
-            )
-        for f in (j, z):
-            f.unlink(missing_ok=True)
-        return None
-
-    def put(self, run_id: str, result: dict, description: dict) -> None:
-        if result.get("transient"):
-            return  # the environment's failure, not a property of the configuration
-        keep = {k: v for k, v in result.items() if k not in ("plot", "compare")}
-        arrays = {f"plot:{k}": v for k, v in (result.get("plot") or {}).items()}
-        arrays.update({f"compare:{k}": v for k, v in (result.get("compare") or {}).items()})
-        tmp = self.folder / f"{run_id}.tmp{os.getpid()}"
-        npz_sha = None
-        if arrays:
-            buf = io.BytesIO()
-            np.savez(buf, **arrays)
-            npz_sha = hashlib.sha256(buf.getvalue()).hexdigest()
-            tmp.write_bytes(buf.getvalue())
-            os.replace(tmp, self.folder / f"{run_id}.npz")
-        body = {
-            "format": CACHE_FORMAT,
-            "result": _jsonable(keep),
-            "task": _jsonable(description),
-            "npz": bool(arrays),
-            "npz_sha256": npz_sha,
-        }
-        body = json.loads(json.dumps(body))  # as read back (tuples as lists, ...)
-        tmp.write_text(json.dumps(dict(body, checksum=_checksum(body)), indent=1))
-        os.replace(tmp, self.folder / f"{run_id}.json")
-
-
-# ---------------------------------------------------------------------- tasks
 def _run_id(description: dict) -> str:
     text = json.dumps(_jsonable(dict(description, engine=ENGINE_VERSION)), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -641,7 +265,6 @@ def _system_spec(cfg: StudyConfig) -> tuple[dict, dict, dict]:
     return spec, fmus, files
 
 
-# ---------------------------------------------------------------------- the study
 @dataclass
 class StudyResult:
     """What :func:`run_study` produced."""
@@ -660,10 +283,6 @@ def _signals_array(d: dict[str, np.ndarray]) -> np.ndarray:
     for n in names:
         arr[n] = d[n]
     return arr
-
-
-def _params_label(params: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in params.items())
 
 
 class _Runs:
@@ -888,13 +507,6 @@ def _run_all(
 def _cost(task: Task) -> float:
     """Relative cost of a task: its number of communication steps (a monolithic run first)."""
     return math.inf if task.kind != "cosim" else task.steps()
-
-
-def _status(result: dict) -> str:
-    row = result.get("row")
-    if row is None:
-        return "stable" if not result.get("error") else "failed"
-    return row["status"]
 
 
 def _rows(results: dict[str, dict]):
