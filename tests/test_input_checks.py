@@ -231,6 +231,21 @@ def test_an_edited_cache_row_is_run_again_with_a_note(loop, tmp_path):
     assert third.cached == 0
     assert _diffs(third.rows) == want
     assert run_study(cfg, stream=io.StringIO(), report=False).cached == 3
+    # entries of format 2 (whole, with their checksum; rows of another layout): run again after
+    # one note, never read as rows of this format
+    from orchestration.study.cache import _checksum
+
+    for f in (tmp_path / "s" / "cache").glob("*.json"):
+        body = {k: v for k, v in json.loads(f.read_text()).items() if k != "checksum"}
+        body["format"] = 2
+        body["result"]["row"]["max_force_error"] = None  # the layout before
+        f.write_text(json.dumps(dict(body, checksum=_checksum(body))))
+    notes = io.StringIO()
+    fourth = run_study(cfg, stream=notes, report=False)
+    old = [x for x in notes.getvalue().splitlines() if "earlier robocosim" in x]
+    assert len(old) == 1 and "(format 2; this one writes format 3)" in old[0], notes.getvalue()
+    assert fourth.cached == 0 and _diffs(fourth.rows) == want
+    assert all("max_force_error" not in r for r in fourth.rows)
 
 
 # ---------------------------------------------------------------------- study file types

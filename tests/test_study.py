@@ -329,7 +329,7 @@ def test_observed_orders_and_defect_order_in_a_study(loop_files, tmp_path):
         ratio = rows[(k, "1/20")]["coupling_defect_max"] / rows[(k, "1/40")]["coupling_defect_max"]
         assert abs(math.log2(ratio) - 1.0) < 0.15, (k, ratio)
     assert rows[(1, "1/20")]["coupling_defect_max"] <= rows[(0, "1/20")]["coupling_defect_max"]
-    assert all(math.isnan(r["max_force_error"]) for r in res.rows)  # not the paper system
+    assert all("max_force_error" not in r for r in res.rows)  # not the paper system
     assert all(r["do_step_calls"] == 2 * Fraction(r["step_exact"]) ** -1 for r in res.rows)
 
 

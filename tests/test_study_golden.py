@@ -25,6 +25,20 @@ VARIABLE = {"run_id", "wall_time_s", "real_time_factor"}
 VARIABLE |= {"reason"}
 #: columns the engine before did not have: the reference differences in the metrics window
 VARIABLE |= {"ref_max_force_diff_window", "ref_max_position_diff_window"}
+#: columns of the paper's study kind (its tracking metrics), which the engine before gave every
+#: study (NaN); a study of a system file has none of them now
+PAPER_COLUMNS = {
+    "max_force_error",
+    "rms_force_error",
+    "max_path_error",
+    "max_delta",
+    "final_W_tau_norm",
+    "final_W_n_norm",
+    "mean_force_in_defect",
+    "force_drop_in_defect",
+    "mean_delta_in_defect",
+}
+VARIABLE |= PAPER_COLUMNS
 
 
 def _stable_columns(path: Path) -> list[list[str]]:
@@ -52,6 +66,7 @@ def test_a_small_study_gives_the_rows_of_the_engine_before(tmp_path):
     )
     result = run_study(prepare(cfg), stream=io.StringIO(), report=False)
     assert len(result.rows) == 24
+    assert not PAPER_COLUMNS & set(result.rows[0])  # no column of the paper's kind
     got = _stable_columns(tmp_path / "out" / "runs.csv")
     want = _stable_columns(GOLDEN)
     assert got[0] == want[0]  # the same columns, in the same order
@@ -106,9 +121,30 @@ def test_file_keys_and_flags_share_one_schema(tmp_path):
 
 
 def test_rows_have_one_list_of_fixed_columns():
-    from orchestration.paper.study import TRACKING_KEYS
-    from orchestration.study.execute import ROW_KEYS, Row
+    from orchestration.paper.study import KIND, TRACKING_KEYS
+    from orchestration.study.execute import ROW_KEYS, Row, kind_columns
     from orchestration.study.report import REQUIRED_KEYS
 
     assert REQUIRED_KEYS is ROW_KEYS  # one list, not a copy that could drift
-    assert set(TRACKING_KEYS) <= set(Row.__dataclass_fields__)  # the paper's metrics have columns
+    assert not set(TRACKING_KEYS) & set(Row.__dataclass_fields__)  # the paper's are the kind's
+    assert kind_columns(KIND.row_columns) == list(TRACKING_KEYS)  # ... columns, each placed
+    assert {after for after, _ in KIND.row_columns} <= set(ROW_KEYS) | {"ref_max_output_diff"}
+
+
+def test_the_paper_kinds_columns_keep_their_place_in_runs_csv():
+    """The paper's tracking columns, now the kind's, sit where the engine before put them."""
+    from orchestration.paper.study import KIND
+    from orchestration.study.execute import Row, csv_columns, kind_columns
+
+    row = Row("id", "jacobi", 0.1, "1/10", 0, {"gain.k": -1}).as_dict()
+    row.update(dict.fromkeys(kind_columns(KIND.row_columns), float("nan")))
+    row.update(coupling_defects={"gain.y -> integ.u": 0.0, "integ.y -> gain.u": 0.0})
+    row.update(ref_max_diff={"gain.y": 0.0, "integ.y": 0.0})
+    window = {"ref_max_force_diff_window", "ref_max_position_diff_window"}
+    window |= {"run_id", "wall_time_s", "real_time_factor"}  # not in the golden file
+    want = next(csv.reader(GOLDEN.open()))
+    got = [c for c in csv_columns([row], KIND.row_columns) if c not in window]
+    assert got == want
+    assert [c for c in csv_columns([row]) if c not in window] == [
+        c for c in want if c not in PAPER_COLUMNS
+    ]

@@ -113,6 +113,12 @@ class PaperKind:
         default_factory=lambda: {"bounds": {"plant.F_n": 1000.0}}
     )
     default_reference: str = "monolithic"
+    #: the tracking columns of a row (:data:`TRACKING_KEYS`), each group after a generic column
+    row_columns: tuple[tuple[str, tuple[str, ...]], ...] = (
+        ("fail_time", TRACKING_KEYS[:4]),
+        ("ref_rms_position_diff", TRACKING_KEYS[4:6]),
+        ("ref_max_output_diff", TRACKING_KEYS[6:]),
+    )
     #: the signals a study report overlays
     report_signals: tuple[str, ...] = ("plant.F_n", "controller.delta")
     #: the report's display units over the FMUs' declared ones: positions and deviations in mm

@@ -16,9 +16,9 @@ from typing import Callable
 
 import numpy as np
 
-#: the layout of a cache entry: 2 carries a checksum of its content (entries without one are
-#: run again)
-CACHE_FORMAT = 2
+#: the layout of a cache entry (entries of another are run again): 2 carries a checksum of its
+#: content; 3 rows without the columns of a study kind whose metrics do not apply
+CACHE_FORMAT = 3
 
 
 def _jsonable(x):
@@ -47,7 +47,7 @@ def _no_nan(x):
 
 
 class _OldEntry(Exception):
-    """A cache entry of an earlier format (without a checksum)."""
+    """A cache entry of an earlier format (its format as args[0]: None without a checksum)."""
 
 
 class _Mismatch(Exception):
@@ -66,7 +66,7 @@ def _read_entry(j: Path, z: Path) -> tuple[dict, dict]:
     another exception if it is unreadable."""
     data = json.loads(j.read_text())
     if not isinstance(data, dict) or data.get("format") != CACHE_FORMAT:
-        raise _OldEntry()
+        raise _OldEntry(data.get("format") if isinstance(data, dict) else None)
     body = {k: v for k, v in data.items() if k != "checksum"}
     raw = z.read_bytes() if data["npz"] else b""
     if data.get("checksum") != _checksum(body) or (
@@ -129,12 +129,13 @@ class Cache:
             return None
         try:
             return _read_entry(j, z)
-        except _OldEntry:
+        except _OldEntry as exc:
             if not self._old_noted:
                 self._old_noted = True
+                old = "without checksums" if exc.args[0] is None else f"format {exc.args[0]}"
                 self.note(
                     f"robocosim: note: the cache {self.folder} holds entries of an earlier "
-                    f"robocosim (without checksums): running them again"
+                    f"robocosim ({old}; this one writes format {CACHE_FORMAT}): running them again"
                 )
             return None
         except _Mismatch as exc:

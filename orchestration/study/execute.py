@@ -71,8 +71,9 @@ _TAIL, _PREFIX = "csv_tail", "csv_prefix"
 class Row:
     """One row of a study (``runs.csv``, ``runs.json``): the fields without metadata are the
     fixed columns, in CSV order (:data:`ROW_KEYS`); a row travels and is stored as the dict
-    :meth:`as_dict` (this field order). Times in s, forces in N, lengths in m; NaN where a value
-    does not apply (the tracking columns: for a kind with tracking metrics, the paper's)."""
+    :meth:`as_dict` (this field order), with a study kind's own columns
+    (:attr:`~orchestration.study.kinds.StudyKind.row_columns`) added. Times in s, other values in
+    the units of the signals they are computed from; NaN where a value does not apply."""
 
     run_id: str
     scheme: str
@@ -83,32 +84,23 @@ class Row:
     status: str = "failed"
     reason: str = ""
     fail_time: float | None = None
-    max_force_error: float = NAN
-    rms_force_error: float = NAN
-    max_path_error: float = NAN
-    max_delta: float = NAN
     ref_max_force_diff: float = NAN
     ref_rms_force_diff: float = NAN
     ref_max_position_diff: float = NAN
     ref_rms_position_diff: float = NAN
-    final_W_tau_norm: float = NAN
-    final_W_n_norm: float = NAN
     observed_order: float = NAN
     coupling_defect_max: float = NAN
     coupling_energy: float = NAN
     do_step_calls: int = 0
     wall_time_s: float = NAN
     real_time_factor: float = NAN
-    mean_force_in_defect: float = field(default=NAN, metadata={_TAIL: 2})
-    force_drop_in_defect: float = field(default=NAN, metadata={_TAIL: 3})
-    mean_delta_in_defect: float = field(default=NAN, metadata={_TAIL: 4})
     coupling_defects: dict = field(default_factory=dict, metadata={_PREFIX: "defect."})
     coupling_energy_residual: float = field(default=NAN, metadata={_TAIL: 0})
     ref_max_output_diff: float = field(default=NAN, metadata={_TAIL: 1})
     ref_max_diff: dict = field(default_factory=dict, metadata={_PREFIX: "ref_max_diff."})
     # the reference differences in the metrics window (after the start-up transient)
-    ref_max_force_diff_window: float = field(default=NAN, metadata={_TAIL: 5})
-    ref_max_position_diff_window: float = field(default=NAN, metadata={_TAIL: 6})
+    ref_max_force_diff_window: float = field(default=NAN, metadata={_TAIL: 2})
+    ref_max_position_diff_window: float = field(default=NAN, metadata={_TAIL: 3})
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -126,16 +118,24 @@ _CSV_TAIL = tuple(
 _CSV_PREFIXED = {f.name: f.metadata[_PREFIX] for f in fields(Row) if _PREFIX in f.metadata}
 
 
-def csv_columns(rows: list[dict]) -> list[str]:
+def kind_columns(layout) -> list[str]:
+    """The names of a study kind's own columns (``layout``: its ``row_columns``)."""
+    return [name for _, names in layout for name in names]
+
+
+def csv_columns(rows: list[dict], layout=()) -> list[str]:
     """The columns of ``runs.csv``: the fixed ones (``params`` expanded into ``param.<name>``),
-    the tail, then ``defect.<connection>`` and ``ref_max_diff.<signal>`` of every row."""
+    with a study kind's own columns after the column its ``layout`` places them (its
+    ``row_columns``: ``(after, names)`` pairs), the tail, then ``defect.<connection>`` and
+    ``ref_max_diff.<signal>`` of every row."""
+    after = {anchor: list(names) for anchor, names in layout}
     cols = []
-    for k in ROW_KEYS:
+    for k in ROW_KEYS + _CSV_TAIL:
         if k == "params":
             cols += sorted({f"param.{p}" for r in rows for p in r["params"]})
         else:
             cols.append(k)
-    cols += _CSV_TAIL
+        cols += [c for c in after.get(k, ()) if any(c in r for r in rows)]
     for name, prefix in _CSV_PREFIXED.items():
         cols += sorted({f"{prefix}{c}" for r in rows for c in r.get(name, {})})
     return cols
@@ -343,8 +343,10 @@ def _decimate(signals: np.ndarray, names: list[str] | None, rows: int) -> dict[s
 
 
 def _base_row(task: Task) -> dict:
+    """A failed row of ``task``, with NaN in the study kind's own columns while its metrics
+    apply."""
     step = Fraction(task.step)
-    return Row(
+    row = Row(
         run_id=task.run_id,
         scheme=task.scheme,
         step=float(step),
@@ -352,6 +354,10 @@ def _base_row(task: Task) -> dict:
         extrapolation=int(task.extrapolation),
         params=dict(task.params),
     ).as_dict()
+    kind = load_kind(task.study_kind)
+    if kind is not None and (task.metrics or {}).get("kind") == kind.name:
+        row.update(dict.fromkeys(kind_columns(getattr(kind, "row_columns", ())), NAN))
+    return row
 
 
 def _build_system(task: Task, paths: dict[str, Path]):

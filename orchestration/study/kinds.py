@@ -49,6 +49,9 @@ class StudyKind(Protocol):
         Fields of its :class:`~orchestration.study.config.VerdictSpec` (e.g. bounds).
     default_reference : str
         "monolithic" (the kind has a :meth:`reference` solution) or "finest".
+    row_columns : tuple, optional
+        The columns of its own :meth:`metrics` in a row, as ``(after, names)`` pairs: ``names``
+        follow the generic column ``after`` in ``runs.csv`` (NaN where a run has no value).
     report_extras : tuple, optional
         Sections of its own for the study report (e.g. a
         :class:`~orchestration.study.report.Tradeoff`), passed to ``write_report(extras=...)``.

@@ -605,10 +605,10 @@ def _cell(v) -> str:
     return str(v)
 
 
-def _write_rows(out: Path, rows: list[dict]) -> tuple[Path, Path]:
-    """``runs.csv`` (flat columns, :func:`~orchestration.study.execute.csv_columns`) and
-    ``runs.json`` (the rows, NaN as null)."""
-    cols = csv_columns(rows)
+def _write_rows(out: Path, rows: list[dict], layout=()) -> tuple[Path, Path]:
+    """``runs.csv`` (flat columns, :func:`~orchestration.study.execute.csv_columns`; ``layout``:
+    the study kind's ``row_columns``) and ``runs.json`` (the rows, NaN as null)."""
+    cols = csv_columns(rows, layout)
     csv_path = out / "runs.csv"
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)
@@ -652,7 +652,7 @@ def _write_outputs(
         )
     )
     observed_orders(rows, cfg.metrics.order_metric)
-    csv_path, json_path = _write_rows(out, rows)
+    csv_path, json_path = _write_rows(out, rows, getattr(cfg.study_kind(), "row_columns", ()))
     config = cfg.to_dict()
     cfg_path = out / "config.json"
     cfg_path.write_text(json.dumps(_jsonable(config), indent=2) + "\n")
