@@ -537,6 +537,7 @@ def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built
     shown = _report_config(cfg, cfg.to_dict())["report"]
     assert shown["signals"] == []  # no kind: the first recorded columns
     assert shown["units"]["mass.x"] == ("m", 1.0) and shown["units"]["mass.v"] == ("m/s", 1.0)
+    assert shown["metrics"] == {} and "ranking" not in shown  # the generic labels and ranking
 
     paper = StudyConfig()
     paper.kind = "orchestration.paper.study:KIND"  # what the command line passes
@@ -546,3 +547,5 @@ def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built
     assert shown["signals"] == ["plant.F_n", "controller.delta"]
     assert shown["units"]["plant.F_n"] == ("N", 1.0)  # from the plant FMU
     assert shown["units"]["controller.delta"] == ("mm", 1e3)  # the paper kind's display unit
+    assert shown["metrics"]["ref_max_force_diff"] == ("max |F_n - F_n,ref|", "N", 1.0)
+    assert "max_force_error" in shown["ranking"]  # the paper kind's labels and ranking

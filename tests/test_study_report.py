@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from orchestration.paper.study import KIND
 from orchestration.paper.study_report import REPORT_EXTRAS
 from orchestration.study.report import (
     REQUIRED_KEYS,
@@ -116,7 +117,10 @@ def limit(scheme, k, a, b, theory):
     )
 
 
+#: what a study of the paper's kind passes the report: its metrics' labels and its ranking
+PAPER_REPORT = {"metrics": KIND.metric_labels, "ranking": list(KIND.ranking_columns)}
 CONFIG = {
+    "report": PAPER_REPORT,
     "steps": [str(h) for h in STEPS],
     "schemes": ["jacobi", "gauss-seidel"],
     "extrapolation": [0, 1],
@@ -198,7 +202,9 @@ def test_report_is_robust_to_a_single_step_one_scheme_and_no_stable_run(tmp_path
     one = [row("a", "jacobi", Fraction(1, 100), ref_max_force_diff=0.3)]
     paths = write_report(tmp_path / "one", one, [], {"schemes": ["jacobi"]})
     md = (tmp_path / "one" / "report.md").read_text()
-    assert "one stable step only (H = 0.01 s, 0.3 N); no order can be fitted." in md
+    assert (
+        "one stable step only (H = 0.01 s, 0.3); no order can be fitted." in md
+    )  # no unit: generic
     assert "No bisection was run." in md and {p.name for p in paths} >= {
         "report.md",
         "stability_map.png",
@@ -330,7 +336,9 @@ def test_signals_show_the_difference_to_the_reference_and_where_it_is_largest(tm
 
     rows, sig = sweep(), _with_reference()
     units = {"plant.F_n": ("N", 1.0), "plant.z_D": ("mm", 1e3)}  # what the study passes
-    config = dict(CONFIG, report={"signals": ["plant.F_n", "plant.z_D"], "units": units})
+    config = dict(
+        CONFIG, report=dict(PAPER_REPORT, signals=["plant.F_n", "plant.z_D"], units=units)
+    )
     where = largest_difference(sig, rows, config)
     assert where["run_id"] == "gs-3" and where["column"] == "plant.F_n"
     assert where["time"] == pytest.approx(0.1, abs=4e-3)
@@ -389,3 +397,19 @@ def test_two_point_fits_are_flagged_positions_are_in_mm_constant_columns_explain
     assert "max |F_d - F_n| [N] is 9.74 in every stable run" in md
     best = md.split("## Best and worst runs")[1].split("## Stability limits")[0]
     assert "| max |F_d - F_n| [N] |" not in best.splitlines()[2]
+
+
+def test_without_a_kind_the_report_names_no_quantity_of_the_paper(tmp_path):
+    """The generic labels and units: a study kind brings the paper's (F_n, mm)."""
+    rows = [
+        row(f"gs-{i}", "gauss-seidel", h, 0, ref_max_position_diff=2.0 * float(h))
+        for i, h in enumerate(STEPS[:3])
+    ]
+    config = {k: v for k, v in CONFIG.items() if k != "report"}
+    write_report(tmp_path / "g", rows, [], dict(config, schemes=["gauss-seidel"]))
+    md = (tmp_path / "g" / "report.md").read_text()
+    assert "Best and worst runs (by max position difference to the reference)" in md
+    assert "F_n" not in md and "mm" not in md and "p_ref" not in md
+    write_report(tmp_path / "p", rows, [], dict(CONFIG, schemes=["gauss-seidel"]))
+    md = (tmp_path / "p" / "report.md").read_text()
+    assert "Best and worst runs (by max |p - p_ref| [mm])" in md

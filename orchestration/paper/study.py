@@ -10,7 +10,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-__all__ = ["KIND", "PAPER_METRICS", "PaperKind", "tracking_metrics"]
+__all__ = ["KIND", "PAPER_METRICS", "METRIC_LABELS", "PaperKind", "tracking_metrics"]
 
 #: the paper system's metric set: tracking signals, reference signals, power bonds (joint torque
 #: times joint rate: the controller's moments act on the plant's joints)
@@ -55,6 +55,24 @@ TRACKING_KEYS = (
     "force_drop_in_defect",
     "mean_delta_in_defect",
 )
+
+
+#: how a study report names the paper's metrics: metric -> (what, unit shown, factor from the
+#: row's SI value; positions and deviations in mm)
+METRIC_LABELS = {
+    "ref_max_force_diff": ("max |F_n - F_n,ref|", "N", 1.0),
+    "ref_rms_force_diff": ("RMS of F_n - F_n,ref", "N", 1.0),
+    "ref_max_position_diff": ("max |p - p_ref|", "mm", 1e3),
+    "ref_rms_position_diff": ("RMS of p - p_ref", "mm", 1e3),
+    "ref_max_force_diff_window": ("max |F_n - F_n,ref| in the metrics window", "N", 1.0),
+    "ref_max_position_diff_window": ("max |p - p_ref| in the metrics window", "mm", 1e3),
+    "max_force_error": ("max |F_d - F_n|", "N", 1.0),
+    "rms_force_error": ("RMS of F_d - F_n", "N", 1.0),
+    "max_path_error": ("max tangential path error", "mm", 1e3),
+    "max_delta": ("max normal deviation delta", "mm", 1e3),
+    "force_drop_in_defect": ("force drop in the defect", "N", 1.0),
+    "mean_delta_in_defect": ("mean delta in the defect", "mm", 1e3),
+}
 
 
 def tracking_metrics(signals: np.ndarray, spec) -> dict[str, float]:
@@ -118,6 +136,16 @@ class PaperKind:
         ("fail_time", TRACKING_KEYS[:4]),
         ("ref_rms_position_diff", TRACKING_KEYS[4:6]),
         ("ref_max_output_diff", TRACKING_KEYS[6:]),
+    )
+    #: how a study report names and shows the metrics, and the columns of its best/worst table
+    metric_labels: Mapping[str, tuple[str, str, float]] = field(
+        default_factory=lambda: METRIC_LABELS
+    )
+    ranking_columns: tuple[str, ...] = (
+        "ref_max_force_diff",
+        "ref_max_position_diff",
+        "max_force_error",
+        "max_delta",
     )
     #: the signals a study report overlays
     report_signals: tuple[str, ...] = ("plant.F_n", "controller.delta")

@@ -55,6 +55,14 @@ class StudyKind(Protocol):
     report_extras : tuple, optional
         Sections of its own for the study report (e.g. a
         :class:`~orchestration.study.report.Tradeoff`), passed to ``write_report(extras=...)``.
+    metric_labels : mapping, optional
+        ``metric -> (what, unit, factor)``: how the report names a metric of its rows and shows
+        its value (times factor, in unit), over the generic
+        :data:`~orchestration.study.report.METRIC_LABELS`.
+    ranking_columns : tuple of str, optional
+        The columns of the report's best/worst table besides the ranking metric (that is
+        ``metrics.order_metric``), instead of the generic
+        :data:`~orchestration.study.report.RANKING_COLUMNS`.
     report_signals : tuple of str, optional
         The signals the report overlays, those of them that were recorded (without any, the
         first two recorded columns).

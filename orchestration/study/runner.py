@@ -695,9 +695,9 @@ def _write_outputs(
 
 def _report_config(cfg: StudyConfig, config: dict) -> dict:
     """``config`` as the report gets it: ``report.units`` (column -> (unit, factor)), the units
-    the FMUs declare with the study kind's display units over them, and ``report.signals``, the
+    the FMUs declare with the study kind's display units over them, ``report.signals``, the
     kind's choice of signals to overlay (the report takes those recorded, else the first two
-    recorded columns)."""
+    recorded columns), and the kind's ``report.metrics`` (labels) and ``report.ranking``."""
     from orchestration.fmi.inspect import declared_units
 
     units: dict[str, tuple[str, float]] = {
@@ -708,4 +708,8 @@ def _report_config(cfg: StudyConfig, config: dict) -> dict:
     kind = cfg.study_kind()
     units.update(getattr(kind, "signal_units", {}))
     signals = list(getattr(kind, "report_signals", ()))
-    return dict(config, report=dict(config.get("report") or {}, units=units, signals=signals))
+    report = dict(config.get("report") or {}, units=units, signals=signals)
+    report.update(metrics=dict(getattr(kind, "metric_labels", {})))
+    if getattr(kind, "ranking_columns", None) is not None:
+        report.update(ranking=list(kind.ranking_columns))
+    return dict(config, report=report)

@@ -44,8 +44,9 @@ import numpy as np
 
 from orchestration.study.report.common import (
     METRIC_LABELS,
-    METRIC_SCALE,
+    RANKING_COLUMNS,
     REQUIRED_KEYS,
+    Labels,
     format_value,
     run_name,
 )
@@ -76,7 +77,8 @@ __all__ = [
     "SECTIONS",
     "REQUIRED_KEYS",
     "METRIC_LABELS",
-    "METRIC_SCALE",
+    "RANKING_COLUMNS",
+    "Labels",
 ]
 
 

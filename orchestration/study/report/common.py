@@ -14,32 +14,52 @@ from orchestration.study.execute import ROW_KEYS
 REQUIRED_KEYS = ROW_KEYS
 
 
-#: metric -> (what, unit shown); the rows hold SI values, shown times :data:`METRIC_SCALE`
-METRIC_LABELS: dict[str, tuple[str, str]] = {
-    "ref_max_force_diff": ("max |F_n - F_n,ref|", "N"),
-    "ref_rms_force_diff": ("RMS of F_n - F_n,ref", "N"),
-    "ref_max_position_diff": ("max |p - p_ref|", "mm"),
-    "ref_rms_position_diff": ("RMS of p - p_ref", "mm"),
-    "ref_max_force_diff_window": ("max |F_n - F_n,ref| in the metrics window", "N"),
-    "ref_max_position_diff_window": ("max |p - p_ref| in the metrics window", "mm"),
-    "max_force_error": ("max |F_d - F_n|", "N"),
-    "rms_force_error": ("RMS of F_d - F_n", "N"),
-    "max_path_error": ("max tangential path error", "mm"),
-    "max_delta": ("max normal deviation delta", "mm"),
-    "coupling_defect_max": ("max coupling defect", ""),
-    "coupling_energy": ("energy through the coupling", "J"),
-    "force_drop_in_defect": ("force drop in the defect", "N"),
-    "mean_delta_in_defect": ("mean delta in the defect", "mm"),
+#: metric -> (what, unit shown, factor from the row's value to the unit shown) of the generic
+#: metrics (the reference differences of the ``metrics.force`` and ``metrics.position`` signals,
+#: in their own units); a study kind adds and relabels its own (``config["report"]["metrics"]``)
+METRIC_LABELS: dict[str, tuple[str, str, float]] = {
+    "ref_max_force_diff": ("max force difference to the reference", "", 1.0),
+    "ref_rms_force_diff": ("RMS force difference to the reference", "", 1.0),
+    "ref_max_position_diff": ("max position difference to the reference", "", 1.0),
+    "ref_rms_position_diff": ("RMS position difference to the reference", "", 1.0),
+    "ref_max_force_diff_window": ("max force difference in the metrics window", "", 1.0),
+    "ref_max_position_diff_window": ("max position difference in the metrics window", "", 1.0),
+    "coupling_defect_max": ("max coupling defect", "", 1.0),
+    "coupling_energy": ("energy through the coupling", "J", 1.0),
 }
+#: the columns of the best/worst table besides the ranking metric, unless a study kind gives its
+#: own (``config["report"]["ranking"]``)
+RANKING_COLUMNS = ("ref_max_force_diff", "ref_max_position_diff")
 
 
-#: metric -> factor from the row's SI value to the unit shown (positions m -> mm)
-METRIC_SCALE: dict[str, float] = {m: 1e3 for m, (_, unit) in METRIC_LABELS.items() if unit == "mm"}
+class Labels:
+    """How the report names and shows each metric: :data:`METRIC_LABELS` with those of
+    ``config["report"]["metrics"]`` (a study kind's) over them."""
+
+    def __init__(self, config: dict | None = None) -> None:
+        own = ((config or {}).get("report") or {}).get("metrics") or {}
+        self.table = dict(METRIC_LABELS, **{k: tuple(v) for k, v in own.items()})
+
+    def what(self, metric: str) -> str:
+        return self.table.get(metric, (metric, "", 1.0))[0]
+
+    def unit(self, metric: str) -> str:
+        return self.table.get(metric, (metric, "", 1.0))[1]
+
+    def label(self, metric: str) -> str:
+        """ "what [unit]" (without a unit: what)."""
+        unit = self.unit(metric)
+        return f"{self.what(metric)} [{unit}]" if unit else self.what(metric)
+
+    def shown(self, metric: str, value: Any) -> float:
+        """A row's value of ``metric`` in the unit the report shows."""
+        return _num(value) * self.table.get(metric, (metric, "", 1.0))[2]
 
 
-def _shown(metric: str, value: Any) -> float:
-    """A row's SI value of ``metric`` in the unit the report shows."""
-    return _num(value) * METRIC_SCALE.get(metric, 1.0)
+def ranking_columns(config: dict) -> tuple[str, ...]:
+    """The extra columns of the best/worst table (:data:`RANKING_COLUMNS` or the kind's)."""
+    own = ((config or {}).get("report") or {}).get("ranking")
+    return tuple(own) if own is not None else RANKING_COLUMNS
 
 
 _PREFERRED_ERRORS = (
@@ -95,11 +115,6 @@ def _table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
     out = ["| " + " | ".join(_cell(h) for h in header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
     return out
-
-
-def _label_of(metric: str) -> str:
-    what, unit = METRIC_LABELS.get(metric, (metric, ""))
-    return f"{what} [{unit}]" if unit else what
 
 
 def _varying_params(rows: list[dict], config: dict) -> list[str]:

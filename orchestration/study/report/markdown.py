@@ -13,21 +13,20 @@ from typing import Sequence
 import numpy as np
 
 from orchestration.study.report.common import (
-    METRIC_LABELS,
+    Labels,
     _finite,
     _groups,
     _h,
     _key,
     _key_label,
-    _label_of,
     _num,
     _param_text,
-    _shown,
     _stable,
     _step_of,
     _table,
     _varying_params,
     format_value,
+    ranking_columns,
 )
 from orchestration.study.report.fits import fitted_orders
 from orchestration.study.report.signals import REFERENCE_KEY
@@ -150,8 +149,10 @@ class _Report:
     varying: list[str] = field(init=False)
     metric: str | None = field(init=False)
     orders: list[dict] = field(init=False)
+    labels: Labels = field(init=False)
 
     def __post_init__(self):
+        self.labels = Labels(self.config)
         self.varying = _varying_params(self.rows, self.config)
         self.metric = self.metrics[0] if self.metrics else None
         self.orders = fitted_orders(self.rows, self.metric, self.config) if self.metric else []
@@ -161,21 +162,21 @@ class _Report:
         return [r for r in self.rows if r.get("status") in ("diverged", "failed")]
 
 
-def _order_finding(f: dict, metric: str) -> str:
-    unit = METRIC_LABELS.get(metric, (metric, ""))[1]
+def _order_finding(f: dict, metric: str, labels: Labels) -> str:
+    unit = labels.unit(metric)
     unit = f" {unit}" if unit else ""
     if not math.isfinite(f["order"]):
         return (
             f"- {f['label']}: one stable step only (H = {_h(f['step_min'])}"
-            f" s, {format_value(_shown(metric, f['error_at_min']))}{unit}); no order "
+            f" s, {format_value(labels.shown(metric, f['error_at_min']))}{unit}); no order "
             f"can be fitted."
         )
     text = (
-        f"- {f['label']}: {METRIC_LABELS.get(metric, (metric,))[0]} falls with "
+        f"- {f['label']}: {labels.what(metric)} falls with "
         f"order p = {f['order']:.2f} ({f['points']} steps, "
-        f"{format_value(_shown(metric, f['error_at_max']))}{unit} at H = "
+        f"{format_value(labels.shown(metric, f['error_at_max']))}{unit} at H = "
         f"{_h(f['step_max'])} s to "
-        f"{format_value(_shown(metric, f['error_at_min']))}{unit} at H = "
+        f"{format_value(labels.shown(metric, f['error_at_min']))}{unit} at H = "
         f"{_h(f['step_min'])} s)"
     )
     if f["points"] == 2:
@@ -225,7 +226,7 @@ def _failure_findings(bad: list[dict]) -> list[str]:
 
 
 def _findings(rep: _Report) -> list[str]:
-    out = [_order_finding(f, rep.metric) for f in rep.orders]
+    out = [_order_finding(f, rep.metric, rep.labels) for f in rep.orders]
     for lim in rep.limits:
         out += _limit_findings(lim)
     out += _failure_findings(rep.bad)
@@ -259,8 +260,8 @@ def _fit_rows(rep: _Report) -> list[list]:
                     f"{_h(f['step_min'])} .. {_h(f['step_max'])}",
                     f["points"],
                     order,
-                    format_value(_shown(m, f["error_at_min"])),
-                    format_value(_shown(m, f["error_at_max"])),
+                    format_value(rep.labels.shown(m, f["error_at_min"])),
+                    format_value(rep.labels.shown(m, f["error_at_max"])),
                 ]
             )
     return body
@@ -294,11 +295,11 @@ def _convergence_section(rep: _Report) -> list[str]:
             "",
         ]
     md += [
-        f"Error measure: {_label_of(rep.metric)} (least-squares fit of log e = log C + p log H "
+        f"Error measure: {rep.labels.label(rep.metric)} (least-squares fit of log e = log C + p log H "
         f"over the stable runs).",
         "",
     ]
-    md += [f"Also plotted: {_label_of(m)}." for m in rep.metrics[1:3]] + [""]
+    md += [f"Also plotted: {rep.labels.label(m)}." for m in rep.metrics[1:3]] + [""]
     header = [
         "configuration",
         "metric",
@@ -331,7 +332,7 @@ def _ranking_columns(rep: _Report, picks) -> tuple[list[str], list[str]]:
     stable run (they say nothing about the step: a note instead)."""
     cols = [
         c
-        for c in ("ref_max_force_diff", "ref_max_position_diff", "max_force_error", "max_delta")
+        for c in ranking_columns(rep.config)
         if c != rep.metric and any(_finite(r.get(c)) for _, r in picks)
     ]
     stable_rows = [r for r in rep.rows if _stable(r)]
@@ -346,14 +347,14 @@ def _ranking_columns(rep: _Report, picks) -> tuple[list[str], list[str]]:
 
 
 def _ranking_section(rep: _Report) -> list[str]:
-    metric = rep.metric
+    metric, labels = rep.metric, rep.labels
     if metric is None:
         return []
     picks = _picks(rep)
     cols, constant = _ranking_columns(rep, picks)
     header = (
-        ["rank", "scheme", "k", "step [s]", "parameters", _label_of(metric)]
-        + [_label_of(c) for c in cols]
+        ["rank", "scheme", "k", "step [s]", "parameters", labels.label(metric)]
+        + [labels.label(c) for c in cols]
         + ["doStep calls", "wall time [s]", "cache id"]
     )
     body = [
@@ -363,18 +364,18 @@ def _ranking_section(rep: _Report) -> list[str]:
             format_value(r.get("extrapolation")),
             _step_of(r),
             _params_text(r, rep.varying),
-            format_value(_shown(metric, r[metric])),
+            format_value(labels.shown(metric, r[metric])),
         ]
-        + [format_value(_shown(c, r.get(c))) for c in cols]
+        + [format_value(labels.shown(c, r.get(c))) for c in cols]
         + [format_value(r.get("do_step_calls"), 9), format_value(r.get("wall_time_s"))]
         + [r.get("run_id")]
         for w, r in picks
     ]
-    md = [f"## Best and worst runs (by {_label_of(metric)})", ""] + _table(header, body) + [""]
+    md = [f"## Best and worst runs (by {labels.label(metric)})", ""] + _table(header, body) + [""]
     stable_rows = [r for r in rep.rows if _stable(r)]
     for c in constant:
         md += [
-            f"{_label_of(c)} is {format_value(_shown(c, stable_rows[0][c]))} in every "
+            f"{labels.label(c)} is {format_value(labels.shown(c, stable_rows[0][c]))} in every "
             f"stable run, so the table leaves it out: it does not change with the step.",
             "",
         ]

@@ -13,14 +13,12 @@ from matplotlib.ticker import LogFormatter
 
 from orchestration.study.report.common import (
     _STATUS_STYLE,
-    METRIC_LABELS,
+    Labels,
     _finite,
     _groups,
     _hashable,
     _key_label,
-    _label_of,
     _num,
-    _shown,
     _stable,
     _varying_params,
     format_value,
@@ -50,6 +48,7 @@ def _fit_label(f: dict) -> str:
 
 
 def _error_panel(ax, rows: list[dict], metric: str, config: dict) -> None:
+    labels = Labels(config)
     fits = {f["key"]: f for f in fitted_orders(rows, metric, config)}
     varying = _varying_params(rows, config)
     for i, (key, rs) in enumerate(_groups(rows, varying).items()):
@@ -57,22 +56,26 @@ def _error_panel(ax, rows: list[dict], metric: str, config: dict) -> None:
             continue
         good = [r for r in rs if _stable(r) and _positive(r, metric)]
         h = np.array([_num(r["step"]) for r in good])
-        e = np.array([_shown(metric, r[metric]) for r in good])
+        e = np.array([labels.shown(metric, r[metric]) for r in good])
         f = fits[key]
         color = f"C{i % 10}"
         ax.loglog(h, e, "o-", color=color, label=_fit_label(f))
         if math.isfinite(f["order"]):
             hh = np.geomspace(h.min(), h.max(), 20)
             ax.loglog(
-                hh, _shown(metric, f["constant"]) * hh ** f["order"], "--", color=color, lw=0.8
+                hh,
+                labels.shown(metric, f["constant"]) * hh ** f["order"],
+                "--",
+                color=color,
+                lw=0.8,
             )
     ax.set_xlabel("communication step H [s]")
-    ax.set_ylabel(_label_of(metric))
+    ax.set_ylabel(labels.label(metric))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
     plain_log_ticks(ax)
     ax.set_title(
-        f"{METRIC_LABELS.get(metric, (metric, ''))[0]} against H (dashed: fit)",
+        f"{labels.what(metric)} against H (dashed: fit)",
         fontsize="medium",
     )
 
@@ -89,8 +92,11 @@ def _plot_errors(path: Path, rows: list[dict], metrics: list[str], config: dict)
     return _save(fig, path)
 
 
-def _work_panel(ax, rows: list[dict], metric: str, cost: str, varying: list[str]) -> bool:
+def _work_panel(
+    ax, rows: list[dict], metric: str, cost: str, varying: list[str], labels: Labels | None = None
+) -> bool:
     """Error against ``cost`` per configuration; False if no run has both."""
+    labels = labels or Labels()
     drawn = False
     for i, (key, rs) in enumerate(_groups(rows, varying).items()):
         good = [r for r in rs if _stable(r) and _positive(r, metric) and _positive(r, cost)]
@@ -99,7 +105,7 @@ def _work_panel(ax, rows: list[dict], metric: str, cost: str, varying: list[str]
         good.sort(key=lambda r: _num(r[cost]))
         ax.loglog(
             [_num(r[cost]) for r in good],
-            [_shown(metric, r[metric]) for r in good],
+            [labels.shown(metric, r[metric]) for r in good],
             "o-",
             color=f"C{i % 10}",
             label=_key_label(key),
@@ -111,17 +117,17 @@ def _work_panel(ax, rows: list[dict], metric: str, cost: str, varying: list[str]
 def _plot_work_precision(path: Path, rows: list[dict], metric: str | None, config: dict) -> Path:
     fig = Figure(figsize=(12.8, 4.8), layout="constrained")
     costs = (("do_step_calls", "doStep calls (all instances)"), ("wall_time_s", "wall time [s]"))
-    varying = _varying_params(rows, config)
+    varying, labels = _varying_params(rows, config), Labels(config)
     for j, (cost, xlabel) in enumerate(costs):
         ax = fig.add_subplot(1, 2, j + 1)
         if metric is None:
             _no_data(ax, "no stable run with a finite error against the reference")
             continue
-        if not _work_panel(ax, rows, metric, cost, varying):
+        if not _work_panel(ax, rows, metric, cost, varying, labels):
             _no_data(ax, f"no run with both an error and {cost}")
             continue
         ax.set_xlabel(xlabel)
-        ax.set_ylabel(_label_of(metric))
+        ax.set_ylabel(labels.label(metric))
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize="small")
         plain_log_ticks(ax)

@@ -9,12 +9,9 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from orchestration.study.report.common import (
-    METRIC_LABELS,
-    METRIC_SCALE,
     _finite,
     _h,
     _num,
-    _shown,
     _stable,
     _table,
     format_value,
@@ -29,26 +26,28 @@ class TradeoffAxis:
     Attributes
     ----------
     metric : str
-        Row key (SI; shown times :data:`METRIC_SCALE`, in the unit of :data:`METRIC_LABELS`).
+        Row key.
     short : str
         Name in the table header ("force drop").
     text : str
         Name in the findings ("force drop in the defect").
     axis : str
         Axis label without the unit.
+    unit : str
+        The unit shown ("" for none).
+    scale : float
+        Factor from the row's value to ``unit`` (e.g. 1e3 from m to mm).
     """
 
     metric: str
     short: str
     text: str
     axis: str
-
-    @property
-    def unit(self) -> str:
-        return METRIC_LABELS.get(self.metric, (self.metric, ""))[1]
+    unit: str = ""
+    scale: float = 1.0
 
     def shown(self, row: dict) -> float:
-        return _shown(self.metric, row[self.metric])
+        return _num(row[self.metric]) * self.scale
 
 
 @dataclass(frozen=True)
@@ -174,7 +173,7 @@ def _plot_tradeoff(path: Path, rows: list[dict], spec: Tradeoff) -> Path:
 def _spread(rows: list[dict], axis: TradeoffAxis) -> float:
     """max - min of the metric over ``rows``, in the shown unit."""
     values = [_num(r[axis.metric]) for r in rows]
-    return METRIC_SCALE.get(axis.metric, 1.0) * (max(values) - min(values))
+    return axis.scale * (max(values) - min(values))
 
 
 def _tradeoff_findings(rows: list[dict], spec: Tradeoff) -> list[str]:
