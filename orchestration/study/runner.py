@@ -23,7 +23,7 @@ worker killed or exited, an exception outside the run (MemoryError, a damaged FM
 failure is not (``transient`` results). Each entry carries the SHA-256 of its content (and of
 its ``.npz``): an entry that does not match it (edited by hand, damaged) or is unreadable is
 removed with a one-line note naming the run, and the run is done again; entries of an earlier
-format (without the checksum) are run again after one note.
+format (:data:`~orchestration.study.cache.CACHE_FORMAT`) are run again after one note.
 
 Runs without a ``timeout`` get one derived from the study's own runs (:class:`AutoTimeout`), so a
 hung FMU never holds a study for ever."""

@@ -24,7 +24,10 @@ Rows may hold NaN or None for metrics that do not apply; failed and diverged run
 fits and error plots and listed with their reasons; one step, one scheme or no stable run at all
 still give a report. The fitted order is the least-squares slope of log e against log H over the
 stable runs of a configuration with a finite, positive error; one through 2 points only is the
-slope of a line and says so. Positions and deviations are shown in mm (the rows hold m). A column
+slope of a line and says so. Metrics are named and shown as :class:`Labels` says: the generic
+:data:`METRIC_LABELS` with a study kind's (``config["report"]["metrics"]``, e.g. the paper's
+positions in mm) over them; the best/worst table's columns are :data:`RANKING_COLUMNS` or the
+kind's (``config["report"]["ranking"]``). A column
 of the best/worst table with one value in every stable run is left out with a note. The
 Markdown is a sequence of sections (:data:`SECTIONS`), each a function of one :class:`_Report`;
 a kind's extras add findings and sections after the generic ones.
