@@ -26,7 +26,7 @@ from orchestration.fmi.build import build_script_fmu
 from orchestration.study import StudyConfig, load_config, prepare, run_study
 from orchestration.study.config import geometric_steps
 from orchestration.study.metrics import bond_energy, coupling_defects, received_values
-from orchestration.study.runner import Progress
+from orchestration.study.runner import StudyProgress
 from orchestration.system.files import load_system
 
 HERE = Path(__file__).resolve().parent
@@ -235,7 +235,7 @@ def test_a_reference_that_never_finishes_leaves_failed_rows(loop_files, tmp_path
 def test_progress_counts_and_eta_without_a_terminal():
     now = [0.0]
     out = io.StringIO()
-    p = Progress(10, out, clock=lambda: now[0])
+    p = StudyProgress(10, out, clock=lambda: now[0])
     assert not p.enabled and p.eta() is None
     p.update("stable", cached=True)
     assert p.eta() is None  # a cached run says nothing about the cost
@@ -253,7 +253,7 @@ def test_progress_counts_and_eta_without_a_terminal():
             return True
 
     tty = Terminal()
-    p = Progress(2, tty, clock=lambda: 0.0)
+    p = StudyProgress(2, tty, clock=lambda: 0.0)
     p.update("stable")
     p.update("failed")
     drawn = tty.getvalue()
@@ -263,11 +263,11 @@ def test_progress_counts_and_eta_without_a_terminal():
     p.close()
     assert tty.getvalue().endswith("\n")  # the line ends with the study
     asked = io.StringIO()  # not a terminal, but asked for
-    p = Progress(1, asked, show=True)
+    p = StudyProgress(1, asked, show=True)
     p.update("diverged")
     p.close()
     assert "1/1 runs, 0 failed, 1 diverged" in asked.getvalue()
-    assert Progress(1, Terminal(), show=False).enabled is False
+    assert StudyProgress(1, Terminal(), show=False).enabled is False
 
 
 # ---------------------------------------------------------------------- metrics, exact
@@ -329,7 +329,7 @@ def test_observed_orders_and_defect_order_in_a_study(loop_files, tmp_path):
         ratio = rows[(k, "1/20")]["coupling_defect_max"] / rows[(k, "1/40")]["coupling_defect_max"]
         assert abs(math.log2(ratio) - 1.0) < 0.15, (k, ratio)
     assert rows[(1, "1/20")]["coupling_defect_max"] <= rows[(0, "1/20")]["coupling_defect_max"]
-    assert all(math.isnan(r["max_force_error"]) for r in res.rows)  # not the paper system
+    assert all("max_force_error" not in r for r in res.rows)  # not the paper system
     assert all(r["do_step_calls"] == 2 * Fraction(r["step_exact"]) ** -1 for r in res.rows)
 
 
@@ -537,6 +537,7 @@ def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built
     shown = _report_config(cfg, cfg.to_dict())["report"]
     assert shown["signals"] == []  # no kind: the first recorded columns
     assert shown["units"]["mass.x"] == ("m", 1.0) and shown["units"]["mass.v"] == ("m/s", 1.0)
+    assert shown["metrics"] == {} and "ranking" not in shown  # the generic labels and ranking
 
     paper = StudyConfig()
     paper.kind = "orchestration.paper.study:KIND"  # what the command line passes
@@ -546,6 +547,8 @@ def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built
     assert shown["signals"] == ["plant.F_n", "controller.delta"]
     assert shown["units"]["plant.F_n"] == ("N", 1.0)  # from the plant FMU
     assert shown["units"]["controller.delta"] == ("mm", 1e3)  # the paper kind's display unit
+    assert shown["metrics"]["ref_max_force_diff"] == ("max |F_n - F_n,ref|", "N", 1.0)
+    assert "max_force_error" in shown["ranking"]  # the paper kind's labels and ranking
 
 
 # ---------------------------------------------------------------------- study files, windows, a moved folder

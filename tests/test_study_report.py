@@ -14,6 +14,7 @@ import pytest
 from figure_helpers import overlaps, rendered
 from matplotlib.image import imread
 
+from orchestration.paper.study import KIND
 from orchestration.paper.study_report import REPORT_EXTRAS
 from orchestration.study.report import (
     REQUIRED_KEYS,
@@ -118,7 +119,10 @@ def limit(scheme, k, a, b, theory):
     )
 
 
+#: what a study of the paper's kind passes the report: its metrics' labels and its ranking
+PAPER_REPORT = {"metrics": KIND.metric_labels, "ranking": list(KIND.ranking_columns)}
 CONFIG = {
+    "report": PAPER_REPORT,
     "steps": [str(h) for h in STEPS],
     "schemes": ["jacobi", "gauss-seidel"],
     "extrapolation": [0, 1],
@@ -200,7 +204,9 @@ def test_report_is_robust_to_a_single_step_one_scheme_and_no_stable_run(tmp_path
     one = [row("a", "jacobi", Fraction(1, 100), ref_max_force_diff=0.3)]
     paths = write_report(tmp_path / "one", one, [], {"schemes": ["jacobi"]})
     md = (tmp_path / "one" / "report.md").read_text()
-    assert "one stable step only (H = 0.01 s, 0.3 N); no order can be fitted." in md
+    assert (
+        "one stable step only (H = 0.01 s, 0.3); no order can be fitted." in md
+    )  # no unit: generic
     assert "No bisection was run." in md and {p.name for p in paths} >= {
         "report.md",
         "stability_map.png",
@@ -332,7 +338,9 @@ def test_signals_show_the_difference_to_the_reference_and_where_it_is_largest(tm
 
     rows, sig = sweep(), _with_reference()
     units = {"plant.F_n": ("N", 1.0), "plant.z_D": ("mm", 1e3)}  # what the study passes
-    config = dict(CONFIG, report={"signals": ["plant.F_n", "plant.z_D"], "units": units})
+    config = dict(
+        CONFIG, report=dict(PAPER_REPORT, signals=["plant.F_n", "plant.z_D"], units=units)
+    )
     where = largest_difference(sig, rows, config)
     assert where["run_id"] == "gs-3" and where["column"] == "plant.F_n"
     assert where["time"] == pytest.approx(0.1, abs=4e-3)
@@ -423,7 +431,7 @@ def _report_rows():
 
 
 def test_a_two_run_study_has_one_best_and_one_worst():
-    from orchestration.study.report import _picks, _Report
+    from orchestration.study.report.markdown import _picks, _Report
 
     rows = _report_rows()[:2]
     rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
@@ -431,7 +439,8 @@ def test_a_two_run_study_has_one_best_and_one_worst():
 
 
 def test_runs_are_named_by_step_scheme_and_parameters_not_hashes():
-    from orchestration.study.report import _run_label, run_name
+    from orchestration.study.report.common import run_name
+    from orchestration.study.report.signals import _run_label
 
     rows = _report_rows()
     assert run_name(rows[0]) == "H = 0.001 s, gauss-seidel, k = 0, w_delta = 5000"
@@ -443,7 +452,7 @@ def test_work_precision_tick_labels_do_not_collide(tmp_path):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from orchestration.study.report import _work_panel, plain_log_ticks
+    from orchestration.study.report.plots import _work_panel, plain_log_ticks
 
     fig = Figure(figsize=(6.4, 4.8))
     ax = fig.add_subplot()
@@ -467,7 +476,7 @@ def test_the_stability_map_legend_lists_theory_only_when_drawn(tmp_path, theory)
 
     from matplotlib.figure import Figure
 
-    from orchestration.study.report import _draw_limit, _map_legend
+    from orchestration.study.report.plots import _draw_limit, _map_legend
     from orchestration.study.stability import StabilityLimit
 
     lim = StabilityLimit(
@@ -514,7 +523,8 @@ def test_the_cli_prints_a_limit_without_none_and_steps_as_decimals():
 
 
 def test_the_report_writes_steps_as_the_command_line_does():
-    from orchestration.study.report import _h, _ranking_section, _Report, _summary
+    from orchestration.study.report.common import _h
+    from orchestration.study.report.markdown import _ranking_section, _Report, _summary
 
     rows = _report_rows()
     rep = _Report(Path("x"), rows, [], {}, ["ref_max_force_diff"], [])
@@ -522,3 +532,19 @@ def test_the_report_writes_steps_as_the_command_line_does():
     assert "| 0.00630915 (2/317) |" in table and "| 0.001 |" in table
     assert "Steps: 0.001 .. 0.00630915 (2/317) s (3 values)" in "\n".join(_summary(rows, {}, []))
     assert _h(2 / 317) == "0.00630915 (2/317)" and _h(float("nan")) == "n/a"
+
+
+def test_without_a_kind_the_report_names_no_quantity_of_the_paper(tmp_path):
+    """The generic labels and units: a study kind brings the paper's (F_n, mm)."""
+    rows = [
+        row(f"gs-{i}", "gauss-seidel", h, 0, ref_max_position_diff=2.0 * float(h))
+        for i, h in enumerate(STEPS[:3])
+    ]
+    config = {k: v for k, v in CONFIG.items() if k != "report"}
+    write_report(tmp_path / "g", rows, [], dict(config, schemes=["gauss-seidel"]))
+    md = (tmp_path / "g" / "report.md").read_text()
+    assert "Best and worst runs (by max position difference to the reference)" in md
+    assert "F_n" not in md and "mm" not in md and "p_ref" not in md
+    write_report(tmp_path / "p", rows, [], dict(CONFIG, schemes=["gauss-seidel"]))
+    md = (tmp_path / "p" / "report.md").read_text()
+    assert "Best and worst runs (by max |p - p_ref| [mm])" in md

@@ -49,9 +49,20 @@ class StudyKind(Protocol):
         Fields of its :class:`~orchestration.study.config.VerdictSpec` (e.g. bounds).
     default_reference : str
         "monolithic" (the kind has a :meth:`reference` solution) or "finest".
+    row_columns : tuple, optional
+        The columns of its own :meth:`metrics` in a row, as ``(after, names)`` pairs: ``names``
+        follow the generic column ``after`` in ``runs.csv`` (NaN where a run has no value).
     report_extras : tuple, optional
         Sections of its own for the study report (e.g. a
         :class:`~orchestration.study.report.Tradeoff`), passed to ``write_report(extras=...)``.
+    metric_labels : mapping, optional
+        ``metric -> (what, unit, factor)``: how the report names a metric of its rows and shows
+        its value (times factor, in unit), over the generic
+        :data:`~orchestration.study.report.METRIC_LABELS`.
+    ranking_columns : tuple of str, optional
+        The columns of the report's best/worst table besides the ranking metric (that is
+        ``metrics.order_metric``), instead of the generic
+        :data:`~orchestration.study.report.RANKING_COLUMNS`.
     report_signals : tuple of str, optional
         The signals the report overlays, those of them that were recorded (without any, the
         first two recorded columns).
