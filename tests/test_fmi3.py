@@ -242,7 +242,7 @@ def test_the_cli_runs_the_fmi3_pair_and_never_rebuilds_it_as_fmi2(fmu_dir, tmp_p
     r = robocosim("run", "--fmu-dir", str(fmu_dir / "fmi3"), *args, "--output", "o2", cwd=tmp_path)
     assert r.returncode == 2, r.stderr
     assert r.stderr == (
-        f"robocosim: error: {fmu_dir / 'fmi3' / 'RobotPlant.fmu'} is an FMI 3.0 FMU, not rebuilt "
+        f"robocosim run: error: {fmu_dir / 'fmi3' / 'RobotPlant.fmu'} is an FMI 3.0 FMU, not rebuilt "
         f"as FMI 2.0; for the FMI 3.0 pair give --fmi-version 3 --fmu-dir {fmu_dir}\n"
     )
     r = robocosim(

@@ -65,6 +65,11 @@ class Slave(Protocol):
     def unzip_dir(self) -> str | None:
         """A folder of the instance's own (the unzipped FMU) a watchdog must remove, or None."""
 
+    @property
+    def compiled(self) -> bool | None:
+        """Whether the instance runs compiled models: True, False (it carries them but runs its
+        plain Python), None (it carries none); recorded in a run's metadata."""
+
     def __enter__(self) -> Slave:
         """Instantiate, set up the experiment, set the parameters' values; returns itself."""
 
@@ -264,6 +269,10 @@ class FakeSlave:
     @property
     def unzip_dir(self) -> str | None:
         return None
+
+    @property
+    def compiled(self) -> bool | None:
+        return None  # a model given in Python: nothing compiled
 
     def __enter__(self) -> "FakeSlave":
         for name, v in self.info.variables.items():
