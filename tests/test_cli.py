@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from contextlib import nullcontext
 
@@ -200,19 +201,8 @@ def test_cosimulation_imports_neither_scipy_nor_matplotlib_it_does_not_use(
         (["run", "stray"], "'robocosim run' takes no arguments stray"),
         (["run", "--scheme", "euler"], "robocosim run: error: argument --scheme: invalid choice"),
         (["adaptive", "--rtol", "x"], "argument --rtol: invalid float value: 'x'"),
-        # the old spellings: the new command line, to copy
-        (
-            ["run", "--monolithic", "--decimation", "5", "--min-step", "1", "--method", "Radau"],
-            "'run --monolithic' is now 'robocosim reference': robocosim reference --decimation 5 "
-            "--min-step 1 --method Radau",
-        ),
-        (
-            ["run", "--rtol", "1e-5", "--adaptive", "--output", "my dir"],
-            "'run --adaptive' is now 'robocosim adaptive': robocosim adaptive --rtol 1e-5 "
-            "--output 'my dir'",
-        ),
-        (["run", "--mono"], "'run --mono' is now 'robocosim reference': robocosim reference"),
-        (["run", "--adaptive", "--monolithic"], "'robocosim adaptive' and 'robocosim reference'"),
+        (["run", "--monolithic"], "'robocosim run' takes no --monolithic"),
+        (["run", "--adaptive"], "'robocosim run' takes no --adaptive"),
     ],
 )
 def test_a_flag_of_another_subcommand_is_refused_in_one_line(tmp_path, capsys, argv, needle):
@@ -226,17 +216,6 @@ def test_a_flag_of_another_subcommand_is_refused_in_one_line(tmp_path, capsys, a
     assert status == 2
     assert needle in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
-
-
-def test_old_spellings_are_refused_before_anything_runs(tmp_path):
-    for old, new in (("--monolithic", "reference"), ("--adaptive", "adaptive")):
-        r = robocosim("run", old, "--stop-time", "0.1", "--output", str(tmp_path / "o"))
-        assert r.returncode == 2 and r.stdout == ""
-        assert r.stderr.strip() == (
-            f"robocosim run: error: 'run {old}' is now 'robocosim {new}': robocosim {new} "
-            f"--stop-time 0.1 --output {tmp_path / 'o'}"
-        )
-        assert not (tmp_path / "o").exists()
 
 
 def test_every_subcommand_has_its_help():
@@ -275,3 +254,17 @@ def test_progress_bar_on_stderr_only_on_a_terminal_or_when_asked(
     drawn = "100%|" in r.stderr
     assert drawn == (progress == "--progress"), r.stderr  # not a terminal: only when asked
     assert "100%" not in r.stdout and (tmp_path / "o" / "results.csv").is_file()
+
+
+# ---------------------------------------------------------------------- inspect into a closed pipe
+def test_inspect_into_a_closed_pipe_is_quiet(built_fmus):
+    fmu = str(built_fmus["RobotPlant"])
+    # far more than a pipe buffer, so the writer meets the closed pipe
+    cmd = [sys.executable, "-m", "orchestration", "inspect"] + [fmu] * 60
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    code = proc.wait(timeout=120)
+    assert first.startswith(b"RobotPlant")
+    assert err == "" and code == 141

@@ -22,7 +22,7 @@ from orchestration.cli.main import main
 from orchestration.cosim.adaptive import cosimulate_adaptive
 from orchestration.cosim.master import cosimulate
 from orchestration.errors import InputError, UsageError
-from orchestration.study import StudyConfig, prepare, run_study, runner
+from orchestration.study import StudyConfig, executors, prepare, run_study, runner
 from orchestration.study.config import MAX_RUNS, parse_step_range
 from orchestration.system import model
 from orchestration.system.files import load_system
@@ -231,6 +231,21 @@ def test_an_edited_cache_row_is_run_again_with_a_note(loop, tmp_path):
     assert third.cached == 0
     assert _diffs(third.rows) == want
     assert run_study(cfg, stream=io.StringIO(), report=False).cached == 3
+    # entries of format 2 (whole, with their checksum; rows of another layout): run again after
+    # one note, never read as rows of this format
+    from orchestration.study.cache import _checksum
+
+    for f in (tmp_path / "s" / "cache").glob("*.json"):
+        body = {k: v for k, v in json.loads(f.read_text()).items() if k != "checksum"}
+        body["format"] = 2
+        body["result"]["row"]["max_force_error"] = None  # the layout before
+        f.write_text(json.dumps(dict(body, checksum=_checksum(body))))
+    notes = io.StringIO()
+    fourth = run_study(cfg, stream=notes, report=False)
+    old = [x for x in notes.getvalue().splitlines() if "earlier robocosim" in x]
+    assert len(old) == 1 and "(format 2; this one writes format 3)" in old[0], notes.getvalue()
+    assert fourth.cached == 0 and _diffs(fourth.rows) == want
+    assert all("max_force_error" not in r for r in fourth.rows)
 
 
 # ---------------------------------------------------------------------- study file types
@@ -264,12 +279,12 @@ def test_workers_are_capped_at_the_number_of_runs(loop, tmp_path, capsys, monkey
     """`study --workers 60` for one run started 60 interpreters."""
     started = []
 
-    class Counted(runner.WorkerProcess):
+    class Counted(executors.WorkerProcess):
         def __init__(self, *a, **kw):
             started.append(self)
             super().__init__(*a, **kw)
 
-    monkeypatch.setattr(runner, "WorkerProcess", Counted)
+    monkeypatch.setattr(executors, "WorkerProcess", Counted)
     args = ["--steps", "1/10", "--schemes", "jacobi", "--extrapolation", "0", "--workers", "60"]
     assert main(_study_args(loop, tmp_path / "s", *args)) == 0
     assert "on 1 local worker process(es)" in capsys.readouterr().out.splitlines()[0]
@@ -316,3 +331,42 @@ def test_a_study_validates_each_parameter_value_once(loop, tmp_path, capsys, mon
     first = capsys.readouterr().out.splitlines()[0]
     assert first.startswith("study: 10000 runs (1 steps x 1 schemes x 1 extrapolation orders")
     assert sorted(reads) == ["gain", "integ"]  # each instance's FMU read once
+
+
+# ---------------------------------------------------------------------- one line, no work done
+@pytest.mark.parametrize(
+    "argv, prefix",
+    [
+        (["run", "--stop-time", "-1"], "robocosim run: error: --stop-time"),  # raised by us
+        (["run", "--scheme", "euler"], "robocosim run: error: argument --scheme"),  # argparse
+        (["reference", "--output-interval", "0"], "robocosim reference: error: --output-int"),
+        (["nope"], "robocosim: error: argument COMMAND: invalid choice"),
+    ],
+)
+def test_one_error_prefix_the_command_s(tmp_path, capsys, argv, prefix):
+    try:
+        status = main([*argv, "--output", str(tmp_path / "o")])
+    except SystemExit as ended:
+        status = ended.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and err[0].startswith(prefix), err
+
+
+def test_a_step_that_does_not_fit_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
+    fmu_dir = next(iter(built_fmus.values())).parent
+    argv = ["run", "--step", "0.0003", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)]
+    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert "co-simulation:" not in out, out
+    assert len(err.strip().splitlines()) == 1, err
+    assert "step 0.0003 s does not fit the interval" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_adaptive_step_is_one_line_before_the_announcement(built_fmus, tmp_path, capsys):
+    fmu_dir = next(iter(built_fmus.values())).parent
+    argv = ["adaptive", "--stop-time", "0.01", "--min-step", "0.02", "--fmu-dir", str(fmu_dir)]
+    assert main([*argv, "--output", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert "co-simulation:" not in out and len(err.strip().splitlines()) == 1, (out, err)
+    assert err.startswith("robocosim adaptive: error:") and not (tmp_path / "o").exists()

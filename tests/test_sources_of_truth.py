@@ -109,10 +109,20 @@ def test_one_check_of_start_values_by_type(typ, value, message):
         check_value("a.x", _var(typ, {1: "on", 2: "off"} if typ == "Enumeration" else None), value)
 
 
+def _modules(*packages: str) -> list[Path]:
+    """Every Python module under the folders ``packages`` of the repository, found, not listed."""
+    found = [f for p in packages for f in sorted((ROOT / p).rglob("*.py"))]
+    return [f for f in found if "__pycache__" not in f.parts]
+
+
 def test_the_other_modules_convert_through_fmi_types():
-    for rel in ("system/model.py", "system/ssp.py", "fmi/instance.py", "system/files.py"):
-        text = (ROOT / "orchestration" / rel).read_text()
-        assert 'in ("true", "1")' not in text and "int(float(" not in text, rel
+    types = ROOT / "orchestration" / "fmi" / "types.py"
+    modules = _modules("orchestration", "plant_src", "controller_src")
+    assert types in modules and ROOT / "orchestration" / "fmi" / "instance3.py" in modules
+    for f in modules:
+        if f != types:
+            text = f.read_text()
+            assert 'in ("true", "1")' not in text and "int(float(" not in text, f
 
 
 @pytest.mark.parametrize(
@@ -172,9 +182,19 @@ def test_a_valid_system_file_makes_its_system():
 _ALLOWED_ADAPTER_IMPORTS = ("pythonfmu", "orchestration.fmu_runtime", "plant_src", "controller_src")
 
 
-@pytest.mark.parametrize("adapter", ["RobotPlant", "CooperativeController"])
-def test_adapters_declare_ports_and_call_the_model_without_physics(adapter):
-    tree = ast.parse((ROOT / "orchestration" / "paper" / "adapters" / f"{adapter}.py").read_text())
+#: every adapter script of orchestration/paper/adapters/, found there
+_ADAPTERS = [f for f in _modules("orchestration/paper/adapters") if f.name != "__init__.py"]
+
+
+def test_every_paper_fmu_has_its_adapter_found_here():
+    from orchestration.paper.fmus import PAPER_FMUS
+
+    assert sorted(f.stem for f in _ADAPTERS) == sorted(PAPER_FMUS)
+
+
+@pytest.mark.parametrize("path", _ADAPTERS, ids=lambda f: f.stem)
+def test_adapters_declare_ports_and_call_the_model_without_physics(path):
+    tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             assert node.module.startswith(_ALLOWED_ADAPTER_IMPORTS), node.module

@@ -26,7 +26,7 @@ from orchestration.fmi.build import build_script_fmu
 from orchestration.study import StudyConfig, load_config, prepare, run_study
 from orchestration.study.config import geometric_steps
 from orchestration.study.metrics import bond_energy, coupling_defects, received_values
-from orchestration.study.runner import Progress
+from orchestration.study.runner import StudyProgress
 from orchestration.system.files import load_system
 
 HERE = Path(__file__).resolve().parent
@@ -235,7 +235,7 @@ def test_a_reference_that_never_finishes_leaves_failed_rows(loop_files, tmp_path
 def test_progress_counts_and_eta_without_a_terminal():
     now = [0.0]
     out = io.StringIO()
-    p = Progress(10, out, clock=lambda: now[0])
+    p = StudyProgress(10, out, clock=lambda: now[0])
     assert not p.enabled and p.eta() is None
     p.update("stable", cached=True)
     assert p.eta() is None  # a cached run says nothing about the cost
@@ -253,7 +253,7 @@ def test_progress_counts_and_eta_without_a_terminal():
             return True
 
     tty = Terminal()
-    p = Progress(2, tty, clock=lambda: 0.0)
+    p = StudyProgress(2, tty, clock=lambda: 0.0)
     p.update("stable")
     p.update("failed")
     drawn = tty.getvalue()
@@ -263,11 +263,11 @@ def test_progress_counts_and_eta_without_a_terminal():
     p.close()
     assert tty.getvalue().endswith("\n")  # the line ends with the study
     asked = io.StringIO()  # not a terminal, but asked for
-    p = Progress(1, asked, show=True)
+    p = StudyProgress(1, asked, show=True)
     p.update("diverged")
     p.close()
     assert "1/1 runs, 0 failed, 1 diverged" in asked.getvalue()
-    assert Progress(1, Terminal(), show=False).enabled is False
+    assert StudyProgress(1, Terminal(), show=False).enabled is False
 
 
 # ---------------------------------------------------------------------- metrics, exact
@@ -329,7 +329,7 @@ def test_observed_orders_and_defect_order_in_a_study(loop_files, tmp_path):
         ratio = rows[(k, "1/20")]["coupling_defect_max"] / rows[(k, "1/40")]["coupling_defect_max"]
         assert abs(math.log2(ratio) - 1.0) < 0.15, (k, ratio)
     assert rows[(1, "1/20")]["coupling_defect_max"] <= rows[(0, "1/20")]["coupling_defect_max"]
-    assert all(math.isnan(r["max_force_error"]) for r in res.rows)  # not the paper system
+    assert all("max_force_error" not in r for r in res.rows)  # not the paper system
     assert all(r["do_step_calls"] == 2 * Fraction(r["step_exact"]) ** -1 for r in res.rows)
 
 
@@ -537,6 +537,7 @@ def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built
     shown = _report_config(cfg, cfg.to_dict())["report"]
     assert shown["signals"] == []  # no kind: the first recorded columns
     assert shown["units"]["mass.x"] == ("m", 1.0) and shown["units"]["mass.v"] == ("m/s", 1.0)
+    assert shown["metrics"] == {} and "ranking" not in shown  # the generic labels and ranking
 
     paper = StudyConfig()
     paper.kind = "orchestration.paper.study:KIND"  # what the command line passes
@@ -546,3 +547,73 @@ def test_the_report_shows_the_units_the_fmus_declare_and_the_kinds_choices(built
     assert shown["signals"] == ["plant.F_n", "controller.delta"]
     assert shown["units"]["plant.F_n"] == ("N", 1.0)  # from the plant FMU
     assert shown["units"]["controller.delta"] == ("mm", 1e3)  # the paper kind's display unit
+    assert shown["metrics"]["ref_max_force_diff"] == ("max |F_n - F_n,ref|", "N", 1.0)
+    assert "max_force_error" in shown["ranking"]  # the paper kind's labels and ranking
+
+
+# ---------------------------------------------------------------------- study files, windows, a moved folder
+def test_the_documented_study_file_parses():
+    import textwrap
+    import tomllib
+
+    from orchestration.study import config
+
+    block = config.__doc__.split("every key optional)::")[1].split("\n\n\n")[0]
+    data = tomllib.loads(textwrap.dedent(block))
+    cfg = config.StudyConfig.from_dict(data, Path("/somewhere"), "documented")
+    assert cfg.stability and cfg.stability_lo == 1e-4 and cfg.stability_rel_tol == 0.01
+    assert cfg.params == {"controller.w_delta": [0, 5000, 10000, 20000]}
+    spec = config.MetricSpec.from_dict(config.GENERIC_METRICS, cfg.metric_overrides)
+    assert spec.window == [0.02, 80.0] and spec.settle_time == 3.0
+    assert config.MetricSpec.from_dict(config.GENERIC_METRICS, {}).window == [0.02]
+    with pytest.raises(Exception, match=r"metrics.window \[0.5, 0.1\]"):
+        config.MetricSpec.from_dict(config.GENERIC_METRICS, {"window": [0.5, 0.1]})
+
+
+def test_reference_differences_in_the_window_leave_the_start_up_out():
+    import numpy as np
+
+    from orchestration.study.config import GENERIC_METRICS, MetricSpec
+    from orchestration.study.metrics import reference_diffs
+
+    t = np.linspace(0.0, 1.0, 1001)
+    ref = {"time": t, "p.F": np.zeros_like(t)}
+    # 5 N in the first 20 ms (the start-up), 0.1 N after
+    run = {"time": t, "p.F": np.where(t < 0.02, 5.0, 0.1)}
+    spec = MetricSpec.from_dict(GENERIC_METRICS, {"force": ["p.F"]})
+    d = reference_diffs(run, ref, spec)
+    assert d["ref_max_force_diff"] == 5.0 and d["ref_max_force_diff_window"] == 0.1
+    spec.window = [0.0, 0.01]
+    assert reference_diffs(run, ref, spec)["ref_max_force_diff_window"] == 5.0
+
+
+@pytest.mark.slow  # three studies, each starting its worker
+def test_a_study_folder_reruns_from_its_cache_where_it_is_and_moved(tmp_path):
+    import json
+    import os
+    import shutil
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from cli_helpers import robocosim
+    from script_fmus import build_test_fmus
+    from system_files import loop_toml
+
+    work = tmp_path / "a"
+    work.mkdir()
+    fmus = build_test_fmus(work)
+    loop_toml(work / "loop.toml", fmus["integrator"].name, fmus["gain"].name)
+    args = ["--steps", "1/10", "--schemes", "gauss-seidel", "--extrapolation", "0", "--no-report"]
+    first = robocosim("study", "--system", "loop.toml", *args, "--output", "s1", cwd=work)
+    assert first.returncode == 0, first.stderr
+    cfg = json.loads((work / "s1" / "config.json").read_text())
+    assert cfg["output"] == "." and cfg["system"] == os.path.join("..", "loop.toml")
+    assert not any(str(v).startswith("/") for v in (cfg["fmu_dir"], cfg["system"]))
+    again = robocosim("study", "--config", "s1/config.json", "--no-report", cwd=work)
+    assert again.returncode == 0 and "1 from the cache" in again.stdout, again.stdout
+    assert not (work / "s1" / "s1").exists()  # the folder itself, not one inside it
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(work, moved)
+    shutil.rmtree(work)  # nothing refers back to where it was
+    there = robocosim("study", "--config", "s1/config.json", "--no-report", cwd=moved)
+    assert there.returncode == 0 and "1 from the cache" in there.stdout, there.stdout + there.stderr

@@ -67,7 +67,8 @@ class Slave(Protocol):
 
     @property
     def compiled(self) -> bool | None:
-        """Whether it runs compiled models: None if its FMU carries none (the run's metadata)."""
+        """Whether the instance runs compiled models: True, False (it carries them but runs its
+        plain Python), None (it carries none); recorded in a run's metadata."""
 
     def __enter__(self) -> Slave:
         """Instantiate, set up the experiment, set the parameters' values; returns itself."""
@@ -268,6 +269,10 @@ class FakeSlave:
     @property
     def unzip_dir(self) -> str | None:
         return None
+
+    @property
+    def compiled(self) -> bool | None:
+        return None  # a model given in Python: nothing compiled
 
     def __enter__(self) -> "FakeSlave":
         for name, v in self.info.variables.items():
