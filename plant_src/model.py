@@ -289,8 +289,9 @@ OUTPUT_PORTS = (
 _new_outputs = tuple.__new__  # builds a PlantOutputs from a tuple without argument parsing
 
 #: Plant outputs (what sensors measure), SI units: one field per port of OUTPUT_PORTS, in order
-# the fields come from OUTPUT_PORTS (declared once), which mypy cannot follow
-PlantOutputs = NamedTuple("PlantOutputs", [(p.name, float) for p in OUTPUT_PORTS])  # type: ignore[misc]
+PlantOutputs = NamedTuple(  # type: ignore[misc]  # mypy cannot follow fields from OUTPUT_PORTS
+    "PlantOutputs", [(p.name, float) for p in OUTPUT_PORTS]
+)
 PlantOutputs.__doc__ = "Plant outputs (what sensors measure), SI units: the fields of OUTPUT_PORTS."
 
 OUTPUT_NAMES = PlantOutputs._fields
