@@ -95,7 +95,7 @@ def _controlled(
 ) -> int:
     """The reference under signals and ``--timeout``: stopped, nothing is written and the
     output folder stays as it was."""
-    from orchestration.paper.monolithic import Stopped
+    from orchestration.cosim.observers import Stopped
 
     def abandon(ctl: RunControl) -> None:  # the watchdog: the run does not stop
         folder.release()
@@ -107,7 +107,7 @@ def _controlled(
             return _monolithic(args, scenario, folder, out, painters, lambda: control.reason)
     except Stopped as stop:
         print(
-            f"robocosim: {stop.reason} at t = {stop.t:g} s; the reference was not written, "
+            f"robocosim: {stop.reason} at t = {stop.time:g} s; the reference was not written, "
             f"{out}/ was left as it was",
             file=sys.stderr,
         )

@@ -17,6 +17,7 @@ from scipy.integrate import solve_ivp
 
 from controller_src import OUTPUT_NAMES as CONTROLLER_OUTPUTS
 from controller_src import CooperativeController
+from orchestration.cosim.observers import Stopped
 from orchestration.fmi.compiled import models
 from orchestration.paper.connections import measurements, moments
 from orchestration.paper.scenario import Scenario
@@ -31,7 +32,6 @@ __all__ = [
     "result_units",
     "measurements",
     "signals_from_rows",
-    "Stopped",
 ]
 
 
@@ -112,21 +112,13 @@ def check_fits(scenario: Scenario, output_interval: float) -> None:
     )
 
 
-class Stopped(Exception):
-    """The run was asked to stop (``stop()`` returned a reason); ``t`` is where it was, s."""
-
-    def __init__(self, reason: str, t: float) -> None:
-        super().__init__(reason)
-        self.reason, self.t = reason, t
-
-
 def _stoppable(rhs, stop):
     """``rhs`` that raises :class:`Stopped` once ``stop()`` gives a reason (None: go on)."""
 
     def checked(t, y):
         reason = stop()
         if reason is not None:
-            raise Stopped(reason, float(t))
+            raise Stopped(reason, float(t), None)
         return rhs(t, y)
 
     return checked
