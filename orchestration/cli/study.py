@@ -148,8 +148,7 @@ def config_from_args(args: argparse.Namespace):
     if cfg.system is None and cfg.kind is None:  # no system file: the paper's system
         from orchestration.paper.study import KIND
 
-        # StudyKind (study/kinds.py) declares settable attributes, a frozen kind has read-only ones
-        cfg.kind = KIND  # type: ignore[assignment]  # until study/'s split makes them read-only
+        cfg.kind = KIND
     return cfg
 
 

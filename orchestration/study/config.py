@@ -565,7 +565,7 @@ def parse_param(text: str) -> tuple[str, list]:
     key = key.strip()
     if not sep or "." not in key or not values.strip():
         raise _usage(f"--param '{text}' must be instance.variable=V1,V2,...")
-    out = []
+    out: list[int | float | str] = []
     for v in values.split(","):
         v = v.strip()
         if not v:
@@ -714,6 +714,11 @@ class StudyConfig:
             for name, v in parse(value, self, base).items():
                 setattr(self, name, v)
 
+    def resolved_stop_time(self) -> float:
+        """The stop time, s, that :meth:`validate` resolved (the system's if none was given)."""
+        assert self.stop_time is not None, "StudyConfig.validate() resolves the stop time"
+        return self.stop_time
+
     # ------------------------------------------------------------------ checks
     def study_kind(self) -> StudyKind | None:
         """The kind that builds the system (None for a ``system`` file)."""
@@ -809,7 +814,7 @@ class StudyConfig:
         if self.stop_time is None:
             self.stop_time = r0.stop_time()
         self.start_time = r0.start_time()
-        self.resolved_steps = self._resolve_steps()
+        self.resolved_steps = self._resolve_steps(self.stop_time)
         base = kind.metric_defaults if kind else GENERIC_METRICS
         names = ("generic", kind.name) if kind else ("generic",)
         self.metrics = MetricSpec.from_dict(base, self.metric_overrides, names)
@@ -832,16 +837,16 @@ class StudyConfig:
                 "kind such as the paper system): use --reference finest"
             )
 
-    def _resolve_steps(self) -> list[Fraction]:
+    def _resolve_steps(self, stop_time: float) -> list[Fraction]:
         if self.steps is None:
             lo, hi, n = self.step_range
-            return geometric_steps(self.start_time, self.stop_time, lo, hi, n)
+            return geometric_steps(self.start_time, stop_time, lo, hi, n)
         from orchestration.cosim.grid import time_grid
 
         steps = sorted(set(self.steps))
         for h in steps:
             try:
-                time_grid(self.start_time, self.stop_time, h, {})
+                time_grid(self.start_time, stop_time, h, {})
             except InputError as exc:
                 raise _usage(f"--steps: {exc}") from None
         return steps

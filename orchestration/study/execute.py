@@ -52,12 +52,12 @@ import zipfile
 from dataclasses import dataclass, field, fields
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from orchestration.errors import EnvironmentFailure, StaleFmu, WorkerDied
-from orchestration.study.kinds import load_kind
+from orchestration.study.kinds import StudyKind, load_kind
 
 NAN = float("nan")
 
@@ -334,11 +334,8 @@ def _decimate(signals: np.ndarray, names: list[str] | None, rows: int) -> dict[s
     idx = np.arange(0, len(signals), stride)
     if idx[-1] != len(signals) - 1:
         idx = np.append(idx, len(signals) - 1)
-    cols = ["time"] + [
-        n
-        for n in (names if names is not None else signals.dtype.names[1:])
-        if n in signals.dtype.names
-    ]
+    recorded = signals.dtype.names or ()
+    cols = ["time"] + [n for n in (names if names is not None else recorded[1:]) if n in recorded]
     return {c: np.ascontiguousarray(signals[c][idx]) for c in cols}
 
 
@@ -360,12 +357,19 @@ def _base_row(task: Task) -> dict:
     return row
 
 
+def _task_kind(task: Task) -> StudyKind:
+    """The kind of a task the study kind builds (its system or its reference run)."""
+    kind = load_kind(task.study_kind)
+    assert kind is not None, f"task {task.run_id} of a study kind names none"
+    return kind
+
+
 def _build_system(task: Task, paths: dict[str, Path]):
     from orchestration.system.files import system_from_dict
 
     spec = task.system
     if spec["paper"]:  # built by the study kind, its FMUs replaced by this worker's copies
-        system = load_kind(task.study_kind).build_system(task.params, Path("."), spec["preset"])
+        system = _task_kind(task).build_system(task.params, Path("."), spec["preset"])
         for inst in system.instances:
             inst.fmu = paths[spec["fmus"][inst.name]]
         return system
@@ -495,7 +499,7 @@ def _execute_monolithic(task: Task) -> dict:
     from orchestration.study.config import MetricSpec
 
     spec = MetricSpec(**task.metrics)
-    kind = load_kind(task.study_kind)
+    kind = _task_kind(task)
     wall = time.perf_counter()
     try:
         res = kind.reference(
@@ -648,12 +652,15 @@ class WorkerProcess:
             env=env,
             start_new_session=True,
         )
+        assert self.proc.stdin is not None and self.proc.stdout is not None  # both are pipes
+        self.stdin: IO[bytes] = self.proc.stdin
+        self.stdout: IO[bytes] = self.proc.stdout
         self.known: set[str] = set()  # FMU shas already sent
         self.task: Task | None = None
         self.task_started = 0.0
 
     def fileno(self) -> int:
-        return self.proc.stdout.fileno()
+        return self.stdout.fileno()
 
     def send(self, task: Task, fmus: dict[str, tuple[str, bytes]]) -> None:
         """Start ``task`` (FMU bytes are sent only the first time this worker needs them)."""
@@ -661,7 +668,7 @@ class WorkerProcess:
         extra = {sha: fmus[sha] for sha in needed if sha not in self.known and sha in fmus}
         self.task, self.task_started = task, time.perf_counter()
         try:
-            _send(self.proc.stdin, (task, extra))
+            _send(self.stdin, (task, extra))
         except (BrokenPipeError, OSError):
             pass  # it died; receive() reports how
         self.known |= set(extra)
@@ -669,7 +676,7 @@ class WorkerProcess:
     def receive(self) -> tuple[str, Any]:
         """The answer to the current task (blocks); raises WorkerDied with the reason."""
         try:
-            kind, payload = _recv(self.proc.stdout)
+            kind, payload = _recv(self.stdout)
         except (EOFError, OSError, pickle.UnpicklingError):
             code = self.proc.wait()
             self.task = None
@@ -699,12 +706,12 @@ class WorkerProcess:
         """Ask the worker to finish and wait for it."""
         if self.proc.poll() is None:
             try:
-                _send(self.proc.stdin, None)
-                self.proc.stdin.close()
+                _send(self.stdin, None)
+                self.stdin.close()
                 self.proc.wait(timeout=10)
             except (OSError, subprocess.TimeoutExpired):
                 self.kill()
-        for s in (self.proc.stdin, self.proc.stdout):
+        for s in (self.stdin, self.stdout):
             try:
                 s.close()
             except OSError:
@@ -725,8 +732,7 @@ def run_isolated(
         if worker is None or worker.proc.poll() is not None:
             worker = WorkerProcess()
         worker.send(task, fmus)
-        ready = select.select([worker], [], [], timeout)[0] if timeout else [worker]
-        if not ready:
+        if timeout and not select.select([worker], [], [], timeout)[0]:
             worker.kill()
             return failed_result(task, timeout_reason(timeout), transient=True), None
         try:

@@ -59,23 +59,32 @@ class StudyKind(Protocol):
         ``metric -> (what, unit, factor)``: how the report names a metric of its rows and shows
         its value (times factor, in unit), over the generic
         :data:`~orchestration.study.report.METRIC_LABELS`.
-    ranking_columns : tuple of str, optional
+    ranking_columns : tuple of str or None
         The columns of the report's best/worst table besides the ranking metric (that is
         ``metrics.order_metric``), instead of the generic
-        :data:`~orchestration.study.report.RANKING_COLUMNS`.
+        :data:`~orchestration.study.report.RANKING_COLUMNS` (None: the generic ones).
     report_signals : tuple of str, optional
         The signals the report overlays, those of them that were recorded (without any, the
         first two recorded columns).
     signal_units : mapping, optional
         ``column -> (unit, factor)``: how the report shows a signal, over the unit its FMU
         declares (e.g. positions in mm, factor 1e3).
+
+    The attributes are read-only (a frozen dataclass is a kind).
     """
 
-    name: str
-    ref: str
-    metric_defaults: Mapping[str, Any]
-    verdict_defaults: Mapping[str, Any]
-    default_reference: str
+    @property
+    def name(self) -> str: ...
+    @property
+    def ref(self) -> str: ...
+    @property
+    def metric_defaults(self) -> Mapping[str, Any]: ...
+    @property
+    def verdict_defaults(self) -> Mapping[str, Any]: ...
+    @property
+    def default_reference(self) -> str: ...
+    @property
+    def ranking_columns(self) -> tuple[str, ...] | None: ...
 
     def ensure_fmus(self, fmu_dir: Path, note: Callable[[str], None]) -> None:
         """Build the kind's FMUs into ``fmu_dir`` if missing or stale (``note``: one line

@@ -41,7 +41,7 @@ import time
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Callable, TextIO
+from typing import Any, Callable, TextIO
 
 import numpy as np
 
@@ -200,7 +200,7 @@ class _Study:
                 step=str(step),  # the exact fraction, "1/40" (an integer step: "2")
                 scheme=scheme,
                 extrapolation=extrapolation,
-                stop_time=cfg.stop_time,
+                stop_time=cfg.resolved_stop_time(),
                 start_time=cfg.start_time,
                 metrics=vars(cfg.metrics),
                 verdict=vars(cfg.verdict),
@@ -214,12 +214,13 @@ class _Study:
         """The study kind's reference run of ``params``."""
         cfg = self.cfg
         kind = cfg.study_kind()
+        assert kind is not None, "a monolithic reference needs a kind (StudyConfig.validate)"
         return _with_id(
             Task(
                 kind="monolithic",
                 system={"paper": True, "preset": cfg.preset},
                 params=params,
-                stop_time=cfg.stop_time,
+                stop_time=cfg.resolved_stop_time(),
                 reference_interval=cfg.reference_interval,
                 reference_rtol=cfg.reference_rtol,
                 metrics=vars(cfg.metrics),
@@ -347,7 +348,8 @@ def _monolithic_references(study: _Study, param_sets: list[dict], run: _Runs) ->
 def _finest_references(cfg, study: _Study, groups, run: _Runs, results: dict, stream):
     """The finest step that finishes stable is the reference of its group; the steps tried
     before it are rows of their own (into ``results``), each noted in one line."""
-    refs, failed = _References(), {}
+    refs = _References()
+    failed: dict[Any, list[dict]] = {}  # by _ref_key
     steps = cfg.resolved_steps
     todo, i = list(groups), 0
     while todo and i < len(steps):
@@ -459,6 +461,7 @@ def _check_room(cfg: StudyConfig, out: Path) -> None:
 
     runs = len(cfg.resolved_steps) * len(cfg.schemes) * len(cfg.extrapolations)
     runs *= len(cfg.param_sets())
+    assert cfg.metrics is not None, "StudyConfig.validate() resolves the metrics"
     names = cfg.metrics.plot_signals
     if names is None:
         r0 = cfg.build_system(cfg.param_sets()[0]).resolve()
@@ -596,7 +599,9 @@ def _selected_signals(cfg, results, references) -> dict[str, np.ndarray]:
 def _shows(result: dict, wanted: dict) -> bool:
     """The result has signals and a row with the ``wanted`` values."""
     row = result.get("row")
-    return bool(row and result.get("plot")) and all(row[k] == v for k, v in wanted.items())
+    if not row or not result.get("plot"):
+        return False
+    return all(row[k] == v for k, v in wanted.items())
 
 
 def _versions() -> dict:
@@ -737,6 +742,6 @@ def _report_config(cfg: StudyConfig, config: dict) -> dict:
     signals = list(getattr(kind, "report_signals", ()))
     report = dict(config.get("report") or {}, units=units, signals=signals)
     report.update(metrics=dict(getattr(kind, "metric_labels", {})))
-    if getattr(kind, "ranking_columns", None) is not None:
+    if kind is not None and kind.ranking_columns is not None:
         report.update(ranking=list(kind.ranking_columns))
     return dict(config, report=report)

@@ -167,15 +167,10 @@ def snap_step(start: float, stop: float, step, rates: Mapping[str, int] | None =
     _, span = _interval(start, stop)
     h = parse_step(step)
     mult = _lcm(rates)
-    best = None
     base = max(1, math.floor(span / h) // mult)
-    for q in (base, base + 1):
-        n = q * mult
-        cand = span / n
-        err = abs(math.log(cand / h))
-        if best is None or err < best[0]:
-            best = (err, cand)
-    return best[1]
+    candidates = [span / (q * mult) for q in (base, base + 1)]
+    # the first of equally near candidates, as min() keeps the first of equal keys
+    return min(candidates, key=lambda cand: abs(math.log(cand / h)))
 
 
 # ------------------------------------------------------------------------------ bisection
@@ -519,6 +514,7 @@ def _error_verdict(signals: np.ndarray | None, error: str) -> Verdict:
     time the message names (else the last recorded row)."""
     first = str(error).strip().splitlines()[0] if str(error).strip() else "error"
     m = _TIME_IN_ERROR.search(first)
+    t_err: float | None
     if m:
         t_err = float(m.group(1))
     else:
@@ -616,11 +612,13 @@ def _growth_verdict(
             "stable", f"bounded: finished at t = {t[-1]:.6g} s, finite (no growth judged)"
         )
     first, last = _windows(t, window)
-    growth_max, culprit = 0.0, None
+    growth_max = 0.0
+    culprit: tuple[str, float, float] | None = None
     for name in cols:
         ratio, a1, a2 = _amplitude_ratio(np.asarray(signals[name], dtype=float), first, last, floor)
         if culprit is None or ratio > growth_max:
             growth_max, culprit = ratio, (name, a1, a2)
+    assert culprit is not None  # cols is not empty
     name, a1, a2 = culprit
     pct = f"{100 * window:.0f}%"
     if growth_max <= 1.0 + growth_tol:
@@ -737,8 +735,10 @@ def study_verdict(
     """:func:`assess_run` with a study's ``[verdict]`` (``VerdictSpec``): every Real output is
     judged for finiteness and for ``max_abs`` and its ``bounds``, the outputs in ``growth`` for
     amplitude growth over ``growth_window`` of the run's time with ``growth_tol``."""
-    names = signals.dtype.names if signals is not None else ()
-    real = [n for n in names if n != "time" and signals.dtype[n].kind == "f"]
+    real: list[str] = []
+    if signals is not None:
+        dtype = signals.dtype
+        real = [n for n in dtype.names or () if n != "time" and dtype[n].kind == "f"]
     return assess_run(
         signals,
         [glob.escape(n) for n in real],

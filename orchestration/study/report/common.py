@@ -144,7 +144,7 @@ def _key(row: dict, varying: list[str]) -> tuple:
     k = row.get("extrapolation")
     return (
         str(row.get("scheme")),
-        int(k) if _finite(k) else -1,
+        int(k) if k is not None and _finite(k) else -1,
         tuple((n, _hashable(params.get(n))) for n in varying),
     )
 

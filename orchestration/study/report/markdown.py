@@ -210,7 +210,7 @@ def _limit_findings(lim: StabilityLimit) -> list[str]:
 
 
 def _failure_findings(bad: list[dict]) -> list[str]:
-    by: dict[str, list[dict]] = OrderedDict()
+    by: dict[str | None, list[dict]] = OrderedDict()
     for r in bad:
         by.setdefault(r.get("status"), []).append(r)
     out = []
@@ -226,7 +226,7 @@ def _failure_findings(bad: list[dict]) -> list[str]:
 
 
 def _findings(rep: _Report) -> list[str]:
-    out = [_order_finding(f, rep.metric, rep.labels) for f in rep.orders]
+    out = [_order_finding(f, rep.metric, rep.labels) for f in rep.orders] if rep.metric else []
     for lim in rep.limits:
         out += _limit_findings(lim)
     out += _failure_findings(rep.bad)

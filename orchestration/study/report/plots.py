@@ -81,7 +81,7 @@ def _error_panel(ax, rows: list[dict], metric: str, config: dict) -> None:
 
 
 def _plot_errors(path: Path, rows: list[dict], metrics: list[str], config: dict) -> Path:
-    panels = metrics[:2] or [None]
+    panels: list[str | None] = [*metrics[:2]] or [None]
     fig = Figure(figsize=(6.4 * len(panels), 4.8), layout="constrained")
     for j, metric in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), j + 1)
@@ -192,8 +192,8 @@ def _draw_runs(ax, x: int, rs: list[dict]) -> None:
 
 def _draw_bracket(ax, x: int, lim: StabilityLimit) -> None:
     a, b = lim.bracket
-    if a is not None and b is not None:
-        est = lim.estimate
+    est = lim.estimate  # None unless both sides are known
+    if a is not None and b is not None and est is not None:
         ax.errorbar(
             [x + 0.22],
             [est],
