@@ -2,9 +2,18 @@
 # source of truth and runs unchanged without this file).
 import cython
 
+from controller_src.reference cimport ReferenceGenerator
+from plant_src cimport _cmath as math
+from plant_src.kinematics cimport forward_and_jacobian
+
 
 cdef class CooperativeController:
     cdef dict __dict__
+    cdef public object params, geometry, D_tau, D_n
+    cdef public ReferenceGenerator reference
+    cdef public Py_ssize_t n_hidden
+    cdef public bint _merged
+    cdef public tuple _rows_tau, _rows_n, _k
 
     @cython.locals(
         step=cython.double,
@@ -31,6 +40,10 @@ cdef class CooperativeController:
         pd3=cython.double, lam1=cython.double, lam2=cython.double, lam3=cython.double,
         U1=cython.double, U2=cython.double, U3=cython.double, Uz=cython.double, u1=cython.double,
         u2=cython.double, u3=cython.double, wt_norm=cython.double, wn_norm=cython.double,
-        ph=cython.double, wj=cython.double
+        ph=cython.double, wj=cython.double, n=cython.Py_ssize_t, j=cython.Py_ssize_t,
+        k=cython.Py_ssize_t, w_new=list, rows_t=tuple, rows_n=tuple, merged=cython.bint,
+        xt5=cython.double, xt6=cython.double, xn5=cython.double, xn6=cython.double,
+        d0=cython.double, d1=cython.double, d2=cython.double, d3=cython.double,
+        d4=cython.double, d5=cython.double, d6=cython.double,
     )
     cpdef tuple evaluate(self, double t, w, m, double step=*)

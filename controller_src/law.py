@@ -28,12 +28,12 @@ The controller state is the output weights: w = (W_tau1 [n], W_tau2 [n], W_n [n]
 from __future__ import annotations
 
 import math
-from operator import mul
+from math import hypot
 from typing import NamedTuple
 
 from controller_src.parameters import VELOCITY_MEASURED, ControllerParameters
 from controller_src.reference import ReferenceGenerator
-from controller_src.rvfl import hidden_layer, hidden_layer4, input_weights, scaled_rows
+from controller_src.rvfl import input_weights, scaled_rows
 from plant_src.kinematics import Geometry, forward_and_jacobian
 from plant_src.parameters import Port
 
@@ -266,40 +266,61 @@ class CooperativeController:
         delta = (z_nom - z) - F_d / Ke_nom
         ddelta = -vz - dF_d / Ke_nom
         sn = deF - wd * ddelta + Ln * (eF - wd * delta)
-        # network inputs and hidden layers
+        # network inputs, Phi_j = tanh(row_j . [1; x]) (rows pre-scaled, see rvfl.scaled_rows)
         px, py = (x - cx) / R, (y - cy) / R
         xdv, ydv = vx_d * vs, vy_d * vs
-        if self._merged:
-            phi_t = hidden_layer4(self._rows_tau, px, py, xdv, ydv)
-        else:
-            phi_t = hidden_layer(self._rows_tau, (px, py, xdv, ydv, vx * vs, vy * vs))
-        phi_n = hidden_layer(self._rows_n, (px, py, xdv, ydv, fn * fs, F_d * fs))
+        xt5, xt6 = vx * vs, vy * vs  # unused with desired velocities (merged into 3, 4)
+        xn5, xn6 = fn * fs, F_d * fs
+        rows_t, rows_n, merged = self._rows_tau, self._rows_n, self._merged
         # adaptation laws, Eqs. (29)-(30), at the weights w
-        Wt1 = w[0:n]
-        Wt2 = w[n : 2 * n]
-        Wn = w[2 * n : 3 * n]
         st_norm = math.sqrt(s1 * s1 + s2 * s2)
         sn_abs = abs(sn)
         c1, c2 = g1 * s1, g2 * s2
         e1, e2 = g1 * kt1 * st_norm, g2 * kt2 * st_norm
         cn, en = gn * sn, gn * kn * sn_abs
-        if step:
-            # w_new = w + H (c phi - e w) = (1 - H e) w + H c phi, computed without forming dw
-            a1, a2, an = 1.0 - step * e1, 1.0 - step * e2, 1.0 - step * en
-            b1, b2, bn = step * c1, step * c2, step * cn
-            Wt1 = [a1 * wj + b1 * ph for ph, wj in zip(phi_t, Wt1)]
-            Wt2 = [a2 * wj + b2 * ph for ph, wj in zip(phi_t, Wt2)]
-            Wn = [an * wj + bn * ph for ph, wj in zip(phi_n, Wn)]
-            dw = None
-        else:
-            dw = (
-                [c1 * ph - e1 * wj for ph, wj in zip(phi_t, Wt1)]
-                + [c2 * ph - e2 * wj for ph, wj in zip(phi_t, Wt2)]
-                + [cn * ph - en * wj for ph, wj in zip(phi_n, Wn)]
-            )
-        f1 = sum(map(mul, Wt1, phi_t))
-        f2 = sum(map(mul, Wt2, phi_t))
-        f3 = sum(map(mul, Wn, phi_n))
+        # w_new = w + H (c phi - e w) = (1 - H e) w + H c phi (with step = H), computed without
+        # forming dw; with step = 0 the outputs use w and dw is returned
+        a1, a2, an = 1.0 - step * e1, 1.0 - step * e2, 1.0 - step * en
+        b1, b2, bn = step * c1, step * c2, step * cn
+        # one pass over the neurons j: weights W_tau1_j, W_tau2_j, W_n_j at w[j], w[j + n],
+        # w[j + 2 n]; f = W^T phi summed in neuron order (as sum() of Python 3.11)
+        f1 = f2 = f3 = 0.0
+        w_new = list(w)
+        dw = None if step else w_new  # filled with the derivative in place of the weights
+        for j in range(n):
+            if merged:
+                d0, d1, d2, d3, d4 = rows_t[j]
+                ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv)
+            else:
+                d0, d1, d2, d3, d4, d5, d6 = rows_t[j]
+                ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv + d5 * xt5 + d6 * xt6)
+            k = j + n
+            if step:
+                wj = a1 * w_new[j] + b1 * ph
+                w_new[j] = wj
+                f1 += wj * ph
+                wj = a2 * w_new[k] + b2 * ph
+                w_new[k] = wj
+                f2 += wj * ph
+            else:
+                wj = w_new[j]
+                dw[j] = c1 * ph - e1 * wj
+                f1 += wj * ph
+                wj = w_new[k]
+                dw[k] = c2 * ph - e2 * wj
+                f2 += wj * ph
+            k += n
+            d0, d1, d2, d3, d4, d5, d6 = rows_n[j]
+            ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv + d5 * xn5 + d6 * xn6)
+            if step:
+                wj = an * w_new[k] + bn * ph
+                w_new[k] = wj
+            else:
+                wj = w_new[k]
+                dw[k] = cn * ph - en * wj
+            f3 += wj * ph
+        if not step:
+            w_new = w
         # robust term (smoothed sign), Eqs. (25)-(26); U contains -r
         kr = K_tau / (st_norm + eps_tau)
         rb1, rb2 = kr * s1, kr * s2
@@ -315,8 +336,8 @@ class CooperativeController:
         u1 = j11 * U1 + j21 * U2 + j31 * Uz
         u2 = j12 * U1 + j22 * U2 + j32 * Uz
         u3 = j13 * U1 + j23 * U2 + j33 * Uz
-        wt_norm = math.hypot(*Wt1, *Wt2)
-        wn_norm = math.hypot(*Wn)
+        wt_norm = hypot(*w_new[0 : 2 * n])  # CPython's hypot (the compiled build's math is C's)
+        wn_norm = hypot(*w_new[2 * n : 3 * n])
         out = _new_outputs(
             ControllerOutputs,
             (
@@ -356,7 +377,7 @@ class CooperativeController:
             ),
         )
         if step:
-            return out, None, Wt1 + Wt2 + Wn
+            return out, None, w_new
         return out, dw
 
     def outputs(self, t: float, w, m) -> ControllerOutputs:

@@ -7,12 +7,14 @@ from plant_src cimport _cmath as math
 
 cdef class ReferenceGenerator:
     cdef dict __dict__
+    cdef public object p
+    cdef public double L, ta, T, v, R, theta0, cx, cy, tf, F_max
 
     @cython.locals(T=cython.double, ta=cython.double, v=cython.double, a=cython.double,
                    tr=cython.double)
     cpdef tuple time_law(self, double t)
 
-    @cython.locals(tf=cython.double, a=cython.double)
+    @cython.locals(tf=cython.double, a=cython.double, F_max=cython.double)
     cpdef tuple force(self, double t)
 
     @cython.locals(R=cython.double, s=cython.double, ds=cython.double, th=cython.double,

@@ -38,11 +38,15 @@ class ReferenceGenerator:
         self.p = params
         self.L = params.path_length
         self.ta = params.ramp_time
+        # constants of the hot path, read once (a ParameterSet is immutable)
+        self.T, self.v = params.path_duration, params.path_v_max
+        self.R, self.theta0 = params.path_radius, params.path_theta0
+        self.cx, self.cy = params.path_cx, params.path_cy
+        self.tf, self.F_max = params.force_ramp_time, params.F_max
 
     def time_law(self, t: float) -> tuple[float, float, float]:
         """(s, s', s'') of the cosine-blended trapezoid, m, m/s, m/s^2."""
-        p = self.p
-        T, ta, v = p.path_duration, self.ta, p.path_v_max
+        T, ta, v = self.T, self.ta, self.v
         if t <= 0.0:
             return 0.0, 0.0, 0.0
         if t < ta:
@@ -66,14 +70,14 @@ class ReferenceGenerator:
 
     def force(self, t: float) -> tuple[float, float]:
         """(F_d, F_d'), N, N/s."""
-        p = self.p
-        tf = p.force_ramp_time
+        tf = self.tf
         if t <= 0.0:
             return 0.0, 0.0
         if t < tf:
             a = math.pi * t / tf
-            return 0.5 * p.F_max * (1.0 - math.cos(a)), 0.5 * p.F_max * math.pi / tf * math.sin(a)
-        return p.F_max, 0.0
+            F_max = self.F_max
+            return 0.5 * F_max * (1.0 - math.cos(a)), 0.5 * F_max * math.pi / tf * math.sin(a)
+        return self.F_max, 0.0
 
     def start_point(self) -> tuple[float, float]:
         p = self.p
@@ -84,13 +88,12 @@ class ReferenceGenerator:
 
     def law_values(self, t: float) -> tuple[float, float, float, float, float, float]:
         """(x_d, y_d, vx_d, vy_d, F_d, dF_d): what the control law needs (the hot path)."""
-        p = self.p
-        R = p.path_radius
+        R = self.R
         s, ds, _ = self.time_law(t)
-        th = p.path_theta0 + s / R
+        th = self.theta0 + s / R
         st, ct = math.sin(th), math.cos(th)
         fd, dfd = self.force(t)
-        return (p.path_cx + R * ct, p.path_cy + R * st, -ds * st, ds * ct, fd, dfd)
+        return (self.cx + R * ct, self.cy + R * st, -ds * st, ds * ct, fd, dfd)
 
     def __call__(self, t: float) -> Reference:
         p = self.p
