@@ -147,28 +147,54 @@ def sources_key() -> str:
     return h.hexdigest()
 
 
-def _compile_one(name: str, tmp: Path, dest: Path) -> None:
-    """Cythonize and compile module ``name`` (laid out in ``tmp`` as in an FMU) to ``dest``."""
+def _run(cmd: list[str], cwd: Path) -> str | None:
+    """Run a build step; the last line of its complaint if it fails, else None."""
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+    if r.returncode == 0:
+        return None
+    return (r.stderr.strip() or r.stdout.strip() or "no output").splitlines()[-1]
+
+
+def _cythonize(names: list[str], tmp: Path) -> None:
+    """C files for the modules ``names`` (laid out in ``tmp`` as in an FMU), each beside its
+    ``.py``: one Cython process for all of them (Cython's start-up once), module by module only
+    to name the one that fails."""
     directives = ",".join(f"{k}={v}" for k, v in CYTHON_DIRECTIVES.items())
-    src = name.replace(".", "/") + ".py"  # relative: the object records no temporary folder
-    c_file = src[: -len(".py")] + ".c"
-    steps = (
-        [sys.executable, "-m", "cython", "-X", directives, src, "-o", c_file],
-        [
-            *_compiler(),
-            *_cflags(),
-            "-I",
-            sysconfig.get_paths()["include"],
-            "-o",
-            str(dest),
-            c_file,
-        ],
-    )
-    for cmd in steps:
-        r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
-        if r.returncode != 0:
-            last = (r.stderr.strip() or r.stdout.strip() or "no output").splitlines()[-1]
+    # relative sources: the objects record no temporary folder
+    cmd = [sys.executable, "-m", "cython", "-X", directives]
+    if _run([*cmd, *(n.replace(".", "/") + ".py" for n in names)], tmp) is None:
+        return
+    for name in names:
+        last = _run([*cmd, name.replace(".", "/") + ".py"], tmp)
+        if last is not None:
             raise BuildError(f"compiling {COMPILED[name]} failed: {last}")
+
+
+def _cc(name: str, tmp: Path, dest: Path) -> None:
+    """Compile module ``name``'s C file (see :func:`_cythonize`) to the extension module ``dest``."""
+    c_file = name.replace(".", "/") + ".c"
+    include = sysconfig.get_paths()["include"]
+    last = _run([*_compiler(), *_cflags(), "-I", include, "-o", str(dest), c_file], tmp)
+    if last is not None:
+        raise BuildError(f"compiling {COMPILED[name]} failed: {last}")
+
+
+def _compile_group(names: list[str], tmp: Path, built: Path) -> None:
+    _cythonize(names, tmp)
+    for name in names:
+        _cc(name, tmp, built / f"{name}.so")
+
+
+def _groups(names: list[str], jobs: int) -> list[list[str]]:
+    """``names`` in ``jobs`` groups of about equal work (the source's size for the compile
+    time), largest first: the longest compiles do not come last."""
+    groups: list[list[str]] = [[] for _ in range(max(1, min(jobs, len(names))))]
+    work = [0] * len(groups)
+    for name in sorted(names, key=lambda n: -(ROOT / COMPILED[n]).stat().st_size):
+        i = work.index(min(work))
+        groups[i].append(name)
+        work[i] += (ROOT / COMPILED[name]).stat().st_size
+    return groups
 
 
 def _layout(tmp: Path) -> None:
@@ -203,7 +229,7 @@ def _cache(options: dict | None = None) -> dict[str, Path]:
 
 def compile_models(jobs: int = 2) -> dict[str, Path]:
     """The compiled modules, {module name: extension module file}, from the cache or compiled now
-    (``jobs`` at a time). Raises BuildError when compiling fails."""
+    (in ``jobs`` parallel groups). Raises BuildError when compiling fails."""
     objects = _cache()
     missing = [name for name, f in objects.items() if not f.is_file()]
     if not missing:
@@ -213,8 +239,9 @@ def compile_models(jobs: int = 2) -> dict[str, Path]:
         _layout(tmp)
         built = tmp / "objects"
         built.mkdir()
-        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-            futures = [pool.submit(_compile_one, n, tmp, built / f"{n}.so") for n in missing]
+        groups = _groups(missing, jobs)
+        with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+            futures = [pool.submit(_compile_group, g, tmp, built) for g in groups]
             for f in futures:
                 f.result()
         for name in missing:
