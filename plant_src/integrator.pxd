@@ -9,14 +9,11 @@ from plant_src.model cimport RobotPlant
 cpdef tuple _input_at(u, du, ddu, double s)
 
 
-@cython.locals(
-    m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
-    gh=cython.double, gh2=cython.double, hk1=cython.double, hk2=cython.double,
-    hk3=cython.double, g1=cython.double, g2=cython.double, g3=cython.double,
-    d11=cython.double, d12=cython.double, d13=cython.double, d22=cython.double,
-    d23=cython.double, d33=cython.double,
-)
-cpdef tuple _iteration_matrix(double m11, double m22, double m23, double m33, D, hK, gK, double gh)
+@cython.locals(gh2=cython.double, hk1=cython.double, hk2=cython.double, hk3=cython.double)
+cpdef (double, double, double, double, double, double, double, double, double) _iteration_matrix(
+    double m11, double m22, double m23, double m33, double d11, double d12, double d13,
+    double d22, double d23, double d33, double hK1, double hK2, double hK3, double g1, double g2,
+    double g3, double gh)
 
 
 cdef class RosenbrockIntegrator:
@@ -48,6 +45,7 @@ cdef class RosenbrockIntegrator:
         G1=cython.double, G2=cython.double, G3=cython.double, F1=cython.double, F2=cython.double,
         F3=cython.double, I1=cython.double, I2=cython.double, I3=cython.double, H1=cython.double,
         H2=cython.double, H3=cython.double, e1=cython.double, e2=cython.double, e3=cython.double,
-        e4=cython.double
+        e4=cython.double, d11=cython.double, d12=cython.double, d13=cython.double,
+        d22=cython.double, d23=cython.double, d33=cython.double
     )
     cpdef tuple _step4(self, y, double t, double tn, u, du, ddu, double tau)

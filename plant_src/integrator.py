@@ -134,22 +134,30 @@ def _input_at(u, du, ddu, s):
     )
 
 
-def _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh):
-    """W = M + gh D + gh^2 K with K = hK gK^T (see the module docstring)."""
-    (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
+def _iteration_matrix(
+    m11, m22, m23, m33, d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, g1, g2, g3, gh
+):
+    """W = M + gh D + gh^2 K with K = hK gK^T (see the module docstring), row by row:
+    (w11, w12, w13, w21, ..., w33). D is symmetric (d11, d12, d13, d22, d23, d33)."""
     gh2 = gh * gh
-    hk1, hk2, hk3 = hK[0] * gh2, hK[1] * gh2, hK[2] * gh2
-    g1, g2, g3 = gK
+    hk1, hk2, hk3 = hK1 * gh2, hK2 * gh2, hK3 * gh2
     return (
-        (m11 + gh * d11 + hk1 * g1, gh * d12 + hk1 * g2, gh * d13 + hk1 * g3),
-        (gh * d12 + hk2 * g1, m22 + gh * d22 + hk2 * g2, m23 + gh * d23 + hk2 * g3),
-        (gh * d13 + hk3 * g1, m23 + gh * d23 + hk3 * g2, m33 + gh * d33 + hk3 * g3),
+        m11 + gh * d11 + hk1 * g1,
+        gh * d12 + hk1 * g2,
+        gh * d13 + hk1 * g3,
+        gh * d12 + hk2 * g1,
+        m22 + gh * d22 + hk2 * g2,
+        m23 + gh * d23 + hk2 * g3,
+        gh * d13 + hk3 * g1,
+        m23 + gh * d23 + hk3 * g2,
+        m33 + gh * d33 + hk3 * g3,
     )
 
 
 def _solve3(W, b):
-    """Solve the 3x3 system W z = b (Cramer's rule; W is well conditioned here)."""
-    (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = W
+    """Solve the 3x3 system W z = b (W row by row, see ``_iteration_matrix``; Cramer's rule, W
+    is well conditioned here)."""
+    w11, w12, w13, w21, w22, w23, w31, w32, w33 = W
     c11 = w22 * w33 - w23 * w32
     c12 = w23 * w31 - w21 * w33
     c13 = w21 * w32 - w22 * w31
@@ -320,7 +328,8 @@ class RosenbrockIntegrator:
             stage_u = [u] * meth.stages
         q1, q2, q3, v1, v2, v3 = y
         (m11, m22, m23, m33), R, D, hK, gK = evaluate(t, y, stage_u[0], True)
-        W = _iteration_matrix(m11, m22, m23, m33, D, hK, gK, gh)
+        (d11, d12, d13), (_, d22, d23), (_, _, d33) = D
+        W = _iteration_matrix(m11, m22, m23, m33, d11, d12, d13, d22, d23, d33, *hK, *gK, gh)
         g1, g2, g3 = gK
         k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
         U = []
@@ -412,9 +421,12 @@ class RosenbrockIntegrator:
         else:
             ua = ub = uc = ud = u
         q1, q2, q3, v1, v2, v3 = y
-        (m11, m22, m23, m33), (R1, R2, R3), D, hK, gK = plant.evaluate(t, y, ua, True)
-        (w11, w12, w13), (w21, w22, w23), (w31, w32, w33) = _iteration_matrix(
-            m11, m22, m23, m33, D, hK, gK, gh
+        # the plant's flat evaluation (no tuples built on the hot path)
+        (m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3) = (
+            plant._evaluate(t, q1, q2, q3, v1, v2, v3, ua[0], ua[1], ua[2], True)
+        )
+        w11, w12, w13, w21, w22, w23, w31, w32, w33 = _iteration_matrix(
+            m11, m22, m23, m33, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3, gh
         )
         # gh W^-1 = gh adj(W) / det(W), once for the four stages
         i11, i12, i13 = w22 * w33 - w23 * w32, w13 * w32 - w12 * w33, w12 * w23 - w13 * w22
@@ -432,8 +444,7 @@ class RosenbrockIntegrator:
             i32 * s_,
             i33 * s_,
         )
-        g1, g2, g3 = gK
-        k1, k2, k3 = hK[0] * gh, hK[1] * gh, hK[2] * gh
+        k1, k2, k3 = k1 * gh, k2 * gh, k3 * gh
 
         # stage 1 at y: r_q = v, M r_v = R
         kg = g1 * v1 + g2 * v2 + g3 * v3
@@ -447,8 +458,18 @@ class RosenbrockIntegrator:
         # slower to read than locals); (rq, rv) add the sum_j ct_ij/h U_j terms to f(Y_i)
         # stage 2
         Yv1, Yv2, Yv3 = v1 + a21 * B1, v2 + a21 * B2, v3 + a21 * B3
-        (n11, n22, n23, n33), (r1, r2, r3) = plant.evaluate(
-            t + ct2 * h, (q1 + a21 * A1, q2 + a21 * A2, q3 + a21 * A3, Yv1, Yv2, Yv3), ub
+        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
+            t + ct2 * h,
+            q1 + a21 * A1,
+            q2 + a21 * A2,
+            q3 + a21 * A3,
+            Yv1,
+            Yv2,
+            Yv3,
+            ub[0],
+            ub[1],
+            ub[2],
+            False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
         f1 = r1 / n11 + c21 * B1
@@ -467,17 +488,18 @@ class RosenbrockIntegrator:
         C1, C2, C3 = gh * (rq1 + E1), gh * (rq2 + E2), gh * (rq3 + E3)
         # stage 3
         Yv1, Yv2, Yv3 = v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3
-        (n11, n22, n23, n33), (r1, r2, r3) = plant.evaluate(
+        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
             t + ct3 * h,
-            (
-                q1 + a31 * A1 + a32 * C1,
-                q2 + a31 * A2 + a32 * C2,
-                q3 + a31 * A3 + a32 * C3,
-                Yv1,
-                Yv2,
-                Yv3,
-            ),
-            uc,
+            q1 + a31 * A1 + a32 * C1,
+            q2 + a31 * A2 + a32 * C2,
+            q3 + a31 * A3 + a32 * C3,
+            Yv1,
+            Yv2,
+            Yv3,
+            uc[0],
+            uc[1],
+            uc[2],
+            False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
         f1 = r1 / n11 + c31 * B1 + c32 * E1
@@ -498,17 +520,18 @@ class RosenbrockIntegrator:
         Yv1 = v1 + a41 * B1 + a42 * E1 + a43 * G1
         Yv2 = v2 + a41 * B2 + a42 * E2 + a43 * G2
         Yv3 = v3 + a41 * B3 + a42 * E3 + a43 * G3
-        (n11, n22, n23, n33), (r1, r2, r3) = plant.evaluate(
+        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
             t + ct4 * h,
-            (
-                q1 + a41 * A1 + a42 * C1 + a43 * F1,
-                q2 + a41 * A2 + a42 * C2 + a43 * F2,
-                q3 + a41 * A3 + a42 * C3 + a43 * F3,
-                Yv1,
-                Yv2,
-                Yv3,
-            ),
-            ud,
+            q1 + a41 * A1 + a42 * C1 + a43 * F1,
+            q2 + a41 * A2 + a42 * C2 + a43 * F2,
+            q3 + a41 * A3 + a42 * C3 + a43 * F3,
+            Yv1,
+            Yv2,
+            Yv3,
+            ud[0],
+            ud[1],
+            ud[2],
+            False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
         f1 = r1 / n11 + c41 * B1 + c42 * E1 + c43 * G1

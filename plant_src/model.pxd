@@ -19,8 +19,6 @@ cdef class RobotPlant:
         fc1=cython.double, fc2=cython.double, fc3=cython.double, eq=cython.double,
         Ke=cython.double, mu=cython.double, eps_v=cython.double, x_flat=cython.double,
         z0=cython.double, disturbed=cython.bint,
-        q1=cython.double, q2=cython.double, q3=cython.double,
-        w1=cython.double, w2=cython.double, w3=cython.double,
         s1=cython.double, c1=cython.double, s2=cython.double, c2=cython.double,
         s3=cython.double, c3=cython.double, q23=cython.double, s23=cython.double,
         c23=cython.double, B=cython.double, A=cython.double, Dz=cython.double,
@@ -42,6 +40,17 @@ cdef class RobotPlant:
         c=cython.double, inv2=cython.double, pxx=cython.double, pyy=cython.double,
         pxy=cython.double, t1x=cython.double, t1y=cython.double, t2x=cython.double,
         t2y=cython.double, t3x=cython.double, t3y=cython.double, mr=cython.double,
+        hK1=cython.double, hK2=cython.double, hK3=cython.double, gK1=cython.double,
+        gK2=cython.double, gK3=cython.double,
+    )
+    cpdef tuple _evaluate(self, double t, double q1, double q2, double q3, double w1, double w2,
+                          double w3, double u1, double u2, double u3, bint jacobians)
+
+    @cython.locals(
+        r=tuple, m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
+        R1=cython.double, R2=cython.double, R3=cython.double, d11=cython.double,
+        d12=cython.double, d13=cython.double, d22=cython.double, d23=cython.double,
+        d33=cython.double,
     )
     cpdef tuple evaluate(self, double t, x, u, bint jacobians=*)
 

@@ -414,11 +414,20 @@ class RobotPlant:
           implicitly,
         * the rank-one contact stiffness -dR/dq ~= Ke hK gK^T (normal spring and its friction).
         """
+        r = self._evaluate(t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], jacobians)
+        if not jacobians:
+            return r[0:4], r[4:7]
+        m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33 = r[0:13]
+        D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
+        return (m11, m22, m23, m33), (R1, R2, R3), D, r[13:16], r[16:19]
+
+    def _evaluate(self, t, q1, q2, q3, w1, w2, w3, u1, u2, u3, jacobians):
+        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3) and, with
+        ``jacobians``, then (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3)."""
         a1, a2, a3, a4, a5, a6, a7, a8 = self.a
         l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0, disturbed = (
             self._k
         )
-        q1, q2, q3, w1, w2, w3 = x
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         s3, c3 = math.sin(q3), math.cos(q3)
@@ -455,9 +464,9 @@ class RobotPlant:
             d1_, d2_, d3_ = self.disturbance(t)
         else:
             d1_ = d2_ = d3_ = 0.0
-        R1 = u[0] - cq1 - (b1 * w1 + fc1 * th1) - d1_
-        R2 = u[1] - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23) - d2_
-        R3 = u[2] - cq3 - (b3 * w3 + fc3 * th3) - g23 - d3_
+        R1 = u1 - cq1 - (b1 * w1 + fc1 * th1) - d1_
+        R2 = u2 - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23) - d2_
+        R3 = u3 - cq3 - (b3 * w3 + fc3 * th3) - g23 - d3_
         # contact (the flat part of the surface inline: the common case)
         xD = jy1  # r c1
         zD = d1 + A
@@ -475,10 +484,8 @@ class RobotPlant:
             R1 += jx1 * fx + jy1 * fy
             R2 += jx2 * fx + jy2 * fy + Cz * fn
             R3 += jx3 * fx + jy3 * fy + Dz * fn
-        M = (m11, m22, m23, a3)
-        R = (R1, R2, R3)
         if not jacobians:
-            return M, R
+            return m11, m22, m23, a3, R1, R2, R3
         # damping D = -dR/dq': joint friction (diagonal) + surface friction mu Fn Jt^T P Jt
         d11 = b1 + fc1 / eq * (1.0 - th1 * th1)
         d22 = b2 + fc2 / eq * (1.0 - th2 * th2)
@@ -502,21 +509,40 @@ class RobotPlant:
             d13 = jx1 * t3x + jy1 * t3y
             d23 = jx2 * t3x + jy2 * t3y
             # stiffness -dR/dq ~= Ke h g^T, g = dz/dq - slope dx/dq, h = jz - mu (jx vx + jy vy)/rho
-            g = (-slope * jx1, Cz - slope * jx2, Dz - slope * jx3)
+            gK1, gK2, gK3 = -slope * jx1, Cz - slope * jx2, Dz - slope * jx3
             mr = mu / rho
-            hK = (
-                Ke * (-mr * (jx1 * vx + jy1 * vy)),
-                Ke * (Cz - mr * (jx2 * vx + jy2 * vy)),
-                Ke * (Dz - mr * (jx3 * vx + jy3 * vy)),
-            )
+            hK1 = Ke * (-mr * (jx1 * vx + jy1 * vy))
+            hK2 = Ke * (Cz - mr * (jx2 * vx + jy2 * vy))
+            hK3 = Ke * (Dz - mr * (jx3 * vx + jy3 * vy))
         else:
-            g = hK = (0.0, 0.0, 0.0)
-        D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
-        return M, R, D, hK, g
+            gK1 = gK2 = gK3 = hK1 = hK2 = hK3 = 0.0
+        return (
+            m11,
+            m22,
+            m23,
+            a3,
+            R1,
+            R2,
+            R3,
+            d11,
+            d12,
+            d13,
+            d22,
+            d23,
+            d33,
+            hK1,
+            hK2,
+            hK3,
+            gK1,
+            gK2,
+            gK3,
+        )
 
     def derivative(self, t: float, x, u) -> tuple[float, ...]:
         """State derivative x' = (q', q'') for input moments ``u`` (N m) at time ``t`` (s)."""
-        (m11, m22, m23, m33), (R1, R2, R3) = self.evaluate(t, x, u)
+        m11, m22, m23, m33, R1, R2, R3 = self._evaluate(
+            t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], False
+        )
         det = m22 * m33 - m23 * m23
         return (
             x[3],
