@@ -12,11 +12,11 @@ cdef class ReferenceGenerator:
 
     @cython.locals(T=cython.double, ta=cython.double, v=cython.double, a=cython.double,
                    tr=cython.double)
-    cpdef tuple time_law(self, double t)
+    cpdef (double, double, double) time_law(self, double t)
 
     @cython.locals(tf=cython.double, a=cython.double, F_max=cython.double)
-    cpdef tuple force(self, double t)
+    cpdef (double, double) force(self, double t)
 
     @cython.locals(R=cython.double, s=cython.double, ds=cython.double, th=cython.double,
                    st=cython.double, ct=cython.double, fd=cython.double, dfd=cython.double)
-    cpdef tuple law_values(self, double t)
+    cpdef (double, double, double, double, double, double) law_values(self, double t)

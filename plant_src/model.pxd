@@ -75,4 +75,5 @@ cdef class RobotPlant:
 
     @cython.locals(zs=cython.double, slope=cython.double, pen=cython.double,
                    fn=cython.double, k=cython.double)
-    cpdef tuple _contact(self, double x, double z, double vx, double vy, double vz)
+    cpdef (double, double, double, double, double) _contact(
+        self, double x, double z, double vx, double vy, double vz)
