@@ -286,7 +286,7 @@ class CooperativeController:
         # w[j + 2 n]; f = W^T phi summed in neuron order (as sum() of Python 3.11)
         f1 = f2 = f3 = 0.0
         w_new = list(w)
-        dw = None if step else w_new  # filled with the derivative in place of the weights
+        dw = None if step else w_new  # with step = 0, w_new holds the derivative (filled below)
         for j in range(n):
             if merged:
                 d0, d1, d2, d3, d4 = rows_t[j]
@@ -304,10 +304,10 @@ class CooperativeController:
                 f2 += wj * ph
             else:
                 wj = w_new[j]
-                dw[j] = c1 * ph - e1 * wj
+                w_new[j] = c1 * ph - e1 * wj
                 f1 += wj * ph
                 wj = w_new[k]
-                dw[k] = c2 * ph - e2 * wj
+                w_new[k] = c2 * ph - e2 * wj
                 f2 += wj * ph
             k += n
             d0, d1, d2, d3, d4, d5, d6 = rows_n[j]
@@ -317,7 +317,7 @@ class CooperativeController:
                 w_new[k] = wj
             else:
                 wj = w_new[k]
-                dw[k] = cn * ph - en * wj
+                w_new[k] = cn * ph - en * wj
             f3 += wj * ph
         if not step:
             w_new = w
