@@ -4,7 +4,7 @@ Builds both versions of the paper's FMUs into a temporary folder, then runs the 
 (Gauss-Seidel, H = 1 ms) through each pair in turn, ``REPEATS`` times interleaved, and reports the
 best wall time per macro step of each and their ratio (FMI 3.0 / FMI 2.0). The results are checked
 to be equal bit for bit, so both sides do the same model work and differ only in the FMI layer
-(FmuInstance on FMU2Slave against FmuInstance3 on FMU3Slave, fmi2.c against fmi3.c).
+(FmuInstance with the FMI 2.0 calls on FMU2Slave against the FMI 3.0 calls on FMU3Slave, fmi2.c against fmi3.c).
 
     python benchmarks/fmi3_cost.py [--stop-time 3] [--repeats 5] [--quick] [--measurements-dir DIR]
 

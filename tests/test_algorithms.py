@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import inspect
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
 from fractions import Fraction
 
 import numpy as np
@@ -20,8 +20,7 @@ from orchestration.cosim.master import cosimulate
 from orchestration.cosim.plan import algebraic_loop_warnings, coupling_order
 from orchestration.cosim.slave import DISCARD, OK, Discard, FakeModel, FakeSlave, Slave
 from orchestration.errors import CoSimError, FmuCallError, InputError
-from orchestration.fmi.instance import FmuInstance
-from orchestration.fmi.instance3 import FmuInstance3
+from orchestration.fmi.instance import FMI2, FMI3, FmuInstance, open_instance
 from orchestration.system.model import Connection, Instance, System
 
 
@@ -69,12 +68,15 @@ def _members() -> list[str]:
     return sorted(set(names) | set(Slave.__annotations__))
 
 
-@pytest.mark.parametrize("cls", [FmuInstance, FmuInstance3, FakeSlave])
-def test_instances_satisfy_the_slave_protocol(cls):
+@pytest.mark.parametrize("version", ["2.0", "3.0", None])
+def test_instances_satisfy_the_slave_protocol(version):
     model = FakeModel(outputs=["y"])
     info = model.instance_info(Instance("a", "a.fmu"))
-    obj = object.__new__(cls)  # FmuInstance hands an FMI 2.0 info to itself, not FmuInstance3
-    cls.__init__(obj, *([model] if cls is FakeSlave else []), info, 0.0, 1.0)
+    if version is None:
+        cls, obj = FakeSlave, FakeSlave(model, info, 0.0, 1.0)
+    else:
+        cls, obj = FmuInstance, open_instance(replace(info, fmi_version=version), 0.0, 1.0)
+        assert obj.calls is (FMI3 if version == "3.0" else FMI2)
     assert isinstance(obj, Slave)
     for name in _members():
         want = getattr(Slave, name, None)

@@ -118,7 +118,7 @@ def _modules(*packages: str) -> list[Path]:
 def test_the_other_modules_convert_through_fmi_types():
     types = ROOT / "orchestration" / "fmi" / "types.py"
     modules = _modules("orchestration", "plant_src", "controller_src")
-    assert types in modules and ROOT / "orchestration" / "fmi" / "instance3.py" in modules
+    assert types in modules and ROOT / "orchestration" / "fmi" / "instance.py" in modules
     for f in modules:
         if f != types:
             text = f.read_text()

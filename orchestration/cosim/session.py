@@ -16,7 +16,7 @@ from orchestration.cosim.observers import NonFinite, Stopped
 from orchestration.cosim.result import RunMetadata, RunStats
 from orchestration.cosim.slave import Slave
 from orchestration.errors import FmuCallError
-from orchestration.fmi.instance import FmuInstance
+from orchestration.fmi.instance import open_instance
 from orchestration.system.model import ResolvedSystem
 
 #: passes of the exchange of connected values in initialization mode, at most
@@ -59,7 +59,7 @@ class Session:
         inputs' extrapolation over ``receiver_step[n]`` from ``extrapolation``)."""
         for n, info in self.resolved.infos.items():
             # a model given in Python (cosim.slave.FakeModel) makes its own instance
-            make = getattr(info.instance.fmu, "instantiate", None) or FmuInstance
+            make = getattr(info.instance.fmu, "instantiate", None) or open_instance
             inst = make(info, self.start_time, self.stop_time)
             self.instances[n] = inst
             inst.__enter__()

@@ -1,12 +1,17 @@
-"""One FMU instance on FMPy's ``FMU2Slave``, as a context manager that leaks nothing.
+"""One FMU instance on FMPy's ``FMU2Slave`` or ``FMU3Slave``, as a context manager that leaks nothing.
 
-``FmuInstance`` unzips the FMU into its own temporary folder (:mod:`orchestration.fmi.unzip`:
-marked as this process's, members checked by their declared sizes), instantiates it with logging
-on and a logger of its own (messages kept per instance, see fmus/README.md on FMPy's global
-proxy), sets up the experiment with start and stop time, sets parameters, and on exit terminates,
-frees the instance and removes the folder, also when a call failed. The hot path uses FMPy's raw FMI
-functions with preallocated ctypes arrays; every status is checked and a failure raises
-:class:`FmuCallError` naming the instance, the call, the simulation time and the FMU's log.
+:func:`open_instance` makes the :class:`FmuInstance` of an FMU's FMI version: one lifecycle, and a
+table per version (:data:`FMI2`, :data:`FMI3`) of what differs: FMPy's slave class, the prefix of the
+FMI calls, the names of the value types, whether the experiment is set up by fmi2SetupExperiment or
+passed to fmi3EnterInitializationMode, whether get and set take the number of values, and how the
+instance knows it terminated. The instance unzips the FMU into its own temporary folder
+(:mod:`orchestration.fmi.unzip`: marked as this process's, members checked by their declared sizes),
+instantiates it with logging on and a logger of its own (messages kept per instance, see
+fmus/README.md on FMPy's global proxy), sets up the experiment with start and stop time, sets
+parameters, and on exit terminates, frees the instance and removes the folder, also when a call
+failed. The hot path uses FMPy's raw FMI functions with preallocated ctypes arrays; every status is
+checked and a failure raises :class:`FmuCallError` naming the instance, the call, the simulation time
+and the FMU's log.
 """
 
 from __future__ import annotations
@@ -14,7 +19,9 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
-from typing import Any, Sequence
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, Callable, Sequence
 
 from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException
@@ -25,40 +32,119 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
-    fmi2False,
     fmi2FMUstate,
     fmi2Terminated,
-    fmi2True,
+)
+from fmpy.fmi3 import (
+    FMU3Slave,
+    fmi3FMUState,
+    fmi3IntermediateUpdateCallback,
+    fmi3LogMessageCallback,
 )
 
 from orchestration.errors import STATUS_NAMES, FmuCallError, FmuFileError
-from orchestration.fmi.inspect import InstanceInfo
-from orchestration.fmi.types import CALL, CALLS, CTYPE, FROM_C, TO_C, python_value
+from orchestration.fmi.inspect import InstanceInfo, VariableInfo
+from orchestration.fmi.types import (
+    CALL,
+    CALLS,
+    CTYPE,
+    CTYPE3,
+    FROM_C,
+    FROM_C3,
+    TO_C,
+    TO_C3,
+    call3,
+    python_value,
+)
 from orchestration.fmi.unzip import unzip_fmu
 from orchestration.fmu_runtime.loader import MANIFEST_FILE, PLAIN_PYTHON
 
-# the call families, C types and conversions by variable type (one place for every layer)
-_CALL, _CALLS, _CTYPE, _FROM_C, _TO_C = CALL, CALLS, CTYPE, FROM_C, TO_C
+
+@dataclass(frozen=True)
+class FmiVersion:
+    """What differs between FMI 2.0 and 3.0 for :class:`FmuInstance`."""
+
+    prefix: str  # of every FMI call: fmi2, fmi3
+    slave_class: type  # FMPy's
+    real: str  # the call family of a Real: Real, Float64
+    family: Callable[[VariableInfo], str]  # the get/set family of a variable
+    families: Callable[[set[str]], list[str]]  # the families present, in the order of the calls
+    ctype: dict[str, type[ctypes._SimpleCData[Any]]]
+    from_c: dict[str, Callable[[Any], list]]
+    to_c: dict[str, Callable[[Any], Any]]
+    counted: bool  # get and set take the number of values after the values (FMI 3.0)
+    setup_in_enter: bool  # no fmi2SetupExperiment: the experiment goes to EnterInitializationMode
+    flag_type: type[ctypes._SimpleCData[Any]]  # of DoStep's noSetFMUStatePriorToCurrentPoint
+    step_reports_terminate: bool  # fmi3DoStep's terminateSimulation (else fmi2GetBooleanStatus)
+    state: str  # FMUstate, FMUState: the state calls' spelling
+    state_type: type
+
+
+#: FMI 2.0: FMU2Slave, fmi2SetupExperiment, fmi2Get/Set<Real, Integer, Boolean, String>
+FMI2 = FmiVersion(
+    prefix="fmi2",
+    slave_class=FMU2Slave,
+    real="Real",
+    family=lambda v: CALL[v.type],
+    families=lambda present: [c for c in CALLS if c in present],
+    ctype=CTYPE,
+    from_c=FROM_C,
+    to_c=TO_C,
+    counted=False,
+    setup_in_enter=False,
+    flag_type=ctypes.c_int,
+    step_reports_terminate=False,
+    state="FMUstate",
+    state_type=fmi2FMUstate,
+)
+
+#: FMI 3.0: FMU3Slave, the experiment in fmi3EnterInitializationMode, fmi3Get/Set<Float64, ...>
+FMI3 = FmiVersion(
+    prefix="fmi3",
+    slave_class=FMU3Slave,
+    real="Float64",
+    family=lambda v: call3(v.fmi_type or v.type),
+    families=sorted,
+    ctype=CTYPE3,
+    from_c=FROM_C3,
+    to_c=TO_C3,
+    counted=True,
+    setup_in_enter=True,
+    flag_type=ctypes.c_bool,
+    step_reports_terminate=True,
+    state="FMUState",
+    state_type=fmi3FMUState,
+)
+
+
+def fmi_version(info: InstanceInfo) -> FmiVersion:
+    """The table of an instance's FMI version."""
+    return FMI3 if info.fmi_version.startswith("3") else FMI2
+
+
+def open_instance(
+    info: InstanceInfo,
+    start_time: float,
+    stop_time: float,
+    tolerance: float | None = None,
+) -> "FmuInstance":
+    """The :class:`FmuInstance` of ``info``, for its FMU's FMI version (enter it with ``with``)."""
+    return FmuInstance(fmi_version(info), info, start_time, stop_time, tolerance)
 
 
 class FmuInstance:
-    """Lifecycle of one FMU instance (use ``with``); an FMI 3.0 FMU gets an
-    :class:`~orchestration.fmi.instance3.FmuInstance3`, which has the same methods."""
-
-    def __new__(cls, info: InstanceInfo, *args, **kwargs):
-        if cls is FmuInstance and info.fmi_version.startswith("3"):
-            from orchestration.fmi.instance3 import FmuInstance3
-
-            return super().__new__(FmuInstance3)
-        return super().__new__(cls)
+    """Lifecycle of one FMU instance of the FMI version ``calls`` (use ``with``; made by
+    :func:`open_instance`)."""
 
     def __init__(
         self,
+        calls: FmiVersion,
         info: InstanceInfo,
         start_time: float,
         stop_time: float,
         tolerance: float | None = None,
     ) -> None:
+        self.calls = calls
         self.info = info
         self.name = info.instance.name
         self.start_time = start_time
@@ -67,36 +153,29 @@ class FmuInstance:
         self.log: list[str] = []
         self._dir: str | None = None  # the marked folder made for the FMU, removed at close
         self._unzipped: str | None = None  # the FMU's files, in it
-        self.fmu: FMU2Slave | None = None
+        self.fmu: Any = None  # FMPy's FMU2Slave or FMU3Slave, while loaded
         self._alive = False
         self._fatal = False
+        self._terminate_requested = False  # fmi3DoStep's terminateSimulation
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "FmuInstance":
+        p = self.calls.prefix
         try:
             self._dir, self._unzipped = unzip_fmu(
                 self.info.instance.fmu, str(self.info.instance.fmu)
             )
-            self.fmu = self._load(FMU2Slave, self._unzipped)
-            self._callbacks = self._make_callbacks()
-            try:
-                self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
-            except Exception:  # FMPy: "Failed to instantiate model"; the reason is in the log
-                raise self._not_instantiated("fmi2Instantiate") from None
+            self.fmu = self._load(self.calls.slave_class, self._unzipped)
+            instantiate = self._instantiate3 if self.calls is FMI3 else self._instantiate2
+            if not instantiate():  # the reason is in the log
+                raise self._not_instantiated(
+                    f"{p}InstantiateCoSimulation" if self.calls is FMI3 else f"{p}Instantiate"
+                )
             self._alive = True
             self._raw()
-            self._check(
-                self._setup(
-                    self.fmu.component,
-                    fmi2True if self.tolerance else fmi2False,
-                    self.tolerance or 0.0,
-                    self.start_time,
-                    fmi2True,
-                    self.stop_time,
-                ),
-                "fmi2SetupExperiment",
-                self.start_time,
-            )
+            if not self.calls.setup_in_enter:
+                status = self._setup(self.fmu.component, *self._experiment())
+                self._check(status, f"{p}SetupExperiment", self.start_time)
             self._set_start_values()
         except BaseException:
             self.close()
@@ -108,22 +187,27 @@ class FmuInstance:
 
     def close(self) -> None:
         """Terminate and free the instance (as far as its state allows) and remove the folder."""
+        p = self.calls.prefix
         if self.fmu is not None:
             try:
                 if self._alive and not self._fatal:
-                    self.fmu._functions["fmi2Terminate"](self.fmu.component)  # status irrelevant
+                    self.fmu._functions[f"{p}Terminate"](self.fmu.component)  # status irrelevant
             finally:
-                # after fmi2Fatal the FMI pseudo-code frees nothing: the instance and library
+                # after Fatal the FMI pseudo-code frees nothing: the instance and library
                 # are left loaded
                 if not self._fatal:
                     if self._alive:
-                        self.fmu._functions["fmi2FreeInstance"](self.fmu.component)
+                        self.fmu._functions[f"{p}FreeInstance"](self.fmu.component)
                     self.fmu.freeLibrary()
                 self._alive = False
                 self.fmu = None
         if self._dir is not None:
             shutil.rmtree(self._dir, ignore_errors=True)
             self._dir = None
+
+    def _experiment(self) -> tuple:
+        """toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime."""
+        return (bool(self.tolerance), self.tolerance or 0.0, self.start_time, True, self.stop_time)
 
     @property
     def compiled(self) -> bool | None:
@@ -188,18 +272,44 @@ class FmuInstance:
             f"'{binary}': {why.splitlines()[0]}"
         )
 
-    def _make_callbacks(self) -> fmi2CallbackFunctions:
+    def _logger(self):
+        """The FMU's log messages into :attr:`log` (FMI 2.0 passes the instance name too: the
+        status is the third argument from the end and the message the last, in both)."""
         log = self.log
 
-        def logger(env, name, status, category, message):
+        def logger(*args):
+            status, message = args[-3], args[-1]
             text = message.decode(errors="replace") if message else ""
             log.append(f"[{STATUS_NAMES.get(status, status)}] {text}")
 
+        return logger
+
+    def _instantiate2(self) -> bool:
+        """fmi2Instantiate through FMPy, logging on, with callbacks of this instance."""
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.logger = fmi2CallbackLoggerTYPE(self._logger())
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        return cb
+        self._callbacks = cb  # kept from the GC while the instance lives
+        try:
+            self.fmu.instantiate(loggingOn=True, callbacks=cb)
+        except Exception:  # FMPy: "Failed to instantiate model"; the reason is in the log
+            return False
+        return True
+
+    def _instantiate3(self) -> bool:
+        """fmi3InstantiateCoSimulation as FMPy's instantiate calls it (logging on), but with the
+        resource path's own bytes: FMPy encodes it as UTF-8, which a folder name need not be (a
+        temporary folder with the byte 0xFF)."""
+        fmu = self._loaded()
+        fmu.logMessage = fmi3LogMessageCallback(self._logger())  # kept from the GC by FMPy's slot
+        fmu.intermediateUpdate = fmi3IntermediateUpdateCallback()
+        path = os.fsencode(os.path.join(fmu.unzipDirectory, "resources") + os.sep)
+        name, token = fmu.instanceName.encode("utf-8"), fmu.guid.encode("utf-8")
+        none = (ctypes.c_uint32 * 0)()
+        args = (False, True, False, False, none, 0, None, fmu.logMessage, fmu.intermediateUpdate)
+        fmu.component = fmu._functions["fmi3InstantiateCoSimulation"](name, token, path, *args)
+        return bool(fmu.component)
 
     def _not_instantiated(self, call: str) -> FmuFileError:
         """The one-line error of an instantiation that failed: the FMU's last log line."""
@@ -209,22 +319,20 @@ class FmuInstance:
         )
 
     def _raw(self) -> None:
-        # FMPy's fmi2* methods raise on any non-OK status and log; the ctypes functions behind
-        # them (argument types already declared by FMPy) return the status for us to check
-        fmu = self._loaded()
+        # FMPy's fmi2*/fmi3* methods raise on any non-OK status and log; the ctypes functions
+        # behind them (argument types already declared by FMPy) return the status for us to check
+        fmu, p = self._loaded(), self.calls.prefix
         raw = fmu._functions
-        self._enter = raw["fmi2EnterInitializationMode"]
-        self._exit = raw["fmi2ExitInitializationMode"]
-        self._setup = raw["fmi2SetupExperiment"]
+        self._enter = raw[f"{p}EnterInitializationMode"]
+        self._exit = raw[f"{p}ExitInitializationMode"]
+        self._setup = raw.get(f"{p}SetupExperiment")
         self._component = fmu.component
         # The calls of every step go through fresh function pointers of the same library without
         # declared argument types, and get arguments that are already ctypes objects of the exact
-        # C types (fmi2Component, arrays, size_t, fmi2Real, fmi2Boolean): ctypes then converts
+        # C types (the instance, arrays, size_t, doubles, booleans): ctypes then converts
         # nothing, which saves about 0.7-1 us a call (benchmarks/fmu_overhead.py)
         self._component_ptr = ctypes.c_void_p(fmu.component)
-        self._get_real = self._bare("fmi2GetReal")
-        self._set_real = self._bare("fmi2SetReal")
-        self._do_step = self._bare("fmi2DoStep")
+        self._do_step = self._bare(f"{p}DoStep")
 
     def _loaded(self) -> Any:
         """The FMU's FMPy object, while it is loaded (from open to close)."""
@@ -249,85 +357,88 @@ class FmuInstance:
     def vr(self, name: str) -> int:
         return self.info.variables[name].value_reference
 
+    def _family(self, name: str) -> str:
+        return self.calls.family(self.info.variables[name])
+
     def _set_start_values(self) -> None:
-        """Set the instance's parameters and start values: one fmi2Set<Type> call per type."""
-        by_type: dict[str, tuple[list[int], list]] = {}
+        """Set the instance's parameters and start values: one Set<Type> call per call family."""
+        by_family: dict[str, tuple[list[int], list]] = {}
         for name, value in self.info.instance.parameters.items():
             v = self.info.variables[name]
-            vrs, vals = by_type.setdefault(v.type, ([], []))
+            vrs, vals = by_family.setdefault(self.calls.family(v), ([], []))
             vrs.append(v.value_reference)
             vals.append(python_value(v.type, value))
-        for typ, (vrs, vals) in by_type.items():
-            call = CALL.get(typ, "String")
+        for family, (vrs, vals) in by_family.items():
             try:
-                getattr(self.fmu, f"set{call}")(vrs, vals)
+                getattr(self.fmu, f"set{family}")(vrs, vals)
             except FMICallException as exc:
-                self._check(exc.status, f"fmi2Set{typ} (start values)", self.start_time)
+                call = f"{self.calls.prefix}Set{family} (start values)"
+                self._check(exc.status, call, self.start_time)
 
-    def real_reader(self, names: Sequence[str]):
-        """A function returning the current values of ``names`` (one raw fmi2GetReal call)."""
+    def _array_call(self, function, names: Sequence[str], ctype) -> tuple[Callable, Any]:
+        """``function`` bound to the instance, the value references of ``names``, their number
+        and a new array of ``ctype`` (and the number of values, FMI 3.0): a call without
+        arguments, and the array."""
         n = len(names)
         vrs = (ctypes.c_uint * n)(*[self.vr(x) for x in names])
-        vals = (ctypes.c_double * n)()
-        size = ctypes.c_size_t(n)
-        get, comp, check = self._get_real, self._component_ptr, self._check
+        vals, size = (ctype * n)(), ctypes.c_size_t(n)
+        counted = (size,) if self.calls.counted else ()
+        return partial(function, self._component_ptr, vrs, size, vals, *counted), vals
+
+    def real_reader(self, names: Sequence[str]):
+        """A function returning the current values of ``names`` (one raw Get<Real> call)."""
+        name = f"{self.calls.prefix}Get{self.calls.real}"
+        get, vals = self._array_call(self._bare(name), names, ctypes.c_double)
+        check = self._check
 
         def read(time: float | None = None) -> ctypes.Array:
-            status = get(comp, vrs, size, vals)
+            status = get()
             if status > 1:
-                check(status, "fmi2GetReal", time)
+                check(status, name, time)
             return vals
 
         return read
 
     def real_writer(self, names: Sequence[str]):
-        """A function setting ``names`` from a sequence of floats (one raw fmi2SetReal call)."""
-        n = len(names)
-        vrs = (ctypes.c_uint * n)(*[self.vr(x) for x in names])
-        vals = (ctypes.c_double * n)()
-        size = ctypes.c_size_t(n)
-        set_, comp, check = self._set_real, self._component_ptr, self._check
+        """A function setting ``names`` from a sequence of floats (one raw Set<Real> call)."""
+        name = f"{self.calls.prefix}Set{self.calls.real}"
+        set_, vals = self._array_call(self._bare(name), names, ctypes.c_double)
+        check = self._check
 
         def write(values, time: float | None = None) -> None:
             vals[:] = values
-            status = set_(comp, vrs, size, vals)
+            status = set_()
             if status > 1:
-                check(status, "fmi2SetReal", time)
+                check(status, name, time)
 
         return write
 
-    def typed_reader(self, names: Sequence[str]):
-        """A function returning the current values of ``names``, of any FMI 2.0 type, as a list of
-        Python values in the order of ``names`` (float; int for Integer and Enumeration; bool;
-        str): one raw fmi2Get<Type> call per type present, each with its own value references."""
-        groups = [
-            (call, [k for k, x in enumerate(names) if _CALL[self._type(x)] == call])
-            for call in _CALLS
-        ]
+    def _typed_plan(self, names: Sequence[str], direction: str) -> list[tuple]:
+        """Per call family present in ``names``: (call name, conversion, positions in ``names``,
+        the bound raw call, its array)."""
+        c = self.calls
         plan = []
-        for call, pos in groups:
-            if not pos:
-                continue
-            n = len(pos)
-            vrs = (ctypes.c_uint * n)(*[self.vr(names[k]) for k in pos])
-            vals = (_CTYPE[call] * n)()
-            plan.append(
-                (
-                    f"fmi2Get{call}",
-                    _FROM_C[call],
-                    pos,
-                    self._bare(f"fmi2Get{call}"),
-                    vrs,
-                    ctypes.c_size_t(n),
-                    vals,
-                )
+        for family in c.families({self._family(x) for x in names}):
+            pos = [k for k, x in enumerate(names) if self._family(x) == family]
+            name = f"{c.prefix}{direction}{family}"
+            convert = (c.from_c if direction == "Get" else c.to_c)[family]
+            call, vals = self._array_call(
+                self._bare(name), [names[k] for k in pos], c.ctype[family]
             )
-        comp, check, width = self._component_ptr, self._check, len(names)
+            plan.append((name, convert, pos, call, vals))
+        return plan
+
+    def typed_reader(self, names: Sequence[str]):
+        """A function returning the current values of ``names``, of any type, as a list of
+        Python values in the order of ``names`` (float; int for Integer and Enumeration; bool;
+        str): one raw Get<Type> call per call family present."""
+        plan = self._typed_plan(names, "Get")
+        check, width = self._check, len(names)
 
         def read(time: float | None = None) -> list:
             out = [None] * width
-            for call, convert, pos, get, vrs, size, vals in plan:
-                status = get(comp, vrs, size, vals)
+            for call, convert, pos, get, vals in plan:
+                status = get()
                 if status > 1:
                     check(status, call, time)
                 for k, v in zip(pos, convert(vals)):
@@ -337,104 +448,99 @@ class FmuInstance:
         return read
 
     def typed_writer(self, names: Sequence[str]):
-        """A function setting ``names``, of any FMI 2.0 type, from a sequence of Python values in
-        the order of ``names``: one raw fmi2Set<Type> call per type present."""
-        plan = []
-        for call in _CALLS:
-            pos = [k for k, x in enumerate(names) if _CALL[self._type(x)] == call]
-            if not pos:
-                continue
-            n = len(pos)
-            vrs = (ctypes.c_uint * n)(*[self.vr(names[k]) for k in pos])
-            plan.append(
-                (
-                    f"fmi2Set{call}",
-                    _TO_C[call],
-                    pos,
-                    self._bare(f"fmi2Set{call}"),
-                    vrs,
-                    ctypes.c_size_t(n),
-                    (_CTYPE[call] * n)(),
-                )
-            )
-        comp, check = self._component_ptr, self._check
+        """A function setting ``names``, of any type, from a sequence of Python values in the
+        order of ``names``: one raw Set<Type> call per call family present."""
+        plan = self._typed_plan(names, "Set")
+        check = self._check
 
         def write(values, time: float | None = None) -> None:
-            for call, convert, pos, set_, vrs, size, vals in plan:
+            for call, convert, pos, set_, vals in plan:
                 # the array keeps the encoded strings alive until the next write
                 vals[:] = [convert(values[k]) for k in pos]
-                status = set_(comp, vrs, size, vals)
+                status = set_()
                 if status > 1:
                     check(status, call, time)
 
         return write
 
-    def _type(self, name: str) -> str:
-        return self.info.variables[name].type
-
     # ------------------------------------------------------------------ calls
     def enter_initialization(self) -> None:
-        self._check(self._enter(self._component), "fmi2EnterInitializationMode", self.start_time)
+        """EnterInitializationMode (FMI 3.0: with the experiment's times and tolerance)."""
+        args = self._experiment() if self.calls.setup_in_enter else ()
+        call = f"{self.calls.prefix}EnterInitializationMode"
+        self._check(self._enter(self._component, *args), call, self.start_time)
 
     def exit_initialization(self) -> None:
-        self._check(self._exit(self._component), "fmi2ExitInitializationMode", self.start_time)
+        call = f"{self.calls.prefix}ExitInitializationMode"
+        self._check(self._exit(self._component), call, self.start_time)
 
     def stepper(self):
-        """A function ``step(t, h)`` calling the raw fmi2DoStep with status checks."""
-        return self._step_function(fmi2True, 1)
+        """A function ``step(t, h)`` calling the raw DoStep with status checks."""
+        return self._step_function(True, 1)
 
     # ------------------------------------------------------------------ rollback
     def trial_stepper(self):
-        """A function ``step(t, h) -> status`` for steps that may be rolled back: the raw fmi2DoStep
-        with noSetFMUStatePriorToCurrentPoint = fmi2False; returns OK (0), Warning (1) or Discard
-        (2) and raises on Error and Fatal."""
-        return self._step_function(fmi2False, 2)
+        """A function ``step(t, h) -> status`` for steps that may be rolled back: the raw DoStep
+        with noSetFMUStatePriorToCurrentPoint false; returns OK (0), Warning (1) or Discard (2)
+        and raises on Error and Fatal."""
+        return self._step_function(False, 2)
 
-    def _step_function(self, no_set_prior: int, worst_accepted: int):
-        """``step(t, h) -> status``: fmi2DoStep with ready ctypes arguments; a status above
-        ``worst_accepted`` raises."""
-        do, comp, check = self._do_step, self._component_ptr, self._check
-        t_, h_, flag = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(no_set_prior)
+    def _step_function(self, no_set_prior: bool, worst_accepted: int):
+        """``step(t, h) -> status``: DoStep with ready ctypes arguments; a status above
+        ``worst_accepted`` raises; fmi3DoStep's terminateSimulation is kept for
+        :meth:`terminated`."""
+        check, name = self._check, f"{self.calls.prefix}DoStep"
+        t_, h_, flag = ctypes.c_double(), ctypes.c_double(), self.calls.flag_type(no_set_prior)
+        term = ctypes.c_bool() if self.calls.step_reports_terminate else None
+        outputs: tuple = ()
+        if term is not None:  # eventHandlingNeeded, terminateSimulation, earlyReturn, lastTime
+            outputs = tuple(ctypes.byref(x) for x in (ctypes.c_bool(), term, ctypes.c_bool()))
+            outputs += (ctypes.byref(ctypes.c_double()),)
+        do = partial(self._do_step, self._component_ptr, t_, h_, flag, *outputs)
+        me = self
 
         def step(t: float, h: float) -> int:
             t_.value = t
             h_.value = h
-            status = do(comp, t_, h_, flag)
-            if status > worst_accepted:
-                check(status, "fmi2DoStep", t)
+            status = do()
+            if status:
+                if term is not None:
+                    me._terminate_requested = term.value
+                if status > worst_accepted:
+                    check(status, name, t)
             return status
 
         return step
 
-    #: the FMU-state calls and their state type (FMI 3.0: :class:`FmuInstance3` has its own)
-    _STATE_CALLS = ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate")
-    _STATE_TYPE = fmi2FMUstate
+    def _state_call(self, verb: str) -> Any:
+        return self._loaded()._functions[f"{self.calls.prefix}{verb}{self.calls.state}"]
 
     def get_state(self, time: float | None = None):
         """fmi2GetFMUstate (fmi3GetFMUState): a new saved state (free it with
         :meth:`free_state`)."""
-        state = self._STATE_TYPE()
-        call = self._STATE_CALLS[0]
-        self._check(
-            self._loaded()._functions[call](self._component, ctypes.byref(state)), call, time
-        )
+        state = self.calls.state_type()
+        status = self._state_call("Get")(self._component, ctypes.byref(state))
+        self._check(status, f"{self.calls.prefix}Get{self.calls.state}", time)
         return state
 
     def set_state(self, state, time: float | None = None) -> None:
         """fmi2SetFMUstate (fmi3SetFMUState): restore a saved state."""
-        call = self._STATE_CALLS[1]
-        self._check(self._loaded()._functions[call](self._component, state), call, time)
+        status = self._state_call("Set")(self._component, state)
+        self._check(status, f"{self.calls.prefix}Set{self.calls.state}", time)
 
     def free_state(self, state) -> None:
         """fmi2FreeFMUstate (fmi3FreeFMUState); status ignored: nothing is left to do about a
         failure."""
         if self.fmu is not None and state:
-            self.fmu._functions[self._STATE_CALLS[2]](self._component, ctypes.byref(state))
+            self._state_call("Free")(self._component, ctypes.byref(state))
 
     def terminated(self) -> bool:
-        """fmi2GetBooleanStatus(fmi2Terminated), after a step returned fmi2Discard (False if the FMU
-        cannot say)."""
-        value = fmi2Boolean(fmi2False)
+        """Whether the FMU asked to end the simulation, after a step that did not return OK:
+        fmi3DoStep's terminateSimulation, fmi2GetBooleanStatus(fmi2Terminated) (False if the
+        FMU cannot say)."""
+        if self.calls.step_reports_terminate:
+            return bool(self._terminate_requested)
+        value = fmi2Boolean(0)
         if self.fmu is None:
             return False
         try:

@@ -1,5 +1,6 @@
 """Values by FMI 2.0 type, in one place: which values a variable accepts, the Python value a start
-value becomes, its text in an SSP file, and the C types and conversions of the raw FMI calls.
+value becomes, its text in an SSP file, and the C types and conversions of the raw FMI calls (of
+FMI 2.0, and of FMI 3.0, whose calls are Float64, Int32, ... by the variable's ``fmi_type``).
 
 Every type is one of Real, Integer, Enumeration (read and set as an Integer: its item's number),
 Boolean and String. A start value may come as text (the command line's ``--set``, an SSP file), a
@@ -50,6 +51,48 @@ TO_C: dict[str, Callable[[Any], Any]] = {
     "Boolean": lambda v: 1 if v else 0,
     "String": lambda v: str(v).encode("utf-8"),
 }
+
+
+def call3(fmi_type: str) -> str:
+    """The FMI 3.0 get/set family of a variable type (an Enumeration is an Int64)."""
+    return "Int64" if fmi_type == "Enumeration" else fmi_type
+
+
+#: the C type of each FMI 3.0 call family's values
+CTYPE3: dict[str, type[ctypes._SimpleCData[Any]]] = {
+    "Float64": ctypes.c_double,
+    "Float32": ctypes.c_float,
+    "Int8": ctypes.c_int8,
+    "UInt8": ctypes.c_uint8,
+    "Int16": ctypes.c_int16,
+    "UInt16": ctypes.c_uint16,
+    "Int32": ctypes.c_int32,
+    "UInt32": ctypes.c_uint32,
+    "Int64": ctypes.c_int64,
+    "UInt64": ctypes.c_uint64,
+    "Boolean": ctypes.c_bool,
+    "String": ctypes.c_char_p,
+}
+
+
+def _from_c3(call: str) -> Callable[[Any], list]:
+    if call == "Boolean":
+        return lambda a: [bool(v) for v in a]
+    return FROM_C["String"] if call == "String" else FROM_C["Real"]
+
+
+def _to_c3(call: str) -> Callable[[Any], Any]:
+    if call in ("Float64", "Float32"):
+        return float
+    if call in ("Boolean", "String"):
+        return bool if call == "Boolean" else TO_C["String"]
+    return int
+
+
+#: C values to Python values and back, per FMI 3.0 call family
+FROM_C3: dict[str, Callable[[Any], list]] = {c: _from_c3(c) for c in CTYPE3}
+TO_C3: dict[str, Callable[[Any], Any]] = {c: _to_c3(c) for c in CTYPE3}
+
 
 _TRUE, _BOOLEAN = ("true", "1"), ("true", "false", "1", "0")
 
