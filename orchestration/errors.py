@@ -107,10 +107,11 @@ class FmuCallError(RobocosimError, RuntimeError):
             log,
         )
         when = "" if time is None else f" at t = {time!r} s"
+        version = "fmi3" if call.startswith("fmi3") else "fmi2"  # the status type of the call
         last = f": {log[-1].strip().splitlines()[-1]}" if log and log[-1].strip() else ""
         super().__init__(
             f"instance '{instance}': {call}{when} returned "
-            f"fmi2{STATUS_NAMES.get(status, status)}{last}"
+            f"{version}{STATUS_NAMES.get(status, status)}{last}"
         )
 
 

@@ -19,7 +19,7 @@ from fmpy.validation import validate_fmu
 from system_files import paper_toml
 
 from orchestration import cosimulate, cosimulate_adaptive, paper_system
-from orchestration.errors import FmuFileError, InputError
+from orchestration.errors import FmuCallError, FmuFileError, InputError
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -299,6 +299,13 @@ def test_refused_parameter_is_logged_and_the_step_discarded(fmu_dir):
 
 
 # ------------------------------------------------------------------ other hosts
+def test_a_failed_fmi3_call_names_an_fmi3_status():
+    assert str(FmuCallError("p", "fmi3DoStep", 0.5, 3, ["[Error] boom"])) == (
+        "instance 'p': fmi3DoStep at t = 0.5 s returned fmi3Error: [Error] boom"
+    )
+    assert "returned fmi2Discard" in str(FmuCallError("p", "fmi2DoStep", None, 2, []))
+
+
 def test_fmpy_simulate_fmu_runs_the_fmi3_fmus_twice_in_one_process(fmu_dir, tmp_path):
     code = (
         "import sys, fmpy\n"
