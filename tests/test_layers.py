@@ -81,3 +81,29 @@ def test_no_test_module_imports_another():
                 names = [node.module]
             imports += [f"{f.name}: {n}" for n in names if n.split(".")[0].startswith("test_")]
     assert not imports, "\n".join(imports)
+
+
+def _imported_modules(path: Path) -> set[str]:
+    """The ``orchestration`` modules a file imports, at the top or inside a function."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f"{node.module}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+    return {m for m in found if m.startswith("orchestration.")}
+
+
+def test_no_two_modules_of_a_package_import_each_other():
+    """Not even lazily, inside a function: a circle hides which module is the base."""
+    for package in PACKAGES:
+        files = {
+            f"orchestration.{package}.{f.stem}": f
+            for f in (ROOT / "orchestration" / package).glob("*.py")
+            if f.stem != "__init__"
+        }
+        imports = {m: _imported_modules(f) & set(files) for m, f in files.items()}
+        for m, targets in imports.items():
+            for t in targets:
+                assert m not in imports[t], f"{m} and {t} import each other"
