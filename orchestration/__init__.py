@@ -41,19 +41,81 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def _version() -> str:
-    """The installed distribution's version (pyproject.toml is the one place it is written);
-    from the source tree's pyproject.toml when the package is not installed."""
+def _dist_info_version(distribution: str) -> str | None:
+    """The version in the first ``<distribution>-*.dist-info`` on ``sys.path``, where
+    :func:`importlib.metadata.version` would find it, read without importing
+    :mod:`importlib.metadata` (about 0.1 s, a third of a 1-step run's own start-up); None for
+    anything else (an egg-info, a zip on the path, no such folder)."""
+    import os
+    import re
+    import sys
+
+    def normalized(name: str) -> str:
+        return re.sub(r"[-_.]+", "_", name).lower()
+
+    wanted = normalized(distribution)
+    for entry in sys.path:
+        folder = entry or "."
+        if not os.path.isdir(folder):
+            if os.path.exists(folder):
+                return None  # a zip archive on the path: importlib.metadata reads those
+            continue
+        try:
+            names = os.listdir(folder)
+        except OSError:
+            continue
+        for name in names:
+            low = name.lower()
+            if not low.endswith((".dist-info", ".egg-info")):
+                continue
+            if normalized(low.rpartition(".")[0].partition("-")[0]) != wanted:
+                continue
+            if not low.endswith(".dist-info"):
+                return None  # an egg-info: left to importlib.metadata
+            return _metadata_version(os.path.join(folder, name, "METADATA"))
+    return None
+
+
+def _metadata_version(path: str) -> str | None:
+    """The ``Version`` header of the core metadata file ``path`` (None: unreadable, none)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                if not line.strip():
+                    break
+                key, _, value = line.partition(":")
+                if key == "Version":
+                    return value.strip()
+    except OSError:
+        pass
+    return None
+
+
+def installed_version(distribution: str) -> str | None:
+    """The installed version of ``distribution`` (as :func:`importlib.metadata.version`, which
+    is asked only when no plain dist-info folder answers), None when it is not installed."""
+    found = _dist_info_version(distribution)
+    if found is not None:
+        return found
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        return version("robocosim")
+        return version(distribution)
     except PackageNotFoundError:
+        return None
+
+
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml is the one place it is written);
+    from the source tree's pyproject.toml when the package is not installed."""
+    found = installed_version("robocosim")
+    if found is None:
         import tomllib
         from pathlib import Path
 
         pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
-        return tomllib.loads(pyproject.read_text())["project"]["version"]
+        found = tomllib.loads(pyproject.read_text())["project"]["version"]
+    return found
 
 
 def __getattr__(name: str):

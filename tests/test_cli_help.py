@@ -52,3 +52,20 @@ def test_build_has_one_name_for_its_folder(capsys):
 
     assert main(["build", "--output-dir", "x"]) == 2  # the old name is gone, not hidden
     assert "--output-dir" in capsys.readouterr().err
+
+
+def test_versions_come_from_the_dist_info_as_importlib_metadata_says(tmp_path, monkeypatch):
+    import importlib.metadata
+    import sys
+
+    from orchestration import installed_version
+
+    for name in ("robocosim", "pythonfmu", "fmpy", "numpy"):
+        assert installed_version(name) == importlib.metadata.version(name), name
+    assert installed_version("no-such-distribution-here") is None
+    # the first folder on the path wins, as for importlib.metadata; its own name's spelling
+    info = tmp_path / "PythonFMU-9.9.9.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pythonfmu\nVersion: 9.9.9\n\n")
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    assert installed_version("pythonfmu") == "9.9.9" == importlib.metadata.version("pythonfmu")

@@ -160,16 +160,12 @@ class CoSimResult:
 
 def versions() -> dict[str, str]:
     """The versions of robocosim and of what a run depends on."""
-    from importlib.metadata import PackageNotFoundError, version
-
     import fmpy
 
-    from orchestration import __version__
+    from orchestration import __version__, installed_version
 
-    try:  # from the metadata: importing pythonfmu would cost more than the run of a short system
-        pythonfmu = version("pythonfmu")
-    except PackageNotFoundError:
-        pythonfmu = "not installed"
+    # from the metadata: importing pythonfmu would cost more than the run of a short system
+    pythonfmu = installed_version("pythonfmu") or "not installed"
     return {
         "robocosim": __version__,
         "fmpy": fmpy.__version__,

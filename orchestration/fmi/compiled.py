@@ -27,7 +27,6 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from orchestration.errors import BuildError
@@ -213,6 +212,8 @@ def compile_models(jobs: int = 2) -> dict[str, Path]:
         _layout(tmp)
         built = tmp / "objects"
         built.mkdir()
+        from concurrent.futures import ThreadPoolExecutor  # here: a run compiling nothing skips it
+
         with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
             futures = [pool.submit(_compile_one, n, tmp, built / f"{n}.so") for n in missing]
             for f in futures:

@@ -34,7 +34,6 @@ import ctypes.util
 import errno
 import json
 import os
-import secrets
 import shutil
 import sys
 from pathlib import Path
@@ -381,7 +380,7 @@ class OutputFolder:
     def _private(self) -> Path:
         """A new private folder beside the target, with the marker of its owner."""
         while True:
-            path = self.target.parent / f".{self.target.name}.{secrets.token_hex(4)}"
+            path = self.target.parent / f".{self.target.name}.{os.urandom(4).hex()}"
             try:
                 path.mkdir()
                 break
