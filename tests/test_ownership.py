@@ -233,6 +233,30 @@ def test_the_commit_renames_fall_back_where_there_is_no_exchange(tmp_path, monke
 
 
 @linux
+def test_renameat2_is_found_without_running_ldconfig_and_else_by_find_library(monkeypatch):
+    import ctypes
+    import ctypes.util
+
+    from orchestration.output import ownership
+
+    def no_ldconfig(name):
+        raise AssertionError("find_library runs ldconfig at every start")
+
+    monkeypatch.setattr(ctypes.util, "find_library", no_ldconfig)
+    assert ownership._renameat2() is not None  # glibc's libc.so.6, loaded by its name
+    real, asked = ctypes.CDLL, []
+
+    def no_glibc(name, *args, **kwargs):  # another libc: found by find_library, as before
+        if name == "libc.so.6":
+            raise OSError("libc.so.6: cannot open shared object file")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(ctypes, "CDLL", no_glibc)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: asked.append(name) or None)
+    assert ownership._renameat2() is None and asked == ["c"]
+
+
+@linux
 def test_after_kill_9_the_next_run_removes_the_dead_runs_folder(built_fmus, tmp_path):
     args = ["--fmu-dir", _fmu_dir(built_fmus), "--no-figures", "--output", "o"]
     before = set(_unzip_folders())

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import ctypes.util
 import errno
 import json
 import os
@@ -231,10 +230,18 @@ def _renameat2():
     """libc's ``renameat2`` (Linux, glibc 2.28 or later), None where there is none."""
     if not sys.platform.startswith("linux"):
         return None
+    try:  # glibc's name first: find_library runs ldconfig in a child process at every start
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    except OSError:
+        from ctypes.util import find_library
+
+        try:
+            libc = ctypes.CDLL(find_library("c") or "libc.so.6", use_errno=True)
+        except OSError:
+            return None
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         f = libc.renameat2
-    except (OSError, AttributeError):
+    except AttributeError:
         return None
     f.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
     f.restype = ctypes.c_int
