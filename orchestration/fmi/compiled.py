@@ -27,7 +27,6 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from orchestration.errors import BuildError
@@ -239,6 +238,8 @@ def compile_models(jobs: int = 2) -> dict[str, Path]:
         _layout(tmp)
         built = tmp / "objects"
         built.mkdir()
+        from concurrent.futures import ThreadPoolExecutor  # here: a run compiling nothing skips it
+
         groups = _groups(missing, jobs)
         with ThreadPoolExecutor(max_workers=len(groups)) as pool:
             futures = [pool.submit(_compile_group, g, tmp, built) for g in groups]
