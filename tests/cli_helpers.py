@@ -15,3 +15,17 @@ def robocosim(*args, cwd=None) -> subprocess.CompletedProcess:
         cwd=cwd,
         timeout=600,
     )
+
+
+def one_line_exit_2(capsys, *argv) -> str:
+    """``robocosim ARGV`` in this process: exit status 2 and one line ``robocosim CMD: error:
+    ...`` on stderr, no traceback; returns that line."""
+    from orchestration.cli.main import main
+
+    code = main(list(argv))
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith(f"robocosim {argv[0]}: error:"), err
+    assert "Traceback" not in err
+    return lines[0]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import one_line_exit_2
 from script_fmus import build_test_fmus
 from system_files import loop_toml
 
@@ -68,23 +69,13 @@ def fmus(tmp_path_factory):
     return out
 
 
-def _one_line_exit_2(capsys, *argv) -> str:
-    code = main(list(argv))
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith(f"robocosim {argv[0]}: error:"), err
-    assert "Traceback" not in err
-    return lines[0]
-
-
 # ---------------------------------------------------------------------- point 9: one line, exit 2
 @pytest.mark.parametrize("stop", ["nan", "inf"])
 def test_run_stop_time_nan_or_inf(fmus, tmp_path, capsys, stop):
     system = loop_toml(tmp_path / "s.toml", fmus["integrator"].name, fmus["gain"].name)
     shutil.copy(fmus["integrator"], tmp_path)
     shutil.copy(fmus["gain"], tmp_path)
-    line = _one_line_exit_2(
+    line = one_line_exit_2(
         capsys, "run", "--system", str(system), "--stop-time", stop, "--output", str(tmp_path / "o")
     )
     assert "--stop-time" in line and stop in line
@@ -100,14 +91,14 @@ def test_run_stop_time_nan_or_inf(fmus, tmp_path, capsys, stop):
 )
 def test_system_file_bad_stop_time(fmus, tmp_path, capsys, head, needle):
     system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]), head)
-    line = _one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
+    line = one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
     assert needle in line and "s.toml" in line
 
 
 def test_system_file_fmu_not_a_string(fmus, tmp_path, capsys):
     system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), "X")
     system.write_text(system.read_text().replace('fmu = "X"', "fmu = 3"))
-    line = _one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
+    line = one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
     assert "instance 'gain'" in line and "fmu = 3" in line
 
 
@@ -121,7 +112,7 @@ def test_system_file_fmu_not_a_string(fmus, tmp_path, capsys):
 )
 def test_unusable_fmu_archives(fmus, tmp_path, capsys, which, needle):
     system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus[which]))
-    line = _one_line_exit_2(
+    line = one_line_exit_2(
         capsys,
         "run",
         "--system",
@@ -145,7 +136,7 @@ def test_damaged_binary_inside_an_ssp_is_named_by_its_entry(fmus, tmp_path, caps
         tmp_path / "bad.ssp",
         lambda e: e.__setitem__("resources/gain_TestGain.fmu", fmus["damaged"].read_bytes()),
     )
-    line = _one_line_exit_2(capsys, "run", "--system", str(bad), "--output", str(tmp_path / "o"))
+    line = one_line_exit_2(capsys, "run", "--system", str(bad), "--output", str(tmp_path / "o"))
     assert "component 'gain'" in line and "bad.ssp:resources/gain_TestGain.fmu" in line
     assert "is damaged" in line and "robocosim_ssp_" not in line
 
@@ -178,7 +169,7 @@ def test_header_is_not_printed_before_the_step_is_checked(fmus, tmp_path, capsys
 def test_causality_messages_have_the_right_article(fmus, tmp_path, capsys, edit, needle):
     system = loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))
     system.write_text(system.read_text().replace(*edit))
-    line = _one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
+    line = one_line_exit_2(capsys, "run", "--system", str(system), "--output", str(tmp_path / "o"))
     assert needle in line, line
 
 
@@ -203,7 +194,7 @@ def test_ssp_source_must_lie_inside_the_archive(fmus, tmp_path, capsys, source):
             del e[old]
 
     bad = _rewrite(ssp, tmp_path / "bad.ssp", change)
-    line = _one_line_exit_2(
+    line = one_line_exit_2(
         capsys, "run", "--system", str(bad), "--stop-time", "0.1", "--output", str(tmp_path / "o")
     )
     assert f"component 'gain': source '{source}'" in line

@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from cli_helpers import one_line_exit_2
 from script_fmus import build_test_fmus
 from system_files import loop_toml
 
@@ -38,22 +39,12 @@ def loop(tmp_path_factory):
     return loop_toml(d / "loop.toml", fmus["integrator"].name, fmus["gain"].name)
 
 
-def _one_line_exit_2(capsys, *argv) -> str:
-    code = main(list(argv))
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith(f"robocosim {argv[0]}: error:"), err
-    assert "Traceback" not in err
-    return lines[0]
-
-
 # ---------------------------------------------------------------------- the coupling order, rates
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 def test_an_instance_twice_in_the_order_is_refused(loop, tmp_path, capsys, scheme):
     """`--order controller,plant,plant` was accepted and the duplicate stepped twice per step."""
     out = tmp_path / "o"
-    line = _one_line_exit_2(
+    line = one_line_exit_2(
         capsys,
         *("run", "--system", str(loop), "--scheme", scheme, "--order", "gain,integ,integ"),
         *("--output", str(out), "--no-figures"),
@@ -73,7 +64,7 @@ def test_a_rate_given_twice_is_refused(loop, tmp_path, capsys):
     """`--rate gain=2 --rate gain=5` took the last one without a word."""
     with pytest.raises(UsageError, match=r"--rate: instance 'gain' is given twice"):
         parse_rates(["gain=2", "gain=5"])
-    line = _one_line_exit_2(
+    line = one_line_exit_2(
         capsys,
         *("run", "--system", str(loop), "--rate", "gain=2", "--rate", "gain=5"),
         *("--output", str(tmp_path / "o"), "--no-figures"),
@@ -269,7 +260,7 @@ def test_study_file_values_of_the_wrong_type_are_one_line(loop, tmp_path, capsys
     f.write_text(f'system = "{loop}"\noutput = "{tmp_path / "o"}"\n{line}\n')
     if line.startswith("output"):
         f.write_text(f'system = "{loop}"\n{line}\n')
-    got = _one_line_exit_2(capsys, "study", "--config", str(f))
+    got = one_line_exit_2(capsys, "study", "--config", str(f))
     assert needle in got
     assert not (tmp_path / "o").exists()
 

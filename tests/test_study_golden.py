@@ -16,6 +16,7 @@ from script_fmus import build_test_fmus
 from system_files import loop_toml
 
 from orchestration.errors import UsageError
+from orchestration.paper.study import TRACKING_KEYS
 from orchestration.study import StudyConfig, prepare, run_study
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "study_loop_runs.csv"
@@ -27,17 +28,7 @@ VARIABLE |= {"reason"}
 VARIABLE |= {"ref_max_force_diff_window", "ref_max_position_diff_window"}
 #: columns of the paper's study kind (its tracking metrics), which the engine before gave every
 #: study (NaN); a study of a system file has none of them now
-PAPER_COLUMNS = {
-    "max_force_error",
-    "rms_force_error",
-    "max_path_error",
-    "max_delta",
-    "final_W_tau_norm",
-    "final_W_n_norm",
-    "mean_force_in_defect",
-    "force_drop_in_defect",
-    "mean_delta_in_defect",
-}
+PAPER_COLUMNS = set(TRACKING_KEYS)
 VARIABLE |= PAPER_COLUMNS
 
 
