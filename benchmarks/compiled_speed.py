@@ -105,7 +105,7 @@ def build_from_nothing(tmp: Path) -> float:
     env = dict(os.environ, ROBOCOSIM_CACHE_DIR=str(tmp / "cache"))
     t0 = time.perf_counter()
     subprocess.run(
-        [sys.executable, "-m", "orchestration", "build", "--output-dir", str(tmp / "fresh")],
+        [sys.executable, "-m", "orchestration", "build", "--fmu-dir", str(tmp / "fresh")],
         check=True,
         env=env,
         capture_output=True,

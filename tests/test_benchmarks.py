@@ -22,6 +22,7 @@ import run_all  # noqa: E402
 #: benchmarks that must exist (a renamed or lost one fails here, not silently)
 KNOWN = {
     "adaptive_work_precision",
+    "compiled_speed",
     "fmu_overhead",
     "integrator_accuracy",
     "master_overhead",
