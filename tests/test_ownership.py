@@ -604,3 +604,16 @@ def test_a_study_without_room_for_its_cache_is_refused_before_its_runs(
         f"place\n"
     )
     assert not (out / "cache").exists()
+
+
+def test_a_refused_lock_is_the_only_line_a_run_prints(built_fmus, tmp_path):
+    """The run's first lines come once its folder is taken: a refused one is one line alone."""
+    (tmp_path / "important.txt").write_text("mine")
+    (tmp_path / ".v.lock").symlink_to("important.txt")
+    r = robocosim(
+        "run", "--fmu-dir", _fmu_dir(built_fmus), "--stop-time", "0.002", "--no-figures",
+        "--output", "v", cwd=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 2 and r.stdout == "", r.stdout + r.stderr
+    assert len(r.stderr.splitlines()) == 1 and "is a symbolic link" in r.stderr
+    assert (tmp_path / "important.txt").read_text() == "mine"

@@ -91,7 +91,6 @@ def cmd_adaptive(args: argparse.Namespace) -> int:
     check_adaptive(
         resolved, **options
     )  # bad steps or tolerances: one line, before the announcement
-    announce(resolved, f"adaptive step, {scheme.value}")
 
     def simulate(control, progress):
         return cosimulate_adaptive(resolved, **options, progress=progress, control=control)
@@ -100,6 +99,7 @@ def cmd_adaptive(args: argparse.Namespace) -> int:
     run = CosimRun(
         args, f"{title}, {step_text}, {scheme.value}", split=_split_trials, kind="adaptive"
     )
+    run.announcement = lambda: announce(resolved, f"adaptive step, {scheme.value}")
     result, written, *ends = run.run(simulate, PROGRESS_FORMAT)
     status = report(run.out, result, *ends)
     if status is not None:

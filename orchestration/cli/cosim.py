@@ -109,6 +109,8 @@ class CosimRun:
         self.stream: CsvStream | None = None
         self.workers: list = []  # every helper process started (the stream's and the painters)
         self.units: dict[str, str] | None = None  # the columns' units, for the streamed header
+        #: prints the run's first lines once its folder is taken (a refused folder: one line only)
+        self.announcement: Callable[[], None] | None = None
 
     def run(self, simulate: Simulate, progress_format: str | None = None):
         """Run ``simulate`` and write its results.
@@ -121,6 +123,8 @@ class CosimRun:
         try:
             with OutputFolder(self.out, self.kind) as folder:  # checked and locked before any step
                 self.folder = folder
+                if self.announcement is not None:
+                    self.announcement()
                 try:
                     return self._run_in(folder, simulate, progress_format)
                 finally:  # before an unfinished folder is removed

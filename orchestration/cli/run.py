@@ -59,7 +59,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     stop = resolved.stop_time() if args.stop_time is None else args.stop_time
     # a step or rate that does not fit the interval: one line, before the announcement
     time_grid(0.0, stop, step, {n: i.instance.rate for n, i in resolved.infos.items()})
-    announce(resolved, f"step {step_text(step)} s, {scheme.value}")
 
     def simulate(control, progress):
         return cosimulate(
@@ -82,6 +81,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     slower = "".join(f", {n} at {step_text(k * step)} s" for n, k in rates.items() if k != 1)
     run = CosimRun(args, f"{title}, H = {step_text(step)} s{slower}, {scheme.value}", rows=rows)
     run.units = all_units(resolved)
+    run.announcement = lambda: announce(resolved, f"step {step_text(step)} s, {scheme.value}")
     result, written, *ends = run.run(simulate)
     status = report(run.out, result, *ends)
     if status is not None:
