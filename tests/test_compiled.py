@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy_helpers import Opened
+from script_fmus import rewrite_archive
 
 from orchestration import cosimulate, cosimulate_adaptive, paper_system
 from orchestration.fmi import compiled
@@ -102,17 +103,6 @@ def test_adaptive_steps_with_rollback_compiled_equal_plain(built_fmus, monkeypat
 
 
 # ---------------------------------------------------------------------- fallbacks
-def _rewrite(src: Path, dest: Path, change) -> Path:
-    """A copy of the FMU ``src`` with its entries {name: bytes} passed through ``change``."""
-    with zipfile.ZipFile(src) as z:
-        entries = {n: z.read(n) for n in z.namelist()}
-    change(entries)
-    with zipfile.ZipFile(dest, "w") as z:
-        for n, data in entries.items():
-            z.writestr(n, data)
-    return dest
-
-
 def _steps(path: Path) -> tuple[list[float], list[str]]:
     """Outputs of the plant FMU after 20 steps of 1 ms under fixed moments; its log lines."""
     o = Opened(path, "plant")
@@ -171,7 +161,7 @@ def test_a_bad_compiled_module_runs_the_plain_python_with_one_line(built_fmus, t
     change, line = FAULTS[fault]
     good, good_log = _steps(built_fmus["RobotPlant"])
     assert not any(PLAIN_PYTHON in m for m in good_log)
-    bad = _rewrite(built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", change)
+    bad = rewrite_archive(built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", change)
     values, log = _steps(bad)
     notes = [m for m in log if PLAIN_PYTHON in m]
     assert len(notes) == 1 and line in notes[0], log
@@ -254,5 +244,7 @@ def _compiles(fmu: Path) -> int:
 def test_instantiation_compiles_no_python_source(built_fmus, tmp_path):
     assert _compiles(built_fmus["RobotPlant"]) == 0
     code = f"resources/{loader.code_file()}"
-    bare = _rewrite(built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", lambda e: e.pop(code))
+    bare = rewrite_archive(
+        built_fmus["RobotPlant"], tmp_path / "RobotPlant.fmu", lambda e: e.pop(code)
+    )
     assert _compiles(bare) > 0  # without the marshalled code, from the sources

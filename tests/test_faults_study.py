@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_helpers import one_line_exit_2
-from script_fmus import build_test_fmus
+from script_fmus import build_test_fmus, rewrite_archive
 from system_files import loop_toml
 
 from orchestration.cli.main import main
@@ -32,17 +32,6 @@ from orchestration.system.files import load_system
 from orchestration.system.ssp import export_ssp
 
 HERE = Path(__file__).resolve().parent
-
-
-def _rewrite(src: Path, dest: Path, change) -> Path:
-    """A copy of the archive ``src`` with its entries passed through ``change(dict)``."""
-    with zipfile.ZipFile(src) as z:
-        entries = {n: z.read(n) for n in z.namelist()}
-    change(entries)
-    with zipfile.ZipFile(dest, "w") as z:
-        for n, data in entries.items():
-            z.writestr(n, data)
-    return dest
 
 
 @pytest.fixture(scope="module")
@@ -62,9 +51,9 @@ def fmus(tmp_path_factory):
     def damaged(e):
         e[so] = e[so][: len(e[so]) // 2]  # a truncated library
 
-    out["absolute"] = _rewrite(gain, d / "AbsoluteGain.fmu", absolute)
-    out["no_binary"] = _rewrite(gain, d / "NoBinaryGain.fmu", no_binary)
-    out["damaged"] = _rewrite(gain, d / "DamagedGain.fmu", damaged)
+    out["absolute"] = rewrite_archive(gain, d / "AbsoluteGain.fmu", absolute)
+    out["no_binary"] = rewrite_archive(gain, d / "NoBinaryGain.fmu", no_binary)
+    out["damaged"] = rewrite_archive(gain, d / "DamagedGain.fmu", damaged)
     out["dir"] = d
     return out
 
@@ -131,7 +120,7 @@ def test_damaged_binary_inside_an_ssp_is_named_by_its_entry(fmus, tmp_path, caps
         load_system(loop_toml(tmp_path / "s.toml", str(fmus["integrator"]), str(fmus["gain"]))),
         tmp_path / "s.ssp",
     )
-    bad = _rewrite(
+    bad = rewrite_archive(
         ssp,
         tmp_path / "bad.ssp",
         lambda e: e.__setitem__("resources/gain_TestGain.fmu", fmus["damaged"].read_bytes()),
@@ -193,7 +182,7 @@ def test_ssp_source_must_lie_inside_the_archive(fmus, tmp_path, capsys, source):
         if source == "resources/missing.fmu":
             del e[old]
 
-    bad = _rewrite(ssp, tmp_path / "bad.ssp", change)
+    bad = rewrite_archive(ssp, tmp_path / "bad.ssp", change)
     line = one_line_exit_2(
         capsys, "run", "--system", str(bad), "--stop-time", "0.1", "--output", str(tmp_path / "o")
     )

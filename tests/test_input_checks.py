@@ -10,12 +10,11 @@ from __future__ import annotations
 import io
 import json
 import shutil
-import zipfile
 from pathlib import Path
 
 import pytest
 from cli_helpers import one_line_exit_2
-from script_fmus import build_test_fmus
+from script_fmus import build_test_fmus, rewrite_archive
 from system_files import loop_toml
 
 from orchestration.cli.common import parse_rates
@@ -75,13 +74,11 @@ def test_a_rate_given_twice_is_refused(loop, tmp_path, capsys):
 # ---------------------------------------------------------------------- SSP start time
 def _ssp_with(src: Path, dest: Path, change) -> Path:
     """A copy of the SSP ``src`` whose SystemStructure.ssd text is passed through ``change``."""
-    with zipfile.ZipFile(src) as z:
-        entries = {n: z.read(n) for n in z.namelist()}
-    entries["SystemStructure.ssd"] = change(entries["SystemStructure.ssd"].decode()).encode()
-    with zipfile.ZipFile(dest, "w") as z:
-        for n, data in entries.items():
-            z.writestr(n, data)
-    return dest
+
+    def edit(entries: dict[str, bytes]) -> None:
+        entries["SystemStructure.ssd"] = change(entries["SystemStructure.ssd"].decode()).encode()
+
+    return rewrite_archive(src, dest, edit)
 
 
 def test_an_ssp_start_time_is_honoured(loop, tmp_path):
