@@ -290,8 +290,9 @@ def test_readme_commands_run_each_fmu_in_its_own_process(built_fmus, tmp_path):
 
 @pytest.mark.parametrize("which", ["RobotPlant", "CooperativeController"])
 def test_fast_and_generic_variable_access_agree(built_fmus, which):
-    """Reading any subset of outputs (fast path) equals reading them one by one (generic path),
-    and inputs set together equal inputs set one by one."""
+    """Reading any subset of outputs (the binary's IO arrays) equals reading them one by one,
+    inputs set together equal inputs set one by one, and outputs read after new inputs are those
+    of the new inputs."""
     o = Opened(built_fmus[which], "x")
     _initialized(o)
     o.set(o.inputs, [0.01 * (i + 1) for i in range(len(o.inputs))])
@@ -308,4 +309,12 @@ def test_fast_and_generic_variable_access_agree(built_fmus, which):
         v.name for v in o.md.modelVariables if v.causality == "parameter" and v.type == "Real"
     ]
     assert o.get(params[:3] + o.outputs[:2]) == o.get(params[:3]) + every[:2]  # mixed: generic
+    # new inputs after the step: the controller's outputs follow them (direct feedthrough), the
+    # plant's stay those of its state; the fast and the generic read agree on them
+    o.set(o.inputs, [0.02 * (i + 1) for i in range(len(o.inputs))])
+    mixed = o.get(params[:1] + o.outputs)[1:]  # read by the slave's getters first
+    after = o.get(o.outputs)
+    assert mixed == after
+    assert (after != every) == (which == "CooperativeController")
+    assert after == [o.get([n])[0] for n in reversed(o.outputs)][::-1]
     o.close()

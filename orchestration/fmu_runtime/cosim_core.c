@@ -17,6 +17,11 @@
  *  - No callback raises into the host: a Python exception becomes Error with its traceback
  *    logged; a do_step that returns False becomes Discard and marks the instance terminated, as
  *    pythonfmu defines it.
+ *  - A slave that offers IO arrays (ModelSlave._robocosim_io: its real inputs and outputs as
+ *    arrays of doubles, and a flag saying whether the outputs are current) has every get and set
+ *    of only those variables served here, without entering Python; stale outputs are computed
+ *    by one call (_fill_outputs), and a step returns the new outputs, which the core stores.
+ *    Every other variable, and a slave without the arrays, goes through the slave's methods.
  *  - Messages the slave logs with status OK reach the host's logger only with logging on;
  *    warnings and errors always do.
  *  - Every call is checked before it reaches Python (core_begin): the instance pointer against the
@@ -59,6 +64,19 @@ typedef struct {
     PyObject *list;          /* the same references as a Python list, reused while they repeat */
 } VrCache;
 
+/* The slave's real inputs and outputs as arrays of doubles the core reads and writes itself
+ * (ModelSlave._robocosim_io, see slave.py): a get or set of only those variables never enters
+ * Python, except to compute stale outputs once (the slave's _fill_outputs). The arrays are the
+ * slave's own (array.array), kept alive and unresizable by the memoryviews in keep. */
+typedef struct {
+    int on;
+    unsigned in0, n_in, out0, n_out;  /* value references in0.. and out0.., each contiguous */
+    double *in, *out;
+    int *fresh;                       /* out holds the current outputs (the slave clears it) */
+    int feedthrough;                  /* a set of inputs makes the outputs stale */
+    PyObject *keep, *fill;
+} FastIO;
+
 struct Instance {
     Instance *next;          /* the live instances of this binary (registry below) */
     char *name;
@@ -69,6 +87,7 @@ struct Instance {
     const char *failed_in;   /* the call that put the instance into ST_ERROR or ST_FATAL */
     PyObject *factory, *slave, *log_queue, *get_real, *set_real, *do_step;
     VrCache get_cache, set_cache;
+    FastIO io;
     PyObject *strings;       /* keeps the last string values read alive */
     int terminated;
     double time;
@@ -208,7 +227,54 @@ Instance *core_begin(void *instance, const char *call, unsigned allowed) {
 static void drop_slave(Instance *S) {
     xdecref(S->slave); xdecref(S->log_queue);
     xdecref(S->get_real); xdecref(S->set_real); xdecref(S->do_step);
+    xdecref(S->io.keep); xdecref(S->io.fill);
     S->slave = S->log_queue = S->get_real = S->set_real = S->do_step = NULL;
+    memset(&S->io, 0, sizeof S->io);
+}
+
+/* An unsigned field of the slave's IO description, or -1 (exception pending). */
+static long io_field(PyObject *io, ssize_t i) {
+    PyObject *v = py.TupleGetItem(io, i);   /* borrowed */
+    long x = v ? py.LongAsLong(v) : -1;
+    return (x < 0 || x > 0x7fffffffL) ? -1 : x;
+}
+
+/* The slave's IO arrays (FastIO) if it offers them; 0 (logged) if its description is
+ * malformed. A slave without _robocosim_io (a plain pythonfmu slave) is served through its
+ * get/set methods alone. GIL held. */
+static int take_io(Instance *S) {
+    if (!py.HasAttrString(S->slave, "_robocosim_io")) return 1;
+    PyObject *io = py.GetAttrString(S->slave, "_robocosim_io");
+    FastIO f = {0};
+    int ok = io && py.TupleSize(io) == 9;
+    /* (in0, n_in, in address, out0, n_out, out address, feedthrough, fresh address, keep) */
+    static const ssize_t at[5] = {0, 1, 3, 4, 6};
+    long v[5] = {0};
+    for (int i = 0; ok && i < 5; ++i) ok = (v[i] = io_field(io, at[i])) >= 0;
+    if (ok) {
+        f.in0 = (unsigned)v[0]; f.n_in = (unsigned)v[1];
+        f.out0 = (unsigned)v[2]; f.n_out = (unsigned)v[3]; f.feedthrough = v[4] != 0;
+        f.in = py.LongAsVoidPtr(py.TupleGetItem(io, 2));
+        f.out = py.LongAsVoidPtr(py.TupleGetItem(io, 5));
+        f.fresh = py.LongAsVoidPtr(py.TupleGetItem(io, 7));
+        ok = !py.ErrOccurred() && f.in && f.out && f.fresh;
+    }
+    if (ok) {
+        f.keep = py.TupleGetItem(io, 8);
+        py.IncRef(f.keep);
+        f.fill = py.GetAttrString(S->slave, "_fill_outputs");
+        ok = f.fill != NULL;
+    }
+    if (ok) {
+        f.on = 1;
+        S->io = f;
+    } else {
+        xdecref(f.keep);
+        if (py.ErrOccurred()) fail_python(S);
+        else core_fail(S, "the slave's _robocosim_io is malformed");
+    }
+    xdecref(io);
+    return ok;
 }
 
 /* (Re)create the slave from the factory; 0 (logged) if that failed. GIL held. */
@@ -225,6 +291,7 @@ static int make_slave(Instance *S) {
         drop_slave(S);
         return 0;
     }
+    if (!take_io(S)) { drop_slave(S); return 0; }
     S->terminated = 0;
     drain_log(S);
     return 1;
@@ -508,9 +575,65 @@ done:
     return status;
 }
 
+/* Whether every reference is one of the slave's real inputs (or, with outputs, its real
+ * outputs); *reads_outputs tells whether an output is among them. */
+static int io_covers(const FastIO *io, const unsigned int vr[], size_t n, int outputs,
+                     int *reads_outputs) {
+    if (!io->on) return 0;
+    int any = 0;
+    for (size_t i = 0; i < n; ++i) {
+        unsigned v = vr[i];
+        if (v - io->in0 < io->n_in) continue;
+        if (!(outputs && v - io->out0 < io->n_out)) return 0;
+        any = 1;
+    }
+    *reads_outputs = any;
+    return 1;
+}
+
+/* The outputs values (a tuple of n_out numbers the slave computed) into the IO array, marked
+ * fresh; 0 (exception pending) if values is no such tuple. GIL held. */
+static int take_outputs(Instance *S, PyObject *values) {
+    FastIO *io = &S->io;
+    if (py.TupleSize(values) != (ssize_t)io->n_out) {
+        if (!py.ErrOccurred()) core_fail(S, "the slave returned outputs of another length");
+        return 0;
+    }
+    for (unsigned i = 0; i < io->n_out; ++i) {
+        double v = py.FloatAsDouble(py.TupleGetItem(values, i));
+        if (v == -1.0 && py.ErrOccurred()) return 0;
+        io->out[i] = v;
+    }
+    *io->fresh = 1;
+    return 1;
+}
+
+/* Reals read from the IO arrays: the outputs computed first if stale (one call into Python). */
+static CoreStatus fast_get(Instance *S, const unsigned int vr[], size_t n, double out[],
+                           int reads_outputs) {
+    const FastIO *io = &S->io;
+    if (reads_outputs && !*io->fresh) {
+        int g = py.GILEnsure();
+        PyObject *r = py.CallObjArgs(io->fill, NULL);   /* it stores them itself */
+        CoreStatus status = r ? CORE_OK : fail_python(S);
+        xdecref(r);
+        drain_log(S);
+        py.GILRelease(g);
+        if (status != CORE_OK) return status;
+    }
+    for (size_t i = 0; i < n; ++i) {
+        unsigned v = vr[i];
+        out[i] = v - io->in0 < io->n_in ? io->in[v - io->in0] : io->out[v - io->out0];
+    }
+    return CORE_OK;
+}
+
 CoreStatus core_get(Instance *S, ValueType type, const unsigned int vr[], size_t n, void *out) {
     if (n == 0) return CORE_OK;
     if (!vr || !out) return core_fail(S, "the value reference or value array is NULL");
+    int reads_outputs;
+    if (type == V_FLOAT64 && io_covers(&S->io, vr, n, 1, &reads_outputs))
+        return fast_get(S, vr, n, out, reads_outputs);
     int g = py.GILEnsure();
     CoreStatus status = get_locked(S, type, vr, n, out);
     drain_log(S);
@@ -541,6 +664,13 @@ CoreStatus core_set(Instance *S, ValueType type, const unsigned int vr[], size_t
                     const void *in) {
     if (n == 0) return CORE_OK;
     if (!vr || !in) return core_fail(S, "the value reference or value array is NULL");
+    int reads_outputs;
+    if (type == V_FLOAT64 && io_covers(&S->io, vr, n, 0, &reads_outputs)) {
+        const double *x = in;   /* real inputs into the slave's array, as its setters store them */
+        for (size_t i = 0; i < n; ++i) S->io.in[vr[i] - S->io.in0] = x[i];
+        if (S->io.feedthrough) *S->io.fresh = 0;
+        return CORE_OK;
+    }
     int g = py.GILEnsure();
     CoreStatus status = set_locked(S, type, vr, n, in);
     drain_log(S);
@@ -571,7 +701,11 @@ CoreStatus core_do_step(Instance *S, double t, double h) {
     CoreStatus status = CORE_ERROR;
     PyObject *pt = py.FloatFromDouble(t), *ph = py.FloatFromDouble(h);
     PyObject *r = (pt && ph) ? py.CallObjArgs(S->do_step, pt, ph, NULL) : NULL;
-    int ok = r ? py.IsTrue(r) : -1;
+    int ok;   /* 1: stepped, 0: refused (Discard), -1: failed */
+    if (!r) ok = -1;
+    else if (S->io.on && r != py.True && r != py.False)
+        ok = take_outputs(S, r) ? 1 : -1;   /* a slave with IO arrays returns its new outputs */
+    else ok = py.IsTrue(r);
     if (ok > 0) {
         S->time = t + h;
         status = CORE_OK;
@@ -579,7 +713,7 @@ CoreStatus core_do_step(Instance *S, double t, double h) {
         S->terminated = 1;
         status = CORE_DISCARD;
     } else {
-        fail_python(S);
+        if (py.ErrOccurred()) fail_python(S);   /* (malformed outputs are logged as such) */
         broken(S, ST_ERROR, CORE_ERROR);
     }
     xdecref(r); xdecref(pt); xdecref(ph);

@@ -39,6 +39,10 @@ static struct {
     ssize_t (*ListSize)(PyObject *);
     int (*ListSetSlice)(PyObject *, ssize_t, ssize_t, PyObject *);
     PyObject *(*SequenceList)(PyObject *);
+    PyObject *(*TupleGetItem)(PyObject *, ssize_t);
+    ssize_t (*TupleSize)(PyObject *);
+    void *(*LongAsVoidPtr)(PyObject *);
+    int (*HasAttrString)(PyObject *, const char *);
     PyObject *(*UnicodeFromString)(const char *);
     PyObject *(*DecodeFSDefault)(const char *);
     const char *(*UnicodeAsUTF8)(PyObject *);
@@ -50,7 +54,7 @@ static struct {
     void (*ErrClear)(void);
     void (*IncRef)(PyObject *);
     void (*DecRef)(PyObject *);
-    PyObject *None;
+    PyObject *None, *True, *False;
 } py;
 
 #define Py_file_input 257
@@ -82,6 +86,8 @@ static int resolve(void *lib, char *err, size_t n) {
     SYM(ListNew, "PyList_New") SYM(ListSetItem, "PyList_SetItem")
     SYM(ListGetItem, "PyList_GetItem") SYM(ListSize, "PyList_Size")
     SYM(ListSetSlice, "PyList_SetSlice") SYM(SequenceList, "PySequence_List")
+    SYM(TupleGetItem, "PyTuple_GetItem") SYM(TupleSize, "PyTuple_Size")
+    SYM(LongAsVoidPtr, "PyLong_AsVoidPtr") SYM(HasAttrString, "PyObject_HasAttrString")
     SYM(UnicodeFromString, "PyUnicode_FromString") SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8")
     SYM(DecodeFSDefault, "PyUnicode_DecodeFSDefault")
     SYM(BytesFromStringAndSize, "PyBytes_FromStringAndSize")
@@ -89,6 +95,7 @@ static int resolve(void *lib, char *err, size_t n) {
     SYM(ErrOccurred, "PyErr_Occurred") SYM(ErrFetch, "PyErr_Fetch")
     SYM(ErrNormalize, "PyErr_NormalizeException") SYM(ErrClear, "PyErr_Clear")
     SYM(IncRef, "Py_IncRef") SYM(DecRef, "Py_DecRef") SYM(None, "_Py_NoneStruct")
+    SYM(True, "_Py_TrueStruct") SYM(False, "_Py_FalseStruct")
 #undef SYM
     return 1;
 }

@@ -28,7 +28,9 @@ failure inside the model during a step                 fmi2DoStep: Discard, trac
 from __future__ import annotations
 
 import math
+import struct
 import traceback
+from array import array
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
@@ -40,23 +42,33 @@ __all__ = ["ModelSlave"]
 
 class ModelSlave(Fmi2Slave):
     """Base of the adapters. Subclasses set ``PARAMETERS`` (a ParameterSet class), ``INPUTS`` and
-    ``OUTPUTS`` (tuples of ``Port``) and implement
-    ``_build(params)`` (model at ``self._start_time``), ``_step(t, h)``, ``_output_values()``, ``_model_state()`` and
-    ``_restore_model_state(state)``."""
+    ``OUTPUTS`` (tuples of ``Port``), ``FEEDTHROUGH`` (whether the outputs depend directly on the
+    inputs) and implement ``_build(params)`` (model at ``self._start_time``), ``_step(t, h)``
+    (returns the new outputs, or None to have them computed by ``_output_values()``),
+    ``_output_values()``, ``_model_state()`` and ``_restore_model_state(state)``.
+
+    The real inputs and outputs live in two arrays of doubles that the FMU's binary reads and
+    writes itself (``_robocosim_io``): a host's get or set of only inputs and outputs does not
+    enter Python. ``self._fresh[0]`` says whether ``self._outputs`` holds the outputs of the
+    current state and inputs; whatever changes them clears it, and the binary calls
+    :meth:`_fill_outputs` before it reads stale outputs. The arrays are never replaced or resized
+    (the binary holds their addresses): they are written in place."""
 
     PARAMETERS: type[ParameterSet]
     INPUTS: tuple = ()
     OUTPUTS: tuple = ()
+    FEEDTHROUGH = False
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self._rejected: list[str] = []  # logged refusals that block stepping
         self._values = self.PARAMETERS().as_dict()
-        self._inputs = [0.0] * len(self.INPUTS)
+        self._inputs = array("d", [0.0] * len(self.INPUTS))
+        self._outputs = array("d", [math.nan] * len(self.OUTPUTS))
+        self._fresh = array("i", [0])
         self._initialized = False
         self._start_time = 0.0
         self._params: ParameterSet | None = None
-        self._outputs_cache = None
         self._model_error: str | None = None
         for spec in self.PARAMETERS.SPECS:
             cls = Integer if spec.kind is int else Real
@@ -93,7 +105,26 @@ class ModelSlave(Fmi2Slave):
                 )
             )
         self._nan_outputs = (math.nan,) * len(self.OUTPUTS)
-        self._get_plan = self._set_plan = (None, None)  # (value references, plan), see _plan
+        # writes a sequence of floats into the outputs in place (the fastest way from a tuple)
+        self._store_outputs = struct.Struct(f"={len(self.OUTPUTS)}d").pack_into
+        self._robocosim_io = self._io_arrays()
+
+    def _io_arrays(self) -> tuple:
+        """For the binary: (first input reference, inputs, their address, first output
+        reference, outputs, their address, feedthrough, address of the fresh flag, views that
+        keep the arrays alive and unresizable)."""
+        views = (memoryview(self._inputs), memoryview(self._outputs), memoryview(self._fresh))
+        return (
+            self._in0,
+            len(self.INPUTS),
+            self._inputs.buffer_info()[0],
+            self._out0,
+            len(self.OUTPUTS),
+            self._outputs.buffer_info()[0],
+            int(self.FEEDTHROUGH),
+            self._fresh.buffer_info()[0],
+            views,
+        )
 
     # ------------------------------------------------------------------ checks and logging
     def _reject(self, message: str) -> None:
@@ -119,13 +150,12 @@ class ModelSlave(Fmi2Slave):
         if value != self._values[name]:
             self._values[name] = value
             self._params = None
+            self._fresh[0] = 0
 
     def _set_input(self, i: int, value: float) -> None:
-        self._inputs[i] = float(value)  # a NumPy scalar would slow every model operation down
-        self._inputs_changed()
-
-    def _inputs_changed(self) -> None:
-        """Hook: inputs were set (outputs with direct feedthrough become stale)."""
+        self._inputs[i] = value
+        if self.FEEDTHROUGH:
+            self._fresh[0] = 0
 
     def _ensure_model(self) -> bool:
         """Build the model from the parameters if needed; False if they are inconsistent."""
@@ -140,99 +170,71 @@ class ModelSlave(Fmi2Slave):
             self._model_error = None
             self._build(params)
             self._params = params
-            self._outputs_cache = None
+            self._fresh[0] = 0
         return True
 
-    def _all_outputs(self):
-        if not self._ensure_model():
+    def _current_outputs(self, values=None):
+        """The outputs (``values`` if the step gave them, else computed), NaN with the reason
+        logged if the parameters are inconsistent or the evaluation fails."""
+        if self._params is None and not self._ensure_model():
             return self._nan_outputs
-        if self._outputs_cache is None:
-            try:
-                self._outputs_cache = self._output_values()
-            except Exception:  # noqa: BLE001 - never raise into pythonfmu
-                self.log(f"output evaluation failed:\n{traceback.format_exc()}", Fmi2Status.error)
-                return self._nan_outputs
-        return self._outputs_cache
+        try:
+            values = self._output_values() if values is None else values
+            return values if isinstance(values, tuple) else tuple(values)
+        except Exception:  # noqa: BLE001 - never raise into pythonfmu
+            self.log(f"output evaluation failed:\n{traceback.format_exc()}", Fmi2Status.error)
+            return self._nan_outputs
+
+    def _fill_outputs(self) -> None:
+        """Compute the outputs into ``self._outputs`` and mark them fresh."""
+        self._store_outputs(self._outputs, 0, *self._current_outputs())  # in place: see above
+        self._fresh[0] = 1
 
     def _output(self, i: int) -> float:
-        return self._all_outputs()[i]
-
-    # fast paths for the calls of every communication step: outputs read together, inputs set
-    # together (pythonfmu's generic versions call one Python getter/setter per variable). A master
-    # repeats the same value-reference list every step, so the plan for the last list is kept:
-    # a slice when the references are consecutive, else one index per reference, else generic.
-    def _plan(self, vrs, lo: int, hi: int):
-        vrs = list(vrs)
-        if not vrs or min(vrs) < lo or max(vrs) >= hi:
-            return vrs, None
-        a = vrs[0] - lo
-        if vrs == list(range(vrs[0], vrs[0] + len(vrs))):
-            return vrs, (a, a + len(vrs))
-        return vrs, [vr - lo for vr in vrs]
-
-    def get_real(self, vrs):
-        if vrs != self._get_plan[0]:
-            self._get_plan = self._plan(vrs, self._out0, self._out0 + len(self.OUTPUTS))
-        plan = self._get_plan[1]
-        if plan is None:
-            return super().get_real(vrs)
-        values = self._all_outputs()
-        if type(plan) is tuple:
-            return list(values[plan[0] : plan[1]])
-        return [values[i] for i in plan]
-
-    def set_real(self, vrs, values):
-        if vrs != self._set_plan[0]:
-            self._set_plan = self._plan(vrs, self._in0, self._out0)
-        plan = self._set_plan[1]
-        if plan is None:
-            return super().set_real(vrs, values)
-        inputs = self._inputs
-        if type(plan) is tuple:
-            if len(values) != plan[1] - plan[0]:
-                return super().set_real(vrs, values)
-            # floats: a NumPy scalar would slow every model operation down
-            inputs[plan[0] : plan[1]] = map(float, values)
-        else:
-            for i, v in zip(plan, values):
-                inputs[i] = float(v)
-        self._inputs_changed()
+        if not self._fresh[0]:
+            self._fill_outputs()
+        return self._outputs[i]
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
         self._start_time = float(start_time)
         self._params = None  # (re)build the model at the start time
+        self._fresh[0] = 0
 
     def exit_initialization_mode(self) -> None:
         self._ensure_model()  # logs inconsistent parameters; do_step then refuses
         self._initialized = True
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
+    def do_step(self, current_time: float, step_size: float):
+        """False if the step was refused or failed (logged), else the new outputs: the binary
+        stores them in the IO arrays (a host reads them next; no second call into Python)."""
         if self._rejected:
             return self._discard(f"refusing to step at t = {current_time!r} s: {self._rejected[0]}")
-        if not self._ensure_model():
+        if self._params is None and not self._ensure_model():
             return self._discard(f"refusing to step at t = {current_time!r} s: {self._model_error}")
-        if not (math.isfinite(step_size) and step_size > 0.0):
+        # x - x is 0.0 exactly for finite x, NaN for NaN and infinities: no function call
+        if not (step_size > 0.0 and step_size - step_size == 0.0):
             return self._discard(
                 f"communicationStepSize = {step_size!r} at "
                 f"currentCommunicationPoint = {current_time!r} s must be finite "
                 f"and > 0"
             )
-        if not math.isfinite(sum(self._inputs)):  # one check; the loop only to name the input
+        total = sum(self._inputs)  # one check; the loop only to name the input
+        if total - total != 0.0:
             for port, v in zip(self.INPUTS, self._inputs):
                 if not math.isfinite(v):
                     return self._discard(
                         f"input '{port.name}' = {v!r} at t = {current_time!r} s is not finite"
                     )
+        self._fresh[0] = 0
         try:
-            self._step(current_time, step_size)
+            values = self._step(current_time, step_size)
         except Exception:  # noqa: BLE001 - every failure becomes a logged fmi2Discard
             return self._discard(
                 f"step from t = {current_time!r} s by {step_size!r} s failed:\n"
                 f"{traceback.format_exc()}"
             )
-        self._outputs_cache = None
-        return True
+        return self._current_outputs(values)
 
     # ------------------------------------------------------------------ state
     def _get_fmu_state(self) -> dict:
@@ -255,16 +257,16 @@ class ModelSlave(Fmi2Slave):
         self._start_time = float(state["start_time"])
         self._params = None
         self._ensure_model()  # the saved parameters were consistent
-        self._inputs = [float(v) for v in state["inputs"]]
+        self._inputs[:] = array("d", state["inputs"])  # in place, as every write of them
         self._initialized = bool(state["initialized"])
         self._restore_model_state(state["model"])
-        self._outputs_cache = None
+        self._fresh[0] = 0
 
     # ------------------------------------------------------------------ to implement
     def _build(self, params: ParameterSet) -> None:
         raise NotImplementedError
 
-    def _step(self, t: float, h: float) -> None:
+    def _step(self, t: float, h: float) -> tuple | None:
         raise NotImplementedError
 
     def _output_values(self):

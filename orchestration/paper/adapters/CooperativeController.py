@@ -21,6 +21,7 @@ class CooperativeController(ModelSlave):
     PARAMETERS = ControllerParameters
     INPUTS = INPUT_PORTS
     OUTPUTS = OUTPUT_PORTS
+    FEEDTHROUGH = True  # every output depends on every measurement
     description = (
         "Cooperative neural position/force controller: filtered errors, RVFL networks "
         "with online adaptation, robust term, interaction-force compensation"
@@ -30,12 +31,11 @@ class CooperativeController(ModelSlave):
     def _build(self, params):
         self.sampled = SampledController(ControlLaw(params), self._inputs, self._start_time)
 
-    def _inputs_changed(self):
-        self._outputs_cache = None
-
     def _step(self, t, h):
-        self.sampled.set_measurements(self._inputs)
-        self.sampled.step(t, h)
+        sampled = self.sampled
+        sampled.set_measurements(self._inputs)
+        sampled.step(t, h)
+        return sampled.outputs()  # computed by the step
 
     def _output_values(self):
         self.sampled.set_measurements(self._inputs)

@@ -32,7 +32,7 @@ class RobotPlant(ModelSlave):
         self.x = self.model.initial_state()
 
     def _step(self, t, h):
-        ins = self._inputs  # u1..u3, then their rates and second derivatives (input extrapolation)
+        ins = tuple(self._inputs)  # u1..u3, their rates, their second derivatives (extrapolation)
         self.x = self.integrator.advance(self.x, t, t + h, ins[0:3], ins[3:6], ins[6:9])
         self.time = t + h
 
