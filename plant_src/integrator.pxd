@@ -5,8 +5,8 @@ import cython
 from plant_src.model cimport RobotPlant
 
 
-@cython.locals(hs2=cython.double, s=cython.double)
-cpdef tuple _input_at(u, du, ddu, double s)
+@cython.locals(hs2=cython.double)
+cpdef (double, double, double) _input_at(u, du, ddu, double s)
 
 
 @cython.locals(gh2=cython.double, hk1=cython.double, hk2=cython.double, hk3=cython.double)
@@ -16,8 +16,26 @@ cpdef (double, double, double, double, double, double, double, double, double) _
     double g3, double gh)
 
 
+# the four-stage tableau, flat (RosenbrockIntegrator._tableau4)
+ctypedef (
+    double, double, double, double, double, double, double, double, double, double, double,
+    double, double, double, double, double, double, double, double, double
+) tableau4
+
+
 cdef class RosenbrockIntegrator:
     cdef dict __dict__
+    cdef public object plant, method, _step, _err_weights
+    cdef public double max_step, tolerance, h_next
+    cdef public long steps_taken, steps_rejected
+    cdef public tableau4 _tableau4
+
+    @cython.locals(
+        interval=cython.double, n=cython.long, h=cython.double, i=cython.long, t=cython.double,
+        h_prop=cython.double, remaining=cython.double, last=cython.bint, tn=cython.double,
+        err=cython.double, fac=cython.double,
+    )
+    cpdef tuple advance(self, x, double t0, double t1, u, du=*, ddu=*)
 
     @cython.locals(
         plant=RobotPlant, t=cython.double, tn=cython.double, tau=cython.double,
@@ -46,6 +64,9 @@ cdef class RosenbrockIntegrator:
         F3=cython.double, I1=cython.double, I2=cython.double, I3=cython.double, H1=cython.double,
         H2=cython.double, H3=cython.double, e1=cython.double, e2=cython.double, e3=cython.double,
         e4=cython.double, d11=cython.double, d12=cython.double, d13=cython.double,
-        d22=cython.double, d23=cython.double, d33=cython.double
+        d22=cython.double, d23=cython.double, d33=cython.double, ua1=cython.double,
+        ua2=cython.double, ua3=cython.double, ub1=cython.double, ub2=cython.double,
+        ub3=cython.double, uc1=cython.double, uc2=cython.double, uc3=cython.double,
+        ud1=cython.double, ud2=cython.double, ud3=cython.double, _=cython.double,
     )
     cpdef tuple _step4(self, y, double t, double tn, u, du, ddu, double tau)

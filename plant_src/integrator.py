@@ -416,16 +416,19 @@ class RosenbrockIntegrator:
         gh = gamma * h
         ih = 1.0 / h
         c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih, c43 * ih)
-        if du[0] or du[1] or du[2] or ddu[0] or ddu[1] or ddu[2]:
-            ua, ub, uc, ud = [
-                _input_at(u, du, ddu, s) for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)
-            ]
+        if du[0] or du[1] or du[2] or ddu[0] or ddu[1] or ddu[2]:  # the inputs at the stage times
+            ua1, ua2, ua3 = _input_at(u, du, ddu, tau)
+            ub1, ub2, ub3 = _input_at(u, du, ddu, tau + ct2 * h)
+            uc1, uc2, uc3 = _input_at(u, du, ddu, tau + ct3 * h)
+            ud1, ud2, ud3 = _input_at(u, du, ddu, tau + ct4 * h)
         else:
-            ua = ub = uc = ud = u
+            ua1 = ub1 = uc1 = ud1 = u[0]
+            ua2 = ub2 = uc2 = ud2 = u[1]
+            ua3 = ub3 = uc3 = ud3 = u[2]
         q1, q2, q3, v1, v2, v3 = y
         # the plant's flat evaluation (no tuples built on the hot path)
         (m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3) = (
-            plant._evaluate(t, q1, q2, q3, v1, v2, v3, ua[0], ua[1], ua[2], True)
+            plant._evaluate(t, q1, q2, q3, v1, v2, v3, ua1, ua2, ua3, True)
         )
         w11, w12, w13, w21, w22, w23, w31, w32, w33 = _iteration_matrix(
             m11, m22, m23, m33, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3, gh
@@ -460,7 +463,7 @@ class RosenbrockIntegrator:
         # slower to read than locals); (rq, rv) add the sum_j ct_ij/h U_j terms to f(Y_i)
         # stage 2
         Yv1, Yv2, Yv3 = v1 + a21 * B1, v2 + a21 * B2, v3 + a21 * B3
-        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
+        n11, n22, n23, n33, r1, r2, r3, _, _, _, _, _, _, _, _, _, _, _, _ = plant._evaluate(
             t + ct2 * h,
             q1 + a21 * A1,
             q2 + a21 * A2,
@@ -468,9 +471,9 @@ class RosenbrockIntegrator:
             Yv1,
             Yv2,
             Yv3,
-            ub[0],
-            ub[1],
-            ub[2],
+            ub1,
+            ub2,
+            ub3,
             False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
@@ -490,7 +493,7 @@ class RosenbrockIntegrator:
         C1, C2, C3 = gh * (rq1 + E1), gh * (rq2 + E2), gh * (rq3 + E3)
         # stage 3
         Yv1, Yv2, Yv3 = v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3
-        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
+        n11, n22, n23, n33, r1, r2, r3, _, _, _, _, _, _, _, _, _, _, _, _ = plant._evaluate(
             t + ct3 * h,
             q1 + a31 * A1 + a32 * C1,
             q2 + a31 * A2 + a32 * C2,
@@ -498,9 +501,9 @@ class RosenbrockIntegrator:
             Yv1,
             Yv2,
             Yv3,
-            uc[0],
-            uc[1],
-            uc[2],
+            uc1,
+            uc2,
+            uc3,
             False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
@@ -522,7 +525,7 @@ class RosenbrockIntegrator:
         Yv1 = v1 + a41 * B1 + a42 * E1 + a43 * G1
         Yv2 = v2 + a41 * B2 + a42 * E2 + a43 * G2
         Yv3 = v3 + a41 * B3 + a42 * E3 + a43 * G3
-        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
+        n11, n22, n23, n33, r1, r2, r3, _, _, _, _, _, _, _, _, _, _, _, _ = plant._evaluate(
             t + ct4 * h,
             q1 + a41 * A1 + a42 * C1 + a43 * F1,
             q2 + a41 * A2 + a42 * C2 + a43 * F2,
@@ -530,9 +533,9 @@ class RosenbrockIntegrator:
             Yv1,
             Yv2,
             Yv3,
-            ud[0],
-            ud[1],
-            ud[2],
+            ud1,
+            ud2,
+            ud3,
             False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)

@@ -5,11 +5,29 @@ import cython
 from plant_src cimport _cmath as math
 
 
+# flat C tuples (the values of RobotPlant._k, _ko, _ks; what _evaluate returns)
+ctypedef (
+    double, double, double, double, double, double, double, double, double, double, double,
+    double, double, double, double, double, double, double, double, double, double, double,
+    double, double, bint
+) constants
+ctypedef (double, double, double, double, double, double, double, double, double) output_constants
+ctypedef (double, double, double, double, double, bint) surface_constants
+ctypedef (
+    double, double, double, double, double, double, double, double, double, double, double,
+    double, double, double, double, double, double, double, double
+) evaluation
+
+
 cdef class RobotPlant:
     cdef dict __dict__
     cdef public object params, geometry
     cdef public double _L3
-    cdef public tuple a, _k
+    cdef public tuple a
+    # the constants of the hot paths as C values (see __init__)
+    cdef public constants _k
+    cdef public output_constants _ko
+    cdef public surface_constants _ks
 
     @cython.locals(
         a1=cython.double, a2=cython.double, a3=cython.double, a4=cython.double,
@@ -43,8 +61,9 @@ cdef class RobotPlant:
         hK1=cython.double, hK2=cython.double, hK3=cython.double, gK1=cython.double,
         gK2=cython.double, gK3=cython.double,
     )
-    cpdef tuple _evaluate(self, double t, double q1, double q2, double q3, double w1, double w2,
-                          double w3, double u1, double u2, double u3, bint jacobians)
+    cdef evaluation _evaluate(
+        self, double t, double q1, double q2, double q3, double w1, double w2, double w3,
+        double u1, double u2, double u3, bint jacobians)
 
     @cython.locals(
         r=tuple, m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
@@ -57,11 +76,12 @@ cdef class RobotPlant:
     @cython.locals(
         m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
         R1=cython.double, R2=cython.double, R3=cython.double, det=cython.double,
+        _=cython.double,
     )
     cpdef tuple derivative(self, double t, x, u)
 
     @cython.locals(
-        l2=cython.double, L3=cython.double,
+        l1=cython.double, l2=cython.double, L3=cython.double, d1=cython.double, _=cython.double,
         q1=cython.double, q2=cython.double, q3=cython.double,
         w1=cython.double, w2=cython.double, w3=cython.double,
         s1=cython.double, c1=cython.double, s2=cython.double, c2=cython.double,
@@ -74,6 +94,11 @@ cdef class RobotPlant:
     cpdef outputs(self, double t, x)
 
     @cython.locals(zs=cython.double, slope=cython.double, pen=cython.double,
-                   fn=cython.double, k=cython.double)
+                   fn=cython.double, k=cython.double, Ke=cython.double, mu=cython.double,
+                   eps_v=cython.double, x_flat=cython.double, z0=cython.double, _=cython.double)
     cpdef (double, double, double, double, double) _contact(
         self, double x, double z, double vx, double vy, double vz)
+
+    @cython.locals(z0=cython.double, h=cython.double, xa=cython.double, x_flat=cython.double,
+                   wd=cython.double, linear=cython.bint, arg=cython.double)
+    cpdef (double, double) _surface(self, double x)

@@ -320,8 +320,19 @@ class RobotPlant:
             (p.m2 * p.lc2 + p.m3 * p.l2) * p.g,
             p.m3 * p.lc3 * p.g,
         )
-        # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
+        a1, a2, a3, a4, a5, a6, a7, a8 = self.a
+        x_flat = p.defect_x + p.defect_edge_width  # the surface is flat (z0) from here on
+        # constants of the hot paths, each tuple unpacked at once (attribute look-ups cost in
+        # CPython; the compiled build holds them as C values)
         self._k = (
+            a1,
+            a2,
+            a3,
+            a4,
+            a5,
+            a6,
+            a7,
+            a8,
             p.l1,
             p.l2,
             L3,
@@ -336,9 +347,20 @@ class RobotPlant:
             p.Ke,
             p.mu,
             p.eps_v,
-            p.defect_x + p.defect_edge_width,
+            x_flat,
             p.z0,
             p.disturbance_amplitude != 0.0,
+        )
+        # of outputs and _contact
+        self._ko = (p.l1, p.l2, L3, p.d1, p.Ke, p.mu, p.eps_v, x_flat, p.z0)
+        # of _surface
+        self._ks = (
+            p.z0,
+            p.defect_depth,
+            p.defect_x,
+            x_flat,
+            p.defect_edge_width,
+            p.defect_edge_shape == EDGE_LINEAR,
         )
 
     # ----------------------------------------------------------------- initial state
@@ -357,18 +379,15 @@ class RobotPlant:
 
     def _surface(self, x: float) -> tuple[float, float]:
         """(z_s, dz_s/dx) at x."""
-        p = self.params
-        h = p.defect_depth
-        xa = p.defect_x
-        wd = p.defect_edge_width
+        z0, h, xa, x_flat, wd, linear = self._ks
         if x <= xa:
-            return p.z0 - h, 0.0
-        if x >= xa + wd:
-            return p.z0, 0.0
-        if p.defect_edge_shape == EDGE_LINEAR:
-            return p.z0 - h * (1.0 - (x - xa) / wd), h / wd
+            return z0 - h, 0.0
+        if x >= x_flat:
+            return z0, 0.0
+        if linear:
+            return z0 - h * (1.0 - (x - xa) / wd), h / wd
         arg = math.pi * (x - xa) / wd
-        return p.z0 - 0.5 * h * (1.0 + math.cos(arg)), 0.5 * h * math.pi / wd * math.sin(arg)
+        return z0 - 0.5 * h * (1.0 + math.cos(arg)), 0.5 * h * math.pi / wd * math.sin(arg)
 
     # ----------------------------------------------------------------- terms of Eq. (1)
     def mass_matrix(self, q: tuple[float, float, float]) -> tuple[tuple[float, ...], ...]:
@@ -428,14 +447,17 @@ class RobotPlant:
 
         ``evaluate`` inlines the same law (it also needs the friction's intermediate terms).
         """
-        p = self.params
-        zs, slope = self._surface(x)
+        _, _, _, _, Ke, mu, eps_v, x_flat, z0 = self._ko
+        if x > x_flat:  # the flat part of the surface inline: the common case
+            zs, slope = z0, 0.0
+        else:
+            zs, slope = self._surface(x)
         pen = zs - z
         if pen <= 0.0:
             return (0.0, 0.0, 0.0, 0.0, zs)
-        fn = p.Ke * pen
-        k = -p.mu * fn / math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
-        return (k * vx, k * vy, fn, p.Ke * (slope * vx - vz), zs)
+        fn = Ke * pen
+        k = -mu * fn / math.sqrt(vx * vx + vy * vy + eps_v * eps_v)
+        return (k * vx, k * vy, fn, Ke * (slope * vx - vz), zs)
 
     def energy(self, x) -> float:
         """Kinetic plus gravitational potential energy, J (zero potential at q2 = q3 = 0, pi/2 ...)."""
@@ -465,12 +487,35 @@ class RobotPlant:
         return (m11, m22, m23, m33), (R1, R2, R3), D, r[13:16], r[16:19]
 
     def _evaluate(self, t, q1, q2, q3, w1, w2, w3, u1, u2, u3, jacobians):
-        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3) and, with
-        ``jacobians``, then (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3)."""
-        a1, a2, a3, a4, a5, a6, a7, a8 = self.a
-        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0, disturbed = (
-            self._k
-        )
+        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3), then (d11, d12, d13,
+        d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3) with ``jacobians``, else 12 zeros."""
+        (
+            a1,
+            a2,
+            a3,
+            a4,
+            a5,
+            a6,
+            a7,
+            a8,
+            l1,
+            l2,
+            L3,
+            d1,
+            b1,
+            b2,
+            b3,
+            fc1,
+            fc2,
+            fc3,
+            eq,
+            Ke,
+            mu,
+            eps_v,
+            x_flat,
+            z0,
+            disturbed,
+        ) = self._k
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         s3, c3 = math.sin(q3), math.cos(q3)
@@ -526,8 +571,28 @@ class RobotPlant:
             R1 += jx1 * fx + jy1 * fy
             R2 += jx2 * fx + jy2 * fy + Cz * fn
             R3 += jx3 * fx + jy3 * fy + Dz * fn
-        if not jacobians:
-            return m11, m22, m23, a3, R1, R2, R3
+        if not jacobians:  # the same 19 values (one C type compiled), the Jacobians zero
+            return (
+                m11,
+                m22,
+                m23,
+                a3,
+                R1,
+                R2,
+                R3,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
         # damping D = -dR/dq': joint friction (diagonal) + surface friction mu Fn Jt^T P Jt
         d11 = b1 + fc1 / eq * (1.0 - th1 * th1)
         d22 = b2 + fc2 / eq * (1.0 - th2 * th2)
@@ -582,7 +647,7 @@ class RobotPlant:
 
     def derivative(self, t: float, x, u) -> tuple[float, ...]:
         """State derivative x' = (q', q'') for input moments ``u`` (N m) at time ``t`` (s)."""
-        m11, m22, m23, m33, R1, R2, R3 = self._evaluate(
+        m11, m22, m23, m33, R1, R2, R3, _, _, _, _, _, _, _, _, _, _, _, _ = self._evaluate(
             t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], False
         )
         det = m22 * m33 - m23 * m23
@@ -597,18 +662,17 @@ class RobotPlant:
 
     def outputs(self, t: float, x) -> PlantOutputs:
         """Sensor outputs at state ``x``; they do not depend on the input (no direct feedthrough)."""
-        p = self.params
         q1, q2, q3, w1, w2, w3 = x
-        l2, L3 = p.l2, self._L3
+        l1, l2, L3, d1, _, _, _, _, _ = self._ko
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         q23 = q2 + q3
         s23, c23 = math.sin(q23), math.cos(q23)
-        r = p.l1 + l2 * c2 + L3 * c23
+        r = l1 + l2 * c2 + L3 * c23
         A = l2 * s2 + L3 * s23
         B = L3 * s23
         # p_D and v_D = J q' (docs/model.md 1.3-1.4)
-        xD, yD, zD = r * c1, r * s1, p.d1 + A
+        xD, yD, zD = r * c1, r * s1, d1 + A
         rd = -A * w2 - B * w3
         vx = -r * s1 * w1 + rd * c1
         vy = r * c1 * w1 + rd * s1
