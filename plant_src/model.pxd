@@ -3,6 +3,7 @@
 import cython
 
 from plant_src cimport _cmath as math
+from plant_src cimport _ctuples as _tuples
 
 
 # flat C tuples (the values of RobotPlant._k, _ko, _ks; what _evaluate returns)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from plant_src import _tuples
 from plant_src.kinematics import Geometry, inverse
 from plant_src.parameters import Parameter, ParameterError, ParameterSet, Port
 
@@ -285,8 +286,6 @@ OUTPUT_PORTS = (
     Port("z_s", "m", "true surface height under D"),
     Port("penetration", "m", "z_s - z_D: surface deformation while in contact (negative: gap)"),
 )
-
-_new_outputs = tuple.__new__  # builds a PlantOutputs from a tuple without argument parsing
 
 #: Plant outputs (what sensors measure), SI units: one field per port of OUTPUT_PORTS, in order
 PlantOutputs = NamedTuple(  # type: ignore[misc]  # mypy cannot follow fields from OUTPUT_PORTS
@@ -678,7 +677,27 @@ class RobotPlant:
         vy = r * c1 * w1 + rd * s1
         vz = (l2 * c2 + L3 * c23) * w2 + L3 * c23 * w3
         fx, fy, fn, dfn, zs = self._contact(xD, zD, vx, vy, vz)
-        return _new_outputs(
+        # the state's own objects, as in plain Python (compiled, q1..w3 are C doubles)
+        return _tuples.new(
             PlantOutputs,
-            (xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs, zs - zD),
+            (
+                xD,
+                yD,
+                zD,
+                vx,
+                vy,
+                vz,
+                fx,
+                fy,
+                fn,
+                dfn,
+                x[0],
+                x[1],
+                x[2],
+                x[3],
+                x[4],
+                x[5],
+                zs,
+                zs - zD,
+            ),
         )
