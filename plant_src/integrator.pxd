@@ -67,6 +67,6 @@ cdef class RosenbrockIntegrator:
         d22=cython.double, d23=cython.double, d33=cython.double, ua1=cython.double,
         ua2=cython.double, ua3=cython.double, ub1=cython.double, ub2=cython.double,
         ub3=cython.double, uc1=cython.double, uc2=cython.double, uc3=cython.double,
-        ud1=cython.double, ud2=cython.double, ud3=cython.double, _=cython.double,
+        ud1=cython.double, ud2=cython.double, ud3=cython.double,
     )
     cpdef tuple _step4(self, y, double t, double tn, u, du, ddu, double tau)

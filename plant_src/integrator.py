@@ -427,9 +427,10 @@ class RosenbrockIntegrator:
             ua3 = ub3 = uc3 = ud3 = u[2]
         q1, q2, q3, v1, v2, v3 = y
         # the plant's flat evaluation (no tuples built on the hot path)
-        (m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3) = (
-            plant._evaluate(t, q1, q2, q3, v1, v2, v3, ua1, ua2, ua3, True)
+        m11, m22, m23, m33, R1, R2, R3 = plant._evaluate(
+            t, q1, q2, q3, v1, v2, v3, ua1, ua2, ua3, True
         )
+        d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3 = plant._jac
         w11, w12, w13, w21, w22, w23, w31, w32, w33 = _iteration_matrix(
             m11, m22, m23, m33, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3, gh
         )
@@ -463,7 +464,7 @@ class RosenbrockIntegrator:
         # slower to read than locals); (rq, rv) add the sum_j ct_ij/h U_j terms to f(Y_i)
         # stage 2
         Yv1, Yv2, Yv3 = v1 + a21 * B1, v2 + a21 * B2, v3 + a21 * B3
-        n11, n22, n23, n33, r1, r2, r3, _, _, _, _, _, _, _, _, _, _, _, _ = plant._evaluate(
+        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
             t + ct2 * h,
             q1 + a21 * A1,
             q2 + a21 * A2,
@@ -493,7 +494,7 @@ class RosenbrockIntegrator:
         C1, C2, C3 = gh * (rq1 + E1), gh * (rq2 + E2), gh * (rq3 + E3)
         # stage 3
         Yv1, Yv2, Yv3 = v1 + a31 * B1 + a32 * E1, v2 + a31 * B2 + a32 * E2, v3 + a31 * B3 + a32 * E3
-        n11, n22, n23, n33, r1, r2, r3, _, _, _, _, _, _, _, _, _, _, _, _ = plant._evaluate(
+        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
             t + ct3 * h,
             q1 + a31 * A1 + a32 * C1,
             q2 + a31 * A2 + a32 * C2,
@@ -525,7 +526,7 @@ class RosenbrockIntegrator:
         Yv1 = v1 + a41 * B1 + a42 * E1 + a43 * G1
         Yv2 = v2 + a41 * B2 + a42 * E2 + a43 * G2
         Yv3 = v3 + a41 * B3 + a42 * E3 + a43 * G3
-        n11, n22, n23, n33, r1, r2, r3, _, _, _, _, _, _, _, _, _, _, _, _ = plant._evaluate(
+        n11, n22, n23, n33, r1, r2, r3 = plant._evaluate(
             t + ct4 * h,
             q1 + a41 * A1 + a42 * C1 + a43 * F1,
             q2 + a41 * A2 + a42 * C2 + a43 * F2,

@@ -6,18 +6,19 @@ from plant_src cimport _cmath as math
 from plant_src cimport _ctuples as _tuples
 
 
-# flat C tuples (the values of RobotPlant._k, _ko, _ks; what _evaluate returns)
+# flat C tuples (the values of RobotPlant._k, _kg, _kc, _ks; what _evaluate returns and _jac)
 ctypedef (
     double, double, double, double, double, double, double, double, double, double, double,
     double, double, double, double, double, double, double, double, double, double, double,
     double, double, bint
 ) constants
-ctypedef (double, double, double, double, double, double, double, double, double) output_constants
+ctypedef (double, double, double, double) geometry_constants
+ctypedef (double, double, double, double, double) contact_constants
 ctypedef (double, double, double, double, double, bint) surface_constants
+ctypedef (double, double, double, double, double, double, double) forces
 ctypedef (
-    double, double, double, double, double, double, double, double, double, double, double,
-    double, double, double, double, double, double, double, double
-) evaluation
+    double, double, double, double, double, double, double, double, double, double, double, double
+) jacobian_terms
 
 
 cdef class RobotPlant:
@@ -27,8 +28,10 @@ cdef class RobotPlant:
     cdef public tuple a
     # the constants of the hot paths as C values (see __init__)
     cdef public constants _k
-    cdef public output_constants _ko
+    cdef public geometry_constants _kg
+    cdef public contact_constants _kc
     cdef public surface_constants _ks
+    cdef public jacobian_terms _jac
 
     @cython.locals(
         a1=cython.double, a2=cython.double, a3=cython.double, a4=cython.double,
@@ -62,12 +65,13 @@ cdef class RobotPlant:
         hK1=cython.double, hK2=cython.double, hK3=cython.double, gK1=cython.double,
         gK2=cython.double, gK3=cython.double,
     )
-    cdef evaluation _evaluate(
+    cdef forces _evaluate(
         self, double t, double q1, double q2, double q3, double w1, double w2, double w3,
         double u1, double u2, double u3, bint jacobians)
 
     @cython.locals(
-        r=tuple, m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
+        hK1=cython.double, hK2=cython.double, hK3=cython.double, gK1=cython.double,
+        gK2=cython.double, gK3=cython.double, m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
         R1=cython.double, R2=cython.double, R3=cython.double, d11=cython.double,
         d12=cython.double, d13=cython.double, d22=cython.double, d23=cython.double,
         d33=cython.double,
@@ -77,12 +81,11 @@ cdef class RobotPlant:
     @cython.locals(
         m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
         R1=cython.double, R2=cython.double, R3=cython.double, det=cython.double,
-        _=cython.double,
     )
     cpdef tuple derivative(self, double t, x, u)
 
     @cython.locals(
-        l1=cython.double, l2=cython.double, L3=cython.double, d1=cython.double, _=cython.double,
+        l1=cython.double, l2=cython.double, L3=cython.double, d1=cython.double,
         q1=cython.double, q2=cython.double, q3=cython.double,
         w1=cython.double, w2=cython.double, w3=cython.double,
         s1=cython.double, c1=cython.double, s2=cython.double, c2=cython.double,
@@ -96,7 +99,7 @@ cdef class RobotPlant:
 
     @cython.locals(zs=cython.double, slope=cython.double, pen=cython.double,
                    fn=cython.double, k=cython.double, Ke=cython.double, mu=cython.double,
-                   eps_v=cython.double, x_flat=cython.double, z0=cython.double, _=cython.double)
+                   eps_v=cython.double, x_flat=cython.double, z0=cython.double)
     cpdef (double, double, double, double, double) _contact(
         self, double x, double z, double vx, double vy, double vz)
 

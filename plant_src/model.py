@@ -351,7 +351,8 @@ class RobotPlant:
             p.disturbance_amplitude != 0.0,
         )
         # of outputs and _contact
-        self._ko = (p.l1, p.l2, L3, p.d1, p.Ke, p.mu, p.eps_v, x_flat, p.z0)
+        self._kg = (p.l1, p.l2, L3, p.d1)
+        self._kc = (p.Ke, p.mu, p.eps_v, x_flat, p.z0)
         # of _surface
         self._ks = (
             p.z0,
@@ -361,6 +362,8 @@ class RobotPlant:
             p.defect_edge_width,
             p.defect_edge_shape == EDGE_LINEAR,
         )
+        #: the Jacobian terms of the last ``_evaluate`` with ``jacobians`` (see there)
+        self._jac = (0.0,) * 12
 
     # ----------------------------------------------------------------- initial state
     def initial_state(self) -> tuple[float, ...]:
@@ -446,7 +449,7 @@ class RobotPlant:
 
         ``evaluate`` inlines the same law (it also needs the friction's intermediate terms).
         """
-        _, _, _, _, Ke, mu, eps_v, x_flat, z0 = self._ko
+        Ke, mu, eps_v, x_flat, z0 = self._kc
         if x > x_flat:  # the flat part of the surface inline: the common case
             zs, slope = z0, 0.0
         else:
@@ -478,16 +481,21 @@ class RobotPlant:
           implicitly,
         * the rank-one contact stiffness -dR/dq ~= Ke hK gK^T (normal spring and its friction).
         """
-        r = self._evaluate(t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], jacobians)
+        m11, m22, m23, m33, R1, R2, R3 = self._evaluate(
+            t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], jacobians
+        )
         if not jacobians:
-            return r[0:4], r[4:7]
-        m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33 = r[0:13]
+            return (m11, m22, m23, m33), (R1, R2, R3)
+        d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3 = self._jac
         D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
-        return (m11, m22, m23, m33), (R1, R2, R3), D, r[13:16], r[16:19]
+        return (m11, m22, m23, m33), (R1, R2, R3), D, (hK1, hK2, hK3), (gK1, gK2, gK3)
 
     def _evaluate(self, t, q1, q2, q3, w1, w2, w3, u1, u2, u3, jacobians):
-        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3), then (d11, d12, d13,
-        d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3) with ``jacobians``, else 12 zeros."""
+        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3); with ``jacobians``
+        it also sets ``_jac`` = (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3).
+
+        (``_jac`` rather than a longer result: then every result has one C type when compiled,
+        and the calls without Jacobians, most of them, return no more than they need.)"""
         (
             a1,
             a2,
@@ -570,28 +578,8 @@ class RobotPlant:
             R1 += jx1 * fx + jy1 * fy
             R2 += jx2 * fx + jy2 * fy + Cz * fn
             R3 += jx3 * fx + jy3 * fy + Dz * fn
-        if not jacobians:  # the same 19 values (one C type compiled), the Jacobians zero
-            return (
-                m11,
-                m22,
-                m23,
-                a3,
-                R1,
-                R2,
-                R3,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            )
+        if not jacobians:
+            return m11, m22, m23, a3, R1, R2, R3
         # damping D = -dR/dq': joint friction (diagonal) + surface friction mu Fn Jt^T P Jt
         d11 = b1 + fc1 / eq * (1.0 - th1 * th1)
         d22 = b2 + fc2 / eq * (1.0 - th2 * th2)
@@ -622,31 +610,12 @@ class RobotPlant:
             hK3 = Ke * (Dz - mr * (jx3 * vx + jy3 * vy))
         else:
             gK1 = gK2 = gK3 = hK1 = hK2 = hK3 = 0.0
-        return (
-            m11,
-            m22,
-            m23,
-            a3,
-            R1,
-            R2,
-            R3,
-            d11,
-            d12,
-            d13,
-            d22,
-            d23,
-            d33,
-            hK1,
-            hK2,
-            hK3,
-            gK1,
-            gK2,
-            gK3,
-        )
+        self._jac = (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3)
+        return m11, m22, m23, a3, R1, R2, R3
 
     def derivative(self, t: float, x, u) -> tuple[float, ...]:
         """State derivative x' = (q', q'') for input moments ``u`` (N m) at time ``t`` (s)."""
-        m11, m22, m23, m33, R1, R2, R3, _, _, _, _, _, _, _, _, _, _, _, _ = self._evaluate(
+        m11, m22, m23, m33, R1, R2, R3 = self._evaluate(
             t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], False
         )
         det = m22 * m33 - m23 * m23
@@ -662,7 +631,7 @@ class RobotPlant:
     def outputs(self, t: float, x) -> PlantOutputs:
         """Sensor outputs at state ``x``; they do not depend on the input (no direct feedthrough)."""
         q1, q2, q3, w1, w2, w3 = x
-        l1, l2, L3, d1, _, _, _, _, _ = self._ko
+        l1, l2, L3, d1 = self._kg
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         q23 = q2 + q3
