@@ -553,14 +553,14 @@ class RobotPlant:
         # joint friction
         th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
         g23 = a8 * c23  # gravity
-        # disturbance
-        if disturbed:
+        R1 = u1 - cq1 - (b1 * w1 + fc1 * th1)
+        R2 = u2 - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23)
+        R3 = u3 - cq3 - (b3 * w3 + fc3 * th3) - g23
+        if disturbed:  # (without, subtracting zeros would change no bit)
             d1_, d2_, d3_ = self.disturbance(t)
-        else:
-            d1_ = d2_ = d3_ = 0.0
-        R1 = u1 - cq1 - (b1 * w1 + fc1 * th1) - d1_
-        R2 = u2 - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23) - d2_
-        R3 = u3 - cq3 - (b3 * w3 + fc3 * th3) - g23 - d3_
+            R1 -= d1_
+            R2 -= d2_
+            R3 -= d3_
         # contact (the flat part of the surface inline: the common case)
         xD = jy1  # r c1
         zD = d1 + A
