@@ -6,7 +6,7 @@ from plant_src cimport _cmath as math
 from plant_src cimport _ctuples as _tuples
 
 
-# flat C tuples (the values of RobotPlant._k, _kg, _kc, _ks; what _evaluate returns and _jac)
+# flat C tuples: the constants RobotPlant._k, _kg, _kc, _ks; _evaluate's result; _jac
 ctypedef (
     double, double, double, double, double, double, double, double, double, double, double,
     double, double, double, double, double, double, double, double, double, double, double,
@@ -70,11 +70,11 @@ cdef class RobotPlant:
         double u1, double u2, double u3, bint jacobians)
 
     @cython.locals(
-        hK1=cython.double, hK2=cython.double, hK3=cython.double, gK1=cython.double,
-        gK2=cython.double, gK3=cython.double, m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
+        m11=cython.double, m22=cython.double, m23=cython.double, m33=cython.double,
         R1=cython.double, R2=cython.double, R3=cython.double, d11=cython.double,
         d12=cython.double, d13=cython.double, d22=cython.double, d23=cython.double,
-        d33=cython.double,
+        d33=cython.double, hK1=cython.double, hK2=cython.double, hK3=cython.double,
+        gK1=cython.double, gK2=cython.double, gK3=cython.double,
     )
     cpdef tuple evaluate(self, double t, x, u, bint jacobians=*)
 
