@@ -69,6 +69,46 @@ def test_in_process_compiled_equals_plain(built_fmus, monkeypatch):
     assert _same(fast, plain) == []
 
 
+def _plant_trace(m, method, tolerance, **changes) -> list:
+    """300 intervals of 1 ms of the plant alone under ramped inputs: the state, the integrator's
+    statistics and every public evaluation of the model after each (reprs: types and signs too)."""
+    plant = m.RobotPlant(Scenario.paper().plant.replace(**changes))
+    integ = m.RosenbrockIntegrator(plant, method=method, tolerance=tolerance)
+    x, rows = plant.initial_state(), []
+    for n in range(300):
+        u = (1.0 + 0.01 * n, -2.0, 3.0 - 0.02 * n)
+        du, ddu = ((5.0, -3.0, 1.0), (0.0, 40.0, -20.0)) if n % 3 else ((0.0,) * 3, (0.0,) * 3)
+        x = integ.advance(x, n / 1000, (n + 1) / 1000, u, du, ddu)
+        t = (n + 1) / 1000
+        rows.append(repr((x, integ.get_state(), plant.outputs(t, x), plant.derivative(t, x, u))))
+        rows.append(repr((plant.evaluate(t, x, u), plant.evaluate(t, x, u, True))))
+    return rows
+
+
+@pytest.mark.parametrize(
+    "method, tolerance, changes",
+    [
+        (None, None, {"disturbance_amplitude": 0.5, "defect_x": 0.5, "defect_edge_width": 0.05}),
+        (None, 0.0, {"defect_edge_shape": 1, "defect_x": 0.5, "defect_edge_width": 0.05}),
+        ("ROS2", None, {"defect_x": 0.5, "defect_edge_width": 0.0}),
+    ],
+)
+def test_plant_and_integrator_compiled_equal_plain(
+    built_fmus, monkeypatch, method, tolerance, changes
+):
+    """The paths the closed loops above do not take: ROS2, the fixed grid, input rates, the
+    disturbance, the linear and the zero-width edge of the surface defect."""
+    fast_models = compiled.models()
+    assert fast_models.compiled
+    monkeypatch.setenv(PURE_PYTHON_ENV, "1")
+    plain_models = compiled.models()
+    from plant_src import integrator
+
+    meth = getattr(integrator, method) if method else None
+    fast = _plant_trace(fast_models, meth, tolerance, **changes)
+    assert fast == _plant_trace(plain_models, meth, tolerance, **changes)
+
+
 def test_monolithic_reference_compiled_equals_plain(built_fmus, monkeypatch):
     scenario = Scenario.paper(stop_time=0.5)
     fast = run_monolithic(scenario)
