@@ -416,17 +416,21 @@ class RosenbrockIntegrator:
         gh = gamma * h
         ih = 1.0 / h
         c21, c31, c32, c41, c42, c43 = (c21 * ih, c31 * ih, c32 * ih, c41 * ih, c42 * ih, c43 * ih)
-        if du[0] or du[1] or du[2] or ddu[0] or ddu[1] or ddu[2]:
-            ua, ub, uc, ud = [
-                _input_at(u, du, ddu, s) for s in (tau, tau + ct2 * h, tau + ct3 * h, tau + ct4 * h)
-            ]
+        if du[0] or du[1] or du[2] or ddu[0] or ddu[1] or ddu[2]:  # the inputs at the stage times
+            ua1, ua2, ua3 = _input_at(u, du, ddu, tau)
+            ub1, ub2, ub3 = _input_at(u, du, ddu, tau + ct2 * h)
+            uc1, uc2, uc3 = _input_at(u, du, ddu, tau + ct3 * h)
+            ud1, ud2, ud3 = _input_at(u, du, ddu, tau + ct4 * h)
         else:
-            ua = ub = uc = ud = u
+            ua1 = ub1 = uc1 = ud1 = u[0]
+            ua2 = ub2 = uc2 = ud2 = u[1]
+            ua3 = ub3 = uc3 = ud3 = u[2]
         q1, q2, q3, v1, v2, v3 = y
         # the plant's flat evaluation (no tuples built on the hot path)
-        (m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3) = (
-            plant._evaluate(t, q1, q2, q3, v1, v2, v3, ua[0], ua[1], ua[2], True)
+        m11, m22, m23, m33, R1, R2, R3 = plant._evaluate(
+            t, q1, q2, q3, v1, v2, v3, ua1, ua2, ua3, True
         )
+        d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3 = plant._jac
         w11, w12, w13, w21, w22, w23, w31, w32, w33 = _iteration_matrix(
             m11, m22, m23, m33, d11, d12, d13, d22, d23, d33, k1, k2, k3, g1, g2, g3, gh
         )
@@ -468,9 +472,9 @@ class RosenbrockIntegrator:
             Yv1,
             Yv2,
             Yv3,
-            ub[0],
-            ub[1],
-            ub[2],
+            ub1,
+            ub2,
+            ub3,
             False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
@@ -498,9 +502,9 @@ class RosenbrockIntegrator:
             Yv1,
             Yv2,
             Yv3,
-            uc[0],
-            uc[1],
-            uc[2],
+            uc1,
+            uc2,
+            uc3,
             False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)
@@ -530,9 +534,9 @@ class RosenbrockIntegrator:
             Yv1,
             Yv2,
             Yv3,
-            ud[0],
-            ud[1],
-            ud[2],
+            ud1,
+            ud2,
+            ud3,
             False,
         )
         idet = 1.0 / (n22 * n33 - n23 * n23)

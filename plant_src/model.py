@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from plant_src import _tuples
 from plant_src.kinematics import Geometry, inverse
 from plant_src.parameters import Parameter, ParameterError, ParameterSet, Port
 
@@ -286,8 +287,6 @@ OUTPUT_PORTS = (
     Port("penetration", "m", "z_s - z_D: surface deformation while in contact (negative: gap)"),
 )
 
-_new_outputs = tuple.__new__  # builds a PlantOutputs from a tuple without argument parsing
-
 #: Plant outputs (what sensors measure), SI units: one field per port of OUTPUT_PORTS, in order
 PlantOutputs = NamedTuple(  # type: ignore[misc]  # mypy cannot follow fields from OUTPUT_PORTS
     "PlantOutputs", [(p.name, float) for p in OUTPUT_PORTS]
@@ -320,8 +319,19 @@ class RobotPlant:
             (p.m2 * p.lc2 + p.m3 * p.l2) * p.g,
             p.m3 * p.lc3 * p.g,
         )
-        # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
+        a1, a2, a3, a4, a5, a6, a7, a8 = self.a
+        x_flat = p.defect_x + p.defect_edge_width  # the surface is flat (z0) from here on
+        # constants of the hot paths, each tuple unpacked at once (attribute look-ups cost in
+        # CPython; the compiled build holds them as C values)
         self._k = (
+            a1,
+            a2,
+            a3,
+            a4,
+            a5,
+            a6,
+            a7,
+            a8,
             p.l1,
             p.l2,
             L3,
@@ -336,10 +346,24 @@ class RobotPlant:
             p.Ke,
             p.mu,
             p.eps_v,
-            p.defect_x + p.defect_edge_width,
+            x_flat,
             p.z0,
             p.disturbance_amplitude != 0.0,
         )
+        # of outputs and _contact
+        self._kg = (p.l1, p.l2, L3, p.d1)
+        self._kc = (p.Ke, p.mu, p.eps_v, x_flat, p.z0)
+        # of _surface
+        self._ks = (
+            p.z0,
+            p.defect_depth,
+            p.defect_x,
+            x_flat,
+            p.defect_edge_width,
+            p.defect_edge_shape == EDGE_LINEAR,
+        )
+        #: the Jacobian terms of the last ``_evaluate`` with ``jacobians`` (see there)
+        self._jac = (0.0,) * 12
 
     # ----------------------------------------------------------------- initial state
     def initial_state(self) -> tuple[float, ...]:
@@ -357,18 +381,15 @@ class RobotPlant:
 
     def _surface(self, x: float) -> tuple[float, float]:
         """(z_s, dz_s/dx) at x."""
-        p = self.params
-        h = p.defect_depth
-        xa = p.defect_x
-        wd = p.defect_edge_width
+        z0, h, xa, x_flat, wd, linear = self._ks
         if x <= xa:
-            return p.z0 - h, 0.0
-        if x >= xa + wd:
-            return p.z0, 0.0
-        if p.defect_edge_shape == EDGE_LINEAR:
-            return p.z0 - h * (1.0 - (x - xa) / wd), h / wd
+            return z0 - h, 0.0
+        if x >= x_flat:
+            return z0, 0.0
+        if linear:
+            return z0 - h * (1.0 - (x - xa) / wd), h / wd
         arg = math.pi * (x - xa) / wd
-        return p.z0 - 0.5 * h * (1.0 + math.cos(arg)), 0.5 * h * math.pi / wd * math.sin(arg)
+        return z0 - 0.5 * h * (1.0 + math.cos(arg)), 0.5 * h * math.pi / wd * math.sin(arg)
 
     # ----------------------------------------------------------------- terms of Eq. (1)
     def mass_matrix(self, q: tuple[float, float, float]) -> tuple[tuple[float, ...], ...]:
@@ -428,14 +449,17 @@ class RobotPlant:
 
         ``evaluate`` inlines the same law (it also needs the friction's intermediate terms).
         """
-        p = self.params
-        zs, slope = self._surface(x)
+        Ke, mu, eps_v, x_flat, z0 = self._kc
+        if x > x_flat:  # the flat part of the surface inline: the common case
+            zs, slope = z0, 0.0
+        else:
+            zs, slope = self._surface(x)
         pen = zs - z
         if pen <= 0.0:
             return (0.0, 0.0, 0.0, 0.0, zs)
-        fn = p.Ke * pen
-        k = -p.mu * fn / math.sqrt(vx * vx + vy * vy + p.eps_v * p.eps_v)
-        return (k * vx, k * vy, fn, p.Ke * (slope * vx - vz), zs)
+        fn = Ke * pen
+        k = -mu * fn / math.sqrt(vx * vx + vy * vy + eps_v * eps_v)
+        return (k * vx, k * vy, fn, Ke * (slope * vx - vz), zs)
 
     def energy(self, x) -> float:
         """Kinetic plus gravitational potential energy, J (zero potential at q2 = q3 = 0, pi/2 ...)."""
@@ -457,20 +481,48 @@ class RobotPlant:
           implicitly,
         * the rank-one contact stiffness -dR/dq ~= Ke hK gK^T (normal spring and its friction).
         """
-        r = self._evaluate(t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], jacobians)
+        m11, m22, m23, m33, R1, R2, R3 = self._evaluate(
+            t, x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], jacobians
+        )
         if not jacobians:
-            return r[0:4], r[4:7]
-        m11, m22, m23, m33, R1, R2, R3, d11, d12, d13, d22, d23, d33 = r[0:13]
+            return (m11, m22, m23, m33), (R1, R2, R3)
+        d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3 = self._jac
         D = ((d11, d12, d13), (d12, d22, d23), (d13, d23, d33))
-        return (m11, m22, m23, m33), (R1, R2, R3), D, r[13:16], r[16:19]
+        return (m11, m22, m23, m33), (R1, R2, R3), D, (hK1, hK2, hK3), (gK1, gK2, gK3)
 
     def _evaluate(self, t, q1, q2, q3, w1, w2, w3, u1, u2, u3, jacobians):
-        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3) and, with
-        ``jacobians``, then (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3)."""
-        a1, a2, a3, a4, a5, a6, a7, a8 = self.a
-        l1, l2, L3, d1, b1, b2, b3, fc1, fc2, fc3, eq, Ke, mu, eps_v, x_flat, z0, disturbed = (
-            self._k
-        )
+        """``evaluate`` on scalars, flat: (m11, m22, m23, m33, R1, R2, R3); with ``jacobians``
+        it also sets ``_jac`` = (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3).
+
+        (``_jac`` rather than a longer result: then every result has one C type when compiled,
+        and the calls without Jacobians, most of them, return no more than they need.)"""
+        (
+            a1,
+            a2,
+            a3,
+            a4,
+            a5,
+            a6,
+            a7,
+            a8,
+            l1,
+            l2,
+            L3,
+            d1,
+            b1,
+            b2,
+            b3,
+            fc1,
+            fc2,
+            fc3,
+            eq,
+            Ke,
+            mu,
+            eps_v,
+            x_flat,
+            z0,
+            disturbed,
+        ) = self._k
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         s3, c3 = math.sin(q3), math.cos(q3)
@@ -501,14 +553,14 @@ class RobotPlant:
         # joint friction
         th1, th2, th3 = math.tanh(w1 / eq), math.tanh(w2 / eq), math.tanh(w3 / eq)
         g23 = a8 * c23  # gravity
-        # disturbance
-        if disturbed:
+        R1 = u1 - cq1 - (b1 * w1 + fc1 * th1)
+        R2 = u2 - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23)
+        R3 = u3 - cq3 - (b3 * w3 + fc3 * th3) - g23
+        if disturbed:  # (without, subtracting zeros would change no bit)
             d1_, d2_, d3_ = self.disturbance(t)
-        else:
-            d1_ = d2_ = d3_ = 0.0
-        R1 = u1 - cq1 - (b1 * w1 + fc1 * th1) - d1_
-        R2 = u2 - cq2 - (b2 * w2 + fc2 * th2) - (a7 * c2 + g23) - d2_
-        R3 = u3 - cq3 - (b3 * w3 + fc3 * th3) - g23 - d3_
+            R1 -= d1_
+            R2 -= d2_
+            R3 -= d3_
         # contact (the flat part of the surface inline: the common case)
         xD = jy1  # r c1
         zD = d1 + A
@@ -558,27 +610,8 @@ class RobotPlant:
             hK3 = Ke * (Dz - mr * (jx3 * vx + jy3 * vy))
         else:
             gK1 = gK2 = gK3 = hK1 = hK2 = hK3 = 0.0
-        return (
-            m11,
-            m22,
-            m23,
-            a3,
-            R1,
-            R2,
-            R3,
-            d11,
-            d12,
-            d13,
-            d22,
-            d23,
-            d33,
-            hK1,
-            hK2,
-            hK3,
-            gK1,
-            gK2,
-            gK3,
-        )
+        self._jac = (d11, d12, d13, d22, d23, d33, hK1, hK2, hK3, gK1, gK2, gK3)
+        return m11, m22, m23, a3, R1, R2, R3
 
     def derivative(self, t: float, x, u) -> tuple[float, ...]:
         """State derivative x' = (q', q'') for input moments ``u`` (N m) at time ``t`` (s)."""
@@ -597,24 +630,43 @@ class RobotPlant:
 
     def outputs(self, t: float, x) -> PlantOutputs:
         """Sensor outputs at state ``x``; they do not depend on the input (no direct feedthrough)."""
-        p = self.params
         q1, q2, q3, w1, w2, w3 = x
-        l2, L3 = p.l2, self._L3
+        l1, l2, L3, d1 = self._kg
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         q23 = q2 + q3
         s23, c23 = math.sin(q23), math.cos(q23)
-        r = p.l1 + l2 * c2 + L3 * c23
+        r = l1 + l2 * c2 + L3 * c23
         A = l2 * s2 + L3 * s23
         B = L3 * s23
         # p_D and v_D = J q' (docs/model.md 1.3-1.4)
-        xD, yD, zD = r * c1, r * s1, p.d1 + A
+        xD, yD, zD = r * c1, r * s1, d1 + A
         rd = -A * w2 - B * w3
         vx = -r * s1 * w1 + rd * c1
         vy = r * c1 * w1 + rd * s1
         vz = (l2 * c2 + L3 * c23) * w2 + L3 * c23 * w3
         fx, fy, fn, dfn, zs = self._contact(xD, zD, vx, vy, vz)
-        return _new_outputs(
+        # the state's own objects, as in plain Python (compiled, q1..w3 are C doubles)
+        return _tuples.new(
             PlantOutputs,
-            (xD, yD, zD, vx, vy, vz, fx, fy, fn, dfn, q1, q2, q3, w1, w2, w3, zs, zs - zD),
+            (
+                xD,
+                yD,
+                zD,
+                vx,
+                vy,
+                vz,
+                fx,
+                fy,
+                fn,
+                dfn,
+                x[0],
+                x[1],
+                x[2],
+                x[3],
+                x[4],
+                x[5],
+                zs,
+                zs - zD,
+            ),
         )
