@@ -4,7 +4,10 @@ import cython
 
 from controller_src.reference cimport ReferenceGenerator
 from plant_src cimport _cmath as math
-from plant_src.kinematics cimport forward_and_jacobian
+from plant_src.kinematics cimport position_and_jacobian
+
+cdef bint _COMPILED
+cdef double _TINY, _DBL_MIN
 
 
 cdef class CooperativeController:
@@ -14,6 +17,7 @@ cdef class CooperativeController:
     cdef public Py_ssize_t n_hidden
     cdef public bint _merged
     cdef public tuple _rows_tau, _rows_n, _k
+    cdef double[::1] _flat_tau, _flat_n
 
     @cython.locals(
         step=cython.double,
@@ -41,9 +45,35 @@ cdef class CooperativeController:
         U1=cython.double, U2=cython.double, U3=cython.double, Uz=cython.double, u1=cython.double,
         u2=cython.double, u3=cython.double, wt_norm=cython.double, wn_norm=cython.double,
         ph=cython.double, wj=cython.double, n=cython.Py_ssize_t, j=cython.Py_ssize_t,
-        k=cython.Py_ssize_t, w_new=list, rows_t=tuple, rows_n=tuple, merged=cython.bint,
+        k=cython.Py_ssize_t, rows_t=tuple, rows_n=tuple, merged=cython.bint,
         xt5=cython.double, xt6=cython.double, xn5=cython.double, xn6=cython.double,
         d0=cython.double, d1=cython.double, d2=cython.double, d3=cython.double,
-        d4=cython.double, d5=cython.double, d6=cython.double,
+        d4=cython.double, d5=cython.double, d6=cython.double, gd1=cython.double,
+        gl1=cython.double, gl2=cython.double, gl3=cython.double, gd5=cython.double,
     )
     cpdef tuple evaluate(self, double t, w, m, double step=*)
+
+    @cython.locals(
+        n=cython.Py_ssize_t, j=cython.Py_ssize_t, k=cython.Py_ssize_t, o=cython.Py_ssize_t,
+        rt="double[::1]", rn="double[::1]", merged=cython.bint, px=cython.double,
+        py=cython.double, xdv=cython.double, ydv=cython.double, xt5=cython.double,
+        xt6=cython.double, xn5=cython.double, xn6=cython.double, a1=cython.double,
+        a2=cython.double, an=cython.double, b1=cython.double, b2=cython.double, bn=cython.double,
+        c1=cython.double, c2=cython.double, cn=cython.double, e1=cython.double, e2=cython.double,
+        en=cython.double, wt_norm=cython.double, wn_norm=cython.double, f1=cython.double,
+        f2=cython.double, f3=cython.double, ph=cython.double, wj=cython.double,
+    )
+    cdef (double, double, double, double, double) _adapt(
+        self, double[::1] w, double step,
+        (double, double, double, double, double, double, double, double) inputs,
+        (double, double, double, double, double, double) advance,
+        (double, double, double, double, double, double) rates)
+
+
+@cython.locals(
+    i=cython.Py_ssize_t, e=cython.int, mx=cython.double, tot=cython.double, x=cython.double,
+    scale=cython.double, csum=cython.double, frac1=cython.double, frac2=cython.double,
+    c=cython.double, xh=cython.double, xl=cython.double, sq=cython.double, err=cython.double,
+    s=cython.double, h=cython.double,
+)
+cdef double _norm(double[::1] v, Py_ssize_t lo, Py_ssize_t hi)

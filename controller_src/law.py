@@ -28,13 +28,15 @@ The controller state is the output weights: w = (W_tau1 [n], W_tau2 [n], W_n [n]
 from __future__ import annotations
 
 import math
+from array import array
 from math import hypot
+from types import FunctionType
 from typing import NamedTuple
 
 from controller_src.parameters import VELOCITY_MEASURED, ControllerParameters
 from controller_src.reference import ReferenceGenerator
 from controller_src.rvfl import input_weights, scaled_rows
-from plant_src.kinematics import Geometry, forward_and_jacobian
+from plant_src.kinematics import Geometry, position_and_jacobian
 from plant_src.parameters import Port
 
 __all__ = [
@@ -169,6 +171,9 @@ class CooperativeController:
         self._merged = p.velocity_inputs != VELOCITY_MEASURED
         self._rows_tau = scaled_rows(self.D_tau, hb, ((3, 5), (4, 6)) if self._merged else ())
         self._rows_n = scaled_rows(self.D_n, hb)
+        # the same rows flat, in typed arrays (what the compiled kernel _adapt reads)
+        self._flat_tau = array("d", [d for row in self._rows_tau for d in row])
+        self._flat_n = array("d", [d for row in self._rows_n for d in row])
         # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
         self._k = (
             p.Lambda_tau1,
@@ -195,6 +200,11 @@ class CooperativeController:
             p.K_Dtau1,
             p.K_Dtau2,
             p.K_Dn,
+            p.d1,
+            p.l1,
+            p.l2,
+            p.l3,
+            p.d5,
         )
 
     @property
@@ -246,11 +256,17 @@ class CooperativeController:
             KD1,
             KD2,
             KDn,
+            gd1,
+            gl1,
+            gl2,
+            gl3,
+            gd5,
         ) = self._k
         n = self.n_hidden
         x_d, y_d, vx_d, vy_d, F_d, dF_d = self.reference.law_values(t)
-        (x, y, z), J = forward_and_jacobian(self.geometry, m[0], m[1], m[2])
-        (j11, j12, j13), (j21, j22, j23), (j31, j32, j33) = J
+        x, y, z, j11, j12, j13, j21, j22, j23, j31, j32, j33 = position_and_jacobian(
+            gd1, gl1, gl2, gl3, gd5, m[0], m[1], m[2]
+        )
         w1, w2, w3 = m[3], m[4], m[5]
         vx = j11 * w1 + j12 * w2 + j13 * w3
         vy = j21 * w1 + j22 * w2 + j23 * w3
@@ -282,45 +298,59 @@ class CooperativeController:
         # forming dw; with step = 0 the outputs use w and dw is returned
         a1, a2, an = 1.0 - step * e1, 1.0 - step * e2, 1.0 - step * en
         b1, b2, bn = step * c1, step * c2, step * cn
-        # one pass over the neurons j: weights W_tau1_j, W_tau2_j, W_n_j at w[j], w[j + n],
-        # w[j + 2 n]; f = W^T phi summed in neuron order (as sum() of Python 3.11)
-        f1 = f2 = f3 = 0.0
-        w_new = list(w)
-        dw = None if step else w_new  # with step = 0, w_new holds the derivative (filled below)
-        for j in range(n):
-            if merged:
-                d0, d1, d2, d3, d4 = rows_t[j]
-                ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv)
-            else:
-                d0, d1, d2, d3, d4, d5, d6 = rows_t[j]
-                ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv + d5 * xt5 + d6 * xt6)
-            k = j + n
-            if step:
-                wj = a1 * w_new[j] + b1 * ph
-                w_new[j] = wj
-                f1 += wj * ph
-                wj = a2 * w_new[k] + b2 * ph
-                w_new[k] = wj
-                f2 += wj * ph
-            else:
-                wj = w_new[j]
-                w_new[j] = c1 * ph - e1 * wj
-                f1 += wj * ph
-                wj = w_new[k]
-                w_new[k] = c2 * ph - e2 * wj
-                f2 += wj * ph
-            k += n
-            d0, d1, d2, d3, d4, d5, d6 = rows_n[j]
-            ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv + d5 * xn5 + d6 * xn6)
-            if step:
-                wj = an * w_new[k] + bn * ph
-                w_new[k] = wj
-            else:
-                wj = w_new[k]
-                w_new[k] = cn * ph - en * wj
-            f3 += wj * ph
-        if not step:
-            w_new = w
+        if _COMPILED:
+            # the loop below over typed arrays (see _adapt): w_new becomes w(t + H) or dw
+            w_new = array("d", w)
+            f1, f2, f3, wt_norm, wn_norm = self._adapt(
+                w_new,
+                step,
+                (px, py, xdv, ydv, xt5, xt6, xn5, xn6),
+                (a1, a2, an, b1, b2, bn),
+                (c1, c2, cn, e1, e2, en),
+            )
+        else:
+            # one pass over the neurons j: weights W_tau1_j, W_tau2_j, W_n_j at w[j], w[j + n],
+            # w[j + 2 n]; f = W^T phi summed in neuron order (as sum() of Python 3.11)
+            f1 = f2 = f3 = 0.0
+            w_new = list(w)  # with step = 0 it becomes the derivative dw
+            for j in range(n):
+                if merged:
+                    d0, d1, d2, d3, d4 = rows_t[j]
+                    ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv)
+                else:
+                    d0, d1, d2, d3, d4, d5, d6 = rows_t[j]
+                    ph = math.tanh(
+                        d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv + d5 * xt5 + d6 * xt6
+                    )
+                k = j + n
+                if step:
+                    wj = a1 * w_new[j] + b1 * ph
+                    w_new[j] = wj
+                    f1 += wj * ph
+                    wj = a2 * w_new[k] + b2 * ph
+                    w_new[k] = wj
+                    f2 += wj * ph
+                else:
+                    wj = w_new[j]
+                    w_new[j] = c1 * ph - e1 * wj
+                    f1 += wj * ph
+                    wj = w_new[k]
+                    w_new[k] = c2 * ph - e2 * wj
+                    f2 += wj * ph
+                k += n
+                d0, d1, d2, d3, d4, d5, d6 = rows_n[j]
+                ph = math.tanh(d0 + d1 * px + d2 * py + d3 * xdv + d4 * ydv + d5 * xn5 + d6 * xn6)
+                if step:
+                    wj = an * w_new[k] + bn * ph
+                    w_new[k] = wj
+                else:
+                    wj = w_new[k]
+                    w_new[k] = cn * ph - en * wj
+                f3 += wj * ph
+            src = w_new if step else w  # the weights the outputs use
+            wt_norm = hypot(*src[0 : 2 * n])  # CPython's hypot (see _norm)
+            wn_norm = hypot(*src[2 * n : 3 * n])
+            w_new = array("d", w_new)
         # robust term (smoothed sign), Eqs. (25)-(26); U contains -r
         kr = K_tau / (st_norm + eps_tau)
         rb1, rb2 = kr * s1, kr * s2
@@ -336,8 +366,6 @@ class CooperativeController:
         u1 = j11 * U1 + j21 * U2 + j31 * Uz
         u2 = j12 * U1 + j22 * U2 + j32 * Uz
         u3 = j13 * U1 + j23 * U2 + j33 * Uz
-        wt_norm = hypot(*w_new[0 : 2 * n])  # CPython's hypot (the compiled build's math is C's)
-        wn_norm = hypot(*w_new[2 * n : 3 * n])
         out = _new_outputs(
             ControllerOutputs,
             (
@@ -378,10 +406,148 @@ class CooperativeController:
         )
         if step:
             return out, None, w_new
-        return out, dw
+        return out, w_new
+
+    def _adapt(self, w, step: float, inputs, advance, rates):
+        """The neuron loop of :meth:`evaluate` over typed arrays, for the compiled build.
+
+        ``w`` (an ``array('d')`` copy of the weights) becomes the weights advanced by ``step``
+        (step > 0) or their derivative (step = 0), in place. ``inputs`` are the networks' scaled
+        inputs, ``advance`` = (a1, a2, an, b1, b2, bn), ``rates`` = (c1, c2, cn, e1, e2, en) as in
+        ``evaluate``. Returns (f1, f2, f3, ||W_tau||, ||W_n||) at the weights the outputs use. The
+        same arithmetic in the same order as evaluate's plain loop (tests/test_controller.py runs
+        both in plain Python and compares them bit for bit).
+        """
+        n = self.n_hidden
+        rt, rn, merged = self._flat_tau, self._flat_n, self._merged
+        px, py, xdv, ydv, xt5, xt6, xn5, xn6 = inputs
+        a1, a2, an, b1, b2, bn = advance
+        c1, c2, cn, e1, e2, en = rates
+        if len(w) < 3 * n:
+            raise IndexError(f"{len(w)} weights given, {3 * n} needed")
+        wt_norm = wn_norm = 0.0
+        if not step:  # the outputs use w, before it becomes dw
+            wt_norm, wn_norm = _norm(w, 0, 2 * n), _norm(w, 2 * n, 3 * n)
+        f1 = f2 = f3 = 0.0
+        for j in range(n):
+            if merged:
+                o = 5 * j
+                ph = math.tanh(
+                    rt[o] + rt[o + 1] * px + rt[o + 2] * py + rt[o + 3] * xdv + rt[o + 4] * ydv
+                )
+            else:
+                o = 7 * j
+                ph = math.tanh(
+                    rt[o]
+                    + rt[o + 1] * px
+                    + rt[o + 2] * py
+                    + rt[o + 3] * xdv
+                    + rt[o + 4] * ydv
+                    + rt[o + 5] * xt5
+                    + rt[o + 6] * xt6
+                )
+            k = j + n
+            if step:
+                wj = a1 * w[j] + b1 * ph
+                w[j] = wj
+                f1 += wj * ph
+                wj = a2 * w[k] + b2 * ph
+                w[k] = wj
+                f2 += wj * ph
+            else:
+                wj = w[j]
+                w[j] = c1 * ph - e1 * wj
+                f1 += wj * ph
+                wj = w[k]
+                w[k] = c2 * ph - e2 * wj
+                f2 += wj * ph
+            k += n
+            o = 7 * j
+            ph = math.tanh(
+                rn[o]
+                + rn[o + 1] * px
+                + rn[o + 2] * py
+                + rn[o + 3] * xdv
+                + rn[o + 4] * ydv
+                + rn[o + 5] * xn5
+                + rn[o + 6] * xn6
+            )
+            if step:
+                wj = an * w[k] + bn * ph
+                w[k] = wj
+            else:
+                wj = w[k]
+                w[k] = cn * ph - en * wj
+            f3 += wj * ph
+        if step:
+            wt_norm, wn_norm = _norm(w, 0, 2 * n), _norm(w, 2 * n, 3 * n)
+        return f1, f2, f3, wt_norm, wn_norm
 
     def outputs(self, t: float, w, m) -> ControllerOutputs:
         return self.evaluate(t, w, m)[0]
 
-    def derivative(self, t: float, w, m) -> list[float]:
+    def derivative(self, t: float, w, m) -> array:
         return self.evaluate(t, w, m)[1]
+
+
+def _is_compiled() -> bool:
+    """True when this module runs compiled (Cython's functions are no Python functions)."""
+    return not isinstance(_is_compiled, FunctionType)
+
+
+#: the compiled build runs evaluate's neuron loop over typed arrays (CooperativeController._adapt)
+_COMPILED = _is_compiled()
+_TINY = 2.0**-450  # below this (relative to the largest), _norm leaves a value to math.hypot
+_DBL_MIN = 2.2250738585072014e-308  # the smallest normal float
+
+
+def _norm(v, lo, hi) -> float:
+    """``math.hypot(*v[lo:hi])`` bit for bit, without a float boxed when compiled.
+
+    CPython's algorithm of hypot (3.11 to 3.14): the values scaled by the power of two of the
+    largest, their exact squares summed with compensation from 1.0, the square root corrected once
+    by its exact residual. The squares' rounding errors come from Dekker's splitting, exact like
+    CPython's fma as long as nothing underflows, so the same operations give the same bits; values
+    outside that range (infinities, NaN, subnormals, a nonzero value below 2**-450 of the
+    largest, fewer than two values) go to math.hypot itself.
+    """
+    mx = tot = 0.0
+    for i in range(lo, hi):
+        x = abs(v[i])
+        tot += x
+        if x > mx:
+            mx = x
+    if mx == 0.0 and tot == 0.0:
+        return 0.0  # hypot of zeros
+    if hi - lo < 2 or tot - tot != 0.0 or mx < _DBL_MIN:
+        return hypot(*v[lo:hi])
+    _, e = math.frexp(mx)
+    scale = math.ldexp(1.0, -e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for i in range(lo, hi):
+        x = abs(v[i]) * scale
+        if x < _TINY and x != 0.0:
+            return hypot(*v[lo:hi])
+        c = 134217729.0 * x  # Dekker: x = xh + xl, halves of 26 bits
+        xh = c - (c - x)
+        xl = x - xh
+        sq = x * x
+        err = xl * xl - (((sq - xh * xh) - xl * xh) - xh * xl)  # x*x - sq, exactly
+        s = csum + sq
+        frac2 += (csum - s) + sq
+        csum = s
+        frac1 += err
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    c = 134217729.0 * h
+    xh = c - (c - h)
+    xl = h - xh
+    sq = h * h
+    err = xl * xl - (((sq - xh * xh) - xl * xh) - xh * xl)
+    sq, err = -sq, -err  # the exact product (-h) * h
+    s = csum + sq
+    frac2 += (csum - s) + sq
+    csum = s
+    frac1 += err
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale

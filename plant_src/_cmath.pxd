@@ -34,6 +34,18 @@ cdef inline double sqrt(double x) except? -1.0:
     return _checked(_c.sqrt(x), x)
 
 
+cdef inline (double, int) frexp(double x) noexcept:
+    # CPython's math.frexp for finite x (its callers here never pass an infinity or NaN)
+    cdef int e
+    cdef double f = _c.frexp(x, &e)
+    return f, e
+
+
+cdef inline double ldexp(double x, int i) noexcept:
+    # exact for results in range (CPython raises OverflowError beyond; its callers here stay in)
+    return _c.ldexp(x, i)
+
+
 cdef inline double acos(double x) except? -1.0:
     return _checked(_c.acos(x), x)
 

@@ -18,6 +18,7 @@ __all__ = [
     "forward",
     "jacobian",
     "forward_and_jacobian",
+    "position_and_jacobian",
     "jacobian_dot_qdot",
     "inverse",
 ]
@@ -61,21 +62,39 @@ def jacobian(
 
 def forward_and_jacobian(g: Geometry, q1: float, q2: float, q3: float):
     """``(forward(g, q), jacobian(g, q))`` sharing one evaluation of the trigonometry."""
-    L3 = g.l3 + g.d5
+    x, y, z, j11, j12, j13, j21, j22, j23, j31, j32, j33 = position_and_jacobian(
+        g.d1, g.l1, g.l2, g.l3, g.d5, q1, q2, q3
+    )
+    return (x, y, z), ((j11, j12, j13), (j21, j22, j23), (j31, j32, j33))
+
+
+def position_and_jacobian(
+    d1: float, l1: float, l2: float, l3: float, d5: float, q1: float, q2: float, q3: float
+) -> tuple[float, ...]:
+    """:func:`forward_and_jacobian` flat, from the link lengths (m): ``(x, y, z, J11, J12, J13,
+    J21, ..., J33)`` (one flat tuple: the compiled build passes it unboxed)."""
+    L3 = l3 + d5
     s1, c1 = math.sin(q1), math.cos(q1)
     s2, c2 = math.sin(q2), math.cos(q2)
     q23 = q2 + q3
     s23, c23 = math.sin(q23), math.cos(q23)
-    r = g.l1 + g.l2 * c2 + L3 * c23
-    A = g.l2 * s2 + L3 * s23
+    r = l1 + l2 * c2 + L3 * c23
+    A = l2 * s2 + L3 * s23
     B = L3 * s23
-    pos = (r * c1, r * s1, g.d1 + A)
-    J = (
-        (-r * s1, -A * c1, -B * c1),
-        (r * c1, -A * s1, -B * s1),
-        (0.0, g.l2 * c2 + L3 * c23, L3 * c23),
+    return (
+        r * c1,
+        r * s1,
+        d1 + A,
+        -r * s1,
+        -A * c1,
+        -B * c1,
+        r * c1,
+        -A * s1,
+        -B * s1,
+        0.0,
+        l2 * c2 + L3 * c23,
+        L3 * c23,
     )
-    return pos, J
 
 
 def jacobian_dot_qdot(

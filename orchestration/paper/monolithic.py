@@ -82,7 +82,7 @@ def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
         yl = y.tolist()
         xp = yl[:6]
         co, dw = evaluate(t, yl[6:], measurements(outputs(t, xp)))
-        return np.array(list(derivative(t, xp, moments(co))) + dw)
+        return np.concatenate((derivative(t, xp, moments(co)), dw))  # dw: an array('d')
 
     return rhs
 
