@@ -18,6 +18,7 @@ cdef class CooperativeController:
     cdef public bint _merged
     cdef public tuple _rows_tau, _rows_n, _k
     cdef double[::1] _flat_tau, _flat_n
+    cdef object _zeros
 
     @cython.locals(
         step=cython.double,
@@ -45,7 +46,7 @@ cdef class CooperativeController:
         U1=cython.double, U2=cython.double, U3=cython.double, Uz=cython.double, u1=cython.double,
         u2=cython.double, u3=cython.double, wt_norm=cython.double, wn_norm=cython.double,
         ph=cython.double, wj=cython.double, n=cython.Py_ssize_t, j=cython.Py_ssize_t,
-        k=cython.Py_ssize_t, rows_t=tuple, rows_n=tuple, merged=cython.bint,
+        k=cython.Py_ssize_t, rows_t=tuple, src=object, rows_n=tuple, merged=cython.bint,
         xt5=cython.double, xt6=cython.double, xn5=cython.double, xn6=cython.double,
         d0=cython.double, d1=cython.double, d2=cython.double, d3=cython.double,
         d4=cython.double, d5=cython.double, d6=cython.double, gd1=cython.double,
@@ -64,14 +65,14 @@ cdef class CooperativeController:
         f2=cython.double, f3=cython.double, ph=cython.double, wj=cython.double,
     )
     cdef (double, double, double, double, double) _adapt(
-        self, double[::1] w, double step,
+        self, double[::1] w, src, double step,
         (double, double, double, double, double, double, double, double) inputs,
         (double, double, double, double, double, double) advance,
         (double, double, double, double, double, double) rates)
 
 
 @cython.locals(
-    i=cython.Py_ssize_t, e=cython.int, mx=cython.double, tot=cython.double, x=cython.double,
+    i=cython.Py_ssize_t, e=cython.int, mx=cython.double, x=cython.double,
     scale=cython.double, csum=cython.double, frac1=cython.double, frac2=cython.double,
     c=cython.double, xh=cython.double, xl=cython.double, sq=cython.double, err=cython.double,
     s=cython.double, h=cython.double,

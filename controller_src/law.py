@@ -174,6 +174,7 @@ class CooperativeController:
         # the same rows flat, in typed arrays (what the compiled kernel _adapt reads)
         self._flat_tau = array("d", [d for row in self._rows_tau for d in row])
         self._flat_n = array("d", [d for row in self._rows_n for d in row])
+        self._zeros = array("d", bytes(8 * 3 * n))
         # constants of the hot path, unpacked at once (attribute look-ups cost in CPython)
         self._k = (
             p.Lambda_tau1,
@@ -300,9 +301,15 @@ class CooperativeController:
         b1, b2, bn = step * c1, step * c2, step * cn
         if _COMPILED:
             # the loop below over typed arrays (see _adapt): w_new becomes w(t + H) or dw
-            w_new = array("d", w)
+            if type(w) is array and w.typecode == "d":
+                w_new, src = w[:], None
+            elif len(w) == 3 * n:
+                w_new, src = self._zeros[:], w  # _adapt copies w in
+            else:
+                w_new, src = array("d", w), None
             f1, f2, f3, wt_norm, wn_norm = self._adapt(
                 w_new,
+                src,
                 step,
                 (px, py, xdv, ydv, xt5, xt6, xn5, xn6),
                 (a1, a2, an, b1, b2, bn),
@@ -350,7 +357,6 @@ class CooperativeController:
             src = w_new if step else w  # the weights the outputs use
             wt_norm = hypot(*src[0 : 2 * n])  # CPython's hypot (see _norm)
             wn_norm = hypot(*src[2 * n : 3 * n])
-            w_new = array("d", w_new)
         # robust term (smoothed sign), Eqs. (25)-(26); U contains -r
         kr = K_tau / (st_norm + eps_tau)
         rb1, rb2 = kr * s1, kr * s2
@@ -408,11 +414,11 @@ class CooperativeController:
             return out, None, w_new
         return out, w_new
 
-    def _adapt(self, w, step: float, inputs, advance, rates):
+    def _adapt(self, w, src, step: float, inputs, advance, rates):
         """The neuron loop of :meth:`evaluate` over typed arrays, for the compiled build.
 
-        ``w`` (an ``array('d')`` copy of the weights) becomes the weights advanced by ``step``
-        (step > 0) or their derivative (step = 0), in place. ``inputs`` are the networks' scaled
+        ``w`` (an ``array('d')`` copy of the weights, or of ``src`` unless that is None) becomes
+        the weights advanced by ``step`` (step > 0) or their derivative (step = 0), in place. ``inputs`` are the networks' scaled
         inputs, ``advance`` = (a1, a2, an, b1, b2, bn), ``rates`` = (c1, c2, cn, e1, e2, en) as in
         ``evaluate``. Returns (f1, f2, f3, ||W_tau||, ||W_n||) at the weights the outputs use. The
         same arithmetic in the same order as evaluate's plain loop (tests/test_controller.py runs
@@ -425,6 +431,9 @@ class CooperativeController:
         c1, c2, cn, e1, e2, en = rates
         if len(w) < 3 * n:
             raise IndexError(f"{len(w)} weights given, {3 * n} needed")
+        if src is not None:
+            for j in range(3 * n):
+                w[j] = src[j]
         wt_norm = wn_norm = 0.0
         if not step:  # the outputs use w, before it becomes dw
             wt_norm, wn_norm = _norm(w, 0, 2 * n), _norm(w, 2 * n, 3 * n)
@@ -511,16 +520,17 @@ def _norm(v, lo, hi) -> float:
     outside that range (infinities, NaN, subnormals, a nonzero value below 2**-450 of the
     largest, fewer than two values) go to math.hypot itself.
     """
-    mx = tot = 0.0
+    mx = 0.0
     for i in range(lo, hi):
         x = abs(v[i])
-        tot += x
         if x > mx:
             mx = x
-    if mx == 0.0 and tot == 0.0:
+        elif x != x:
+            return hypot(*v[lo:hi])  # a NaN
+    if mx == 0.0:
         return 0.0  # hypot of zeros
-    if hi - lo < 2 or tot - tot != 0.0 or mx < _DBL_MIN:
-        return hypot(*v[lo:hi])
+    if hi - lo < 2 or mx - mx != 0.0 or mx < _DBL_MIN:
+        return hypot(*v[lo:hi])  # one value, an infinity, subnormals
     _, e = math.frexp(mx)
     scale = math.ldexp(1.0, -e)
     csum, frac1, frac2 = 1.0, 0.0, 0.0

@@ -13,23 +13,18 @@ controller has direct feedthrough from every measurement to every output.
 
 from __future__ import annotations
 
-from array import array
-
 from controller_src.law import ControllerOutputs, CooperativeController
 
 __all__ = ["SampledController"]
 
 
 class SampledController:
-    """State (time, weights, held measurements, cached outputs) of the sampled controller.
-
-    ``weights`` is an ``array('d')`` (what ``CooperativeController.evaluate`` returns).
-    """
+    """State (time, weights, held measurements, cached outputs) of the sampled controller."""
 
     def __init__(self, controller: CooperativeController, measurements, t0: float = 0.0) -> None:
         self.controller = controller
         self.time = float(t0)
-        self.weights = array("d", controller.initial_state())
+        self.weights = list(controller.initial_state())
         self.measurements = tuple(measurements)
         self._outputs: ControllerOutputs | None = None
 
@@ -57,4 +52,4 @@ class SampledController:
 
     def set_state(self, state) -> None:
         self.time, w, self.measurements, self._outputs = state
-        self.weights = array("d", w)
+        self.weights = list(w)

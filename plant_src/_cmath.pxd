@@ -26,8 +26,9 @@ cdef inline double cos(double x) except? -1.0:
     return _checked(_c.cos(x), x)
 
 
-cdef inline double tanh(double x) except? -1.0:
-    return _checked(_c.tanh(x), x)
+cdef inline double tanh(double x) noexcept:
+    # never an error in CPython (tanh is bounded and NaN only from NaN): no check to make
+    return _c.tanh(x)
 
 
 cdef inline double sqrt(double x) except? -1.0:
