@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import subprocess
 import sys
 import zipfile
@@ -77,6 +78,25 @@ def test_monolithic_reference_compiled_equals_plain(built_fmus, monkeypatch):
     assert fast.info["compiled"] and not plain.info["compiled"]
     assert _same(fast.signals, plain.signals) == []
     assert np.array_equal(fast.states, plain.states)
+
+
+def test_compiled_controller_equals_plain_on_weights_of_every_scale(built_fmus):
+    """The controller's law on random weights over many binades, with zeros, tiny, infinite and
+    NaN ones: the compiled build's typed-array loop and weight norms (CPython's hypot algorithm,
+    compiled) give the plain Python's numbers."""
+    from controller_src.law import CooperativeController as Plain
+
+    assert compiled.models().compiled
+    fast, plain = compiled.models().CooperativeController(), Plain()
+    rng = np.random.default_rng(8)
+    m = (0.06, 0.03, -0.81, 0.01, -0.02, 0.03, -0.3, 0.2, 9.0, 1.5)
+    for i in range(400):
+        w = rng.normal(size=45) * np.exp(rng.uniform(-300, 300, size=45) * (i % 3 == 0))
+        w[rng.integers(45, size=i % 5)] = (0.0, 1e-200, math.inf, math.nan, 5e-324)[i % 5]
+        for step in (0.0, 1e-3):
+            a, b = fast.evaluate(3.0, w.tolist(), m, step), plain.evaluate(3.0, w.tolist(), m, step)
+            assert np.array_equal(a[0], b[0], equal_nan=True), (i, step)
+            assert np.array_equal(a[-1], b[-1], equal_nan=True), (i, step)
 
 
 @pytest.mark.parametrize("version", [2, 3])

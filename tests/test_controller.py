@@ -206,3 +206,74 @@ def test_law_reference_values_match_the_full_reference():
     for t in (0.0, 0.7, 1.5, 40.0, 79.2, 81.0):
         r = REF(t)
         assert REF.law_values(t) == (r.x_d, r.y_d, r.vx_d, r.vy_d, r.F_d, r.dF_d)
+
+
+def _vectors():
+    """Weight vectors for the norm: random at several scales and lengths, and the edge cases."""
+    rng = np.random.default_rng(21)
+    for n in (2, 3, 15, 30, 45):
+        for scale in (1e-300, 1e-8, 1.0, 3e5, 1e300):
+            for _ in range(300):
+                yield list(rng.normal(scale=scale, size=n))
+    for _ in range(300):  # values spread over many binades, zeros among them
+        v = list(np.exp(rng.uniform(-200, 200, size=30)) * rng.choice([-1.0, 0.0, 1.0], size=30))
+        yield v
+    tiny, big = 5e-324, 1.7e308
+    yield from (
+        [0.0] * 30,
+        [-0.0, 0.0, -0.0],
+        [2.5],
+        [-2.5],
+        [],
+        [1.0, 1e-140, 0.0],  # a value below 2**-450 of the largest: left to math.hypot
+        [1.0, math.inf, 2.0],
+        [math.nan, 1.0, -math.inf],
+        [math.nan, 1.0],
+        [tiny, 3 * tiny, 0.0],
+        [big, big, -big],
+        [1e-310, 2e-310],
+    )
+
+
+def test_weight_norm_is_math_hypot_bit_for_bit():
+    """law._norm (the compiled build's weight norms, no float boxed) is CPython's hypot."""
+    from array import array
+
+    from controller_src.law import _norm
+
+    count = 0
+    for v in _vectors():
+        a = array("d", [1.5, *v, -7.0])
+        got, want = _norm(a, 1, len(v) + 1), math.hypot(*v)
+        assert got == want or (math.isnan(got) and math.isnan(want)), v
+        count += 1
+    assert count > 7000
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{}, {"velocity_inputs": 1}, {"n_hidden": 7}, {"n_hidden": 1, "velocity_inputs": 1}],
+    ids=["default", "measured-velocities", "7-neurons", "1-neuron"],
+)
+def test_compiled_kernel_equals_the_plain_loop(params, monkeypatch):
+    """The typed-array loop of the compiled build (_adapt), run as plain Python, gives the plain
+    loop's numbers bit for bit; the weights as list, tuple or array('d')."""
+    from array import array
+
+    import controller_src.law as law
+
+    c = CooperativeController(ControllerParameters(params))
+    rng = np.random.default_rng(5)
+    cases = [(0.0, c.initial_state(), meas())]
+    for t in (0.3, 12.0, 55.0):
+        w = rng.normal(scale=0.7, size=c.n_states).tolist()
+        cases.append((t, w, meas(fn=float(rng.uniform(0, 40)))))
+    for t, w, m in cases:
+        for step in (0.0, 1e-3):
+            plain = c.evaluate(t, w, m, step)
+            monkeypatch.setattr(law, "_COMPILED", True)
+            for weights in (list(w), tuple(w), array("d", w)):
+                kernel = c.evaluate(t, weights, m, step)
+                assert kernel[0] == plain[0] and kernel[1:-1] == plain[1:-1]
+                assert type(kernel[-1]) is array and list(kernel[-1]) == plain[-1]
+            monkeypatch.setattr(law, "_COMPILED", False)
