@@ -231,6 +231,8 @@ class CooperativeController:
         weights advanced by one explicit step w_new = w + H dw, and the outputs computed with
         ``w_new`` (everything else, the errors and hidden layers, depends only on ``t`` and ``m``, so
         one evaluation serves both; this is the sampled controller's update, see ``sampled.py``).
+        ``w`` is any sequence of floats; ``dw`` and ``w_new`` are lists, or ``array('d')`` in the
+        compiled build (whose loop runs over typed arrays: :meth:`_adapt`).
         """
         (
             L1,
