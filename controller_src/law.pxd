@@ -16,7 +16,11 @@ cdef class CooperativeController:
     cdef public ReferenceGenerator reference
     cdef public Py_ssize_t n_hidden
     cdef public bint _merged
-    cdef public tuple _rows_tau, _rows_n, _k
+    cdef public tuple _rows_tau, _rows_n
+    # the constants of the hot path as a C tuple: unpacked without a float unboxed
+    cdef (double, double, double, double, double, double, double, double, double, double, double,
+          double, double, double, double, double, double, double, double, double, double, double,
+          double, double, double, double, double, double, double) _k
     cdef double[::1] _flat_tau, _flat_n
     cdef object _zeros
 
