@@ -6,7 +6,7 @@ from controller_src.reference cimport ReferenceGenerator
 from plant_src cimport _cmath as math
 from plant_src.kinematics cimport position_and_jacobian
 
-cdef bint _COMPILED
+cdef bint _COMPILED, _HYPOT_ALGORITHM
 cdef double _TINY, _DBL_MIN
 
 

@@ -28,6 +28,7 @@ The controller state is the output weights: w = (W_tau1 [n], W_tau2 [n], W_n [n]
 from __future__ import annotations
 
 import math
+import sys
 from array import array
 from math import hypot
 from types import FunctionType
@@ -508,6 +509,8 @@ def _is_compiled() -> bool:
 
 #: the compiled build runs evaluate's neuron loop over typed arrays (CooperativeController._adapt)
 _COMPILED = _is_compiled()
+#: the Pythons whose math.hypot is the algorithm of _norm (another one: _norm calls math.hypot)
+_HYPOT_ALGORITHM = (3, 11) <= sys.version_info[:2] <= (3, 14)
 _TINY = 2.0**-450  # below this (relative to the largest), _norm leaves a value to math.hypot
 _DBL_MIN = 2.2250738585072014e-308  # the smallest normal float
 
@@ -520,8 +523,11 @@ def _norm(v, lo, hi) -> float:
     by its exact residual. The squares' rounding errors come from Dekker's splitting, exact like
     CPython's fma as long as nothing underflows, so the same operations give the same bits; values
     outside that range (infinities, NaN, subnormals, a nonzero value below 2**-450 of the
-    largest, fewer than two values) go to math.hypot itself.
+    largest, fewer than two values) go to math.hypot itself, and so does everything on a Python
+    outside 3.11 to 3.14.
     """
+    if not _HYPOT_ALGORITHM:
+        return hypot(*v[lo:hi])
     mx = 0.0
     for i in range(lo, hi):
         x = abs(v[i])

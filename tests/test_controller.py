@@ -235,10 +235,11 @@ def _vectors():
     )
 
 
-def test_weight_norm_is_math_hypot_bit_for_bit():
+def test_weight_norm_is_math_hypot_bit_for_bit(monkeypatch):
     """law._norm (the compiled build's weight norms, no float boxed) is CPython's hypot."""
     from array import array
 
+    import controller_src.law as law
     from controller_src.law import _norm
 
     count = 0
@@ -248,6 +249,8 @@ def test_weight_norm_is_math_hypot_bit_for_bit():
         assert got == want or (math.isnan(got) and math.isnan(want)), v
         count += 1
     assert count > 7000
+    monkeypatch.setattr(law, "_HYPOT_ALGORITHM", False)  # another Python: math.hypot itself
+    assert _norm(array("d", [3.0, 4.0, 12.0]), 0, 3) == 13.0
 
 
 @pytest.mark.parametrize(
