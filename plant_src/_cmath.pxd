@@ -26,12 +26,25 @@ cdef inline double cos(double x) except? -1.0:
     return _checked(_c.cos(x), x)
 
 
-cdef inline double tanh(double x) except? -1.0:
-    return _checked(_c.tanh(x), x)
+cdef inline double tanh(double x) noexcept:
+    # never an error in CPython (tanh is bounded and NaN only from NaN): no check to make
+    return _c.tanh(x)
 
 
 cdef inline double sqrt(double x) except? -1.0:
     return _checked(_c.sqrt(x), x)
+
+
+cdef inline (double, int) frexp(double x) noexcept:
+    # CPython's math.frexp for finite x (its callers here never pass an infinity or NaN)
+    cdef int e
+    cdef double f = _c.frexp(x, &e)
+    return f, e
+
+
+cdef inline double ldexp(double x, int i) noexcept:
+    # exact for results in range (CPython raises OverflowError beyond; its callers here stay in)
+    return _c.ldexp(x, i)
 
 
 cdef inline double acos(double x) except? -1.0:
