@@ -136,6 +136,10 @@ def test_sampled_step_is_explicit_euler_with_outputs_at_new_weights():
     sc = SampledController(c, m, t0=2.0)
     sc.weights = list(w)
     sc.step(2.0, H)
+    one_call = SampledController(c, meas(fn=5.0), t0=2.0)
+    one_call.weights = list(w)
+    assert one_call.step_with(2.0, H, m) == sc.outputs()  # = set_measurements(m), step
+    assert one_call.get_state() == sc.get_state()
     _, dw = c.evaluate(2.0 + H, w, m)
     np.testing.assert_allclose(sc.weights, np.array(w) + H * np.array(dw), rtol=1e-12, atol=1e-15)
     assert sc.outputs() == c.evaluate(2.0 + H, sc.weights, m)[0]

@@ -32,10 +32,7 @@ class CooperativeController(ModelSlave):
         self.sampled = SampledController(ControlLaw(params), self._inputs, self._start_time)
 
     def _step(self, t, h):
-        sampled = self.sampled
-        sampled.set_measurements(self._inputs)
-        sampled.step(t, h)
-        return sampled.outputs()  # computed by the step
+        return self.sampled.step_with(t, h, self._inputs)  # the new outputs
 
     def _output_values(self):
         self.sampled.set_measurements(self._inputs)
