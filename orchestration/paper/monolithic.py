@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -82,7 +83,9 @@ def closed_loop_rhs(plant: RobotPlant, controller: CooperativeController):
         yl = y.tolist()
         xp = yl[:6]
         co, dw = evaluate(t, yl[6:], measurements(outputs(t, xp)))
-        return np.concatenate((derivative(t, xp, moments(co)), dw))  # dw: an array('d')
+        f = array("d", derivative(t, xp, moments(co)))
+        f.extend(dw)  # a copy of memory when dw is an array('d') (the compiled controller's)
+        return np.frombuffer(f)  # the array's own memory: no copy
 
     return rhs
 
