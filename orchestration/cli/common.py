@@ -4,11 +4,10 @@ to the subcommands as parent parsers), and the parsing of the paper system or a 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Mapping
-
-import numpy as np
 
 from orchestration.errors import UsageError
 
@@ -182,7 +181,7 @@ def parse_rates(items: list[str]) -> dict[str, int]:
 
 def check_positive(flag: str, value: float | None) -> None:
     """A given ``flag`` value must be finite and > 0 (None: not given)."""
-    if value is not None and not (np.isfinite(value) and value > 0):
+    if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(f"{flag} {value!r} must be finite and > 0 s")
 
 

@@ -10,12 +10,10 @@ signal number for a run ended by a signal).
 
 from __future__ import annotations
 
-import shlex
 import sys
+from importlib import import_module
 
-from orchestration.cli import adaptive, build, inspect, reference, run, ssp
 from orchestration.cli.common import Parser
-from orchestration.cli.study import add_study_parser
 from orchestration.errors import (
     FmuFileError,
     FormatUnavailable,
@@ -27,8 +25,19 @@ from plant_src.parameters import ParameterError
 
 __all__ = ["build_parser", "main"]
 
-#: the flags of ``run`` that were modes before they were subcommands
-_COMMANDS = ("run", "adaptive", "reference", "build", "inspect", "export-ssp", "study")
+#: each subcommand, in the order of ``robocosim --help``: (its module in this package, the function
+#: of that module that registers it on the sub-parsers action)
+_REGISTRARS = {
+    "run": ("run", "add_parser"),
+    "adaptive": ("adaptive", "add_parser"),
+    "reference": ("reference", "add_parser"),
+    "build": ("build", "add_parser"),
+    "inspect": ("inspect", "add_parser"),
+    "export-ssp": ("ssp", "add_parser"),
+    "study": ("study", "add_study_parser"),
+}
+#: the subcommands' names
+_COMMANDS = tuple(_REGISTRARS)
 
 #: what ``robocosim --help`` says above the subcommands
 DESCRIPTION = (
@@ -38,16 +47,18 @@ DESCRIPTION = (
 )
 
 
-def build_parser() -> Parser:
-    """The parser of ``robocosim`` and its subcommands."""
+def build_parser(only: str | None = None) -> Parser:
+    """The parser of ``robocosim`` and its subcommands; ``only``: of that subcommand alone (a
+    command line that starts with a command's name is parsed by that command's parser only, so
+    the others' modules and flags are not built for it)."""
     from orchestration import __version__
 
     ap = Parser(prog="robocosim", description=DESCRIPTION)
     ap.add_argument("--version", action="version", version=f"robocosim {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
-    for module in (run, adaptive, reference, build, inspect, ssp):
-        module.add_parser(sub)
-    add_study_parser(sub)
+    for name in _COMMANDS if only is None else (only,):
+        module, register = _REGISTRARS[name]
+        getattr(import_module(f"orchestration.cli.{module}"), register)(sub)
     for p in sub.choices.values():  # each command's help line is its description too
         p.description = p.description or _help_of(sub, p.prog.split()[-1])
     ap.subcommands = sub.choices  # name: parser
@@ -68,6 +79,10 @@ def _prog(argv: list[str]) -> str:
 def _refuse_unknown(parser: Parser, command: str, unknown: list[str]) -> None:
     """Arguments the subcommand ``command`` does not take: a usage error naming them and the
     subcommands whose flags they are."""
+    import shlex
+
+    if len(parser.subcommands) < len(_COMMANDS):  # built for one command: the others' flags too
+        parser = build_parser()
     # flags, not values such as -1 or -.5
     options = [a.partition("=")[0] for a in unknown if a[:1] == "-" and a[1:2] not in "0123456789."]
     if not options:
@@ -87,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default sys.argv[1:]); the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        parser = build_parser()
+        parser = build_parser(argv[0] if argv and argv[0] in _COMMANDS else None)
         args, unknown = parser.parse_known_args(argv)
         if args.command is None:  # a bare ``robocosim``: the usage and the commands
             parser.print_help(sys.stderr)

@@ -47,13 +47,15 @@ _ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686"
 _CHECKED: dict[tuple, None] = {}
 
 
-def _unsafe_entry(name: str) -> bool:
-    """An archive entry that would be written outside the folder it is extracted into."""
-    import re
-    from pathlib import PurePosixPath
+_DRIVE_LETTERS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz")
 
+
+def _unsafe_entry(name: str) -> bool:
+    """An archive entry that would be written outside the folder it is extracted into: an
+    absolute path, a drive (``C:``) or a ``..`` part."""
     n = name.replace("\\", "/")
-    return n.startswith("/") or bool(re.match(r"^[A-Za-z]:", n)) or ".." in PurePosixPath(n).parts
+    drive = len(n) > 1 and n[1] == ":" and n[0] in _DRIVE_LETTERS
+    return n.startswith("/") or drive or ".." in n.split("/")
 
 
 #: the largest uncompressed size an FMU archive member may declare, and all of them together:
@@ -75,10 +77,41 @@ def check_members(path: str | Path, label: str | None = None) -> None:
         raise FmuFileError(f"'{name}' is not a readable FMU: {exc}") from None
 
 
+#: the archives whose member lists passed :func:`_check_members`, by the identity of the open file
+#: (device, inode, size, modification and change time) and the limits: each is checked once
+_MEMBERS_CHECKED: set[tuple[int, ...]] = set()
+
+
+def _identity(z) -> tuple[int, ...] | None:
+    """The identity of the file the open archive ``z`` reads and of the limits it is checked
+    against (None: not a file of its own)."""
+    import os
+
+    try:
+        st = os.fstat(z.fp.fileno())
+    except (AttributeError, OSError, ValueError):
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns) + (
+        MEMBER_LIMIT,
+        ARCHIVE_LIMIT,
+    )
+
+
 def _check_members(z, name: str) -> None:
     """The member list of the open archive ``z`` of FMU ``name``, from its directory only:
     names (no absolute path, ``..``, ``:`` or ``\\``: FMI archives use ``/``) and declared sizes
-    (:data:`MEMBER_LIMIT` each, :data:`ARCHIVE_LIMIT` in all)."""
+    (:data:`MEMBER_LIMIT` each, :data:`ARCHIVE_LIMIT` in all). An archive that passed is not
+    checked again while its file stays the same (:data:`_MEMBERS_CHECKED`)."""
+    key = _identity(z)
+    if key is not None and key in _MEMBERS_CHECKED:
+        return
+    _check_member_list(z, name)
+    if key is not None:
+        _MEMBERS_CHECKED.add(key)
+
+
+def _check_member_list(z, name: str) -> None:
+    """The checks of :func:`_check_members`."""
     total = 0
     for info in z.infolist():
         n = info.filename

@@ -77,8 +77,23 @@ def read_marker(folder: Path) -> dict | None:
     return data if isinstance(data, dict) and isinstance(data.get("kind"), str) else None
 
 
+def _marker_bytes(data: dict) -> bytes:
+    return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
+
+
 def _write_marker(folder: Path, data: dict) -> None:
-    write_bytes(folder / MARKER, (json.dumps(data, indent=1, sort_keys=True) + "\n").encode())
+    write_bytes(folder / MARKER, _marker_bytes(data))
+
+
+def _write_claim(folder: Path, data: dict) -> None:
+    """The first marker of the new, empty private ``folder``, written in place and not flushed
+    to disk: nobody else reads the folder before :meth:`OutputFolder.commit`, which replaces the
+    marker whole (flushed); a process killed while writing it leaves a marker that does not read
+    as robocosim's, as a temporary file would."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    fd = os.open(folder / MARKER, flags, 0o644)
+    with os.fdopen(fd, "wb") as f:
+        f.write(_marker_bytes(data))
 
 
 def _entries(folder: Path) -> tuple[list[str], list[str]]:
@@ -385,7 +400,8 @@ class OutputFolder:
         }
 
     def _private(self) -> Path:
-        """A new private folder beside the target, with the marker of its owner."""
+        """A new private folder beside the target, with the marker of its owner (a failure to
+        write it removes the folder)."""
         while True:
             path = self.target.parent / f".{self.target.name}.{os.urandom(4).hex()}"
             try:
@@ -393,7 +409,11 @@ class OutputFolder:
                 break
             except FileExistsError:
                 continue
-        _write_marker(path, dict(self._owner("writing"), files=[], folders=[]))
+        try:
+            _write_claim(path, dict(self._owner("writing"), files=[], folders=[]))
+        except BaseException:
+            shutil.rmtree(path, ignore_errors=True)
+            raise
         return path
 
     def _open_in_place(self) -> Path:

@@ -134,8 +134,10 @@ def _complete_description(xml: bytes, name: str, feedthrough: bool) -> ET.Elemen
     return complete_description(xml, name, units, feedthrough, defaults, derivatives)
 
 
-def _source_fingerprint(src: _FmuSource, fmi_version: int = 2) -> str:
-    h = hashlib.sha256(runtime_fingerprint(f"fmi{fmi_version}.c").encode())
+def _source_fingerprint(src: _FmuSource, fmi_version: int = 2, runtime: str | None = None) -> str:
+    """SHA-256 of what the FMU of ``src`` is built from; ``runtime``: the binary's
+    :func:`runtime_fingerprint` for ``fmi_version``, if known already."""
+    h = hashlib.sha256((runtime or runtime_fingerprint(f"fmi{fmi_version}.c")).encode())
     for arcname, data in sorted(_bundle(src.packages).items()):
         h.update(arcname.encode() + b"\0" + data)
     h.update(src.script.read_bytes())
@@ -181,19 +183,24 @@ def stale_fmus(
     """Names of the FMUs (of ``fmi_version``) in ``out_dir`` that are missing or were built from
     other sources (or for another Python)."""
     stale = []
+    # what both FMUs are built with, read once
+    sources, runtime = _sources(), runtime_fingerprint(f"fmi{fmi_version}.c")
+    compiled_key = None
     for name in names:
         path = Path(out_dir) / f"{name}.fmu"
         try:
             with zipfile.ZipFile(path) as z:
                 info = json.loads(z.read(f"resources/{BUILD_INFO_FILE}"))
-            sources, key = info["sources"], info.get("compiled")
+            sources_of, key = info["sources"], info.get("compiled")
         except (OSError, KeyError, ValueError, TypeError, AttributeError, zipfile.BadZipFile):
             stale.append(name)
             continue
-        if sources != _source_fingerprint(_sources()[name], fmi_version):
+        if sources_of != _source_fingerprint(sources[name], fmi_version, runtime):
             stale.append(name)
-        elif key and key != compiled.sources_key():
-            stale.append(name)  # compiled from other sources (a .pxd changed)
+        elif key:
+            compiled_key = compiled_key or compiled.sources_key()
+            if key != compiled_key:
+                stale.append(name)  # compiled from other sources (a .pxd changed)
     return stale
 
 
