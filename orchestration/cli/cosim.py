@@ -21,7 +21,37 @@ from orchestration.output.progress import ProgressBar
 if TYPE_CHECKING:
     from orchestration.output.tables import CsvStream
 
-__all__ = ["prepare", "announce", "all_units", "CosimRun", "report"]
+__all__ = ["unpack_ahead", "prepare", "announce", "all_units", "CosimRun", "report"]
+
+
+def unpack_ahead(args: argparse.Namespace) -> None:
+    """Start unpacking the paper FMUs of ``args`` (``--fmu-dir``, ``--fmi-version``; not those
+    of a ``--system`` file) into the folders of their instances, each in a process forked now
+    (Linux), while this one imports the master, reads the model descriptions and takes the
+    output folder (:func:`orchestration.fmi.unzip.offer`). An FMU missing now, or rebuilt or
+    changed by the time it is instantiated, is unpacked then, as without."""
+    from orchestration.output.workers import Worker, forking
+
+    if args.system or not forking():
+        return
+    from functools import partial
+
+    from orchestration.fmi import unzip
+    from orchestration.paper.fmus import FMU_NAMES, fmu_folder
+
+    folder = fmu_folder(Path(args.fmu_dir), int(args.fmi_version or 2))
+    for name in FMU_NAMES:
+        path = folder / f"{name}.fmu"
+        ident = unzip.identity(path)
+        if ident is None:
+            continue
+        top, inner = unzip.new_folder()
+        try:
+            worker = Worker(job=partial(unzip.unpack, path, inner, str(path), ident), nice=0)
+        except OSError:  # no fork (a process limit): unpacked when instantiated
+            shutil.rmtree(top, ignore_errors=True)
+            return
+        unzip.offer(path, top, inner, ident, lambda w=worker: w.wait() == "", worker.close)
 
 
 def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None, kind: str = "run"):

@@ -113,7 +113,11 @@ def main(argv: list[str] | None = None) -> int:
             from orchestration.output.tables import check_format
 
             check_format(args.format)  # before the run: a missing package is bad input
-        return args.func(args)
+        try:
+            return args.func(args)
+        finally:  # FMUs unpacked ahead that no instance took (the run ended before)
+            if (unzip := sys.modules.get("orchestration.fmi.unzip")) is not None:
+                unzip.discard_offers()
     except (ParameterError, UsageError, FmuFileError, InputError, FormatUnavailable) as exc:
         print(f"{_prog(argv)}: error: {exc}", file=sys.stderr)
         return 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from orchestration.cli.common import COSIM, OUTPUT, flags, parse_rates
-from orchestration.cli.cosim import CosimRun, all_units, announce, prepare, report
+from orchestration.cli.cosim import CosimRun, all_units, announce, prepare, report, unpack_ahead
 
 __all__ = ["add_parser", "cmd_run"]
 
@@ -51,10 +51,12 @@ def add_parser(subparsers) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the co-simulation of ``args``; the exit status."""
     from orchestration.cosim.grid import parse_step, step_text, time_grid
-    from orchestration.cosim.master import cosimulate
 
     step = parse_step(args.step)  # a bad step is one line before anything is printed
     rates = parse_rates(args.rate)
+    unpack_ahead(args)  # while the master is imported and the system read
+    from orchestration.cosim.master import cosimulate
+
     resolved, scheme, order, title = prepare(args, rates)
     stop = resolved.stop_time() if args.stop_time is None else args.stop_time
     # a step or rate that does not fit the interval: one line, before the announcement

@@ -9,6 +9,11 @@ the marker, of this user, are ever removed: a folder's name alone says nothing a
 
 Members are checked by their declared sizes and names before anything is unpacked
 (:func:`orchestration.fmi.inspect.check_members`) and unpacked in streaming reads.
+
+A folder may be unpacked ahead (:func:`offer`: the command line forks a process per paper FMU at
+its start): the instance takes it if the FMU file is still the one unpacked (same device, inode,
+size, modification and change time), else unpacks the file itself; :func:`discard_offers`
+removes what no instance took.
 """
 
 from __future__ import annotations
@@ -20,11 +25,22 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import Callable
 
 from orchestration.errors import FmuFileError
 from orchestration.fmi.inspect import _check_members
 
-__all__ = ["unzip_fmu", "remove_stale", "MARKER", "PREFIX"]
+__all__ = [
+    "unzip_fmu",
+    "remove_stale",
+    "new_folder",
+    "unpack",
+    "identity",
+    "offer",
+    "discard_offers",
+    "MARKER",
+    "PREFIX",
+]
 
 #: the name prefix of an unzip folder, and the marker file in it
 PREFIX = "robocosim_fmu_"
@@ -65,25 +81,113 @@ def _ended(pid: int, started: int | None) -> bool:
 
 def unzip_fmu(fmu: str | Path, label: str) -> tuple[str, str]:
     """A new marked folder with the FMU ``fmu`` unpacked (errors name ``label``); returns (the
-    folder, to remove when done; the FMU's unzip directory in it)."""
+    folder, to remove when done; the FMU's unzip directory in it). A folder unpacked ahead for
+    it (:func:`offer`) is taken if it holds the file as it is now."""
     remove_stale()
+    ahead = _take(fmu)
+    if ahead is not None:
+        return ahead
+    top, inner = new_folder()
+    try:
+        unpack(fmu, inner, label)
+    except BaseException:
+        shutil.rmtree(top, ignore_errors=True)
+        raise
+    return top, inner
+
+
+def new_folder() -> tuple[str, str]:
+    """A new folder in the temporary folder with this process's marker: (the folder, the path
+    of its ``fmu/`` where an FMU is to be unpacked)."""
     top = tempfile.mkdtemp(prefix=PREFIX)
     try:
         pid = os.getpid()
         marker = {"owner": _TAG, "pid": pid, "started": _started(pid), "ns": _namespace()}
         with open(os.path.join(top, MARKER), "x") as f:
             json.dump(marker, f)
-        inner = os.path.join(top, "fmu")
-        try:
-            with zipfile.ZipFile(fmu) as z:
-                _check_members(z, label)
-                z.extractall(inner)  # member by member, in streaming reads
-        except (zipfile.BadZipFile, EOFError) as exc:
-            raise FmuFileError(f"'{label}' is not a readable FMU: {exc}") from None
     except BaseException:
         shutil.rmtree(top, ignore_errors=True)
         raise
-    return top, inner
+    return top, os.path.join(top, "fmu")
+
+
+def identity(path: str | Path) -> tuple[int, ...] | None:
+    """(device, inode, size, modification and change time) of the file ``path``; None if there
+    is none."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def unpack(
+    fmu: str | Path, inner: str, label: str, expected: tuple[int, ...] | None = None
+) -> None:
+    """Unpack the FMU ``fmu`` into the new folder ``inner``, its members checked first (errors
+    name ``label``); ``expected``: the :func:`identity` the file must have."""
+    try:
+        with open(fmu, "rb") as f:
+            if expected is not None and _fd_identity(f.fileno()) != expected:
+                raise FmuFileError(f"'{label}' changed while it was being unpacked")
+            with zipfile.ZipFile(f) as z:
+                _check_members(z, label)
+                z.extractall(inner)  # member by member, in streaming reads
+    except (zipfile.BadZipFile, EOFError) as exc:
+        raise FmuFileError(f"'{label}' is not a readable FMU: {exc}") from None
+
+
+def _fd_identity(fd: int) -> tuple[int, ...]:
+    st = os.fstat(fd)
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+# ------------------------------------------------------------------ unpacked ahead
+#: FMU (absolute path) -> (folder, its fmu/, the file's identity, ``ready()``, ``cancel()``)
+_AHEAD: dict[str, tuple[str, str, tuple[int, ...], Callable[[], bool], Callable[[], None]]] = {}
+
+
+def offer(
+    fmu: str | Path,
+    top: str,
+    inner: str,
+    ident: tuple[int, ...],
+    ready: Callable[[], bool],
+    cancel: Callable[[], None],
+) -> None:
+    """Have the next :func:`unzip_fmu` of ``fmu`` take the folder ``top`` (from
+    :func:`new_folder`), into whose ``inner`` someone else (a process forked ahead) unpacks the
+    FMU file of identity ``ident``: ``ready()`` waits for that and says whether it succeeded,
+    ``cancel()`` stops it. A folder not taken is removed by :func:`discard_offers`."""
+    old = _AHEAD.pop(os.path.abspath(fmu), None)
+    if old is not None:
+        _discard(old)
+    _AHEAD[os.path.abspath(fmu)] = (top, inner, ident, ready, cancel)
+
+
+def _take(fmu: str | Path) -> tuple[str, str] | None:
+    """The folder unpacked ahead for ``fmu``, if it was unpacked whole from the file that is
+    there now (else it is removed: None)."""
+    entry = _AHEAD.pop(os.path.abspath(fmu), None)
+    if entry is None:
+        return None
+    top, inner, ident, ready, _ = entry
+    if ready() and identity(fmu) == ident:
+        return top, inner
+    shutil.rmtree(top, ignore_errors=True)
+    return None
+
+
+def _discard(entry) -> None:
+    top, _, _, _, cancel = entry
+    cancel()
+    shutil.rmtree(top, ignore_errors=True)
+
+
+def discard_offers() -> None:
+    """Stop the unpacking ahead that no instance took, and remove its folders."""
+    while _AHEAD:
+        _discard(_AHEAD.popitem()[1])
 
 
 def _owner(folder: Path) -> dict | None:

@@ -1,0 +1,162 @@
+"""What a short run's start-up skips or does ahead, and that it changes nothing: a command line
+parsed by its command's parser alone, an FMU archive's members checked once per file, the paper
+FMUs unpacked ahead by forked processes (taken only while the FMU file is the one unpacked), the
+private output folder's first marker written in place."""
+
+from __future__ import annotations
+
+import errno
+import os
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from orchestration.fmi import unzip
+
+
+def _archive(path: Path, text: str) -> Path:
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("resources/data.txt", text)
+    return path
+
+
+def _ahead(path: Path, ready: bool = True, cancelled: list | None = None) -> tuple[str, str]:
+    """Unpack ``path`` as a worker would and offer the folder; (folder, its fmu/)."""
+    ident = unzip.identity(path)
+    top, inner = unzip.new_folder()
+    unzip.unpack(path, inner, str(path), ident)
+    cancel = (lambda: cancelled.append(top)) if cancelled is not None else (lambda: None)
+    unzip.offer(path, top, inner, ident, lambda: ready, cancel)
+    return top, inner
+
+
+def test_a_folder_unpacked_ahead_is_taken_while_the_fmu_is_the_same(tmp_path):
+    fmu = _archive(tmp_path / "a.fmu", "one")
+    top, inner = _ahead(fmu)
+    try:
+        assert unzip.unzip_fmu(fmu, "a.fmu") == (top, inner)
+        assert Path(inner, "resources", "data.txt").read_text() == "one"
+    finally:
+        unzip.shutil.rmtree(top, ignore_errors=True)
+
+
+@pytest.mark.parametrize("how", ["rewritten", "failed"])
+def test_an_fmu_changed_or_failed_ahead_is_unpacked_again(tmp_path, how):
+    fmu = _archive(tmp_path / "a.fmu", "one")
+    old, _ = _ahead(fmu, ready=how != "failed")
+    if how == "rewritten":
+        _archive(fmu, "two")  # another file by then (a rebuild): the folder holds the old one
+    top, inner = unzip.unzip_fmu(fmu, "a.fmu")
+    try:
+        assert top != old and not os.path.exists(old)
+        expected = "two" if how == "rewritten" else "one"
+        assert Path(inner, "resources", "data.txt").read_text() == expected
+    finally:
+        unzip.shutil.rmtree(top, ignore_errors=True)
+
+
+def test_a_worker_refuses_a_file_that_changed_before_it_opened_it(tmp_path):
+    fmu = _archive(tmp_path / "a.fmu", "one")
+    ident = unzip.identity(fmu)
+    _archive(fmu, "two")
+    top, inner = unzip.new_folder()
+    try:
+        with pytest.raises(unzip.FmuFileError, match="changed while it was being unpacked"):
+            unzip.unpack(fmu, inner, "a.fmu", ident)
+    finally:
+        unzip.shutil.rmtree(top, ignore_errors=True)
+
+
+def test_folders_no_instance_took_are_removed_and_their_workers_stopped(tmp_path):
+    cancelled: list[str] = []
+    tops = [_ahead(_archive(tmp_path / f"{n}.fmu", n), cancelled=cancelled)[0] for n in "ab"]
+    unzip.discard_offers()
+    assert sorted(cancelled) == sorted(tops)
+    assert not any(os.path.exists(t) for t in tops)
+
+
+def test_a_run_unpacks_the_paper_fmus_ahead_and_leaves_no_folder(built_fmus, tmp_path, monkeypatch):
+    import tempfile
+
+    from orchestration.cli.main import main
+
+    taken = []
+    take = unzip._take
+    monkeypatch.setattr(unzip, "_take", lambda fmu: taken.append(take(fmu)) or taken[-1])
+    before = {p for p in os.listdir(tempfile.gettempdir()) if p.startswith(unzip.PREFIX)}
+    fmu_dir = str(Path(built_fmus["RobotPlant"]).parent)
+    argv = ["run", "--stop-time", "0.002", "--no-figures", "--fmu-dir", fmu_dir]
+    assert main([*argv, "--output", str(tmp_path / "o")]) == 0
+    assert len(taken) == 2 and all(t is not None for t in taken)  # both unpacked ahead
+    assert main([*argv, "--step", "0.0007", "--output", str(tmp_path / "p")]) == 2  # bad step
+    assert main([*argv, "--order", "nobody", "--output", str(tmp_path / "p")]) == 2  # after
+    after = {p for p in os.listdir(tempfile.gettempdir()) if p.startswith(unzip.PREFIX)}
+    assert after <= before
+
+
+def test_members_are_checked_once_per_file_and_again_once_it_changed(tmp_path, monkeypatch):
+    from orchestration.fmi import inspect
+
+    checked = []
+    original = inspect._check_member_list
+    monkeypatch.setattr(
+        inspect, "_check_member_list", lambda z, n: checked.append(n) or original(z, n)
+    )
+    fmu = _archive(tmp_path / "a.fmu", "one")
+    inspect.check_members(fmu)
+    inspect.check_members(fmu)
+    assert checked == [str(fmu)]
+    _archive(fmu, "a longer text")
+    inspect.check_members(fmu)
+    assert len(checked) == 2
+
+
+@pytest.mark.parametrize(
+    "name,unsafe",
+    [
+        ("resources/a.txt", False),
+        ("a..b/c", False),
+        ("./resources/a", False),
+        ("/etc/passwd", True),
+        ("resources/../../x", True),
+        ("..", True),
+        ("c:/x", True),
+        ("Z:x", True),
+        ("1:x", False),
+        ("resources\\..\\x", True),
+    ],
+)
+def test_unsafe_archive_names_are_those_of_a_path_outside_the_folder(name, unsafe):
+    from orchestration.fmi.inspect import _unsafe_entry
+
+    assert _unsafe_entry(name) is unsafe
+
+
+def test_a_command_line_is_parsed_by_its_commands_parser_as_by_the_whole(tmp_path):
+    from orchestration.cli.main import build_parser
+
+    argv = ["run", "--stop-time", "1", "--step", "1/500", "--rate", "controller=2", "--no-fig"]
+    whole, alone = build_parser(), build_parser("run")
+    assert list(alone.subcommands) == ["run"]
+    assert vars(alone.parse_known_args(argv)[0]) == vars(whole.parse_known_args(argv)[0])
+    assert alone.subcommands["run"].format_help() == whole.subcommands["run"].format_help()
+
+
+def test_a_private_folder_whose_marker_cannot_be_written_is_removed(tmp_path, monkeypatch):
+    from orchestration.errors import OutputError
+    from orchestration.output import ownership
+
+    owner = ownership.OutputFolder._owner
+
+    def full(self, state):
+        if state == "writing":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return owner(self, state)
+
+    monkeypatch.setattr(ownership.OutputFolder, "_owner", full)
+    with pytest.raises(OutputError, match="cannot be written: No space left"):
+        with ownership.OutputFolder(tmp_path / "out", "run"):
+            pass
+    assert os.listdir(tmp_path) == []  # no hidden folder, no lock
