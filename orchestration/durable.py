@@ -37,10 +37,12 @@ def fsync_folder(folder: Path) -> None:
 
 
 @contextlib.contextmanager
-def replaced(path: str | Path):
+def replaced(path: str | Path, flush: bool = True):
     """``with replaced(path) as f:`` write the binary file ``f``; on leaving without an error it
     becomes ``path`` (flushed to disk, then renamed over the old file); on an error the old file is
-    left as it was and the temporary file is removed."""
+    left as it was and the temporary file is removed. ``flush=False``: not flushed to disk (whole
+    against a kill or a full disk, not against a power failure), for a file in a folder that is
+    not flushed either."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.urandom(4).hex()}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
@@ -48,18 +50,20 @@ def replaced(path: str | Path):
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
-            os.fsync(f.fileno())
+            if flush:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-    fsync_folder(path.parent)
+    if flush:
+        fsync_folder(path.parent)
 
 
-def write_bytes(path: str | Path, data: bytes) -> Path:
-    """``data`` as the file ``path``, replaced whole (:func:`replaced`)."""
-    with replaced(path) as f:
+def write_bytes(path: str | Path, data: bytes, flush: bool = True) -> Path:
+    """``data`` as the file ``path``, replaced whole (:func:`replaced`, ``flush`` as there)."""
+    with replaced(path, flush) as f:
         f.write(data)
     return Path(path)
 

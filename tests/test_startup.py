@@ -160,3 +160,19 @@ def test_a_private_folder_whose_marker_cannot_be_written_is_removed(tmp_path, mo
         with ownership.OutputFolder(tmp_path / "out", "run"):
             pass
     assert os.listdir(tmp_path) == []  # no hidden folder, no lock
+
+
+def test_a_run_folder_is_committed_without_fsync_an_fmu_manifest_with(tmp_path, monkeypatch):
+    from orchestration import durable
+    from orchestration.output import ownership
+
+    synced: list[int] = []
+    fsync = os.fsync
+    monkeypatch.setattr(durable.os, "fsync", lambda fd: synced.append(fd) or fsync(fd))
+    with ownership.OutputFolder(tmp_path / "out", "run") as folder:
+        (folder.path / "results.csv").write_text("time\n0\n")
+        folder.commit()
+    assert synced == [] and (tmp_path / "out" / "results.csv").is_file()
+    assert ownership.read_marker(tmp_path / "out")["files"] == ["results.csv"]
+    durable.write_bytes(tmp_path / "manifest.json", b"{}")
+    assert len(synced) == 2  # the file, then its folder

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # NumPy is imported by the run itself, after its FMUs are unpacking ahead
+    import numpy as np
 
 __all__ = ["write_results", "write_trials"]
 

@@ -310,6 +310,8 @@ def _default_experiment(de) -> str:
 
 @dataclass
 class VariableInfo:
+    """One variable of an FMU, as the master uses it."""
+
     name: str
     value_reference: int
     type: str
@@ -335,6 +337,8 @@ class Instance(Protocol):
 
 @dataclass
 class InstanceInfo:
+    """What the master needs of an instance and its FMU's model description."""
+
     instance: Instance
     model_name: str
     guid: str

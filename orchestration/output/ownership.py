@@ -37,7 +37,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from orchestration.durable import fsync_folder, write_bytes
+from orchestration.durable import write_bytes
 from orchestration.errors import OutputError, OutputMoved
 
 __all__ = [
@@ -81,8 +81,8 @@ def _marker_bytes(data: dict) -> bytes:
     return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
 
 
-def _write_marker(folder: Path, data: dict) -> None:
-    write_bytes(folder / MARKER, _marker_bytes(data))
+def _write_marker(folder: Path, data: dict, flush: bool = True) -> None:
+    write_bytes(folder / MARKER, _marker_bytes(data), flush)
 
 
 def _write_claim(folder: Path, data: dict) -> None:
@@ -442,7 +442,8 @@ class OutputFolder:
         new, self.path = self.path, None
         if new is None:
             raise RuntimeError(f"the output folder {self.target} was committed already")
-        _write_marker(new, dict(self._owner("complete"), **_manifest(new, self.trees)))
+        # whole against a kill, not flushed to disk: as the results it lists
+        _write_marker(new, dict(self._owner("complete"), **_manifest(new, self.trees)), False)
         while True:
             self._check_again(new)
             if not os.path.lexists(self.target):
@@ -451,7 +452,6 @@ class OutputFolder:
                 continue  # the target appeared meanwhile: check it again
             self._swap(new)
             break
-        fsync_folder(self.target.parent)
         return self.target
 
     def _check_again(self, new: Path) -> None:

@@ -71,8 +71,6 @@ def write_csv(signals: np.ndarray, path: Path, units: dict[str, str] | None = No
     digits (``repr``'s), integers as integers, booleans as 0/1, strings quoted (the csv module's
     quoting, so commas and quotes inside survive); a header line of the field names, each with
     its unit from ``units`` (:func:`header`)."""
-    import csv
-
     names = _names(signals)
     if all(signals.dtype[n].kind == "f" for n in names):
         data = (
@@ -84,6 +82,8 @@ def write_csv(signals: np.ndarray, path: Path, units: dict[str, str] | None = No
             f.write((",".join(header(names, units)) + "\n").encode())
             _write_float_rows(f, data)
         return path
+    import csv
+
     columns = [
         signals[n].astype(np.uint8) if signals.dtype[n].kind == "b" else signals[n] for n in names
     ]

@@ -95,6 +95,8 @@ FMU_NAMES = tuple(PAPER_FMUS)
 
 @dataclass(frozen=True)
 class _FmuSource:
+    """What one FMU is built from: its adapter script, the packages it carries, feedthrough."""
+
     script: Path
     packages: tuple[Path, ...]
     feedthrough: bool

@@ -366,11 +366,10 @@ def _feedthrough_edges(resolved: "ResolvedSystem") -> list[tuple[str, str]]:
     """(input, output) of every instance's direct dependencies, as "instance.variable"."""
     edges = []
     for name, info in resolved.infos.items():
+        inputs = info.inputs()
         for out in info.outputs():
             deps = info.dependencies.get(out, None if info.feedthrough else [])
-            edges += [
-                (f"{name}.{i}", f"{name}.{out}") for i in (info.inputs() if deps is None else deps)
-            ]
+            edges += [(f"{name}.{i}", f"{name}.{out}") for i in (inputs if deps is None else deps)]
     return edges
 
 
