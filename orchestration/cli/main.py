@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         if unknown:
             _refuse_unknown(parser, args.command, unknown)
-        if getattr(args, "format", None):
+        if getattr(args, "format", None) not in (None, "csv"):  # csv: always written
             from orchestration.output.tables import check_format
 
             check_format(args.format)  # before the run: a missing package is bad input

@@ -67,6 +67,10 @@ def _namespace() -> str | None:
         return None
 
 
+#: this process's (start time, PID namespace), by its id (a forked child is another process)
+_OWN: dict[int, tuple[int | None, str | None]] = {}
+
+
 def _ended(pid: int, started: int | None) -> bool:
     """Whether the process ``pid`` that started at ``started`` has ended (its id may be reused)."""
     try:
@@ -102,7 +106,10 @@ def new_folder() -> tuple[str, str]:
     top = tempfile.mkdtemp(prefix=PREFIX)
     try:
         pid = os.getpid()
-        marker = {"owner": _TAG, "pid": pid, "started": _started(pid), "ns": _namespace()}
+        if pid not in _OWN:  # this process's start time and namespace, read once
+            _OWN[pid] = (_started(pid), _namespace())
+        started, ns = _OWN[pid]
+        marker = {"owner": _TAG, "pid": pid, "started": started, "ns": ns}
         with open(os.path.join(top, MARKER), "x") as f:
             json.dump(marker, f)
     except BaseException:

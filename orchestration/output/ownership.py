@@ -221,6 +221,17 @@ def _start_time(pid: int) -> str | None:
     return stat.rpartition(")")[2].split()[19]
 
 
+#: this process's start time, by its id (a forked child is another process)
+_OWN_START: dict[int, str | None] = {}
+
+
+def _own_start_time(pid: int) -> str | None:
+    """:func:`_start_time` of this process ``pid``, read once."""
+    if pid not in _OWN_START:
+        _OWN_START[pid] = _start_time(pid)
+    return _OWN_START[pid]
+
+
 def _alive(marker: dict) -> bool:
     """The process that wrote ``marker`` (its ``pid`` and ``started``) is still running."""
     pid = marker.get("pid")
@@ -395,7 +406,7 @@ class OutputFolder:
             "kind": self.kind,
             "robocosim": __version__,
             "pid": pid,
-            "started": _start_time(pid),
+            "started": _own_start_time(pid),
             "state": state,
         }
 
