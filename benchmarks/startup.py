@@ -11,7 +11,8 @@ All are whole processes, timed from start to exit:
 Targets: robocosim / libcosim <= 1.5 (issue 10), robocosim / FMPy script <= 1.15 (issue 21). They
 run in interleaved rounds (the order alternates); each ratio is the median of the ratios within
 a round (robust to the machine's speed changing between rounds), beside the ratio of the best
-times. All run with Python's bytecode cache on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
+times, and each process's median CPU time (user and system, with the processes it waited for:
+robocosim's forked unpackers). All run with Python's bytecode cache on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
 
     python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR] [--quick] [--measurements-dir DIR]
 
@@ -25,6 +26,7 @@ import argparse
 import datetime
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -47,17 +49,21 @@ TARGET_FMPY = 1.15
 ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
-def timed(cmd: list[str]) -> float:
-    """Wall time of ``cmd`` from process start to exit; a failing command stops the benchmark."""
+def timed(cmd: list[str]) -> tuple[float, float]:
+    """(wall time of ``cmd`` from process start to exit, its CPU time: user and system, with
+    the processes it waited for); a failing command stops the benchmark."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
     if proc.returncode != 0:
         raise SystemExit(
             f"startup: {' '.join(cmd)} failed ({proc.returncode}): "
             f"{proc.stderr.strip().splitlines()[-1:] or ''}"
         )
-    return wall
+    return wall, cpu
 
 
 def main() -> None:
@@ -116,6 +122,7 @@ def main() -> None:
         python_only = [sys.executable, "-c", "pass"]
         names = list(commands)
         walls: dict[str, list[float]] = {k: [] for k in names + ["python -c pass"]}
+        cpus: dict[str, list[float]] = {k: [] for k in walls}
         for _ in range(
             1 if args.quick else 2
         ):  # warm the page cache and write __pycache__; not counted
@@ -123,8 +130,12 @@ def main() -> None:
                 timed(cmd)
         for r in range(args.rounds):  # alternating order: neither always runs first
             for k in names if r % 2 == 0 else names[::-1]:
-                walls[k].append(timed(commands[k]))
-            walls["python -c pass"].append(timed(python_only))
+                wall, cpu = timed(commands[k])
+                walls[k].append(wall)
+                cpus[k].append(cpu)
+            wall, cpu = timed(python_only)
+            walls["python -c pass"].append(wall)
+            cpus["python -c pass"].append(cpu)
     ratios = [a / b for a, b in zip(walls["robocosim"], walls["libcosim"])]
     median = statistics.median(ratios)
     best = min(walls["robocosim"]) / min(walls["libcosim"])
@@ -138,9 +149,12 @@ def main() -> None:
         f"  {datetime.datetime.now().isoformat(timespec='seconds')}  {platform.node()}  "
         f"{cpu_model()}  Python {platform.python_version()}"
     )
-    print(f"  {'':16s} {'best':>8s} {'median':>8s} {'worst':>8s}")
+    print(f"  {'':16s} {'best':>8s} {'median':>8s} {'worst':>8s} {'CPU':>8s}")
     for k, v in walls.items():
-        print(f"  {k:16s} {min(v):7.3f}s {statistics.median(v):7.3f}s {max(v):7.3f}s")
+        print(
+            f"  {k:16s} {min(v):7.3f}s {statistics.median(v):7.3f}s {max(v):7.3f}s "
+            f"{statistics.median(cpus[k]):7.3f}s"
+        )
     print(
         f"  robocosim / libcosim = {median:.2f} (median over rounds; of the bests {best:.2f}, "
         f"rounds {min(ratios):.2f} .. {max(ratios):.2f})   target <= {TARGET}"
@@ -149,8 +163,11 @@ def main() -> None:
     record.write(
         "startup",
         "Start-up: robocosim against libcosim, 1 step of 1 ms of the paper system",
-        ["process", "best (s)", "median (s)", "worst (s)"],
-        [[k, min(v), statistics.median(v), max(v)] for k, v in walls.items()],
+        ["process", "best (s)", "median (s)", "worst (s)", "median CPU (s)"],
+        [
+            [k, min(v), statistics.median(v), max(v), statistics.median(cpus[k])]
+            for k, v in walls.items()
+        ],
         [
             record.Ratio(
                 "robocosim / libcosim, median of the per-round ratios",
@@ -171,7 +188,9 @@ def main() -> None:
         "0.001 --step 0.001 --no-figures` against `benchmarks/libcosim_one_step.py` (libcosimpy "
         "loading the same two FMUs, wired as the paper system, one 1 ms step). `python -c pass` "
         "is the interpreter alone; `fmpy`: `benchmarks/fmpy_one_step.py`, a minimal FMPy script "
-        "(both model descriptions read, extracted, instantiated, initialized, one step, freed).",
+        "(both model descriptions read, extracted, instantiated, initialized, one step, freed). "
+        "CPU: user and system time of the process and of those it waited for (robocosim unpacks "
+        "its two FMUs in processes forked at its start, while it reads the model descriptions).",
     )
 
 
