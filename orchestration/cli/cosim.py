@@ -51,7 +51,12 @@ def unpack_ahead(args: argparse.Namespace) -> None:
         except OSError:  # no fork (a process limit): unpacked when instantiated
             shutil.rmtree(top, ignore_errors=True)
             return
-        unzip.offer(path, top, inner, ident, lambda w=worker: w.wait() == "", worker.close)
+        unzip.offer(path, top, inner, ident, partial(_unpacked, worker), worker.close)
+
+
+def _unpacked(worker) -> bool:
+    """Whether the forked ``worker`` unpacked its FMU (waits for it)."""
+    return worker.wait() == ""
 
 
 def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None, kind: str = "run"):
