@@ -11,8 +11,8 @@ All are whole processes, timed from start to exit:
 Targets: robocosim / libcosim <= 1.5 (issue 10), robocosim / FMPy script <= 1.15 (issue 21). They
 run in interleaved rounds (the order alternates); each ratio is the median of the ratios within
 a round (robust to the machine's speed changing between rounds), beside the ratio of the best
-times, and each process's median CPU time (user and system, with the processes it waited for:
-robocosim's forked unpackers). All run with Python's bytecode cache on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
+times, and each process's median CPU time (user and system, all its threads: robocosim
+unpacks its FMUs in threads while it starts). All run with Python's bytecode cache on (PYTHONDONTWRITEBYTECODE is removed from their environment), after two uncounted warm-up runs.
 
     python benchmarks/startup.py [--rounds 9] [--fmu-dir DIR] [--quick] [--measurements-dir DIR]
 
@@ -189,8 +189,8 @@ def main() -> None:
         "loading the same two FMUs, wired as the paper system, one 1 ms step). `python -c pass` "
         "is the interpreter alone; `fmpy`: `benchmarks/fmpy_one_step.py`, a minimal FMPy script "
         "(both model descriptions read, extracted, instantiated, initialized, one step, freed). "
-        "CPU: user and system time of the process and of those it waited for (robocosim unpacks "
-        "its two FMUs in processes forked at its start, while it reads the model descriptions).",
+        "CPU: user and system time of the process, all its threads (robocosim unpacks its two "
+        "FMUs in threads from its start, while it reads the model descriptions).",
     )
 
 

@@ -1,7 +1,7 @@
 """What a short run's start-up skips or does ahead, and that it changes nothing: a command line
 parsed by its command's parser alone, an FMU archive's members checked once per file, the paper
-FMUs unpacked ahead by forked processes (taken only while the FMU file is the one unpacked), the
-private output folder's first marker written in place."""
+FMUs unpacked ahead in threads (taken only while the FMU file is the one unpacked), no garbage
+collection while a run starts, a run folder's markers without fsync."""
 
 from __future__ import annotations
 
@@ -88,8 +88,11 @@ def test_a_run_unpacks_the_paper_fmus_ahead_and_leaves_no_folder(built_fmus, tmp
     before = {p for p in os.listdir(tempfile.gettempdir()) if p.startswith(unzip.PREFIX)}
     fmu_dir = str(Path(built_fmus["RobotPlant"]).parent)
     argv = ["run", "--stop-time", "0.002", "--no-figures", "--fmu-dir", fmu_dir]
+    import gc
+
     assert main([*argv, "--output", str(tmp_path / "o")]) == 0
     assert len(taken) == 2 and all(t is not None for t in taken)  # both unpacked ahead
+    assert gc.isenabled() and gc.get_freeze_count() == 0  # the collector as it was
     assert main([*argv, "--step", "0.0007", "--output", str(tmp_path / "p")]) == 2  # bad step
     assert main([*argv, "--order", "nobody", "--output", str(tmp_path / "p")]) == 2  # after
     after = {p for p in os.listdir(tempfile.gettempdir()) if p.startswith(unzip.PREFIX)}
@@ -176,3 +179,24 @@ def test_a_run_folder_is_committed_without_fsync_an_fmu_manifest_with(tmp_path, 
     assert ownership.read_marker(tmp_path / "out")["files"] == ["results.csv"]
     durable.write_bytes(tmp_path / "manifest.json", b"{}")
     assert len(synced) == 2  # the file, then its folder
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_collector_pauses_while_a_run_starts_and_is_left_as_it_was(enabled):
+    import gc
+
+    from orchestration.cli.common import end_collection_pause, pause_collection, resume_collection
+
+    (gc.enable if enabled else gc.disable)()
+    try:
+        pause_collection()
+        assert not gc.isenabled()
+        resume_collection()  # the run steps: start-up's objects frozen, collected no more
+        assert gc.isenabled() is enabled and gc.get_freeze_count() > 0
+        end_collection_pause()
+        assert gc.isenabled() is enabled and gc.get_freeze_count() == 0
+        end_collection_pause()  # a second end (no pause): nothing
+        assert gc.isenabled() is enabled
+    finally:
+        gc.unfreeze()
+        gc.enable()

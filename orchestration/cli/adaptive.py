@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from orchestration.cli.common import COSIM, OUTPUT, flags
+from orchestration.cli.common import COSIM, OUTPUT, flags, pause_collection
 from orchestration.cli.cosim import CosimRun, announce, prepare, report, unpack_ahead
 from orchestration.cli.results import write_trials
 
@@ -73,6 +73,7 @@ def _split_trials(meta: dict) -> list:
 
 def cmd_adaptive(args: argparse.Namespace) -> int:
     """Run the adaptive co-simulation of ``args``; the exit status."""
+    pause_collection()  # until the run steps (CosimRun)
     unpack_ahead(args)  # while the master is imported and the system read
     from orchestration.cosim.adaptive import check_adaptive, cosimulate_adaptive
 

@@ -148,6 +148,44 @@ def flags(*names: str, configured: bool = False, output: str | None = None) -> P
     return parent
 
 
+#: the garbage collector's state before :func:`pause_collection` ("enabled"; empty: not paused)
+_COLLECTOR: dict[str, bool] = {}
+
+
+def pause_collection() -> None:
+    """No garbage collection while a run starts: its imports, the model descriptions and the
+    system allocate much and free next to nothing, and each full collection would walk all of
+    it again. :func:`resume_collection` turns the collector back on when the run steps."""
+    import gc
+
+    if not _COLLECTOR:
+        _COLLECTOR["enabled"] = gc.isenabled()
+        gc.disable()
+
+
+def resume_collection() -> None:
+    """The collector on again (if it was), what start-up made frozen: never walked again by a
+    collection while the run steps (:func:`end_collection_pause` unfreezes it)."""
+    import gc
+
+    if _COLLECTOR and not _COLLECTOR.get("frozen"):
+        gc.freeze()
+        _COLLECTOR["frozen"] = True
+        if _COLLECTOR["enabled"]:
+            gc.enable()
+
+
+def end_collection_pause() -> None:
+    """The collector as it was before :func:`pause_collection` (the command ends)."""
+    import gc
+
+    if _COLLECTOR:
+        if _COLLECTOR.pop("frozen", False):
+            gc.unfreeze()
+        if _COLLECTOR.pop("enabled"):
+            gc.enable()
+
+
 def parse_sets(items: list[str]) -> dict[str, str]:
     """``--set`` items as {"model.name": "value"}."""
     from orchestration.paper.scenario import parse_assignment

@@ -12,7 +12,7 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
-from orchestration.cli.common import check_positive, system_of
+from orchestration.cli.common import check_positive, resume_collection, system_of
 from orchestration.cli.results import write_results
 from orchestration.cosim.control import RunControl
 from orchestration.output.ownership import OutputFolder, precheck
@@ -26,16 +26,13 @@ __all__ = ["unpack_ahead", "prepare", "announce", "all_units", "CosimRun", "repo
 
 def unpack_ahead(args: argparse.Namespace) -> None:
     """Start unpacking the paper FMUs of ``args`` (``--fmu-dir``, ``--fmi-version``; not those
-    of a ``--system`` file) into the folders of their instances, each in a process forked now
-    (Linux), while this one imports the master, reads the model descriptions and takes the
-    output folder (:func:`orchestration.fmi.unzip.offer`). An FMU missing now, or rebuilt or
-    changed by the time it is instantiated, is unpacked then, as without."""
-    from orchestration.output.workers import Worker, forking
-
-    if args.system or not forking():
+    of a ``--system`` file) into the folders of their instances, each in a thread of its own,
+    while the main thread imports the master, reads the model descriptions and takes the output
+    folder (:func:`orchestration.fmi.unzip.offer`; the unpacking is mostly zlib and writes,
+    which leave the interpreter to the main thread). An FMU missing now, or rebuilt or changed
+    by the time it is instantiated, is unpacked then, as without."""
+    if args.system:
         return
-    from functools import partial
-
     from orchestration.fmi import unzip
     from orchestration.paper.fmus import FMU_NAMES, fmu_folder
 
@@ -43,20 +40,40 @@ def unpack_ahead(args: argparse.Namespace) -> None:
     for name in FMU_NAMES:
         path = folder / f"{name}.fmu"
         ident = unzip.identity(path)
-        if ident is None:
-            continue
-        top, inner = unzip.new_folder()
+        if ident is not None:
+            job = _Unpacking(path, ident)
+            unzip.offer(path, job.top, job.inner, ident, job.ready, job.thread.join)
+
+
+class _Unpacking:
+    """The FMU ``path`` (of :func:`orchestration.fmi.unzip.identity` ``ident``) being unpacked
+    in a thread into a new folder (``top``, the FMU in ``inner``)."""
+
+    def __init__(self, path: Path, ident: tuple[int, ...]) -> None:
+        import threading
+
+        from orchestration.fmi import unzip
+
+        self.top, self.inner = unzip.new_folder()
+        self.done = False
+        self.thread = threading.Thread(
+            target=self._unpack, args=(path, ident), name=f"unpack {path.name}", daemon=True
+        )
+        self.thread.start()
+
+    def _unpack(self, path: Path, ident: tuple[int, ...]) -> None:
+        from orchestration.fmi import unzip
+
         try:
-            worker = Worker(job=partial(unzip.unpack, path, inner, str(path), ident), nice=0)
-        except OSError:  # no fork (a process limit): unpacked when instantiated
-            shutil.rmtree(top, ignore_errors=True)
-            return
-        unzip.offer(path, top, inner, ident, partial(_unpacked, worker), worker.close)
+            unzip.unpack(path, self.inner, str(path), ident)
+            self.done = True
+        except Exception:  # noqa: BLE001 - unpacked again when instantiated, its error then
+            pass
 
-
-def _unpacked(worker) -> bool:
-    """Whether the forked ``worker`` unpacked its FMU (waits for it)."""
-    return worker.wait() == ""
+    def ready(self) -> bool:
+        """Whether the FMU was unpacked whole (waits for it)."""
+        self.thread.join()
+        return self.done
 
 
 def prepare(args: argparse.Namespace, rates: dict[str, int] | None = None, kind: str = "run"):
@@ -174,6 +191,7 @@ class CosimRun:
             self.stream.start(folder.path / "results.csv", self.units)
         control = RunControl(timeout=self.args.timeout, on_hang=self._on_hang)
         control.check_output = self._check_room
+        resume_collection()  # the FMUs' instantiation and the steps as without the pause
         try:
             with warnings.catch_warnings(record=True) as caught, control:
                 warnings.simplefilter("always")

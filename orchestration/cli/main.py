@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from importlib import import_module
 
-from orchestration.cli.common import Parser
+from orchestration.cli.common import Parser, end_collection_pause
 from orchestration.errors import (
     FmuFileError,
     FormatUnavailable,
@@ -118,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:  # FMUs unpacked ahead that no instance took (the run ended before)
             if (unzip := sys.modules.get("orchestration.fmi.unzip")) is not None:
                 unzip.discard_offers()
+            end_collection_pause()
     except (ParameterError, UsageError, FmuFileError, InputError, FormatUnavailable) as exc:
         print(f"{_prog(argv)}: error: {exc}", file=sys.stderr)
         return 2

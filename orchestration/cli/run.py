@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from orchestration.cli.common import COSIM, OUTPUT, flags, parse_rates
+from orchestration.cli.common import COSIM, OUTPUT, flags, parse_rates, pause_collection
 from orchestration.cli.cosim import CosimRun, all_units, announce, prepare, report, unpack_ahead
 
 __all__ = ["add_parser", "cmd_run"]
@@ -50,6 +50,7 @@ def add_parser(subparsers) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the co-simulation of ``args``; the exit status."""
+    pause_collection()  # until the run steps (CosimRun)
     from orchestration.cosim.grid import parse_step, step_text, time_grid
 
     step = parse_step(args.step)  # a bad step is one line before anything is printed

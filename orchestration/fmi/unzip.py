@@ -10,8 +10,8 @@ the marker, of this user, are ever removed: a folder's name alone says nothing a
 Members are checked by their declared sizes and names before anything is unpacked
 (:func:`orchestration.fmi.inspect.check_members`) and unpacked in streaming reads.
 
-A folder may be unpacked ahead (:func:`offer`: the command line forks a process per paper FMU at
-its start): the instance takes it if the FMU file is still the one unpacked (same device, inode,
+A folder may be unpacked ahead (:func:`offer`: the command line unpacks each paper FMU in a
+thread from its start): the instance takes it if the FMU file is still the one unpacked (same device, inode,
 size, modification and change time), else unpacks the file itself; :func:`discard_offers`
 removes what no instance took.
 """
@@ -163,7 +163,7 @@ def offer(
     cancel: Callable[[], None],
 ) -> None:
     """Have the next :func:`unzip_fmu` of ``fmu`` take the folder ``top`` (from
-    :func:`new_folder`), into whose ``inner`` someone else (a process forked ahead) unpacks the
+    :func:`new_folder`), into whose ``inner`` someone else (a thread started ahead) unpacks the
     FMU file of identity ``ident``: ``ready()`` waits for that and says whether it succeeded,
     ``cancel()`` stops it. A folder not taken is removed by :func:`discard_offers`."""
     old = _AHEAD.pop(os.path.abspath(fmu), None)

@@ -68,14 +68,13 @@ def _messages(fd: int):
         yield message
 
 
-def _serve(jobs: int, done: int, warm: Callable[[], object] | None, job, nice: int = NICE) -> int:
+def _serve(jobs: int, done: int, warm: Callable[[], object] | None, job) -> int:
     """The worker's life: warm up, wait for one job (or run ``job``, given at the fork), run it,
     report; its exit status."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
     try:  # the run that steps meanwhile keeps its core; a waiting parent leaves its core free
-        if nice:
-            os.nice(nice)
+        os.nice(NICE)
     except OSError:
         pass
     try:
@@ -107,15 +106,11 @@ class Worker:
 
     Give it one job with :meth:`submit`, then :meth:`wait` for it; or :meth:`close` it unused.
     A ``job`` given here is the worker's job at once: it runs on the memory forked (nothing is
-    pickled, e.g. a memory-mapped result); then only :meth:`wait` for it. ``nice``: the
-    worker's niceness (default :data:`NICE`; 0 for a job the parent will wait for).
+    pickled, e.g. a memory-mapped result); then only :meth:`wait` for it.
     """
 
     def __init__(
-        self,
-        warm: Callable[[], object] | None = None,
-        job: Callable[[], object] | None = None,
-        nice: int = NICE,
+        self, warm: Callable[[], object] | None = None, job: Callable[[], object] | None = None
     ) -> None:
         jobs_r, jobs_w = os.pipe()
         # a job's data in fewer, larger writes
@@ -137,7 +132,7 @@ class Worker:
                 quiet = os.open(os.devnull, os.O_WRONLY)  # nothing of a worker goes to stdout
                 os.dup2(quiet, 1)
                 os.close(quiet)
-                status = _serve(jobs_r, done_w, warm, job, nice)
+                status = _serve(jobs_r, done_w, warm, job)
             finally:
                 os._exit(status)
         os.close(jobs_r)
