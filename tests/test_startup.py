@@ -200,3 +200,22 @@ def test_the_collector_pauses_while_a_run_starts_and_is_left_as_it_was(enabled):
     finally:
         gc.unfreeze()
         gc.enable()
+
+
+def test_the_program_ends_with_its_objects_frozen_a_call_of_main_does_not():
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, sys; sys.argv = ['robocosim', 'run', '--bogus']; "
+        "from orchestration.cli.main import main; status = main(); "
+        "print(status, gc.get_freeze_count() > 0)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.split() == ["2", "True"], r.stderr  # the interpreter frees them at exit
+    from orchestration.cli.main import main
+
+    assert main(["run", "--bogus"]) == 2
+    import gc
+
+    assert gc.get_freeze_count() == 0  # in a process that goes on: as it was

@@ -99,8 +99,21 @@ def _takes(parser: Parser, option: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line ``argv`` (default sys.argv[1:]); the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
+    """Run the command line ``argv`` (default sys.argv[1:]: the program's, whose process ends
+    next); the exit status."""
+    try:
+        return _command(sys.argv[1:] if argv is None else list(argv))
+    finally:
+        if argv is None:
+            # the objects left are the interpreter's to free as the process ends: frozen, its
+            # collections at exit do not walk them all again (most of a short run's teardown)
+            import gc
+
+            gc.freeze()
+
+
+def _command(argv: list[str]) -> int:
+    """:func:`main` of the command line ``argv``."""
     try:
         parser = build_parser(argv[0] if argv and argv[0] in _COMMANDS else None)
         args, unknown = parser.parse_known_args(argv)
