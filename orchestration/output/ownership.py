@@ -37,7 +37,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from orchestration.durable import fsync_folder, write_bytes
+from orchestration.durable import write_bytes
 from orchestration.errors import OutputError, OutputMoved
 
 __all__ = [
@@ -77,8 +77,23 @@ def read_marker(folder: Path) -> dict | None:
     return data if isinstance(data, dict) and isinstance(data.get("kind"), str) else None
 
 
-def _write_marker(folder: Path, data: dict) -> None:
-    write_bytes(folder / MARKER, (json.dumps(data, indent=1, sort_keys=True) + "\n").encode())
+def _marker_bytes(data: dict) -> bytes:
+    return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
+
+
+def _write_marker(folder: Path, data: dict, flush: bool = True) -> None:
+    write_bytes(folder / MARKER, _marker_bytes(data), flush)
+
+
+def _write_claim(folder: Path, data: dict) -> None:
+    """The first marker of the new, empty private ``folder``, written in place and not flushed
+    to disk: nobody else reads the folder before :meth:`OutputFolder.commit`, which replaces the
+    marker whole (flushed); a process killed while writing it leaves a marker that does not read
+    as robocosim's, as a temporary file would."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    fd = os.open(folder / MARKER, flags, 0o644)
+    with os.fdopen(fd, "wb") as f:
+        f.write(_marker_bytes(data))
 
 
 def _entries(folder: Path) -> tuple[list[str], list[str]]:
@@ -204,6 +219,17 @@ def _start_time(pid: int) -> str | None:
     except OSError:
         return None
     return stat.rpartition(")")[2].split()[19]
+
+
+#: this process's start time, by its id (a forked child is another process)
+_OWN_START: dict[int, str | None] = {}
+
+
+def _own_start_time(pid: int) -> str | None:
+    """:func:`_start_time` of this process ``pid``, read once."""
+    if pid not in _OWN_START:
+        _OWN_START[pid] = _start_time(pid)
+    return _OWN_START[pid]
 
 
 def _alive(marker: dict) -> bool:
@@ -380,12 +406,13 @@ class OutputFolder:
             "kind": self.kind,
             "robocosim": __version__,
             "pid": pid,
-            "started": _start_time(pid),
+            "started": _own_start_time(pid),
             "state": state,
         }
 
     def _private(self) -> Path:
-        """A new private folder beside the target, with the marker of its owner."""
+        """A new private folder beside the target, with the marker of its owner (a failure to
+        write it removes the folder)."""
         while True:
             path = self.target.parent / f".{self.target.name}.{os.urandom(4).hex()}"
             try:
@@ -393,7 +420,11 @@ class OutputFolder:
                 break
             except FileExistsError:
                 continue
-        _write_marker(path, dict(self._owner("writing"), files=[], folders=[]))
+        try:
+            _write_claim(path, dict(self._owner("writing"), files=[], folders=[]))
+        except BaseException:
+            shutil.rmtree(path, ignore_errors=True)
+            raise
         return path
 
     def _open_in_place(self) -> Path:
@@ -422,7 +453,8 @@ class OutputFolder:
         new, self.path = self.path, None
         if new is None:
             raise RuntimeError(f"the output folder {self.target} was committed already")
-        _write_marker(new, dict(self._owner("complete"), **_manifest(new, self.trees)))
+        # whole against a kill, not flushed to disk: as the results it lists
+        _write_marker(new, dict(self._owner("complete"), **_manifest(new, self.trees)), False)
         while True:
             self._check_again(new)
             if not os.path.lexists(self.target):
@@ -431,7 +463,6 @@ class OutputFolder:
                 continue  # the target appeared meanwhile: check it again
             self._swap(new)
             break
-        fsync_folder(self.target.parent)
         return self.target
 
     def _check_again(self, new: Path) -> None:
