@@ -29,8 +29,8 @@ class FixedStepInfo:
 class RunStats:
     """What the run measured and how it ended (``error`` None: it reached the stop time)."""
 
-    wall_time_s: float
-    stepping_wall_time_s: float
+    wall_time_s: float  # all of it: open, initialize, step, close
+    stepping_wall_time_s: float  # the loop over the steps alone
     do_step_calls: dict[str, int]
     rows: int
     real_time_factor: float | None

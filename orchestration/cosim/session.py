@@ -149,7 +149,8 @@ def execute(session: Session, meta: RunMetadata, algorithm) -> str | None:
     closed), then ``meta.stats`` from ``algorithm.do_step_calls()`` and ``algorithm.rows()``.
     Returns the error text of what ended the run early, None if it reached the stop time."""
     wall = time.perf_counter()
-    loop_start = None
+    loop_start: float | None = None
+    loop_end = 0.0
     error: str | None = None
     try:
         try:
@@ -159,6 +160,9 @@ def execute(session: Session, meta: RunMetadata, algorithm) -> str | None:
         except (Stopped, FmuCallError, NonFinite, RunStop) as exc:
             error = error_text(exc, session, meta)
         finally:
+            # the stepping ends with the loop: freeing the instances and their folders is not
+            # stepping (the whole run's wall time has it)
+            loop_end = time.perf_counter()
             algorithm.release()
     finally:
         meta.compiled = {n: inst.compiled for n, inst in session.instances.items()}
@@ -168,7 +172,7 @@ def execute(session: Session, meta: RunMetadata, algorithm) -> str | None:
     span = meta.stop_time_s - meta.start_time_s
     meta.stats = RunStats(
         wall_time_s=wall,
-        stepping_wall_time_s=end - loop_start if loop_start is not None else 0.0,
+        stepping_wall_time_s=loop_end - loop_start if loop_start is not None else 0.0,
         do_step_calls=algorithm.do_step_calls(),
         rows=algorithm.rows(),
         real_time_factor=span / wall if wall > 0 and not error else None,
