@@ -307,6 +307,16 @@ def test_a_failing_step_ends_the_run_with_the_rows_kept():
     assert e.value.result.signals["integ.y"].tolist() == [1.0, 1.5, 2.25]
 
 
+@pytest.mark.parametrize("rate", [1, 2])  # the fast path and the general one
+def test_finite_outputs_whose_sum_overflows_are_finite(rate):
+    big = FakeModel(outputs=["a", "b"], out=lambda x, u: [1e308, 1e308])
+    r = cosimulate(System([Instance("big", big, rate=rate)]), "0.25", stop_time=1.0)
+    assert r.signals["big.a"].tolist() == r.signals["big.b"].tolist() == [1e308] * 5
+    bad = FakeModel(outputs=["a", "b"], out=lambda x, u: [1e308, math.inf])
+    with pytest.raises(CoSimError, match="instance 'bad': non-finite output b after fmi2DoStep"):
+        cosimulate(System([Instance("bad", bad, rate=rate)]), "0.25", stop_time=1.0)
+
+
 # ---------------------------------------------------------------------------- rollback
 def _decay(integ: FakeModel, k: float = -1.0) -> System:
     return loop(integ, gain(k), stop_time=2.0, error_signals=["integ.y"])

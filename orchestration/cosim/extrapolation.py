@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 from orchestration.cosim.plan import Extrapolation
 from orchestration.errors import InputError
+from orchestration.fmi.bare import Bare
 from orchestration.system.model import ResolvedSystem
 
 
@@ -123,6 +124,24 @@ class InputExtrapolation:
         self.hist: list = [None, None]  # the two previous transfers
 
     def __call__(self, values, t) -> None:
+        self.writer(self._extended(values), t)
+
+    def bare(self, inner: Bare) -> Bare:
+        """This manipulator on the bare form ``inner`` of its writer: ``values`` takes the
+        transferred values, ``call()`` sends them and their slopes through ``inner``."""
+        import ctypes
+
+        n = len(inner.values) - sum(k for _, k in self.ext)  # the slopes come after them
+        values, send, call = (ctypes.c_double * n)(), inner.values, inner.call
+
+        def extended_call() -> int:
+            send[:] = self._extended(values[:])
+            return call()
+
+        return Bare(extended_call, inner.check, values)
+
+    def _extended(self, values) -> list:
+        """The transferred ``values`` and their slopes (the history moves on)."""
         y1, y2 = self.hist
         h = self.h
         out = list(values)
@@ -138,7 +157,7 @@ class InputExtrapolation:
             if k == 2:
                 out.append(0.0 if y2 is None else (y0 - 2.0 * y1[j] + y2[j]) / (h * h))
         self.hist[0], self.hist[1] = tuple(values), y1
-        self.writer(out, t)
+        return out
 
     def reset(self) -> None:
         """Forget the history (after the exchanges of initialization mode)."""

@@ -15,10 +15,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
-from operator import itemgetter
-from typing import Any, Sequence
+from typing import Sequence
 
-from orchestration.cosim.extrapolation import ExtrapolationPlan
+from orchestration.cosim.extrapolation import ExtrapolationPlan, InputExtrapolation
 from orchestration.cosim.grid import TimeGrid
 from orchestration.cosim.observers import (
     BufferRecorder,
@@ -119,102 +118,147 @@ class FixedStep:
     def rows(self) -> int:
         return self.recorder.rows
 
-    def non_finite(self, n: str, vals, t: float) -> NonFinite:
+    def check_finite(self, n: str, vals, t: float) -> None:
+        """Raise :class:`NonFinite` naming n's Real values in ``vals`` that are not finite, if
+        any (called when their sum is not: a sum of finite values can overflow)."""
         rp = self.plan.real_pos[n]
         names = self.plan.read_names[n]
         bad = [
             names[j] for j, v in enumerate(vals) if (rp is None or j in rp) and not math.isfinite(v)
         ]
-        return NonFinite(n, bad, t)
+        if bad:
+            raise NonFinite(n, bad, t)
 
 
-def _picker(index: dict[str, int], refs):
-    """f(vals_now) -> the connected values (one C itemgetter if one source)."""
-    flat = [(index[s], j) for s, j in refs]
-    if len({s for s, _ in flat}) == 1 and len(flat) > 1:
-        s0 = flat[0][0]
-        get = itemgetter(*[j for _, j in flat])
-        return lambda vn: get(vn[s0])
-    return lambda vn: [vn[s][j] for s, j in flat]
+def _segments(refs, views: dict, dst) -> list[tuple]:
+    """The copies that gather a receiver's values ``dst`` (a memoryview of doubles) from its
+    sources' reader buffers (``views``): one (destination, source) pair of memoryviews per run
+    of consecutive values of one source; ``refs`` are (source, index in its reader)."""
+    segs, j = [], 0
+    while j < len(refs):
+        s, k = refs[j]
+        m = 1
+        while j + m < len(refs) and refs[j + m] == (s, k + m):
+            m += 1
+        segs.append((dst[j : j + m], views[s][k : k + m]))
+        j += m
+    return segs
+
+
+def _doubles(buffer) -> "memoryview[float]":
+    """A ctypes array of C doubles as a memoryview of doubles."""
+    return memoryview(buffer).cast("B").cast("d")
 
 
 class SingleRate(FixedStep):
-    """Every instance steps every base step; all Real (the fast path: the loop keeps everything
-    in local variables, rows are copied from the readers' buffers)."""
+    """Every instance steps every base step; all Real (the fast path: the loop makes the
+    instances' bare FMI calls itself (:meth:`Slave.bare`), gathers inputs and records rows by
+    copying memory from the readers' buffers, and checks each instance's values after its step
+    with one sum).
+
+    Each base step runs the entries of :attr:`entries` in order: (instance, copies into its
+    inputs, set call, its check; t and h of its step, step call, its check; read call, its
+    check, its values), the input part None where an entry sends nothing and the step part
+    None where it steps nothing: Gauss-Seidel one entry per instance in coupling order, Jacobi
+    first the inputs of every instance, then every step."""
 
     recorder: BufferRecorder
-    #: per instance: name, column, step, read, and writer and pick (both None: no inputs)
-    steps_plan: list[tuple[str, int, Any, Any, Any, Any]]
+    entries: list[tuple]
+    #: the entries of the first step (without the inputs if they are not sent before it)
+    first: list[tuple]
 
     def make_recorder(self) -> BufferRecorder:
         return BufferRecorder(self.recording, [], self.plan.decimation, self.plan.grid.steps)
 
     def prepare(self, raw: dict) -> None:
-        s, order = self.session, self.plan.order
-        index = {n: i for i, n in enumerate(order)}
-        self.vals_now = [raw[n][:] for n in order]
-        self.steps_plan = [
-            (
-                n,
-                index[n],
-                self.steppers[n],
-                s.readers[n],
-                s.gathers[n][0] if n in s.gathers else None,
-                _picker(index, s.gathers[n][1]) if n in s.gathers else None,
-            )
-            for n in order
-        ]
+        s = self.session
+        bare = {n: s.instances[n].bare(s.readers[n]) for n in s.instances}
+        views = {n: _doubles(bare[n].values) for n in s.instances}
+        both = [self._entry(n, bare[n], views) for n in self.plan.order]
+        if self.plan.gauss_seidel:
+            self.entries = both
+            self.first = [e[:1] + (None, None, None) + e[4:] for e in both]
+        else:  # every input first, from the values of the last communication point
+            self.entries = [e[:4] + (None,) * 7 for e in both if e[1] is not None]
+            self.entries += [(e[0], None, None, None) + e[4:] for e in both]
+            self.first = self.entries[-len(both) :]
+        if self.plan.initial_exchange:
+            self.first = self.entries
         col = 1  # the recorded part of each reader's buffer, in column order
         for n in s.instances:
             m = self.rec_len[n]
-            self.recorder.segments.append(
-                (col, col + m, memoryview(raw[n]).cast("B").cast("d")[:m])
-            )
+            self.recorder.segments.append((col, col + m, views[n][:m]))
             col += m
 
+    def _entry(self, n: str, read, views: dict) -> tuple:
+        """The entry of instance ``n`` (see the class), with ``read`` its reader's bare call."""
+        inst, s = self.session.instances[n], self.session
+        step = inst.bare(self.steppers[n])
+        inputs: tuple = (None, None, None)
+        if n in s.gathers:
+            writer, refs = s.gathers[n]
+            write = (
+                writer.bare(inst.bare(writer.writer))
+                if isinstance(writer, InputExtrapolation)
+                else inst.bare(writer)
+            )
+            inputs = (_segments(refs, views, _doubles(write.values)), write.call, write.check)
+        return (n, *inputs, step.t, step.h, step.call, step.check, read.call, read.check, views[n])
+
     def run(self) -> None:
-        (self._run_gauss_seidel if self.plan.gauss_seidel else self._run_jacobi)()
-
-    def _run_gauss_seidel(self) -> None:
-        grid, plan, vals_now, obs = self.plan.grid, self.steps_plan, self.vals_now, self.observers
-        A, P, D, send0, isfinite = grid.a, grid.p, grid.d, self.plan.initial_exchange, math.isfinite
-        t1 = A / D
-        for k in range(grid.steps):
-            t = t1  # (A + k P) / D, computed at the previous step
-            t1 = (A + (k + 1) * P) / D
-            h = t1 - t
-            for n, i, step, read, writer, pick in plan:
-                if writer is not None and (k or send0):
-                    writer(pick(vals_now), t)
-                step(t, h)
-                vals = read(t1)[:]
-                if not isfinite(sum(vals)):
-                    raise self.non_finite(n, vals, t1)
-                vals_now[i] = vals
-            self.done = k + 1
-            for observe in obs:
-                observe(k + 1, t1)
-
-    def _run_jacobi(self) -> None:
-        grid, plan, vals_now, obs = self.plan.grid, self.steps_plan, self.vals_now, self.observers
-        A, P, D, send0, isfinite = grid.a, grid.p, grid.d, self.plan.initial_exchange, math.isfinite
-        t1 = A / D
-        for k in range(grid.steps):
-            t = t1
-            t1 = (A + (k + 1) * P) / D
-            h = t1 - t
-            for n, i, step, read, writer, pick in plan:
-                if writer is not None and (k or send0):
-                    writer(pick(vals_now), t)
-            for n, i, step, read, writer, pick in plan:
-                step(t, h)
-                vals = read(t1)[:]
-                if not isfinite(sum(vals)):
-                    raise self.non_finite(n, vals, t1)
-                vals_now[i] = vals
-            self.done = k + 1
-            for observe in obs:
-                observe(k + 1, t1)
+        grid, rec, isfinite = self.plan.grid, self.recording, math.isfinite
+        A, P, D, steps, dec = grid.a, grid.p, grid.d, grid.steps, self.plan.decimation
+        flat, width, cap, off = rec.flat, rec.width, rec.cap, rec.off
+        segments, others = self.recorder.segments, self.observers[1:]  # the recorder inlined
+        entries, r, done, t1 = self.first, self.recorder.rows, 0, A / D
+        try:
+            for k in range(steps):
+                t = t1  # (A + k P) / D, computed at the previous step
+                t1 = (A + (k + 1) * P) / D
+                h = t1 - t
+                for (
+                    n,
+                    copies,
+                    put,
+                    put_check,
+                    t_,
+                    h_,
+                    step,
+                    step_check,
+                    get,
+                    get_check,
+                    vals,
+                ) in entries:
+                    if copies is not None:
+                        for dst, src in copies:
+                            dst[:] = src
+                        status = put()
+                        if status:
+                            put_check(status, t)
+                    if step is not None:
+                        t_.value = t
+                        h_.value = h
+                        status = step()
+                        if status:
+                            step_check(status, t)
+                        status = get()
+                        if status:
+                            get_check(status, t1)
+                        if not isfinite(sum(vals.tolist())):
+                            self.check_finite(n, vals, t1)
+                entries, done = self.entries, k + 1
+                if done % dec == 0 or done == steps:
+                    base = (r - off) * width  # Recording.put_buffers, inlined
+                    flat[base] = t1
+                    for a, b, view in segments:
+                        flat[base + a : base + b] = view
+                    r += 1
+                    if r - off == cap:
+                        off = rec.flush(r)
+                for observe in others:
+                    observe(done, t1)
+        finally:
+            self.done, self.recorder.rows = done, r
 
     def do_step_calls(self) -> dict[str, int]:
         """Complete base steps (each instance steps once per base step)."""
@@ -279,7 +323,7 @@ class Multirate(FixedStep):
         vals = self.session.readers[n](t_end)[:]
         rp = self.plan.real_pos[n]
         if not math.isfinite(sum(vals) if rp is None else sum([vals[j] for j in rp])):
-            raise self.non_finite(n, vals, t_end)
+            self.check_finite(n, vals, t_end)
         self.prev[n] = self.cur[n]
         self.cur[n], self.cur_idx[n] = vals, end
         self.counts[n] += 1

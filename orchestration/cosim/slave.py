@@ -38,6 +38,7 @@ from typing import (
 )
 
 from orchestration.errors import FmuCallError, InputError
+from orchestration.fmi.bare import Bare
 from orchestration.fmi.inspect import InstanceInfo, VariableInfo
 from orchestration.fmi.types import python_value
 
@@ -103,6 +104,10 @@ class Slave(Protocol):
 
     def trial_stepper(self) -> Callable[[float, float], int]:
         """As :meth:`stepper`, for a step that may be rolled back: returns Discard (2) as well."""
+
+    def bare(self, function: Callable[..., Any]) -> Bare:
+        """The FMI call behind a real reader, real writer or stepper this instance made, in parts
+        (:class:`~orchestration.fmi.bare.Bare`), for a loop that makes the call itself."""
 
     def get_state(self, time: float | None = None) -> Any:
         """A new saved state of the whole instance (free it with :meth:`free_state`)."""
@@ -237,6 +242,10 @@ class FakeModel:
         return slave
 
 
+def _no_status(status: int, time: float) -> None:
+    """A fake's calls raise their errors themselves: a status is nothing to act on."""
+
+
 class _Saved:
     """A saved state of a :class:`FakeSlave`: the model state, the values, the time."""
 
@@ -264,6 +273,7 @@ class FakeSlave:
         self.mode = "new"  # then instantiated, initialization, stepping, closed
         self._terminated = False
         self._outputs = list(_named(model.outputs))
+        self._bare: dict[Callable, Bare] = {}
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -341,6 +351,11 @@ class FakeSlave:
             vals[:] = self._current(names, time, "fmi2GetReal")
             return vals
 
+        def call() -> int:  # at its own time, the end of the step just made
+            read(self.time)
+            return OK
+
+        self._bare[read] = Bare(call, _no_status, vals)
         return read
 
     def typed_reader(self, names: Sequence[str]):
@@ -365,7 +380,15 @@ class FakeSlave:
         return write
 
     def real_writer(self, names: Sequence[str]):
-        return self._writer(names, "fmi2SetReal", lambda n, v: float(v))
+        write = self._writer(names, "fmi2SetReal", lambda n, v: float(v))
+        vals = (ctypes.c_double * len(names))()
+
+        def call() -> int:  # at its own time, the start of the step to come
+            write(vals, self.time)
+            return OK
+
+        self._bare[write] = Bare(call, _no_status, vals)
+        return write
 
     def typed_writer(self, names: Sequence[str]):
         variables = self.info.variables
@@ -383,10 +406,21 @@ class FakeSlave:
         self.mode = "stepping"
 
     def stepper(self):
-        return lambda t, h: self._step(t, h, trial=False)
+        return self._stepper(trial=False)
 
     def trial_stepper(self):
-        return lambda t, h: self._step(t, h, trial=True)
+        return self._stepper(trial=True)
+
+    def _stepper(self, trial: bool):
+        def step(t: float, h: float) -> int:
+            return self._step(t, h, trial)
+
+        t_, h_ = ctypes.c_double(), ctypes.c_double()
+        self._bare[step] = Bare(lambda: step(t_.value, h_.value), _no_status, None, t_, h_)
+        return step
+
+    def bare(self, function: Callable[..., Any]) -> Bare:
+        return self._bare[function]
 
     def _step(self, t: float, h: float, trial: bool) -> int:
         self._need("fmi2DoStep", t, "stepping")

@@ -43,6 +43,7 @@ from fmpy.fmi3 import (
 )
 
 from orchestration.errors import STATUS_NAMES, FmuCallError, FmuFileError
+from orchestration.fmi.bare import Bare
 from orchestration.fmi.inspect import InstanceInfo, VariableInfo
 from orchestration.fmi.types import (
     CALL,
@@ -157,6 +158,7 @@ class FmuInstance:
         self._alive = False
         self._fatal = False
         self._terminate_requested = False  # fmi3DoStep's terminateSimulation
+        self._bare: dict[Callable, Bare] = {}  # the real readers', writers' and steppers'
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "FmuInstance":
@@ -332,7 +334,7 @@ class FmuInstance:
         # C types (the instance, arrays, size_t, doubles, booleans): ctypes then converts
         # nothing, which saves about 0.7-1 us a call (benchmarks/fmu_overhead.py)
         self._component_ptr = ctypes.c_void_p(fmu.component)
-        self._do_step = self._bare(f"{p}DoStep")
+        self._do_step = self._function(f"{p}DoStep")
 
     def _loaded(self) -> Any:
         """The FMU's FMPy object, while it is loaded (from open to close)."""
@@ -340,7 +342,7 @@ class FmuInstance:
             raise RuntimeError(f"instance '{self.name}': its FMU is not loaded")
         return self.fmu
 
-    def _bare(self, name: str):
+    def _function(self, name: str):
         function = self._loaded().dll[
             name
         ]  # item access makes a new pointer (attributes are cached)
@@ -388,7 +390,7 @@ class FmuInstance:
     def real_reader(self, names: Sequence[str]):
         """A function returning the current values of ``names`` (one raw Get<Real> call)."""
         name = f"{self.calls.prefix}Get{self.calls.real}"
-        get, vals = self._array_call(self._bare(name), names, ctypes.c_double)
+        get, vals = self._array_call(self._function(name), names, ctypes.c_double)
         check = self._check
 
         def read(time: float | None = None) -> ctypes.Array:
@@ -397,12 +399,13 @@ class FmuInstance:
                 check(status, name, time)
             return vals
 
+        self._bare[read] = Bare(get, self._status_check(name), vals)
         return read
 
     def real_writer(self, names: Sequence[str]):
         """A function setting ``names`` from a sequence of floats (one raw Set<Real> call)."""
         name = f"{self.calls.prefix}Set{self.calls.real}"
-        set_, vals = self._array_call(self._bare(name), names, ctypes.c_double)
+        set_, vals = self._array_call(self._function(name), names, ctypes.c_double)
         check = self._check
 
         def write(values, time: float | None = None) -> None:
@@ -411,7 +414,22 @@ class FmuInstance:
             if status > 1:
                 check(status, name, time)
 
+        self._bare[write] = Bare(set_, self._status_check(name), vals)
         return write
+
+    def _status_check(self, name: str) -> Callable[[int, float], None]:
+        """``check(status, time)``: raises for a status of call ``name`` above Warning."""
+        check = self._check
+
+        def status_check(status: int, time: float) -> None:
+            if status > 1:
+                check(status, name, time)
+
+        return status_check
+
+    def bare(self, function: Callable) -> Bare:
+        """The FMI call behind a real reader, real writer or stepper this instance made."""
+        return self._bare[function]
 
     def _typed_plan(self, names: Sequence[str], direction: str) -> list[tuple]:
         """Per call family present in ``names``: (call name, conversion, positions in ``names``,
@@ -423,7 +441,7 @@ class FmuInstance:
             name = f"{c.prefix}{direction}{family}"
             convert = (c.from_c if direction == "Get" else c.to_c)[family]
             call, vals = self._array_call(
-                self._bare(name), [names[k] for k in pos], c.ctype[family]
+                self._function(name), [names[k] for k in pos], c.ctype[family]
             )
             plan.append((name, convert, pos, call, vals))
         return plan
@@ -499,17 +517,22 @@ class FmuInstance:
         do = partial(self._do_step, self._component_ptr, t_, h_, flag, *outputs)
         me = self
 
+        def after(status: int, t: float) -> None:
+            """A status other than OK: note terminateSimulation, raise above the accepted."""
+            if term is not None:
+                me._terminate_requested = term.value
+            if status > worst_accepted:
+                check(status, name, t)
+
         def step(t: float, h: float) -> int:
             t_.value = t
             h_.value = h
             status = do()
             if status:
-                if term is not None:
-                    me._terminate_requested = term.value
-                if status > worst_accepted:
-                    check(status, name, t)
+                after(status, t)
             return status
 
+        self._bare[step] = Bare(do, after, None, t_, h_)
         return step
 
     def _state_call(self, verb: str) -> Any:
