@@ -205,6 +205,41 @@ def test_failure_keeps_results_and_names_instance_call_time(analytic_fmus):
     assert "instance 'gain': non-finite output y after fmi2DoStep to t = 0.3 s" in msg
 
 
+#: the gain's n-th call (without an initial exchange: two reads before the first step, no write
+#: before the second) and the rows kept when it fails: all fail at t = 0.3 s
+FAILING_CALLS = {"fmi2DoStep": (4, 4), "fmi2SetReal": (3, 4), "fmi2GetReal": (5, 3)}
+
+
+@pytest.mark.parametrize("scheme", ["jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("call", list(FAILING_CALLS))
+def test_a_failing_call_of_a_step_names_its_call_and_time(analytic_fmus, monkeypatch, scheme, call):
+    """The step loop checks the status of each FMI call it makes itself."""
+    from orchestration.fmi.instance import FmuInstance
+
+    nth, rows = FAILING_CALLS[call]
+    made = FmuInstance._function
+
+    def failing(self, name):
+        function = made(self, name)
+        if self.name != "gain" or name != call:
+            return function
+        n = [0]
+
+        def counted(*args):
+            n[0] += 1
+            return 3 if n[0] == nth else function(*args)  # 3: fmi2Error
+
+        return counted
+
+    monkeypatch.setattr(FmuInstance, "_function", failing)
+    with pytest.raises(CoSimError) as exc:
+        cosimulate(loop(analytic_fmus), "0.1", scheme, stop_time=1.0, initial_exchange=False)
+    assert (
+        str(exc.value).splitlines()[0] == f"instance 'gain': {call} at t = 0.3 s returned fmi2Error"
+    )
+    assert exc.value.result.signals["time"].tolist() == [0.0, 0.1, 0.2, 0.3][:rows]
+
+
 def test_explicit_order_is_used_and_checked(analytic_fmus):
     a = cosimulate(loop(analytic_fmus), "0.1", "gauss-seidel", stop_time=0.5, record=["integ.y"])
     b = cosimulate(
