@@ -166,6 +166,8 @@ class SingleRate(FixedStep):
     entries: list[tuple]
     #: the entries of the first step (without the inputs if they are not sent before it)
     first: list[tuple]
+    #: the observers but the recorder (run inlines it)
+    others: list
 
     def make_recorder(self) -> BufferRecorder:
         return BufferRecorder(self.recording, [], self.plan.decimation, self.plan.grid.steps)
@@ -184,6 +186,7 @@ class SingleRate(FixedStep):
             self.first = self.entries[-len(both) :]
         if self.plan.initial_exchange:
             self.first = self.entries
+        self.others = [o for o in self.observers if o is not self.recorder]
         col = 1  # the recorded part of each reader's buffer, in column order
         for n in s.instances:
             m = self.rec_len[n]
@@ -209,42 +212,30 @@ class SingleRate(FixedStep):
         grid, rec, isfinite = self.plan.grid, self.recording, math.isfinite
         A, P, D, steps, dec = grid.a, grid.p, grid.d, grid.steps, self.plan.decimation
         flat, width, cap, off = rec.flat, rec.width, rec.cap, rec.off
-        segments, others = self.recorder.segments, self.observers[1:]  # the recorder inlined
+        segments, others = self.recorder.segments, self.others  # the recorder inlined
         entries, r, done, t1 = self.first, self.recorder.rows, 0, A / D
         try:
             for k in range(steps):
                 t = t1  # (A + k P) / D, computed at the previous step
                 t1 = (A + (k + 1) * P) / D
                 h = t1 - t
-                for (
-                    n,
-                    copies,
-                    put,
-                    put_check,
-                    t_,
-                    h_,
-                    step,
-                    step_check,
-                    get,
-                    get_check,
-                    vals,
-                ) in entries:
+                for n, copies, put, put_chk, t_, h_, step, step_chk, get, get_chk, vals in entries:
                     if copies is not None:
                         for dst, src in copies:
                             dst[:] = src
                         status = put()
                         if status:
-                            put_check(status, t)
+                            put_chk(status, t)
                     if step is not None:
                         t_.value = t
                         h_.value = h
                         status = step()
                         if status:
-                            step_check(status, t)
+                            step_chk(status, t)
                         status = get()
                         if status:
-                            get_check(status, t1)
-                        if not isfinite(sum(vals.tolist())):
+                            get_chk(status, t1)
+                        if not isfinite(sum(vals)):
                             self.check_finite(n, vals, t1)
                 entries, done = self.entries, k + 1
                 if done % dec == 0 or done == steps:
