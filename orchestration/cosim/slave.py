@@ -299,6 +299,7 @@ class FakeSlave:
 
     def close(self) -> None:
         self.mode = "closed"
+        self._bare.clear()  # its functions refer to the instance: no cycle outlives it
 
     def _fail(self, call: str, time: float | None, message: str, status: int = ERROR) -> NoReturn:
         """Log ``message`` and raise the FmuCallError of ``call``."""

@@ -206,6 +206,7 @@ class FmuInstance:
         if self._dir is not None:
             shutil.rmtree(self._dir, ignore_errors=True)
             self._dir = None
+        self._bare.clear()  # its functions refer to the instance: no cycle outlives it
 
     def _experiment(self) -> tuple:
         """toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime."""
