@@ -25,6 +25,7 @@ from orchestration.cosim.observers import (
     NonFinite,
     RowRecorder,
     StepProgress,
+    as_functions,
     observers,
 )
 from orchestration.cosim.recorder import Recording
@@ -102,7 +103,7 @@ class FixedStep:
         raise NotImplementedError
 
     def run(self) -> None:
-        step, obs = self.do_step, self.observers
+        step, obs = self.do_step, as_functions(self.observers)
         for k in range(self.plan.grid.steps):
             t1 = step(k)
             for observe in obs:
@@ -186,7 +187,7 @@ class SingleRate(FixedStep):
             self.first = self.entries[-len(both) :]
         if self.plan.initial_exchange:
             self.first = self.entries
-        self.others = [o for o in self.observers if o is not self.recorder]
+        self.others = as_functions([o for o in self.observers if o is not self.recorder])
         col = 1  # the recorded part of each reader's buffer, in column order
         for n in s.instances:
             m = self.rec_len[n]

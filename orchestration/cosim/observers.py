@@ -7,6 +7,7 @@ An observer is a callable ``observer(done, t)``; the algorithms call them in the
 from __future__ import annotations
 
 from fractions import Fraction
+from types import FunctionType
 from typing import TYPE_CHECKING, Callable
 
 if TYPE_CHECKING:
@@ -108,3 +109,12 @@ class ControlCheck:
 def observers(*candidates) -> list:
     """The observers given (None: left out), in order."""
     return [o for o in candidates if o is not None]
+
+
+def as_functions(observers: list) -> list:
+    """The observers as the functions a loop calls: the bound ``__call__`` of an instance of a
+    class that defines one (a step cheaper to call than the instance), the others as they are."""
+    return [
+        o.__call__ if isinstance(getattr(type(o), "__call__", None), FunctionType) else o
+        for o in observers
+    ]
