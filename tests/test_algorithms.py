@@ -180,6 +180,41 @@ def test_the_typed_path_computes_what_the_fast_path_computes():
         assert typed.signals[c].tolist() == fast.signals[c].tolist()
 
 
+@pytest.mark.parametrize("scheme", ["jacobi", "gauss-seidel"])
+def test_the_fast_path_gathers_inputs_from_several_sources_in_any_order(monkeypatch, scheme):
+    """The single-rate loop copies runs of consecutive source values into a receiver's inputs:
+    sources interleaved, a value taken twice, values out of order and a feedback give what the
+    general path gives."""
+    from orchestration.cosim import fixed
+
+    def source(x0: float) -> FakeModel:
+        return FakeModel(
+            inputs=["u"],
+            outputs=["a", "b", "c"],
+            state=x0,
+            step=lambda x, u, t, h: x + h * (1.0 + u["u"]),
+            out=lambda x, u: [x, 2.0 * x, 3.0 * x],
+        )
+
+    names = ["u1", "u2", "u3", "u4", "u5", "u6"]
+    mix = FakeModel(
+        inputs=names,
+        outputs=["y"],
+        out=lambda x, u: [sum(k * u[n] for k, n in enumerate(names, 1))],
+        feedthrough=True,
+    )
+    wires = ["p.a", "p.b", "q.a", "p.c", "p.c", "q.b"]
+    system = System(
+        [Instance("p", source(1.0)), Instance("q", source(2.0)), Instance("m", mix)],
+        [Connection(s, f"m.{n}") for s, n in zip(wires, names)] + [Connection("m.y", "q.u")],
+    )
+    fast = cosimulate(system, "0.25", scheme, stop_time=2.0)
+    monkeypatch.setattr(fixed.FixedStepPlan, "single_rate", property(lambda self: False))
+    general = cosimulate(system, "0.25", scheme, stop_time=2.0)
+    assert fast.signals.tobytes() == general.signals.tobytes()
+    assert fast.signals["m.y"][-1] != 0.0
+
+
 def test_coupling_order_follows_feedthrough_and_breaks_loops_in_declaration_order():
     a, b, c = integrator(), gain(), gain()
     chain = System(
