@@ -2,9 +2,9 @@
 
 * :class:`Multirate`, the general one: every instance steps at its own rate factor, any FMI type;
 * :class:`SingleRate`, the fast path for the common case (every rate factor 1, every exchanged and
-  recorded variable Real): a plan per instance in coupling order, one fmi2GetReal per instance and
-  step, rows copied from the readers' ctypes buffers to the recording. It computes exactly what
-  :class:`Multirate` computes (tests/test_master.py checks it bit for bit).
+  recorded variable Real): the loop makes the instances' bare FMI calls itself, one fmi2GetReal per
+  instance and step, inputs and rows copied from the readers' ctypes buffers. It computes exactly
+  what :class:`Multirate` computes (tests/test_cosim_paths.py checks it bit for bit).
 
 An algorithm runs on a :class:`~orchestration.cosim.session.Session` through
 :func:`~orchestration.cosim.session.execute`: ``start()``, ``run()``, ``release()``,

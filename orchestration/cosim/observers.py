@@ -51,7 +51,8 @@ class RowRecorder:
 
 class BufferRecorder(RowRecorder):
     """A :class:`RowRecorder` copying each row buffer to buffer from ``segments`` (first column,
-    end column, memoryview of doubles: the readers' ctypes buffers) into ``recording``."""
+    end column, memoryview of doubles: the readers' ctypes buffers) into ``recording``
+    (:class:`~orchestration.cosim.fixed.SingleRate` inlines it in its loop)."""
 
     def __init__(self, recording, segments: list, decimation: int, steps: int) -> None:
         super().__init__(self._write, decimation, steps)
@@ -59,18 +60,6 @@ class BufferRecorder(RowRecorder):
 
     def _write(self, r: int, k: int, t: float) -> None:
         self.recording.put_buffers(r, t, self.segments)
-
-    def __call__(self, done: int, t: float) -> None:
-        if done % self.decimation == 0 or done == self.steps:
-            rec, r = self.recording, self.rows
-            base = (r - rec.off) * rec.width  # Recording.put_buffers, inlined: once per step
-            flat = rec.flat
-            flat[base] = t
-            for a, b, view in self.segments:
-                flat[base + a : base + b] = view
-            self.rows = r + 1
-            if r + 1 - rec.off == rec.cap:
-                rec.flush(r + 1)
 
 
 class StepProgress:
