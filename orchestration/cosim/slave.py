@@ -421,6 +421,8 @@ class FakeSlave:
         return step
 
     def bare(self, function: Callable[..., Any]) -> Bare:
+        """A fake's bare calls raise their errors themselves and name its own time: the start of
+        the step to come for a writer, the end of the step made for a reader."""
         return self._bare[function]
 
     def _step(self, t: float, h: float, trial: bool) -> int:
