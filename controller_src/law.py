@@ -322,7 +322,7 @@ class CooperativeController:
             # one pass over the neurons j: weights W_tau1_j, W_tau2_j, W_n_j at w[j], w[j + n],
             # w[j + 2 n]; f = W^T phi summed in neuron order (as sum() of Python 3.11)
             f1 = f2 = f3 = 0.0
-            w_new = list(w)  # with step = 0 it becomes the derivative dw
+            w_new = list(w)  # type: ignore[assignment]  # with step = 0: the derivative dw
             for j in range(n):
                 if merged:
                     d0, d1, d2, d3, d4 = rows_t[j]

@@ -108,6 +108,7 @@ class ModelSlave(Fmi2Slave):
         # writes a sequence of floats into the outputs in place (the fastest way from a tuple)
         self._store_outputs = struct.Struct(f"={len(self.OUTPUTS)}d").pack_into
         self._robocosim_io = self._io_arrays()
+        self._get_plan = self._set_plan = (None, None)  # (value references, plan), see _plan
 
     def _io_arrays(self) -> tuple:
         """For the binary: (first input reference, inputs, their address, first output
@@ -194,6 +195,48 @@ class ModelSlave(Fmi2Slave):
         if not self._fresh[0]:
             self._fill_outputs()
         return self._outputs[i]
+
+    # The binary serves gets and sets of only inputs and outputs itself. For a host of the slave
+    # class itself (a test, a benchmark), reading the outputs together and setting the inputs
+    # together skip pythonfmu's one getter/setter per variable: a caller repeats the same list of
+    # references, so the plan for the last list is kept (a slice when they are consecutive, else
+    # one index per reference, else the generic way).
+    def _plan(self, vrs, lo: int, hi: int):
+        vrs = list(vrs)
+        if not vrs or min(vrs) < lo or max(vrs) >= hi:
+            return vrs, None
+        a = vrs[0] - lo
+        if vrs == list(range(vrs[0], vrs[0] + len(vrs))):
+            return vrs, (a, a + len(vrs))
+        return vrs, [vr - lo for vr in vrs]
+
+    def get_real(self, vrs):
+        if vrs != self._get_plan[0]:
+            self._get_plan = self._plan(vrs, self._out0, self._out0 + len(self.OUTPUTS))
+        plan = self._get_plan[1]
+        if plan is None:
+            return super().get_real(vrs)
+        if not self._fresh[0]:
+            self._fill_outputs()
+        values = self._outputs
+        if type(plan) is tuple:
+            return values[plan[0] : plan[1]].tolist()
+        return [values[i] for i in plan]
+
+    def set_real(self, vrs, values):
+        if vrs != self._set_plan[0]:
+            self._set_plan = self._plan(vrs, self._in0, self._out0)
+        plan = self._set_plan[1]
+        if plan is None or (type(plan) is tuple and len(values) != plan[1] - plan[0]):
+            return super().set_real(vrs, values)
+        inputs = self._inputs
+        if type(plan) is tuple:
+            inputs[plan[0] : plan[1]] = array("d", values)  # in place: the same length
+        else:
+            for i, v in zip(plan, values):
+                inputs[i] = v
+        if self.FEEDTHROUGH:
+            self._fresh[0] = 0
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
