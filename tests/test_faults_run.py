@@ -176,7 +176,9 @@ def test_a_signal_stops_the_run_and_keeps_its_rows(built_fmus, tmp_path, sig, st
         "--fmu-dir",
         str(fmu_dir),
         "--stop-time",
-        "60",
+        "600",  # far longer than the wait (10 s of stepping here), rows bounded by the decimation
+        "--decimation",
+        "10",
         "--no-figures",
         "--output",
         "o",
@@ -218,7 +220,11 @@ def test_a_signal_during_a_run_with_figures_keeps_every_output_and_no_helper(bui
 
     fmu_dir = Path(built_fmus["RobotPlant"]).parent
     out = tmp_path / "with-figures-o"
-    p = _start("--fmu-dir", str(fmu_dir), "--stop-time", "60", "--output", str(out), cwd=tmp_path)
+    p = _start(
+        *("--fmu-dir", str(fmu_dir), "--stop-time", "600", "--decimation", "10"),
+        *("--output", str(out)),
+        cwd=tmp_path,
+    )
     _wait_for(tmp_path / ".with-figures-o.lock")
     time.sleep(2.5)  # stepping by now, a block or more of rows streamed
     p.send_signal(signal.SIGINT)
@@ -267,7 +273,9 @@ def test_timeout_stops_a_slow_run_at_the_next_step(built_fmus, tmp_path):
         "--fmu-dir",
         str(fmu_dir),
         "--stop-time",
-        "80",
+        "800",  # over 10 s of stepping here, rows bounded by the decimation
+        "--decimation",
+        "10",
         "--timeout",
         "2",
         "--no-figures",
