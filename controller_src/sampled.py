@@ -48,15 +48,11 @@ class SampledController:
         self._outputs = out
 
     def step_with(self, t: float, H: float, m) -> ControllerOutputs:
-        """``set_measurements(m)``, ``step(t, H)`` and the new outputs, in one call."""
-        m = tuple(m)
-        self.measurements = m
-        t1 = t + H
-        out, _, w = self.controller.evaluate(t1, self.weights, m, H)
-        self.weights = w
-        self.time = t1
-        self._outputs = out
-        return out
+        """``set_measurements(m)``, ``step(t, H)`` and the new outputs, in one call (the
+        measurements are not compared: the step computes the outputs for them anyway)."""
+        self.measurements = tuple(m)
+        self.step(t, H)
+        return self.outputs()  # the step computed them
 
     def get_state(self):
         return (self.time, tuple(self.weights), self.measurements, self._outputs)

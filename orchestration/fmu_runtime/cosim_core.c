@@ -20,7 +20,8 @@
  *  - A slave that offers IO arrays (ModelSlave._robocosim_io: its real inputs and outputs as
  *    arrays of doubles, and a flag saying whether the outputs are current) has every get and set
  *    of only those variables served here, without entering Python; stale outputs are computed
- *    by one call (_fill_outputs), and a step returns the new outputs, which the core stores.
+ *    by one call (_current_outputs), and a step returns the new outputs: the core stores the
+ *    outputs the slave gives it, in both cases the same way (take_outputs).
  *    Every other variable, and a slave without the arrays, goes through the slave's methods.
  *  - Messages the slave logs with status OK reach the host's logger only with logging on;
  *    warnings and errors always do.
@@ -66,7 +67,7 @@ typedef struct {
 
 /* The slave's real inputs and outputs as arrays of doubles the core reads and writes itself
  * (ModelSlave._robocosim_io, see slave.py): a get or set of only those variables never enters
- * Python, except to compute stale outputs once (the slave's _fill_outputs). The arrays are the
+ * Python, except to compute stale outputs once (the slave's _current_outputs). The arrays are the
  * slave's own (array.array), kept alive and unresizable by the memoryviews in keep. */
 typedef struct {
     int on;
@@ -262,7 +263,7 @@ static int take_io(Instance *S) {
     if (ok) {
         f.keep = py.TupleGetItem(io, 8);
         py.IncRef(f.keep);
-        f.fill = py.GetAttrString(S->slave, "_fill_outputs");
+        f.fill = py.GetAttrString(S->slave, "_current_outputs");
         ok = f.fill != NULL;
     }
     if (ok) {
@@ -614,8 +615,10 @@ static CoreStatus fast_get(Instance *S, const unsigned int vr[], size_t n, doubl
     const FastIO *io = &S->io;
     if (reads_outputs && !*io->fresh) {
         int g = py.GILEnsure();
-        PyObject *r = py.CallObjArgs(io->fill, NULL);   /* it stores them itself */
-        CoreStatus status = r ? CORE_OK : fail_python(S);
+        PyObject *r = py.CallObjArgs(io->fill, NULL);
+        CoreStatus status = CORE_OK;
+        if (!(r && take_outputs(S, r)))
+            status = py.ErrOccurred() ? fail_python(S) : CORE_ERROR;   /* (a length: logged) */
         xdecref(r);
         drain_log(S);
         py.GILRelease(g);

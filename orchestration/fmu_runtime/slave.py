@@ -50,9 +50,10 @@ class ModelSlave(Fmi2Slave):
     The real inputs and outputs live in two arrays of doubles that the FMU's binary reads and
     writes itself (``_robocosim_io``): a host's get or set of only inputs and outputs does not
     enter Python. ``self._fresh[0]`` says whether ``self._outputs`` holds the outputs of the
-    current state and inputs; whatever changes them clears it, and the binary calls
-    :meth:`_fill_outputs` before it reads stale outputs. The arrays are never replaced or resized
-    (the binary holds their addresses): they are written in place."""
+    current state and inputs; whatever changes them clears it. The binary stores the outputs
+    itself: those a step returns, and those of :meth:`_current_outputs` before it reads stale
+    ones; :meth:`_fill_outputs` does the same for a host of the class itself. The arrays are
+    never replaced or resized (the binary holds their addresses): they are written in place."""
 
     PARAMETERS: type[ParameterSet]
     INPUTS: tuple = ()
@@ -187,7 +188,8 @@ class ModelSlave(Fmi2Slave):
             return self._nan_outputs
 
     def _fill_outputs(self) -> None:
-        """Compute the outputs into ``self._outputs`` and mark them fresh."""
+        """Compute the outputs into ``self._outputs`` and mark them fresh (what the binary does
+        with :meth:`_current_outputs`, for a host of the slave class itself)."""
         self._store_outputs(self._outputs, 0, *self._current_outputs())  # in place: see above
         self._fresh[0] = 1
 
